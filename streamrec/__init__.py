@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from .errors import ConfigError, ModelError, RecordingError, SourceError, StreamrecError
+from .errors import (
+    ConfigError,
+    InputError,
+    ModelError,
+    RecordingError,
+    SourceError,
+    StreamrecError,
+)
 from .recording import Label, Recording
 
 try:
@@ -14,6 +21,7 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 
 __all__ = [
     "ConfigError",
+    "InputError",
     "Label",
     "ModelError",
     "Recording",

@@ -21,3 +21,7 @@ class ModelError(StreamrecError, ValueError):
 
 class SourceError(StreamrecError):
     """A live source failed (transport error, broker down): raised ``from`` the cause."""
+
+
+class InputError(StreamrecError, ValueError):
+    """Frames fed to a stage that break its contract (wrong shape, time going backwards)."""

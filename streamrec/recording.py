@@ -46,7 +46,9 @@ class Recording:
         times = np.asarray(self.times, dtype=np.float64)
         markers = tuple(str(m) for m in self.markers)
         if pos.ndim != 3 or pos.shape[2] != 3:
-            raise RecordingError(f"{where}: positions must be (frames, markers, 3), got {pos.shape}")
+            raise RecordingError(
+                f"{where}: positions must be (frames, markers, 3), got {pos.shape}"
+            )
         if times.shape != (pos.shape[0],):
             raise RecordingError(
                 f"{where}: {pos.shape[0]} frames of positions but times has shape {times.shape}"
@@ -121,7 +123,8 @@ class Recording:
 
     def frame_at(self, t: float) -> int:
         """Index of the first frame at or after time ``t`` (clamped to the recording)."""
-        return int(min(np.searchsorted(self.times, t, side="left"), max(self.n_frames - 1, 0)))
+        i = int(np.searchsorted(self.times, t, side="left"))
+        return min(i, max(self.n_frames - 1, 0))
 
 
 @dataclass(frozen=True)

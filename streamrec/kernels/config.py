@@ -2,15 +2,38 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numba
 
-#: Options every kernel is compiled with. ``cache=True`` writes the machine code next to
-#: the module (``__pycache__``) so a second process does not recompile.
-JIT_OPTIONS: dict[str, Any] = {"nopython": True, "cache": True, "nogil": True}
+#: Options every kernel is compiled with (``njit`` is always nopython). ``cache=True``
+#: writes the machine code next to the module (``__pycache__``) so a second process does
+#: not recompile.
+JIT_OPTIONS: dict[str, Any] = {
+    "cache": os.environ.get("STREAMREC_NO_CACHE") is None,
+    "nogil": True,
+    "error_model": "numpy",
+}
 
 
 def jit(func: Any) -> Any:
     """Compile ``func`` with the project's kernel options."""
     return numba.njit(**JIT_OPTIONS)(func)
+
+
+#: For kernels that allocate nothing: no reference counting at all. Every array they
+#: touch is owned by the Python caller, and counting references on each helper call
+#: (which numba's pruning pass does not always remove) made the segmenter 6x slower.
+NOALLOC_OPTIONS: dict[str, Any] = {**JIT_OPTIONS, "_nrt": False}
+
+
+def jit_noalloc(func: Any) -> Any:
+    """Compile a kernel that never allocates (numba raises if it tries)."""
+    return numba.njit(**NOALLOC_OPTIONS)(func)
+
+
+def jit_noalloc_inline(func: Any) -> Any:
+    """A small non-allocating helper, inlined into its callers at numba IR level (about
+    2x faster per frame for the segmenter's per-part helpers; slower to compile once)."""
+    return numba.njit(inline="always", **NOALLOC_OPTIONS)(func)

@@ -1,0 +1,73 @@
+"""Recording and label files: C3D, CSV and the native ``.npz`` format.
+
+``read_recording`` / ``write_recording`` choose the format by suffix (case-insensitive).
+Every problem with a file raises :class:`~streamrec.errors.RecordingError` whose message
+starts with the file's path. Readers of public datasets are in :mod:`.datasets`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import RecordingError
+from ..recording import Recording
+from .c3d import read_c3d
+from .csv import read_csv, write_csv
+from .labels import read_labels, read_sidecar_labels, sidecar_path, write_labels
+from .npz import read_npz, write_npz
+
+READ_SUFFIXES = (".c3d", ".csv", ".npz")
+WRITE_SUFFIXES = (".csv", ".npz")
+
+
+def read_recording(path: str | os.PathLike[str], *, units: str | None = None) -> Recording:
+    """Read a recording by suffix: ``.c3d``, ``.csv`` or ``.npz``.
+
+    ``units`` are those of the file's numbers: for CSV the default is ``'m'``, for C3D the
+    file's ``POINT:UNITS``. Native ``.npz`` files are in metres and take no ``units``.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".c3d":
+        return read_c3d(p, units=units)
+    if suffix == ".csv":
+        return read_csv(p, units=units)
+    if suffix == ".npz":
+        if units is not None:
+            raise RecordingError(f"{p}: units={units!r} given, but .npz recordings are in metres")
+        return read_npz(p)
+    raise RecordingError(
+        f"{p}: unknown recording suffix {p.suffix!r}: expected one of {', '.join(READ_SUFFIXES)}"
+    )
+
+
+def write_recording(path: str | os.PathLike[str], recording: Recording) -> None:
+    """Write ``recording`` as ``.csv`` or ``.npz`` (by suffix), positions in metres."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".csv":
+        write_csv(p, recording)
+    elif suffix == ".npz":
+        write_npz(p, recording)
+    else:
+        raise RecordingError(
+            f"{p}: cannot write suffix {p.suffix!r}: expected one of {', '.join(WRITE_SUFFIXES)}"
+        )
+
+
+__all__ = [
+    "READ_SUFFIXES",
+    "WRITE_SUFFIXES",
+    "read_c3d",
+    "read_csv",
+    "read_labels",
+    "read_npz",
+    "read_recording",
+    "read_sidecar_labels",
+    "sidecar_path",
+    "write_csv",
+    "write_labels",
+    "write_npz",
+    "write_recording",
+]
