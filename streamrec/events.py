@@ -75,3 +75,64 @@ class Segment:
             "end": round(self.end, 6),
             "n_frames": self.n_frames,
         }
+
+
+@dataclass(frozen=True)
+class Symbol:
+    """A segment of ``part`` given the primitive-motion symbol ``symbol`` (cluster index).
+
+    ``distance`` is the DTW distance to the nearest clustered segment; ``start_frame`` /
+    ``end_frame`` and ``start`` / ``end`` (seconds) are the segment's; ``decided_at`` is
+    the stream frame at which it was emitted; ``rest`` marks a segment inside a rest.
+    """
+
+    part: str
+    symbol: int
+    start_frame: int
+    end_frame: int
+    start: float
+    end: float
+    distance: float
+    rest: bool
+    decided_at: int
+
+    def to_json(self, names: dict[int, str] | None = None) -> dict[str, Any]:
+        """``{"type": "segment", "part", "symbol", "start", "end"}``."""
+        return {
+            "type": "segment",
+            "part": self.part,
+            "symbol": names[self.symbol] if names else f"{self.part}:{self.symbol}",
+            "start": round(self.start, 6),
+            "end": round(self.end, 6),
+        }
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A recognized motion ``label`` from ``start`` to ``end`` seconds on ``part``.
+
+    ``part`` is ``"body"`` for fused whole-body events; ``score`` is the normalised CDP
+    cost (0 = exact match, lower is better); ``decided_at`` the stream time (seconds) at
+    which it was confirmed; frames give the same span in frames.
+    """
+
+    label: str
+    part: str
+    start: float
+    end: float
+    score: float
+    decided_at: float
+    start_frame: int = -1
+    end_frame: int = -1
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"type": "motion", "label", "start", "end", "score", "part", "decided_at"}``."""
+        return {
+            "type": "motion",
+            "label": self.label,
+            "start": round(self.start, 6),
+            "end": round(self.end, 6),
+            "score": round(self.score, 6),
+            "part": self.part,
+            "decided_at": round(self.decided_at, 6),
+        }

@@ -158,6 +158,7 @@ class Segmenter:
             return []
         parts = np.ascontiguousarray(pos[:, self._cols, :])
         self._append_history(parts, t)
+        self._n_frames += t.size
         segments: list[Segment] = []
         done = 0
         while done < t.size:
@@ -166,7 +167,6 @@ class Segmenter:
             )
             self._collect(rows, segments)
             done += used
-        self._n_frames += t.size
         self._last_time = float(t[-1])
         return segments
 
@@ -229,7 +229,8 @@ class Segmenter:
             if istate[p, kb.S_RUN] == 1:
                 last = istate[p, kb.S_LASTKEPT]
                 oldest = min(oldest, int(last if last >= 0 else istate[p, kb.S_R0]))
-        return oldest
+        # the valid samples before a gap that a segment start may sit in
+        return max(self._hist0, oldest - int(self._iparams[kb.IP_MAXGAP]) - 1)
 
     def _collect(self, rows: int, segments: list[Segment]) -> None:
         for part, frame, kind, decided in self._out[:rows].tolist():
@@ -250,7 +251,17 @@ class Segmenter:
     def _segment(self, part: int, a: Breakpoint, b: Breakpoint) -> Segment:
         lo, hi = a.frame - self._hist0, b.frame - self._hist0 + 1
         times = self._hist_t[lo:hi].copy()
-        positions = fill_gaps(self._hist_pos[lo:hi, part], times)
+        positions = self._hist_pos[lo:hi, part]
+        if not np.isfinite(positions).all():
+            # A breakpoint may sit inside a short filled gap: fill with the valid samples
+            # around the segment, which the history still holds.
+            pad = int(self._iparams[kb.IP_MAXGAP]) + 1
+            used = self._n_frames - self._hist0
+            c0, c1 = max(0, lo - pad), min(used, hi + pad)
+            wide = fill_gaps(self._hist_pos[c0:c1, part], self._hist_t[c0:c1])
+            positions = wide[lo - c0 : hi - c0]
+        else:
+            positions = positions.copy()
         return Segment(
             self.parts[part],
             a.frame,
