@@ -136,3 +136,21 @@ class Detection:
             "part": self.part,
             "decided_at": round(self.decided_at, 6),
         }
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One frame of marker positions as a live source delivers it.
+
+    ``positions`` is ``(n_markers, 3)`` metres in the order of the markers the source was
+    built with, NaN for a marker that was missing; ``time`` is seconds on the sender's
+    clock; ``frame`` the sender's frame number if it sent one (else -1); ``session`` names
+    the performer / stream (MQTT topic level, OSC session prefix; ``"default"`` otherwise);
+    ``received`` is the local ``time.perf_counter()`` at receipt, for latency figures.
+    """
+
+    session: str
+    time: float
+    positions: np.ndarray
+    frame: int = -1
+    received: float = 0.0

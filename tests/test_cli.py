@@ -1,0 +1,62 @@
+"""The command line: exact output shapes, real files, clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from streamrec.cli import main
+from streamrec.formats import read_recording, write_recording
+from streamrec.testing import random_motion
+
+
+def test_segment_prints_one_json_line_per_segment(tmp_path, capsys) -> None:
+    rec = random_motion(0, n_frames=1200, n_parts=2)
+    path = tmp_path / "take.csv"
+    write_recording(path, rec)
+    assert main(["segment", str(path)]) == 0
+    out = capsys.readouterr()
+    lines = [json.loads(line) for line in out.out.splitlines()]
+    assert lines and all(set(d) == {"type", "part", "start", "end", "n_frames"} for d in lines)
+    assert {d["part"] for d in lines} == {"m0", "m1"}
+    assert all(d["type"] == "segment" and d["end"] > d["start"] for d in lines)
+    assert "segments of 2 parts" in out.err
+
+
+def test_segment_parts_option(tmp_path, capsys) -> None:
+    path = tmp_path / "take.npz"
+    write_recording(path, random_motion(1, n_frames=900, n_parts=3))
+    assert main(["segment", str(path), "--parts", "m2"]) == 0
+    assert {json.loads(x)["part"] for x in capsys.readouterr().out.splitlines()} == {"m2"}
+
+
+def test_segment_errors_name_the_problem(tmp_path, capsys) -> None:
+    assert main(["segment", str(tmp_path / "missing.csv")]) == 2
+    assert "missing.csv" in capsys.readouterr().err
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,a_x,a_y\n0,1,2\n")
+    assert main(["segment", str(bad)]) == 2
+    assert "bad.csv" in capsys.readouterr().err
+    path = tmp_path / "take.npz"
+    write_recording(path, random_motion(1, n_frames=300, n_parts=1))
+    assert main(["segment", str(path), "--parts", "nose"]) == 2
+    assert "nose" in capsys.readouterr().err
+
+
+def test_synth_is_deterministic_and_readable(tmp_path, capsys) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["synth", str(a), "--sessions", "1", "--seed", "3", "--format", "npz"]) == 0
+    assert main(["synth", str(b), "--sessions", "1", "--seed", "3", "--format", "npz"]) == 0
+    ra = read_recording(a / "session_000.npz")
+    rb = read_recording(b / "session_000.npz")
+    np.testing.assert_array_equal(ra.positions, rb.positions)
+    assert (a / "session_000.labels.csv").read_bytes() == (b / "session_000.labels.csv").read_bytes()
+    assert ra.n_markers == 24
+
+
+def test_bad_option_values_are_refused(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["synth", "x", "--sessions", "0"])
+    assert "--sessions" in capsys.readouterr().err
