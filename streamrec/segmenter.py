@@ -77,7 +77,8 @@ class SegmenterOptions:
         fp = np.zeros(kb.N_FPARAMS, np.float64)
         fp[kb.FP_VMIN] = self.v_min
         fp[kb.FP_VARMIN] = self.var_min
-        fp[kb.FP_MAXGAP_S] = self.max_gap_s
+        # half a nominal frame of slack: a gap of exactly max_gap_s must not depend on rounding
+        fp[kb.FP_MAXGAP_S] = self.max_gap_s + 0.5 / fps
         return ip, fp
 
     def min_latency_frames(self, fps: float) -> int:

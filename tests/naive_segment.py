@@ -159,7 +159,9 @@ def naive_breakpoints(positions: np.ndarray, times: np.ndarray, opts, fps: float
     fr = opts.frames(fps)
     result = []
     for p in range(positions.shape[1]):
-        runs, filled = runs_and_fill(positions[:, p, :], times, fr["max_gap"], opts.max_gap_s)
+        runs, filled = runs_and_fill(
+            positions[:, p, :], times, fr["max_gap"], opts.max_gap_s + 0.5 / fps
+        )
         part = []
         for r0, e in runs:
             s, v = smooth_and_velocity(filled, times, r0, e, fr["h"])

@@ -320,3 +320,16 @@ def test_real_recordings_kernel_equals_reference(shared_data) -> None:
         assert kernel_breakpoints(sub, opts) == naive_breakpoints(
             sub.positions, sub.times, opts, sub.fps
         ), rec.name
+
+
+@pytest.mark.parametrize("start", [0, 22, 200, 313])
+def test_gap_of_exactly_max_gap_s_is_filled_wherever_it_falls(start: int) -> None:
+    fps = 120.0
+    t = np.arange(600) / fps
+    pos = np.zeros((t.size, 1, 3))
+    pos[:, 0, 0] = 0.2 * np.sin(2 * np.pi * 0.8 * t)
+    pos[start + 1 : start + 24, 0] = np.nan  # 23 missing frames: the span is exactly 0.2 s
+    seg = Segmenter(("m",), fps, keep_breakpoints=True)
+    seg.update_block(pos, t)
+    seg.flush()
+    assert [b.frame for b in seg.breakpoints if b.kind & kb.RUN_END] == [t.size - 1]
