@@ -70,7 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser(
-        "synth", help="write synthetic aerobic sessions with label sidecars",
+        "synth",
+        help="write synthetic aerobic sessions with label sidecars",
         description="Write N synthetic 24-marker sessions (one performer each) with "
         "sidecar labels OUT_DIR/session_NNN.labels.csv. The same seed gives the same files.",
     )
@@ -82,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser(
-        "segment", help="print the segments of a recording as JSON lines",
+        "segment",
+        help="print the segments of a recording as JSON lines",
         description="Cut every body part of RECORDING (.c3d, .csv, .npz) at its breakpoints "
         'and print one JSON line per segment: {"type": "segment", "part", "start", "end", '
         '"n_frames"} (seconds).',

@@ -25,6 +25,15 @@ of a group that closed at most ``late_s`` seconds before ``d.decided_at`` came a
 window of its motion: it is dropped and counted in ``stats["late"]`` (the motion was already
 decided; emitting it again would duplicate it). Any other vote opens a new group.
 
+**Active parts.** Given ``active_parts`` (label -> the parts that move in that motion,
+learned in training), one part may vote once per *label* in a group (a stroke shared by
+two motions votes for both), and labels are ranked by ``coverage - intrusion_weight *
+intrusion`` instead of total strength: coverage is the mean over the label's active parts
+of their strongest vote for it (0 for a part that did not vote), intrusion the share of
+the *other* parts that voted in the group at all (they moved, which the label does not
+expect). A label needs ``min_parts_by_label[label]`` (else ``min_parts``) supporting
+active parts.
+
 **Vote.** Vote ``i`` (part ``p``, score ``s``) has strength ``v_i = w_p * (1 - clip(s, 0,
 1))`` (score 0 = exact match, 1 = every symbol wrong); ``w_p`` is ``weights[p]`` (default 1).
 The winning label has the largest total strength; ties go to more supporting parts, then the
@@ -123,7 +132,11 @@ class Fusion:
     it is still recognised as late (and dropped) rather than opening a new group; this also
     bounds the memory. ``min_overlap`` in ``(0, 1]`` is the overlap a vote needs with every
     vote of a group to join it. ``weights`` maps parts to vote weights ``> 0`` (unlisted
-    parts weigh 1). See the module docstring for the exact rules.
+    parts weigh 1). ``min_parts_by_label`` overrides ``min_parts`` per label (the model
+    asks for about half of the parts that take part in each motion). ``active_parts`` maps
+    a label to the parts that move in it; with it, labels are ranked by *coverage minus
+    intrusion* (module docstring) instead of total strength. See the module docstring for
+    the exact rules.
     """
 
     def __init__(
@@ -135,8 +148,14 @@ class Fusion:
         weights: Mapping[str, float] | None = None,
         min_overlap: float = 0.5,
         late_s: float = 10.0,
+        min_parts_by_label: Mapping[str, int] | None = None,
+        active_parts: Mapping[str, Sequence[str]] | None = None,
+        intrusion_weight: float = 1.0,
     ) -> None:
         self.parts = tuple(parts)
+        self.min_parts_by_label = dict(min_parts_by_label or {})
+        self.active_parts = {k: tuple(v) for k, v in (active_parts or {}).items()}
+        self.intrusion_weight = intrusion_weight
         self.min_parts = min_parts
         self.window_s = window_s
         self.weights = dict(weights) if weights is not None else None
@@ -150,6 +169,22 @@ class Fusion:
         if BODY in self.parts:
             raise ConfigError(f"{BODY!r} is the part of fused events, not an input part")
         self._need = self._required_parts(min_parts, len(self.parts))
+        for label, act in self.active_parts.items():
+            unknown = sorted(set(act) - set(self.parts))
+            if unknown or not act:
+                raise ConfigError(
+                    f"fusion active_parts[{label!r}] must be a non-empty subset of the parts, "
+                    f"got {list(act)}"
+                )
+        if not _is_number(intrusion_weight) or not intrusion_weight >= 0:
+            raise ConfigError(f"fusion intrusion_weight must be >= 0, got {intrusion_weight!r}")
+        n_parts = len(self.parts)
+        for label, need in self.min_parts_by_label.items():
+            if isinstance(need, bool) or not isinstance(need, int) or not 1 <= need <= n_parts:
+                raise ConfigError(
+                    f"fusion min_parts_by_label[{label!r}] must be an int between 1 and "
+                    f"{len(self.parts)}, got {need!r}"
+                )
         for name, value in (("window_s", window_s), ("late_s", late_s)):
             if not _is_number(value) or not math.isfinite(value) or value < 0:
                 raise ConfigError(f"fusion {name} must be a finite number >= 0, got {value!r}")
@@ -309,7 +344,9 @@ class Fusion:
         best: _Group | None = None
         best_ov = -1.0
         for g in self._open:  # creation order, so ties keep the oldest group
-            if d.decided_at > g.close or d.part in g.parts:
+            if d.decided_at > g.close or any(
+                v.part == d.part and v.label == d.label for v in g.votes
+            ):
                 continue
             ov = min(overlap(d.start, d.end, v.start, v.end) for v in g.votes)
             if ov >= self.min_overlap and ov > best_ov:
@@ -341,10 +378,22 @@ class Fusion:
             by_label.setdefault(v.label, []).append(v)
             strength[v.label] = strength.get(v.label, 0.0) + self._strength(v)
 
+        def support(label: str) -> float:
+            act = self.active_parts.get(label)
+            if act is None:
+                return strength[label]
+            best: dict[str, float] = {}
+            for v in by_label[label]:
+                if v.part in act:
+                    best[v.part] = max(best.get(v.part, 0.0), self._strength(v))
+            others = [p for p in self.parts if p not in act]
+            intrusion = sum(1 for p in others if p in g.parts) / max(1, len(others))
+            return math.fsum(best.values()) / len(act) - self.intrusion_weight * intrusion
+
         def rank(label: str) -> tuple[float, int, float, str]:
             votes = by_label[label]
             mean_score = math.fsum(v.score for v in votes) / len(votes)
-            return (-strength[label], -len(votes), mean_score, label)
+            return (-support(label), -len(votes), mean_score, label)
 
         label = min(by_label, key=rank)
         votes = by_label[label]
@@ -354,7 +403,8 @@ class Fusion:
         start = weighted_median([v.start for v in votes], ws)
         end = weighted_median([v.end for v in votes], ws)
         g.span = (start, end)
-        if len(votes) < self._need:
+        supporting = {v.part for v in votes if v.part in self.active_parts.get(label, self.parts)}
+        if len(supporting) < self.min_parts_by_label.get(label, self._need):
             self._stats["dropped_groups"] += 1
             self._stats["dropped_votes"] += len(g.votes)
             return None
@@ -382,6 +432,9 @@ def fuse(
     weights: Mapping[str, float] | None = None,
     min_overlap: float = 0.5,
     late_s: float = 10.0,
+    min_parts_by_label: Mapping[str, int] | None = None,
+    active_parts: Mapping[str, Sequence[str]] | None = None,
+    intrusion_weight: float = 1.0,
 ) -> list[Detection]:
     """Batch form of :class:`Fusion`: the body events of ``detections`` of ``parts``.
 
@@ -396,6 +449,9 @@ def fuse(
         weights=weights,
         min_overlap=min_overlap,
         late_s=late_s,
+        min_parts_by_label=min_parts_by_label,
+        active_parts=active_parts,
+        intrusion_weight=intrusion_weight,
     )
     rank = {p: i for i, p in enumerate(fusion.parts)}
     ordered = sorted(

@@ -52,7 +52,8 @@ def test_synth_is_deterministic_and_readable(tmp_path, capsys) -> None:
     ra = read_recording(a / "session_000.npz")
     rb = read_recording(b / "session_000.npz")
     np.testing.assert_array_equal(ra.positions, rb.positions)
-    assert (a / "session_000.labels.csv").read_bytes() == (b / "session_000.labels.csv").read_bytes()
+    labels = "session_000.labels.csv"
+    assert (a / labels).read_bytes() == (b / labels).read_bytes()
     assert ra.n_markers == 24
 
 

@@ -236,10 +236,32 @@ def test_late_vote_for_a_dropped_group_does_not_revive_it() -> None:
     assert f.stats["dropped_groups"] == 1 and f.stats["late"] == 1
 
 
-def test_a_part_votes_once_per_group() -> None:
+def test_a_part_votes_once_per_label_per_group() -> None:
+    # one part may vote for two motions that share its stroke: both votes join the group
     dets = [vote("L", "wave", 0, 2, 0.1), vote("L", "clap", 0.5, 2.5, 0.0, decided_at=2.0)]
     out = fuse(dets, PARTS)
-    assert sorted(e.label for e in out) == ["clap", "wave"]
+    assert [e.label for e in out] == ["clap"]
+    # a second vote for the same label from the same part starts a group of its own
+    dets = [vote("L", "wave", 0, 2, 0.1), vote("L", "wave", 0.5, 2.5, 0.0, decided_at=2.0)]
+    assert len(fuse(dets, PARTS)) == 2
+
+
+def test_active_parts_rank_by_coverage_minus_intrusion() -> None:
+    # arms vote for both motions (a shared stroke); the legs vote only for the jump
+    active = {"raise": ["L", "R"], "jump": ["L", "R", "H"]}
+    jump = [vote(p, lab, 0, 2, 0.0) for p in ("L", "R") for lab in ("raise", "jump")]
+    out = fuse([*jump, vote("H", "jump", 0, 2, 0.0)], PARTS, active_parts=active)
+    assert [e.label for e in out] == ["jump"]
+    # without the legs the raise covers all its parts, the jump only two of three
+    assert [e.label for e in fuse(jump, PARTS, active_parts=active)] == ["raise"]
+
+
+def test_min_parts_by_label_counts_active_supporters() -> None:
+    active = {"jump": ["L", "R", "H"]}
+    one = [vote("L", "jump", 0, 2, 0.0)]
+    assert fuse(one, PARTS, active_parts=active, min_parts_by_label={"jump": 2}) == []
+    two = [*one, vote("R", "jump", 0, 2, 0.0)]
+    assert len(fuse(two, PARTS, active_parts=active, min_parts_by_label={"jump": 2})) == 1
 
 
 def test_groups_do_not_chain() -> None:

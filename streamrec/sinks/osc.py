@@ -1,0 +1,196 @@
+"""Events as OSC messages over UDP, at most four typed arguments each.
+
+Some receivers (Unity OSC plug-ins among them) take no more than four arguments, so::
+
+    /streamrec/motion   s:label  f:start  f:end  f:score      (Detection, seconds)
+    /streamrec/segment  s:part   s:symbol f:start f:end       (Symbol, seconds)
+    /streamrec/event    s:type   s:json                       (any other dict event)
+
+``symbol`` is the string of ``Symbol.to_json()`` (``"PART:INDEX"`` or its name); with a
+``session_prefix`` every address starts with ``/SESSION``. Times are float32 (what such
+receivers read): 1 ms resolution or better for the first 2.3 hours of stream time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from collections.abc import Mapping
+from typing import Any
+
+from pythonosc.osc_message_builder import OscMessageBuilder
+
+from ..errors import ConfigError, InputError, SourceError
+from ..events import Detection, Symbol
+from ..osc_codec import check_session
+from ..sources.base import RateLimitedLog
+from .base import Event, Sink, event_json
+
+__all__ = ["OscSink", "UdpSender", "event_message"]
+
+log = logging.getLogger(__name__)
+
+
+class _SenderProtocol(asyncio.DatagramProtocol):
+    def __init__(self, sender: UdpSender) -> None:
+        self._sender = sender
+        self._writable = asyncio.Event()
+        self._writable.set()
+
+    def pause_writing(self) -> None:
+        self._writable.clear()
+
+    def resume_writing(self) -> None:
+        self._writable.set()
+
+    def error_received(self, exc: Exception) -> None:
+        self._sender._error(exc)
+
+
+class UdpSender:
+    """A connected UDP socket on an asyncio datagram transport, with back-pressure.
+
+    :meth:`send` waits while the transport's buffer is above its high-water mark (the
+    kernel's send buffer is full), so a sender faster than the network does not grow
+    memory without bound. Errors the kernel reports (ICMP "port unreachable" when nobody
+    listens yet) are counted in ``errors`` and logged, rate-limited; UDP goes on.
+    """
+
+    def __init__(self, host: str, port: int) -> None:
+        self.host = host
+        self.port = port
+        self.errors = 0
+        self._transport: asyncio.DatagramTransport | None = None
+        self._protocol: _SenderProtocol | None = None
+        self._log = RateLimitedLog(log)
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            transport, protocol = await loop.create_datagram_endpoint(
+                lambda: _SenderProtocol(self), remote_addr=(self.host, self.port)
+            )
+        except OSError as exc:
+            raise SourceError(
+                f"cannot open UDP to {self.host}:{self.port}: {exc.strerror or exc}"
+            ) from exc
+        self._transport, self._protocol = transport, protocol
+
+    async def send(self, data: bytes) -> None:
+        if self._transport is None or self._protocol is None:
+            raise SourceError(f"UDP sender to {self.host}:{self.port} is not open")
+        if not self._protocol._writable.is_set():
+            await self._protocol._writable.wait()
+        self._transport.sendto(data)
+
+    async def close(self) -> None:
+        transport, self._transport = self._transport, None
+        if transport is not None:
+            transport.close()
+
+    def _error(self, exc: Exception) -> None:
+        self.errors += 1
+        hint = " (nobody listening there yet?)" if isinstance(exc, ConnectionRefusedError) else ""
+        self._log(
+            "error",
+            logging.WARNING,
+            "UDP to %s:%d: %s%s (%d errors so far)",
+            self.host,
+            self.port,
+            exc,
+            hint,
+            self.errors,
+        )
+
+
+def _build(address: str, args: list[tuple[Any, str]]) -> bytes:
+    builder = OscMessageBuilder(address)
+    for value, kind in args:
+        builder.add_arg(value, kind)
+    return builder.build().dgram
+
+
+def event_message(event: Event, prefix: str = "", names: dict[int, str] | None = None) -> bytes:
+    """The OSC datagram of one event (see the module docstring for the layouts)."""
+    if isinstance(event, Detection):
+        return _build(
+            prefix + "/streamrec/motion",
+            [(event.label, "s"), (event.start, "f"), (event.end, "f"), (event.score, "f")],
+        )
+    if isinstance(event, Symbol):
+        obj = event.to_json(names)
+        return _build(
+            prefix + "/streamrec/segment",
+            [(obj["part"], "s"), (obj["symbol"], "s"), (event.start, "f"), (event.end, "f")],
+        )
+    obj = event_json(event, names)
+    kind = obj["type"]
+    if kind in _DICT_LAYOUTS and isinstance(event, Mapping):
+        keys, types = _DICT_LAYOUTS[kind]
+        missing = [k for k in keys if k not in obj]
+        if missing:
+            raise InputError(f"a {kind!r} event needs keys {list(keys)}, missing {missing}")
+        try:
+            args = [
+                (str(obj[k]) if t == "s" else float(obj[k]), t)
+                for k, t in zip(keys, types, strict=True)
+            ]
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"a {kind!r} event has a non-numeric time or score: {obj!r}") from exc
+        return _build(f"{prefix}/streamrec/{kind}", args)
+    return _build(
+        prefix + "/streamrec/event",
+        [(str(kind), "s"), (json.dumps(obj, separators=(",", ":")), "s")],
+    )
+
+
+_DICT_LAYOUTS: dict[str, tuple[tuple[str, ...], str]] = {
+    "motion": (("label", "start", "end", "score"), "sfff"),
+    "segment": (("part", "symbol", "start", "end"), "ssff"),
+}
+
+
+class OscSink(Sink):
+    """Send events as OSC messages to ``host:port`` (UDP).
+
+    ``session_prefix`` (e.g. the performer's session) is put in front of every address:
+    ``/SESSION/streamrec/motion``. ``symbol_names`` names the symbols of Symbol events.
+    """
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 9001,
+        session_prefix: str | None = None,
+        *,
+        symbol_names: dict[int, str] | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(port, int) or not 0 < port < 65536:
+            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        if session_prefix is not None:
+            check_session(session_prefix)
+        self.host = host
+        self.port = port
+        self.session_prefix = session_prefix
+        self.symbol_names = symbol_names
+        self._prefix = f"/{session_prefix}" if session_prefix else ""
+        self._sender = UdpSender(host, port)
+
+    def __repr__(self) -> str:
+        return f"OscSink({self.host!r}, {self.port}, session_prefix={self.session_prefix!r})"
+
+    @property
+    def errors(self) -> int:
+        """Errors the network reported (e.g. nobody listening)."""
+        return self._sender.errors
+
+    async def _open(self) -> None:
+        await self._sender.open()
+
+    async def _send(self, event: Event) -> None:
+        await self._sender.send(event_message(event, self._prefix, self.symbol_names))
+
+    async def _close(self) -> None:
+        await self._sender.close()

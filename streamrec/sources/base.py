@@ -1,0 +1,315 @@
+"""What every live source shares: statistics, a bounded queue, explicit end of stream.
+
+A live source is an async context manager and an async iterator of
+:class:`~streamrec.events.Frame`::
+
+    async with OscSource(markers, port=9000) as source:
+        async for frame in source:      # ends after `await source.close()`
+            ...
+    print(source.stats)
+
+:class:`QueueSource` is the base for network sources. The network side (a datagram
+callback, an MQTT message loop) calls :meth:`QueueSource._offer` for each decoded frame: it
+never blocks (``put_nowait``), drops frames whose time does not increase within their
+session (``duplicate`` / ``out_of_order``, because the recognizer needs increasing times),
+and counts and logs a full queue (``dropped``). Nothing is discarded without being counted
+in :class:`SourceStats` and logged (rate-limited, so a flood cannot drown the log).
+
+End of stream: :meth:`QueueSource.close` stops the transport; the iterator then yields the
+frames still queued and stops. A transport failure (:meth:`QueueSource._fail`) ends the
+stream the same way but the iterator raises :class:`~streamrec.errors.SourceError`
+(``from`` the cause) instead of stopping.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from dataclasses import asdict, dataclass, replace
+from types import TracebackType
+from typing import Any, Self
+
+from ..errors import ConfigError, SourceError
+from ..events import Frame
+
+__all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
+
+
+@dataclass
+class SourceStats:
+    """Counters of a source; ``received`` = every packet, the others say where it went.
+
+    ``accepted``: frames put on the queue. ``malformed``: packets that are not a frame of
+    the expected layout (wrong address, argument count or types, NaN time, garbage).
+    ``dropped``: frames lost because the queue was full (the consumer is too slow).
+    ``duplicate`` / ``out_of_order``: frames whose time equals / precedes the last
+    accepted frame of their session. ``ignored``: well-formed packets that carry no frame
+    (QTM command responses and events). ``unknown_marker``: marker entries with a name
+    the model does not have (counted per entry, the frame itself is kept).
+
+    For a packet-per-frame source, ``received == accepted + malformed + dropped +
+    duplicate + out_of_order + ignored``.
+    """
+
+    received: int = 0
+    accepted: int = 0
+    malformed: int = 0
+    dropped: int = 0
+    unknown_marker: int = 0
+    duplicate: int = 0
+    out_of_order: int = 0
+    ignored: int = 0
+
+    @property
+    def lost(self) -> int:
+        """Frames that arrived but will not be delivered."""
+        return self.malformed + self.dropped + self.duplicate + self.out_of_order
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    def copy(self) -> SourceStats:
+        return replace(self)
+
+
+class RateLimitedLog:
+    """Log at most one message per ``key`` every ``interval`` seconds.
+
+    The next message that gets through says how many were suppressed in between, so the
+    log shows that a problem goes on without repeating it thousands of times a second.
+    """
+
+    def __init__(self, logger: logging.Logger, interval: float = 2.0) -> None:
+        self.logger = logger
+        self.interval = interval
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str, level: int, msg: str, *args: Any) -> None:
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is not None and now - last < self.interval:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return
+        self._last[key] = now
+        n = self._suppressed.pop(key, 0)
+        if n:
+            msg += " (%d more like this in the last %.0f s)"
+            args = (*args, n, now - last if last is not None else 0.0)
+        self.logger.log(level, msg, *args)
+
+
+_NEW, _OPEN, _CLOSED = "new", "open", "closed"
+
+
+class QueueSource:
+    """Base class of network sources: bounded queue, order checks, stats, end of stream.
+
+    Subclasses implement :meth:`_open` (start the transport, may raise
+    :class:`~streamrec.errors.SourceError`) and :meth:`_shutdown` (stop it), and call
+    :meth:`_offer`, :meth:`_malformed`, :meth:`_ignored` and :meth:`_unknown_markers`
+    from the network side. ``name`` appears in every log line (``"OSC 127.0.0.1:9000"``).
+    """
+
+    def __init__(self, queue_size: int = 4096, *, logger: logging.Logger | None = None) -> None:
+        if not isinstance(queue_size, int) or queue_size < 1:
+            raise ConfigError(f"queue_size must be a positive integer, got {queue_size!r}")
+        self.queue_size = queue_size
+        self._logger = logger or logging.getLogger(type(self).__module__)
+        self._log = RateLimitedLog(self._logger)
+        self._stats = SourceStats()
+        self._queue: asyncio.Queue[Frame | None] | None = None
+        self._last_time: dict[str, float] = {}
+        self._state = _NEW
+        self._error: SourceError | None = None
+        self._closing_task: asyncio.Task[None] | None = None
+
+    # -- what subclasses provide ------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return type(self).__name__
+
+    async def _open(self) -> None:
+        raise NotImplementedError
+
+    async def _shutdown(self) -> None:
+        """Stop the transport (called once, by :meth:`close`)."""
+
+    # -- public API -------------------------------------------------------------------
+
+    @property
+    def stats(self) -> SourceStats:
+        """The live counters (a :class:`SourceStats`; ``stats.copy()`` for a snapshot)."""
+        return self._stats
+
+    @property
+    def closed(self) -> bool:
+        return self._state == _CLOSED
+
+    @property
+    def pending(self) -> int:
+        """Frames queued and not yet consumed."""
+        return 0 if self._queue is None else self._queue.qsize()
+
+    async def start(self) -> None:
+        """Open the transport (``async with`` does this)."""
+        if self._state != _NEW:
+            raise SourceError(f"{self.name}: a source can be started only once")
+        self._queue = asyncio.Queue(self.queue_size)
+        self._state = _OPEN  # before the transport: its first packets may come at once
+        try:
+            await self._open()
+        except BaseException:
+            self._state = _CLOSED
+            raise
+
+    async def close(self) -> None:
+        """End the stream: stop receiving; iteration yields what is queued, then stops."""
+        if self._state == _CLOSED:
+            return
+        was_open = self._state == _OPEN
+        self._state = _CLOSED
+        if was_open:
+            await self._shutdown()
+        if self._queue is not None:
+            # wakes a consumer blocked on an empty queue; a full queue has none waiting
+            with contextlib.suppress(asyncio.QueueFull):
+                self._queue.put_nowait(None)
+        self._logger.info("%s closed: %s", self.name, self._stats)
+
+    async def __aenter__(self) -> Self:
+        await self.start()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        await self.close()
+
+    def __aiter__(self) -> Self:
+        return self
+
+    async def __anext__(self) -> Frame:
+        queue = self._queue
+        if queue is None:
+            raise SourceError(
+                f"{self.name}: not started; use `async with source:` or `await source.start()`"
+            )
+        if self._state == _CLOSED and queue.empty():
+            self._end()
+        item = await queue.get()
+        if item is None:
+            self._end()
+        assert item is not None
+        return item
+
+    def _end(self) -> Any:
+        if self._error is not None:
+            raise self._error
+        raise StopAsyncIteration
+
+    # -- called from the network side ---------------------------------------------------
+
+    def _offer(self, frame: Frame) -> bool:
+        """Queue ``frame`` unless its time does not increase or the queue is full."""
+        last = self._last_time.get(frame.session)
+        if last is not None and frame.time <= last:
+            if frame.time == last:
+                self._stats.duplicate += 1
+                self._log(
+                    "duplicate",
+                    logging.WARNING,
+                    "%s: dropped a duplicate frame of session %r (time %.6f s again)",
+                    self.name,
+                    frame.session,
+                    frame.time,
+                )
+            else:
+                self._stats.out_of_order += 1
+                self._log(
+                    "out_of_order",
+                    logging.WARNING,
+                    "%s: dropped an out-of-order frame of session %r: time %.6f s after %.6f s",
+                    self.name,
+                    frame.session,
+                    frame.time,
+                    last,
+                )
+            return False
+        if self._state != _OPEN or self._queue is None:
+            self._stats.dropped += 1
+            self._log("closed", logging.WARNING, "%s: frame after close dropped", self.name)
+            return False
+        try:
+            self._queue.put_nowait(frame)
+        except asyncio.QueueFull:
+            self._stats.dropped += 1
+            self._log(
+                "dropped",
+                logging.WARNING,
+                "%s: queue full (%d frames), the consumer is too slow: dropped a frame "
+                "of session %r at %.6f s (%d dropped so far)",
+                self.name,
+                self.queue_size,
+                frame.session,
+                frame.time,
+                self._stats.dropped,
+            )
+            return False
+        self._last_time[frame.session] = frame.time
+        self._stats.accepted += 1
+        return True
+
+    def _malformed(self, reason: str, peer: object = None, size: int | None = None) -> None:
+        self._stats.malformed += 1
+        origin = f" from {_peer(peer)}" if peer is not None else ""
+        length = f" ({size} bytes)" if size is not None else ""
+        self._log(
+            "malformed",
+            logging.WARNING,
+            "%s: malformed packet%s%s: %s (%d malformed so far)",
+            self.name,
+            origin,
+            length,
+            reason,
+            self._stats.malformed,
+        )
+
+    def _ignored(self, what: str, peer: object = None) -> None:
+        self._stats.ignored += 1
+        origin = f" from {_peer(peer)}" if peer is not None else ""
+        self._log("ignored", logging.INFO, "%s: not a frame%s: %s", self.name, origin, what)
+
+    def _unknown_markers(self, names: tuple[str, ...], session: str) -> None:
+        self._stats.unknown_marker += len(names)
+        self._log(
+            "unknown_marker",
+            logging.WARNING,
+            "%s: ignored %d marker(s) the model does not have in session %r: %s",
+            self.name,
+            len(names),
+            session,
+            ", ".join(names[:5]) + (", ..." if len(names) > 5 else ""),
+        )
+
+    def _fail(self, exc: BaseException, what: str) -> None:
+        """A transport failure: end the stream; the consumer gets a SourceError."""
+        if self._state == _CLOSED:
+            return
+        error = SourceError(f"{self.name}: {what}: {exc}")
+        error.__cause__ = exc
+        self._error = error
+        self._logger.error("%s: %s: %s", self.name, what, exc)
+        self._closing_task = asyncio.get_running_loop().create_task(self.close())
+
+
+def _peer(peer: object) -> str:
+    if isinstance(peer, tuple) and len(peer) >= 2:
+        return f"{peer[0]}:{peer[1]}"
+    return str(peer)

@@ -1,0 +1,327 @@
+"""Frames from an MQTT broker, one topic level naming the session, reconnecting.
+
+``MqttSource`` subscribes ``topic`` (default ``mocap/+/frame``); the level matched by the
+first ``+`` names the session (``mocap/alice/frame`` -> ``Frame.session == "alice"``), so
+one source serves many performers. Payloads are the JSON or binary frames of
+:mod:`streamrec.frame_codec` (``payload="auto"``: binary if the payload starts with
+``BINARY_MAGIC``, JSON otherwise).
+
+How it sits on aiomqtt 2.5 (``aiomqtt/client.py``):
+
+* aiomqtt does not reconnect (it sets paho's ``reconnect_on_failure=False``); when the
+  connection drops, ``client.messages`` raises ``MqttError``. A background task therefore
+  runs the documented loop: connect, subscribe, iterate; on ``MqttError`` wait (0.5 s,
+  doubling up to 10 s) and connect again with a *fresh* ``Client``. Reusing one
+  ``Client`` is allowed by aiomqtt, but after an unexpected disconnection its
+  ``_connected`` future stays done, so the next ``async with`` returns before the broker
+  has answered CONNECT; a new client per connection has no such state.
+* aiomqtt's ``_on_message`` callback puts each message on its queue with ``put_nowait``
+  and, when a bounded queue is full, discards it with only a log line. We pass a
+  ``queue_type`` whose ``put_nowait`` decodes the message on the spot and offers the frame
+  to this source's own bounded queue (:class:`~streamrec.sources.base.QueueSource`), where
+  every discard is counted. So a frame is decoded (and time-stamped ``received``) in the
+  network callback, which never blocks, and there is one queue, not two.
+
+Malformed payloads, unknown markers, duplicate or out-of-order frames and a full queue are
+counted in :attr:`MqttSource.stats` and logged (rate-limited); none ends the stream, nor
+does the broker going away: every connection attempt is logged and
+``stats.reconnects`` counts the connections after the first. A broker refusing the
+subscription ends the stream with :class:`~streamrec.errors.SourceError`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import secrets
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import aiomqtt
+from paho.mqtt.reasoncodes import ReasonCode
+
+from ..errors import ConfigError
+from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
+from .base import QueueSource, SourceStats
+
+__all__ = ["MqttSource", "MqttSourceStats"]
+
+log = logging.getLogger(__name__)
+
+PayloadFormat = Literal["auto", "json", "binary"]
+_PAYLOADS = ("auto", "json", "binary")
+
+
+class _SubscriptionRefused(Exception):
+    """The broker answered SUBACK with a failure code (not allowed to read the topic)."""
+
+
+@dataclass
+class MqttSourceStats(SourceStats):
+    """:class:`SourceStats` plus the connection's history.
+
+    ``reconnects``: successful connections after the first; ``connect_failures``: failed
+    connection attempts and dropped connections. ``ignored`` counts retained messages
+    (a stale frame the broker kept, delivered on subscribing).
+    """
+
+    reconnects: int = 0
+    connect_failures: int = 0
+
+    def copy(self) -> MqttSourceStats:
+        return MqttSourceStats(**self.as_dict())
+
+
+class MqttSource(QueueSource):
+    """Frames received from an MQTT broker, as an async context manager and iterator.
+
+    Parameters
+    ----------
+    markers:
+        The model's markers: every frame's ``positions`` is ``(len(markers), 3)`` in that
+        order (NaN for a marker the payload lacks or sends as ``null``).
+    host, port:
+        The broker.
+    topic:
+        Topic filter to subscribe; its first ``+`` level names the session (a filter
+        without ``+`` gives session ``"default"``).
+    payload:
+        ``"auto"``, ``"json"`` or ``"binary"`` (see :mod:`streamrec.frame_codec`).
+    queue_size:
+        Frames waiting for the consumer; beyond it frames are dropped (counted, logged).
+    reconnect_interval, max_reconnect_interval:
+        Seconds before the first reconnection attempt, doubled after each failure up to
+        the maximum; reset once connected.
+    qos:
+        Subscription QoS (0 by default: a late frame is worth less than the next one).
+    client_id:
+        MQTT client identifier (default ``streamrec-source-PID-RANDOM``).
+    keepalive, timeout:
+        MQTT keepalive seconds (how fast a silently dead broker is noticed) and seconds
+        to wait for the broker's CONNACK / SUBACK.
+
+    ::
+
+        async with MqttSource(markers, "broker.local") as source:
+            async for frame in source:   # ends after `await source.close()`
+                ...
+    """
+
+    def __init__(
+        self,
+        markers: Sequence[str],
+        host: str = "127.0.0.1",
+        port: int = 1883,
+        topic: str = "mocap/+/frame",
+        payload: PayloadFormat = "auto",
+        queue_size: int = 4096,
+        reconnect_interval: float = 0.5,
+        *,
+        max_reconnect_interval: float = 10.0,
+        qos: int = 0,
+        client_id: str | None = None,
+        keepalive: int = 10,
+        timeout: float = 5.0,
+    ) -> None:
+        super().__init__(queue_size, logger=log)
+        self.markers = tuple(markers)
+        self.host = host
+        self.port = port
+        self.topic = topic
+        self.payload = payload
+        self.reconnect_interval = reconnect_interval
+        self.max_reconnect_interval = max_reconnect_interval
+        self.qos = qos
+        self.client_id = client_id
+        self.keepalive = keepalive
+        self.timeout = timeout
+        if not self.markers or not all(isinstance(m, str) and m for m in self.markers):
+            raise ConfigError(f"markers must be non-empty names, got {markers!r}")
+        if len(set(self.markers)) != len(self.markers):
+            raise ConfigError(f"markers must be distinct, got {markers!r}")
+        if payload not in _PAYLOADS:
+            raise ConfigError(f"payload must be one of {_PAYLOADS}, got {payload!r}")
+        if not isinstance(port, int) or not 0 < port < 65536:
+            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        try:
+            aiomqtt.Wildcard(topic)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"topic must be an MQTT topic filter, got {topic!r}: {exc}") from None
+        if not 0 < reconnect_interval <= max_reconnect_interval:
+            raise ConfigError(
+                "need 0 < reconnect_interval <= max_reconnect_interval, got "
+                f"{reconnect_interval!r} and {max_reconnect_interval!r}"
+            )
+        if qos not in (0, 1, 2):
+            raise ConfigError(f"qos must be 0, 1 or 2, got {qos!r}")
+        if keepalive < 1 or timeout <= 0:
+            raise ConfigError(
+                f"need keepalive >= 1 and timeout > 0, got {keepalive!r}, {timeout!r}"
+            )
+        if client_id is not None and not client_id:
+            raise ConfigError("client_id must be None or a non-empty string")
+        levels = topic.split("/")
+        self._session_level = levels.index("+") if "+" in levels else None
+        self._index = {m: i for i, m in enumerate(self.markers)}
+        self._identifier = client_id or f"streamrec-source-{os.getpid()}-{secrets.token_hex(3)}"
+        self._stats: MqttSourceStats = MqttSourceStats()
+        self._task: asyncio.Task[None] | None = None
+        self._connected = asyncio.Event()
+
+    # -- public API -----------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return f"MQTT {self.host}:{self.port} {self.topic}"
+
+    @property
+    def stats(self) -> MqttSourceStats:
+        """The live counters; ``stats.copy()`` for a snapshot."""
+        return self._stats
+
+    @property
+    def connected(self) -> bool:
+        """True while connected and subscribed."""
+        return self._connected.is_set()
+
+    async def wait_connected(self, timeout: float | None = None) -> None:
+        """Wait until connected and subscribed (``TimeoutError`` after ``timeout`` s)."""
+        async with asyncio.timeout(timeout):
+            await self._connected.wait()
+
+    def forget(self, session: str) -> None:
+        """Forget the last frame time of ``session`` (for a sender that restarted its
+        clock): its next frame is accepted whatever its time."""
+        self._last_time.pop(session, None)
+
+    # -- QueueSource --------------------------------------------------------------------
+
+    async def _open(self) -> None:
+        # Returns at once: a broker that is down at start is retried in the background.
+        self._task = asyncio.create_task(self._run(), name=f"mqtt-source {self._identifier}")
+
+    async def _shutdown(self) -> None:
+        task, self._task = self._task, None
+        if task is not None and not task.done():
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._connected.clear()
+
+    # -- the connection task ------------------------------------------------------------
+
+    async def _run(self) -> None:
+        delay = self.reconnect_interval
+        attempt = 0
+        ever_connected = False
+        while True:
+            attempt += 1
+            try:
+                await self._connection(reconnecting=ever_connected)
+            except aiomqtt.MqttError as exc:
+                self._stats.connect_failures += 1
+                if self._connected.is_set():
+                    self._connected.clear()
+                    ever_connected = True
+                    delay = self.reconnect_interval
+                    attempt = 0
+                    log.warning(
+                        "%s: connection lost (%s); reconnecting in %.2g s", self.name, exc, delay
+                    )
+                else:
+                    log.warning(
+                        "%s: cannot connect (attempt %d: %s); retrying in %.2g s",
+                        self.name,
+                        attempt,
+                        exc,
+                        delay,
+                    )
+            except _SubscriptionRefused as exc:
+                self._connected.clear()
+                self._fail(exc, "the broker refused the subscription")
+                return
+            except Exception as exc:  # a bug or an impossible setting: end the stream
+                self._connected.clear()
+                self._fail(exc, "the MQTT connection task failed")
+                return
+            await asyncio.sleep(delay)
+            delay = min(delay * 2, self.max_reconnect_interval)
+
+    async def _connection(self, reconnecting: bool) -> None:
+        source = self
+
+        class Handoff(asyncio.Queue[aiomqtt.Message]):
+            """aiomqtt's message queue, replaced: each message is decoded when it arrives."""
+
+            def put_nowait(self, item: aiomqtt.Message) -> None:
+                source._message(item)
+
+        client = aiomqtt.Client(
+            self.host,
+            self.port,
+            identifier=self._identifier,
+            queue_type=Handoff,
+            keepalive=self.keepalive,
+            timeout=self.timeout,
+        )
+        async with client:
+            granted = await client.subscribe(self.topic, qos=self.qos)
+            codes = [c.value if isinstance(c, ReasonCode) else int(c) for c in granted]
+            if not codes or any(code >= 0x80 for code in codes):
+                raise _SubscriptionRefused(f"SUBACK {codes} for {self.topic!r}")
+            self._connected.set()
+            if reconnecting:
+                self._stats.reconnects += 1
+                log.info("%s: reconnected (%d reconnections)", self.name, self._stats.reconnects)
+            else:
+                log.info("%s: connected as %s", self.name, self._identifier)
+            async for _ in client.messages:  # the Handoff keeps it empty: this only raises
+                pass
+
+    # -- the network side ----------------------------------------------------------------
+
+    def _message(self, message: aiomqtt.Message) -> None:
+        """One MQTT message -> a frame offered to the queue. Runs in aiomqtt's callback:
+        never blocks and never raises (aiomqtt would take an exception for a dead socket)."""
+        received = time.perf_counter()
+        self._stats.received += 1
+        try:
+            topic = message.topic.value
+            if message.retain:
+                self._ignored(f"retained message on {topic} (a stale frame)")
+                return
+            session = "default"
+            if self._session_level is not None:
+                session = topic.split("/")[self._session_level]
+            data = message.payload
+            if not isinstance(data, bytes | bytearray):
+                self._malformed(f"payload of type {type(data).__name__}", topic)
+                return
+            try:
+                if self.payload == "binary" or (
+                    self.payload == "auto" and data.startswith(BINARY_MAGIC)
+                ):
+                    decoded = decode_binary_frame(
+                        bytes(data), len(self.markers), session=session, received=received
+                    )
+                else:
+                    decoded = decode_json_frame(
+                        bytes(data),
+                        self.markers,
+                        session=session,
+                        received=received,
+                        index=self._index,
+                    )
+            except FrameDecodeError as exc:
+                self._malformed(str(exc), topic, len(data))
+                return
+            if decoded.unknown:
+                self._unknown_markers(decoded.unknown, session)
+            self._offer(decoded.frame)
+        except Exception as exc:  # a bug; count the message, keep the connection
+            self._stats.malformed += 1
+            self._log("error", logging.ERROR, "%s: failed on a message: %r", self.name, exc)

@@ -1,0 +1,153 @@
+"""Frames from OSC over UDP, in the ``flat``, ``markers`` or ``qtm`` layout.
+
+The source owns its datagram endpoint (``loop.create_datagram_endpoint`` with its own
+protocol) and uses python-osc only to parse (see :mod:`streamrec.osc_codec`): python-osc's
+asyncio server dispatches synchronously, waits for future timetags and drops malformed
+packets without a word. Here the callback decodes the datagram, counts what it cannot use
+and puts the frame on the bounded queue without ever blocking.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import socket
+import time
+from collections.abc import Sequence
+
+from ..errors import ConfigError, SourceError
+from ..events import Frame
+from ..osc_codec import LAYOUTS, Codec, NotAFrame, OscDecodeError, make_codec
+from .base import QueueSource
+
+__all__ = ["OscSource"]
+
+log = logging.getLogger(__name__)
+
+#: Socket receive buffer asked for (the kernel caps it at net.core.rmem_max): bursts of
+#: frames wait there while the event loop is busy instead of being dropped by the kernel.
+RECEIVE_BUFFER = 4 << 20
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, source: OscSource) -> None:
+        self._source = source
+
+    def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
+        self._source._datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        self._source._transport_error(exc)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if exc is not None:
+            self._source._fail(exc, "UDP socket failed")
+
+
+class OscSource(QueueSource):
+    """Frames received as OSC over UDP on ``host:port``.
+
+    ``markers`` are the model's markers: every frame's ``positions`` is
+    ``(len(markers), 3)`` metres in that order. ``layout`` is ``"flat"``, ``"markers"`` or
+    ``"qtm"`` (see :mod:`streamrec.osc_codec`); ``address`` is the frame message's address
+    (``flat`` and ``markers``), ``marker_address`` the prefix of the ``markers`` layout's
+    per-marker messages. ``port=0`` binds a free port: read it from :attr:`port` once
+    started. ``queue_size`` frames wait for the consumer; beyond that frames are dropped
+    (counted in ``stats.dropped`` and logged).
+
+    ::
+
+        async with OscSource(markers, port=9000) as source:
+            async for frame in source:
+                ...
+    """
+
+    def __init__(
+        self,
+        markers: Sequence[str],
+        host: str = "127.0.0.1",
+        port: int = 9000,
+        layout: str = "flat",
+        address: str = "/streamrec/frame",
+        queue_size: int = 4096,
+        *,
+        marker_address: str = "/streamrec/marker",
+        receive_buffer: int = RECEIVE_BUFFER,
+    ) -> None:
+        super().__init__(queue_size, logger=log)
+        if layout not in LAYOUTS:
+            raise ConfigError(f"unknown OSC layout {layout!r}: expected one of {LAYOUTS}")
+        if not isinstance(port, int) or not 0 <= port < 65536:
+            raise ConfigError(f"port must be an integer in 0..65535, got {port!r}")
+        self.markers = tuple(markers)
+        self.host = host
+        self.layout = layout
+        self.address = address
+        self.marker_address = marker_address
+        self.receive_buffer = receive_buffer
+        self._codec: Codec = make_codec(layout, self.markers, address, marker_address)
+        self._requested_port = port
+        self._bound_port: int | None = None
+        self._transport: asyncio.DatagramTransport | None = None
+
+    @property
+    def port(self) -> int:
+        """The bound UDP port once started (useful with ``port=0``), else the one asked for."""
+        return self._bound_port if self._bound_port is not None else self._requested_port
+
+    @property
+    def name(self) -> str:
+        return f"OSC {self.layout} source {self.host}:{self.port}"
+
+    def __repr__(self) -> str:
+        return (
+            f"OscSource({len(self.markers)} markers, host={self.host!r}, port={self.port}, "
+            f"layout={self.layout!r}, address={self.address!r}, queue_size={self.queue_size})"
+        )
+
+    async def _open(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _Protocol(self), local_addr=(self.host, self._requested_port)
+            )
+        except OSError as exc:
+            reason = exc.strerror or str(exc)
+            raise SourceError(
+                f"OSC source cannot listen on UDP {self.host}:{self._requested_port}: {reason}"
+            ) from exc
+        self._transport = transport
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):  # a platform without the option
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer)
+            self._bound_port = int(sock.getsockname()[1])
+        log.info("%s listening (%d markers)", self.name, len(self.markers))
+
+    async def _shutdown(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+
+    def _datagram(self, data: bytes, addr: object) -> None:
+        received = time.perf_counter()
+        self._stats.received += 1
+        try:
+            decoded = self._codec.decode(data)
+        except OscDecodeError as exc:
+            self._malformed(str(exc), addr, len(data))
+            return
+        except NotAFrame as exc:
+            self._ignored(str(exc), addr)
+            return
+        except Exception as exc:  # a parser bug must not kill the callback
+            self._malformed(f"{type(exc).__name__}: {exc}", addr, len(data))
+            return
+        if decoded.unknown:
+            self._unknown_markers(decoded.unknown, decoded.session)
+        self._offer(
+            Frame(decoded.session, decoded.time, decoded.positions, decoded.frame, received)
+        )
+
+    def _transport_error(self, exc: Exception) -> None:
+        self._log("transport", logging.WARNING, "%s: socket error: %s", self.name, exc)
