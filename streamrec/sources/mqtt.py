@@ -66,11 +66,15 @@ class MqttSourceStats(SourceStats):
 
     ``reconnects``: successful connections after the first; ``connect_failures``: failed
     connection attempts and dropped connections. ``ignored`` counts retained messages
-    (a stale frame the broker kept, delivered on subscribing).
+    (a stale frame the broker kept, delivered on subscribing). ``skipped``: frames that
+    never arrived, judged by gaps in the senders' frame numbers: what the broker dropped
+    (Mosquitto discards QoS 0 messages for a subscriber that falls behind), frames sent
+    while the connection was down, or a sender that skips frames on purpose.
     """
 
     reconnects: int = 0
     connect_failures: int = 0
+    skipped: int = 0
 
     def copy(self) -> MqttSourceStats:
         return MqttSourceStats(**self.as_dict())
@@ -171,6 +175,7 @@ class MqttSource(QueueSource):
         self._stats: MqttSourceStats = MqttSourceStats()
         self._task: asyncio.Task[None] | None = None
         self._connected = asyncio.Event()
+        self._last_number: dict[str, int] = {}
 
     # -- public API -----------------------------------------------------------------
 
@@ -197,6 +202,7 @@ class MqttSource(QueueSource):
         """Forget the last frame time of ``session`` (for a sender that restarted its
         clock): its next frame is accepted whatever its time."""
         self._last_time.pop(session, None)
+        self._last_number.pop(session, None)
 
     # -- QueueSource --------------------------------------------------------------------
 
@@ -321,7 +327,22 @@ class MqttSource(QueueSource):
                 return
             if decoded.unknown:
                 self._unknown_markers(decoded.unknown, session)
-            self._offer(decoded.frame)
+            frame = decoded.frame
+            if self._offer(frame) and frame.frame >= 0:
+                last = self._last_number.get(session)
+                if last is not None and frame.frame > last + 1:
+                    self._stats.skipped += frame.frame - last - 1
+                    self._log(
+                        "skipped",
+                        logging.INFO,
+                        "%s: session %r skipped from frame %d to %d (%d skipped so far)",
+                        self.name,
+                        session,
+                        last,
+                        frame.frame,
+                        self._stats.skipped,
+                    )
+                self._last_number[session] = frame.frame
         except Exception as exc:  # a bug; count the message, keep the connection
             self._stats.malformed += 1
             self._log("error", logging.ERROR, "%s: failed on a message: %r", self.name, exc)

@@ -1,0 +1,134 @@
+"""A real Mosquitto broker on a free loopback port, for the MQTT tests.
+
+Use it with ``from mqtt_broker import mosquitto  # noqa: F401`` in a test module. The
+fixture is session-scoped: a test that stops or restarts the broker must leave it running
+(``broker.start()`` in a ``finally``), and tests keep apart by using their own topics.
+Persistence is off, so a restart also forgets retained messages and sessions.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+INSTALL_HINT = "apt-get install mosquitto mosquitto-clients"
+
+
+def find_mosquitto() -> str | None:
+    """The broker binary: on ``PATH``, else where Debian puts it (``/usr/sbin`` is often
+    not on a normal user's ``PATH``)."""
+    found = shutil.which("mosquitto")
+    if found:
+        return found
+    for candidate in ("/usr/sbin/mosquitto", "/usr/local/sbin/mosquitto"):
+        if os.access(candidate, os.X_OK):
+            return candidate
+    return None
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port nobody listens on right now (the OS picks it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+class MosquittoBroker:
+    """One ``mosquitto`` process on ``host:port``; stop / start / restart keep the port."""
+
+    def __init__(self, binary: str, workdir: Path, host: str = "127.0.0.1") -> None:
+        self.binary = binary
+        self.host = host
+        self.port = free_port(host)
+        self.workdir = workdir
+        self.config = workdir / "mosquitto.conf"
+        self.log = workdir / "mosquitto.log"
+        self.config.write_text(
+            f"listener {self.port} {host}\n"
+            "allow_anonymous true\n"
+            "persistence false\n"
+            "log_dest stderr\n"
+            "log_type error\n"
+            "log_type warning\n"
+            "log_type notice\n"
+        )
+        self._proc: subprocess.Popen[bytes] | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    def start(self, timeout: float = 10.0) -> None:
+        """Start the broker and return once it accepts TCP connections."""
+        if self.running:
+            return
+        with self.log.open("ab") as log:
+            self._proc = subprocess.Popen(
+                [self.binary, "-c", str(self.config)],
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+            )
+        deadline = time.monotonic() + timeout
+        while True:
+            if self._proc.poll() is not None:
+                raise RuntimeError(
+                    f"mosquitto exited with code {self._proc.returncode} on start; log:\n"
+                    + self.log.read_text(errors="replace")[-2000:]
+                )
+            try:
+                with socket.create_connection((self.host, self.port), timeout=0.2):
+                    return
+            except OSError:
+                if time.monotonic() > deadline:
+                    self.stop()
+                    raise RuntimeError(
+                        f"mosquitto did not accept connections on {self.host}:{self.port} "
+                        f"within {timeout} s"
+                    ) from None
+                time.sleep(0.02)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Terminate the broker (SIGTERM, then SIGKILL) and wait until it has exited."""
+        proc, self._proc = self._proc, None
+        if proc is None or proc.poll() is not None:
+            return
+        proc.terminate()
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout)
+
+    def restart(self) -> None:
+        """Stop and start again on the same port (clients see their connection drop)."""
+        self.stop()
+        self.start()
+
+    def __repr__(self) -> str:
+        state = "running" if self.running else "stopped"
+        return f"MosquittoBroker({self.host}:{self.port}, {state})"
+
+
+@pytest.fixture(scope="session")
+def mosquitto(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MosquittoBroker]:
+    """A running Mosquitto broker; FAILS (does not skip) where the binary is missing."""
+    binary = find_mosquitto()
+    if binary is None:
+        pytest.fail(
+            f"the MQTT tests need the Mosquitto broker and clients: {INSTALL_HINT}",
+            pytrace=False,
+        )
+    broker = MosquittoBroker(binary, tmp_path_factory.mktemp("mosquitto"))
+    broker.start()
+    try:
+        yield broker
+    finally:
+        broker.stop()
