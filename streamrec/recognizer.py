@@ -1,0 +1,210 @@
+"""The whole recognizer, incremental: frames in, symbols and motion events out.
+
+source -> :class:`~streamrec.features.BodyFrame` -> :class:`~streamrec.segmenter.Segmenter`
+-> :class:`~streamrec.symbolizer.Symbolizer` -> one :class:`~streamrec.spotter.Spotter` per
+body part -> :class:`~streamrec.fusion.Fusion` -> events.
+
+``update(frame, time)`` returns the events decided at that frame; ``update_block`` does
+the same for many frames in one call and returns exactly what feeding them one by one
+would (the numba stages run over the whole block; the per-part stages are then visited
+only at the frames where something can happen: a symbol arrives, a spotter's time-out
+falls due, or a fusion window closes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError, InputError
+from .events import Detection, Segment, Symbol
+from .features import BodyFrame
+from .fusion import Fusion
+from .model import Model
+from .segmenter import Segmenter
+from .spotter import Reference, Spotter
+from .symbolizer import Symbolizer
+
+Event = Symbol | Detection
+
+
+class Recognizer:
+    """Recognizes the motions of ``model`` in a stream of frames of ``model.markers``.
+
+    ``mode`` overrides the model's spotting mode (``"spotting"`` or the paper's
+    ``"sequential"``); ``parts_events`` also returns each part's own detections, not only
+    the fused whole-body ones (``part="body"``).
+    """
+
+    def __init__(
+        self, model: Model, *, mode: str | None = None, parts_events: bool = False
+    ) -> None:
+        self.model = model
+        self.mode = mode or model.spotter.get("mode", "spotting")
+        self.parts_events = parts_events
+        fps = model.fps
+        sp = model.spotter
+        self._timeout_frames = max(1, round(float(sp.get("timeout_s", 0.6)) * fps))
+        # the paper feeds every symbol to CDP; by default still ones are left out
+        self._skip_still = bool(sp.get("skip_still", False))
+        self._spot_opts: dict[str, Any] = {
+            "mode": self.mode,
+            "horizon": int(sp.get("horizon", 2)),
+            "timeout_frames": self._timeout_frames,
+            "fps": fps,
+        }
+        # one spotter per part and motion, so that a stroke shared by two motions votes
+        # for both and the fusion can tell them apart by the other parts
+        by_key: dict[tuple[str, str], list[Reference]] = {}
+        for r in model.references:
+            by_key.setdefault((r.part, r.label), []).append(
+                Reference(r.label, r.symbols, r.threshold)
+            )
+        self._refs = by_key
+        if not self._refs:
+            raise ConfigError("model has no reference patterns")
+        self._parts = [p for p in model.parts if any(k[0] == p for k in by_key)]
+        self._fusion_opts = {
+            "min_parts": model.fusion.get("min_parts", 1),
+            "window_s": float(model.fusion.get("window_s", 0.5)),
+            "min_parts_by_label": dict(model.fusion.get("min_parts_by_label", {})),
+            "active_parts": dict(model.fusion.get("active_parts", {})),
+        }
+        self.reset()
+
+    def reset(self) -> None:
+        m = self.model
+        self._bf = BodyFrame(m.markers, m.parts, m.fps, m.body_frame)
+        self._seg = Segmenter(m.parts, m.fps, m.segmenter)
+        self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
+        self._spotters = {
+            key: Spotter(key[0], refs, **self._spot_opts) for key, refs in self._refs.items()
+        }
+        self._by_part: dict[str, list[Spotter]] = {}
+        for (part, _), spotter in self._spotters.items():
+            self._by_part.setdefault(part, []).append(spotter)
+        self._fusion = Fusion(self._parts, **self._fusion_opts)
+        self._frame = 0
+        self._times: list[float] = []  # times of recent frames, for decision times
+        self._flushed = False
+
+    @property
+    def n_frames(self) -> int:
+        return self._frame
+
+    def update(self, positions: np.ndarray, time: float) -> list[Event]:
+        """Feed one frame ``(n_markers, 3)`` metres at ``time`` seconds."""
+        pos = np.asarray(positions, dtype=np.float64)
+        if pos.shape != (len(self.model.markers), 3):
+            raise InputError(
+                f"frame has shape {pos.shape}, expected ({len(self.model.markers)}, 3) for the "
+                f"model's markers"
+            )
+        return self.update_block(pos[None], np.array([time], dtype=np.float64))
+
+    def update_block(self, positions: np.ndarray, times: np.ndarray) -> list[Event]:
+        """Feed frames ``(n, n_markers, 3)`` at ``times`` ``(n,)``; events in decision order."""
+        if self._flushed:
+            raise InputError("recognizer was flushed; call reset() before a new stream")
+        pos = np.ascontiguousarray(positions, dtype=np.float64)
+        t = np.array(times, dtype=np.float64)
+        if pos.ndim != 3 or pos.shape[1:] != (len(self.model.markers), 3):
+            raise InputError(
+                f"frames have shape {pos.shape}, expected (n, {len(self.model.markers)}, 3)"
+            )
+        feats = self._bf.update_block(pos, t)
+        segments = self._seg.update_block(feats, t)
+        first = self._frame
+        self._frame += t.size
+        self._times = t.tolist()
+        self._t0 = first
+        return self._visit(segments, first, first + t.size)
+
+    def flush(self) -> list[Event]:
+        """End of stream: everything pending is decided. A second flush returns nothing."""
+        if self._flushed:
+            return []
+        events: list[Event] = []
+        last = self._frame - 1
+        segments = self._seg.flush()
+        k = 0
+        while k < len(segments):
+            k = self._step(max(last, segments[k].decided_at), segments, k, events)
+        for spotter in self._spotters.values():
+            events.extend(self._detections(spotter.flush()))
+        events.extend(self._fusion.flush())
+        self._flushed = True
+        return events
+
+    # --- the per-part stages, at the frames where something happens -----------------
+    def _time_of(self, frame: int) -> float:
+        i = frame - self._t0
+        if 0 <= i < len(self._times):
+            return self._times[i]
+        return self._times[-1] if self._times else 0.0
+
+    def _visit(self, segments: Sequence[Segment], lo: int, hi: int) -> list[Event]:
+        """Run spotters and fusion over frames ``lo..hi-1``, given the block's segments
+        (each confirmed at its ``decided_at`` frame, in order)."""
+        events: list[Event] = []
+        k = 0
+        f = lo
+        while True:
+            nxt = self._next_due()
+            if k < len(segments):
+                nxt = min(nxt, segments[k].decided_at)
+            if nxt >= hi:
+                return events
+            f = max(f, nxt)
+            k = self._step(f, segments, k, events)
+            f += 1
+
+    def _step(self, f: int, segments: Sequence[Segment], k: int, events: list[Event]) -> int:
+        """Frame ``f``: time-outs due, then the symbols confirmed at ``f``, then fusion."""
+        time = self._time_of(f)
+        for spotter in self._spotters.values():
+            d = spotter.next_deadline
+            if d is not None and d <= f:
+                events.extend(self._detections(spotter.tick(f, time)))
+        while k < len(segments) and segments[k].decided_at <= f:
+            symbol = self._sym.update(segments[k])
+            events.append(symbol)
+            for spotter in self._by_part.get(symbol.part, ()):
+                events.extend(self._detections(spotter.tick(f, time)))
+                if not (self._skip_still and symbol.rest):
+                    events.extend(self._detections(spotter.update(symbol)))
+            k += 1
+        events.extend(self._fusion.tick(time))
+        return k
+
+    def _next_due(self) -> int:
+        due = math.inf
+        for spotter in self._spotters.values():
+            d = spotter.next_deadline
+            if d is not None:
+                due = min(due, d)
+        close = self._fusion.next_close
+        if close is not None:
+            # the first frame whose time is past the close time
+            i = int(np.searchsorted(self._times, close, side="right"))
+            due = min(due, self._t0 + i)
+        return int(due) if due != math.inf else 1 << 62
+
+    def _detections(self, found: Sequence[Detection]) -> list[Event]:
+        out: list[Event] = []
+        for d in found:
+            out.extend(self._fusion.update(d))
+            if self.parts_events:
+                out.append(d)
+        return out
+
+
+def recognize(
+    model: Model, positions: np.ndarray, times: np.ndarray, **options: object
+) -> list[Event]:
+    """All events of a recording in one call (equal to streaming it frame by frame)."""
+    rec = Recognizer(model, **options)  # type: ignore[arg-type]
+    return rec.update_block(positions, times) + rec.flush()

@@ -1,0 +1,325 @@
+"""Labelled recordings -> model: primitive motions, reference patterns, thresholds.
+
+ALGORITHM.md sections 3-5. Every labelled span of a training recording is a reference:
+per body part, the symbols of the segments whose midpoint lies in the span. Each
+reference's rejection threshold is calibrated on the training data itself: between the
+scores it gets on the *other* performances of its own motion and the scores it gets on
+everything else (other motions and unlabelled time).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+from .events import Segment, Symbol
+from .features import BodyFrame, BodyFrameOptions
+from .kernels.cdp import CdpState
+from .model import Model, ReferencePattern
+from .recording import Label, Recording
+from .segmenter import Segmenter, SegmenterOptions
+from .spotter import calibrate_threshold
+from .symbolizer import Codebook, SymbolizerOptions, is_still
+
+#: Body parts used when none are given, in order of preference (the paper's wrists,
+#: elbows, knees and feet; then the Kinect v1 joint names).
+DEFAULT_PARTS = (
+    ("l_wrist", "r_wrist", "l_elbow", "r_elbow", "l_knee", "r_knee", "l_ankle", "r_ankle"),
+    (
+        "WristLeft",
+        "WristRight",
+        "ElbowLeft",
+        "ElbowRight",
+        "KneeLeft",
+        "KneeRight",
+        "AnkleLeft",
+        "AnkleRight",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """How a model is trained. ``parts=None`` picks :data:`DEFAULT_PARTS` when the markers
+    have them, else every marker; ``body_frame=None`` detects a known skeleton."""
+
+    parts: tuple[str, ...] | None = None
+    body_frame: BodyFrameOptions | None = None
+    segmenter: SegmenterOptions = field(default_factory=SegmenterOptions)
+    symbolizer: SymbolizerOptions = field(default_factory=SymbolizerOptions)
+    spotter: dict[str, Any] = field(
+        default_factory=lambda: {
+            "mode": "spotting",
+            "horizon": 2,
+            "timeout_s": 0.6,
+            "skip_still": False,
+        }
+    )
+    fusion: dict[str, Any] = field(
+        default_factory=lambda: {
+            "min_parts": 1,
+            "window_s": 1.5,
+            "part_fraction": 0.5,
+            "active_share": 0.5,
+        }
+    )
+    threshold: dict[str, float] = field(
+        default_factory=lambda: {
+            "own_quantile": 0.5,
+            "other_quantile": 0.05,
+            "position": 0.5,
+            "min_other": 0.1,
+        }
+    )
+
+
+def choose_parts(markers: Sequence[str], parts: Sequence[str] | None) -> tuple[str, ...]:
+    if parts:
+        missing = [p for p in parts if p not in markers]
+        if missing:
+            raise ConfigError(f"body parts {missing} are not among the markers {list(markers)}")
+        return tuple(parts)
+    for preset in DEFAULT_PARTS:
+        if set(preset) <= set(markers):
+            return preset
+    return tuple(markers)
+
+
+def part_segments(
+    recording: Recording,
+    parts: Sequence[str],
+    body_frame: BodyFrameOptions,
+    segmenter: SegmenterOptions,
+    fps: float,
+) -> list[Segment]:
+    """Segments of ``parts`` in body coordinates, in the order they are confirmed."""
+    bf = BodyFrame(recording.markers, parts, fps, body_frame)
+    feats = bf.update_block(recording.positions, recording.times)
+    seg = Segmenter(parts, fps, segmenter)
+    return seg.update_block(feats, recording.times) + seg.flush()
+
+
+def symbols_by_part(symbols: Sequence[Symbol], parts: Sequence[str]) -> dict[str, list[Symbol]]:
+    out: dict[str, list[Symbol]] = {p: [] for p in parts}
+    for s in symbols:
+        out[s.part].append(s)
+    return out
+
+
+def _inside(symbols: Sequence[Symbol], label: Label) -> list[int]:
+    """Indices of the symbols whose segment midpoint lies in the label's span."""
+    return [i for i, s in enumerate(symbols) if label.start <= 0.5 * (s.start + s.end) <= label.end]
+
+
+def train(
+    takes: Sequence[tuple[Recording, Sequence[Label]]],
+    options: TrainOptions | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Model:
+    """Train a model on labelled recordings (``(recording, labels)`` pairs)."""
+    opts = options if options is not None else TrainOptions()
+    if not takes:
+        raise ConfigError("training needs at least one labelled recording")
+    first = takes[0][0]
+    markers = first.markers
+    fps = first.fps
+    parts = choose_parts(markers, opts.parts)
+    body_frame = (
+        opts.body_frame if opts.body_frame is not None else BodyFrameOptions.detect(markers)
+    )
+    recs = []
+    for rec, labels in takes:
+        missing = [m for m in markers if m not in rec.markers]
+        if missing:
+            raise ConfigError(f"recording {rec.name!r} lacks markers {missing} of {first.name!r}")
+        if not labels:
+            raise ConfigError(f"recording {rec.name!r} has no labels to train on")
+        recs.append((rec.select(markers) if rec.markers != markers else rec, list(labels)))
+
+    # 1. segments, 2. primitive motions (clusters learned in time order)
+    books = {p: Codebook(p, opts.symbolizer) for p in parts}
+    streams: list[dict[str, list[Symbol]]] = []
+    for n, (rec, _) in enumerate(recs):
+        if progress:
+            progress("segment+cluster", n, len(recs))
+        segs = part_segments(rec, parts, body_frame, opts.segmenter, fps)
+        segs.sort(key=lambda s: (s.start, s.part))
+        syms = []
+        for s in segs:
+            symbol = books[s.part].learn(s.positions)
+            syms.append(
+                Symbol(
+                    s.part,
+                    symbol,
+                    s.start_frame,
+                    s.end_frame,
+                    s.start,
+                    s.end,
+                    0.0,
+                    is_still(s, opts.symbolizer.still_m),
+                    s.decided_at,
+                )
+            )
+        if opts.spotter.get("skip_still", False):
+            syms = [s for s in syms if not s.rest]
+        streams.append(symbols_by_part(syms, parts))
+    if progress:
+        progress("segment+cluster", len(recs), len(recs))
+
+    # 3. reference patterns: every labelled span, per part where the part moved
+    raw: list[tuple[str, str, tuple[int, ...], int, Label]] = []
+    for n, (_, labels) in enumerate(recs):
+        for lab in labels:
+            for p in parts:
+                idx = _inside(streams[n][p], lab)
+                if idx and not all(streams[n][p][i].rest for i in idx):
+                    symbols = tuple(streams[n][p][i].symbol for i in idx)
+                    raw.append((lab.label, p, symbols, n, lab))
+    if not raw:
+        raise ConfigError("no labelled span holds any movement of the chosen body parts")
+
+    # 4. thresholds from the scores each reference gets on the training streams
+    references = []
+    dropped = 0
+    for p in parts:
+        mine = [r for r in raw if r[1] == p]
+        if not mine:
+            continue
+        if progress:
+            progress(f"calibrate {p}", 0, 1)
+        own, other = _calibration_scores(
+            mine,
+            [s[p] for s in streams],
+            [lab for _, lab in recs],
+            idle_only=bool(opts.threshold.get("idle_only", False)),
+            inside=bool(opts.threshold.get("inside", False)),
+        )
+        for k, (label, part, symbols, n, lab) in enumerate(mine):
+            # a reference that matches other motions or idle time about as well as its
+            # own motion cannot reject anything: it is left out
+            hi = float(np.quantile(other[k], opts.threshold["other_quantile"])) if other[k] else 1.0
+            lo = float(np.quantile(own[k], opts.threshold["own_quantile"])) if own[k] else 0.0
+            if hi < opts.threshold["min_other"] or hi <= lo:
+                dropped += 1
+                continue
+            threshold = calibrate_threshold(
+                own[k] or [0.0],
+                other[k],
+                own_quantile=opts.threshold["own_quantile"],
+                other_quantile=opts.threshold["other_quantile"],
+                position=opts.threshold["position"],
+            )
+            source = f"{recs[n][0].name}@{lab.start:.3f}-{lab.end:.3f}"
+            references.append(ReferencePattern(label, part, symbols, threshold, source))
+    references, need, active = _active_parts(references, recs, parts, opts.fusion)
+    training = {
+        "recordings": [rec.name for rec, _ in recs],
+        "n_labels": sum(len(labels) for _, labels in recs),
+        "references_dropped": dropped,
+        "table1": {
+            p: {
+                "segments": sum(len(s[p]) for s in streams),
+                "clusters": books[p].n_clusters,
+                "references": sum(1 for r in references if r.part == p),
+            }
+            for p in parts
+        },
+    }
+    spotter = dict(opts.spotter)
+    return Model(
+        markers=markers,
+        parts=parts,
+        fps=fps,
+        body_frame=body_frame,
+        segmenter=opts.segmenter,
+        symbolizer=opts.symbolizer,
+        codebooks=books,
+        references=references,
+        spotter=spotter,
+        fusion={**opts.fusion, "min_parts_by_label": need, "active_parts": active},
+        training=training,
+    )
+
+
+def _calibration_scores(
+    refs: Sequence[tuple[str, str, tuple[int, ...], int, Label]],
+    streams: Sequence[Sequence[Symbol]],
+    labels: Sequence[Sequence[Label]],
+    idle_only: bool = False,
+    inside: bool = False,
+) -> tuple[list[list[float]], list[list[float]]]:
+    """Per reference: best score on each *other* span of its label, and on each unlabelled
+    stretch between spans. Spans of other labels are left out: a stroke shared by two
+    motions rightly matches both on this part, and the fusion tells them apart."""
+    cdp = CdpState([r[2] for r in refs])
+    own: list[list[float]] = [[] for _ in refs]
+    other: list[list[float]] = [[] for _ in refs]
+    for n, stream in enumerate(streams):
+        if not stream:
+            continue
+        cdp.reset()
+        scores, starts = cdp.run(np.array([s.symbol for s in stream], np.int64))
+        mids = np.array([0.5 * (s.start + s.end) for s in stream])
+        region = np.full(len(stream), -1, np.int64)  # which label span each symbol is in
+        for j, lab in enumerate(labels[n]):
+            region[(mids >= lab.start) & (mids <= lab.end)] = j
+        # unlabelled stretches: runs of symbols outside every span, each a region of its own
+        idle = np.flatnonzero(region < 0)
+        gap_ids = np.cumsum(np.diff(idle, prepend=-2) != 1) - 1
+        regions: list[tuple[str | None, Label | None, np.ndarray]] = [
+            (lab.label, lab, np.flatnonzero(region == j)) for j, lab in enumerate(labels[n])
+        ]
+        regions += [(None, None, idle[gap_ids == g]) for g in np.unique(gap_ids)]
+        for name, span, where in regions:
+            if where.size == 0:
+                continue
+            sc = scores[where]
+            if name is None and inside:
+                # only matches that lie inside the stretch: one that starts in a labelled
+                # span and ends just after it is that span's motion, not a false match
+                sc = np.where(starts[where] >= where[0], sc, np.inf)
+            best = sc.min(axis=0)
+            best = np.where(np.isfinite(best), best, 1.0)
+            for k, (label, _, _, src, src_lab) in enumerate(refs):
+                if name == label:
+                    if not (src == n and span == src_lab):
+                        own[k].append(float(best[k]))
+                elif name is None or not idle_only:
+                    other[k].append(float(best[k]))
+    return own, other
+
+
+def _active_parts(
+    references: list[ReferencePattern],
+    recs: Sequence[tuple[Recording, Sequence[Label]]],
+    parts: Sequence[str],
+    fusion: dict[str, Any],
+) -> tuple[list[ReferencePattern], dict[str, int], dict[str, list[str]]]:
+    """Keep references only where the part takes part in the motion: it has references
+    for at least ``active_share`` of the motion's training spans. A body event then needs
+    the votes of ``part_fraction`` of those parts (at least one)."""
+    spans: dict[str, int] = {}
+    for _, labels in recs:
+        for lab in labels:
+            spans[lab.label] = spans.get(lab.label, 0) + 1
+    count: dict[tuple[str, str], int] = {}
+    for r in references:
+        count[(r.label, r.part)] = count.get((r.label, r.part), 0) + 1
+    share = float(fusion.get("active_share", 0.5))
+    active = {key for key, n in count.items() if n >= share * spans[key[0]]}
+    kept = [r for r in references if (r.label, r.part) in active]
+    need: dict[str, int] = {}
+    moving: dict[str, list[str]] = {}
+    for label in sorted(spans):
+        moving[label] = [p for p in parts if (label, p) in active]
+        if moving[label]:
+            n = len(moving[label])
+            need[label] = max(1, math.ceil(float(fusion.get("part_fraction", 0.5)) * n - 1e-9))
+        else:
+            del moving[label]
+    return kept, need, moving

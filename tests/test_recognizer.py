@@ -1,0 +1,195 @@
+"""End to end: training, the model file, and the incremental recognizer."""
+
+from __future__ import annotations
+
+import copy
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from streamrec import InputError, ModelError
+from streamrec.events import Detection, Symbol
+from streamrec.metrics import event_scores
+from streamrec.model import Model
+from streamrec.recognizer import Recognizer, recognize
+from streamrec.symbolizer import Codebook, SymbolizerOptions
+from streamrec.synth import synthesize_session
+from streamrec.train import TrainOptions, train
+
+EXERCISES = ["jumping_jack", "squat", "left_punch", "arm_circle"]
+UNTRAINED = ["toe_touch", "torso_twist", "march", "overhead_clap"]
+
+
+@pytest.fixture(scope="module")
+def model() -> Model:
+    takes = [synthesize_session(s, exercises=EXERCISES, reps=(2, 3)) for s in range(3)]
+    return train(takes)
+
+
+@pytest.fixture(scope="module")
+def held_out():
+    return synthesize_session(50, exercises=EXERCISES, reps=(2, 3))
+
+
+def key(e):
+    if isinstance(e, Symbol):
+        return ("s", e.part, e.symbol, e.start_frame, e.end_frame, e.decided_at)
+    return ("m", e.label, e.part, e.start, e.end, e.score, e.decided_at)
+
+
+def test_recognizes_trained_motions_of_an_unseen_performer(model, held_out) -> None:
+    rec, labels = held_out
+    events = recognize(model, rec.positions, rec.times)
+    body = [e for e in events if isinstance(e, Detection)]
+    assert all(d.part == "body" for d in body)
+    assert event_scores(body, labels)["event_recall"] >= 0.5
+
+
+def test_stays_silent_on_a_still_performer(model, held_out) -> None:
+    rec, _ = held_out
+    rng = np.random.default_rng(0)
+    still = np.repeat(rec.positions[:1], 2400, axis=0) + rng.normal(0, 0.0015, (2400, 24, 3))
+    events = recognize(model, still, np.arange(2400) / 120.0)
+    assert not [e for e in events if isinstance(e, Detection)]
+
+
+def test_mostly_silent_on_motions_it_was_never_taught(model) -> None:
+    rec, labels = synthesize_session(51, exercises=UNTRAINED, reps=(2, 3))
+    events = recognize(model, rec.positions, rec.times)
+    body = [e for e in events if isinstance(e, Detection)]
+    assert len(body) <= len(labels) // 2
+
+
+def test_frame_by_frame_equals_one_call(model, held_out) -> None:
+    rec, _ = held_out
+    rec = rec.frames(0, 4000)
+    batch = recognize(model, rec.positions, rec.times)
+    assert any(isinstance(e, Detection) for e in batch)
+    r = Recognizer(model)
+    stream = []
+    for i in range(rec.n_frames):
+        stream.extend(r.update(rec.positions[i], rec.times[i]))
+    stream.extend(r.flush())
+    assert [key(e) for e in stream] == [key(e) for e in batch]
+
+
+def test_random_blocks_equal_one_call(model, held_out) -> None:
+    rec, _ = held_out
+    batch = recognize(model, rec.positions, rec.times, parts_events=True)
+    r = Recognizer(model, parts_events=True)
+    rng = np.random.default_rng(1)
+    out, i = [], 0
+    while i < rec.n_frames:
+        n = int(rng.integers(1, 900))
+        out.extend(r.update_block(rec.positions[i : i + n], rec.times[i : i + n]))
+        i += n
+    out.extend(r.flush())
+    assert [key(e) for e in out] == [key(e) for e in batch]
+
+
+def test_reset_flush_and_copies(model, held_out) -> None:
+    rec, _ = held_out
+    rec = rec.frames(0, 3000)
+    r = Recognizer(model)
+    first = r.update_block(rec.positions, rec.times) + r.flush()
+    assert r.flush() == []
+    with pytest.raises(InputError, match="flushed"):
+        r.update(rec.positions[0], 1e6)
+    r.reset()
+    head = r.update_block(rec.positions[:1500], rec.times[:1500])
+    twin = copy.deepcopy(r)
+    tail = r.update_block(rec.positions[1500:], rec.times[1500:]) + r.flush()
+    twin_tail = twin.update_block(rec.positions[1500:], rec.times[1500:]) + twin.flush()
+    assert [key(e) for e in head + tail] == [key(e) for e in first]
+    assert [key(e) for e in twin_tail] == [key(e) for e in tail]
+
+
+def test_bad_frames(model) -> None:
+    r = Recognizer(model)
+    with pytest.raises(InputError, match=r"expected \(24, 3\)"):
+        r.update(np.zeros((3, 3)), 0.0)
+
+
+def test_sequential_mode_runs_and_differs_in_rules(model, held_out) -> None:
+    rec, labels = held_out
+    events = recognize(model, rec.positions, rec.times, mode="sequential")
+    body = [e for e in events if isinstance(e, Detection)]
+    assert body and all(d.label in EXERCISES for d in body)
+
+
+# --- model file ----------------------------------------------------------------------
+
+
+def test_model_round_trip_gives_the_same_events(model, held_out, tmp_path) -> None:
+    rec, _ = held_out
+    rec = rec.frames(0, 5000)
+    path = tmp_path / "m.npz"
+    model.save(path)
+    loaded = Model.load(path)
+    assert loaded.references == model.references and loaded.parts == model.parts
+    a = recognize(model, rec.positions, rec.times)
+    b = recognize(loaded, rec.positions, rec.times)
+    assert [key(e) for e in a] == [key(e) for e in b]
+    with zipfile.ZipFile(path) as z:
+        assert all(not n.endswith(".pkl") for n in z.namelist())
+
+
+def test_bad_model_files(model, tmp_path) -> None:
+    with pytest.raises(ModelError, match="no such model"):
+        Model.load(tmp_path / "missing.npz")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip at all")
+    with pytest.raises(ModelError, match="corrupt or not an npz"):
+        Model.load(junk)
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, x=np.zeros(3))
+    with pytest.raises(ModelError, match="no 'meta'"):
+        Model.load(foreign)
+    path = tmp_path / "m.npz"
+    model.save(path)
+    with np.load(path) as z:
+        files = {k: z[k] for k in z.files}
+    meta = json.loads(str(files["meta"]))
+    meta["version"] = 99
+    newer = tmp_path / "newer.npz"
+    np.savez(newer, **{**files, "meta": np.array(json.dumps(meta))})
+    with pytest.raises(ModelError, match="version 99 is not supported"):
+        Model.load(newer)
+    del files["codebook0_data"]
+    broken = tmp_path / "broken.npz"
+    np.savez(broken, **files)
+    with pytest.raises(ModelError, match="incomplete"):
+        Model.load(broken)
+
+
+def test_training_errors() -> None:
+    from streamrec.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="at least one"):
+        train([])
+    rec, labels = synthesize_session(1, exercises=["squat"], reps=(2, 2))
+    with pytest.raises(ConfigError, match="no labels"):
+        train([(rec, [])])
+    with pytest.raises(ConfigError, match=r"\['nose'\] are not among"):
+        train([(rec, labels)], TrainOptions(parts=("nose",)))
+
+
+# --- codebook ------------------------------------------------------------------------
+
+
+def test_codebook_clusters_by_distance_and_round_trips() -> None:
+    rng = np.random.default_rng(0)
+    base = np.cumsum(rng.normal(0, 0.01, (40, 3)), axis=0)
+    book = Codebook("p", SymbolizerOptions(theta=0.02))
+    a = book.learn(base)
+    b = book.learn(base + 0.001)  # within theta: same primitive
+    c = book.learn(base + 0.5)  # far: a new one
+    assert a == b != c and book.n_clusters == 2 and book.n_members == 3
+    assert book.symbolize(base + 0.0005) == (a, pytest.approx(0.0005, abs=2e-4))
+    assert book.symbolize(base + 0.49, "brute")[0] == c
+    again = Codebook.from_arrays("p", book.to_arrays(), book.options)
+    assert again.symbolize(base + 0.49) == book.symbolize(base + 0.49)
+    paper = Codebook("p", SymbolizerOptions(theta=0.0))
+    assert len({paper.learn(base + d) for d in (0.0, 0.001, 0.002)}) == 3
