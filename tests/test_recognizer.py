@@ -112,8 +112,8 @@ def test_bad_frames(model) -> None:
         r.update(np.zeros((3, 3)), 0.0)
 
 
-def test_sequential_mode_runs_and_differs_in_rules(model, held_out) -> None:
-    rec, labels = held_out
+def test_sequential_mode_runs(model, held_out) -> None:
+    rec, _ = held_out
     events = recognize(model, rec.positions, rec.times, mode="sequential")
     body = [e for e in events if isinstance(e, Detection)]
     assert body and all(d.label in EXERCISES for d in body)
