@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__
-from .errors import StreamrecError
+from .errors import ConfigError, StreamrecError
 
 
 def _progress(label: str):
@@ -61,6 +61,92 @@ def cmd_segment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _takes(paths: Sequence[str], units: str | None):
+    from .formats import read_recording, read_sidecar_labels
+
+    return [(read_recording(p, units=units), read_sidecar_labels(p)) for p in paths]
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .train import TrainOptions, train
+
+    takes = _takes(args.recordings, args.units)
+    parts = tuple(args.parts.split(",")) if args.parts else None
+    show = _progress("train")
+
+    def progress(stage: str, done: int, total: int) -> None:
+        if show is not None and stage.startswith("segment"):
+            show(done, total)
+
+    model = train(takes, TrainOptions(parts=parts), progress)
+    model.save(args.output)
+    t1 = model.training["table1"]
+    print(
+        f"trained on {len(takes)} recordings, {model.training['n_labels']} labelled motions "
+        f"({len(model.labels)} kinds); {len(model.references)} reference patterns over "
+        f"{len(model.parts)} parts; wrote {args.output}",
+        file=sys.stderr,
+    )
+    for part, row in t1.items():
+        print(
+            f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}  "
+            f"references {row['references']:>5}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def cmd_recognize(args: argparse.Namespace) -> int:
+    from .events import Detection
+    from .formats import read_recording
+    from .model import Model
+    from .recognizer import Recognizer
+
+    model = Model.load(args.model)
+    rec = read_recording(args.recording, units=args.units)
+    missing = [m for m in model.markers if m not in rec.markers]
+    if missing:
+        raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
+    rec = rec.select(model.markers)
+    r = Recognizer(model, mode=args.mode)
+    out = sys.stdout
+    for event in r.update_block(rec.positions, rec.times) + r.flush():
+        if args.motions_only and not isinstance(event, Detection):
+            continue
+        out.write(json.dumps(event.to_json()) + "\n")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .evaluation import evaluate_recordings, format_report
+    from .model import Model
+
+    model = Model.load(args.model)
+    takes = _takes(args.recordings, args.units)
+    result = evaluate_recordings(model, takes, mode=args.mode)
+    print(format_report(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .formats import read_recording, read_sidecar_labels
+    from .model import Model
+    from .plot import plot_recording
+
+    model = Model.load(args.model)
+    rec = read_recording(args.recording, units=args.units)
+    try:
+        labels = read_sidecar_labels(args.recording)
+    except StreamrecError:
+        labels = []
+    plot_recording(model, rec, labels, args.output, part=args.part)
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="streamrec",
@@ -94,6 +180,57 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--units", choices=("m", "cm", "mm"), help="units of a CSV file (default m)")
     p.add_argument("--v-min", type=float, help="speed threshold in m/s (default 0.10)")
     p.set_defaults(func=cmd_segment)
+
+    p = sub.add_parser(
+        "train",
+        help="train a model on labelled recordings",
+        description="Train a model on RECORDING files with label sidecars "
+        "(take1.csv -> take1.labels.csv) and write it to MODEL (.npz).",
+    )
+    p.add_argument("recordings", nargs="+", metavar="RECORDING")
+    p.add_argument("-o", "--output", required=True, metavar="MODEL")
+    p.add_argument("--parts", help="comma-separated markers to use as body parts")
+    p.add_argument("--units", choices=("m", "cm", "mm"), help="units of CSV files (default m)")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "recognize",
+        help="print the motions (and segments) recognized in a recording",
+        description='One JSON object per line: {"type": "motion", "label", "start", "end", '
+        '"score", "part", "decided_at"} and {"type": "segment", "part", "symbol", "start", '
+        '"end"} (seconds).',
+    )
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("recording", metavar="RECORDING")
+    p.add_argument("--motions-only", action="store_true", help="print only motion lines")
+    p.add_argument("--mode", choices=("spotting", "sequential"), help="spotting rule")
+    p.add_argument("--units", choices=("m", "cm", "mm"))
+    p.set_defaults(func=cmd_recognize)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="score a model against labelled recordings",
+        description="Recognize each RECORDING and score it against its label sidecar: "
+        "segment accuracy (the paper's Table 2), event precision / recall / F1 (IoU >= 0.5), "
+        "boundary error and latency.",
+    )
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("recordings", nargs="+", metavar="RECORDING")
+    p.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    p.add_argument("--mode", choices=("spotting", "sequential"))
+    p.add_argument("--units", choices=("m", "cm", "mm"))
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser(
+        "plot",
+        help="draw one recording: speed, breakpoints, symbols, motions",
+    )
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("recording", metavar="RECORDING")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.png")
+    p.add_argument("--part", help="body part whose speed is drawn (default: the first)")
+    p.add_argument("--units", choices=("m", "cm", "mm"))
+    p.set_defaults(func=cmd_plot)
     return parser
 
 
