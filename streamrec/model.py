@@ -69,6 +69,7 @@ class Model:
                 "theta": self.symbolizer.theta,
                 "max_members": self.symbolizer.max_members,
                 "still_m": self.symbolizer.still_m,
+                "points": self.symbolizer.points,
                 "dtw": asdict(self.symbolizer.dtw),
             },
             "references": [{**asdict(r), "symbols": list(r.symbols)} for r in self.references],
@@ -114,6 +115,7 @@ class Model:
                 theta=sym["theta"],
                 max_members=sym["max_members"],
                 still_m=sym.get("still_m", 0.0),
+                points=sym.get("points", 0),
                 dtw=DtwOptions(**sym["dtw"]),
             )
             parts = tuple(meta["parts"])

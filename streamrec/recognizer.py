@@ -88,7 +88,8 @@ class Recognizer:
             self._by_part.setdefault(part, []).append(spotter)
         self._fusion = Fusion(self._parts, **self._fusion_opts)
         self._frame = 0
-        self._times: list[float] = []  # times of recent frames, for decision times
+        self._times = np.zeros(0)  # times of the current block, for decision times
+        self._t0 = 0  # stream frame of the block's first frame
         self._flushed = False
 
     @property
@@ -119,7 +120,7 @@ class Recognizer:
         segments = self._seg.update_block(feats, t)
         first = self._frame
         self._frame += t.size
-        self._times = t.tolist()
+        self._times = t
         self._t0 = first
         return self._visit(segments, first, first + t.size)
 
@@ -142,9 +143,9 @@ class Recognizer:
     # --- the per-part stages, at the frames where something happens -----------------
     def _time_of(self, frame: int) -> float:
         i = frame - self._t0
-        if 0 <= i < len(self._times):
-            return self._times[i]
-        return self._times[-1] if self._times else 0.0
+        if 0 <= i < self._times.size:
+            return float(self._times[i])
+        return float(self._times[-1]) if self._times.size else 0.0
 
     def _visit(self, segments: Sequence[Segment], lo: int, hi: int) -> list[Event]:
         """Run spotters and fusion over frames ``lo..hi-1``, given the block's segments

@@ -26,12 +26,16 @@ class SymbolizerOptions:
     are compared; ``max_members``: members kept per cluster for nearest-neighbour search
     (the first ones; ``0`` keeps all, as the paper does); ``still_m``: a segment that
     moves less than this (largest extent on any axis, metres) or lies inside a rest is
-    *still* (``Symbol.rest``), which the spotter may leave out (``0``: only rests)."""
+    *still* (``Symbol.rest``), which the spotter may leave out (``0``: only rests);
+    ``points``: every segment is resampled to this many points, evenly in time, before
+    DTW (segments are smooth, and 16 points make a DTW ~20x cheaper than 70 frames;
+    ``0`` keeps every frame, as the paper does)."""
 
     theta: float = 0.03
     dtw: DtwOptions = field(default_factory=lambda: DtwOptions(normalize=True))
     max_members: int = 0
     still_m: float = 0.03
+    points: int = 16
 
     def __post_init__(self) -> None:
         if not (
@@ -44,6 +48,22 @@ class SymbolizerOptions:
             raise ConfigError(f"max_members must be an int >= 0, got {self.max_members!r}")
         if not (isinstance(self.still_m, int | float) and self.still_m >= 0):
             raise ConfigError(f"symbolizer still_m must be a number >= 0, got {self.still_m!r}")
+        if not (isinstance(self.points, int) and (self.points == 0 or self.points >= 2)):
+            raise ConfigError(f"symbolizer points must be 0 or an int >= 2, got {self.points!r}")
+
+
+def resample(positions: np.ndarray, points: int) -> np.ndarray:
+    """``positions`` ``(n, 3)`` at ``points`` instants evenly spaced over the segment
+    (linear interpolation between frames); ``points == 0`` returns them unchanged."""
+    n = positions.shape[0]
+    if points == 0 or n == points:
+        return positions
+    x = np.linspace(0.0, n - 1.0, points)
+    i = np.minimum(x.astype(np.int64), max(n - 2, 0))
+    w = (x - i)[:, None]
+    if n == 1:
+        return np.repeat(positions, points, axis=0)
+    return np.ascontiguousarray(positions[i] * (1.0 - w) + positions[i + 1] * w)
 
 
 def is_still(segment: Segment, still_m: float) -> bool:
@@ -79,6 +99,7 @@ class Codebook:
 
     def learn(self, positions: np.ndarray) -> int:
         """Cluster one training segment; returns its symbol."""
+        positions = resample(positions, self.options.points)
         if self._cluster:
             idx, dist = self._index.nearest(positions)
             if dist <= self.options.theta:
@@ -101,6 +122,7 @@ class Codebook:
         """Symbol of the cluster holding the member nearest to ``positions``, and the distance."""
         if not self._cluster:
             raise ConfigError(f"codebook of {self.part!r} is empty: train it first")
+        positions = resample(positions, self.options.points)
         idx, dist = self._index.nearest(positions, exact_search=exact_search)  # type: ignore[arg-type]
         return self._cluster[idx], dist
 

@@ -61,3 +61,51 @@ def test_bad_option_values_are_refused(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["synth", "x", "--sessions", "0"])
     assert "--sessions" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """Two short synthetic sessions written to disk, and a model trained on the first."""
+    from streamrec.formats import write_labels
+    from streamrec.synth import synthesize_session
+
+    root = tmp_path_factory.mktemp("cli")
+    paths = []
+    for seed in (0, 1):
+        rec, labels = synthesize_session(seed, exercises=["squat", "left_punch"], reps=(2, 2))
+        path = root / f"take{seed}.npz"
+        write_recording(path, rec)
+        write_labels(root / f"take{seed}.labels.csv", labels)
+        paths.append(path)
+    model = root / "model.npz"
+    assert main(["train", str(paths[0]), "-o", str(model)]) == 0
+    return model, paths
+
+
+def test_train_and_recognize_print_the_documented_lines(trained, capsys) -> None:
+    model, paths = trained
+    capsys.readouterr()
+    assert main(["recognize", str(model), str(paths[1])]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    motions = [d for d in lines if d["type"] == "motion"]
+    segments = [d for d in lines if d["type"] == "segment"]
+    assert motions and segments
+    assert all(
+        set(d) == {"type", "label", "start", "end", "score", "part", "decided_at"} for d in motions
+    )
+    assert all(set(d) == {"type", "part", "symbol", "start", "end"} for d in segments)
+    assert {d["label"] for d in motions} <= {"squat", "left_punch"}
+    assert all(d["decided_at"] >= d["end"] for d in motions)
+    assert main(["recognize", str(model), str(paths[1]), "--motions-only"]) == 0
+    only = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert only == motions
+
+
+def test_recognize_errors(trained, tmp_path, capsys) -> None:
+    model, paths = trained
+    assert main(["recognize", str(tmp_path / "none.npz"), str(paths[1])]) == 2
+    assert "no such model" in capsys.readouterr().err
+    other = tmp_path / "other.npz"
+    write_recording(other, random_motion(0, n_frames=300, n_parts=2))
+    assert main(["recognize", str(model), str(other)]) == 2
+    assert "lacks the model's markers" in capsys.readouterr().err
