@@ -72,7 +72,7 @@ class TrainOptions:
         default_factory=lambda: {
             "own_quantile": 0.5,
             "other_quantile": 0.05,
-            "position": 0.5,
+            "position": 0.0,
             "min_other": 0.1,
         }
     )
