@@ -90,6 +90,7 @@ class Recognizer:
         self._frame = 0
         self._times = np.zeros(0)  # times of the current block, for decision times
         self._t0 = 0  # stream frame of the block's first frame
+        self._spot_due: float = math.inf  # earliest spotter time-out (frame)
         self._flushed = False
 
     @property
@@ -179,14 +180,13 @@ class Recognizer:
                     events.extend(self._detections(spotter.update(symbol)))
             k += 1
         events.extend(self._fusion.tick(time))
+        # spotters change only here: keep their earliest time-out for _next_due
+        deadlines = [sp.next_deadline for sp in self._spotters.values()]
+        self._spot_due = min((d for d in deadlines if d is not None), default=math.inf)
         return k
 
     def _next_due(self) -> int:
-        due = math.inf
-        for spotter in self._spotters.values():
-            d = spotter.next_deadline
-            if d is not None:
-                due = min(due, d)
+        due = self._spot_due
         close = self._fusion.next_close
         if close is not None:
             # the first frame whose time is past the close time
