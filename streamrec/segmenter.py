@@ -26,7 +26,7 @@ class SegmenterOptions:
     """Thresholds of the breakpoint detector, in seconds and SI units (see the table in
     ``docs/SEGMENTATION.md``); they are turned into frames with the nominal frame rate."""
 
-    smooth_s: float = 0.025
+    smooth_s: float = 0.05
     v_min: float = 0.10
     var_min: float = 1e-5
     min_gap_s: float = 0.08

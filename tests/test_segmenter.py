@@ -82,11 +82,14 @@ def test_vibration_alone_gives_no_soft_breakpoints() -> None:
     t = np.arange(0, 4, 1 / fps)
     pos = np.zeros((t.size, 1, 3))
     pos[:, 0, 0] = 0.004 * np.sin(2 * np.pi * 6 * t)  # tremor: fast enough to move, tiny
-    seg = Segmenter(("hand",), fps, keep_breakpoints=True)
+    light = SegmenterOptions(smooth_s=0.025)  # light smoothing: the tremor still moves
+    seg = Segmenter(("hand",), fps, light, keep_breakpoints=True)
     seg.update_block(pos, t)
     seg.flush()
     assert not [b for b in seg.breakpoints if b.kind & kb.SOFT]
-    loose = Segmenter(("hand",), fps, SegmenterOptions(var_min=0.0), keep_breakpoints=True)
+    loose = Segmenter(
+        ("hand",), fps, SegmenterOptions(smooth_s=0.025, var_min=0.0), keep_breakpoints=True
+    )
     loose.update_block(pos, t)
     loose.flush()
     assert [b for b in loose.breakpoints if b.kind & kb.SOFT]  # the filter did the work

@@ -1,0 +1,239 @@
+"""Benchmark: the whole recognizer on a 24-marker 120 Hz synthetic stream.
+
+Run ``python bench/bench_recognize.py``. It trains a model with default options on
+``streamrec.synth.synthesize_session(seed)`` for ``--train`` seeds (default 0-2), builds a
+test stream of at least ``--seconds`` (default 120) from unseen seeds (100, 101, ...),
+warms up numba, then prints:
+
+a. ``recognize(model, positions, times)`` throughput in frames/s, median of ``--repeats``
+   runs (target: >= 120,000 frames/s on one core);
+b. the per-frame cost of the incremental ``Recognizer.update`` (one frame per call):
+   median and p99 microseconds (target: median <= 20 µs);
+c. symbol nearest-neighbour search on the test stream's segments: total time of
+   ``Codebook.symbolize(..., exact_search="pruned")`` (lower bounds + early abandoning in
+   ``SegmentIndex.nearest``) against ``exact_search="brute"`` on the same segments, their
+   ratio (target: pruned >= 10x less time) and whether they agree;
+d. a cProfile summary (top 15 functions by own time) of one ``recognize`` call.
+
+Timings use ``time.perf_counter`` / ``perf_counter_ns`` on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import pstats
+import statistics
+import sys
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+
+warnings.filterwarnings("ignore", message="nopython is set for njit")
+
+from streamrec import symbolizer  # noqa: E402
+from streamrec.distance import SegmentIndex  # noqa: E402
+from streamrec.model import Model  # noqa: E402
+from streamrec.recognizer import Recognizer, recognize  # noqa: E402
+from streamrec.recording import Recording  # noqa: E402
+from streamrec.synth import synthesize_session  # noqa: E402
+from streamrec.train import part_segments, train  # noqa: E402
+
+TARGET_FPS = 120_000
+TARGET_UPDATE_US = 20.0
+TARGET_NN_RATIO = 10.0
+
+
+def verdict(ok: bool) -> str:
+    return "meets target" if ok else "MISSES target"
+
+
+def test_stream(seconds: float) -> tuple[Recording, list[int]]:
+    """Unseen sessions (seeds 100, 101, ...) one after another, at least ``seconds`` long."""
+    recs: list[Recording] = []
+    seeds: list[int] = []
+    total = 0.0
+    while total < seconds:
+        seed = 100 + len(seeds)
+        rec, _ = synthesize_session(seed, fps=120.0)
+        recs.append(rec)
+        seeds.append(seed)
+        total += rec.duration
+    pos, times, t0 = [], [], 0.0
+    for rec in recs:
+        times.append(rec.times - rec.times[0] + t0)
+        pos.append(rec.positions)
+        t0 = times[-1][-1] + 1.0 / rec.fps
+    first = recs[0]
+    stream = Recording(
+        np.concatenate(pos), np.concatenate(times), first.markers, first.fps, name="synth-test"
+    )
+    return stream, seeds
+
+
+def bench_recognize(model: Model, rec: Recording, repeats: int) -> tuple[float, int]:
+    runs = []
+    n_events = 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        events = recognize(model, rec.positions, rec.times)
+        runs.append(time.perf_counter() - t0)
+        n_events = len(events)
+    return statistics.median(runs), n_events
+
+
+def bench_update(model: Model, rec: Recording) -> np.ndarray:
+    r = Recognizer(model)
+    pos, times = rec.positions, rec.times.tolist()
+    cost = np.empty(rec.n_frames, np.int64)
+    clock = time.perf_counter_ns
+    for i in range(rec.n_frames):
+        frame = pos[i]
+        t0 = clock()
+        r.update(frame, times[i])
+        cost[i] = clock() - t0
+    r.flush()
+    return cost / 1000.0
+
+
+def _queries(model: Model, segs: list[Any]) -> list[tuple[SegmentIndex, np.ndarray]]:
+    """Each segment as its part's codebook searches it: the codebook's ``SegmentIndex`` and
+    the query after the codebook's own preprocessing (resampling, if the model does it)."""
+    resample = getattr(symbolizer, "resample", None)
+    out = []
+    for s in segs:
+        book = model.codebooks[s.part]
+        points = int(getattr(book.options, "points", 0) or 0)
+        q = resample(s.positions, points) if resample is not None and points else s.positions
+        out.append((book._index, np.ascontiguousarray(q)))
+    return out
+
+
+def bench_nn(model: Model, rec: Recording) -> dict[str, Any]:
+    segs = part_segments(rec, model.parts, model.body_frame, model.segmenter, model.fps)
+    queries = _queries(model, segs)
+    # the same answers as the codebooks give (checks that the queries are prepared alike)
+    same = all(
+        model.codebooks[s.part].symbolize(s.positions)[1] == index.nearest(q)[1]
+        for s, (index, q) in list(zip(segs, queries, strict=True))[:50]
+    )
+    for index, q in queries[:20]:  # warm-up of both kernels
+        index.nearest(q, exact_search="pruned")
+        index.nearest(q, exact_search="brute")
+    times: dict[str, float] = {}
+    answers: dict[str, list[tuple[int, float]]] = {}
+    stats = {"started": 0, "abandoned": 0, "skipped": 0}
+    for how in ("brute", "pruned"):
+        out = []
+        t0 = time.perf_counter()
+        for index, q in queries:
+            out.append(index.nearest(q, exact_search=how))
+        times[how] = time.perf_counter() - t0
+        answers[how] = out
+    for index, q in queries:
+        index.nearest(q, exact_search="pruned")
+        for k, v in index.last_search_stats.items():
+            stats[k] += v
+    agree = sum(
+        a[0] == b[0] and abs(a[1] - b[1]) <= 1e-9 * max(1.0, abs(a[1]))
+        for a, b in zip(answers["brute"], answers["pruned"], strict=True)
+    )
+    members = [len(index) for index, _ in queries]
+    return {
+        "segments": len(segs),
+        "brute_s": times["brute"],
+        "pruned_s": times["pruned"],
+        "agree": agree,
+        "same_as_codebook": same,
+        "candidates": sum(members),
+        "stats": stats,
+        "members_mean": statistics.mean(len(b._index) for b in model.codebooks.values()),
+        "members_max": max(len(b._index) for b in model.codebooks.values()),
+        "query_frames_median": statistics.median(q.shape[0] for _, q in queries) if segs else 0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--train", type=int, default=3, help="training sessions, seeds 0..N-1")
+    ap.add_argument("--seconds", type=float, default=120.0, help="test stream length (s)")
+    ap.add_argument("--repeats", type=int, default=5, help="repeats of the one-call timing")
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    model = train([synthesize_session(s, fps=120.0) for s in range(args.train)])
+    t_train = time.perf_counter() - t0
+    rec, seeds = test_stream(args.seconds)
+    which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]} concatenated"
+    print(
+        f"model: trained on synthesize_session(seed) for seeds 0-{args.train - 1} in "
+        f"{t_train:.1f} s; {len(model.parts)} parts, {len(model.references)} reference "
+        f"patterns, {sum(b.n_clusters for b in model.codebooks.values())} clusters, "
+        f"{sum(b.n_members for b in model.codebooks.values())} clustered segments"
+    )
+    print(
+        f"stream: {which}, {rec.n_frames} frames "
+        f"({rec.duration:.1f} s) of {rec.n_markers} markers at {rec.fps:g} Hz"
+    )
+    warm = rec.frames(0, min(rec.n_frames, 2400))
+    recognize(model, warm.positions, warm.times)  # compiles / loads the numba kernels
+
+    # a. one call
+    took, n_events = bench_recognize(model, rec, args.repeats)
+    fps = rec.n_frames / took
+    print(
+        f"\na. recognize (one call): {took * 1000:.0f} ms for {rec.n_frames} frames = "
+        f"{fps:,.0f} frames/s ({fps / rec.fps:,.0f}x real time), {n_events} events; target "
+        f">= {TARGET_FPS:,} frames/s: {verdict(fps >= TARGET_FPS)}"
+    )
+
+    # b. frame by frame
+    cost = bench_update(model, rec)
+    med, p99 = float(np.median(cost)), float(np.percentile(cost, 99))
+    print(
+        f"b. Recognizer.update, one frame per call: median {med:.1f} µs, p99 {p99:.1f} µs, "
+        f"max {cost.max() / 1000:.1f} ms, mean {cost.mean():.1f} µs "
+        f"({1e6 / cost.mean():,.0f} frames/s); target median <= {TARGET_UPDATE_US:g} µs: "
+        f"{verdict(med <= TARGET_UPDATE_US)}"
+    )
+
+    # c. nearest-neighbour search
+    nn = bench_nn(model, rec)
+    ratio = nn["brute_s"] / nn["pruned_s"] if nn["pruned_s"] > 0 else float("inf")
+    st, n_cand = nn["stats"], max(1, nn["candidates"])
+    print(
+        f"c. SegmentIndex.nearest over the {nn['segments']} segments of the stream (queries of "
+        f"median {nn['query_frames_median']:g} points) against codebooks of "
+        f"{nn['members_mean']:.0f} members per part on average (max {nn['members_max']}):\n"
+        f"   brute force {nn['brute_s'] * 1000:.1f} ms, pruned {nn['pruned_s'] * 1000:.1f} ms "
+        f"({1e6 * nn['pruned_s'] / max(1, nn['segments']):.0f} µs per segment): "
+        f"{ratio:.1f}x less time; answers agree on {nn['agree']}/{nn['segments']}; target "
+        f">= {TARGET_NN_RATIO:g}x: {verdict(ratio >= TARGET_NN_RATIO)}\n"
+        f"   pruned search work: of {nn['candidates']} candidates, "
+        f"{100 * st['skipped'] / n_cand:.1f} % skipped by the lower bound, "
+        f"{100 * st['started'] / n_cand:.1f} % DTWs started, "
+        f"{100 * st['abandoned'] / n_cand:.1f} % of them abandoned early"
+        + ("" if nn["same_as_codebook"] else " (WARNING: queries differ from Codebook.symbolize)")
+    )
+    share = nn["pruned_s"] / took if took > 0 else 0.0
+    print(f"   (the pruned search alone is {100 * share:.0f} % of the one-call recognize time)")
+
+    # d. profile
+    prof = cProfile.Profile()
+    prof.enable()
+    recognize(model, rec.positions, rec.times)
+    prof.disable()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
+    text = buf.getvalue()
+    body = text[text.find("   ncalls") :] if "   ncalls" in text else text
+    print("\nd. cProfile of one recognize call (under the profiler), top 15 by tottime:")
+    print(body.rstrip())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""plot_recording: one PNG of speed + breakpoints, symbols and detections; a clear error
+when matplotlib is missing."""
+
+from __future__ import annotations
+
+import builtins
+from typing import Any
+
+import pytest
+
+from streamrec import ConfigError, Label
+from streamrec.model import Model
+from streamrec.plot import MISSING_MATPLOTLIB, default_part, plot_recording
+from streamrec.recording import Recording
+from streamrec.synth import synthesize_session
+from streamrec.train import train
+
+EXERCISES = ["squat", "left_punch"]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def model() -> Model:
+    takes = [synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in (0, 1)]
+    return train(takes)
+
+
+@pytest.fixture(scope="module")
+def take() -> tuple[Recording, list[Label]]:
+    return synthesize_session(3, exercises=EXERCISES, reps=(2, 2))
+
+
+def test_writes_one_png(tmp_path, model: Model, take) -> None:
+    pytest.importorskip("matplotlib")
+    rec, labels = take
+    out = plot_recording(model, rec, labels, tmp_path / "take.png")
+    assert out == tmp_path / "take.png"
+    data = out.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    assert len(data) > 20_000  # three panels of drawn content, not an empty canvas
+    assert list(tmp_path.iterdir()) == [out]
+
+
+def test_part_is_chosen_and_checked(tmp_path, model: Model, take) -> None:
+    pytest.importorskip("matplotlib")
+    rec, labels = take
+    assert default_part(model) in model.parts
+    part = model.parts[-1]
+    out = plot_recording(model, rec, labels, tmp_path / "knee.png", part=part)
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    with pytest.raises(ConfigError, match="not one of the model's parts"):
+        plot_recording(model, rec, labels, tmp_path / "x.png", part="nose")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_clear_error_without_matplotlib(tmp_path, monkeypatch, model: Model, take) -> None:
+    real_import = builtins.__import__
+
+    def no_matplotlib(name: str, *args: Any, **kwargs: Any) -> Any:
+        if name == "matplotlib" or name.startswith("matplotlib."):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    rec, labels = take
+    with pytest.raises(ConfigError) as info:
+        plot_recording(model, rec, labels, tmp_path / "none.png")
+    assert str(info.value) == MISSING_MATPLOTLIB
+    assert "pip install 'streamrec[plot]'" in str(info.value)
+    assert not (tmp_path / "none.png").exists()
