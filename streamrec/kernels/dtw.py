@@ -325,9 +325,15 @@ def argsort_into(keys: np.ndarray, order: np.ndarray) -> None:
     k = keys.shape[0]
     for c in range(k):
         order[c] = c
-    for root in range(k // 2 - 1, -1, -1):  # build a max-heap
-        _sift_down(keys, order, root, k)
-    for end in range(k - 1, 0, -1):  # move its top behind the heap, restore the heap
+    _sort_given(keys, order, k)
+
+
+@jit
+def _sort_given(keys: np.ndarray, order: np.ndarray, size: int) -> None:
+    """Heapsort the candidate indices already in ``order[:size]`` by ``(keys[c], c)``."""
+    for root in range(size // 2 - 1, -1, -1):
+        _sift_down(keys, order, root, size)
+    for end in range(size - 1, 0, -1):
         top = order[0]
         order[0] = order[end]
         order[end] = top
@@ -371,8 +377,9 @@ def nn_pruned(
     global boxes (valid with a band too, since a band only removes paths):
 
     1. every candidate gets ``key = lb_keogh(query, c)`` (the query's rows against the
-       candidate's box, O(M)); candidates are visited in increasing key and the search
-       stops at the first key above the best distance so far;
+       candidate's box, O(M)); the candidate of least key is compared in full first, and
+       only candidates whose key does not exceed that distance are sorted and visited in
+       increasing key, stopping at the first key above the best distance so far;
     2. before its DTW, a visited candidate is skipped if the reverse bound
        ``lb_keogh(c, query)`` (its rows against the query's box, O(N)) exceeds the best;
     3. the DTW runs with ``cutoff`` = best so far: it abandons only if strictly worse, so
@@ -400,12 +407,31 @@ def nn_pruned(
         if normalize:
             lb = lb / (m + b.shape[0])
         keys[c] = lb
-    argsort_into(keys[:k], order[:k])
-    best = np.inf
-    best_idx = -1
-    started = 0
+    if k == 0:
+        stats[0] = 0
+        stats[1] = 0
+        stats[2] = 0
+        return -1, np.inf
+    # probe the candidate of least bound first: its distance is a tight cutoff at once,
+    # so only the few candidates whose bound is below it need sorting and visiting
+    c0 = 0
+    for c in range(1, k):
+        if keys[c] < keys[c0]:
+            c0 = c
+    b0 = data[offsets[c0] : offsets[c0 + 1]]
+    best = dtw_kernel(query, b0, band, np.inf, row)
+    if normalize:
+        best = best / (m + b0.shape[0])
+    best_idx = c0
+    started = 1
     abandoned = 0
-    for pos in range(k):
+    n_sel = 0
+    for c in range(k):
+        if c != c0 and keys[c] <= best:
+            order[n_sel] = c
+            n_sel += 1
+    _sort_given(keys, order, n_sel)
+    for pos in range(n_sel):
         c = order[pos]
         if keys[c] > best:
             break
