@@ -83,7 +83,6 @@ class Codebook:
         self._index = SegmentIndex(self.options.dtw)
         self._cluster: list[int] = []
         self._sizes: list[int] = []
-        self.misassigned = 0  # members whose own nearest other member is in another cluster
 
     @property
     def n_clusters(self) -> int:
