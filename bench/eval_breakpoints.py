@@ -40,6 +40,7 @@ import numpy as np
 
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
+from streamrec.features import BodyFrame, BodyFrameOptions  # noqa: E402
 from streamrec.formats.datasets import read_gesture_phase  # noqa: E402
 from streamrec.kernels import breakpoints as kb  # noqa: E402
 from streamrec.recording import Recording  # noqa: E402
@@ -56,7 +57,19 @@ SETTINGS: dict[str, SegmenterOptions] = {
     "default": SegmenterOptions(),
     "alt: v_min=0.05": SegmenterOptions(v_min=0.05),
     "alt: v_min=0.5, var_min=2.5e-4": SegmenterOptions(v_min=0.5, var_min=2.5e-4),
+    # the recognizer's own answer to unknown units: spine-relative positions scaled so
+    # the head-spine distance is 0.5 m, then the default thresholds
+    "alt: body frame (spine origin, head-spine = 0.5 m)": SegmenterOptions(),
 }
+BODY_FRAME = BodyFrameOptions(root="spine", size=("head", "spine"), up="y")
+
+
+def in_body_frame(rec: Recording) -> Recording:
+    """The recording's parts relative to the spine, scaled by the measured head-spine size."""
+    bf = BodyFrame(rec.markers, PARTS, rec.fps, BODY_FRAME)
+    return Recording(
+        bf.update_block(rec.positions, rec.times), rec.times, PARTS, rec.fps, name=rec.name
+    )
 
 
 # --- data ----------------------------------------------------------------------------------
@@ -443,8 +456,9 @@ def main() -> None:
     print_scale(scales, default)
     report: dict[str, Any] = {"parts": PARTS, "scale": scales, "settings": {}}
     for label, opts in SETTINGS.items():
+        prep = in_body_frame if "body frame" in label else (lambda r: r)
         rows = [
-            evaluate_file(f, r, ph, opts, args.trials, args.seed + i)
+            evaluate_file(f, prep(r), ph, opts, args.trials, args.seed + i)
             for i, (f, r, ph) in enumerate(data)
         ]
         summary = summarize(rows)

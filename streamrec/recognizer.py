@@ -30,6 +30,17 @@ from .symbolizer import Symbolizer
 
 Event = Symbol | Detection
 
+FUSION_OPTIONS = (
+    "min_parts",
+    "window_s",
+    "weights",
+    "min_overlap",
+    "late_s",
+    "min_parts_by_label",
+    "active_parts",
+    "intrusion_weight",
+)
+
 
 class Recognizer:
     """Recognizes the motions of ``model`` in a stream of frames of ``model.markers``.
@@ -67,12 +78,8 @@ class Recognizer:
         if not self._refs:
             raise ConfigError("model has no reference patterns")
         self._parts = [p for p in model.parts if any(k[0] == p for k in by_key)]
-        self._fusion_opts = {
-            "min_parts": model.fusion.get("min_parts", 1),
-            "window_s": float(model.fusion.get("window_s", 0.5)),
-            "min_parts_by_label": dict(model.fusion.get("min_parts_by_label", {})),
-            "active_parts": dict(model.fusion.get("active_parts", {})),
-        }
+        # the model's fusion settings that Fusion takes (training-only keys are left out)
+        self._fusion_opts = {k: v for k, v in model.fusion.items() if k in FUSION_OPTIONS}
         self.reset()
 
     def reset(self) -> None:
