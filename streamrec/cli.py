@@ -147,6 +147,84 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    import asyncio
+    import logging
+    import shutil
+    import signal
+
+    from .model import Model
+    from .pipeline import PipelineStats, PipelineStatus, run_pipeline
+    from .urls import make_sink, make_source, parse_sink, parse_source
+
+    if not args.idle_flush >= 0:
+        raise ConfigError(f"--idle-flush must be >= 0 seconds, got {args.idle_flush}")
+    source_url = parse_source(args.source)
+    sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
+    model = Model.load(args.model)
+    tty = sys.stderr.isatty()
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format=("\r\033[K" if tty else "") + "streamrec run: %(message)s",
+    )
+
+    def show(status: PipelineStatus) -> None:
+        width = shutil.get_terminal_size().columns - 1
+        sys.stderr.write("\r\033[K" + status.line()[:width])
+        sys.stderr.flush()
+
+    async def serve() -> PipelineStats:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        task = asyncio.current_task()
+
+        def on_signal() -> None:  # the first one ends the stream cleanly, a second aborts
+            if stop.is_set() and task is not None:
+                task.cancel()
+            stop.set()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, on_signal)
+        source = make_source(source_url, model.markers)
+        sinks = [make_sink(url) for url in sink_urls]
+        async with source:
+            name = getattr(source, "name", None) or source_url.url
+            print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
+            return await run_pipeline(
+                model,
+                source,
+                sinks,
+                status=show if tty else None,
+                stop=stop,
+                idle_flush=args.idle_flush or None,
+            )
+
+    try:
+        stats = asyncio.run(serve())
+    except asyncio.CancelledError:
+        print("\nstreamrec run: aborted", file=sys.stderr)
+        return 130
+    if tty:
+        sys.stderr.write("\r\033[K")
+    print(f"streamrec run: {stats.summary()}", file=sys.stderr)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    exercises = args.exercises.split(",") if args.exercises else None
+    result = run_demo(
+        sessions=args.sessions,
+        seed=args.seed,
+        port=args.port,
+        rate=args.rate,
+        out_dir=args.out,
+        exercises=exercises,
+    )
+    return 130 if result.interrupted else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="streamrec",
@@ -231,6 +309,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--part", help="body part whose speed is drawn (default: the first)")
     p.add_argument("--units", choices=("m", "cm", "mm"))
     p.set_defaults(func=cmd_plot)
+    p = sub.add_parser(
+        "run",
+        help="recognize motions live from OSC, MQTT or a replayed recording",
+        description="Recognize the motions of MODEL in a live stream (one recognizer per "
+        "session) and send every event to every sink until the stream ends or SIGINT / "
+        "SIGTERM, which flush the pending decisions first. A status line goes to stderr on "
+        "a terminal. Sources: osc://HOST:PORT?layout=flat|markers|qtm, "
+        "mqtt://HOST:PORT/mocap/+/frame?payload=auto|json|binary, file:PATH?rate=1&loop=1. "
+        "Sinks: jsonl:- (default), jsonl:PATH, osc://HOST:PORT?prefix=/ADDR, "
+        "mqtt://HOST:PORT?prefix=streamrec. See docs/LIVE.md.",
+    )
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("--source", required=True, metavar="URL", help="where frames come from")
+    p.add_argument(
+        "--sink", action="append", metavar="URL", help="where events go (repeatable; jsonl:-)"
+    )
+    p.add_argument(
+        "--idle-flush",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="decide a session's pending motions after S seconds without frames (default 2; "
+        "0: only at the end)",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log sessions and connections")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "demo",
+        help="synthesize, train, then recognize a held-back session live over OSC",
+        description="Synthesize N training sessions and one held back (another performer), "
+        "train a model, start the live pipeline on a loopback OSC port, replay the held-back "
+        "session into it, print the motions as they are recognized and the score against "
+        "its labels.",
+    )
+    p.add_argument("--sessions", type=int, default=4, help="training sessions (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--port", type=int, default=0, help="UDP port (default 0: a free one)")
+    p.add_argument(
+        "--rate", type=float, default=8.0, help="replay speed, 1 = real time (default 8)"
+    )
+    p.add_argument("--out", metavar="DIR", help="keep the sessions, model and events here")
+    p.add_argument("--exercises", metavar="LIST", help="comma-separated exercises (default all)")
+    p.set_defaults(func=cmd_demo)
     return parser
 
 

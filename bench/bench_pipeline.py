@@ -1,0 +1,407 @@
+"""The live pipeline under sustained load: many performers over OSC and MQTT, a real model.
+
+    python bench/bench_pipeline.py [--sessions 50] [--hz 120] [--seconds 10]
+                                   [--model MODEL | --exercises a,b,c] [--transport osc,mqtt]
+                                   [--json OUT]
+
+1. A model: ``--model`` or one trained here on 4 synthetic sessions (all 17 exercises, or
+   ``--exercises``). Its cost per frame is measured offline first: ``Recognizer.update``
+   frame by frame over a held-back session (mean, p99, max µs per frame).
+2. Load: ``--sessions`` performers at ``--hz`` each (50 x 120 Hz = 6,000 frames/s), for
+   ``--seconds``, from a sender in another process. Each performer plays a held-back
+   synthetic session (24 markers; real motion, so the recognizer does real work) from
+   its own offset. The receiving side is what ``streamrec run`` runs: one source, one
+   :func:`~streamrec.pipeline.run_pipeline` with a recognizer per session, events as JSON
+   lines to ``/dev/null``.
+
+   * ``osc``: ``flat`` frames, one datagram each, the session as address prefix
+     (``/p07/streamrec/frame``), into an :class:`~streamrec.sources.OscSource`;
+   * ``mqtt``: binary payloads (``frame_codec``) on ``mocap/p07/frame`` (QoS 0) through a
+     Mosquitto started here on a free port, into an ``MqttSource``.
+
+   Reported: frames sent, received, processed, lost (sent - processed; where: source
+   queue full, kernel socket drops, broker), throughput, latency from receipt to events
+   out (``Frame.received`` -> events handed to the sinks) p50 / p99 / max, recognizer
+   cost per frame, CPU of the receiver (and sender, broker) as a share of one core.
+   Nothing is dropped silently: a source whose queue is full counts each frame it drops.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import resource
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from streamrec.events import Frame
+from streamrec.formats import read_recording, write_recording
+from streamrec.frame_codec import encode_binary_frame
+from streamrec.model import Model
+from streamrec.osc_codec import FlatCodec
+from streamrec.pipeline import PipelineStats, PipelineStatus, run_pipeline
+from streamrec.recognizer import Recognizer
+from streamrec.recording import Recording
+from streamrec.synth import session_seed, synthesize_session
+from streamrec.train import train
+from streamrec.urls import SessionJsonlSink, make_source
+
+N_TAKES = 5  # distinct held-back recordings the performers play (from different offsets)
+
+
+# -- the sender (a separate process) ----------------------------------------------------
+
+
+def _streams(
+    folder: Path, sessions: int, hz: float, seconds: float
+) -> list[tuple[str, list[float], np.ndarray]]:
+    """Per performer: session name, frame times (from 0), positions ``(n, 24, 3)``."""
+    takes = [read_recording(folder / f"take_{k}.npz") for k in range(N_TAKES)]
+    n = round(hz * seconds)
+    out = []
+    for i in range(sessions):
+        rec = takes[i % len(takes)]
+        start = (i * 397) % max(rec.n_frames - n, 1)
+        idx = np.arange(start, start + n) % rec.n_frames
+        times = [k / hz for k in range(n)]  # the capture clock: every frame, evenly spaced
+        out.append((f"p{i:02d}", times, rec.positions[idx]))
+    return out
+
+
+def sender_main(
+    transport: str, target: str, folder: str, sessions: int, hz: float, s: float
+) -> None:
+    streams = _streams(Path(folder), sessions, hz, s)
+    n = len(streams[0][1])
+    if transport == "osc":
+        codec = FlatCodec(streams[0][2].shape[1])
+        packets = [
+            [codec.encode(t[k], pos[k], session=name) for name, t, pos in streams] for k in range(n)
+        ]
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
+        host, port = target.rsplit(":", 1)
+        sock.connect((host, int(port)))
+
+        def send(k: int, j: int) -> None:
+            sock.send(packets[k][j])
+
+        def close() -> None:
+            sock.close()
+
+    else:
+        import paho.mqtt.client as mqtt
+
+        payloads = [
+            [encode_binary_frame(Frame(name, t[k], pos[k], k)) for name, t, pos in streams]
+            for k in range(n)
+        ]
+        topics = [f"mocap/{name}/frame" for name, _, _ in streams]
+        client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"bench-{os.getpid()}")
+        client.max_queued_messages_set(0)
+        host, port = target.rsplit(":", 1)
+        client.connect(host, int(port))
+        client.loop_start()
+
+        def send(k: int, j: int) -> None:
+            client.publish(topics[j], payloads[k][j], qos=0)
+
+        def close() -> None:
+            client.loop_stop()
+            client.disconnect()
+
+    print("ready", flush=True)
+    sys.stdin.readline()  # go
+    sent = 0
+    period = 1.0 / hz
+    t0 = time.perf_counter() + 0.05
+    for k in range(n):
+        for j in range(len(streams)):
+            due = t0 + (k + j / len(streams)) * period  # performers spread over a period
+            wait = due - time.perf_counter()
+            if wait > 5e-4:
+                time.sleep(wait)
+            send(k, j)
+            sent += 1
+    if transport == "mqtt":
+        time.sleep(0.2)  # let paho's thread write what it holds
+    close()
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    wall = time.perf_counter() - t0
+    print(json.dumps({"sent": sent, "cpu": ru.ru_utime + ru.ru_stime, "wall": wall}), flush=True)
+
+
+# -- a broker -----------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_mosquitto(folder: Path) -> tuple[subprocess.Popen[bytes], int]:
+    binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    if not os.access(binary, os.X_OK):
+        raise SystemExit("mosquitto not found (apt-get install mosquitto)")
+    port = free_port()
+    conf = folder / "mosquitto.conf"
+    conf.write_text(
+        f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
+        "log_dest stderr\nlog_type error\nlog_type warning\n"
+    )
+    proc = subprocess.Popen([binary, "-c", str(conf)], stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return proc, port
+        except OSError:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                proc.kill()
+                raise SystemExit("mosquitto did not start") from None
+            time.sleep(0.02)
+
+
+def proc_cpu(pid: int) -> float | None:
+    """utime + stime of process ``pid`` in seconds (Linux)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def kernel_drops(port: int) -> int | None:
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    for line in lines:
+        fields = line.split()
+        if int(fields[1].split(":")[1], 16) == port:
+            return int(fields[-1])
+    return None
+
+
+# -- the receiving side -------------------------------------------------------------------
+
+
+def self_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+async def load(
+    transport: str, model: Model, folder: Path, sessions: int, hz: float, seconds: float
+) -> dict[str, Any]:
+    broker: subprocess.Popen[bytes] | None = None
+    if transport == "osc":
+        source = make_source("osc://127.0.0.1:0?layout=flat", model.markers)
+    else:
+        broker, port = start_mosquitto(folder)
+        source = make_source(f"mqtt://127.0.0.1:{port}/mocap/+/frame?payload=binary", model.markers)
+    statuses: list[PipelineStatus] = []
+    try:
+        async with source:
+            if transport == "osc":
+                target = f"127.0.0.1:{source.port}"
+            else:
+                target = f"127.0.0.1:{port}"
+                await source.wait_connected(5.0)
+            sender = await asyncio.create_subprocess_exec(
+                sys.executable, __file__, "--sender", transport, target, str(folder),
+                str(sessions), str(hz), str(seconds),
+                stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+            )  # fmt: skip
+            assert sender.stdin is not None and sender.stdout is not None
+            assert (await sender.stdout.readline()).strip() == b"ready"
+            stop = asyncio.Event()
+            sink = SessionJsonlSink(os.devnull)
+            cpu0, wall0 = self_cpu(), time.perf_counter()
+            broker_cpu0 = proc_cpu(broker.pid) if broker else None
+            pipeline = asyncio.create_task(
+                run_pipeline(model, source, [sink], status=statuses.append, stop=stop)
+            )
+            sender.stdin.write(b"go\n")
+            await sender.stdin.drain()
+            out, _ = await sender.communicate()
+            report = json.loads(out.decode().strip().splitlines()[-1])
+            # drain: wait until nothing more arrives and the source's queue is empty
+            deadline = time.monotonic() + 30.0
+            last = -1
+            while time.monotonic() < deadline:
+                await asyncio.sleep(0.25)
+                if source.pending == 0 and source.stats.received == last:
+                    break
+                last = source.stats.received
+            wall = time.perf_counter() - wall0
+            cpu = self_cpu() - cpu0
+            broker_cpu = (proc_cpu(broker.pid) or 0.0) - (broker_cpu0 or 0.0) if broker else None
+            drops = kernel_drops(source.port) if transport == "osc" else None
+            stop.set()
+            stats: PipelineStats = await pipeline
+    finally:
+        if broker is not None:
+            broker.terminate()
+            broker.wait(5)
+    src = stats.source
+    sent = int(report["sent"])
+    fps = [s.fps for s in statuses[1:-1]] or [0.0]
+    return {
+        "transport": transport,
+        "offered_fps": sessions * hz,
+        "sent": sent,
+        "received": src.received,
+        "processed": stats.frames,
+        "lost": sent - stats.frames,
+        "dropped_queue_full": src.dropped,
+        "malformed": src.malformed,
+        "out_of_order": src.out_of_order + src.duplicate,
+        "kernel_socket_drops": drops,
+        "never_arrived": sent - src.received,
+        "skipped_by_broker": getattr(src, "skipped", None),
+        "rejected": stats.rejected,
+        "sessions": len(stats.sessions),
+        "motions": stats.motions,
+        "segments": stats.segments,
+        "processed_fps_median": float(np.median(fps)),
+        "latency_ms": {k: (v * 1e3 if v is not None else None) for k, v in _lat(stats).items()},
+        "recognizer_us_per_frame": (stats.frame_cost or 0.0) * 1e6,
+        "max_batch": stats.max_batch,
+        "wall_s": wall,
+        "receiver_cpu_share": cpu / wall,
+        "sender_cpu_share": report["cpu"] / report["wall"],
+        "broker_cpu_share": broker_cpu / wall if broker_cpu is not None else None,
+    }
+
+
+def _lat(stats: PipelineStats) -> dict[str, float | None]:
+    h = stats.latency
+    return {"p50": h.quantile(0.5), "p99": h.quantile(0.99), "max": h.max or None}
+
+
+def offline_cost(model: Model, rec: Recording) -> dict[str, float]:
+    """µs per ``Recognizer.update`` call over a whole session, frame by frame."""
+    r = Recognizer(model)
+    r.update_block(rec.positions[:50], rec.times[:50])  # warm-up (numba)
+    r = Recognizer(model)
+    cost = np.empty(rec.n_frames)
+    for i in range(rec.n_frames):
+        t = time.perf_counter()
+        r.update(rec.positions[i], rec.times[i])
+        cost[i] = time.perf_counter() - t
+    cost *= 1e6
+    return {
+        "mean": float(cost.mean()),
+        "p50": float(np.median(cost)),
+        "p99": float(np.percentile(cost, 99)),
+        "max": float(cost.max()),
+        "capacity_fps": float(1e6 / cost.mean()),
+    }
+
+
+def print_result(r: dict[str, Any], sessions: int, hz: float) -> None:
+    lat = r["latency_ms"]
+
+    def ms(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f} ms"
+
+    print(
+        f"\n{r['transport'].upper()}: {sessions} sessions x {hz:g} Hz = {r['offered_fps']:g} "
+        f"frames/s offered for {r['wall_s']:.1f} s (wall, incl. drain)"
+    )
+    print(
+        f"  frames sent {r['sent']}, received {r['received']}, processed {r['processed']}, "
+        f"lost {r['lost']} ({r['lost'] / max(r['sent'], 1):.2%})"
+    )
+    print(
+        f"  where: source queue full {r['dropped_queue_full']}, never arrived "
+        f"{r['never_arrived']} (kernel socket drops {r['kernel_socket_drops']}, broker gaps "
+        f"{r['skipped_by_broker']}), malformed {r['malformed']}, out of order "
+        f"{r['out_of_order']}, rejected {r['rejected']}"
+    )
+    print(
+        f"  processed {r['processed_fps_median']:.0f} frames/s (median of 0.5 s windows); "
+        f"{r['sessions']} sessions, {r['motions']} motions, {r['segments']} segments"
+    )
+    print(
+        f"  latency receipt -> events out: p50 {ms(lat['p50'])}  p99 {ms(lat['p99'])}  "
+        f"max {ms(lat['max'])}   (target p99 < 5 ms)"
+    )
+    broker = r["broker_cpu_share"]
+    print(
+        f"  recognizer {r['recognizer_us_per_frame']:.0f} µs/frame; largest batch "
+        f"{r['max_batch']}; CPU (share of one core): receiver {r['receiver_cpu_share']:.0%}, "
+        f"sender {r['sender_cpu_share']:.0%}"
+        + (f", broker {broker:.0%}" if broker is not None else "")
+    )
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--sender":
+        transport, target, data_dir, sessions, hz, seconds = sys.argv[2:8]
+        sender_main(transport, target, data_dir, int(sessions), float(hz), float(seconds))
+        return
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sessions", type=int, default=50)
+    parser.add_argument("--hz", type=float, default=120.0)
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--model", help="a trained model (default: train one here)")
+    parser.add_argument("--exercises", help="train on these exercises only (default all)")
+    parser.add_argument("--transport", default="osc,mqtt", help="osc, mqtt or osc,mqtt")
+    parser.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    args = parser.parse_args()
+    exercises = args.exercises.split(",") if args.exercises else None
+    results: dict[str, Any] = {"cpus": os.cpu_count()}
+    with tempfile.TemporaryDirectory(prefix="bench-pipeline-") as tmp:
+        folder = Path(tmp)
+        if args.model:
+            model = Model.load(args.model)
+            print(f"model {args.model}: ", end="")
+        else:
+            t = time.perf_counter()
+            takes = [synthesize_session(session_seed(0, i), exercises=exercises) for i in range(4)]
+            model = train(takes)
+            print(
+                f"model trained on 4 synthetic sessions in {time.perf_counter() - t:.1f} s: ",
+                end="",
+            )
+        print(
+            f"{len(model.labels)} motions, {len(model.references)} reference patterns, "
+            f"{len(model.parts)} parts, {len(model.markers)} markers"
+        )
+        held = [
+            synthesize_session(session_seed(1, k), exercises=exercises)[0] for k in range(N_TAKES)
+        ]
+        for k, rec in enumerate(held):
+            write_recording(folder / f"take_{k}.npz", rec)
+        cost = offline_cost(model, held[0])
+        results["offline_us_per_frame"] = cost
+        print(
+            f"recognizer offline, frame by frame over a {held[0].duration:.0f} s session: mean "
+            f"{cost['mean']:.0f} µs, p50 {cost['p50']:.0f} µs, p99 {cost['p99']:.0f} µs, max "
+            f"{cost['max']:.0f} µs per frame -> at most {cost['capacity_fps']:.0f} frames/s "
+            f"on one core (offered: {args.sessions * args.hz:g})"
+        )
+        for transport in args.transport.split(","):
+            r = asyncio.run(load(transport, model, folder, args.sessions, args.hz, args.seconds))
+            results[transport] = r
+            print_result(r, args.sessions, args.hz)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

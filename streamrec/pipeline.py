@@ -1,0 +1,674 @@
+"""Live recognition: frames from one source, a recognizer per session, events to every sink.
+
+::
+
+    async with OscSource(model.markers, port=9000) as source:
+        stats = await run_pipeline(model, source, [JsonlSink("-")], stop=stop)
+
+The caller starts the source (``async with``); :func:`run_pipeline` opens the sinks,
+consumes the source until it ends (a file source is exhausted, :meth:`close` was called,
+or ``stop`` was set, which closes it), then flushes every recognizer, delivers what that
+decides and closes the sinks. One :class:`asyncio.TaskGroup` owns every task:
+
+* ``recognize``: source -> :class:`~streamrec.recognizer.Recognizer` (synchronous; one per
+  session, created on the session's first frame) -> a bounded queue per sink. Under load
+  it takes the frames already queued by the source in one go and feeds each session's
+  frames to ``update_block``, which returns exactly what feeding them one by one would;
+* one task per sink: queue -> ``await sink.send(event, session)`` (``send(event)`` for a
+  sink whose ``send`` takes no ``session``). A full queue makes ``recognize`` wait (and
+  the source's own bounded queue then counts what it has to drop): nothing is lost
+  silently. A failing send is counted and logged; the other sinks and recognition go on;
+* ``status``: every ``status_interval`` seconds calls ``status(PipelineStatus)`` and
+  flushes sessions idle for ``idle_flush`` seconds (their next frame starts afresh);
+* ``stop``: waits for the ``stop`` event and closes the source (end of stream).
+
+A frame a recognizer cannot take (time not increasing in its session, infinite
+coordinates, wrong shape: :class:`~streamrec.errors.InputError`) is counted in
+``rejected``, logged (rate-limited) and skipped; the stream goes on. Latency is measured
+per frame from ``Frame.received`` (``perf_counter`` at receipt) to the moment its events
+were handed to the sink queues (``latency``), and per event to the moment the sink's
+``send`` returned (``send_latency``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+import contextlib
+import inspect
+import logging
+import math
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from .errors import ConfigError, InputError, SourceError
+from .events import Detection, Frame, Symbol
+from .model import Model
+from .recognizer import Event, Recognizer
+from .sources.base import RateLimitedLog, SourceStats
+from .sources.osc import OscSource
+
+__all__ = [
+    "EventSink",
+    "FrameSource",
+    "LatencyHistogram",
+    "PipelineStats",
+    "PipelineStatus",
+    "SessionStats",
+    "run_pipeline",
+]
+
+log = logging.getLogger(__name__)
+
+#: Events waiting for one sink before the recognizer waits for it.
+SINK_QUEUE = 4096
+#: At most this many queued frames are taken in one go.
+MAX_BATCH = 256
+
+
+class FrameSource(Protocol):
+    """What :func:`run_pipeline` needs of a source (every source of :mod:`streamrec.sources`)."""
+
+    @property
+    def stats(self) -> SourceStats: ...
+
+    def __aiter__(self) -> AsyncIterator[Frame]: ...
+
+    async def close(self) -> None: ...
+
+
+class EventSink(Protocol):
+    """What :func:`run_pipeline` needs of a sink: ``send(event[, session])`` and ``aclose()``."""
+
+    def send(self, event: Any, /) -> Awaitable[None]: ...
+
+    async def aclose(self) -> None: ...
+
+
+# -- latency ------------------------------------------------------------------------------
+
+
+class LatencyHistogram:
+    """Latencies counted in log-spaced bins 2 % wide from 1 µs to 100 s: quantiles within
+    2 % (never below the true value) in constant memory, however long the stream."""
+
+    LOW = 1e-6
+    RATIO = 1.02
+    BINS = math.ceil(math.log(1e8) / math.log(RATIO)) + 1
+
+    def __init__(self) -> None:
+        self._counts = [0] * self.BINS
+        self._scale = 1.0 / math.log(self.RATIO)
+        self.count = 0
+        self.max = 0.0
+
+    def add(self, seconds: float) -> None:
+        i = 0 if seconds <= self.LOW else int(math.log(seconds / self.LOW) * self._scale) + 1
+        self._counts[min(i, self.BINS - 1)] += 1
+        self.count += 1
+        if seconds > self.max:
+            self.max = seconds
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q`` quantile (upper edge of its bin, at most the maximum); None if empty."""
+        if not 0 <= q <= 1:
+            raise ConfigError(f"quantile must be in [0, 1], got {q!r}")
+        if not self.count:
+            return None
+        rank = max(1, math.ceil(q * self.count))
+        seen = 0
+        for i, n in enumerate(self._counts):
+            seen += n
+            if seen >= rank:
+                return min(self.LOW * self.RATIO**i, self.max)
+        return self.max  # pragma: no cover - the loop always reaches rank
+
+    def summary(self) -> dict[str, float | int | None]:
+        return {
+            "count": self.count,
+            "p50": self.quantile(0.5),
+            "p99": self.quantile(0.99),
+            "max": self.max if self.count else None,
+        }
+
+
+# -- statistics ---------------------------------------------------------------------------
+
+
+@dataclass
+class SessionStats:
+    """Counters of one session (performer). ``recognizers``: recognizers created (more than
+    one after an idle flush); ``last_time``: stream time of its last frame."""
+
+    frames: int = 0
+    rejected: int = 0
+    segments: int = 0
+    motions: int = 0
+    recognizers: int = 0
+    last_time: float = math.nan
+    last_motion: Detection | None = None
+
+
+@dataclass
+class PipelineStats:
+    """What a pipeline did; :func:`run_pipeline` returns it at the end.
+
+    ``frames``: frames fed to recognizers; ``rejected``: frames they refused (skipped);
+    ``events`` = ``segments`` (Symbol events) + ``motions`` (Detection events) + other;
+    ``source``: the source's counters (received, dropped, malformed, ...); ``sink_failures``:
+    sends that raised; ``busy``: seconds spent inside the recognizers (``busy / frames`` is
+    the per-frame cost); ``latency`` / ``send_latency``: see the module docstring;
+    ``max_batch``: most frames taken in one go; ``kernel_drops``: datagrams the kernel
+    dropped on an OSC source's socket because the process did not read them in time
+    (Linux, from ``/proc/net/udp``; None where it cannot be known). The source never sees
+    those, so they are not in ``source``.
+    """
+
+    frames: int = 0
+    rejected: int = 0
+    events: int = 0
+    segments: int = 0
+    motions: int = 0
+    sink_failures: int = 0
+    kernel_drops: int | None = None
+    elapsed: float = 0.0
+    busy: float = 0.0
+    max_batch: int = 0
+    sessions: dict[str, SessionStats] = field(default_factory=dict)
+    source: SourceStats = field(default_factory=SourceStats)
+    latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+    send_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+    last_motion: tuple[str, Detection] | None = None
+
+    @property
+    def lost(self) -> int:
+        """Frames lost on the way in: the source's losses plus the kernel's drops."""
+        return self.source.lost + (self.kernel_drops or 0)
+
+    @property
+    def latency_p50(self) -> float | None:
+        return self.latency.quantile(0.5)
+
+    @property
+    def latency_p99(self) -> float | None:
+        return self.latency.quantile(0.99)
+
+    @property
+    def frame_cost(self) -> float | None:
+        """Mean seconds a recognizer spent per frame."""
+        return self.busy / self.frames if self.frames else None
+
+    def summary(self) -> str:
+        """One line: frames, sessions, events, losses, latency."""
+        src = self.source
+        return (
+            f"{self.frames} frames from {len(self.sessions)} session(s) in {self.elapsed:.1f} s, "
+            f"{self.motions} motions, {self.segments} segments; received {src.received}, "
+            f"lost {self.lost} (dropped {src.dropped}, malformed "
+            f"{src.malformed}, out of order {src.out_of_order + src.duplicate}"
+            + (f", kernel {self.kernel_drops}" if self.kernel_drops is not None else "")
+            + f"), rejected {self.rejected}, "
+            f"sink failures {self.sink_failures}; latency p50 {_ms(self.latency_p50)} "
+            f"p99 {_ms(self.latency_p99)}, recognizer {_us(self.frame_cost)}/frame"
+        )
+
+
+@dataclass(frozen=True)
+class PipelineStatus:
+    """A snapshot for the status callback. ``fps``: frames per second since the last one;
+    ``sessions``: sessions with a live recognizer; the rest as in :class:`PipelineStats`."""
+
+    elapsed: float
+    fps: float
+    frames: int
+    sessions: int
+    events: int
+    motions: int
+    rejected: int
+    sink_failures: int
+    kernel_drops: int | None
+    source: SourceStats
+    latency_p50: float | None
+    latency_p99: float | None
+    last_motion: tuple[str, Detection] | None
+
+    def line(self) -> str:
+        """``12.0 s  6000 frames/s  sessions 50  lost 0  ...  last: p07 squat 3.10-4.20 s``,
+        most important first (a terminal may cut it)."""
+        src = self.source
+        text = (
+            f"{self.elapsed:6.1f} s {self.fps:6.0f} frames/s  sessions {self.sessions}  "
+            f"lost {src.lost + (self.kernel_drops or 0)}  rejected {self.rejected}  "
+            f"motions {self.motions}  "
+            f"p99 {_ms(self.latency_p99)}"
+        )
+        if self.last_motion is not None:
+            session, d = self.last_motion
+            text += f"  last: {session} {d.label} {d.start:.2f}-{d.end:.2f} s"
+        return text + (
+            f"  (frames {self.frames}, dropped {src.dropped}, malformed {src.malformed}, "
+            f"late {src.out_of_order + src.duplicate}"
+            + (f", kernel {self.kernel_drops}" if self.kernel_drops is not None else "")
+            + ")"
+        )
+
+
+def _ms(seconds: float | None) -> str:
+    return "-" if seconds is None else f"{seconds * 1e3:.2f} ms"
+
+
+def _us(seconds: float | None) -> str:
+    return "-" if seconds is None else f"{seconds * 1e6:.0f} µs"
+
+
+# -- the pipeline -------------------------------------------------------------------------
+
+
+class _Session:
+    __slots__ = ("last_time", "recognizer", "seen", "stats")
+
+    def __init__(self, recognizer: Recognizer, stats: SessionStats) -> None:
+        self.recognizer = recognizer
+        self.stats = stats
+        self.last_time = -math.inf
+        self.seen = time.perf_counter()
+
+
+_Item = tuple[str, Event, float | None]  # session, event, receipt of its frame (None: flush)
+
+
+def _takes_session(sink: object) -> bool:
+    try:
+        params = inspect.signature(sink.send).parameters  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        return False
+    return "session" in params or any(
+        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()
+    )
+
+
+class _Pipeline:
+    def __init__(
+        self,
+        model: Model,
+        source: FrameSource,
+        sinks: Sequence[EventSink],
+        status: Callable[[PipelineStatus], object] | None,
+        stop: asyncio.Event | None,
+        status_interval: float,
+        idle_flush: float | None,
+        recognizer_options: dict[str, Any],
+    ) -> None:
+        self.model = model
+        self.source = source
+        self.sinks = list(sinks)
+        self.status = status
+        self.stop = stop
+        self.status_interval = status_interval
+        self.idle_flush = idle_flush
+        self.recognizer_options = recognizer_options
+        self.stats = PipelineStats()
+        self._n_markers = len(model.markers)
+        self._live: dict[str, _Session] = {}
+        self._queues: list[asyncio.Queue[_Item | None]] = [
+            asyncio.Queue(SINK_QUEUE) for _ in self.sinks
+        ]
+        self._with_session = [_takes_session(s) for s in self.sinks]
+        self._lock = asyncio.Lock()  # one of recognize / idle flush touches sessions at a time
+        self._log = RateLimitedLog(log)
+        self._error: BaseException | None = None
+        self._t0 = time.perf_counter()
+        self._udp_port: int | None = None
+        self._udp_base: int | None = None
+        self._udp_last: int | None = None
+
+    async def run(self) -> PipelineStats:
+        await self._open_sinks()
+        self._t0 = time.perf_counter()
+        port = getattr(self.source, "port", None) if isinstance(self.source, OscSource) else None
+        self._udp_port = port
+        self._udp_base = udp_drops(port) if port else None
+        self._udp_last = 0 if self._udp_base is not None else None
+        try:
+            async with asyncio.TaskGroup() as tg:
+                helpers = [tg.create_task(self._ticker(), name="pipeline-status")]
+                if self.stop is not None:
+                    helpers.append(tg.create_task(self._watch_stop(), name="pipeline-stop"))
+                for i, sink in enumerate(self.sinks):
+                    tg.create_task(self._deliver(i, sink), name=f"pipeline-sink-{i}")
+                tg.create_task(self._recognize(helpers), name="pipeline-recognize")
+        except BaseExceptionGroup as group:  # one failure (a status callback's, a bug): itself
+            if len(group.exceptions) == 1:
+                raise group.exceptions[0] from None
+            raise
+        finally:
+            self.stats.elapsed = time.perf_counter() - self._t0
+            self.stats.source = self.source.stats.copy()
+            self.stats.kernel_drops = self._kernel_drops()
+        if self._error is not None:
+            raise self._error
+        return self.stats
+
+    async def _open_sinks(self) -> None:
+        """Open every sink that has ``open()`` now, so a bad one fails before any frame."""
+        try:
+            for sink in self.sinks:
+                opener = getattr(sink, "open", None)
+                if callable(opener):
+                    await opener()
+        except BaseException:
+            for sink in self.sinks:
+                with contextlib.suppress(Exception):
+                    await sink.aclose()
+            raise
+
+    # -- tasks ------------------------------------------------------------------------
+
+    async def _recognize(self, helpers: list[asyncio.Task[None]]) -> None:
+        source = self.source
+        frames = aiter(source)
+        try:
+            done = False
+            while not done:
+                batch: list[Frame] = []
+                try:
+                    batch.append(await anext(frames))
+                    # frames already queued come without waiting: take them in one go
+                    for _ in range(min(getattr(source, "pending", 0), MAX_BATCH - 1)):
+                        batch.append(await anext(frames))
+                except StopAsyncIteration:
+                    done = True
+                except SourceError as exc:  # raised by run() once everything is flushed
+                    self._error = exc
+                    done = True
+                if batch:
+                    async with self._lock:
+                        await self._process(batch)
+        finally:
+            # end of stream (or failure, or cancellation): decide what is pending, deliver
+            if not _cancelling():
+                async with self._lock:
+                    for name in list(self._live):
+                        await self._flush_session(name)
+                for queue in self._queues:
+                    await queue.put(None)
+            for task in helpers:
+                task.cancel()
+
+    async def _deliver(self, i: int, sink: EventSink) -> None:
+        queue = self._queues[i]
+        with_session = self._with_session[i]
+        hist = self.stats.send_latency
+        try:
+            while (item := await queue.get()) is not None:
+                session, event, received = item
+                try:
+                    if with_session:
+                        await sink.send(event, session=session)  # type: ignore[call-arg]
+                    else:
+                        await sink.send(event)
+                except Exception as exc:  # a sink failing must not stop recognition
+                    self.stats.sink_failures += 1
+                    self._log(
+                        f"sink{i}",
+                        logging.WARNING,
+                        "sink %r failed to send an event of session %r: %s (%d failures)",
+                        sink,
+                        session,
+                        exc,
+                        self.stats.sink_failures,
+                    )
+                    continue
+                if received is not None:
+                    hist.add(time.perf_counter() - received)
+        finally:
+            try:
+                await sink.aclose()
+            except Exception as exc:
+                log.warning("sink %r failed to close: %s", sink, exc)
+
+    async def _ticker(self) -> None:
+        last_frames, last_t = 0, time.perf_counter()
+        while True:
+            await asyncio.sleep(self.status_interval)
+            now = time.perf_counter()
+            self._kernel_drops()
+            if self.idle_flush is not None:
+                idle = [n for n, s in self._live.items() if now - s.seen > self.idle_flush]
+                if idle:
+                    async with self._lock:
+                        for name in idle:
+                            if name in self._live and now - self._live[name].seen > self.idle_flush:
+                                log.info("session %r idle: flushing its recognizer", name)
+                                await self._flush_session(name)
+            if self.status is not None:
+                fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
+                last_frames, last_t = self.stats.frames, now
+                self.status(self._snapshot(now, fps))
+
+    async def _watch_stop(self) -> None:
+        assert self.stop is not None
+        await self.stop.wait()
+        log.info("stop requested: ending the stream")
+        self._kernel_drops()  # the socket's counter goes with it
+        await self.source.close()
+
+    # -- work -------------------------------------------------------------------------
+
+    def _kernel_drops(self) -> int | None:
+        """Kernel drops since the start; the last value read once the socket is closed."""
+        if not self._udp_port or self._udp_base is None:
+            return None
+        now = udp_drops(self._udp_port)
+        if now is not None:
+            self._udp_last = now - self._udp_base
+        return self._udp_last
+
+    def _snapshot(self, now: float, fps: float) -> PipelineStatus:
+        st = self.stats
+        return PipelineStatus(
+            elapsed=now - self._t0,
+            fps=fps,
+            frames=st.frames,
+            sessions=len(self._live),
+            events=st.events,
+            motions=st.motions,
+            rejected=st.rejected,
+            sink_failures=st.sink_failures,
+            kernel_drops=self._kernel_drops(),
+            source=self.source.stats.copy(),
+            latency_p50=st.latency.quantile(0.5),
+            latency_p99=st.latency.quantile(0.99),
+            last_motion=st.last_motion,
+        )
+
+    def _session(self, name: str) -> _Session:
+        s = self._live.get(name)
+        if s is None:
+            stats = self.stats.sessions.setdefault(name, SessionStats())
+            stats.recognizers += 1
+            recognizer = Recognizer(self.model, **self.recognizer_options)
+            s = self._live[name] = _Session(recognizer, stats)
+            log.info("session %r: new recognizer", name)
+        return s
+
+    def _check(self, s: _Session, frame: Frame) -> str | None:
+        """Why ``frame`` cannot go to the session's recognizer, or None. Checked here so
+        that a bad frame never reaches (and half-updates) the recognizer's state."""
+        pos = frame.positions
+        if not isinstance(pos, np.ndarray) or pos.shape != (self._n_markers, 3):
+            shape = getattr(pos, "shape", type(pos).__name__)
+            return f"positions of shape {shape}, expected ({self._n_markers}, 3)"
+        if not math.isfinite(frame.time):
+            return f"time {frame.time!r} is not finite"
+        if frame.time <= s.last_time:
+            return f"time {frame.time:.6f} s does not increase (last {s.last_time:.6f} s)"
+        if np.isinf(pos).any():
+            return "positions contain infinity"
+        return None
+
+    def _reject(self, s: _Session, session: str, frames: Sequence[Frame], why: str) -> None:
+        s.stats.rejected += len(frames)
+        self.stats.rejected += len(frames)
+        self._log(
+            "rejected",
+            logging.WARNING,
+            "session %r: skipped %d frame(s) the recognizer cannot take: %s (%d so far)",
+            session,
+            len(frames),
+            why,
+            self.stats.rejected,
+        )
+
+    async def _process(self, batch: list[Frame]) -> None:
+        self.stats.max_batch = max(self.stats.max_batch, len(batch))
+        groups: dict[str, list[Frame]] = {}
+        for frame in batch:
+            groups.setdefault(frame.session, []).append(frame)
+        items: list[_Item] = []
+        fed: list[Frame] = []
+        for name, frames in groups.items():
+            s = self._session(name)
+            good: list[Frame] = []
+            for frame in frames:
+                why = self._check(s, frame)
+                if why is None:
+                    good.append(frame)
+                    s.last_time = frame.time
+                else:
+                    self._reject(s, name, (frame,), why)
+            if not good:
+                continue
+            rec = s.recognizer
+            first = rec.n_frames
+            t0 = time.perf_counter()
+            try:
+                if len(good) == 1:
+                    events = rec.update(good[0].positions, good[0].time)
+                else:
+                    events = rec.update_block(
+                        np.stack([f.positions for f in good]),
+                        np.array([f.time for f in good], dtype=np.float64),
+                    )
+            except InputError as exc:
+                self._reject(s, name, good, str(exc))
+                continue
+            finally:
+                self.stats.busy += time.perf_counter() - t0
+            s.seen = time.perf_counter()
+            s.stats.frames += len(good)
+            self.stats.frames += len(good)
+            fed.extend(good)
+            if events:
+                times = [f.time for f in good]
+                for event in events:
+                    k = _origin(event, first, times)
+                    items.append((name, event, good[k].received or None))
+        await self._emit(items)
+        if fed:
+            done = time.perf_counter()
+            hist = self.stats.latency
+            for frame in fed:
+                if frame.received > 0:
+                    hist.add(done - frame.received)
+
+    async def _flush_session(self, name: str) -> None:
+        s = self._live.pop(name)
+        events = s.recognizer.flush()
+        await self._emit([(name, e, None) for e in events])
+
+    async def _emit(self, items: list[_Item]) -> None:
+        st = self.stats
+        for item in items:
+            name, event, _ = item
+            st.events += 1
+            ss = st.sessions[name]
+            if isinstance(event, Detection):
+                st.motions += 1
+                ss.motions += 1
+                ss.last_motion = event
+                st.last_motion = (name, event)
+            elif isinstance(event, Symbol):
+                st.segments += 1
+                ss.segments += 1
+            for queue in self._queues:
+                try:
+                    queue.put_nowait(item)
+                except asyncio.QueueFull:  # a slow sink: wait for it (back-pressure)
+                    await queue.put(item)
+
+
+def udp_drops(port: int) -> int | None:
+    """Datagrams the kernel dropped so far on the UDP socket bound to local ``port``
+    (the ``drops`` column of Linux's ``/proc/net/udp`` and ``udp6``); None elsewhere."""
+    found = None
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table, encoding="ascii") as fh:
+                next(fh, None)
+                for line in fh:
+                    fields = line.split()
+                    if len(fields) > 12 and int(fields[1].rpartition(":")[2], 16) == port:
+                        found = (found or 0) + int(fields[-1])
+        except (OSError, ValueError):
+            continue
+    return found
+
+
+def _origin(event: Event, first: int, times: list[float]) -> int:
+    """Index within the block of the frame at which ``event`` was decided."""
+    if isinstance(event, Symbol):
+        i = event.decided_at - first
+    elif isinstance(event, Detection):
+        i = bisect.bisect_left(times, event.decided_at)
+    else:  # pragma: no cover - the recognizer emits nothing else
+        i = len(times) - 1
+    return min(max(i, 0), len(times) - 1)
+
+
+def _cancelling() -> bool:
+    task = asyncio.current_task()
+    return task is not None and task.cancelling() > 0
+
+
+async def run_pipeline(
+    model: Model,
+    source: FrameSource,
+    sinks: Sequence[EventSink],
+    *,
+    status: Callable[[PipelineStatus], object] | None = None,
+    stop: asyncio.Event | None = None,
+    status_interval: float = 0.5,
+    idle_flush: float | None = None,
+    recognizer_options: dict[str, Any] | None = None,
+) -> PipelineStats:
+    """Recognize the motions of ``model`` in ``source``'s frames and send every event to
+    every sink, until the source ends or ``stop`` is set; see the module docstring.
+
+    ``source`` must be started (inside its ``async with``); its frames carry the model's
+    markers in the model's order (the sources map them). The sinks are opened here and
+    closed at the end. ``status(PipelineStatus)`` is called every ``status_interval``
+    seconds; ``idle_flush`` (seconds) flushes a session that sent nothing that long;
+    ``recognizer_options`` go to each :class:`~streamrec.recognizer.Recognizer`
+    (``mode``, ``parts_events``). A source failure (:class:`~streamrec.errors.SourceError`)
+    is raised after the recognizers were flushed and the sinks closed.
+    """
+    if not (isinstance(status_interval, int | float) and status_interval > 0):
+        raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
+    if idle_flush is not None and not (isinstance(idle_flush, int | float) and idle_flush > 0):
+        raise ConfigError(f"idle_flush must be None or a positive number, got {idle_flush!r}")
+    pipeline = _Pipeline(
+        model,
+        source,
+        sinks,
+        status,
+        stop,
+        float(status_interval),
+        idle_flush,
+        dict(recognizer_options or {}),
+    )
+    return await pipeline.run()

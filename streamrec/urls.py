@@ -1,0 +1,414 @@
+"""Source and sink URLs (``streamrec run --source URL --sink URL``) and what they build.
+
+Sources (frames in)::
+
+    osc://HOST:PORT?layout=flat|markers|qtm[&address=/streamrec/frame][&queue=N]
+    mqtt://HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
+    file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
+
+``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
+``mqtt``: a broker (port 1883), topic filter ``mocap/+/frame`` by default (its ``+`` level
+names the session), payload ``auto``. ``file``: a ``.c3d`` / ``.csv`` / ``.npz`` recording
+replayed at ``rate`` times real time (default 1; ``0`` or ``fast``: as fast as the
+pipeline takes frames), ``loop=1`` forever; the stream ends with the file. ``queue`` is
+the number of frames a network source holds for the pipeline (default 4096).
+
+Sinks (events out)::
+
+    jsonl:-              JSON lines on stdout           jsonl:PATH[?append=1]
+    osc://HOST:PORT[?prefix=/ADDRESS]                   mqtt://HOST[:PORT][?prefix=streamrec]
+
+Every sink is told the session of each event: JSON lines carry a ``"session"`` key; OSC
+addresses are ``[PREFIX][/SESSION]/streamrec/motion`` (no session part for the session
+``default``), see :mod:`streamrec.sinks.osc`; MQTT topics ``PREFIX/SESSION/motion``, see
+:mod:`streamrec.sinks.mqtt`.
+
+A bad URL raises :class:`~streamrec.errors.ConfigError` naming the URL and the part of it
+that is wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+from urllib.parse import parse_qs, unquote, urlsplit
+
+from .errors import ConfigError, StreamrecError
+from .osc_codec import DEFAULT_SESSION, LAYOUTS, check_address, check_session
+from .recording import UNIT_SCALE
+from .sinks.base import Event, Sink, event_json
+from .sinks.jsonl import JsonlSink
+from .sinks.osc import UdpSender, event_message
+
+__all__ = [
+    "SessionJsonlSink",
+    "SessionOscSink",
+    "SinkUrl",
+    "SourceUrl",
+    "make_sink",
+    "make_source",
+    "parse_sink",
+    "parse_source",
+]
+
+_FLAG = ("0", "1")
+
+
+@dataclass(frozen=True)
+class SourceUrl:
+    """A parsed ``--source`` URL: ``scheme`` ``osc``/``mqtt``/``file``; ``path`` is the file
+    or the MQTT topic filter; ``options`` the checked query, defaults filled in."""
+
+    url: str
+    scheme: str
+    host: str = ""
+    port: int = 0
+    path: str = ""
+    options: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SinkUrl:
+    """A parsed ``--sink`` URL: ``scheme`` ``jsonl``/``osc``/``mqtt``; ``path`` is the JSONL
+    file (``-`` for stdout)."""
+
+    url: str
+    scheme: str
+    host: str = ""
+    port: int = 0
+    path: str = ""
+    options: Mapping[str, str] = field(default_factory=dict)
+
+
+def _positive_int(value: str) -> str | None:
+    return None if value.isdigit() and int(value) > 0 else "a positive integer"
+
+
+def _rate(value: str) -> str | None:
+    if value == "fast":
+        return None
+    try:
+        r = float(value)
+    except ValueError:
+        return "a number >= 0 or 'fast'"
+    return None if math.isfinite(r) and r >= 0 else "a number >= 0 or 'fast'"
+
+
+def _session(value: str) -> str | None:
+    try:
+        check_session(value)
+    except ConfigError:
+        return "a session name without '/', spaces or OSC wildcards"
+    return None
+
+
+def _address(value: str) -> str | None:
+    try:
+        check_address(value)
+    except ConfigError:
+        return "a literal OSC address like /streamrec/frame"
+    return None
+
+
+def _osc_prefix(value: str) -> str | None:
+    return None if value == "" else _address(value)
+
+
+def _mqtt_prefix(value: str) -> str | None:
+    levels = value.split("/")
+    if not value or any(not lvl or any(c in lvl for c in "+#\0") for lvl in levels):
+        return "MQTT topic levels without '+', '#' or empty levels"
+    return None
+
+
+Check = tuple[str, ...] | Callable[[str], str | None] | None
+
+_SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
+    "osc": {"layout": LAYOUTS, "address": _address, "queue": _positive_int},
+    "mqtt": {"payload": ("auto", "json", "binary"), "qos": ("0", "1", "2"), "queue": _positive_int},
+    "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
+}
+_SOURCE_DEFAULTS = {
+    "osc": {"layout": "flat", "address": "/streamrec/frame", "queue": "4096"},
+    "mqtt": {"payload": "auto", "qos": "0", "queue": "4096"},
+    "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
+}
+_SINK_OPTIONS: dict[str, dict[str, Check]] = {
+    "osc": {"prefix": _osc_prefix},
+    "mqtt": {"prefix": _mqtt_prefix},
+    "jsonl": {"append": _FLAG},
+}
+_SINK_DEFAULTS = {"osc": {"prefix": ""}, "mqtt": {"prefix": "streamrec"}, "jsonl": {"append": "0"}}
+
+_SOURCE_FORMS = (
+    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame or file:PATH?rate=1"
+)
+_SINK_FORMS = "jsonl:-, jsonl:PATH, osc://HOST:PORT or mqtt://HOST:PORT"
+
+
+def _options(
+    role: str, url: str, scheme: str, query: str, table: dict[str, Check], defaults: dict[str, str]
+) -> dict[str, str]:
+    options = dict(defaults)
+    # '+' is a character here (MQTT topics), not a form-encoded space
+    for key, values in parse_qs(query.replace("+", "%2B"), keep_blank_values=True).items():
+        if key not in table:
+            known = ", ".join(table) or "none"
+            raise ConfigError(
+                f"{role} URL {url!r}: unknown option {key!r} for {scheme}: (known: {known})"
+            )
+        if len(values) != 1:
+            raise ConfigError(f"{role} URL {url!r}: option {key!r} given {len(values)} times")
+        value, check = values[0], table[key]
+        if isinstance(check, tuple):
+            if value not in check:
+                raise ConfigError(
+                    f"{role} URL {url!r}: {key}={value!r} is not one of {', '.join(check)}"
+                )
+        elif check is not None and (expected := check(value)) is not None:
+            raise ConfigError(f"{role} URL {url!r}: {key}={value!r} is not {expected}")
+        options[key] = value
+    return options
+
+
+def _host_port(role: str, url: str, default_port: int | None, allow_zero: bool) -> tuple[str, int]:
+    parts = urlsplit(url)
+    scheme = parts.scheme.lower()
+    if not parts.hostname:
+        raise ConfigError(f"{role} URL {url!r}: no host (e.g. {scheme}://127.0.0.1:9000)")
+    lowest = 0 if allow_zero else 1
+    try:
+        port = parts.port
+    except ValueError:
+        port_text = parts.netloc.rpartition(":")[2]
+        raise ConfigError(
+            f"{role} URL {url!r}: port {port_text!r} is not a number in {lowest}..65535"
+        ) from None
+    if port is None:
+        if default_port is None:
+            raise ConfigError(f"{role} URL {url!r}: needs a port ({scheme}://HOST:PORT)")
+        port = default_port
+    if port < lowest:
+        raise ConfigError(f"{role} URL {url!r}: port {port} is not a number in {lowest}..65535")
+    return parts.hostname, port
+
+
+def _file_path(role: str, url: str, scheme: str) -> tuple[str, str]:
+    """``PATH`` and the query of ``scheme:PATH[?query]`` (``scheme:///abs`` too)."""
+    rest = url[len(scheme) + 1 :]
+    path, _, query = rest.partition("?")
+    if path.startswith("//"):
+        host, _, tail = path[2:].partition("/")
+        if host not in ("", "localhost"):
+            relative = f"{host}/{tail}" if tail else host
+            raise ConfigError(
+                f"{role} URL {url!r}: {host!r} would be a host; write {scheme}:{relative} for a "
+                f"relative path or {scheme}:///ABSOLUTE/PATH"
+            )
+        path = "/" + tail
+    if not path:
+        example = "take.csv" if scheme == "file" else "events.jsonl"
+        raise ConfigError(f"{role} URL {url!r}: no file (e.g. {scheme}:{example})")
+    return path, query
+
+
+def parse_source(url: str) -> SourceUrl:
+    """Check a ``--source`` URL; :class:`ConfigError` says which part is wrong."""
+    role = "source"
+    scheme = url.partition(":")[0].lower() if ":" in url else ""
+    if scheme == "file":
+        path, query = _file_path(role, url, "file")
+        options = _options(
+            role, url, scheme, query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
+        )
+        return SourceUrl(url, scheme, path=path, options=options)
+    if scheme not in ("osc", "mqtt"):
+        raise ConfigError(
+            f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
+        )
+    # '#' is MQTT's multi-level wildcard here, not the start of a URL fragment
+    parts = urlsplit(url.replace("#", "%23") if scheme == "mqtt" else url)
+    options = _options(
+        role, url, scheme, parts.query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
+    )
+    if scheme == "osc":
+        host, port = _host_port(role, url, None, allow_zero=True)
+        if parts.path not in ("", "/"):
+            raise ConfigError(
+                f"{role} URL {url!r}: an OSC URL has no path {parts.path!r}; use "
+                "?address=/streamrec/frame for the frame address"
+            )
+        if options["layout"] == "qtm" and "address=" in parts.query:
+            raise ConfigError(f"{role} URL {url!r}: the qtm layout has fixed /qtm/... addresses")
+        return SourceUrl(url, scheme, host, port, options=options)
+    host, port = _host_port(role, url, 1883, allow_zero=False)
+    topic = unquote(parts.path[1:] if parts.path.startswith("/") else parts.path)
+    topic = topic or "mocap/+/frame"
+    problem = _topic_filter_problem(topic)
+    if problem:
+        raise ConfigError(f"{role} URL {url!r}: topic filter {topic!r}: {problem}")
+    return SourceUrl(url, scheme, host, port, topic, options)
+
+
+def _topic_filter_problem(topic: str) -> str | None:
+    levels = topic.split("/")
+    for i, level in enumerate(levels):
+        if "#" in level and (level != "#" or i != len(levels) - 1):
+            return "'#' must be a whole level, the last one"
+        if "+" in level and level != "+":
+            return "'+' must be a whole level"
+        if "\0" in level:
+            return "NUL in a topic"
+    return None
+
+
+def parse_sink(url: str) -> SinkUrl:
+    """Check a ``--sink`` URL; :class:`ConfigError` says which part is wrong."""
+    role = "sink"
+    scheme = url.partition(":")[0].lower() if ":" in url else ""
+    if scheme == "jsonl":
+        path, query = _file_path(role, url, "jsonl")
+        options = _options(role, url, scheme, query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme])
+        return SinkUrl(url, scheme, path=path, options=options)
+    if scheme not in ("osc", "mqtt"):
+        raise ConfigError(
+            f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"
+        )
+    parts = urlsplit(url)
+    options = _options(
+        role, url, scheme, parts.query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme]
+    )
+    if parts.path not in ("", "/"):
+        raise ConfigError(
+            f"{role} URL {url!r}: a {scheme} sink URL has no path {parts.path!r}; use ?prefix=..."
+        )
+    host, port = _host_port(role, url, None if scheme == "osc" else 1883, allow_zero=False)
+    return SinkUrl(url, scheme, host, port, options=options)
+
+
+# -- building -----------------------------------------------------------------------------
+
+
+def make_source(url: str | SourceUrl, markers: Sequence[str]) -> Any:
+    """The (not yet started) source a URL names, delivering frames of ``markers``."""
+    spec = parse_source(url) if isinstance(url, str) else url
+    o = spec.options
+    try:
+        if spec.scheme == "osc":
+            from .sources.osc import OscSource
+
+            return OscSource(
+                markers,
+                spec.host,
+                spec.port,
+                o["layout"],
+                o["address"],
+                int(o["queue"]),
+            )
+        if spec.scheme == "mqtt":
+            from .sources.mqtt import MqttSource
+
+            return MqttSource(
+                markers,
+                spec.host,
+                spec.port,
+                spec.path,
+                o["payload"],  # type: ignore[arg-type]
+                int(o["queue"]),
+                qos=int(o["qos"]),
+            )
+        from .formats import read_recording
+        from .sources.replay import ReplaySource
+
+        rate = None if o["rate"] in ("fast", "0") or float(o["rate"]) == 0 else float(o["rate"])
+        recording = read_recording(spec.path, units=o.get("units"))
+        return ReplaySource(recording, rate, o["session"], o["loop"] == "1", markers=markers)
+    except StreamrecError as exc:
+        raise type(exc)(f"source {spec.url!r}: {exc}") from exc
+
+
+def make_sink(url: str | SinkUrl, *, symbol_names: dict[int, str] | None = None) -> Any:
+    """The (not yet opened) session-aware sink a URL names."""
+    spec = parse_sink(url) if isinstance(url, str) else url
+    o = spec.options
+    if spec.scheme == "jsonl":
+        return SessionJsonlSink(spec.path, append=o["append"] == "1", symbol_names=symbol_names)
+    if spec.scheme == "osc":
+        return SessionOscSink(spec.host, spec.port, o["prefix"], symbol_names=symbol_names)
+    from .sinks.mqtt import MqttSink
+
+    try:
+        return MqttSink(spec.host, spec.port, topic_prefix=o["prefix"], symbol_names=symbol_names)
+    except StreamrecError as exc:
+        raise type(exc)(f"sink {spec.url!r}: {exc}") from exc
+
+
+# -- sinks that know the session ----------------------------------------------------------
+
+
+class SessionJsonlSink(JsonlSink):
+    """:class:`~streamrec.sinks.JsonlSink` whose lines carry the event's ``"session"``."""
+
+    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
+        obj = event_json(event, self.symbol_names)
+        obj["session"] = session
+        await super().send(obj)
+
+
+class SessionOscSink(Sink):
+    """OSC events to ``host:port`` at ``[prefix][/SESSION]/streamrec/...`` (the layouts of
+    :mod:`streamrec.sinks.osc`; no session part for the session ``default``)."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 9001,
+        prefix: str = "",
+        *,
+        symbol_names: dict[int, str] | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(port, int) or not 0 < port < 65536:
+            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        if prefix:
+            check_address(prefix, "prefix")
+        self.host = host
+        self.port = port
+        self.prefix = prefix
+        self.symbol_names = symbol_names
+        self._sender = UdpSender(host, port)
+        self._prefixes: dict[str, str] = {}
+
+    def __repr__(self) -> str:
+        return f"SessionOscSink({self.host!r}, {self.port}, prefix={self.prefix!r})"
+
+    @property
+    def errors(self) -> int:
+        """Errors the network reported (e.g. nobody listening)."""
+        return self._sender.errors
+
+    def _prefix(self, session: str) -> str:
+        prefix = self._prefixes.get(session)
+        if prefix is None:
+            tail = "" if session == DEFAULT_SESSION else "/" + check_session(session)
+            prefix = self._prefixes[session] = self.prefix + tail
+        return prefix
+
+    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
+        if self.closed:
+            raise StreamrecError("SessionOscSink: closed; send() after aclose()")
+        await self.open()
+        try:
+            await self._sender.send(event_message(event, self._prefix(session), self.symbol_names))
+        except Exception:
+            self._stats.failed += 1
+            raise
+        self._stats.sent += 1
+
+    async def _open(self) -> None:
+        await self._sender.open()
+
+    async def _close(self) -> None:
+        await self._sender.close()
