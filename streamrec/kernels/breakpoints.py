@@ -268,10 +268,9 @@ def _merge_hard(istate, pend, iparams, out, n_out, p, frame, kind, decided):
 
 
 @jit_noalloc_inline
-def _stage_b(
-    istate, fstate, ring_s, ring_v, ring_flag, pend, iparams, fparams, out, n_out, p, decided
-):
+def _stage_b(st, iparams, fparams, out, n_out, p, decided):
     """Per-axis candidates, filters and merge for the part's next frame."""
+    istate, fstate, _, _, ring_s, ring_v, ring_flag, pend = st
     mask = iparams[IP_RING] - 1
     f = istate[p, S_NEXTB]
     slot = f & mask
@@ -392,23 +391,12 @@ def _velocity(istate, ring_t, ring_s, ring_v, ring_flag, iparams, p, end):
 
 
 @jit_noalloc_inline
-def _advance(
-    istate,
-    fstate,
-    ring_t,
-    ring_x,
-    ring_s,
-    ring_v,
-    ring_flag,
-    pend,
-    iparams,
-    fparams,
-    out,
-    n_out,
-    p,
-    decided,
-):
-    """Run every stage of the part as far as the filled frames allow (run still open)."""
+def _advance(st, iparams, fparams, out, n_out, p, decided):
+    """Run every stage of the part as far as the filled frames allow (run still open).
+
+    ``st`` is the state tuple ``(istate, fstate, ring_t, ring_x, ring_s, ring_v, ring_flag,
+    pend)``."""
+    istate, _, ring_t, ring_x, ring_s, ring_v, ring_flag, _ = st
     h = iparams[IP_H]
     d = iparams[IP_REST] - 1
     k = istate[p, S_LASTVALID]
@@ -419,41 +407,14 @@ def _advance(
     while istate[p, S_NEXTR] < istate[p, S_NEXTV]:
         _rest_detect(istate, ring_v, ring_flag, iparams, fparams, p)
     while istate[p, S_NEXTB] + d < istate[p, S_NEXTR]:
-        n_out = _stage_b(
-            istate,
-            fstate,
-            ring_s,
-            ring_v,
-            ring_flag,
-            pend,
-            iparams,
-            fparams,
-            out,
-            n_out,
-            p,
-            decided,
-        )
+        n_out = _stage_b(st, iparams, fparams, out, n_out, p, decided)
     return n_out
 
 
 @jit_noalloc_inline
-def _end_run(
-    istate,
-    fstate,
-    ring_t,
-    ring_x,
-    ring_s,
-    ring_v,
-    ring_flag,
-    pend,
-    iparams,
-    fparams,
-    out,
-    n_out,
-    p,
-    decided,
-):
+def _end_run(st, iparams, fparams, out, n_out, p, decided):
     """Close the part's run at its last valid frame and drain every stage."""
+    istate, _, ring_t, ring_x, ring_s, ring_v, ring_flag, _ = st
     mask = iparams[IP_RING] - 1
     e = istate[p, S_LASTVALID]
     while istate[p, S_NEXTS] <= e:
@@ -464,20 +425,7 @@ def _end_run(
         _rest_detect(istate, ring_v, ring_flag, iparams, fparams, p)
     ring_flag[e & mask, p] |= RUN_END
     while istate[p, S_NEXTB] <= e:
-        n_out = _stage_b(
-            istate,
-            fstate,
-            ring_s,
-            ring_v,
-            ring_flag,
-            pend,
-            iparams,
-            fparams,
-            out,
-            n_out,
-            p,
-            decided,
-        )
+        n_out = _stage_b(st, iparams, fparams, out, n_out, p, decided)
     istate[p, S_RUN] = 0
     return n_out
 
@@ -518,6 +466,7 @@ def segment_frames(
     Returns ``(frames consumed, rows written)``. It stops early, before a frame, when
     ``out`` could overflow: call again with the remaining frames.
     """
+    st = (istate, fstate, ring_t, ring_x, ring_s, ring_v, ring_flag, pend)
     mask = iparams[IP_RING] - 1
     max_gap = iparams[IP_MAXGAP]
     max_gap_s = fparams[FP_MAXGAP_S]
@@ -542,22 +491,7 @@ def segment_frames(
                 missing = g - a - 1 if valid else g - a
                 too_long = missing > max_gap or t - ring_t[a & mask] > max_gap_s
                 if too_long:
-                    n_out = _end_run(
-                        istate,
-                        fstate,
-                        ring_t,
-                        ring_x,
-                        ring_s,
-                        ring_v,
-                        ring_flag,
-                        pend,
-                        iparams,
-                        fparams,
-                        out,
-                        n_out,
-                        p,
-                        g,
-                    )
+                    n_out = _end_run(st, iparams, fparams, out, n_out, p, g)
                     running = False
                 elif valid and g - a > 1:
                     ta = ring_t[a & mask]
@@ -575,22 +509,7 @@ def segment_frames(
             if not running:
                 _start_run(istate, p, g)
             istate[p, S_LASTVALID] = g
-            n_out = _advance(
-                istate,
-                fstate,
-                ring_t,
-                ring_x,
-                ring_s,
-                ring_v,
-                ring_flag,
-                pend,
-                iparams,
-                fparams,
-                out,
-                n_out,
-                p,
-                g,
-            )
+            n_out = _advance(st, iparams, fparams, out, n_out, p, g)
         gstate[G_FRAME] = g + 1
     return positions.shape[0], n_out
 
@@ -600,25 +519,11 @@ def segment_flush(
     iparams, fparams, gstate, istate, fstate, ring_t, ring_x, ring_s, ring_v, ring_flag, pend, out
 ):
     """End of stream: close every open run. Returns rows written."""
+    st = (istate, fstate, ring_t, ring_x, ring_s, ring_v, ring_flag, pend)
     n_out = 0
     decided = gstate[G_FRAME] - 1
     for p in range(istate.shape[0]):
         if istate[p, S_RUN] == 1:
-            n_out = _end_run(
-                istate,
-                fstate,
-                ring_t,
-                ring_x,
-                ring_s,
-                ring_v,
-                ring_flag,
-                pend,
-                iparams,
-                fparams,
-                out,
-                n_out,
-                p,
-                decided,
-            )
+            n_out = _end_run(st, iparams, fparams, out, n_out, p, decided)
     gstate[G_DONE] = 1
     return n_out
