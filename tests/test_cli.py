@@ -109,3 +109,26 @@ def test_recognize_errors(trained, tmp_path, capsys) -> None:
     write_recording(other, random_motion(0, n_frames=300, n_parts=2))
     assert main(["recognize", str(model), str(other)]) == 2
     assert "lacks the model's markers" in capsys.readouterr().err
+
+
+def test_evaluate_prints_a_table_and_writes_the_documented_json(trained, tmp_path, capsys) -> None:
+    from streamrec.evaluation import RESULT_KEYS
+
+    model, paths = trained
+    out = tmp_path / "scores.json"
+    assert main(["evaluate", str(model), str(paths[1]), "--json", str(out)]) == 0
+    assert "precision" in capsys.readouterr().out.lower()
+    result = json.loads(out.read_text())
+    assert set(result) == set(RESULT_KEYS)
+    assert 0.0 <= result["event_f1"] <= 1.0
+    parts = set(result["table1"]["per_part"])
+    assert parts and set(result["segment_accuracy"]["per_part"]) == parts
+    assert all(row["clusters"] >= 1 for row in result["table1"]["per_part"].values())
+
+
+def test_plot_writes_a_png(trained, tmp_path, capsys) -> None:
+    pytest.importorskip("matplotlib", reason="streamrec plot needs the plot extra")
+    model, paths = trained
+    png = tmp_path / "take.png"
+    assert main(["plot", str(model), str(paths[1]), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
