@@ -184,38 +184,19 @@ def train(
         raise ConfigError("no labelled span holds any movement of the chosen body parts")
 
     # 4. thresholds from the scores each reference gets on the training streams
-    references = []
-    dropped = 0
+    scored = []
     for p in parts:
         mine = [r for r in raw if r[1] == p]
         if not mine:
             continue
         if progress:
             progress(f"calibrate {p}", 0, 1)
-        own, other = _calibration_scores(
-            mine,
-            [s[p] for s in streams],
-            [lab for _, lab in recs],
-            idle_only=bool(opts.threshold.get("idle_only", False)),
-            inside=bool(opts.threshold.get("inside", False)),
+        own, idle, others = _calibration_scores(
+            mine, [s[p] for s in streams], [lab for _, lab in recs]
         )
-        for k, (label, part, symbols, n, lab) in enumerate(mine):
-            # a reference that matches other motions or idle time about as well as its
-            # own motion cannot reject anything: it is left out
-            hi = float(np.quantile(other[k], opts.threshold["other_quantile"])) if other[k] else 1.0
-            lo = float(np.quantile(own[k], opts.threshold["own_quantile"])) if own[k] else 0.0
-            if hi < opts.threshold["min_other"] or hi <= lo:
-                dropped += 1
-                continue
-            threshold = calibrate_threshold(
-                own[k] or [0.0],
-                other[k],
-                own_quantile=opts.threshold["own_quantile"],
-                other_quantile=opts.threshold["other_quantile"],
-                position=opts.threshold["position"],
-            )
-            source = f"{recs[n][0].name}@{lab.start:.3f}-{lab.end:.3f}"
-            references.append(ReferencePattern(label, part, symbols, threshold, source))
+        for k, ref in enumerate(mine):
+            scored.append((ref, own[k], idle[k], others[k]))
+    references, dropped = _calibrated(scored, opts.threshold, [rec.name for rec, _ in recs])
     references, need, active = _active_parts(references, recs, parts, opts.fusion)
     training = {
         "recordings": [rec.name for rec, _ in recs],
@@ -246,24 +227,66 @@ def train(
     )
 
 
+def _calibrated(
+    scored: Sequence[
+        tuple[tuple[str, str, tuple[int, ...], int, Label], list[float], list[float], list[float]]
+    ],
+    opts: dict[str, float],
+    names: Sequence[str],
+) -> tuple[list[ReferencePattern], int]:
+    """Thresholds for the references, and how many were left out.
+
+    A reference that matches other motions or idle time about as well as its own motion
+    (the ``other_quantile`` of those scores is below ``min_other`` or not above the
+    ``own_quantile`` of its own) cannot reject anything and is left out. Where that would
+    leave a motion with no reference at all (its strokes are all shared with other
+    motions), its references are judged against idle time only, and the fusion tells the
+    motions apart by the other parts.
+    """
+
+    def separable(own: list[float], other: list[float]) -> bool:
+        hi = float(np.quantile(other, opts["other_quantile"])) if other else 1.0
+        lo = float(np.quantile(own, opts["own_quantile"])) if own else 0.0
+        return hi >= opts["min_other"] and hi > lo
+
+    keep = [separable(own, idle + others) for _, own, idle, others in scored]
+    kept_labels = {ref[0] for (ref, *_), k in zip(scored, keep, strict=True) if k}
+    for i, (ref, own, idle, _) in enumerate(scored):
+        if ref[0] not in kept_labels:
+            keep[i] = separable(own, idle)
+    references = []
+    for (ref, own, idle, others), k in zip(scored, keep, strict=True):
+        if not k:
+            continue
+        label, part, symbols, n, lab = ref
+        threshold = calibrate_threshold(
+            own or [0.0],
+            idle + others,
+            own_quantile=opts["own_quantile"],
+            other_quantile=opts["other_quantile"],
+            position=opts["position"],
+        )
+        source = f"{names[n]}@{lab.start:.3f}-{lab.end:.3f}"
+        references.append(ReferencePattern(label, part, symbols, threshold, source))
+    return references, len(scored) - len(references)
+
+
 def _calibration_scores(
     refs: Sequence[tuple[str, str, tuple[int, ...], int, Label]],
     streams: Sequence[Sequence[Symbol]],
     labels: Sequence[Sequence[Label]],
-    idle_only: bool = False,
-    inside: bool = False,
-) -> tuple[list[list[float]], list[list[float]]]:
-    """Per reference: best score on each *other* span of its label, and on each unlabelled
-    stretch between spans. Spans of other labels are left out: a stroke shared by two
-    motions rightly matches both on this part, and the fusion tells them apart."""
+) -> tuple[list[list[float]], list[list[float]], list[list[float]]]:
+    """Per reference: its best score on each *other* span of its own label, on each
+    unlabelled stretch between spans, and on each span of another label."""
     cdp = CdpState([r[2] for r in refs])
     own: list[list[float]] = [[] for _ in refs]
+    idle_scores: list[list[float]] = [[] for _ in refs]
     other: list[list[float]] = [[] for _ in refs]
     for n, stream in enumerate(streams):
         if not stream:
             continue
         cdp.reset()
-        scores, starts = cdp.run(np.array([s.symbol for s in stream], np.int64))
+        scores, _ = cdp.run(np.array([s.symbol for s in stream], np.int64))
         mids = np.array([0.5 * (s.start + s.end) for s in stream])
         region = np.full(len(stream), -1, np.int64)  # which label span each symbol is in
         for j, lab in enumerate(labels[n]):
@@ -278,20 +301,17 @@ def _calibration_scores(
         for name, span, where in regions:
             if where.size == 0:
                 continue
-            sc = scores[where]
-            if name is None and inside:
-                # only matches that lie inside the stretch: one that starts in a labelled
-                # span and ends just after it is that span's motion, not a false match
-                sc = np.where(starts[where] >= where[0], sc, np.inf)
-            best = sc.min(axis=0)
+            best = scores[where].min(axis=0)
             best = np.where(np.isfinite(best), best, 1.0)
             for k, (label, _, _, src, src_lab) in enumerate(refs):
                 if name == label:
                     if not (src == n and span == src_lab):
                         own[k].append(float(best[k]))
-                elif name is None or not idle_only:
+                elif name is None:
+                    idle_scores[k].append(float(best[k]))
+                else:
                     other[k].append(float(best[k]))
-    return own, other
+    return own, idle_scores, other
 
 
 def _active_parts(
