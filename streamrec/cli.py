@@ -80,13 +80,21 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     model = train(takes, TrainOptions(parts=parts), progress)
     model.save(args.output)
+    kinds = sorted({lab.label for _, labels in takes for lab in labels})
+    lost = sorted(set(kinds) - set(model.labels))
     t1 = model.training["table1"]
     print(
         f"trained on {len(takes)} recordings, {model.training['n_labels']} labelled motions "
-        f"({len(model.labels)} kinds); {len(model.references)} reference patterns over "
+        f"({len(kinds)} kinds); {len(model.references)} reference patterns over "
         f"{len(model.parts)} parts; wrote {args.output}",
         file=sys.stderr,
     )
+    if lost:
+        print(
+            f"warning: no reference pattern could tell these motions from the rest of the "
+            f"training data, so they will not be recognized: {', '.join(lost)}",
+            file=sys.stderr,
+        )
     for part, row in t1.items():
         print(
             f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}  "

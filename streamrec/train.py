@@ -277,7 +277,8 @@ def _calibration_scores(
     labels: Sequence[Sequence[Label]],
 ) -> tuple[list[list[float]], list[list[float]], list[list[float]]]:
     """Per reference: its best score on each *other* span of its own label, on each
-    unlabelled stretch between spans, and on each span of another label."""
+    unlabelled stretch between spans (matches that start inside it), and on each span of
+    another label."""
     cdp = CdpState([r[2] for r in refs])
     own: list[list[float]] = [[] for _ in refs]
     idle_scores: list[list[float]] = [[] for _ in refs]
@@ -286,7 +287,7 @@ def _calibration_scores(
         if not stream:
             continue
         cdp.reset()
-        scores, _ = cdp.run(np.array([s.symbol for s in stream], np.int64))
+        scores, starts = cdp.run(np.array([s.symbol for s in stream], np.int64))
         mids = np.array([0.5 * (s.start + s.end) for s in stream])
         region = np.full(len(stream), -1, np.int64)  # which label span each symbol is in
         for j, lab in enumerate(labels[n]):
@@ -301,7 +302,12 @@ def _calibration_scores(
         for name, span, where in regions:
             if where.size == 0:
                 continue
-            best = scores[where].min(axis=0)
+            sc = scores[where]
+            if name is None:
+                # only matches lying inside the stretch: one that starts in the labelled
+                # span before it and ends just after it is that span's motion
+                sc = np.where(starts[where] >= where[0], sc, np.inf)
+            best = sc.min(axis=0)
             best = np.where(np.isfinite(best), best, 1.0)
             for k, (label, _, _, src, src_lab) in enumerate(refs):
                 if name == label:
