@@ -562,31 +562,23 @@ def _format_segments(r: Mapping[str, Any]) -> str:
     return title + "\n" + _grid(["part", "segments", "correct", "accuracy"], rows, total=True)
 
 
-def _format_events(r: Mapping[str, Any]) -> str:
-    head = ["label", "labels", "detections", "matched", "precision", "recall", "F1"]
+def _score_rows(
+    r: Mapping[str, Any], counts: Sequence[str], totals: Sequence[str]
+) -> list[list[Any]]:
+    """One table row per label (its ``counts`` and precision / recall / F1), then ``all``
+    with the result's own counts and its ``totals`` keys for precision / recall / F1."""
     rows: list[list[Any]] = [
-        [
-            name,
-            v["n_labels"],
-            v["n_detections"],
-            v["n_matched"],
-            _num(v["precision"]),
-            _num(v["recall"]),
-            _num(v["f1"]),
-        ]
+        [name, *(v[k] for k in counts), _num(v["precision"]), _num(v["recall"]), _num(v["f1"])]
         for name, v in r["per_label"].items()
     ]
-    rows.append(
-        [
-            "all",
-            r["n_labels"],
-            r["n_detections"],
-            r["n_matched"],
-            _num(r["event_precision"]),
-            _num(r["event_recall"]),
-            _num(r["event_f1"]),
-        ]
-    )
+    rows.append(["all", *(r[k] for k in counts), *(_num(r[k]) for k in totals)])
+    return rows
+
+
+def _format_events(r: Mapping[str, Any]) -> str:
+    head = ["label", "labels", "detections", "matched", "precision", "recall", "F1"]
+    counts = ("n_labels", "n_detections", "n_matched")
+    rows = _score_rows(r, counts, ("event_precision", "event_recall", "event_f1"))
     which = f", part {r['part']}" if r.get("part") else ""
     lines = [f"Events (IoU >= {r['iou']:g}{which})", _grid(head, rows, total=True)]
     lines.append(f"boundary error {_secs(r['boundary_error_s'])}   latency {_secs(r['latency_s'])}")
@@ -603,29 +595,7 @@ def _format_events(r: Mapping[str, Any]) -> str:
 
 def _format_points(r: Mapping[str, Any]) -> str:
     head = ["gesture", "points", "detections", "hits", "precision", "recall", "F1"]
-    rows: list[list[Any]] = [
-        [
-            name,
-            v["n_points"],
-            v["n_detections"],
-            v["n_hits"],
-            _num(v["precision"]),
-            _num(v["recall"]),
-            _num(v["f1"]),
-        ]
-        for name, v in r["per_label"].items()
-    ]
-    rows.append(
-        [
-            "all",
-            r["n_points"],
-            r["n_detections"],
-            r["n_hits"],
-            _num(r["precision"]),
-            _num(r["recall"]),
-            _num(r["f1"]),
-        ]
-    )
+    rows = _score_rows(r, ("n_points", "n_detections", "n_hits"), ("precision", "recall", "f1"))
     title = f"Action points (tolerance {r['tolerance_s']:g} s)"
     return f"{title}\n{_grid(head, rows, total=True)}\nlatency {_secs(r['latency_s'])}"
 
