@@ -49,7 +49,9 @@ class Segment:
     """The trajectory of one body part between two consecutive breakpoints.
 
     ``positions`` is ``(end_frame - start_frame + 1, 3)`` metres, short gaps filled;
-    ``times`` the frame times; ``rest`` is true for a segment inside a rest.
+    ``times`` the frame times; ``rest`` is true for a segment inside a rest; ``end_kind``
+    holds the flags of the breakpoint that ends it (``REST_ON``: a rest follows; ``RUN_END``:
+    the marker is lost after it).
     """
 
     part: str
@@ -61,6 +63,7 @@ class Segment:
     times: np.ndarray
     rest: bool
     decided_at: int
+    end_kind: int = 0
 
     @property
     def n_frames(self) -> int:
@@ -83,7 +86,8 @@ class Symbol:
 
     ``distance`` is the DTW distance to the nearest clustered segment; ``start_frame`` /
     ``end_frame`` and ``start`` / ``end`` (seconds) are the segment's; ``decided_at`` is
-    the stream frame at which it was emitted; ``rest`` marks a segment inside a rest.
+    the stream frame at which it was emitted; ``rest`` marks a segment inside a rest;
+    ``end_kind`` is the segment's (the flags of its closing breakpoint).
     """
 
     part: str
@@ -95,6 +99,7 @@ class Symbol:
     distance: float
     rest: bool
     decided_at: int
+    end_kind: int = 0
 
     def to_json(self, names: dict[int, str] | None = None) -> dict[str, Any]:
         """``{"type": "segment", "part", "symbol", "start", "end"}``."""

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .body_spotter import BodyReference
 from .distance import DtwOptions
 from .errors import ModelError
 from .features import BodyFrameOptions
@@ -21,7 +22,10 @@ from .segmenter import SegmenterOptions
 from .symbolizer import Codebook, SymbolizerOptions
 
 FORMAT = "streamrec-model"
-VERSION = 1
+VERSION = 2
+
+#: Recognition methods: the whole-body spotter, or the paper's per-part spotting + votes.
+METHODS = ("body", "parts")
 
 
 @dataclass(frozen=True)
@@ -50,10 +54,26 @@ class Model:
     spotter: dict[str, Any] = field(default_factory=dict)
     fusion: dict[str, Any] = field(default_factory=dict)
     training: dict[str, Any] = field(default_factory=dict)
+    #: the whole-body spotter: options (``method`` is the default recognition method),
+    #: references and symbol distance tables ``(P, K + 1, K + 1)``, rest symbol ``K``
+    body: dict[str, Any] = field(default_factory=dict)
+    body_references: list[BodyReference] = field(default_factory=list)
+    body_tables: np.ndarray | None = None
 
     @property
     def labels(self) -> list[str]:
-        return sorted({r.label for r in self.references})
+        return sorted({r.label for r in self.references} | {r.label for r in self.body_references})
+
+    @property
+    def method(self) -> str:
+        """The default recognition method: ``"body"`` if the model has body references."""
+        wanted = str(self.body.get("method", "body"))
+        return wanted if wanted == "parts" or self.body_references else "parts"
+
+    @property
+    def body_rest(self) -> int:
+        """The rest symbol of the body distance tables."""
+        return -1 if self.body_tables is None else self.body_tables.shape[1] - 1
 
     def save(self, path: str | Path) -> None:
         path = Path(path)
@@ -76,8 +96,18 @@ class Model:
             "spotter": self.spotter,
             "fusion": self.fusion,
             "training": self.training,
+            "body": self.body,
+            "body_references": [
+                {"label": r.label, "threshold": r.threshold, "source": r.source}
+                for r in self.body_references
+            ],
         }
         arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta))}
+        if self.body_references and self.body_tables is not None:
+            seqs = [np.asarray(r.states, np.int64) for r in self.body_references]
+            arrays["body_states"] = np.concatenate(seqs)
+            arrays["body_offsets"] = np.cumsum([0] + [len(q) for q in seqs]).astype(np.int64)
+            arrays["body_tables"] = self.body_tables
         for i, part in enumerate(self.parts):
             for key, value in self.codebooks[part].to_arrays().items():
                 arrays[f"codebook{i}_{key}"] = value
@@ -135,6 +165,21 @@ class Model:
                 )
                 for r in meta["references"]
             ]
+            body_refs = []
+            tables = files.get("body_tables")
+            if meta.get("body_references"):
+                states, offsets = files["body_states"], files["body_offsets"]
+                if len(offsets) != len(meta["body_references"]) + 1 or tables is None:
+                    raise ValueError("body reference arrays do not match the metadata")
+                for i, r in enumerate(meta["body_references"]):
+                    seq = np.ascontiguousarray(states[offsets[i] : offsets[i + 1]], np.int64)
+                    if seq.ndim != 2 or seq.shape[0] == 0 or seq.shape[1] != len(parts):
+                        raise ValueError(f"body reference {i} has states of shape {seq.shape}")
+                    if seq.min() < 0 or seq.max() >= tables.shape[1]:
+                        raise ValueError(f"body reference {i} holds symbols outside the tables")
+                    body_refs.append(
+                        BodyReference(r["label"], seq, float(r["threshold"]), r.get("source", ""))
+                    )
             return cls(
                 markers=tuple(meta["markers"]),
                 parts=parts,
@@ -147,6 +192,9 @@ class Model:
                 spotter=dict(meta.get("spotter", {})),
                 fusion=dict(meta.get("fusion", {})),
                 training=dict(meta.get("training", {})),
+                body=dict(meta.get("body", {})),
+                body_references=body_refs,
+                body_tables=None if tables is None else np.asarray(tables, np.float64),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{path}: model file is incomplete or inconsistent: {exc!r}") from exc

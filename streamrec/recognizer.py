@@ -1,8 +1,12 @@
 """The whole recognizer, incremental: frames in, symbols and motion events out.
 
 source -> :class:`~streamrec.features.BodyFrame` -> :class:`~streamrec.segmenter.Segmenter`
--> :class:`~streamrec.symbolizer.Symbolizer` -> one :class:`~streamrec.spotter.Spotter` per
-body part -> :class:`~streamrec.fusion.Fusion` -> events.
+-> :class:`~streamrec.symbolizer.Symbolizer` -> then, by ``method``:
+
+- ``"body"`` (default): :class:`~streamrec.body_states.BodyStates` ->
+  :class:`~streamrec.body_spotter.BodySpotter` -> events;
+- ``"parts"`` (the paper's): one :class:`~streamrec.spotter.Spotter` per body part and
+  motion -> :class:`~streamrec.fusion.Fusion` -> events.
 
 ``update(frame, time)`` returns the events decided at that frame; ``update_block`` does
 the same for many frames in one call and returns exactly what feeding them one by one
@@ -23,7 +27,9 @@ from .errors import ConfigError, InputError
 from .events import Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
-from .model import Model
+from .body_spotter import BodySpotter
+from .body_states import TIME_EPS, BodyStates
+from .model import METHODS, Model
 from .segmenter import Segmenter
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
@@ -45,16 +51,30 @@ FUSION_OPTIONS = (
 class Recognizer:
     """Recognizes the motions of ``model`` in a stream of frames of ``model.markers``.
 
-    ``mode`` overrides the model's spotting mode (``"spotting"`` or the paper's
-    ``"sequential"``); ``parts_events`` also returns each part's own detections, not only
-    the fused whole-body ones (``part="body"``).
+    ``method`` overrides the model's (``"body"`` or the paper's per-part ``"parts"``);
+    ``mode`` the per-part spotting mode (``"spotting"`` or the paper's ``"sequential"``;
+    asking for ``"sequential"`` implies ``method="parts"``). With ``method="parts"``,
+    ``parts_events`` also returns each part's own detections, not only the fused
+    whole-body ones (``part="body"``).
     """
 
     def __init__(
-        self, model: Model, *, mode: str | None = None, parts_events: bool = False
+        self,
+        model: Model,
+        *,
+        mode: str | None = None,
+        parts_events: bool = False,
+        method: str | None = None,
     ) -> None:
         self.model = model
         self.mode = mode or model.spotter.get("mode", "spotting")
+        if method is None:
+            method = "parts" if mode == "sequential" or parts_events else model.method
+        if method not in METHODS:
+            raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
+        if method == "body" and not model.body_references:
+            raise ConfigError("the model has no body references: use method 'parts' or retrain")
+        self.method = method
         self.parts_events = parts_events
         fps = model.fps
         sp = model.spotter
@@ -75,11 +95,13 @@ class Recognizer:
                 Reference(r.label, r.symbols, r.threshold)
             )
         self._refs = by_key
-        if not self._refs:
+        if not self._refs and method == "parts":
             raise ConfigError("model has no reference patterns")
         self._parts = [p for p in model.parts if any(k[0] == p for k in by_key)]
         # the model's fusion settings that Fusion takes (training-only keys are left out)
         self._fusion_opts = {k: v for k, v in model.fusion.items() if k in FUSION_OPTIONS}
+        # frames a resting part lags behind: the segmenter's confirmation delay
+        self._lookahead = model.segmenter.min_latency_frames(fps)
         self.reset()
 
     def reset(self) -> None:
@@ -88,12 +110,29 @@ class Recognizer:
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
         self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
         self._spotters = {
-            key: Spotter(key[0], refs, **self._spot_opts) for key, refs in self._refs.items()
+            key: Spotter(key[0], refs, **self._spot_opts)
+            for key, refs in self._refs.items()
+            if self.method == "parts"
         }
         self._by_part: dict[str, list[Spotter]] = {}
         for (part, _), spotter in self._spotters.items():
             self._by_part.setdefault(part, []).append(spotter)
         self._fusion = Fusion(self._parts, **self._fusion_opts)
+        self._states: BodyStates | None = None
+        self._body: BodySpotter | None = None
+        if self.method == "body":
+            b = m.body
+            step = float(b["step_s"])
+            self._states = BodyStates(m.parts, {p: m.body_rest for p in m.parts}, step)
+            self._body = BodySpotter(
+                m.body_references,
+                m.body_tables,  # type: ignore[arg-type]
+                np.full(len(m.parts), m.body_rest, np.int64),
+                step_s=step,
+                horizon=max(0, round(float(b["horizon_s"]) / step)),
+                overlap=float(b["overlap"]),
+            )
+        self._prev_times = np.zeros(0)  # the last frame times before the current block
         self._frame = 0
         self._times = np.zeros(0)  # times of the current block, for decision times
         self._t0 = 0  # stream frame of the block's first frame
@@ -128,6 +167,12 @@ class Recognizer:
         segments = self._seg.update_block(feats, t)
         first = self._frame
         self._frame += t.size
+        if t.size:
+            keep = self._lookahead + 1
+            self._prev_times = np.concatenate([self._prev_times, self._times])[-keep:]
+            if self._states is not None and self._body is not None and first == 0:
+                self._states.start(float(t[0]))
+                self._body.reset(float(t[0]))
         self._times = t
         self._t0 = first
         return self._visit(segments, first, first + t.size)
@@ -142,6 +187,11 @@ class Recognizer:
         k = 0
         while k < len(segments):
             k = self._step(max(last, segments[k].decided_at), segments, k, events)
+        if self._states is not None and self._body is not None:
+            end = self._time_of(last)
+            for x in self._states.advance(end):
+                events.extend(self._body.step(x, end))
+            events.extend(self._body.flush(end))
         for spotter in self._spotters.values():
             events.extend(self._detections(spotter.flush()))
         events.extend(self._fusion.flush())
@@ -171,8 +221,45 @@ class Recognizer:
             k = self._step(f, segments, k, events)
             f += 1
 
+    def _time_back(self, f: int) -> float:
+        """Time of frame ``f - lookahead`` (``-inf`` before the stream)."""
+        g = f - self._lookahead
+        i = g - self._t0
+        if i >= 0:
+            return float(self._times[i])
+        j = self._prev_times.size + i
+        return float(self._prev_times[j]) if j >= 0 else -math.inf
+
+    def _body_step(self, f: int, segments: Sequence[Segment], k: int, events: list[Event]) -> int:
+        """Frame ``f``, body method: the symbols confirmed at ``f``, then the steps known."""
+        assert self._states is not None and self._body is not None
+        time = self._time_of(f)
+        while k < len(segments) and segments[k].decided_at <= f:
+            symbol = self._sym.update(segments[k])
+            events.append(symbol)
+            self._states.add(symbol)
+            k += 1
+        for x in self._states.advance(self._time_back(f)):
+            events.extend(self._body.step(x, time))
+        return k
+
+    def _body_due(self) -> int:
+        """First frame of the block at which the next body step becomes known by the
+        passing of time alone (resting parts), or never."""
+        assert self._states is not None
+        tau = self._states.next_step_time()
+        if tau is None or self._states.waiting_for_segments():
+            return 1 << 62
+        both = np.concatenate([self._prev_times, self._times])
+        i = int(np.searchsorted(both, tau - TIME_EPS, side="left"))
+        if i >= both.size:
+            return 1 << 62
+        return self._t0 - self._prev_times.size + i + self._lookahead
+
     def _step(self, f: int, segments: Sequence[Segment], k: int, events: list[Event]) -> int:
         """Frame ``f``: time-outs due, then the symbols confirmed at ``f``, then fusion."""
+        if self._states is not None:
+            return self._body_step(f, segments, k, events)
         time = self._time_of(f)
         for spotter in self._spotters.values():
             d = spotter.next_deadline
@@ -193,6 +280,8 @@ class Recognizer:
         return k
 
     def _next_due(self) -> int:
+        if self._states is not None:
+            return self._body_due()
         due = self._spot_due
         close = self._fusion.next_close
         if close is not None:

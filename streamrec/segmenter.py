@@ -273,6 +273,7 @@ class Segmenter:
             times,
             self._in_rest[part],
             b.decided_at,
+            b.kind,
         )
 
 

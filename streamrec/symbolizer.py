@@ -175,4 +175,5 @@ class Symbolizer:
             dist,
             segment.rest,
             segment.decided_at,
+            segment.end_kind,
         )

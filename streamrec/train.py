@@ -25,6 +25,7 @@ from .recording import Label, Recording
 from .segmenter import Segmenter, SegmenterOptions
 from .spotter import calibrate_threshold
 from .symbolizer import Codebook, SymbolizerOptions, is_still
+from .train_body import BODY_DEFAULTS, body_references, recording_states, symbol_distances
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).
@@ -76,6 +77,9 @@ class TrainOptions:
             "min_other": 0.1,
         }
     )
+    #: The whole-body spotter (:mod:`streamrec.train_body`); ``method`` is what the
+    #: recognizer uses by default: ``"body"`` or the paper's per-part ``"parts"``.
+    body: dict[str, Any] = field(default_factory=lambda: {"method": "body", **BODY_DEFAULTS})
 
 
 def choose_parts(markers: Sequence[str], parts: Sequence[str] | None) -> tuple[str, ...]:
@@ -144,14 +148,20 @@ def train(
     # 1. segments, 2. primitive motions (clusters learned in time order)
     books = {p: Codebook(p, opts.symbolizer) for p in parts}
     streams: list[dict[str, list[Symbol]]] = []
+    body_streams: list[list[Symbol]] = []
     for n, (rec, _) in enumerate(recs):
         if progress:
             progress("segment+cluster", n, len(recs))
         segs = part_segments(rec, parts, body_frame, opts.segmenter, fps)
         segs.sort(key=lambda s: (s.start, s.part))
         syms = []
+        body_syms = []
         for s in segs:
             symbol = books[s.part].learn(s.positions)
+            body_syms.append(
+                Symbol(s.part, symbol, s.start_frame, s.end_frame, s.start, s.end, 0.0,
+                       s.rest, s.decided_at, s.end_kind)
+            )  # fmt: skip
             syms.append(
                 Symbol(
                     s.part,
@@ -163,11 +173,13 @@ def train(
                     0.0,
                     is_still(s, opts.symbolizer.still_m),
                     s.decided_at,
+                    s.end_kind,
                 )
             )
         if opts.spotter.get("skip_still", False):
             syms = [s for s in syms if not s.rest]
         streams.append(symbols_by_part(syms, parts))
+        body_streams.append(body_syms)
     if progress:
         progress("segment+cluster", len(recs), len(recs))
 
@@ -198,10 +210,29 @@ def train(
             scored.append((ref, own[k], idle[k], others[k]))
     references, dropped = _calibrated(scored, opts.threshold, [rec.name for rec, _ in recs])
     references, need, active = _active_parts(references, recs, parts, opts.fusion)
+
+    # 5. the whole-body spotter: references as body states, calibrated the same way
+    body = {**BODY_DEFAULTS, **opts.body}
+    tables, rest = symbol_distances(books, parts, opts.symbolizer.dtw, float(body["scale"]))
+    states = [
+        recording_states(syms, parts, rest, float(body["step_s"]), rec.times)
+        for syms, (rec, _) in zip(body_streams, recs, strict=True)
+    ]
+    body_refs, body_dropped = body_references(
+        states,
+        [float(rec.times[0]) for rec, _ in recs],
+        [labels for _, labels in recs],
+        [rec.name for rec, _ in recs],
+        tables,
+        rest,
+        body,
+        progress,
+    )
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),
         "references_dropped": dropped,
+        "body_references_dropped": body_dropped,
         "table1": {
             p: {
                 "segments": sum(len(s[p]) for s in streams),
@@ -224,6 +255,9 @@ def train(
         spotter=spotter,
         fusion={**opts.fusion, "min_parts_by_label": need, "active_parts": active},
         training=training,
+        body=body,
+        body_references=body_refs,
+        body_tables=tables,
     )
 
 

@@ -1,0 +1,221 @@
+"""Stage: body states in, whole-body motion events out (CDP over every reference at once).
+
+Each reference is one labelled training motion as a sequence of body states. Every step,
+:mod:`streamrec.kernels.body_cdp` gives each reference ``r`` its best match ending here,
+``A_r`` (0 = identical, 1 = every part wrong), and its start. The match is a *candidate*
+when ``q_r = A_r / threshold_r < 1``; the step's candidate is the reference of least ``q``.
+
+Decisions, frame-synchronous:
+
+- a candidate that overlaps a pending one replaces it if its ``q`` is lower, else is
+  dropped (the better of two overlapping explanations wins, so a composite motion beats
+  the shorter motion it contains when it matches better);
+- a pending candidate is confirmed (emitted) once ``horizon`` steps have passed without a
+  better overlapping candidate;
+- a candidate that overlaps an emitted event is dropped, so one motion fires once.
+
+Two spans *overlap* when their intersection exceeds ``overlap`` times the shorter one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+from .events import Detection
+from .kernels.body_cdp import body_cdp_reset, body_cdp_step
+
+
+@dataclass(frozen=True)
+class BodyReference:
+    """One labelled training motion as body states ``(N, P)``, with its threshold."""
+
+    label: str
+    states: np.ndarray
+    threshold: float
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    q: float
+    ref: int
+    start: int
+    end: int
+
+
+def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct states ``(U, P)``, cell index ``(R, Nmax)`` (-1 past the end) and lengths."""
+    if not states:
+        raise ConfigError("at least one body reference is needed, got none")
+    table: dict[tuple[int, ...], int] = {}
+    lengths = np.array([len(s) for s in states], dtype=np.int64)
+    if lengths.min() < 1:
+        raise ConfigError("a body reference needs at least one state")
+    cell = np.full((len(states), int(lengths.max())), -1, dtype=np.int64)
+    for r, seq in enumerate(states):
+        for m, row in enumerate(np.asarray(seq, dtype=np.int64)):
+            cell[r, m] = table.setdefault(tuple(int(v) for v in row), len(table))
+    ustates = np.array(list(table), dtype=np.int64).reshape(len(table), -1)
+    return ustates, cell, lengths
+
+
+class BodyCdp:
+    """Frame-synchronous CDP of a body-state stream against many references."""
+
+    def __init__(
+        self, states: Sequence[np.ndarray], distances: np.ndarray, rest: np.ndarray
+    ) -> None:
+        self.ustates, self.cell, self.lengths = pack_states(states)
+        self.distances = np.ascontiguousarray(distances, dtype=np.float64)
+        self.rest = np.ascontiguousarray(rest, dtype=np.int64)
+        n_parts = self.ustates.shape[1]
+        if self.distances.ndim != 3 or self.distances.shape[0] != n_parts:
+            raise ConfigError(
+                f"distance tables must be (parts, K, K) with {n_parts} parts, "
+                f"got {self.distances.shape}"
+            )
+        if self.ustates.max() >= self.distances.shape[1] or self.ustates.min() < 0:
+            raise ConfigError("a reference state holds a symbol outside the distance tables")
+        self.reset()
+
+    def reset(self) -> None:
+        r, nmax = self.cell.shape
+        self._S = np.empty((2, r, nmax + 1))
+        self._L = np.empty((2, r, nmax + 1), dtype=np.int64)
+        self._start = np.empty((2, r, nmax + 1), dtype=np.int64)
+        self._du = np.zeros(self.ustates.shape[0])
+        self._du_prev = np.zeros(self.ustates.shape[0])
+        self._meta = np.zeros(1, dtype=np.int64)
+        self.scores = np.full(r, np.inf)
+        self.starts = np.full(r, -1, dtype=np.int64)
+        body_cdp_reset(self._S, self._L, self._start, self._meta)
+
+    @property
+    def t(self) -> int:
+        """Index the next state will get."""
+        return int(self._meta[0])
+
+    def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume one state ``(P,)``; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
+        state = np.ascontiguousarray(x, dtype=np.int64)
+        if state.shape != (self.ustates.shape[1],):
+            raise ConfigError(f"body state has shape {state.shape}, expected ({self.ustates.shape[1]},)")
+        if state.min() < 0 or state.max() >= self.distances.shape[1]:
+            raise ConfigError(f"body state {state.tolist()} holds a symbol outside the tables")
+        body_cdp_step(
+            self.cell, self.lengths, self.ustates, self.distances, self.rest,
+            self._S, self._L, self._start, self._du, self._du_prev, self._meta,
+            state, self.t, self.scores, self.starts,
+        )  # fmt: skip
+        return self.scores, self.starts
+
+    def run(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume ``(T, P)`` states; new ``(T, R)`` arrays of scores and starts."""
+        rows = np.asarray(states, dtype=np.int64)
+        scores = np.empty((rows.shape[0], self.cell.shape[0]))
+        starts = np.empty((rows.shape[0], self.cell.shape[0]), dtype=np.int64)
+        for k in range(rows.shape[0]):
+            s, b = self.step(rows[k])
+            scores[k] = s
+            starts[k] = b
+        return scores, starts
+
+
+class BodySpotter:
+    """Spots the motions of ``references`` in a stream of body states (module docstring).
+
+    ``step_s`` and the origin convert step indices to seconds; ``horizon`` is in steps.
+    """
+
+    def __init__(
+        self,
+        references: Sequence[BodyReference],
+        distances: np.ndarray,
+        rest: np.ndarray,
+        *,
+        step_s: float,
+        horizon: int = 10,
+        overlap: float = 0.3,
+    ) -> None:
+        if not references:
+            raise ConfigError("body spotting needs at least one reference")
+        if horizon < 0:
+            raise ConfigError(f"body spotter horizon must be >= 0 steps, got {horizon}")
+        if not 0.0 <= overlap < 1.0:
+            raise ConfigError(f"body spotter overlap must be in [0, 1), got {overlap}")
+        thresholds = np.array([r.threshold for r in references], dtype=np.float64)
+        if not np.all(np.isfinite(thresholds) & (thresholds > 0)):
+            raise ConfigError("every body reference needs a positive finite threshold")
+        self.references = list(references)
+        self.step_s = float(step_s)
+        self.horizon = int(horizon)
+        self.overlap = float(overlap)
+        self._inv_thr = 1.0 / thresholds
+        self._cdp = BodyCdp([r.states for r in references], distances, rest)
+        self._longest = int(self._cdp.lengths.max())
+        self.origin = 0.0
+        self.reset()
+
+    def reset(self, origin: float = 0.0) -> None:
+        self._cdp.reset()
+        self.origin = float(origin)
+        self._pending: list[_Candidate] = []
+        self._emitted: list[tuple[int, int]] = []  # recent emitted spans (steps)
+
+    def _overlaps(self, a0: int, a1: int, b0: int, b1: int) -> bool:
+        inter = min(a1, b1) - max(a0, b0) + 1
+        shorter = min(a1 - a0, b1 - b0) + 1
+        return inter > self.overlap * shorter
+
+    def step(self, x: np.ndarray, decided_at: float) -> list[Detection]:
+        """Consume the next body state; the events confirmed at this step."""
+        k = self._cdp.t
+        scores, starts = self._cdp.step(x)
+        q = scores * self._inv_thr
+        r = int(np.argmin(q))
+        if q[r] < 1.0:
+            self._offer(_Candidate(float(q[r]), r, int(starts[r]), k))
+        return self._confirm(k, decided_at)
+
+    def flush(self, decided_at: float) -> list[Detection]:
+        """End of stream: every pending candidate is confirmed."""
+        return self._confirm(None, decided_at)
+
+    def _offer(self, c: _Candidate) -> None:
+        if any(self._overlaps(c.start, c.end, a, b) for a, b in self._emitted):
+            return
+        rivals = [p for p in self._pending if self._overlaps(c.start, c.end, p.start, p.end)]
+        if all(c.q < p.q for p in rivals):
+            self._pending = [p for p in self._pending if p not in rivals]
+            self._pending.append(c)
+
+    def _confirm(self, k: int | None, decided_at: float) -> list[Detection]:
+        out: list[Detection] = []
+        keep: list[_Candidate] = []
+        for p in sorted(self._pending, key=lambda p: p.end):
+            if k is not None and k - p.end < self.horizon:
+                keep.append(p)
+                continue
+            if any(self._overlaps(p.start, p.end, a, b) for a, b in self._emitted):
+                continue
+            self._emitted.append((p.start, p.end))
+            out.append(self._detection(p, decided_at))
+        self._pending = keep
+        if k is not None:  # a new candidate starts at most 2 * longest steps back
+            self._emitted = [(a, b) for a, b in self._emitted if b >= k - 2 * self._longest]
+        return out
+
+    def _detection(self, c: _Candidate, decided_at: float) -> Detection:
+        ref = self.references[c.ref]
+        return Detection(
+            ref.label,
+            "body",
+            self.origin + c.start * self.step_s,
+            self.origin + c.end * self.step_s,
+            float(c.q * ref.threshold),
+            decided_at,
+        )

@@ -1,0 +1,174 @@
+"""Training of the whole-body spotter: symbol distances, body references, thresholds.
+
+- **Symbol distances.** Part ``p``'s table ``D_p[a, b]`` is the DTW distance between the
+  first segments of clusters ``a`` and ``b`` (the cluster's founding member), divided by
+  ``scale`` and capped at 1. Index ``rest`` (one past the largest cluster count) is the
+  rest symbol: 0 against itself, 1 against every cluster.
+- **References.** Every labelled span of every training recording: the body states of
+  the steps inside it (:mod:`streamrec.body_states`).
+- **Thresholds.** Each reference gets the scores of its best match ending near the end
+  of every training span (within ``window`` steps): its *own* scores on the other spans of
+  its label (from other recordings when there are any, so that thresholds reflect
+  unseen performers), and *other* scores on spans of other labels and on unlabelled
+  stretches (chunks of ``idle_chunk`` steps, matches starting inside them). The threshold
+  is :func:`~streamrec.spotter.calibrate_threshold` of the two (by default half way from
+  the median own score to the 5 % quantile of the others).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .body_spotter import BodyCdp, BodyReference
+from .body_states import body_states
+from .distance import DtwOptions, dtw
+from .events import Symbol
+from .recording import Label
+from .spotter import calibrate_threshold
+from .symbolizer import Codebook
+
+#: Defaults of the model's ``body`` section.
+BODY_DEFAULTS: dict[str, Any] = {
+    "step_s": 0.1,
+    "scale": 0.1,
+    "horizon_s": 1.0,
+    "overlap": 0.3,
+    "window": 3,
+    "idle_chunk": 30,
+    "own_quantile": 0.5,
+    "other_quantile": 0.05,
+    "position": 0.5,
+}
+
+
+def symbol_distances(
+    books: Mapping[str, Codebook], parts: Sequence[str], dtw_options: DtwOptions, scale: float
+) -> tuple[np.ndarray, int]:
+    """Distance tables ``(P, K + 1, K + 1)`` and the rest symbol ``K`` (module docstring)."""
+    k_max = max(books[p].n_clusters for p in parts)
+    rest = k_max
+    tables = np.ones((len(parts), k_max + 1, k_max + 1))
+    for i, p in enumerate(parts):
+        founders = _founders(books[p])
+        for a, seg_a in enumerate(founders):
+            tables[i, a, a] = 0.0
+            for b in range(a + 1, len(founders)):
+                d = min(1.0, dtw(seg_a, founders[b], dtw_options) / scale)
+                tables[i, a, b] = tables[i, b, a] = d
+        tables[i, rest, rest] = 0.0
+    return tables, rest
+
+
+def _founders(book: Codebook) -> list[np.ndarray]:
+    arrays = book.to_arrays()
+    first: dict[int, np.ndarray] = {}
+    for i, c in enumerate(arrays["cluster"].tolist()):
+        if c not in first:
+            first[c] = arrays["data"][arrays["offsets"][i] : arrays["offsets"][i + 1]]
+    return [first[c] for c in range(book.n_clusters)]
+
+
+def recording_states(
+    symbols: Sequence[Symbol],
+    parts: Sequence[str],
+    rest: int,
+    step_s: float,
+    times: np.ndarray,
+) -> np.ndarray:
+    """Body states of one training recording (steps from its first to its last frame)."""
+    return body_states(
+        symbols, parts, {p: rest for p in parts}, step_s, float(times[0]), float(times[-1])
+    )
+
+
+def _steps_of(lab: Label, origin: float, step_s: float, n: int) -> tuple[int, int]:
+    a = int(np.ceil((lab.start - origin) / step_s - 1e-9))
+    b = int(np.floor((lab.end - origin) / step_s + 1e-9))
+    return max(0, a), min(n - 1, b)
+
+
+def body_references(
+    states: Sequence[np.ndarray],
+    origins: Sequence[float],
+    labels: Sequence[Sequence[Label]],
+    names: Sequence[str],
+    tables: np.ndarray,
+    rest: int,
+    options: Mapping[str, Any],
+    progress: Callable[[str, int, int], None] | None = None,
+) -> tuple[list[BodyReference], int]:
+    """Calibrated references of every labelled span, and how many spans were left out
+    (spans with no step inside, or whose motion is indistinguishable from the others)."""
+    step_s = float(options["step_s"])
+    raw: list[tuple[str, int, int, int]] = []  # label, recording, first step, last step
+    for n, labs in enumerate(labels):
+        for lab in labs:
+            a, b = _steps_of(lab, origins[n], step_s, len(states[n]))
+            if b >= a:
+                raw.append((lab.label, n, a, b))
+    if not raw:
+        return [], 0
+    seqs = [states[n][a : b + 1] for _, n, a, b in raw]
+    cdp = BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64))
+    own: list[list[float]] = [[] for _ in raw]
+    own_same: list[list[float]] = [[] for _ in raw]
+    other: list[list[float]] = [[] for _ in raw]
+    win = int(options["window"])
+    chunk = int(options["idle_chunk"])
+    for n, x in enumerate(states):
+        if progress:
+            progress("calibrate body", n, len(states))
+        if len(x) == 0:
+            continue
+        cdp.reset()
+        scores, starts = cdp.run(x)
+        scores = np.where(np.isfinite(scores), scores, 1.0)
+        inside = np.zeros(len(x), dtype=bool)
+        spans = [(lab.label, *_steps_of(lab, origins[n], step_s, len(x))) for lab in labels[n]]
+        for _, a, b in spans:
+            inside[a : b + 1] = True
+        for name, a, b in spans:
+            if b < a:
+                continue
+            best = scores[max(a, b - win) : b + win + 1].min(axis=0)
+            for k, (label, src, ra, rb) in enumerate(raw):
+                if src == n and ra == a and rb == b:
+                    continue  # the reference itself
+                if name != label:
+                    other[k].append(float(best[k]))
+                elif src == n:
+                    own_same[k].append(float(best[k]))
+                else:
+                    own[k].append(float(best[k]))
+        idle = np.flatnonzero(~inside)
+        for c in range(0, idle.size, chunk):
+            where = idle[c : c + chunk]
+            sc = np.where(starts[where] >= where[0], scores[where], 1.0)
+            best = sc.min(axis=0)
+            for k in range(len(raw)):
+                other[k].append(float(best[k]))
+    if progress:
+        progress("calibrate body", len(states), len(states))
+    refs: list[BodyReference] = []
+    for k, (label, n, a, b) in enumerate(raw):
+        mine = own[k] or own_same[k]
+        hi = float(np.quantile(other[k], options["other_quantile"])) if other[k] else 1.0
+        lo = float(np.quantile(mine, options["own_quantile"])) if mine else 0.0
+        if hi <= lo:
+            continue  # matches other motions or idle time as well as its own
+        threshold = calibrate_threshold(
+            mine or [0.0],
+            other[k],
+            own_quantile=options["own_quantile"],
+            other_quantile=options["other_quantile"],
+            position=options["position"],
+            floor=0.01,
+            ceiling=1.0,
+        )
+        t0 = origins[n] + a * step_s
+        t1 = origins[n] + b * step_s
+        refs.append(BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}"))
+    return refs, len(raw) - len(refs)
