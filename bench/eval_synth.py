@@ -8,10 +8,11 @@ evaluates it with :func:`streamrec.evaluation.evaluate_recordings` on the test s
 :func:`streamrec.evaluation.format_report`.
 
 Options: ``--train N`` / ``--test M`` numbers of sessions (seeds ``--train-seed`` ..
-``+N-1``, default 0, and ``--test-seed`` .. ``+M-1``, default 100); ``--mode`` spotting
-(default, the model's) or sequential (the paper's); ``--compare`` evaluates both modes on
-the same model and prints a side-by-side summary; ``--json OUT`` writes the result(s)
-(with ``--compare``: ``{"spotting": ..., "sequential": ...}``).
+``+N-1``, default 0, and ``--test-seed`` .. ``+M-1``, default 100); ``--variant``
+``body`` (default: the whole-body spotter), ``parts`` (the paper's per-part CDP with our
+vote fusion) or ``parts-sequential`` (the paper's sequential CDP); ``--compare``
+evaluates all three on the same model and prints a side-by-side summary; ``--json OUT``
+writes the result(s) (with ``--compare``: ``{"body": ..., "parts": ..., ...}``).
 """
 
 from __future__ import annotations
@@ -30,7 +31,12 @@ from streamrec.evaluation import evaluate_recordings, format_report  # noqa: E40
 from streamrec.synth import synthesize_session  # noqa: E402
 from streamrec.train import train  # noqa: E402
 
-MODES = ("spotting", "sequential")
+#: Recognizer options of each variant.
+VARIANTS: dict[str, dict[str, str]] = {
+    "body": {"method": "body"},
+    "parts": {"method": "parts", "mode": "spotting"},
+    "parts-sequential": {"method": "parts", "mode": "sequential"},
+}
 
 
 def summary_rows(results: dict[str, dict[str, Any]]) -> str:
@@ -81,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--test", type=int, default=4, help="test sessions (default 4)")
     ap.add_argument("--train-seed", type=int, default=0, help="first training seed (default 0)")
     ap.add_argument("--test-seed", type=int, default=100, help="first test seed (default 100)")
-    ap.add_argument("--mode", choices=MODES, default=None, help="spotting mode (default: model's)")
-    ap.add_argument("--compare", action="store_true", help="evaluate both modes")
+    ap.add_argument("--variant", choices=VARIANTS, default="body", help="method (default body)")
+    ap.add_argument("--compare", action="store_true", help="evaluate every variant")
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON to this file")
     args = ap.parse_args(argv)
     if args.train < 1 or args.test < 1:
@@ -110,18 +116,19 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"model: parts {', '.join(model.parts)}; {len(model.references)} reference patterns "
         f"({model.training.get('references_dropped', 0)} dropped in calibration); "
-        f"default spotting mode {model.spotter.get('mode')!r}; trained in {t_train:.1f} s\n"
+        f"{len(model.body_references)} body references "
+        f"({model.training.get('body_references_dropped', 0)} dropped); "
+        f"trained in {t_train:.1f} s\n"
     )
-    modes = list(MODES) if args.compare else [args.mode or model.spotter.get("mode", "spotting")]
+    modes = list(VARIANTS) if args.compare else [args.variant]
     results: dict[str, dict[str, Any]] = {}
     for mode in modes:
         t1 = time.perf_counter()
-        results[mode] = evaluate_recordings(model, test_takes, mode=mode)
+        results[mode] = evaluate_recordings(model, test_takes, **VARIANTS[mode])
         took = time.perf_counter() - t1
-        title = f"mode {mode} (paper's)" if mode == "sequential" else f"mode {mode}"
-        print(format_report(results[mode], title=f"{title}: evaluated in {took:.1f} s"))
+        print(format_report(results[mode], title=f"variant {mode}: evaluated in {took:.1f} s"))
     if args.compare:
-        print("Spotting against the paper's sequential mode (same model, same test sessions)")
+        print("The three variants (same model, same test sessions)")
         print(summary_rows(results))
     if args.json:
         payload: Any = results if args.compare else results[modes[0]]

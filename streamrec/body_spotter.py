@@ -7,9 +7,9 @@ when ``q_r = A_r / threshold_r < 1``; the step's candidate is the reference of l
 
 Decisions, frame-synchronous:
 
-- a candidate that overlaps a pending one replaces it if its ``q`` is lower, else is
-  dropped (the better of two overlapping explanations wins, so a composite motion beats
-  the shorter motion it contains when it matches better);
+- a candidate that overlaps a pending one replaces it if its ``q`` is lower (or equal
+  and the candidate longer), else is dropped: the better of two overlapping explanations
+  wins, so a composite motion beats the shorter motion it contains when it matches better;
 - a pending candidate is confirmed (emitted) once ``horizon`` steps have passed without a
   better overlapping candidate;
 - a candidate that overlaps an emitted event is dropped, so one motion fires once.
@@ -45,6 +45,11 @@ class _Candidate:
     ref: int
     start: int
     end: int
+
+
+def _better(c: _Candidate, p: _Candidate) -> bool:
+    """Lower ``q`` wins; at equal ``q`` the longer match (it explains more)."""
+    return c.q < p.q or (c.q == p.q and c.end - c.start > p.end - p.start)
 
 
 def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -103,7 +108,9 @@ class BodyCdp:
         """Consume one state ``(P,)``; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
         state = np.ascontiguousarray(x, dtype=np.int64)
         if state.shape != (self.ustates.shape[1],):
-            raise ConfigError(f"body state has shape {state.shape}, expected ({self.ustates.shape[1]},)")
+            raise ConfigError(
+                f"body state has shape {state.shape}, expected ({self.ustates.shape[1]},)"
+            )
         if state.min() < 0 or state.max() >= self.distances.shape[1]:
             raise ConfigError(f"body state {state.tolist()} holds a symbol outside the tables")
         body_cdp_step(
@@ -189,7 +196,7 @@ class BodySpotter:
         if any(self._overlaps(c.start, c.end, a, b) for a, b in self._emitted):
             return
         rivals = [p for p in self._pending if self._overlaps(c.start, c.end, p.start, p.end)]
-        if all(c.q < p.q for p in rivals):
+        if all(_better(c, p) for p in rivals):
             self._pending = [p for p in self._pending if p not in rivals]
             self._pending.append(c)
 

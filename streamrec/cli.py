@@ -11,6 +11,10 @@ from pathlib import Path
 from . import __version__
 from .errors import ConfigError, StreamrecError
 
+#: ``streamrec.model.METHODS``, repeated here so that ``--help`` needs no numba import.
+METHODS = ("body", "parts")
+METHOD_HELP = "recognition method: whole-body spotting (default) or the paper's per-part votes"
+
 
 def _progress(label: str):
     """A one-line progress counter on a terminal, nothing otherwise."""
@@ -116,7 +120,7 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     if missing:
         raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
     rec = rec.select(model.markers)
-    r = Recognizer(model, mode=args.mode)
+    r = Recognizer(model, mode=args.mode, method=args.method)
     out = sys.stdout
     for event in r.update_block(rec.positions, rec.times) + r.flush():
         if args.motions_only and not isinstance(event, Detection):
@@ -131,7 +135,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     model = Model.load(args.model)
     takes = _takes(args.recordings, args.units)
-    result = evaluate_recordings(model, takes, mode=args.mode)
+    result = evaluate_recordings(model, takes, mode=args.mode, method=args.method)
     print(format_report(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
@@ -289,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="MODEL")
     p.add_argument("recording", metavar="RECORDING")
     p.add_argument("--motions-only", action="store_true", help="print only motion lines")
-    p.add_argument("--mode", choices=("spotting", "sequential"), help="spotting rule")
+    p.add_argument("--mode", choices=("spotting", "sequential"), help="per-part spotting rule")
+    p.add_argument("--method", choices=METHODS, help=METHOD_HELP)
     p.add_argument("--units", choices=("m", "cm", "mm"))
     p.set_defaults(func=cmd_recognize)
 
@@ -303,7 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="MODEL")
     p.add_argument("recordings", nargs="+", metavar="RECORDING")
     p.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
-    p.add_argument("--mode", choices=("spotting", "sequential"))
+    p.add_argument("--mode", choices=("spotting", "sequential"), help="per-part spotting rule")
+    p.add_argument("--method", choices=METHODS, help=METHOD_HELP)
     p.add_argument("--units", choices=("m", "cm", "mm"))
     p.set_defaults(func=cmd_evaluate)
 

@@ -80,7 +80,9 @@ class RecordingEvents:
     labels: Sequence[Label]
 
 
-def run_recognizer(model: Model, recording: Recording, *, mode: str | None = None) -> list[Any]:
+def run_recognizer(
+    model: Model, recording: Recording, *, mode: str | None = None, method: str | None = None
+) -> list[Any]:
     """Every event of ``recording`` (symbols, part and body detections), in decision order.
 
     The recording's markers are reordered to the model's; a missing one is a
@@ -95,7 +97,7 @@ def run_recognizer(model: Model, recording: Recording, *, mode: str | None = Non
                 f"{list(rec.markers)}"
             )
         rec = rec.select(model.markers)
-    recognizer = Recognizer(model, mode=mode, parts_events=True)
+    recognizer = Recognizer(model, mode=mode, method=method, parts_events=True)
     return recognizer.update_block(rec.positions, rec.times) + recognizer.flush()
 
 
@@ -104,11 +106,13 @@ def evaluate_recordings(
     takes: Sequence[tuple[Recording, Sequence[Label]]],
     *,
     mode: str | None = None,
+    method: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Run the recognizer over each ``(recording, labels)`` and score it (module docstring).
 
-    ``mode`` overrides the model's spotting mode (``"spotting"`` or the paper's
+    ``method`` overrides the model's recognition method (``"body"`` or the paper's
+    ``"parts"``), ``mode`` the per-part spotting mode (``"spotting"`` or the paper's
     ``"sequential"``); ``progress(done, total)`` is called before each recording and once
     at the end.
     """
@@ -118,7 +122,7 @@ def evaluate_recordings(
     for n, (rec, labels) in enumerate(takes):
         if progress:
             progress(n, len(takes))
-        events = run_recognizer(model, rec, mode=mode)
+        events = run_recognizer(model, rec, mode=mode, method=method)
         runs.append(RecordingEvents(rec.name, rec.n_frames, rec.duration, events, list(labels)))
     if progress:
         progress(len(takes), len(takes))

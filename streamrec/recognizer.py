@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
+from .body_spotter import BodySpotter
+from .body_states import TIME_EPS, BodyStates
 from .errors import ConfigError, InputError
 from .events import Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
-from .body_spotter import BodySpotter
-from .body_states import TIME_EPS, BodyStates
 from .model import METHODS, Model
 from .segmenter import Segmenter
 from .spotter import Reference, Spotter
@@ -69,7 +69,7 @@ class Recognizer:
         self.model = model
         self.mode = mode or model.spotter.get("mode", "spotting")
         if method is None:
-            method = "parts" if mode == "sequential" or parts_events else model.method
+            method = "parts" if mode == "sequential" else model.method
         if method not in METHODS:
             raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
         if method == "body" and not model.body_references:

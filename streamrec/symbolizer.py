@@ -173,7 +173,7 @@ class Symbolizer:
             segment.start,
             segment.end,
             dist,
-            segment.rest,
+            is_still(segment, self.still_m),
             segment.decided_at,
             segment.end_kind,
         )

@@ -155,13 +155,8 @@ def train(
         segs = part_segments(rec, parts, body_frame, opts.segmenter, fps)
         segs.sort(key=lambda s: (s.start, s.part))
         syms = []
-        body_syms = []
         for s in segs:
             symbol = books[s.part].learn(s.positions)
-            body_syms.append(
-                Symbol(s.part, symbol, s.start_frame, s.end_frame, s.start, s.end, 0.0,
-                       s.rest, s.decided_at, s.end_kind)
-            )  # fmt: skip
             syms.append(
                 Symbol(
                     s.part,
@@ -176,10 +171,10 @@ def train(
                     s.end_kind,
                 )
             )
+        body_streams.append(syms)
         if opts.spotter.get("skip_still", False):
             syms = [s for s in syms if not s.rest]
         streams.append(symbols_by_part(syms, parts))
-        body_streams.append(body_syms)
     if progress:
         progress("segment+cluster", len(recs), len(recs))
 

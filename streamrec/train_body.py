@@ -34,7 +34,7 @@ from .symbolizer import Codebook
 BODY_DEFAULTS: dict[str, Any] = {
     "step_s": 0.1,
     "scale": 0.1,
-    "horizon_s": 1.0,
+    "horizon_s": 0.7,
     "overlap": 0.3,
     "window": 3,
     "idle_chunk": 30,

@@ -132,3 +132,9 @@ def test_plot_writes_a_png(trained, tmp_path, capsys) -> None:
     png = tmp_path / "take.png"
     assert main(["plot", str(model), str(paths[1]), "-o", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_cli_methods_match_the_model() -> None:
+    from streamrec import cli, model
+
+    assert cli.METHODS == model.METHODS

@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from streamrec import InputError, ModelError
+from streamrec import ConfigError, InputError, ModelError
 from streamrec.events import Detection, Symbol
 from streamrec.metrics import event_scores
 from streamrec.model import Model
@@ -39,35 +39,78 @@ def key(e):
     return ("m", e.label, e.part, e.start, e.end, e.score, e.decided_at)
 
 
-def test_recognizes_trained_motions_of_an_unseen_performer(model, held_out) -> None:
+METHODS = ["body", "parts"]
+
+
+# Three training performers are few for the body spotter: on this held-out performer it
+# finds a third of the motions (its arm circles fall into other primitives) but makes no
+# false event; with six performers it finds 98 % (bench/eval_synth.py).
+@pytest.mark.parametrize("method, recall", [("body", 0.3), ("parts", 0.5)])
+def test_recognizes_trained_motions_of_an_unseen_performer(model, held_out, method, recall) -> None:
     rec, labels = held_out
-    events = recognize(model, rec.positions, rec.times)
+    events = recognize(model, rec.positions, rec.times, method=method)
     body = [e for e in events if isinstance(e, Detection)]
     assert all(d.part == "body" for d in body)
-    assert event_scores(body, labels)["event_recall"] >= 0.5
+    scores = event_scores(body, labels)
+    assert scores["event_recall"] >= recall and scores["event_precision"] >= 0.8
 
 
-def test_stays_silent_on_a_still_performer(model, held_out) -> None:
+def test_the_default_method_is_the_body_spotter(model) -> None:
+    assert model.method == "body" and Recognizer(model).method == "body"
+    assert Recognizer(model, mode="sequential").method == "parts"
+    with pytest.raises(ConfigError, match="method"):
+        Recognizer(model, method="votes")
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_stays_silent_on_a_still_performer(model, held_out, method) -> None:
     rec, _ = held_out
     rng = np.random.default_rng(0)
     still = np.repeat(rec.positions[:1], 2400, axis=0) + rng.normal(0, 0.0015, (2400, 24, 3))
-    events = recognize(model, still, np.arange(2400) / 120.0)
+    events = recognize(model, still, np.arange(2400) / 120.0, method=method)
     assert not [e for e in events if isinstance(e, Detection)]
 
 
-def test_mostly_silent_on_motions_it_was_never_taught(model) -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_mostly_silent_on_motions_it_was_never_taught(model, method) -> None:
     rec, labels = synthesize_session(51, exercises=UNTRAINED, reps=(2, 3))
-    events = recognize(model, rec.positions, rec.times)
+    events = recognize(model, rec.positions, rec.times, method=method)
     body = [e for e in events if isinstance(e, Detection)]
     assert len(body) <= len(labels) // 2
 
 
-def test_frame_by_frame_equals_one_call(model, held_out) -> None:
+def test_body_states_while_streaming_equal_those_of_the_final_segments(model, held_out) -> None:
+    """Resting parts are taken as resting before their rest segment is decided; that
+    guess must be what the decided segments say."""
+    from streamrec.body_states import body_states
+
+    rec, _ = held_out
+    r = Recognizer(model)
+    rows: list[np.ndarray] = []
+    advance = r._states.advance  # type: ignore[union-attr]
+
+    def spy(rest_known: float) -> list[np.ndarray]:
+        out = advance(rest_known)
+        rows.extend(out)
+        return out
+
+    r._states.advance = spy  # type: ignore[union-attr,method-assign]
+    events = r.update_block(rec.positions, rec.times) + r.flush()
+    symbols = [e for e in events if isinstance(e, Symbol)]
+    rest = {p: model.body_rest for p in model.parts}
+    offline = body_states(
+        symbols, model.parts, rest, model.body["step_s"], rec.times[0], rec.times[-1]
+    )
+    np.testing.assert_array_equal(np.stack(rows), offline)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_frame_by_frame_equals_one_call(model, held_out, method) -> None:
     rec, _ = held_out
     rec = rec.frames(0, 4000)
-    batch = recognize(model, rec.positions, rec.times)
+    batch = recognize(model, rec.positions, rec.times, method=method)
     assert any(isinstance(e, Detection) for e in batch)
-    r = Recognizer(model)
+    r = Recognizer(model, method=method)
     stream = []
     for i in range(rec.n_frames):
         stream.extend(r.update(rec.positions[i], rec.times[i]))
@@ -75,10 +118,11 @@ def test_frame_by_frame_equals_one_call(model, held_out) -> None:
     assert [key(e) for e in stream] == [key(e) for e in batch]
 
 
-def test_random_blocks_equal_one_call(model, held_out) -> None:
+@pytest.mark.parametrize("opts", [{"method": "body"}, {"method": "parts", "parts_events": True}])
+def test_random_blocks_equal_one_call(model, held_out, opts) -> None:
     rec, _ = held_out
-    batch = recognize(model, rec.positions, rec.times, parts_events=True)
-    r = Recognizer(model, parts_events=True)
+    batch = recognize(model, rec.positions, rec.times, **opts)
+    r = Recognizer(model, **opts)
     rng = np.random.default_rng(1)
     out, i = [], 0
     while i < rec.n_frames:
@@ -89,10 +133,11 @@ def test_random_blocks_equal_one_call(model, held_out) -> None:
     assert [key(e) for e in out] == [key(e) for e in batch]
 
 
-def test_reset_flush_and_copies(model, held_out) -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_reset_flush_and_copies(model, held_out, method) -> None:
     rec, _ = held_out
     rec = rec.frames(0, 3000)
-    r = Recognizer(model)
+    r = Recognizer(model, method=method)
     first = r.update_block(rec.positions, rec.times) + r.flush()
     assert r.flush() == []
     with pytest.raises(InputError, match="flushed"):
@@ -129,6 +174,10 @@ def test_model_round_trip_gives_the_same_events(model, held_out, tmp_path) -> No
     model.save(path)
     loaded = Model.load(path)
     assert loaded.references == model.references and loaded.parts == model.parts
+    assert len(loaded.body_references) == len(model.body_references) > 0
+    for a, b in zip(loaded.body_references, model.body_references, strict=True):
+        assert (a.label, a.threshold, a.source) == (b.label, b.threshold, b.source)
+        np.testing.assert_array_equal(a.states, b.states)
     a = recognize(model, rec.positions, rec.times)
     b = recognize(loaded, rec.positions, rec.times)
     assert [key(e) for e in a] == [key(e) for e in b]

@@ -1,0 +1,61 @@
+"""Plain reference for CDP over body states (:mod:`streamrec.kernels.body_cdp`).
+
+The same recurrences as :mod:`naive_cdp` (paper formulas 7-10, 1-based, ties (a), (b),
+(c)), with the graded local distance between two body states written out directly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+INF = math.inf
+
+State = Sequence[int]
+
+
+def local_distance(x: State, r: State, tables: Sequence, rest: Sequence[int]) -> float:
+    """Sum of the parts' table distances over the parts not at rest in both states."""
+    total = 0.0
+    active = 0
+    for p, (a, b) in enumerate(zip(x, r, strict=True)):
+        total += float(tables[p][a][b])
+        if not (a == rest[p] and b == rest[p]):
+            active += 1
+    return total / max(1, active)
+
+
+def body_cdp_scores(
+    x: Sequence[State], r: Sequence[State], tables: Sequence, rest: Sequence[int]
+) -> list[tuple[float, int]]:
+    """``(A(t), start)`` for t = 1..T; ``(inf, -1)`` where no path ends."""
+    T, N = len(x), len(r)
+
+    def d(t: int, m: int) -> float:
+        return local_distance(x[t - 1], r[m - 1], tables, rest)
+
+    S = [[INF] * (N + 1) for _ in range(T + 1)]
+    L = [[0] * (N + 1) for _ in range(T + 1)]
+    st = [[-1] * (N + 1) for _ in range(T + 1)]
+    for t in range(T + 1):
+        S[t][0], L[t][0], st[t][0] = 0.0, 0, t
+    for t in range(1, T + 1):
+        for m in range(1, N + 1):
+            options = []
+            if t >= 2:
+                options.append((S[t - 2][m - 1] + 2 * d(t - 1, m) + d(t, m), t - 2, m - 1, 3))
+            options.append((S[t - 1][m - 1] + 2 * d(t, m), t - 1, m - 1, 2))
+            if m >= 2:
+                options.append((S[t - 1][m - 2] + 2 * d(t, m - 1) + d(t, m), t - 1, m - 2, 3))
+            best = None
+            for opt in options:
+                if opt[0] < INF and (best is None or opt[0] < best[0]):
+                    best = opt
+            if best is not None:
+                s, pt, pm, w = best
+                S[t][m], L[t][m], st[t][m] = s, L[pt][pm] + w, st[pt][pm]
+    out = []
+    for t in range(1, T + 1):
+        s = S[t][N]
+        out.append((s / L[t][N], st[t][N]) if s < INF else (INF, -1))
+    return out
