@@ -135,7 +135,8 @@ class BodyCdp:
 class BodySpotter:
     """Spots the motions of ``references`` in a stream of body states (module docstring).
 
-    ``step_s`` and the origin convert step indices to seconds; ``horizon`` is in steps.
+    ``step_s`` and the origin convert step indices to seconds; ``horizon`` is in steps;
+    the offsets (learned in training) are added to each detected span's start and end.
     """
 
     def __init__(
@@ -147,6 +148,8 @@ class BodySpotter:
         step_s: float,
         horizon: int = 10,
         overlap: float = 0.3,
+        start_offset_s: float = 0.0,
+        end_offset_s: float = 0.0,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -161,6 +164,8 @@ class BodySpotter:
         self.step_s = float(step_s)
         self.horizon = int(horizon)
         self.overlap = float(overlap)
+        self.start_offset_s = float(start_offset_s)
+        self.end_offset_s = float(end_offset_s)
         self._inv_thr = 1.0 / thresholds
         self._cdp = BodyCdp([r.states for r in references], distances, rest)
         self._longest = int(self._cdp.lengths.max())
@@ -221,8 +226,8 @@ class BodySpotter:
         return Detection(
             ref.label,
             "body",
-            self.origin + c.start * self.step_s,
-            self.origin + c.end * self.step_s,
+            self.origin + c.start * self.step_s + self.start_offset_s,
+            self.origin + c.end * self.step_s + self.end_offset_s,
             float(c.q * ref.threshold),
             decided_at,
         )

@@ -131,6 +131,8 @@ class Recognizer:
                 step_s=step,
                 horizon=max(0, round(float(b["horizon_s"]) / step)),
                 overlap=float(b["overlap"]),
+                start_offset_s=float(b.get("start_offset_s", 0.0)),
+                end_offset_s=float(b.get("end_offset_s", 0.0)),
             )
         self._prev_times = np.zeros(0)  # the last frame times before the current block
         self._frame = 0

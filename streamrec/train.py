@@ -213,7 +213,7 @@ def train(
         recording_states(syms, parts, rest, float(body["step_s"]), rec.times)
         for syms, (rec, _) in zip(body_streams, recs, strict=True)
     ]
-    body_refs, body_dropped = body_references(
+    body_refs, body_dropped, (start_offset, end_offset) = body_references(
         states,
         [float(rec.times[0]) for rec, _ in recs],
         [labels for _, labels in recs],
@@ -223,6 +223,7 @@ def train(
         body,
         progress,
     )
+    body["start_offset_s"], body["end_offset_s"] = start_offset, end_offset
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),

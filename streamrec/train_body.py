@@ -13,6 +13,10 @@
   stretches (chunks of ``idle_chunk`` steps, matches starting inside them). The threshold
   is :func:`~streamrec.spotter.calibrate_threshold` of the two (by default half way from
   the median own score to the 5 % quantile of the others).
+- **Span offsets.** A match covers the steps inside a motion, so it starts a little after
+  the labelled start and ends a little before the labelled end; the median offsets over
+  the own matches are stored (``start_offset_s``, ``end_offset_s``) and added to every
+  detected span.
 """
 
 from __future__ import annotations
@@ -99,9 +103,10 @@ def body_references(
     rest: int,
     options: Mapping[str, Any],
     progress: Callable[[str, int, int], None] | None = None,
-) -> tuple[list[BodyReference], int]:
-    """Calibrated references of every labelled span, and how many spans were left out
-    (spans with no step inside, or whose motion is indistinguishable from the others)."""
+) -> tuple[list[BodyReference], int, tuple[float, float]]:
+    """Calibrated references of every labelled span, how many spans were left out (no
+    step inside, or the motion is indistinguishable from the others), and the median
+    offsets ``(start, end)`` from the matched spans to the labelled ones in seconds."""
     step_s = float(options["step_s"])
     raw: list[tuple[str, int, int, int]] = []  # label, recording, first step, last step
     for n, labs in enumerate(labels):
@@ -110,12 +115,13 @@ def body_references(
             if b >= a:
                 raw.append((lab.label, n, a, b))
     if not raw:
-        return [], 0
+        return [], 0, (0.0, 0.0)
     seqs = [states[n][a : b + 1] for _, n, a, b in raw]
     cdp = BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64))
     own: list[list[float]] = [[] for _ in raw]
     own_same: list[list[float]] = [[] for _ in raw]
     other: list[list[float]] = [[] for _ in raw]
+    offsets: list[tuple[float, float]] = []  # label start / end minus the match's
     win = int(options["window"])
     chunk = int(options["idle_chunk"])
     for n, x in enumerate(states):
@@ -130,19 +136,23 @@ def body_references(
         spans = [(lab.label, *_steps_of(lab, origins[n], step_s, len(x))) for lab in labels[n]]
         for _, a, b in spans:
             inside[a : b + 1] = True
-        for name, a, b in spans:
+        for (name, a, b), lab in zip(spans, labels[n], strict=True):
             if b < a:
                 continue
-            best = scores[max(a, b - win) : b + win + 1].min(axis=0)
+            lo = max(a, b - win)
+            window = scores[lo : b + win + 1]
+            best = window.min(axis=0)
+            at = lo + window.argmin(axis=0)
             for k, (label, src, ra, rb) in enumerate(raw):
                 if src == n and ra == a and rb == b:
                     continue  # the reference itself
                 if name != label:
                     other[k].append(float(best[k]))
-                elif src == n:
-                    own_same[k].append(float(best[k]))
-                else:
-                    own[k].append(float(best[k]))
+                    continue
+                (own_same if src == n else own)[k].append(float(best[k]))
+                if starts[at[k], k] >= 0:
+                    s0 = origins[n] + starts[at[k], k] * step_s
+                    offsets.append((lab.start - s0, lab.end - (origins[n] + at[k] * step_s)))
         idle = np.flatnonzero(~inside)
         for c in range(0, idle.size, chunk):
             where = idle[c : c + chunk]
@@ -171,4 +181,8 @@ def body_references(
         t0 = origins[n] + a * step_s
         t1 = origins[n] + b * step_s
         refs.append(BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}"))
-    return refs, len(raw) - len(refs)
+    pads = (0.0, 0.0)
+    if offsets:
+        med = np.median(np.array(offsets), axis=0)
+        pads = (float(med[0]), float(med[1]))
+    return refs, len(raw) - len(refs), pads
