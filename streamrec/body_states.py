@@ -65,6 +65,8 @@ class BodyStates:
         self._pending: list[deque[tuple[float, float, int]]] = [deque() for _ in range(n)]
         self._known = np.full(n, -math.inf)  # time up to which each part's state is known
         self._open = np.ones(n, dtype=bool)  # at rest / lost after its last segment
+        self._known_l = [-math.inf] * n  # the same as lists, for the per-frame checks
+        self._open_l = [True] * n
 
     @property
     def n_steps(self) -> int:
@@ -95,6 +97,8 @@ class BodyStates:
         self._pending[i].append((symbol.start, symbol.end, state))
         self._known[i] = max(self._known[i], symbol.end)
         self._open[i] = bool(symbol.end_kind & OPEN_AFTER)
+        self._known_l[i] = float(self._known[i])
+        self._open_l[i] = bool(self._open[i])
 
     def ready_until(self, rest_known: float) -> float:
         """Time up to which every part's state is known, given that resting or lost parts
@@ -111,8 +115,8 @@ class BodyStates:
         t = self.next_step_time()
         if t is None:
             return True
-        known = np.where(self._open, math.inf, self._known)
-        return bool(known.min() < t - TIME_EPS)
+        limit = t - TIME_EPS
+        return any(k < limit and not o for k, o in zip(self._known_l, self._open_l, strict=True))
 
     def advance(self, rest_known: float) -> list[np.ndarray]:
         """States ``(P,)`` of every step now known, in order (each emitted once)."""

@@ -252,11 +252,16 @@ class Recognizer:
         tau = self._states.next_step_time()
         if tau is None or self._states.waiting_for_segments():
             return 1 << 62
-        both = np.concatenate([self._prev_times, self._times])
-        i = int(np.searchsorted(both, tau - TIME_EPS, side="left"))
-        if i >= both.size:
-            return 1 << 62
-        return self._t0 - self._prev_times.size + i + self._lookahead
+        target = tau - TIME_EPS
+        times = self._times
+        if times.size and times[-1] < target:
+            return 1 << 62  # not within this block
+        prev = self._prev_times
+        if times.size and (times[0] >= target) and prev.size and prev[-1] >= target:
+            i = int(np.searchsorted(prev, target, side="left"))
+            return self._t0 - prev.size + i + self._lookahead
+        i = int(np.searchsorted(times, target, side="left"))
+        return self._t0 + i + self._lookahead
 
     def _step(self, f: int, segments: Sequence[Segment], k: int, events: list[Event]) -> int:
         """Frame ``f``: time-outs due, then the symbols confirmed at ``f``, then fusion."""

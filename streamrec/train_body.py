@@ -139,10 +139,10 @@ def body_references(
         for (name, a, b), lab in zip(spans, labels[n], strict=True):
             if b < a:
                 continue
-            lo = max(a, b - win)
-            window = scores[lo : b + win + 1]
+            w0 = max(a, b - win)
+            window = scores[w0 : b + win + 1]
             best = window.min(axis=0)
-            at = lo + window.argmin(axis=0)
+            at = w0 + window.argmin(axis=0)
             for k, (label, src, ra, rb) in enumerate(raw):
                 if src == n and ra == a and rb == b:
                     continue  # the reference itself
