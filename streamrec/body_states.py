@@ -63,10 +63,10 @@ class BodyStates:
         self.origin: float | None = None
         self._step = 0  # next step to emit
         self._pending: list[deque[tuple[float, float, int]]] = [deque() for _ in range(n)]
-        self._known = np.full(n, -math.inf)  # time up to which each part's state is known
-        self._open = np.ones(n, dtype=bool)  # at rest / lost after its last segment
-        self._known_l = [-math.inf] * n  # the same as lists, for the per-frame checks
-        self._open_l = [True] * n
+        # per part: time up to which its state is known; at rest / lost after its last
+        # segment (plain lists: they are read on every frame)
+        self._known = [-math.inf] * n
+        self._open = [True] * n
 
     @property
     def n_steps(self) -> int:
@@ -95,28 +95,27 @@ class BodyStates:
             return
         state = int(self._rest[i]) if symbol.rest else int(symbol.symbol)
         self._pending[i].append((symbol.start, symbol.end, state))
-        self._known[i] = max(self._known[i], symbol.end)
+        self._known[i] = max(self._known[i], float(symbol.end))
         self._open[i] = bool(symbol.end_kind & OPEN_AFTER)
-        self._known_l[i] = float(self._known[i])
-        self._open_l[i] = bool(self._open[i])
 
     def ready_until(self, rest_known: float) -> float:
         """Time up to which every part's state is known, given that resting or lost parts
         are known up to ``rest_known``."""
-        known = np.where(self._open, np.maximum(self._known, rest_known), self._known)
-        return float(known.min())
+        return min(
+            max(k, rest_known) if o else k for k, o in zip(self._known, self._open, strict=True)
+        )
 
     def next_step_time(self) -> float | None:
         return None if self.origin is None else self.step_time(self._step)
 
-    def waiting_for_segments(self, rest_known: float = math.inf) -> bool:
+    def waiting_for_segments(self) -> bool:
         """True if the next step needs a segment that has not been decided yet (so only a
         new symbol, not the passing of time, can make it ready)."""
         t = self.next_step_time()
         if t is None:
             return True
         limit = t - TIME_EPS
-        return any(k < limit and not o for k, o in zip(self._known_l, self._open_l, strict=True))
+        return any(k < limit and not o for k, o in zip(self._known, self._open, strict=True))
 
     def advance(self, rest_known: float) -> list[np.ndarray]:
         """States ``(P,)`` of every step now known, in order (each emitted once)."""
