@@ -53,19 +53,20 @@ def _better(c: _Candidate, p: _Candidate) -> bool:
 
 
 def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Distinct states ``(U, P)``, cell index ``(R, Nmax)`` (-1 past the end) and lengths."""
+    """Distinct states ``(U, P)`` (sorted), cell index ``(R, Nmax)`` (-1 past the end) and
+    lengths."""
     if not states:
         raise ConfigError("at least one body reference is needed, got none")
-    table: dict[tuple[int, ...], int] = {}
     lengths = np.array([len(s) for s in states], dtype=np.int64)
     if lengths.min() < 1:
         raise ConfigError("a body reference needs at least one state")
+    rows = np.concatenate([np.asarray(s, dtype=np.int64) for s in states])
+    ustates, inverse = np.unique(rows, axis=0, return_inverse=True)
     cell = np.full((len(states), int(lengths.max())), -1, dtype=np.int64)
-    for r, seq in enumerate(states):
-        for m, row in enumerate(np.asarray(seq, dtype=np.int64)):
-            cell[r, m] = table.setdefault(tuple(int(v) for v in row), len(table))
-    ustates = np.array(list(table), dtype=np.int64).reshape(len(table), -1)
-    return ustates, cell, lengths
+    ends = np.cumsum(lengths)
+    for r, (end, n) in enumerate(zip(ends.tolist(), lengths.tolist(), strict=True)):
+        cell[r, :n] = inverse.ravel()[end - n : end]
+    return np.ascontiguousarray(ustates), cell, lengths
 
 
 class BodyCdp:
@@ -77,7 +78,12 @@ class BodyCdp:
         self.ustates, self.cell, self.lengths = pack_states(states)
         self.distances = np.ascontiguousarray(distances, dtype=np.float64)
         self.rest = np.ascontiguousarray(rest, dtype=np.int64)
+        self._ustates_t = np.ascontiguousarray(self.ustates.T)
         n_parts = self.ustates.shape[1]
+        if self.rest.shape != (n_parts,):
+            raise ConfigError(
+                f"rest must hold one rest symbol per part ({n_parts}), got shape {self.rest.shape}"
+            )
         if self.distances.ndim != 3 or self.distances.shape[0] != n_parts:
             raise ConfigError(
                 f"distance tables must be (parts, K, K) with {n_parts} parts, "
@@ -94,6 +100,7 @@ class BodyCdp:
         self._start = np.empty((2, r, nmax + 1), dtype=np.int64)
         self._du = np.zeros(self.ustates.shape[0])
         self._du_prev = np.zeros(self.ustates.shape[0])
+        self._active = np.zeros(self.ustates.shape[0], dtype=np.int64)
         self._meta = np.zeros(1, dtype=np.int64)
         self.scores = np.full(r, np.inf)
         self.starts = np.full(r, -1, dtype=np.int64)
@@ -114,8 +121,8 @@ class BodyCdp:
         if state.min() < 0 or state.max() >= self.distances.shape[1]:
             raise ConfigError(f"body state {state.tolist()} holds a symbol outside the tables")
         body_cdp_step(
-            self.cell, self.lengths, self.ustates, self.distances, self.rest,
-            self._S, self._L, self._start, self._du, self._du_prev, self._meta,
+            self.cell, self.lengths, self._ustates_t, self.distances, self.rest,
+            self._S, self._L, self._start, self._du, self._du_prev, self._active, self._meta,
             state, self.t, self.scores, self.starts,
         )  # fmt: skip
         return self.scores, self.starts

@@ -164,7 +164,7 @@ class SegmentIndex:
         self._count = 0
         self._stats = np.zeros(3, dtype=np.int64)
         self._longest = 1
-        self._keys, self._order, self._row = _k.nn_workspace(self._offsets[:1])
+        self._keys, self._order, self._row, self._tail = _k.nn_workspace(self._offsets[:1])
 
     @property
     def options(self) -> DtwOptions:
@@ -227,7 +227,10 @@ class SegmentIndex:
             raise ConfigError(f"exact_search must be 'pruned' or 'brute', got {exact_search!r}")
         if self._count == 0:
             raise ValueError("SegmentIndex is empty: add() at least one segment before nearest()")
-        q = prepare(query, self._options, origin=origin, scale=scale)
+        if origin is None and scale == 1.0 and not self._options.translate:
+            q = _as_segment(query, "query")  # nothing to apply: searched as it is, not copied
+        else:
+            q = prepare(query, self._options, origin=origin, scale=scale)
         k = self._count
         data = self._data[: self._offsets[k]]
         offsets = self._offsets[: k + 1]
@@ -238,6 +241,8 @@ class SegmentIndex:
             self._order = np.empty(2 * k, dtype=np.int64)
         if self._row.shape[0] < self._longest:
             self._row = np.empty(self._longest)
+        if self._tail.shape[0] < q.shape[0]:
+            self._tail = np.empty(q.shape[0])
         if exact_search == "brute":
             idx, dist = _k.nn_brute(q, data, offsets, band, normalize, self._row)
         else:
@@ -252,6 +257,7 @@ class SegmentIndex:
                 self._keys,
                 self._order,
                 self._row,
+                self._tail,
                 self._stats,
             )
         return int(idx), float(dist)

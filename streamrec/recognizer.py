@@ -89,8 +89,9 @@ class Recognizer:
         }
         # one spotter per part and motion, so that a stroke shared by two motions votes
         # for both and the fusion can tell them apart by the other parts
+        # (built only for the parts method: the body method does not read them)
         by_key: dict[tuple[str, str], list[Reference]] = {}
-        for r in model.references:
+        for r in model.references if method == "parts" else []:
             by_key.setdefault((r.part, r.label), []).append(
                 Reference(r.label, r.symbols, r.threshold)
             )
@@ -117,7 +118,8 @@ class Recognizer:
         self._by_part: dict[str, list[Spotter]] = {}
         for (part, _), spotter in self._spotters.items():
             self._by_part.setdefault(part, []).append(spotter)
-        self._fusion = Fusion(self._parts, **self._fusion_opts)
+        # (the body method feeds it nothing; it still needs parts to be built)
+        self._fusion = Fusion(self._parts or list(m.parts), **self._fusion_opts)
         self._states: BodyStates | None = None
         self._body: BodySpotter | None = None
         if self.method == "body":

@@ -17,6 +17,7 @@ import numpy as np
 from .distance import DtwOptions, SegmentIndex
 from .errors import ConfigError
 from .events import Segment, Symbol
+from .kernels.segment_ops import max_extent, resample_into
 
 
 @dataclass(frozen=True)
@@ -58,20 +59,16 @@ def resample(positions: np.ndarray, points: int) -> np.ndarray:
     n = positions.shape[0]
     if points == 0 or n == points:
         return positions
-    x = np.linspace(0.0, n - 1.0, points)
-    i = np.minimum(x.astype(np.int64), max(n - 2, 0))
-    w = (x - i)[:, None]
-    if n == 1:
-        return np.repeat(positions, points, axis=0)
-    return np.ascontiguousarray(positions[i] * (1.0 - w) + positions[i + 1] * w)
+    out = np.empty((points, 3))
+    resample_into(np.ascontiguousarray(positions, dtype=np.float64), out)
+    return out
 
 
 def is_still(segment: Segment, still_m: float) -> bool:
     """Whether ``segment`` is inside a rest or moves less than ``still_m`` on every axis."""
     if segment.rest:
         return True
-    extent = segment.positions.max(axis=0) - segment.positions.min(axis=0)
-    return bool(extent.max() < still_m)
+    return bool(max_extent(np.ascontiguousarray(segment.positions, dtype=np.float64)) < still_m)
 
 
 class Codebook:

@@ -74,6 +74,8 @@ def test_pack_states_stores_each_distinct_state_once() -> None:
         pack_states([])
     with pytest.raises(ConfigError, match="outside"):
         BodyCdp([a], np.zeros((2, 1, 1)), np.array([0, 0]))
+    with pytest.raises(ConfigError, match="one rest symbol per part"):
+        BodyCdp([a], np.zeros((2, 2, 2)), np.array([1]))
 
 
 def sym(part: str, s: int, start: float, end: float, *, rest=False, kind=0) -> Symbol:

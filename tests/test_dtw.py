@@ -215,6 +215,35 @@ def test_early_abandoning_is_exact(band: int) -> None:
                 assert got == np.inf
 
 
+@pytest.mark.parametrize("band", [-1, 0, 3])
+def test_early_abandoning_with_tail_bounds_is_exact(band: int) -> None:
+    rng = np.random.default_rng(19)
+    row, tail = np.empty(64), np.empty(64)
+    for _ in range(200):
+        m, n = (int(x) for x in rng.integers(1, 40, size=2))
+        a, b = walk(rng, m), walk(rng, n)
+        k.tail_bounds(a, b, *b.min(axis=0), *b.max(axis=0), tail)
+        d = k.dtw_kernel(a, b, band, np.inf, row)
+        assert tail[0] + naive_dtw.euclid(a[0], b[0]) <= d * (1 + 1e-12)
+        assert k.dtw_kernel(a, b, band, np.inf, row, tail) == d
+        for cutoff in [d, np.nextafter(d, np.inf), np.nextafter(d, 0.0), d * 0.9, d * 1.5]:
+            got = k.dtw_kernel(a, b, band, cutoff, row, tail)
+            assert got == (d if d <= cutoff else np.inf)
+
+
+def test_tail_bounds_count_the_last_cell_and_the_boxes() -> None:
+    a = np.zeros((50, 3))
+    b = np.zeros((50, 3))
+    b[-1] = 10.0  # the path's last cell costs sqrt(300); every other row can cost 0
+    tail = np.empty(50)
+    k.tail_bounds(a, b, *b.min(axis=0), *b.max(axis=0), tail)
+    assert tail[0] == pytest.approx(np.sqrt(300.0)) and tail[0] <= np.sqrt(300.0)
+    assert tail[49] == 0.0
+    far = a + 20.0  # every row of ``far`` lies 20 * sqrt(3) beyond b's box on each axis
+    k.tail_bounds(far, b, *b.min(axis=0), *b.max(axis=0), tail)
+    assert tail[0] == pytest.approx(48 * np.sqrt(300.0) + np.sqrt(300.0))
+
+
 def test_early_abandoning_stops_early() -> None:
     a = np.zeros((50, 3))
     b = np.ones((50, 3))
@@ -342,12 +371,12 @@ def test_pruned_kernel_equals_brute_on_random_sets_with_ties(normalize: bool, ba
         lo = np.array([s.min(axis=0) for s in segs])
         hi = np.array([s.max(axis=0) for s in segs])
         stats = np.zeros(3, np.int64)
-        keys, order, row = k.nn_workspace(offsets)
+        keys, order, row, tail = k.nn_workspace(offsets, 25)
         queries = [walk(rng, int(rng.integers(1, 25))), segs[int(rng.integers(len(segs)))], dup]
         for query in queries:
             brute = k.nn_brute(query, data, offsets, band, normalize, row)
             pruned = k.nn_pruned(
-                query, data, offsets, lo, hi, band, normalize, keys, order, row, stats
+                query, data, offsets, lo, hi, band, normalize, keys, order, row, tail, stats
             )
             assert pruned == brute
             assert stats.sum() - stats[1] == len(segs)

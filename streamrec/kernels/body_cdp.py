@@ -13,11 +13,14 @@ its rest symbol. A part at rest in both states neither costs nor counts, so a mo
 arm is judged on that arm (plus any part that moves where it should not), not diluted by
 seven resting parts.
 
-Distinct reference states are stored once: ``ustates (U, P)`` and ``cell (R, Nmax)``
-(index into ``ustates``, ``-1`` past a reference's end). Each step computes ``d`` for the
-``U`` distinct states, then runs CDP reading ``du[cell[r, m]]``; ``du_prev`` keeps the
-previous step's distances for branch (a). State arrays ``S``, ``L``, ``start``
-(``(2, R, Nmax + 1)``) and ``meta`` (steps done) are those of :mod:`streamrec.kernels.cdp`.
+Distinct reference states are stored once, transposed: ``ustates_t (P, U)`` and
+``cell (R, Nmax)`` (index into the states, ``-1`` past a reference's end). Each step
+computes ``d`` for the ``U`` distinct states (part by part, so each part reads one row of
+its table), then runs CDP reading ``du[cell[r, m]]``; ``du_prev`` keeps the previous
+step's distances for branch (a) (``+inf`` before the first step, which disables (a) there
+without a test per cell). State arrays ``S``, ``L``, ``start`` (``(2, R, Nmax + 1)``) and
+``meta`` (steps done) are those of :mod:`streamrec.kernels.cdp`; ``start[., r, 0]`` holds
+the start a path leaving column 0 gets (one past the step that wrote the slot).
 """
 
 from __future__ import annotations
@@ -29,20 +32,38 @@ from .config import jit_noalloc
 
 @jit_noalloc
 def body_local_distances(
-    ustates: np.ndarray, dist: np.ndarray, rest: np.ndarray, x: np.ndarray, du: np.ndarray
+    ustates_t: np.ndarray,
+    dist: np.ndarray,
+    rest: np.ndarray,
+    x: np.ndarray,
+    du: np.ndarray,
+    active: np.ndarray,
 ) -> None:
-    """``du[u] = d(x, ustates[u])`` for every distinct reference state ``u``."""
-    n_parts = ustates.shape[1]
-    for u in range(ustates.shape[0]):
-        total = 0.0
-        active = 0
-        for p in range(n_parts):
-            a = x[p]
-            b = ustates[u, p]
-            total += dist[p, a, b]
-            if a != rest[p] or b != rest[p]:
-                active += 1
-        du[u] = total / (active if active > 0 else 1)
+    """``du[u] = d(x, state u)`` for every distinct reference state (``active``: scratch
+    int64 of length U, the parts that count)."""
+    n_parts, n_states = ustates_t.shape
+    moving = 0
+    for p in range(n_parts):
+        if x[p] != rest[p]:
+            moving += 1
+    for u in range(n_states):
+        du[u] = 0.0
+        active[u] = moving
+    for p in range(n_parts):
+        row = dist[p, x[p]]
+        ref = ustates_t[p]
+        if x[p] == rest[p]:  # a part resting in x counts where the reference moves it
+            rest_p = rest[p]
+            for u in range(n_states):
+                b = ref[u]
+                du[u] += row[b]
+                if b != rest_p:
+                    active[u] += 1
+        else:
+            for u in range(n_states):
+                du[u] += row[ref[u]]
+    for u in range(n_states):
+        du[u] = du[u] / max(active[u], 1)
 
 
 @jit_noalloc
@@ -62,7 +83,7 @@ def body_cdp_reset(S: np.ndarray, L: np.ndarray, start: np.ndarray, meta: np.nda
 def body_cdp_step(
     cell: np.ndarray,
     lengths: np.ndarray,
-    ustates: np.ndarray,
+    ustates_t: np.ndarray,
     dist: np.ndarray,
     rest: np.ndarray,
     S: np.ndarray,
@@ -70,6 +91,7 @@ def body_cdp_step(
     start: np.ndarray,
     du: np.ndarray,
     du_prev: np.ndarray,
+    active: np.ndarray,
     meta: np.ndarray,
     x: np.ndarray,
     t: int,
@@ -79,45 +101,53 @@ def body_cdp_step(
     """Consume body state ``x`` (``(P,)`` symbols) at 0-based step ``t``.
 
     Writes ``scores[r] = A_r(t)`` (``+inf`` if no path) and ``starts[r]`` (first matched
-    step, ``-1`` if no path); swaps the local distances into ``du_prev`` for the next step.
+    step, ``-1`` if no path); keeps the local distances in ``du_prev`` for the next step.
+    Ties go to (a), then (b), then (c), as in :mod:`streamrec.kernels.cdp`.
     """
     steps = meta[0]
-    has_prev = steps > 0
     cur = steps & 1
     oth = 1 - cur
     inf = np.inf
-    body_local_distances(ustates, dist, rest, x, du)
+    if steps == 0:  # no x_{t-1}: branch (a) impossible; paths from column 0 start at t
+        for u in range(du_prev.shape[0]):
+            du_prev[u] = inf
+        for r in range(cell.shape[0]):
+            start[oth, r, 0] = t
+    body_local_distances(ustates_t, dist, rest, x, du, active)
     for r in range(cell.shape[0]):
         n = lengths[r]
-        for m in range(n, 0, -1):
-            d_t = du[cell[r, m - 1]]
-            best = inf
-            best_l = 0
-            best_s = -1
-            if has_prev:  # (a) from (t-2, m-1), reads x_{t-1} and x_t against r_m
-                s_a = S[cur, r, m - 1]
-                if s_a < inf:
-                    best = s_a + 2.0 * du_prev[cell[r, m - 1]] + d_t
-                    best_l = L[cur, r, m - 1] + 3
-                    best_s = t - 1 if m == 1 else start[cur, r, m - 1]
-            s_b = S[oth, r, m - 1] + 2.0 * d_t  # (b) from (t-1, m-1)
+        s_cur = S[cur, r]
+        s_oth = S[oth, r]
+        l_cur = L[cur, r]
+        l_oth = L[oth, r]
+        b_cur = start[cur, r]
+        b_oth = start[oth, r]
+        ref = cell[r]
+        for m in range(n, 0, -1):  # downwards: (a) reads column m-1 of step t-2 in place
+            u = ref[m - 1]
+            d_t = du[u]
+            best = s_cur[m - 1] + 2.0 * du_prev[u] + d_t  # (a) from (t-2, m-1)
+            best_l = l_cur[m - 1] + 3
+            best_s = b_cur[m - 1]
+            s_b = s_oth[m - 1] + 2.0 * d_t  # (b) from (t-1, m-1)
             if s_b < best:
                 best = s_b
-                best_l = L[oth, r, m - 1] + 2
-                best_s = t if m == 1 else start[oth, r, m - 1]
-            if m >= 2:  # (c) from (t-1, m-2), reads x_t against r_{m-1} and r_m
-                s_c = S[oth, r, m - 2] + 2.0 * du[cell[r, m - 2]] + d_t
+                best_l = l_oth[m - 1] + 2
+                best_s = b_oth[m - 1]
+            if m >= 2:  # (c) from (t-1, m-2)
+                s_c = s_oth[m - 2] + 2.0 * du[ref[m - 2]] + d_t
                 if s_c < best:
                     best = s_c
-                    best_l = L[oth, r, m - 2] + 3
-                    best_s = t if m == 2 else start[oth, r, m - 2]
-            S[cur, r, m] = best
-            L[cur, r, m] = best_l
-            start[cur, r, m] = best_s
-        end_s = S[cur, r, n]
+                    best_l = l_oth[m - 2] + 3
+                    best_s = b_oth[m - 2]
+            s_cur[m] = best
+            l_cur[m] = best_l
+            b_cur[m] = best_s
+        b_cur[0] = t + 1
+        end_s = s_cur[n]
         if end_s < inf:
-            scores[r] = end_s / L[cur, r, n]
-            starts[r] = start[cur, r, n]
+            scores[r] = end_s / l_cur[n]
+            starts[r] = b_cur[n]
         else:
             scores[r] = inf
             starts[r] = -1

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import jit
+from .config import jit, jit_noalloc
 
 #: Lower bounds are multiplied by this before pruning, so that a bound summed in a
 #: different order than the DTW recursion can never prune an exact tie by rounding.
@@ -45,6 +45,11 @@ LB_SAFETY = 1.0 - 1e-9
 
 #: Relative slack added to a cutoff derived from a length-normalised distance.
 _NORM_SLACK = 1.0 + 1e-12
+
+#: Relative slack on the cutoff when abandoning by ``row minimum + tail bound``: the
+#: final distance is summed in another order than that sum, so a tie could differ by a
+#: few ulps (``LB_SAFETY`` on the tail covers its own rounding, this the row minimum's).
+_TAIL_SLACK = 1.0 + 1e-12
 
 
 @jit
@@ -74,12 +79,22 @@ def band_row(i: int, m: int, n: int, radius: int) -> tuple[int, int]:
 
 
 @jit
-def dtw_kernel(a: np.ndarray, b: np.ndarray, band: int, cutoff: float, row: np.ndarray) -> float:
+def dtw_kernel(
+    a: np.ndarray,
+    b: np.ndarray,
+    band: int,
+    cutoff: float,
+    row: np.ndarray,
+    tail: np.ndarray | None = None,
+) -> float:
     """The paper's DTW ``δ(M-1, N-1)`` (formulas 1-4) in one rolling row.
 
     ``row`` is a scratch buffer of at least ``N`` float64 (overwritten). ``band < 0``: no
     band; ``cutoff``: the distance if it is ``<= cutoff``, else ``+inf``, abandoning as soon
-    as a row minimum exceeds it (``np.inf`` disables).
+    as a row minimum exceeds it (``np.inf`` disables). ``tail`` (optional, length >= M):
+    ``tail[i]`` a lower bound of what rows ``i+1..M-1`` add to any path (see
+    :func:`tail_bounds`); it abandons once ``row minimum + tail[i]`` exceeds the cutoff
+    (with :data:`_TAIL_SLACK`, so rounding never abandons an exact tie).
     Recurrence ``δ(i, j) = ||a_i - b_j|| + min(δ(i-1, j), δ(i-1, j-1), δ(i, j-1))``, with
     ``δ(-1, -1) = 0`` and every other out-of-matrix or out-of-band cell ``+inf``.
     """
@@ -120,6 +135,8 @@ def dtw_kernel(a: np.ndarray, b: np.ndarray, band: int, cutoff: float, row: np.n
             if value < row_min:
                 row_min = value
         if row_min > cutoff:
+            return inf
+        if tail is not None and row_min + tail[i] > cutoff * _TAIL_SLACK:
             return inf
         prev_lo = lo
     if row[n - 1] > cutoff:
@@ -238,6 +255,32 @@ def _lb_rows_box(
 
 
 @jit
+def _lb_rows_box_upto(
+    a: np.ndarray,
+    b: np.ndarray,
+    lo0: float,
+    lo1: float,
+    lo2: float,
+    hi0: float,
+    hi1: float,
+    hi2: float,
+    limit: float,
+) -> float:
+    """:func:`_lb_rows_box`, abandoned (returning the partial sum, already ``> limit``) as
+    soon as the sum exceeds ``limit``: a partial sum is a lower bound too."""
+    m = a.shape[0]
+    n = b.shape[0]
+    if m == 1:
+        return _lb_rows_box(a, b, lo0, lo1, lo2, hi0, hi1, hi2)
+    lb = point_distance(a, 0, b, 0) + point_distance(a, m - 1, b, n - 1)
+    for i in range(1, m - 1):
+        if lb > limit:
+            return lb
+        lb += box_distance(a[i, 0], a[i, 1], a[i, 2], lo0, lo1, lo2, hi0, hi1, hi2)
+    return lb
+
+
+@jit
 def lb_keogh(a: np.ndarray, b: np.ndarray, band: int = -1) -> float:
     """LB_Keogh-style bound over the rows of ``a``, tightened with LB_Kim's endpoints.
 
@@ -274,12 +317,50 @@ def lb_dtw(a: np.ndarray, b: np.ndarray, band: int = -1) -> float:
     return max(lb_keogh(a, b, band), lb_keogh(b, a, band))
 
 
-def nn_workspace(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Scratch buffers ``(keys, order, row)`` for :func:`nn_brute` / :func:`nn_pruned` over the
-    candidates described by ``offsets`` (plain Python; reuse them across queries)."""
+@jit
+def tail_bounds(
+    a: np.ndarray,
+    b: np.ndarray,
+    lo0: float,
+    lo1: float,
+    lo2: float,
+    hi0: float,
+    hi1: float,
+    hi2: float,
+    tail: np.ndarray,
+) -> None:
+    """``tail[i]``: a lower bound of the cost rows ``i+1..M-1`` of ``a`` add to any warping
+    path against ``b`` (bounding box ``[lo, hi]``), times :data:`LB_SAFETY`.
+
+    Every path visits every row; a middle row costs at least its point's distance to the
+    box, the last row at least ``d(M-1, N-1)`` (the path's last cell). ``tail[M-1] = 0``.
+    """
+    m = a.shape[0]
+    n = b.shape[0]
+    tail[m - 1] = 0.0
+    if m == 1:
+        return
+    acc = point_distance(a, m - 1, b, n - 1)
+    for i in range(m - 2, -1, -1):
+        tail[i] = acc * LB_SAFETY
+        if i > 0:
+            acc += box_distance(a[i, 0], a[i, 1], a[i, 2], lo0, lo1, lo2, hi0, hi1, hi2)
+
+
+def nn_workspace(
+    offsets: np.ndarray, query_length: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Scratch buffers ``(keys, order, row, tail)`` for :func:`nn_brute` / :func:`nn_pruned`
+    over the candidates described by ``offsets``, for queries of up to ``query_length``
+    points (plain Python; reuse them across queries)."""
     k = max(int(offsets.shape[0]) - 1, 0)
     longest = int(np.max(np.diff(offsets))) if k else 1
-    return np.empty(k), np.empty(k, dtype=np.int64), np.empty(max(longest, 1))
+    return (
+        np.empty(k),
+        np.empty(k, dtype=np.int64),
+        np.empty(max(longest, 1)),
+        np.empty(max(query_length, 1)),
+    )
 
 
 @jit
@@ -356,7 +437,7 @@ def _sift_down(keys: np.ndarray, order: np.ndarray, root: int, size: int) -> Non
         root = child
 
 
-@jit
+@jit_noalloc
 def nn_pruned(
     query: np.ndarray,
     data: np.ndarray,
@@ -368,6 +449,7 @@ def nn_pruned(
     keys: np.ndarray,
     order: np.ndarray,
     row: np.ndarray,
+    tail: np.ndarray,
     stats: np.ndarray,
 ) -> tuple[int, float]:
     """Same answer as :func:`nn_brute`, with lower bounds and early abandoning.
@@ -390,33 +472,22 @@ def nn_pruned(
     """
     k = offsets.shape[0] - 1
     m = query.shape[0]
-    qlo0, qlo1, qlo2, qhi0, qhi1, qhi2 = box_of(query, 0, m - 1)
-    for c in range(k):
-        b = data[offsets[c] : offsets[c + 1]]
-        lb = _lb_rows_box(
-            query,
-            b,
-            box_lo[c, 0],
-            box_lo[c, 1],
-            box_lo[c, 2],
-            box_hi[c, 0],
-            box_hi[c, 1],
-            box_hi[c, 2],
-        )
-        lb *= LB_SAFETY
-        if normalize:
-            lb = lb / (m + b.shape[0])
-        keys[c] = lb
     if k == 0:
         stats[0] = 0
         stats[1] = 0
         stats[2] = 0
         return -1, np.inf
-    # probe the candidate of least bound first: its distance is a tight cutoff at once,
-    # so only the few candidates whose bound is below it need sorting and visiting
+    qlo0, qlo1, qlo2, qhi0, qhi1, qhi2 = box_of(query, 0, m - 1)
+    # 1. LB_Kim (the two corner cells) of every candidate, O(1) each; the candidate of
+    #    least bound is compared in full first, so its distance is a cutoff at once
     c0 = 0
-    for c in range(1, k):
-        if keys[c] < keys[c0]:
+    for c in range(k):
+        n = offsets[c + 1] - offsets[c]
+        lb = lb_kim(query, data[offsets[c] : offsets[c + 1]]) * LB_SAFETY
+        if normalize:
+            lb = lb / (m + n)
+        keys[c] = lb
+        if lb < keys[c0]:
             c0 = c
     b0 = data[offsets[c0] : offsets[c0 + 1]]
     best = dtw_kernel(query, b0, band, np.inf, row)
@@ -425,9 +496,31 @@ def nn_pruned(
     best_idx = c0
     started = 1
     abandoned = 0
+    # 2. candidates whose corner bound does not exceed it get the rows bound (the query's
+    #    rows against the candidate's box), summed only while it stays below the cutoff
     n_sel = 0
     for c in range(k):
-        if c != c0 and keys[c] <= best:
+        if c == c0 or keys[c] > best:
+            continue
+        b = data[offsets[c] : offsets[c + 1]]
+        n = b.shape[0]
+        limit = best * (m + n) * _NORM_SLACK if normalize else best
+        lb = _lb_rows_box_upto(
+            query,
+            b,
+            box_lo[c, 0],
+            box_lo[c, 1],
+            box_lo[c, 2],
+            box_hi[c, 0],
+            box_hi[c, 1],
+            box_hi[c, 2],
+            limit / LB_SAFETY,
+        )
+        lb *= LB_SAFETY
+        if normalize:
+            lb = lb / (m + n)
+        if lb <= best:
+            keys[c] = lb
             order[n_sel] = c
             n_sel += 1
     _sort_given(keys, order, n_sel)
@@ -444,7 +537,18 @@ def nn_pruned(
             if lb > best:
                 continue
         cutoff = best * (m + n) * _NORM_SLACK if normalize else best
-        d = dtw_kernel(query, b, band, cutoff, row)
+        tail_bounds(
+            query,
+            b,
+            box_lo[c, 0],
+            box_lo[c, 1],
+            box_lo[c, 2],
+            box_hi[c, 0],
+            box_hi[c, 1],
+            box_hi[c, 2],
+            tail,
+        )
+        d = dtw_kernel(query, b, band, cutoff, row, tail)
         started += 1
         if d == np.inf:
             abandoned += 1

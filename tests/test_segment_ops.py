@@ -1,0 +1,44 @@
+"""Resampling and extent kernels against plain numpy references."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from streamrec.kernels.segment_ops import max_extent, resample_into
+from streamrec.symbolizer import resample
+
+
+def numpy_resample(positions: np.ndarray, points: int) -> np.ndarray:
+    """Linear interpolation at ``numpy.linspace(0, n - 1, points)`` (the reference)."""
+    n = positions.shape[0]
+    x = np.linspace(0.0, n - 1.0, points)
+    return np.stack([np.interp(x, np.arange(n), positions[:, c]) for c in range(3)], axis=1)
+
+
+@pytest.mark.parametrize("n", [2, 3, 7, 16, 17, 70, 301])
+@pytest.mark.parametrize("points", [2, 5, 16, 40])
+def test_resample_matches_numpy_interpolation(n: int, points: int) -> None:
+    rng = np.random.default_rng(n * 100 + points)
+    positions = rng.normal(size=(n, 3))
+    out = np.empty((points, 3))
+    resample_into(positions, out)
+    np.testing.assert_allclose(out, numpy_resample(positions, points), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out[0], positions[0])
+    np.testing.assert_array_equal(out[-1], positions[-1])
+
+
+def test_resample_of_one_frame_repeats_it_and_zero_points_keeps_every_frame() -> None:
+    one = np.array([[1.0, 2.0, 3.0]])
+    assert resample(one, 4).tolist() == [[1.0, 2.0, 3.0]] * 4
+    positions = np.arange(12.0).reshape(4, 3)
+    assert resample(positions, 0) is positions
+    assert resample(positions, 4) is positions
+
+
+def test_max_extent_is_the_largest_axis_range() -> None:
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 9, 50):
+        positions = rng.normal(size=(n, 3)) * np.array([1.0, 3.0, 0.5])
+        expected = float((positions.max(axis=0) - positions.min(axis=0)).max())
+        assert max_extent(positions) == expected
