@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .events import Detection
-from .kernels.body_cdp import body_cdp_reset, body_cdp_step
+from .kernels.body_cdp import body_cdp_reset, body_cdp_step, least_ratio
 
 
 @dataclass(frozen=True)
@@ -120,6 +120,11 @@ class BodyCdp:
             )
         if state.min() < 0 or state.max() >= self.distances.shape[1]:
             raise ConfigError(f"body state {state.tolist()} holds a symbol outside the tables")
+        return self.step_trusted(state)
+
+    def step_trusted(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` for a state known to be valid: a contiguous int64 ``(P,)`` array of
+        symbols inside the tables (as :class:`~streamrec.body_states.BodyStates` makes)."""
         body_cdp_step(
             self.cell, self.lengths, self._ustates_t, self.distances, self.rest,
             self._S, self._L, self._start, self._du, self._du_prev, self._active, self._meta,
@@ -190,14 +195,14 @@ class BodySpotter:
         shorter = min(a1 - a0, b1 - b0) + 1
         return inter > self.overlap * shorter
 
-    def step(self, x: np.ndarray, decided_at: float) -> list[Detection]:
-        """Consume the next body state; the events confirmed at this step."""
+    def step(self, x: np.ndarray, decided_at: float, *, checked: bool = True) -> list[Detection]:
+        """Consume the next body state; the events confirmed at this step. ``checked=False``
+        skips validating ``x`` (for states from :class:`~streamrec.body_states.BodyStates`)."""
         k = self._cdp.t
-        scores, starts = self._cdp.step(x)
-        q = scores * self._inv_thr
-        r = int(np.argmin(q))
-        if q[r] < 1.0:
-            self._offer(_Candidate(float(q[r]), r, int(starts[r]), k))
+        scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
+        r, q = least_ratio(scores, self._inv_thr)
+        if q < 1.0:
+            self._offer(_Candidate(q, r, int(starts[r]), k))
         return self._confirm(k, decided_at)
 
     def flush(self, decided_at: float) -> list[Detection]:

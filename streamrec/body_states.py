@@ -67,6 +67,7 @@ class BodyStates:
         # segment (plain lists: they are read on every frame)
         self._known = [-math.inf] * n
         self._open = [True] * n
+        self._waiting: bool | None = None  # waiting_for_segments(), until add or advance
 
     @property
     def n_steps(self) -> int:
@@ -87,6 +88,7 @@ class BodyStates:
         """Set the origin (the stream's first frame time) if not set yet."""
         if self.origin is None:
             self.origin = float(time)
+            self._waiting = None
 
     def add(self, symbol: Symbol) -> None:
         """A decided segment of one part."""
@@ -97,6 +99,7 @@ class BodyStates:
         self._pending[i].append((symbol.start, symbol.end, state))
         self._known[i] = max(self._known[i], float(symbol.end))
         self._open[i] = bool(symbol.end_kind & OPEN_AFTER)
+        self._waiting = None
 
     def ready_until(self, rest_known: float) -> float:
         """Time up to which every part's state is known, given that resting or lost parts
@@ -111,11 +114,14 @@ class BodyStates:
     def waiting_for_segments(self) -> bool:
         """True if the next step needs a segment that has not been decided yet (so only a
         new symbol, not the passing of time, can make it ready)."""
-        t = self.next_step_time()
-        if t is None:
-            return True
-        limit = t - TIME_EPS
-        return any(k < limit and not o for k, o in zip(self._known, self._open, strict=True))
+        if self._waiting is None:
+            t = self.next_step_time()
+            if t is None:
+                return True
+            limit = t - TIME_EPS
+            known = zip(self._known, self._open, strict=True)
+            self._waiting = any(k < limit and not o for k, o in known)
+        return self._waiting
 
     def advance(self, rest_known: float) -> list[np.ndarray]:
         """States ``(P,)`` of every step now known, in order (each emitted once)."""
@@ -126,6 +132,7 @@ class BodyStates:
         while self.step_time(self._step) <= until:
             out.append(self._state_at(self.step_time(self._step)))
             self._step += 1
+            self._waiting = None
         return out
 
     def _state_at(self, tau: float) -> np.ndarray:

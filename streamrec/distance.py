@@ -164,7 +164,9 @@ class SegmentIndex:
         self._count = 0
         self._stats = np.zeros(3, dtype=np.int64)
         self._longest = 1
-        self._keys, self._order, self._row, self._tail = _k.nn_workspace(self._offsets[:1])
+        self._keys, self._order, self._row, self._tail, self._groups = _k.nn_workspace(
+            self._offsets[:1]
+        )
 
     @property
     def options(self) -> DtwOptions:
@@ -258,6 +260,7 @@ class SegmentIndex:
                 self._order,
                 self._row,
                 self._tail,
+                self._groups,
                 self._stats,
             )
         return int(idx), float(dist)

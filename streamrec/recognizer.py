@@ -136,7 +136,10 @@ class Recognizer:
                 start_offset_s=float(b.get("start_offset_s", 0.0)),
                 end_offset_s=float(b.get("end_offset_s", 0.0)),
             )
-        self._prev_times = np.zeros(0)  # the last frame times before the current block
+        # frame times: the current block and, before it, at least the last lookahead + 1
+        self._tbuf = np.empty(max(1024, 4 * (self._lookahead + 1)))
+        self._tlen = 0
+        self._prev_times = self._tbuf[:0]  # the last frame times before the current block
         self._frame = 0
         self._times = np.zeros(0)  # times of the current block, for decision times
         self._t0 = 0  # stream frame of the block's first frame
@@ -172,14 +175,27 @@ class Recognizer:
         first = self._frame
         self._frame += t.size
         if t.size:
-            keep = self._lookahead + 1
-            self._prev_times = np.concatenate([self._prev_times, self._times])[-keep:]
+            self._keep_times(t)
             if self._states is not None and self._body is not None and first == 0:
                 self._states.start(float(t[0]))
                 self._body.reset(float(t[0]))
-        self._times = t
         self._t0 = first
         return self._visit(segments, first, first + t.size)
+
+    def _keep_times(self, t: np.ndarray) -> None:
+        """Append the block's times to the buffer; ``_times`` and ``_prev_times`` view it."""
+        keep = self._lookahead + 1
+        n = self._tlen
+        if n + t.size > self._tbuf.size:
+            tail = self._tbuf[max(0, n - keep) : n].copy()
+            if tail.size + t.size > self._tbuf.size:
+                self._tbuf = np.empty(2 * (tail.size + t.size))
+            self._tbuf[: tail.size] = tail
+            n = tail.size
+        self._tbuf[n : n + t.size] = t
+        self._prev_times = self._tbuf[max(0, n - keep) : n]
+        self._times = self._tbuf[n : n + t.size]
+        self._tlen = n + t.size
 
     def flush(self) -> list[Event]:
         """End of stream: everything pending is decided. A second flush returns nothing."""
@@ -194,7 +210,7 @@ class Recognizer:
         if self._states is not None and self._body is not None:
             end = self._time_of(last)
             for x in self._states.advance(end):
-                events.extend(self._body.step(x, end))
+                events.extend(self._body.step(x, end, checked=False))
             events.extend(self._body.flush(end))
         for spotter in self._spotters.values():
             events.extend(self._detections(spotter.flush()))
@@ -244,7 +260,7 @@ class Recognizer:
             self._states.add(symbol)
             k += 1
         for x in self._states.advance(self._time_back(f)):
-            events.extend(self._body.step(x, time))
+            events.extend(self._body.step(x, time, checked=False))
         return k
 
     def _body_due(self) -> int:

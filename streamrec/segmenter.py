@@ -18,6 +18,7 @@ import numpy as np
 from .errors import ConfigError, InputError
 from .events import Breakpoint, Segment
 from .kernels import breakpoints as kb
+from .kernels.segment_ops import any_infinite
 from .recording import Recording
 
 
@@ -117,6 +118,7 @@ class Segmenter:
         if not self.parts:
             raise ConfigError("no body parts to segment")
         self._cols = np.array([self.markers.index(p) for p in self.parts], dtype=np.intp)
+        self._all_cols = self._cols.tolist() == list(range(len(self.markers)))
         self._iparams, self._fparams = self.options.kernel_params(self.fps)
         self.reset()
 
@@ -157,7 +159,7 @@ class Segmenter:
         self._check_block(pos, t)
         if t.size == 0:
             return []
-        parts = np.ascontiguousarray(pos[:, self._cols, :])
+        parts = np.ascontiguousarray(pos if self._all_cols else pos[:, self._cols, :])
         self._append_history(parts, t)
         self._n_frames += t.size
         segments: list[Segment] = []
@@ -190,14 +192,15 @@ class Segmenter:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return
-        if not np.all(np.isfinite(t)):
+        first = float(t[0])
+        if not (math.isfinite(first) if t.size == 1 else np.all(np.isfinite(t))):
             raise InputError("frame times must be finite numbers")
-        if t[0] <= self._last_time or (t.size > 1 and np.any(np.diff(t) <= 0)):
+        if first <= self._last_time or (t.size > 1 and np.any(np.diff(t) <= 0)):
             raise InputError(
                 f"frame times must increase (last time {self._last_time:.6f} s, "
-                f"got {t[0]:.6f} s ...)"
+                f"got {first:.6f} s ...)"
             )
-        if np.any(np.isinf(pos)):
+        if any_infinite(pos.reshape(-1)):
             raise InputError("frame positions contain infinity")
 
     def _append_history(self, parts: np.ndarray, t: np.ndarray) -> None:

@@ -13,6 +13,7 @@ from streamrec.body_states import BodyStates, body_states
 from streamrec.errors import ConfigError
 from streamrec.events import Symbol
 from streamrec.kernels import breakpoints as kb
+from streamrec.kernels.body_cdp import least_ratio
 
 
 def random_tables(rng: np.random.Generator, parts: int, k: int) -> tuple[np.ndarray, int]:
@@ -61,6 +62,17 @@ def test_local_distance_ignores_parts_resting_in_both() -> None:
     ref = np.array([[0, 2, 2]] * 4)
     scores, _ = BodyCdp([ref], tables, np.array(rest)).run(x)
     assert scores[-1, 0] == 0.0
+
+
+def test_least_ratio_matches_numpy_argmin() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        scores = rng.uniform(0.0, 1.0, int(rng.integers(1, 20)))
+        scores[rng.random(scores.size) < 0.3] = np.inf
+        inv = 1.0 / rng.uniform(0.1, 1.0, scores.size)
+        r, q = least_ratio(scores, inv)
+        assert r == int(np.argmin(scores * inv)) and q == float(np.min(scores * inv))
+    assert least_ratio(np.array([np.inf, np.inf]), np.ones(2)) == (0, np.inf)
 
 
 def test_pack_states_stores_each_distinct_state_once() -> None:

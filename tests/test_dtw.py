@@ -371,12 +371,12 @@ def test_pruned_kernel_equals_brute_on_random_sets_with_ties(normalize: bool, ba
         lo = np.array([s.min(axis=0) for s in segs])
         hi = np.array([s.max(axis=0) for s in segs])
         stats = np.zeros(3, np.int64)
-        keys, order, row, tail = k.nn_workspace(offsets, 25)
+        keys, order, row, tail, groups = k.nn_workspace(offsets, 25)
         queries = [walk(rng, int(rng.integers(1, 25))), segs[int(rng.integers(len(segs)))], dup]
         for query in queries:
             brute = k.nn_brute(query, data, offsets, band, normalize, row)
             pruned = k.nn_pruned(
-                query, data, offsets, lo, hi, band, normalize, keys, order, row, tail, stats
+                query, data, offsets, lo, hi, band, normalize, keys, order, row, tail, groups, stats
             )
             assert pruned == brute
             assert stats.sum() - stats[1] == len(segs)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from streamrec.kernels.segment_ops import max_extent, resample_into
+from streamrec.kernels.segment_ops import any_infinite, max_extent, resample_into
 from streamrec.symbolizer import resample
 
 
@@ -42,3 +42,14 @@ def test_max_extent_is_the_largest_axis_range() -> None:
         positions = rng.normal(size=(n, 3)) * np.array([1.0, 3.0, 0.5])
         expected = float((positions.max(axis=0) - positions.min(axis=0)).max())
         assert max_extent(positions) == expected
+
+
+def test_any_infinite_finds_either_infinity_and_ignores_nan() -> None:
+    values = np.zeros(30)
+    assert not any_infinite(values)
+    values[7] = np.nan
+    assert not any_infinite(values)
+    for bad in (np.inf, -np.inf):
+        values[21] = bad
+        assert any_infinite(values) == bool(np.isinf(values).any())
+    assert not any_infinite(np.zeros(0))

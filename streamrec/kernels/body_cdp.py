@@ -154,3 +154,16 @@ def body_cdp_step(
     for u in range(du.shape[0]):
         du_prev[u] = du[u]
     meta[0] = steps + 1
+
+
+@jit_noalloc
+def least_ratio(scores: np.ndarray, inv_threshold: np.ndarray) -> tuple[int, float]:
+    """``(r, q)`` with ``q = scores[r] * inv_threshold[r]`` least (ties: lowest ``r``)."""
+    best = np.inf
+    best_r = 0
+    for r in range(scores.shape[0]):
+        q = scores[r] * inv_threshold[r]
+        if q < best:
+            best = q
+            best_r = r
+    return best_r, best

@@ -317,6 +317,54 @@ def lb_dtw(a: np.ndarray, b: np.ndarray, band: int = -1) -> float:
     return max(lb_keogh(a, b, band), lb_keogh(b, a, band))
 
 
+#: Row groups of the query in the first, O(1) bound of :func:`nn_pruned`.
+QUERY_GROUPS = 4
+
+
+@jit
+def query_groups(a: np.ndarray, groups: np.ndarray) -> int:
+    """Split the middle rows ``1..M-2`` of ``a`` into up to ``len(groups)`` runs of
+    consecutive rows; ``groups[g] = (lo0, lo1, lo2, hi0, hi1, hi2, rows)`` is run ``g``'s
+    bounding box and row count. Returns the number of runs."""
+    middle = a.shape[0] - 2
+    count = min(groups.shape[0], max(middle, 0))
+    for g in range(count):
+        i0 = 1 + (g * middle) // count
+        i1 = (g + 1) * middle // count  # inclusive: rows i0..i1
+        lo0, lo1, lo2, hi0, hi1, hi2 = box_of(a, i0, i1)
+        groups[g, 0] = lo0
+        groups[g, 1] = lo1
+        groups[g, 2] = lo2
+        groups[g, 3] = hi0
+        groups[g, 4] = hi1
+        groups[g, 5] = hi2
+        groups[g, 6] = i1 - i0 + 1
+    return count
+
+
+@jit
+def _lb_groups_box(
+    groups: np.ndarray,
+    count: int,
+    lo0: float,
+    lo1: float,
+    lo2: float,
+    hi0: float,
+    hi1: float,
+    hi2: float,
+) -> float:
+    """``Σ_g rows_g · dist(box_g, [lo, hi])``: each middle row of the query lies in its
+    run's box, so its distance to the candidate's box is at least the boxes' distance (a
+    weaker, O(groups) form of the rows bound of :func:`_lb_rows_box`)."""
+    lb = 0.0
+    for g in range(count):
+        e0 = max(groups[g, 0] - hi0, 0.0) + max(lo0 - groups[g, 3], 0.0)
+        e1 = max(groups[g, 1] - hi1, 0.0) + max(lo1 - groups[g, 4], 0.0)
+        e2 = max(groups[g, 2] - hi2, 0.0) + max(lo2 - groups[g, 5], 0.0)
+        lb += groups[g, 6] * np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    return lb
+
+
 @jit
 def tail_bounds(
     a: np.ndarray,
@@ -349,10 +397,10 @@ def tail_bounds(
 
 def nn_workspace(
     offsets: np.ndarray, query_length: int = 1
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Scratch buffers ``(keys, order, row, tail)`` for :func:`nn_brute` / :func:`nn_pruned`
-    over the candidates described by ``offsets``, for queries of up to ``query_length``
-    points (plain Python; reuse them across queries)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Scratch buffers ``(keys, order, row, tail, groups)`` for :func:`nn_brute` /
+    :func:`nn_pruned` over the candidates described by ``offsets``, for queries of up to
+    ``query_length`` points (plain Python; reuse them across queries)."""
     k = max(int(offsets.shape[0]) - 1, 0)
     longest = int(np.max(np.diff(offsets))) if k else 1
     return (
@@ -360,6 +408,7 @@ def nn_workspace(
         np.empty(k, dtype=np.int64),
         np.empty(max(longest, 1)),
         np.empty(max(query_length, 1)),
+        np.empty((QUERY_GROUPS, 7)),
     )
 
 
@@ -450,22 +499,28 @@ def nn_pruned(
     order: np.ndarray,
     row: np.ndarray,
     tail: np.ndarray,
+    groups: np.ndarray,
     stats: np.ndarray,
 ) -> tuple[int, float]:
     """Same answer as :func:`nn_brute`, with lower bounds and early abandoning.
 
     ``box_lo[c]`` / ``box_hi[c]`` are the bounding boxes of the candidates; ``keys``,
-    ``order`` (length K) and ``row`` are scratch (see :func:`nn_workspace`). Bounds use
-    global boxes (valid with a band too, since a band only removes paths):
+    ``order`` (length K), ``row``, ``tail`` and ``groups`` are scratch (see
+    :func:`nn_workspace`). Bounds use global boxes (valid with a band too, since a band
+    only removes paths). A cascade, cheapest first:
 
-    1. every candidate gets ``key = lb_keogh(query, c)`` (the query's rows against the
-       candidate's box, O(M)); the candidate of least key is compared in full first, and
-       only candidates whose key does not exceed that distance are sorted and visited in
-       increasing key, stopping at the first key above the best distance so far;
-    2. before its DTW, a visited candidate is skipped if the reverse bound
+    1. every candidate gets an O(1) key: LB_Kim's two corner cells plus the query's
+       :data:`QUERY_GROUPS` runs of middle rows against the candidate's box; the
+       candidate of least LB_Kim is compared in full first, giving a tight cutoff at once;
+    2. a candidate whose key does not exceed it gets the rows bound ``lb_keogh(query, c)``
+       (each middle row against the candidate's box, O(M)), abandoned once above the
+       cutoff; those still within it are sorted and visited in increasing bound, stopping
+       at the first bound above the best distance so far;
+    3. before its DTW, a visited candidate is skipped if the reverse bound
        ``lb_keogh(c, query)`` (its rows against the query's box, O(N)) exceeds the best;
-    3. the DTW runs with ``cutoff`` = best so far: it abandons only if strictly worse, so
-       ties still reach the lowest-index rule.
+    4. the DTW runs with ``cutoff`` = best so far and :func:`tail_bounds` (it abandons
+       once the row minimum plus what the remaining rows must add is above the cutoff);
+       it abandons only if strictly worse, so ties still reach the lowest-index rule.
 
     Bounds are scaled by :data:`LB_SAFETY` so rounding never prunes an exact tie. ``stats``
     (int64, length 3) receives: DTWs started, DTWs abandoned, candidates never started.
@@ -478,16 +533,24 @@ def nn_pruned(
         stats[2] = 0
         return -1, np.inf
     qlo0, qlo1, qlo2, qhi0, qhi1, qhi2 = box_of(query, 0, m - 1)
-    # 1. LB_Kim (the two corner cells) of every candidate, O(1) each; the candidate of
-    #    least bound is compared in full first, so its distance is a cutoff at once
+    # 1. LB_Kim (the two corner cells) of every candidate, O(1); the candidate of least
+    #    bound is compared in full first, so its distance is a cutoff at once
     c0 = 0
+    least = np.inf
+    last_n = -1
+    scale = 1.0  # a raw bound times ``scale`` compares with distances
     for c in range(k):
-        n = offsets[c + 1] - offsets[c]
-        lb = lb_kim(query, data[offsets[c] : offsets[c + 1]]) * LB_SAFETY
-        if normalize:
-            lb = lb / (m + n)
-        keys[c] = lb
-        if lb < keys[c0]:
+        start = offsets[c]
+        n = offsets[c + 1] - start
+        if n != last_n:  # lengths repeat: one division per new length
+            last_n = n
+            scale = LB_SAFETY / (m + n) if normalize else LB_SAFETY
+        lb = point_distance(query, 0, data, start)
+        if m > 1 or n > 1:
+            lb += point_distance(query, m - 1, data, start + n - 1)
+        keys[c] = lb  # raw, unscaled
+        if lb * scale < least:
+            least = lb * scale
             c0 = c
     b0 = data[offsets[c0] : offsets[c0 + 1]]
     best = dtw_kernel(query, b0, band, np.inf, row)
@@ -496,29 +559,32 @@ def nn_pruned(
     best_idx = c0
     started = 1
     abandoned = 0
-    # 2. candidates whose corner bound does not exceed it get the rows bound (the query's
-    #    rows against the candidate's box), summed only while it stays below the cutoff
+    # 2. a candidate whose corner bound does not exceed it gets, cheapest first: the
+    #    query's row runs against its box (O(groups)), then each middle row against its
+    #    box (O(M), abandoned once above the cutoff); those still within are kept
+    n_groups = query_groups(query, groups)
     n_sel = 0
+    last_n = -1
     for c in range(k):
-        if c == c0 or keys[c] > best:
+        start = offsets[c]
+        n = offsets[c + 1] - start
+        if n != last_n:
+            last_n = n
+            scale = LB_SAFETY / (m + n) if normalize else LB_SAFETY
+        if c == c0 or keys[c] * scale > best:
             continue
-        b = data[offsets[c] : offsets[c + 1]]
-        n = b.shape[0]
-        limit = best * (m + n) * _NORM_SLACK if normalize else best
-        lb = _lb_rows_box_upto(
-            query,
-            b,
-            box_lo[c, 0],
-            box_lo[c, 1],
-            box_lo[c, 2],
-            box_hi[c, 0],
-            box_hi[c, 1],
-            box_hi[c, 2],
-            limit / LB_SAFETY,
-        )
-        lb *= LB_SAFETY
-        if normalize:
-            lb = lb / (m + n)
+        lo0 = box_lo[c, 0]
+        lo1 = box_lo[c, 1]
+        lo2 = box_lo[c, 2]
+        hi0 = box_hi[c, 0]
+        hi1 = box_hi[c, 1]
+        hi2 = box_hi[c, 2]
+        lb = keys[c] + _lb_groups_box(groups, n_groups, lo0, lo1, lo2, hi0, hi1, hi2)
+        if lb * scale > best:
+            continue
+        b = data[start : start + n]
+        limit = best * _NORM_SLACK / scale
+        lb = _lb_rows_box_upto(query, b, lo0, lo1, lo2, hi0, hi1, hi2, limit) * scale
         if lb <= best:
             keys[c] = lb
             order[n_sel] = c

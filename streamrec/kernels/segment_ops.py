@@ -1,4 +1,5 @@
-"""Small per-segment kernels: even resampling in time and the largest extent."""
+"""Small array kernels: even resampling of a segment in time, its largest extent, and a
+scan for infinite values (one pass, no temporary arrays)."""
 
 from __future__ import annotations
 
@@ -45,3 +46,12 @@ def max_extent(positions: np.ndarray) -> float:
         if hi - lo > best:
             best = hi - lo
     return best
+
+
+@jit_noalloc
+def any_infinite(values: np.ndarray) -> bool:
+    """Whether the 1-D ``values`` hold ``+inf`` or ``-inf`` (NaN does not count)."""
+    for v in values:  # noqa: SIM110 (a generator in any() does not compile in nopython)
+        if v == np.inf or v == -np.inf:
+            return True
+    return False
