@@ -61,12 +61,18 @@ def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, n
     if lengths.min() < 1:
         raise ConfigError("a body reference needs at least one state")
     rows = np.concatenate([np.asarray(s, dtype=np.int64) for s in states])
-    ustates, inverse = np.unique(rows, axis=0, return_inverse=True)
+    # distinct rows by a lexicographic sort (np.unique(axis=0) is ~20x slower here)
+    order = np.lexsort(rows.T[::-1])
+    ranked = rows[order]
+    new = np.ones(len(rows), dtype=bool)
+    new[1:] = np.any(ranked[1:] != ranked[:-1], axis=1)
+    inverse = np.empty(len(rows), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
     cell = np.full((len(states), int(lengths.max())), -1, dtype=np.int64)
     ends = np.cumsum(lengths)
     for r, (end, n) in enumerate(zip(ends.tolist(), lengths.tolist(), strict=True)):
-        cell[r, :n] = inverse.ravel()[end - n : end]
-    return np.ascontiguousarray(ustates), cell, lengths
+        cell[r, :n] = inverse[end - n : end]
+    return np.ascontiguousarray(ranked[new]), cell, lengths
 
 
 class BodyCdp:

@@ -84,6 +84,12 @@ def test_pack_states_stores_each_distinct_state_once() -> None:
     assert cell.tolist() == [[0, 0, 1], [1, 0, -1]]
     with pytest.raises(ConfigError):
         pack_states([])
+    rng = np.random.default_rng(8)
+    refs = [rng.integers(0, 3, (int(rng.integers(1, 9)), 4)) for _ in range(20)]
+    ustates, cell, lengths = pack_states(refs)
+    assert len({tuple(u) for u in ustates.tolist()}) == len(ustates)  # distinct
+    for r, ref in enumerate(refs):
+        assert np.array_equal(ustates[cell[r, : lengths[r]]], ref)
     with pytest.raises(ConfigError, match="outside"):
         BodyCdp([a], np.zeros((2, 1, 1)), np.array([0, 0]))
     with pytest.raises(ConfigError, match="one rest symbol per part"):
