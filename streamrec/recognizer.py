@@ -31,6 +31,7 @@ from .features import BodyFrame
 from .fusion import Fusion
 from .model import METHODS, Model
 from .segmenter import Segmenter
+from .snapping import BoundarySnapper
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
 
@@ -122,6 +123,7 @@ class Recognizer:
         self._fusion = Fusion(self._parts or list(m.parts), **self._fusion_opts)
         self._states: BodyStates | None = None
         self._body: BodySpotter | None = None
+        self._snap = BoundarySnapper(0.0, 0.0)
         if self.method == "body":
             b = m.body
             step = float(b["step_s"])
@@ -136,6 +138,11 @@ class Recognizer:
                 start_offset_s=float(b.get("start_offset_s", 0.0)),
                 end_offset_s=float(b.get("end_offset_s", 0.0)),
             )
+            # a detection spans at most twice its reference (CDP's slope limit), and is
+            # confirmed a horizon after its end
+            window = float(b.get("snap_s", 0.0))
+            longest = max(len(r.states) for r in m.body_references) * step
+            self._snap = BoundarySnapper(window, 2 * longest + float(b["horizon_s"]) + 2 * window)
         # frame times: the current block and, before it, at least the last lookahead + 1
         self._tbuf = np.empty(max(1024, 4 * (self._lookahead + 1)))
         self._tlen = 0
@@ -210,8 +217,8 @@ class Recognizer:
         if self._states is not None and self._body is not None:
             end = self._time_of(last)
             for x in self._states.advance(end):
-                events.extend(self._body.step(x, end, checked=False))
-            events.extend(self._body.flush(end))
+                events.extend(map(self._snap.snap, self._body.step(x, end, checked=False)))
+            events.extend(map(self._snap.snap, self._body.flush(end)))
         for spotter in self._spotters.values():
             events.extend(self._detections(spotter.flush()))
         events.extend(self._fusion.flush())
@@ -258,9 +265,10 @@ class Recognizer:
             symbol = self._sym.update(segments[k])
             events.append(symbol)
             self._states.add(symbol)
+            self._snap.add(symbol)
             k += 1
         for x in self._states.advance(self._time_back(f)):
-            events.extend(self._body.step(x, time, checked=False))
+            events.extend(map(self._snap.snap, self._body.step(x, time, checked=False)))
         return k
 
     def _body_due(self) -> int:

@@ -17,6 +17,8 @@
   the labelled start and ends a little before the labelled end; the median offsets over
   the own matches are stored (``start_offset_s``, ``end_offset_s``) and added to every
   detected span.
+- **Snapping** (at recognition, :mod:`streamrec.snapping`): each detected boundary then
+  moves to the nearest breakpoint of a moving part within ``snap_s`` (0 disables).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ BODY_DEFAULTS: dict[str, Any] = {
     "own_quantile": 0.5,
     "other_quantile": 0.05,
     "position": 0.5,
+    "snap_s": 0.4,
 }
 
 
