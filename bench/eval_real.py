@@ -2,18 +2,31 @@
 
 Run ``python bench/eval_real.py [--data DIR] [--json OUT]``. ``DIR`` defaults to
 ``$STREAMREC_SHARED_DATA`` or ``/work/shared/data``; without it the script says so and
-exits 0. Every model is trained with default :class:`streamrec.train.TrainOptions`; nothing
-is tuned per file, subject or gesture.
+exits 0. Every model is trained once, with default :class:`streamrec.train.TrainOptions`;
+nothing is tuned per file, subject or gesture. Each trained model is then run twice on
+every test recording with :func:`streamrec.evaluation.run_recognizer`, once per
+recognition method:
+
+- ``method="body"`` (the default): whole-body CDP over body states; it emits whole-body
+  detections (``part == "body"``) only;
+- ``method="parts"`` (the paper's): per-part CDP; it emits per-part detections (``part`` =
+  a body part) and the fused whole-body detections (``part == "body"``).
 
 (a) MSR Action3D (``msr_action3d_subset/real_world_coordinates``: subjects 1-3, 20
     actions, about 3 repetitions each, 20 joints at a nominal 15 fps). Each clip is one
     motion spanning the whole clip, so its training label is ``Label(action, t_first,
     t_last)``. For each training subject (1, 2, 3) a model is trained on that subject's
     clips and classifies every clip of the other two subjects: the clip's prediction is the
-    label of its best-scoring (lowest score) detection. Three choices of detection:
-    ``body`` (fused whole-body detections only), ``part`` (the best per-part detection)
-    and ``body|part`` (body, falling back to the best per-part detection when the body
-    has none). A clip with no detection counts as wrong. Chance is 1/20.
+    label of a best-scoring (lowest score) detection. Four columns, one per choice of
+    detection: ``body`` (the body method's best detection), ``parts`` (the parts method's
+    best fused whole-body detection), ``part`` (the parts method's best per-part
+    detection) and ``parts|part`` (``parts``, falling back to ``part`` when the parts
+    method fused nothing). A clip with no detection of the choice counts as wrong. Chance
+    is 1/20. Printed: one row per (training, test) subject pair, one per training subject
+    (both other subjects) and one pooled over all pairs; then, per training subject, what
+    limits it (body and per-part references kept, actions covered, training segments, and
+    per method the test clips without any detection); the most frequent confusions of the
+    body method for training subject 1. The JSON holds the accuracies per choice.
 (b) MSRC-12 (``msrc12_subset``: one person, gestures G1, G10, G11, G12, about 10
     repetitions per file, tagged with one action point per repetition). One model is
     trained on one file per gesture: G1 and G12 have two files (train on the first,
@@ -21,14 +34,21 @@ is tuned per file, subject or gesture.
     middle two action points (train on the first half's instances, test on the second
     half). Training spans are estimated from the action points as ``[point - w, point +
     w]`` with ``w`` = half the median spacing between consecutive points of the training
-    part. Spotted repetitions (body detections) are scored against the test action
-    points with :func:`streamrec.metrics.action_point_scores` (a detection hits a point of
-    its gesture that lies in its span, tolerance 0 s, one-to-one).
+    part. Each method's spotted repetitions (its whole-body detections) are scored against
+    the test action points with :func:`streamrec.metrics.action_point_scores` (a detection
+    hits a point of its gesture that lies in its span, tolerance 0 s, one-to-one). Printed:
+    one table with a row per (test file, method) and an overall row per method (the test
+    files pooled on one clock): points, detections, hits, precision, recall, F1, mean
+    latency over hits, false alarms naming a gesture not performed in the file, and
+    per-part detections; then per method how its false alarms split. The JSON holds
+    ``by_method[METHOD]`` = ``{"per_file", "overall", "false_alarms"}``; the top-level
+    ``per_file`` and ``overall`` repeat the body method's, as before.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import statistics
@@ -58,7 +78,8 @@ from streamrec.recording import Label, Recording  # noqa: E402
 from streamrec.train import TrainOptions, train  # noqa: E402
 
 DEFAULT_DATA = Path(os.environ.get("STREAMREC_SHARED_DATA", "/work/shared/data"))
-CHOICES = ("body", "part", "body|part")
+METHODS = ("body", "parts")
+CHOICES = ("body", "parts", "part", "parts|part")
 
 
 def _grid(head: list[str], rows: list[list[Any]]) -> str:
@@ -83,7 +104,111 @@ def _best(dets: list[Detection]) -> str | None:
     return min(dets, key=lambda d: d.score).label if dets else None
 
 
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """What one recognition method emitted on one recording."""
+
+    body: list[Detection]  # whole-body detections, part == "body"
+    part: list[Detection]  # per-part detections (the parts method only)
+    n_symbols: int
+
+    @property
+    def empty(self) -> bool:
+        return not self.body and not self.part
+
+
+def _run(model: Model, rec: Recording, method: str) -> Run:
+    events = run_recognizer(model, rec, method=method)
+    dets = [e for e in events if isinstance(e, Detection)]
+    return Run(
+        body=[d for d in dets if d.part == "body"],
+        part=[d for d in dets if d.part != "body"],
+        n_symbols=sum(1 for e in events if isinstance(e, Symbol)),
+    )
+
+
+def _references(model: Model, noun: str, total: int | None = None) -> tuple[str, str]:
+    """How many body and per-part references the model kept, for how many ``noun``."""
+    of = "" if total is None else f"/{total}"
+    body = {r.label for r in model.body_references}
+    part = {r.label for r in model.references}
+    return (
+        f"{len(model.body_references)} body references for {len(body)}{of} {noun} "
+        f"({model.training.get('body_references_dropped', 0)} dropped in calibration)",
+        f"{len(model.references)} per-part references for {len(part)}{of} {noun} "
+        f"({model.training.get('references_dropped', 0)} dropped)",
+    )
+
+
 # -- (a) MSR Action3D -----------------------------------------------------------------------
+
+
+def _accuracy(k: int, n: int) -> dict[str, Any]:
+    return {"correct": k, "clips": n, "accuracy": k / n if n else None}
+
+
+def _guesses(runs: dict[str, Run]) -> dict[str, str | None]:
+    """The predicted label of a clip for every choice of :data:`CHOICES`."""
+    guess = {
+        "body": _best(runs["body"].body),
+        "parts": _best(runs["parts"].body),
+        "part": _best(runs["parts"].part),
+    }
+    guess["parts|part"] = guess["parts"] or guess["part"]
+    return guess
+
+
+@dataclasses.dataclass
+class Tally:
+    """Classification counts over test clips: per choice, per method, and the confusions."""
+
+    counts: dict[str, list[int]] = dataclasses.field(
+        default_factory=lambda: {c: [0, 0] for c in CHOICES}
+    )  # choice -> [correct, clips]
+    #: method -> clips on which it emitted no detection at all
+    empty: Counter[str] = dataclasses.field(default_factory=Counter)
+    no_fused: int = 0  # clips on which the parts method fused no body detection
+    n_symbols: list[int] = dataclasses.field(default_factory=list)  # per clip
+    confusions: Counter[tuple[str, str]] = dataclasses.field(default_factory=Counter)
+    seconds: Counter[str] = dataclasses.field(default_factory=Counter)  # method -> s
+
+    def add(self, other: Tally) -> None:
+        for c in CHOICES:
+            self.counts[c][0] += other.counts[c][0]
+            self.counts[c][1] += other.counts[c][1]
+        self.empty.update(other.empty)
+        self.no_fused += other.no_fused
+        self.n_symbols += other.n_symbols
+        self.confusions.update(other.confusions)
+        self.seconds.update(other.seconds)
+
+    def accuracy(self) -> dict[str, dict[str, Any]]:
+        return {c: _accuracy(k, n) for c, (k, n) in self.counts.items()}
+
+    def cells(self) -> list[str]:
+        return [_pct(v["accuracy"]) for v in self.accuracy().values()]
+
+
+def _classify(model: Model, clips: list[tuple[int, int, int, Recording]]) -> Tally:
+    """Both methods on every clip; the body method's guess feeds the confusions."""
+    tally = Tally()
+    for a, _, _, rec in clips:
+        truth = MSR_ACTION3D_ACTIONS[a]
+        runs: dict[str, Run] = {}
+        for m in METHODS:
+            t0 = time.perf_counter()
+            runs[m] = _run(model, rec, m)
+            tally.seconds[m] += time.perf_counter() - t0
+            tally.empty[m] += runs[m].empty
+        tally.no_fused += not runs["parts"].body
+        tally.n_symbols.append(runs["parts"].n_symbols)
+        guess = _guesses(runs)
+        if guess["body"] and guess["body"] != truth:
+            tally.confusions[(truth, guess["body"])] += 1
+        for c in CHOICES:
+            tally.counts[c][0] += guess[c] == truth
+            tally.counts[c][1] += 1
+    return tally
 
 
 def msr_action3d(root: Path) -> dict[str, Any]:
@@ -102,10 +227,13 @@ def msr_action3d(root: Path) -> dict[str, Any]:
     )
     print(
         "    training label: Label(action, first frame time, last frame time), the whole clip;"
-        " prediction: the label of the best-scoring detection (none = wrong)"
+        " prediction: the label of the best-scoring detection (none = wrong)\n"
+        "    one model per training subject, run with method='body' and with method='parts':"
+        " body = body method; parts = parts method's\n    fused body detections; part = its "
+        "per-part detections; parts|part = parts, else part"
     )
-    out: dict[str, Any] = {"n_clips": len(clips), "by_training_subject": {}}
-    pooled = {c: [0, 0] for c in CHOICES}
+    out: dict[str, Any] = {"n_clips": len(clips), "choices": CHOICES, "by_training_subject": {}}
+    pooled = Tally()
     rows: list[list[Any]] = []
     limits: dict[str, Any] = {}
     for train_subject in subjects:
@@ -124,102 +252,65 @@ def msr_action3d(root: Path) -> dict[str, Any]:
         t1 = table1_segments(model)
         res: dict[str, Any] = {
             "n_training_clips": len(takes),
+            "body_references": len(model.body_references),
             "references": len(model.references),
             "labels_with_references": len(model.labels),
             "train_segments_per_clip": {p: n / len(takes) for p, n in t1.items()},
             "per_subject": {},
         }
-        test_n_sym: list[int] = []
-        no_body = no_any = 0
-        confusions: Counter[tuple[str, str]] = Counter()
+        total = Tally()
         for test_subject in subjects:
             if test_subject == train_subject:
                 continue
-            counts = {c: [0, 0] for c in CHOICES}
-            for a, s, _, rec in clips:
-                if s != test_subject:
-                    continue
-                truth = MSR_ACTION3D_ACTIONS[a]
-                events = run_recognizer(model, rec)
-                body = [e for e in events if isinstance(e, Detection) and e.part == "body"]
-                part = [e for e in events if isinstance(e, Detection) and e.part != "body"]
-                test_n_sym.append(sum(1 for e in events if isinstance(e, Symbol)))
-                no_body += not body
-                no_any += not body and not part
-                guess = {"body": _best(body), "part": _best(part)}
-                guess["body|part"] = guess["body"] or guess["part"]
-                if guess["body|part"] and guess["body|part"] != truth:
-                    confusions[(truth, guess["body|part"])] += 1
-                for c in CHOICES:
-                    counts[c][0] += guess[c] == truth
-                    counts[c][1] += 1
-            res["per_subject"][str(test_subject)] = {
-                c: {"correct": k, "clips": n, "accuracy": k / n if n else None}
-                for c, (k, n) in counts.items()
-            }
-            for c in CHOICES:
-                pooled[c][0] += counts[c][0]
-                pooled[c][1] += counts[c][1]
+            tally = _classify(model, [c for c in clips if c[1] == test_subject])
+            res["per_subject"][str(test_subject)] = tally.accuracy()
+            total.add(tally)
             rows.append(
                 [
                     f"train s{train_subject:02d} -> test s{test_subject:02d}",
-                    counts["body"][1],
-                    *(_pct(counts[c][0] / counts[c][1]) for c in CHOICES),
+                    tally.counts["body"][1],
+                    *tally.cells(),
                 ]
             )
-        n_test = len(test_n_sym)
-        overall = {}
-        for c in CHOICES:
-            k = sum(v[c]["correct"] for v in res["per_subject"].values())
-            n = sum(v[c]["clips"] for v in res["per_subject"].values())
-            overall[c] = {"correct": k, "clips": n, "accuracy": k / n if n else None}
-        res["overall"] = overall
-        res["test_clips_without_body_detection"] = no_body
-        res["test_clips_without_any_detection"] = no_any
-        res["test_symbols_per_clip_median"] = statistics.median(test_n_sym) if test_n_sym else 0
-        res["top_confusions"] = [
-            {"truth": t, "predicted": g, "clips": k} for (t, g), k in confusions.most_common(5)
+        pooled.add(total)
+        n_test = total.counts["body"][1]
+        res["overall"] = total.accuracy()
+        res["test_clips_without_any_detection"] = {m: total.empty[m] for m in METHODS}
+        res["test_clips_without_fused_body_detection_parts"] = total.no_fused
+        res["test_symbols_per_clip_median"] = (
+            statistics.median(total.n_symbols) if total.n_symbols else 0
+        )
+        res["top_confusions_body_method"] = [
+            {"truth": t, "predicted": g, "clips": k}
+            for (t, g), k in total.confusions.most_common(5)
         ]
         res["train_seconds"] = t_train
+        res["recognize_seconds"] = {m: total.seconds[m] for m in METHODS}
         out["by_training_subject"][str(train_subject)] = res
-        rows.append(
-            [
-                f"train s{train_subject:02d} -> both others",
-                overall["body"]["clips"],
-                *(_pct(overall[c]["accuracy"]) for c in CHOICES),
-            ]
-        )
+        rows.append([f"train s{train_subject:02d} -> both others", n_test, *total.cells()])
         n_frames = sum(rec.n_frames for rec, _ in takes)
         per_clip = statistics.mean(t1.values()) / len(takes)
         res["train_frames_per_segment"] = n_frames * len(t1) / max(1, sum(t1.values()))
+        body_refs, part_refs = _references(model, "actions", 20)
         limits[str(train_subject)] = (
-            f"    s{train_subject:02d}: {len(model.references)} references for "
-            f"{len(model.labels)}/20 actions ({model.training.get('references_dropped', 0)} "
-            f"dropped in calibration); training: {per_clip:.1f} segments per clip and part, "
+            f"    s{train_subject:02d}: {body_refs},\n          {part_refs}\n"
+            f"          training: {per_clip:.1f} segments per clip and part, "
             f"{res['train_frames_per_segment']:.1f} frames per segment\n"
-            f"          test clips: {no_body}/{n_test} without a body detection, "
-            f"{no_any}/{n_test} without any detection"
+            f"          test clips without any detection: body method "
+            f"{total.empty['body']}/{n_test}, parts method {total.empty['parts']}/{n_test} "
+            f"({total.no_fused}/{n_test} without a fused body detection)"
         )
-    out["overall"] = {
-        c: {"correct": k, "clips": n, "accuracy": k / n if n else None}
-        for c, (k, n) in pooled.items()
-    }
-    rows.append(
-        [
-            "all train/test pairs",
-            pooled["body"][1],
-            *(_pct(k / n if n else None) for k, n in pooled.values()),
-        ]
-    )
+    out["overall"] = pooled.accuracy()
+    rows.append(["all train/test pairs", pooled.counts["body"][1], *pooled.cells()])
     print()
     print(_grid(["training -> test subject", "clips", *CHOICES], rows))
     print("\n    what limits it:")
     for text in limits.values():
         print(text)
-    sample = out["by_training_subject"].get("1", {}).get("top_confusions", [])
+    sample = out["by_training_subject"].get("1", {}).get("top_confusions_body_method", [])
     if sample:
         print(
-            "    most frequent confusions (train s01, body|part): "
+            "    most frequent confusions (train s01, body method): "
             + "; ".join(f"{c['truth']} -> {c['predicted']} x{c['clips']}" for c in sample)
         )
     steps = [
@@ -252,6 +343,8 @@ def table1_segments(model: Model) -> dict[str, int]:
 
 # -- (b) MSRC-12 ------------------------------------------------------------------------------
 
+TestFile = tuple[str, Recording, list[tuple[float, str]]]
+
 
 def _name(tag: str) -> str:
     return " ".join(tag.split())  # "G1  lift outstretched arms" -> one space
@@ -268,50 +361,115 @@ def _span_labels(rec: Recording, points: list[tuple[float, str]]) -> tuple[list[
     return [Label(n, max(lo, t - w), min(hi, t + w)) for t, n in points], w
 
 
+def _shifted(d: Detection, shift: float) -> Detection:
+    return dataclasses.replace(
+        d, start=d.start + shift, end=d.end + shift, decided_at=d.decided_at + shift
+    )
+
+
+def _spot(model: Model, test_set: list[TestFile], method: str) -> dict[str, Any]:
+    """One method's body detections on every test file, scored per file and pooled.
+
+    The test files are pooled on one clock, each shifted 10 s past the previous one.
+    """
+    per_file: dict[str, Any] = {}
+    other: dict[str, int] = {}
+    n_part: dict[str, int] = {}
+    pooled_dets: list[Detection] = []
+    pooled_points: list[tuple[float, str]] = []
+    offset = 0.0
+    for name, rec, points in test_set:
+        run = _run(model, rec, method)
+        per_file[name] = action_point_scores(run.body, points, 0.0, part="body")
+        other[name] = sum(1 for d in run.body if d.label != points[0][1])
+        n_part[name] = len(run.part)
+        shift = offset - float(rec.times[0])
+        pooled_dets += [_shifted(d, shift) for d in run.body]
+        pooled_points += [(t + shift, n) for t, n in points]
+        offset += rec.duration + 10.0
+    overall = action_point_scores(pooled_dets, pooled_points, 0.0, part="body")
+    n_false = overall["n_detections"] - overall["n_hits"]
+    n_other = sum(other.values())
+    return {
+        "per_file": per_file,
+        "overall": overall,
+        "false_alarms": {
+            "total": n_false,
+            "other_gesture": n_other,
+            "performed_gesture": n_false - n_other,
+            "other_gesture_per_file": other,
+        },
+        "part_detections_per_file": n_part,
+    }
+
+
+def _score_row(name: str, method: str, sc: dict[str, Any], n_other: int, n_part: int) -> list:
+    lat = sc["latency_s"]
+    return [
+        name,
+        method,
+        sc["n_points"],
+        sc["n_detections"],
+        sc["n_hits"],
+        f"{sc['precision']:.3f}",
+        f"{sc['recall']:.3f}",
+        f"{sc['f1']:.3f}",
+        "n/a" if lat is None else f"{lat:.2f}",
+        n_other,
+        n_part,
+    ]
+
+
+def _plan(
+    takes: dict[str, list[TestFile]],
+) -> tuple[list[tuple[Recording, list[Label]]], list[TestFile], list[list[Any]]]:
+    """The training set, the test set and the printed plan, one line per gesture."""
+    train_set: list[tuple[Recording, list[Label]]] = []
+    test_set: list[TestFile] = []
+    plan: list[list[Any]] = []
+    for gesture, files in sorted(takes.items(), key=lambda kv: int(kv[0].split()[0][1:])):
+        name, rec, points = files[0]
+        if len(files) >= 2:
+            labels, w = _span_labels(rec, points)
+            train_set.append((rec, labels))
+            test_set += files[1:]
+            tests = ", ".join(f[0] for f in files[1:])
+            n_test = sum(len(f[2]) for f in files[1:])
+            plan.append([gesture, f"{name} (whole)", len(points), f"{w:.2f}", tests, n_test])
+            continue
+        ts = sorted(t for t, _ in points)
+        k = len(ts) // 2
+        t_split = 0.5 * (ts[k - 1] + ts[k])
+        cut = int(np.searchsorted(rec.times, t_split))
+        first, second = rec.frames(0, cut), rec.frames(cut, rec.n_frames)
+        p1 = [(t, n) for t, n in points if t < t_split]
+        p2 = [(t, n) for t, n in points if t >= t_split]
+        labels, w = _span_labels(first, p1)
+        train_set.append((first, labels))
+        test_set.append((f"{name} (2nd half)", second, p2))
+        plan.append(
+            [
+                gesture,
+                f"{name} < {t_split:.1f} s",
+                len(p1),
+                f"{w:.2f}",
+                f"{name} >= {t_split:.1f} s",
+                len(p2),
+            ]
+        )
+    return train_set, test_set, plan
+
+
 def msrc12(root: Path) -> dict[str, Any]:
     folder = root / "msrc12_subset"
-    takes: dict[str, list[tuple[str, Recording, list[tuple[float, str]]]]] = {}
+    takes: dict[str, list[TestFile]] = {}
     for path in sorted(folder.glob("*.csv"), key=lambda p: (len(p.stem), p.stem)):
         rec, tags = read_msrc12_take(path)
         points = [(t, _name(n)) for t, n in tags]
         gesture = Counter(n for _, n in points).most_common(1)[0][0]
         takes.setdefault(gesture, []).append((path.stem, rec, points))
     print("\n(b) MSRC-12: spot repetitions, scored against the tagged action points")
-    train_set: list[tuple[Recording, list[Label]]] = []
-    test_set: list[tuple[str, Recording, list[tuple[float, str]]]] = []
-    plan: list[list[Any]] = []
-    for gesture, files in sorted(takes.items(), key=lambda kv: int(kv[0].split()[0][1:])):
-        if len(files) >= 2:
-            name, rec, points = files[0]
-            labels, w = _span_labels(rec, points)
-            train_set.append((rec, labels))
-            for other in files[1:]:
-                test_set.append(other)
-            tests = ", ".join(f[0] for f in files[1:])
-            n_test = sum(len(f[2]) for f in files[1:])
-            plan.append([gesture, f"{name} (whole)", len(points), f"{w:.2f}", tests, n_test])
-        else:
-            name, rec, points = files[0]
-            ts = sorted(t for t, _ in points)
-            k = len(ts) // 2
-            t_split = 0.5 * (ts[k - 1] + ts[k])
-            cut = int(np.searchsorted(rec.times, t_split))
-            first, second = rec.frames(0, cut), rec.frames(cut, rec.n_frames)
-            p1 = [(t, n) for t, n in points if t < t_split]
-            p2 = [(t, n) for t, n in points if t >= t_split]
-            labels, w = _span_labels(first, p1)
-            train_set.append((first, labels))
-            test_set.append((f"{name} (2nd half)", second, p2))
-            plan.append(
-                [
-                    gesture,
-                    f"{name} < {t_split:.1f} s",
-                    len(p1),
-                    f"{w:.2f}",
-                    f"{name} >= {t_split:.1f} s",
-                    len(p2),
-                ]
-            )
+    train_set, test_set, plan = _plan(takes)
     print(
         _grid(["gesture", "trained on", "instances", "w (s)", "tested on", "action points"], plan)
     )
@@ -322,105 +480,65 @@ def msrc12(root: Path) -> dict[str, Any]:
     )
     t0 = time.perf_counter()
     model = train(train_set, TrainOptions())
+    body_refs, part_refs = _references(model, "gestures")
     print(
-        f"    model: {len(model.references)} references for {len(model.labels)} gestures "
-        f"({model.training.get('references_dropped', 0)} dropped), parts "
-        f"{', '.join(model.parts)}; trained in {time.perf_counter() - t0:.1f} s"
+        f"    model: {body_refs},\n           {part_refs}; trained in "
+        f"{time.perf_counter() - t0:.1f} s, run with method='body' and with method='parts'\n"
+        f"           parts {', '.join(model.parts)}"
     )
+    by_method = {m: _spot(model, test_set, m) for m in METHODS}
     rows: list[list[Any]] = []
-    all_body: list[Detection] = []
-    all_points: list[tuple[float, str]] = []
-    out: dict[str, Any] = {"plan": plan, "per_file": {}}
-    offset = 0.0  # test files pooled on one clock, each shifted past the previous one
-    for name, rec, points in test_set:
-        events = run_recognizer(model, rec)
-        body = [e for e in events if isinstance(e, Detection) and e.part == "body"]
-        n_part = sum(1 for e in events if isinstance(e, Detection) and e.part != "body")
-        sc = action_point_scores(body, points, 0.0, part="body")
-        out["per_file"][name] = sc
-        wrong = Counter(d.label for d in body if d.label != points[0][1])
-        rows.append(
-            [
-                name,
-                sc["n_points"],
-                sc["n_detections"],
-                sc["n_hits"],
-                f"{sc['precision']:.3f}",
-                f"{sc['recall']:.3f}",
-                f"{sc['f1']:.3f}",
-                sum(wrong.values()),
-                n_part,
-            ]
-        )
-        shift = offset - float(rec.times[0])
-        for d in body:
-            all_body.append(
-                Detection(
-                    d.label,
-                    d.part,
-                    d.start + shift,
-                    d.end + shift,
-                    d.score,
-                    d.decided_at + shift,
-                    d.start_frame,
-                    d.end_frame,
-                )
+    for name, _, _ in test_set:
+        for m, r in by_method.items():
+            fa = r["false_alarms"]["other_gesture_per_file"][name]
+            rows.append(
+                _score_row(name, m, r["per_file"][name], fa, r["part_detections_per_file"][name])
             )
-        all_points.extend((t + shift, n) for t, n in points)
-        offset += rec.duration + 10.0
-    total = action_point_scores(all_body, all_points, 0.0, part="body")
-    out["overall"] = total
-    rows.append(
-        [
-            "all test files",
-            total["n_points"],
-            total["n_detections"],
-            total["n_hits"],
-            f"{total['precision']:.3f}",
-            f"{total['recall']:.3f}",
-            f"{total['f1']:.3f}",
-            sum(r[7] for r in rows),
-            sum(r[8] for r in rows),
-        ]
-    )
-    print()
-    print(
-        _grid(
-            [
-                "test file",
-                "points",
-                "detections",
-                "hits",
-                "P",
-                "R",
-                "F1",
-                "other gesture",
-                "part dets",
-            ],
-            rows,
+    for m, r in by_method.items():
+        fa = r["false_alarms"]["other_gesture"]
+        rows.append(
+            _score_row(
+                "all test files", m, r["overall"], fa, sum(r["part_detections_per_file"].values())
+            )
         )
-    )
-    lat = total["latency_s"]
+    print()
+    head = ["test file", "method", "points", "detections", "hits", "P", "R", "F1"]
+    head += ["latency (s)", "other gesture", "part dets"]
+    print(_grid(head, rows))
     few = "-".join(str(n) for n in sorted({int(r[2]) for r in plan if "<" in str(r[1])}))
     print(
-        f"    body detections, tolerance 0 s; 'other gesture' = body detections of a gesture "
-        f"not performed in that file (false alarms);\n    latency (decision time - action "
-        f"point) over hits: {'n/a' if lat is None else f'{lat:.2f} s'}"
+        "    scored: each method's body detections, tolerance 0 s; latency = mean over hits of "
+        "decision time - action point;\n    'other gesture' = body detections of a gesture "
+        "not performed in that file (false alarms); 'part dets' = per-part\n    detections "
+        "(the parts method only; not scored)"
     )
     print(
         f"    what limits it: one performer; {few} training instances for G10/G11 (half a "
         "file); training spans guessed from action\n    points, so a reference may begin or end "
         "mid-stroke; Kinect joints at 30 Hz with tracking jitter."
     )
-    n_other = sum(int(r[7]) for r in rows[:-1])
-    n_false = total["n_detections"] - total["n_hits"]
+    for m, r in by_method.items():
+        fa, sc = r["false_alarms"], r["overall"]
+        print(
+            f"    {m} method: of its {fa['total']} false alarms, {fa['other_gesture']} name a "
+            f"gesture not performed in the file and\n      {fa['performed_gesture']} are extra "
+            f"detections of the performed gesture; {sc['n_points'] - sc['n_hits']} misses"
+        )
     print(
-        f"    Of the {n_false} false alarms, {n_other} name a gesture not performed in the file "
-        f"and {n_false - n_other} are extra detections of the\n    performed gesture (a "
-        "repetition found twice, or a span that misses its action point); misses are "
-        "repetitions\n    that no body event covered."
+        "    (an extra detection: a repetition found twice, or a span that misses its action "
+        "point; a miss: a repetition that no\n    body event of the method covered)"
     )
-    return out
+    return {
+        "plan": plan,
+        "model": {
+            "body_references": len(model.body_references),
+            "references": len(model.references),
+            "labels": model.labels,
+        },
+        "by_method": by_method,
+        "per_file": by_method["body"]["per_file"],
+        "overall": by_method["body"]["overall"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
