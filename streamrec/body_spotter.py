@@ -107,6 +107,7 @@ class BodyCdp:
         self._du = np.zeros(self.ustates.shape[0])
         self._du_prev = np.zeros(self.ustates.shape[0])
         self._active = np.zeros(self.ustates.shape[0], dtype=np.int64)
+        self._x_prev = np.zeros(self.ustates.shape[1], dtype=np.int64)
         self._meta = np.zeros(1, dtype=np.int64)
         self.scores = np.full(r, np.inf)
         self.starts = np.full(r, -1, dtype=np.int64)
@@ -134,7 +135,7 @@ class BodyCdp:
         body_cdp_step(
             self.cell, self.lengths, self._ustates_t, self.distances, self.rest,
             self._S, self._L, self._start, self._du, self._du_prev, self._active, self._meta,
-            state, self.t, self.scores, self.starts,
+            state, self._x_prev, self.t, self.scores, self.starts,
         )  # fmt: skip
         return self.scores, self.starts
 

@@ -94,6 +94,7 @@ def body_cdp_step(
     active: np.ndarray,
     meta: np.ndarray,
     x: np.ndarray,
+    x_prev: np.ndarray,
     t: int,
     scores: np.ndarray,
     starts: np.ndarray,
@@ -101,7 +102,9 @@ def body_cdp_step(
     """Consume body state ``x`` (``(P,)`` symbols) at 0-based step ``t``.
 
     Writes ``scores[r] = A_r(t)`` (``+inf`` if no path) and ``starts[r]`` (first matched
-    step, ``-1`` if no path); keeps the local distances in ``du_prev`` for the next step.
+    step, ``-1`` if no path); keeps the local distances in ``du_prev`` and ``x`` in
+    ``x_prev`` for the next step (a state repeated from the previous step, as most are
+    at 0.1 s steps, reuses its distances).
     Ties go to (a), then (b), then (c), as in :mod:`streamrec.kernels.cdp`.
     """
     steps = meta[0]
@@ -113,7 +116,13 @@ def body_cdp_step(
             du_prev[u] = inf
         for r in range(cell.shape[0]):
             start[oth, r, 0] = t
-    body_local_distances(ustates_t, dist, rest, x, du, active)
+    same = steps > 0
+    for p in range(x.shape[0]):
+        if x[p] != x_prev[p]:
+            same = False
+        x_prev[p] = x[p]
+    if not same:  # else du still holds d(x, .): du_prev was set equal to it last step
+        body_local_distances(ustates_t, dist, rest, x, du, active)
     for r in range(cell.shape[0]):
         n = lengths[r]
         s_cur = S[cur, r]
