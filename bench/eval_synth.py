@@ -13,6 +13,13 @@ Options: ``--train N`` / ``--test M`` numbers of sessions (seeds ``--train-seed`
 vote fusion) or ``parts-sequential`` (the paper's sequential CDP); ``--compare``
 evaluates all three on the same model and prints a side-by-side summary; ``--json OUT``
 writes the result(s) (with ``--compare``: ``{"body": ..., "parts": ..., ...}``).
+
+``--splits K`` repeats the evaluation on K disjoint splits of performers (split ``i``
+trains on seeds ``train-seed + 10 i ..`` and tests on ``test-seed + 100 i ..``) and
+prints one summary row per split and variant plus the mean, so that a figure can be told
+from the luck of one split. ``--body KEY=VALUE`` (repeatable) overrides an option of the
+whole-body spotter's training (``streamrec.train_body.BODY_DEFAULTS``), e.g.
+``--body snap_s=0`` for detections left on the step grid.
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 
 from streamrec.evaluation import evaluate_recordings, format_report  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
-from streamrec.train import train  # noqa: E402
+from streamrec.train import TrainOptions, train  # noqa: E402
+from streamrec.train_body import BODY_DEFAULTS  # noqa: E402
 
 #: Recognizer options of each variant.
 VARIANTS: dict[str, dict[str, str]] = {
@@ -81,6 +89,62 @@ def _fmt(value: float | None, fmt: str) -> str:
     return "n/a" if value is None else fmt.format(value)
 
 
+SPLIT_KEYS = (
+    ("event_f1", "F1", "{:.3f}"),
+    ("event_precision", "P", "{:.3f}"),
+    ("event_recall", "R", "{:.3f}"),
+    ("boundary_error_s", "boundary (s)", "{:.3f}"),
+    ("latency_s", "latency (s)", "{:.2f}"),
+)
+
+
+def split_rows(rows: list[tuple[str, str, dict[str, Any]]]) -> str:
+    """One line per (split, variant) and the mean per variant."""
+    head = ["split", "variant", *(name for _, name, _ in SPLIT_KEYS), "seg acc"]
+
+    def cells(r: dict[str, Any]) -> list[str]:
+        return [
+            *(_fmt(r[k], fmt) for k, _, fmt in SPLIT_KEYS),
+            _fmt(r["segment_accuracy"]["overall"], "{:.1%}"),
+        ]
+
+    table = [[split, variant, *cells(r)] for split, variant, r in rows]
+    for variant in dict.fromkeys(v for _, v, _ in rows):
+        rs = [r for _, v, r in rows if v == variant]
+        mean: dict[str, Any] = {
+            k: sum(r[k] for r in rs) / len(rs) if all(r[k] is not None for r in rs) else None
+            for k, _, _ in SPLIT_KEYS
+        }
+        seg = [r["segment_accuracy"]["overall"] for r in rs]
+        mean["segment_accuracy"] = {"overall": sum(seg) / len(seg) if None not in seg else None}
+        table.append(["mean", variant, *cells(mean)])
+    widths = [max(len(row[k]) for row in [head, *table]) for k in range(len(head))]
+    lines = [
+        "  ".join(
+            c.ljust(w) if i < 2 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in [head, *table]
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _body_options(pairs: list[str], ap: argparse.ArgumentParser) -> dict[str, Any]:
+    body: dict[str, Any] = {"method": "body", **BODY_DEFAULTS}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in BODY_DEFAULTS:
+            ap.error(
+                f"--body wants KEY=VALUE with KEY one of {sorted(BODY_DEFAULTS)}, got {pair!r}"
+            )
+        try:
+            body[key] = type(BODY_DEFAULTS[key])(float(value))
+        except ValueError:
+            ap.error(f"--body {key}: {value!r} is not a number")
+    return body
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--train", type=int, default=6, help="training sessions (default 6)")
@@ -89,21 +153,57 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--test-seed", type=int, default=100, help="first test seed (default 100)")
     ap.add_argument("--variant", choices=VARIANTS, default="body", help="method (default body)")
     ap.add_argument("--compare", action="store_true", help="evaluate every variant")
+    ap.add_argument("--splits", type=int, default=1, help="disjoint performer splits (default 1)")
+    ap.add_argument("--body", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a body-spotter training option (repeatable)")  # fmt: skip
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON to this file")
     args = ap.parse_args(argv)
-    if args.train < 1 or args.test < 1:
-        ap.error("--train and --test must be at least 1")
-    train_seeds = list(range(args.train_seed, args.train_seed + args.train))
-    test_seeds = list(range(args.test_seed, args.test_seed + args.test))
-    if set(train_seeds) & set(test_seeds):
-        ap.error(f"training and test seeds overlap: {sorted(set(train_seeds) & set(test_seeds))}")
+    if args.train < 1 or args.test < 1 or args.splits < 1:
+        ap.error("--train, --test and --splits must be at least 1")
+    if args.train > 10 and args.splits > 1:
+        ap.error("with --splits, --train must be at most 10 (splits are 10 seeds apart)")
+    if args.test > 100 and args.splits > 1:
+        ap.error("with --splits, --test must be at most 100 (splits are 100 seeds apart)")
+    options = TrainOptions(body=_body_options(args.body, ap))
+    modes = list(VARIANTS) if args.compare else [args.variant]
+    split_results: list[tuple[str, str, dict[str, Any]]] = []
+    payload: dict[str, Any] = {}
+    for split in range(args.splits):
+        results = evaluate_split(args, options, modes, split, verbose=args.splits == 1)
+        seeds = (args.train_seed + 10 * split, args.test_seed + 100 * split)
+        label = f"{split}: train {seeds[0]}.., test {seeds[1]}.."
+        split_results.extend((label, mode, r) for mode, r in results.items())
+        payload[str(split)] = results
+    if args.splits > 1:
+        print("\nPer split (disjoint performers; the same options everywhere)")
+        print(split_rows(split_results))
+    if args.json:
+        out: Any = payload if args.splits > 1 else payload["0"]
+        if args.splits == 1 and not args.compare:
+            out = out[modes[0]]
+        args.json.write_text(json.dumps(out, indent=1, allow_nan=False))
+        print(f"\nwrote {args.json}")
+    return 0
 
+
+def evaluate_split(
+    args: argparse.Namespace, options: TrainOptions, modes: list[str], split: int, verbose: bool
+) -> dict[str, dict[str, Any]]:
+    """Train on the split's performers, evaluate ``modes`` on its unseen ones."""
+    first_train = args.train_seed + 10 * split
+    first_test = args.test_seed + 100 * split
+    train_seeds = list(range(first_train, first_train + args.train))
+    test_seeds = list(range(first_test, first_test + args.test))
+    if set(train_seeds) & set(test_seeds):
+        raise SystemExit(
+            f"training and test seeds overlap: {sorted(set(train_seeds) & set(test_seeds))}"
+        )
     t0 = time.perf_counter()
     train_takes = [synthesize_session(s) for s in train_seeds]
     test_takes = [synthesize_session(s) for s in test_seeds]
     print(
-        f"data: streamrec.synth.synthesize_session(seed), 24 markers at 120 Hz, all exercises, "
-        f"distractors and noise on\n"
+        f"split {split}: data: streamrec.synth.synthesize_session(seed), 24 markers at 120 Hz, "
+        f"all exercises, distractors and noise on\n"
         f"train: seeds {train_seeds[0]}-{train_seeds[-1]} ({len(train_takes)} performers, "
         f"{sum(len(lab) for _, lab in train_takes)} labelled repetitions, "
         f"{sum(r.duration for r, _ in train_takes):.0f} s)\n"
@@ -111,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{sum(len(lab) for _, lab in test_takes)} labelled repetitions, "
         f"{sum(r.duration for r, _ in test_takes):.0f} s)"
     )
-    model = train(train_takes)
+    model = train(train_takes, options)
     t_train = time.perf_counter() - t0
     print(
         f"model: parts {', '.join(model.parts)}; {len(model.references)} reference patterns "
@@ -120,21 +220,17 @@ def main(argv: list[str] | None = None) -> int:
         f"({model.training.get('body_references_dropped', 0)} dropped); "
         f"trained in {t_train:.1f} s\n"
     )
-    modes = list(VARIANTS) if args.compare else [args.variant]
     results: dict[str, dict[str, Any]] = {}
     for mode in modes:
         t1 = time.perf_counter()
         results[mode] = evaluate_recordings(model, test_takes, **VARIANTS[mode])
         took = time.perf_counter() - t1
-        print(format_report(results[mode], title=f"variant {mode}: evaluated in {took:.1f} s"))
-    if args.compare:
+        if verbose:
+            print(format_report(results[mode], title=f"variant {mode}: evaluated in {took:.1f} s"))
+    if verbose and len(modes) > 1:
         print("The three variants (same model, same test sessions)")
         print(summary_rows(results))
-    if args.json:
-        payload: Any = results if args.compare else results[modes[0]]
-        args.json.write_text(json.dumps(payload, indent=1, allow_nan=False))
-        print(f"\nwrote {args.json}")
-    return 0
+    return results
 
 
 if __name__ == "__main__":
