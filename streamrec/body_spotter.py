@@ -11,7 +11,10 @@ Decisions, frame-synchronous:
   and the candidate longer), else is dropped: the better of two overlapping explanations
   wins, so a composite motion beats the shorter motion it contains when it matches better;
 - a pending candidate is confirmed (emitted) once ``horizon`` steps have passed without a
-  better overlapping candidate;
+  better overlapping candidate; with ``hold``, it waits longer (up to twice the longest
+  reference) while a longer reference of another label has a *partial* match under its
+  threshold that overlaps it: a composite motion (a one-two punch) may be under way, and
+  emitting its first part (a left punch) would drop it;
 - a candidate that overlaps an emitted event is dropped, so one motion fires once.
 
 Two spans *overlap* when their intersection exceeds ``overlap`` times the shorter one.
@@ -26,7 +29,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .events import Detection
-from .kernels.body_cdp import body_cdp_reset, body_cdp_step, least_ratio
+from .kernels.body_cdp import body_cdp_reset, body_cdp_step, least_ratio, partial_starts
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,15 @@ class BodyCdp:
         """Index the next state will get."""
         return int(self._meta[0])
 
+    def partial_starts(self, inv_threshold: np.ndarray) -> np.ndarray:
+        """Per reference, the earliest start of a partial match below its threshold at the
+        last step (``-1``: none); see :func:`~streamrec.kernels.body_cdp.partial_starts`."""
+        out = np.full(self.cell.shape[0], -1, dtype=np.int64)
+        if self.t > 0:
+            partial_starts(self._S, self._L, self._start, self._meta, self.lengths,
+                           inv_threshold, out)  # fmt: skip
+        return out
+
     def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Consume one state ``(P,)``; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
         state = np.ascontiguousarray(x, dtype=np.int64)
@@ -169,6 +181,7 @@ class BodySpotter:
         overlap: float = 0.3,
         start_offset_s: float = 0.0,
         end_offset_s: float = 0.0,
+        hold: bool = False,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -185,6 +198,7 @@ class BodySpotter:
         self.overlap = float(overlap)
         self.start_offset_s = float(start_offset_s)
         self.end_offset_s = float(end_offset_s)
+        self.hold = bool(hold)
         self._inv_thr = 1.0 / thresholds
         self._cdp = BodyCdp([r.states for r in references], distances, rest)
         self._longest = int(self._cdp.lengths.max())
@@ -227,10 +241,17 @@ class BodySpotter:
     def _confirm(self, k: int | None, decided_at: float) -> list[Detection]:
         out: list[Detection] = []
         keep: list[_Candidate] = []
+        partial: np.ndarray | None = None
         for p in sorted(self._pending, key=lambda p: p.end):
             if k is not None and k - p.end < self.horizon:
                 keep.append(p)
                 continue
+            if k is not None and self.hold and k - p.end < self.horizon + 2 * self._longest:
+                if partial is None:
+                    partial = self._cdp.partial_starts(self._inv_thr)
+                if self._held(p, k, partial):
+                    keep.append(p)
+                    continue
             if any(self._overlaps(p.start, p.end, a, b) for a, b in self._emitted):
                 continue
             self._emitted.append((p.start, p.end))
@@ -239,6 +260,20 @@ class BodySpotter:
         if k is not None:  # a new candidate starts at most 2 * longest steps back
             self._emitted = [(a, b) for a, b in self._emitted if b >= k - 2 * self._longest]
         return out
+
+    def _held(self, p: _Candidate, k: int, partial: np.ndarray) -> bool:
+        """Whether a longer motion of another label is under way over ``p``'s span (a
+        partial match overlapping it), so that ``p`` may be the first part of it."""
+        label = self.references[p.ref].label
+        n = self._cdp.lengths[p.ref]
+        for r in np.flatnonzero(partial >= 0).tolist():
+            if (
+                self._cdp.lengths[r] > n
+                and self.references[r].label != label
+                and self._overlaps(p.start, p.end, int(partial[r]), k)
+            ):
+                return True
+        return False
 
     def _detection(self, c: _Candidate, decided_at: float) -> Detection:
         ref = self.references[c.ref]

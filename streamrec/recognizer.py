@@ -137,6 +137,7 @@ class Recognizer:
                 overlap=float(b["overlap"]),
                 start_offset_s=float(b.get("start_offset_s", 0.0)),
                 end_offset_s=float(b.get("end_offset_s", 0.0)),
+                hold=bool(b.get("hold", False)),
             )
             # a detection spans at most twice its reference (CDP's slope limit), and is
             # confirmed a horizon after its end

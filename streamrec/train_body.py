@@ -19,6 +19,9 @@
   detected span.
 - **Snapping** (at recognition, :mod:`streamrec.snapping`): each detected boundary then
   moves to the nearest breakpoint of a moving part within ``snap_s`` (0 disables).
+- **Hold** (at recognition, :class:`~streamrec.body_spotter.BodySpotter`): with ``hold``,
+  a detection waits past its horizon while a longer motion of another label is under way
+  over it, so that a composite motion is not cut into the motions it starts with.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ BODY_DEFAULTS: dict[str, Any] = {
     "other_quantile": 0.05,
     "position": 0.5,
     "snap_s": 0.4,
+    "hold": True,
 }
 
 

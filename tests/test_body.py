@@ -135,7 +135,7 @@ def test_body_states_errors() -> None:
         BodyStates(["a"], {"a": 0}, 0.1).step_time(0)
 
 
-def spotter(refs, horizon=2, thresholds=None):
+def spotter(refs, horizon=2, thresholds=None, hold=False):
     tables = np.ones((1, 4, 4))
     tables[0, np.arange(4), np.arange(4)] = 0.0
     thresholds = thresholds or [0.3] * len(refs)
@@ -143,7 +143,7 @@ def spotter(refs, horizon=2, thresholds=None):
         BodyReference(f"m{i}", np.array(r)[:, None], th)
         for i, (r, th) in enumerate(zip(refs, thresholds, strict=True))
     ]
-    return BodySpotter(body_refs, tables, np.array([3]), step_s=0.1, horizon=horizon)
+    return BodySpotter(body_refs, tables, np.array([3]), step_s=0.1, horizon=horizon, hold=hold)
 
 
 def feed(sp, xs):
@@ -172,6 +172,26 @@ def test_the_composite_motion_beats_the_motion_it_contains() -> None:
     # ... and m0 alone still fires m0
     sp = spotter([[0, 1], [0, 1, 2, 2]], horizon=3)
     assert [e.label for e in feed(sp, [3, 0, 1, 3, 3, 3, 3])] == ["m0"]
+
+
+def test_hold_waits_for_a_longer_motion_under_way() -> None:
+    # m1 = m0 and three more steps; the horizon (1 step) passes before m1 can end
+    refs = [[0, 1], [0, 1, 2, 2, 2]]
+    stream = [3, 0, 1, 2, 2, 2, 3, 3, 3, 3]
+    assert [e.label for e in feed(spotter(refs, horizon=1), stream)] == ["m0"]
+    held = feed(spotter(refs, horizon=1, hold=True), stream)
+    assert [e.label for e in held] == ["m1"]
+    # the longer motion breaks off: m0 fires once its partial match has failed
+    broke = feed(spotter(refs, horizon=1, hold=True), [3, 0, 1, 3, 3, 3, 3, 3, 3, 3])
+    assert [e.label for e in broke] == ["m0"]
+    assert broke[0].decided_at > 0.3  # later than without the hold (0.3 s)
+    # a longer reference of the same label does not hold
+    same = [BodyReference("m", np.array(r)[:, None], 0.3) for r in refs]
+    tables = np.ones((1, 4, 4))
+    tables[0, np.arange(4), np.arange(4)] = 0.0
+    sp = BodySpotter(same, tables, np.array([3]), step_s=0.1, horizon=1, hold=True)
+    first = feed(sp, [3, 0, 1, 3, 3, 3, 3, 3])
+    assert len(first) == 1 and first[0].decided_at == pytest.approx(0.3)
 
 
 def test_spotter_stays_silent_on_rest_and_on_unknown_motions() -> None:

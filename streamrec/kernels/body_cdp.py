@@ -176,3 +176,28 @@ def least_ratio(scores: np.ndarray, inv_threshold: np.ndarray) -> tuple[int, flo
             best = q
             best_r = r
     return best_r, best
+
+
+@jit_noalloc
+def partial_starts(
+    S: np.ndarray,
+    L: np.ndarray,
+    start: np.ndarray,
+    meta: np.ndarray,
+    lengths: np.ndarray,
+    inv_threshold: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``out[r]``: the earliest start of a *partial* match of reference ``r`` ending at the
+    last step (a cell ``m`` with ``1 <= m < N_r`` and ``S / L`` below the reference's
+    threshold), ``-1`` if none: a motion that may still be under way."""
+    cur = (meta[0] - 1) & 1
+    for r in range(S.shape[1]):
+        first = -1
+        for m in range(1, lengths[r]):
+            s = S[cur, r, m]
+            if s < np.inf and s * inv_threshold[r] < L[cur, r, m]:
+                b = start[cur, r, m]
+                if first < 0 or b < first:
+                    first = b
+        out[r] = first
