@@ -25,10 +25,10 @@ def local_distance(x: State, r: State, tables: Sequence, rest: Sequence[int]) ->
     return total / max(1, active)
 
 
-def body_cdp_scores(
+def body_cdp_table(
     x: Sequence[State], r: Sequence[State], tables: Sequence, rest: Sequence[int]
-) -> list[tuple[float, int]]:
-    """``(A(t), start)`` for t = 1..T; ``(inf, -1)`` where no path ends."""
+) -> tuple[list[list[float]], list[list[int]], list[list[int]]]:
+    """``S``, ``L`` and start of every cell ``(t, m)``, t = 0..T, m = 0..N."""
     T, N = len(x), len(r)
 
     def d(t: int, m: int) -> float:
@@ -54,8 +54,30 @@ def body_cdp_scores(
             if best is not None:
                 s, pt, pm, w = best
                 S[t][m], L[t][m], st[t][m] = s, L[pt][pm] + w, st[pt][pm]
+    return S, L, st
+
+
+def body_cdp_scores(
+    x: Sequence[State], r: Sequence[State], tables: Sequence, rest: Sequence[int]
+) -> list[tuple[float, int]]:
+    """``(A(t), start)`` for t = 1..T; ``(inf, -1)`` where no path ends."""
+    S, L, st = body_cdp_table(x, r, tables, rest)
+    N = len(r)
     out = []
-    for t in range(1, T + 1):
+    for t in range(1, len(x) + 1):
         s = S[t][N]
         out.append((s / L[t][N], st[t][N]) if s < INF else (INF, -1))
+    return out
+
+
+def partial_starts(
+    x: Sequence[State], r: Sequence[State], tables: Sequence, rest: Sequence[int], inv: float
+) -> list[int]:
+    """For t = 1..T: the earliest start of a cell ``m`` in ``1..N-1`` with
+    ``S * inv < L`` (a partial match under the threshold ``1 / inv``), else -1."""
+    S, L, st = body_cdp_table(x, r, tables, rest)
+    out = []
+    for t in range(1, len(x) + 1):
+        starts = [st[t][m] for m in range(1, len(r)) if S[t][m] < INF and S[t][m] * inv < L[t][m]]
+        out.append(min(starts) if starts else -1)
     return out

@@ -64,6 +64,26 @@ def test_local_distance_ignores_parts_resting_in_both() -> None:
     assert scores[-1, 0] == 0.0
 
 
+@pytest.mark.parametrize("seed", range(15))
+def test_partial_starts_equal_plain_reference(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    parts, k = int(rng.integers(1, 4)), int(rng.integers(1, 4))
+    tables, rest = random_tables(rng, parts, k)
+    refs = [random_states(rng, int(rng.integers(1, 8)), parts, k) for _ in range(3)]
+    x = random_states(rng, int(rng.integers(1, 25)), parts, k)
+    inv = 1.0 / rng.uniform(0.2, 0.8, len(refs))
+    cdp = BodyCdp(refs, tables, np.array([rest] * parts))
+    got = []
+    for row in x:
+        cdp.step(row)
+        got.append(cdp.partial_starts(inv).tolist())
+    for r, ref in enumerate(refs):
+        expected = naive_body_cdp.partial_starts(
+            x.tolist(), ref.tolist(), tables, [rest] * parts, float(inv[r])
+        )
+        assert [g[r] for g in got] == expected
+
+
 def test_least_ratio_matches_numpy_argmin() -> None:
     rng = np.random.default_rng(4)
     for _ in range(50):

@@ -231,6 +231,22 @@ def test_early_abandoning_with_tail_bounds_is_exact(band: int) -> None:
             assert got == (d if d <= cutoff else np.inf)
 
 
+def test_row_group_bound_is_below_the_rows_bound_and_dtw() -> None:
+    rng = np.random.default_rng(21)
+    groups = np.empty((k.QUERY_GROUPS, 7))
+    for _ in range(300):
+        m, n = (int(x) for x in rng.integers(1, 30, size=2))
+        a, b = walk(rng, m), walk(rng, n)
+        lo, hi = b.min(axis=0), b.max(axis=0)
+        count = k.query_groups(a, groups)
+        assert count == min(k.QUERY_GROUPS, max(m - 2, 0))
+        assert groups[:count, 6].sum() == max(m - 2, 0)  # every middle row in one run
+        bound = k.lb_kim(a, b) + k._lb_groups_box(groups, count, *lo, *hi)
+        rows = k._lb_rows_box(a, b, *lo, *hi)
+        assert bound <= rows * (1 + 1e-12)
+        assert rows <= naive_dtw.dtw(a, b) * (1 + 1e-12)
+
+
 def test_tail_bounds_count_the_last_cell_and_the_boxes() -> None:
     a = np.zeros((50, 3))
     b = np.zeros((50, 3))
