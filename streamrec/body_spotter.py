@@ -9,7 +9,10 @@ Decisions, frame-synchronous:
 
 - a candidate that overlaps a pending one replaces it if its ``q`` is lower (or equal
   and the candidate longer), else is dropped: the better of two overlapping explanations
-  wins, so a composite motion beats the shorter motion it contains when it matches better;
+  wins. With ``cover``, two candidates of *different* labels are compared on the union
+  of their spans instead: ``q`` per step covered plus 1 per step left unexplained, the
+  lower total wins; so a composite motion (a one-two punch) beats the shorter motion it
+  starts with (a left punch) unless it matches much worse;
 - a pending candidate is confirmed (emitted) once ``horizon`` steps have passed without a
   better overlapping candidate; with ``hold``, it waits longer (up to twice the longest
   reference) while a longer reference of another label has a *partial* match under its
@@ -53,6 +56,18 @@ class _Candidate:
 def _better(c: _Candidate, p: _Candidate) -> bool:
     """Lower ``q`` wins; at equal ``q`` the longer match (it explains more)."""
     return c.q < p.q or (c.q == p.q and c.end - c.start > p.end - p.start)
+
+
+def _covers_better(c: _Candidate, p: _Candidate) -> bool:
+    """Whether ``c`` explains the union of the two spans at less cost than ``p``: a
+    candidate costs ``q`` per step it covers and 1 (the largest local distance) per step
+    of the union it leaves unexplained. Ties: :func:`_better`."""
+    union = max(c.end, p.end) - min(c.start, p.start) + 1
+    n_c = c.end - c.start + 1
+    n_p = p.end - p.start + 1
+    cost_c = c.q * n_c + (union - n_c)
+    cost_p = p.q * n_p + (union - n_p)
+    return cost_c < cost_p or (cost_c == cost_p and _better(c, p))
 
 
 def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -182,6 +197,7 @@ class BodySpotter:
         start_offset_s: float = 0.0,
         end_offset_s: float = 0.0,
         hold: bool = False,
+        cover: bool = False,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -199,6 +215,7 @@ class BodySpotter:
         self.start_offset_s = float(start_offset_s)
         self.end_offset_s = float(end_offset_s)
         self.hold = bool(hold)
+        self.cover = bool(cover)
         self._inv_thr = 1.0 / thresholds
         self._cdp = BodyCdp([r.states for r in references], distances, rest)
         self._longest = int(self._cdp.lengths.max())
@@ -234,7 +251,7 @@ class BodySpotter:
         if any(self._overlaps(c.start, c.end, a, b) for a, b in self._emitted):
             return
         rivals = [p for p in self._pending if self._overlaps(c.start, c.end, p.start, p.end)]
-        if all(_better(c, p) for p in rivals):
+        if all(self._wins(c, p) for p in rivals):
             self._pending = [p for p in self._pending if p not in rivals]
             self._pending.append(c)
 
@@ -260,6 +277,12 @@ class BodySpotter:
         if k is not None:  # a new candidate starts at most 2 * longest steps back
             self._emitted = [(a, b) for a, b in self._emitted if b >= k - 2 * self._longest]
         return out
+
+    def _wins(self, c: _Candidate, p: _Candidate) -> bool:
+        """Whether candidate ``c`` replaces the overlapping pending ``p``."""
+        if self.cover and self.references[c.ref].label != self.references[p.ref].label:
+            return _covers_better(c, p)
+        return _better(c, p)
 
     def _held(self, p: _Candidate, k: int, partial: np.ndarray) -> bool:
         """Whether a longer motion of another label is under way over ``p``'s span (a

@@ -138,6 +138,7 @@ class Recognizer:
                 start_offset_s=float(b.get("start_offset_s", 0.0)),
                 end_offset_s=float(b.get("end_offset_s", 0.0)),
                 hold=bool(b.get("hold", False)),
+                cover=bool(b.get("cover", False)),
             )
             # a detection spans at most twice its reference (CDP's slope limit), and is
             # confirmed a horizon after its end

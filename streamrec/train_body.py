@@ -21,7 +21,9 @@
   moves to the nearest breakpoint of a moving part within ``snap_s`` (0 disables).
 - **Hold** (at recognition, :class:`~streamrec.body_spotter.BodySpotter`): with ``hold``,
   a detection waits past its horizon while a longer motion of another label is under way
-  over it, so that a composite motion is not cut into the motions it starts with.
+  over it, so that a composite motion is not cut into the motions it starts with; with
+  ``cover``, overlapping detections of different labels compete on how well each explains
+  the union of their spans (:mod:`streamrec.body_spotter`).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ BODY_DEFAULTS: dict[str, Any] = {
     "position": 0.5,
     "snap_s": 0.4,
     "hold": True,
+    "cover": True,
 }
 
 

@@ -155,7 +155,7 @@ def test_body_states_errors() -> None:
         BodyStates(["a"], {"a": 0}, 0.1).step_time(0)
 
 
-def spotter(refs, horizon=2, thresholds=None, hold=False):
+def spotter(refs, horizon=2, thresholds=None, hold=False, cover=False):
     tables = np.ones((1, 4, 4))
     tables[0, np.arange(4), np.arange(4)] = 0.0
     thresholds = thresholds or [0.3] * len(refs)
@@ -163,7 +163,9 @@ def spotter(refs, horizon=2, thresholds=None, hold=False):
         BodyReference(f"m{i}", np.array(r)[:, None], th)
         for i, (r, th) in enumerate(zip(refs, thresholds, strict=True))
     ]
-    return BodySpotter(body_refs, tables, np.array([3]), step_s=0.1, horizon=horizon, hold=hold)
+    return BodySpotter(
+        body_refs, tables, np.array([3]), step_s=0.1, horizon=horizon, hold=hold, cover=cover
+    )
 
 
 def feed(sp, xs):
@@ -212,6 +214,21 @@ def test_hold_waits_for_a_longer_motion_under_way() -> None:
     sp = BodySpotter(same, tables, np.array([3]), step_s=0.1, horizon=1, hold=True)
     first = feed(sp, [3, 0, 1, 3, 3, 3, 3, 3])
     assert len(first) == 1 and first[0].decided_at == pytest.approx(0.3)
+
+
+def test_cover_prefers_the_composite_that_explains_more_of_the_span() -> None:
+    # m1 = m0 and four more steps, performed with one wrong step: m1's q is worse than
+    # m0's exact match, but m0 leaves four steps unexplained
+    refs, thresholds = [[0, 1], [0, 1, 2, 2, 0, 0]], [0.3, 0.5]
+    stream = [3, 0, 1, 2, 2, 1, 0, 3, 3, 3, 3, 3, 3]
+    plain = feed(spotter(refs, 1, thresholds, hold=True), stream)
+    assert [e.label for e in plain] == ["m0"]
+    covered = feed(spotter(refs, 1, thresholds, hold=True, cover=True), stream)
+    assert [e.label for e in covered] == ["m1"]
+    assert covered[0].score > 0.0  # the worse match, yet the better explanation
+    # m0 alone (nothing after it) still fires m0
+    alone = feed(spotter(refs, 1, thresholds, hold=True, cover=True), [3, 0, 1] + [3] * 8)
+    assert [e.label for e in alone] == ["m0"]
 
 
 def test_spotter_stays_silent_on_rest_and_on_unknown_motions() -> None:
