@@ -139,9 +139,13 @@ def _body_options(pairs: list[str], ap: argparse.ArgumentParser) -> dict[str, An
                 f"--body wants KEY=VALUE with KEY one of {sorted(BODY_DEFAULTS)}, got {pair!r}"
             )
         try:
-            body[key] = type(BODY_DEFAULTS[key])(float(value))
+            number = float(value)
         except ValueError:
             ap.error(f"--body {key}: {value!r} is not a number")
+        kind = type(BODY_DEFAULTS[key])
+        if kind is int and not number.is_integer():
+            ap.error(f"--body {key} takes a whole number, got {value!r}")
+        body[key] = kind(number)
     return body
 
 

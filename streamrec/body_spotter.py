@@ -10,9 +10,10 @@ Decisions, frame-synchronous:
 - a candidate that overlaps a pending one replaces it if its ``q`` is lower (or equal
   and the candidate longer), else is dropped: the better of two overlapping explanations
   wins. With ``cover``, two candidates of *different* labels are compared on the union
-  of their spans instead: ``q`` per step covered plus 1 per step left unexplained, the
-  lower total wins; so a composite motion (a one-two punch) beats the shorter motion it
-  starts with (a left punch) unless it matches much worse;
+  of their spans instead: ``q`` per step covered plus 1 (a candidate's largest ``q``)
+  per step left unexplained, the lower total wins; so a composite motion (a one-two
+  punch) beats the shorter motion it starts with (a left punch) unless it matches much
+  worse;
 - a pending candidate is confirmed (emitted) once ``horizon`` steps have passed without a
   better overlapping candidate; with ``hold``, it waits longer (up to twice the longest
   reference) while a longer reference of another label has a *partial* match under its
@@ -60,8 +61,8 @@ def _better(c: _Candidate, p: _Candidate) -> bool:
 
 def _covers_better(c: _Candidate, p: _Candidate) -> bool:
     """Whether ``c`` explains the union of the two spans at less cost than ``p``: a
-    candidate costs ``q`` per step it covers and 1 (the largest local distance) per step
-    of the union it leaves unexplained. Ties: :func:`_better`."""
+    candidate costs its ``q`` per step it covers and 1 (the most a candidate's ``q`` can
+    be) per step of the union it leaves unexplained. Ties: :func:`_better`."""
     union = max(c.end, p.end) - min(c.start, p.start) + 1
     n_c = c.end - c.start + 1
     n_p = p.end - p.start + 1

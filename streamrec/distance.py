@@ -164,8 +164,9 @@ class SegmentIndex:
         self._count = 0
         self._stats = np.zeros(3, dtype=np.int64)
         self._longest = 1
+        # scratch for the search, grown in nearest() with the candidates and the query
         self._keys, self._order, self._row, self._tail, self._groups = _k.nn_workspace(
-            self._offsets[:1]
+            self._offsets[:1], 1
         )
 
     @property

@@ -180,6 +180,13 @@ class Model:
                     body_refs.append(
                         BodyReference(r["label"], seq, float(r["threshold"]), r.get("source", ""))
                     )
+                rest = tables.shape[1] - 1  # every codebook symbol must have a table row
+                for part, book in codebooks.items():
+                    if book.n_clusters > rest:
+                        raise ValueError(
+                            f"codebook {part!r} has {book.n_clusters} symbols but the body "
+                            f"tables only {rest}"
+                        )
             return cls(
                 markers=tuple(meta["markers"]),
                 parts=parts,

@@ -140,11 +140,15 @@ class Recognizer:
                 hold=bool(b.get("hold", False)),
                 cover=bool(b.get("cover", False)),
             )
-            # a detection spans at most twice its reference (CDP's slope limit), and is
-            # confirmed a horizon after its end
+            # breakpoints kept: back to the earliest start a detection can be given when it
+            # is confirmed. A span is at most twice its reference (CDP's slope limit); it is
+            # confirmed a horizon after its end, with hold at most 2 * longest later still;
+            # states lag the stream by the lookahead; offsets and the window move its start
             window = float(b.get("snap_s", 0.0))
             longest = max(len(r.states) for r in m.body_references) * step
-            self._snap = BoundarySnapper(window, 2 * longest + float(b["horizon_s"]) + 2 * window)
+            lag = self._lookahead / m.fps + max(0.0, -float(b.get("start_offset_s", 0.0)))
+            keep = 4 * longest + float(b["horizon_s"]) + lag + 2 * window + step
+            self._snap = BoundarySnapper(window, keep)
         # frame times: the current block and, before it, at least the last lookahead + 1
         self._tbuf = np.empty(max(1024, 4 * (self._lookahead + 1)))
         self._tlen = 0
@@ -179,15 +183,18 @@ class Recognizer:
             raise InputError(
                 f"frames have shape {pos.shape}, expected (n, {len(self.model.markers)}, 3)"
             )
+        if t.shape != (pos.shape[0],):
+            raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
+        if t.size == 0:
+            return []
         feats = self._bf.update_block(pos, t)
         segments = self._seg.update_block(feats, t)
         first = self._frame
         self._frame += t.size
-        if t.size:
-            self._keep_times(t)
-            if self._states is not None and self._body is not None and first == 0:
-                self._states.start(float(t[0]))
-                self._body.reset(float(t[0]))
+        self._keep_times(t)
+        if self._states is not None and self._body is not None and first == 0:
+            self._states.start(float(t[0]))
+            self._body.reset(float(t[0]))
         self._t0 = first
         return self._visit(segments, first, first + t.size)
 

@@ -66,6 +66,6 @@ class BoundarySnapper:
         best, gap = t, math.inf
         for x in times:
             d = abs(x - t)
-            if d <= self.window_s and d < gap:
+            if d <= self.window_s and (d < gap or (d == gap and x < best)):
                 best, gap = x, d
         return best

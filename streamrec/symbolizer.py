@@ -142,6 +142,9 @@ class Codebook:
     ) -> Codebook:
         book = cls(part, options)
         data, offsets = arrays["data"], arrays["offsets"]
+        cluster, sizes = arrays["cluster"], arrays["sizes"]
+        if len(cluster) and (cluster.min() < 0 or cluster.max() >= len(sizes)):
+            raise ValueError(f"codebook {part!r}: member symbols outside 0..{len(sizes) - 1}")
         for i, symbol in enumerate(arrays["cluster"].tolist()):
             book._index.add(np.ascontiguousarray(data[offsets[i] : offsets[i + 1]]))
             book._cluster.append(int(symbol))

@@ -25,7 +25,13 @@ from .recording import Label, Recording
 from .segmenter import Segmenter, SegmenterOptions
 from .spotter import calibrate_threshold
 from .symbolizer import Codebook, SymbolizerOptions, is_still
-from .train_body import BODY_DEFAULTS, body_references, recording_states, symbol_distances
+from .train_body import (
+    BODY_DEFAULTS,
+    body_references,
+    check_body_options,
+    recording_states,
+    symbol_distances,
+)
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).
@@ -129,6 +135,7 @@ def train(
     opts = options if options is not None else TrainOptions()
     if not takes:
         raise ConfigError("training needs at least one labelled recording")
+    check_body_options({**BODY_DEFAULTS, **opts.body})
     first = takes[0][0]
     markers = first.markers
     fps = first.fps

@@ -28,6 +28,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -36,6 +37,7 @@ import numpy as np
 from .body_spotter import BodyCdp, BodyReference
 from .body_states import body_states
 from .distance import DtwOptions, dtw
+from .errors import ConfigError
 from .events import Symbol
 from .recording import Label
 from .spotter import calibrate_threshold
@@ -56,6 +58,24 @@ BODY_DEFAULTS: dict[str, Any] = {
     "hold": True,
     "cover": True,
 }
+
+
+def check_body_options(body: Mapping[str, Any]) -> None:
+    """A clear :class:`ConfigError` for a bad option of the body spotter's section."""
+    unknown = sorted(set(body) - set(BODY_DEFAULTS) - {"method"})
+    if unknown:
+        raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")
+    for key in ("hold", "cover"):
+        if not isinstance(body[key], bool | np.bool_):
+            raise ConfigError(f"body option {key} must be true or false, got {body[key]!r}")
+    for key in ("step_s", "scale"):
+        value = body[key]
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"body option {key} must be a number > 0, got {value!r}")
+    for key in ("horizon_s", "overlap", "snap_s"):
+        value = body[key]
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ConfigError(f"body option {key} must be a number >= 0, got {value!r}")
 
 
 def symbol_distances(

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from streamrec.body_spotter import BodyCdp, BodyReference, BodySpotter, pack_states
+from streamrec.body_spotter import _Candidate as Candidate
+from streamrec.body_spotter import _covers_better as covers_better
 from streamrec.body_states import BodyStates, body_states
 from streamrec.errors import ConfigError
 from streamrec.events import Symbol
@@ -46,7 +48,7 @@ def test_kernel_equals_plain_reference(seed: int) -> None:
             if math.isinf(a):
                 assert math.isinf(scores[t, r])
             else:
-                assert scores[t, r] == pytest.approx(a, rel=1e-12, abs=1e-15)
+                assert scores[t, r] == a  # the same sums in the same order: bit for bit
             assert starts[t, r] == s
 
 
@@ -93,6 +95,17 @@ def test_least_ratio_matches_numpy_argmin() -> None:
         r, q = least_ratio(scores, inv)
         assert r == int(np.argmin(scores * inv)) and q == float(np.min(scores * inv))
     assert least_ratio(np.array([np.inf, np.inf]), np.ones(2)) == (0, np.inf)
+    assert least_ratio(np.array([0.7, 0.5, 0.5]), np.ones(3)) == (1, 0.5)  # tie: lowest r
+
+
+def test_cover_cost_and_its_tie_rule() -> None:
+    short, long = Candidate(0.2, 0, 0, 3), Candidate(0.5, 1, 0, 9)  # 4 and 10 steps
+    # union 10 steps: short costs 0.2*4 + 6 = 6.8, long 0.5*10 = 5.0
+    assert covers_better(long, short) and not covers_better(short, long)
+    a, b = Candidate(0.5, 0, 0, 3), Candidate(0.5, 1, 0, 3)  # same span, same q
+    assert not covers_better(a, b) and not covers_better(b, a)  # tie, and _better ties too
+    longer = Candidate(0.6, 1, 0, 4)  # union 5: 0.6*5 = 3.0 vs 0.5*4 + 1 = 3.0: tie
+    assert not covers_better(longer, a)  # falls back to the lower q
 
 
 def test_pack_states_stores_each_distinct_state_once() -> None:

@@ -255,7 +255,7 @@ def test_tail_bounds_count_the_last_cell_and_the_boxes() -> None:
     k.tail_bounds(a, b, *b.min(axis=0), *b.max(axis=0), tail)
     assert tail[0] == pytest.approx(np.sqrt(300.0)) and tail[0] <= np.sqrt(300.0)
     assert tail[49] == 0.0
-    far = a + 20.0  # every row of ``far`` lies 20 * sqrt(3) beyond b's box on each axis
+    far = a + 20.0  # each row of ``far`` lies 10 beyond b's box on every axis: sqrt(300)
     k.tail_bounds(far, b, *b.min(axis=0), *b.max(axis=0), tail)
     assert tail[0] == pytest.approx(48 * np.sqrt(300.0) + np.sqrt(300.0))
 
@@ -396,6 +396,10 @@ def test_pruned_kernel_equals_brute_on_random_sets_with_ties(normalize: bool, ba
             )
             assert pruned == brute
             assert stats.sum() - stats[1] == len(segs)
+    with pytest.raises(ValueError, match="scratch"):
+        k.nn_pruned(
+            walk(rng, 30), data, offsets, lo, hi, -1, False, keys, order, row, tail, groups, stats
+        )  # a query longer than the tail buffer (25)
 
 
 def test_pruning_does_little_work_on_near_matches() -> None:

@@ -206,6 +206,18 @@ def test_bad_model_files(model, tmp_path) -> None:
     np.savez(newer, **{**files, "meta": np.array(json.dumps(meta))})
     with pytest.raises(ModelError, match="version 99 is not supported"):
         Model.load(newer)
+    small = tmp_path / "small_tables.npz"  # body tables with fewer rows than symbols
+    tables, zeros = files["body_tables"][:, :2, :2], np.zeros_like(files["body_states"])
+    np.savez(small, **{**files, "body_tables": tables, "body_states": zeros})
+    with pytest.raises(ModelError, match="symbols but the body tables only 1"):
+        Model.load(small)
+    bad_symbol = dict(files)
+    bad_symbol["codebook0_cluster"] = files["codebook0_cluster"].copy()
+    bad_symbol["codebook0_cluster"][0] = len(files["codebook0_sizes"])
+    odd = tmp_path / "odd_symbol.npz"
+    np.savez(odd, **bad_symbol)
+    with pytest.raises(ModelError, match="member symbols outside"):
+        Model.load(odd)
     del files["codebook0_data"]
     broken = tmp_path / "broken.npz"
     np.savez(broken, **files)
@@ -223,6 +235,14 @@ def test_training_errors() -> None:
         train([(rec, [])])
     with pytest.raises(ConfigError, match=r"\['nose'\] are not among"):
         train([(rec, labels)], TrainOptions(parts=("nose",)))
+    for body, message in [
+        ({"snap_s": -1.0}, "snap_s must be a number >= 0"),
+        ({"hold": "no"}, "hold must be true or false"),
+        ({"step_s": 0}, "step_s must be a number > 0"),
+        ({"snap": 0.4}, r"unknown body options \['snap'\]"),
+    ]:
+        with pytest.raises(ConfigError, match=message):
+            train([(rec, labels)], TrainOptions(body={"method": "body", **body}))
 
 
 # --- codebook ------------------------------------------------------------------------

@@ -36,7 +36,7 @@ def test_nothing_within_the_window_leaves_the_boundary() -> None:
 def test_a_span_that_would_collapse_is_left_as_it_was() -> None:
     snap = BoundarySnapper(0.5, 10.0)
     snap.add(sym(1.3, 1.35))
-    d = det(1.0, 1.1)  # start -> 1.3 but end stays 1.1 (1.35 is 0.25 away: end -> 1.35)
+    d = det(1.0, 1.1)  # both ends move: start -> 1.3, end -> 1.35 (a valid span)
     assert snap.snap(d).start == 1.3 and snap.snap(d).end == 1.35
     snap2 = BoundarySnapper(0.5, 10.0)
     snap2.add(sym(1.3, 2.0))
@@ -56,10 +56,11 @@ def test_zero_window_disables_and_old_breakpoints_are_forgotten() -> None:
 
 
 def test_ties_go_to_the_earlier_breakpoint_and_bad_options_are_refused() -> None:
-    snap = BoundarySnapper(0.5, 10.0)
-    snap.add(sym(1.0, 4.0))
-    snap.add(sym(2.0, 6.0))
-    assert snap.snap(det(1.5, 5.0)).start == 1.0
+    for order in ([(1.0, 4.0), (2.0, 6.0)], [(2.0, 6.0), (1.0, 4.0)]):  # decision order
+        snap = BoundarySnapper(0.5, 10.0)
+        for start, end in order:
+            snap.add(sym(start, end, part=f"p{start}"))
+        assert snap.snap(det(1.5, 5.0)).start == 1.0
     for window, keep in [(-0.1, 1.0), (float("nan"), 1.0), (0.1, float("inf"))]:
         with pytest.raises(ConfigError):
             BoundarySnapper(window, keep)

@@ -46,10 +46,12 @@ LB_SAFETY = 1.0 - 1e-9
 #: Relative slack added to a cutoff derived from a length-normalised distance.
 _NORM_SLACK = 1.0 + 1e-12
 
-#: Relative slack on the cutoff when abandoning by ``row minimum + tail bound``: the
-#: final distance is summed in another order than that sum, so a tie could differ by a
-#: few ulps (``LB_SAFETY`` on the tail covers its own rounding, this the row minimum's).
-_TAIL_SLACK = 1.0 + 1e-12
+#: Relative slack on the cutoff when abandoning by ``row minimum + tail bound``, per cell
+#: of a path (``M + N`` at most), plus a constant: the final distance is summed in another
+#: order than that sum, so a tie could differ by one rounding per addition
+#: (``LB_SAFETY`` on the tail covers the tail's own rounding).
+_TAIL_SLACK_PER_CELL = 4e-16
+_TAIL_SLACK = 1e-12
 
 
 @jit
@@ -94,7 +96,7 @@ def dtw_kernel(
     as a row minimum exceeds it (``np.inf`` disables). ``tail`` (optional, length >= M):
     ``tail[i]`` a lower bound of what rows ``i+1..M-1`` add to any path (see
     :func:`tail_bounds`); it abandons once ``row minimum + tail[i]`` exceeds the cutoff
-    (with :data:`_TAIL_SLACK`, so rounding never abandons an exact tie).
+    (with a slack that grows with ``M + N``, so rounding never abandons an exact tie).
     Recurrence ``δ(i, j) = ||a_i - b_j|| + min(δ(i-1, j), δ(i-1, j-1), δ(i, j-1))``, with
     ``δ(-1, -1) = 0`` and every other out-of-matrix or out-of-band cell ``+inf``.
     """
@@ -102,6 +104,7 @@ def dtw_kernel(
     n = b.shape[0]
     inf = np.inf
     radius = band_radius(m, n, band)
+    tail_cutoff = cutoff * (1.0 + _TAIL_SLACK + _TAIL_SLACK_PER_CELL * (m + n))
     for j in range(n):
         row[j] = inf
     prev_lo = 0
@@ -136,7 +139,7 @@ def dtw_kernel(
                 row_min = value
         if row_min > cutoff:
             return inf
-        if tail is not None and row_min + tail[i] > cutoff * _TAIL_SLACK:
+        if tail is not None and row_min + tail[i] > tail_cutoff:
             return inf
         prev_lo = lo
     if row[n - 1] > cutoff:
@@ -317,7 +320,8 @@ def lb_dtw(a: np.ndarray, b: np.ndarray, band: int = -1) -> float:
     return max(lb_keogh(a, b, band), lb_keogh(b, a, band))
 
 
-#: Row groups of the query in the first, O(1) bound of :func:`nn_pruned`.
+#: Runs of the query's middle rows in the row-group bound of :func:`nn_pruned` (O(runs)
+#: per candidate, against O(M) for the rows bound).
 QUERY_GROUPS = 4
 
 
@@ -396,7 +400,7 @@ def tail_bounds(
 
 
 def nn_workspace(
-    offsets: np.ndarray, query_length: int = 1
+    offsets: np.ndarray, query_length: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Scratch buffers ``(keys, order, row, tail, groups)`` for :func:`nn_brute` /
     :func:`nn_pruned` over the candidates described by ``offsets``, for queries of up to
@@ -509,13 +513,14 @@ def nn_pruned(
     :func:`nn_workspace`). Bounds use global boxes (valid with a band too, since a band
     only removes paths). A cascade, cheapest first:
 
-    1. every candidate gets an O(1) key: LB_Kim's two corner cells plus the query's
-       :data:`QUERY_GROUPS` runs of middle rows against the candidate's box; the
-       candidate of least LB_Kim is compared in full first, giving a tight cutoff at once;
-    2. a candidate whose key does not exceed it gets the rows bound ``lb_keogh(query, c)``
-       (each middle row against the candidate's box, O(M)), abandoned once above the
-       cutoff; those still within it are sorted and visited in increasing bound, stopping
-       at the first bound above the best distance so far;
+    1. every candidate gets LB_Kim (its two corner cells, O(1)); the candidate of least
+       LB_Kim is compared in full first, giving a tight cutoff at once;
+    2. a candidate whose LB_Kim does not exceed it gets LB_Kim plus the query's
+       :data:`QUERY_GROUPS` runs of middle rows against its box (O(runs)), then, if still
+       within, the rows bound ``lb_keogh(query, c)`` (each middle row against its box,
+       O(M)), abandoned once above the cutoff; the candidates still within are sorted
+       and visited in increasing bound, stopping at the first bound above the best
+       distance so far;
     3. before its DTW, a visited candidate is skipped if the reverse bound
        ``lb_keogh(c, query)`` (its rows against the query's box, O(N)) exceeds the best;
     4. the DTW runs with ``cutoff`` = best so far and :func:`tail_bounds` (it abandons
@@ -527,6 +532,8 @@ def nn_pruned(
     """
     k = offsets.shape[0] - 1
     m = query.shape[0]
+    if tail.shape[0] < m or groups.shape[1] != 7 or keys.shape[0] < k or order.shape[0] < k:
+        raise ValueError("nn_pruned: scratch buffers too small (see nn_workspace)")
     if k == 0:
         stats[0] = 0
         stats[1] = 0
