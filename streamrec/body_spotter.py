@@ -33,7 +33,13 @@ import numpy as np
 
 from .errors import ConfigError
 from .events import Detection
-from .kernels.body_cdp import body_cdp_reset, body_cdp_step, least_ratio, partial_starts
+from .kernels.body_cdp import (
+    LENGTH_SPAN,
+    body_cdp_reset,
+    body_cdp_step,
+    least_ratio,
+    partial_starts,
+)
 
 
 @dataclass(frozen=True)
@@ -104,6 +110,11 @@ class BodyCdp:
         self.distances = np.ascontiguousarray(distances, dtype=np.float64)
         self.rest = np.ascontiguousarray(rest, dtype=np.int64)
         self._ustates_t = np.ascontiguousarray(self.ustates.T)
+        if 3 * int(self.lengths.max()) + 3 >= LENGTH_SPAN:
+            raise ConfigError(
+                f"a body reference of {int(self.lengths.max())} states is too long "
+                f"(at most {(LENGTH_SPAN - 4) // 3})"
+            )
         n_parts = self.ustates.shape[1]
         if self.rest.shape != (n_parts,):
             raise ConfigError(
@@ -121,8 +132,7 @@ class BodyCdp:
     def reset(self) -> None:
         r, nmax = self.cell.shape
         self._S = np.empty((2, r, nmax + 1))
-        self._L = np.empty((2, r, nmax + 1), dtype=np.int64)
-        self._start = np.empty((2, r, nmax + 1), dtype=np.int64)
+        self._path = np.empty((2, r, nmax + 1), dtype=np.int64)
         self._du = np.zeros(self.ustates.shape[0])
         self._du_prev = np.zeros(self.ustates.shape[0])
         self._active = np.zeros(self.ustates.shape[0], dtype=np.int64)
@@ -130,7 +140,7 @@ class BodyCdp:
         self._meta = np.zeros(1, dtype=np.int64)
         self.scores = np.full(r, np.inf)
         self.starts = np.full(r, -1, dtype=np.int64)
-        body_cdp_reset(self._S, self._L, self._start, self._meta)
+        body_cdp_reset(self._S, self._path, self._meta)
 
     @property
     def t(self) -> int:
@@ -142,7 +152,7 @@ class BodyCdp:
         last step (``-1``: none); see :func:`~streamrec.kernels.body_cdp.partial_starts`."""
         out = np.full(self.cell.shape[0], -1, dtype=np.int64)
         if self.t > 0:
-            partial_starts(self._S, self._L, self._start, self._meta, self.lengths,
+            partial_starts(self._S, self._path, self._meta, self.lengths,
                            inv_threshold, out)  # fmt: skip
         return out
 
@@ -162,7 +172,7 @@ class BodyCdp:
         symbols inside the tables (as :class:`~streamrec.body_states.BodyStates` makes)."""
         body_cdp_step(
             self.cell, self.lengths, self._ustates_t, self.distances, self.rest,
-            self._S, self._L, self._start, self._du, self._du_prev, self._active, self._meta,
+            self._S, self._path, self._du, self._du_prev, self._active, self._meta,
             state, self._x_prev, self.t, self.scores, self.starts,
         )  # fmt: skip
         return self.scores, self.starts

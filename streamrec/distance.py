@@ -164,6 +164,7 @@ class SegmentIndex:
         self._count = 0
         self._stats = np.zeros(3, dtype=np.int64)
         self._longest = 1
+        self._views: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         # scratch for the search, grown in nearest() with the candidates and the query
         self._keys, self._order, self._row, self._tail, self._groups = _k.nn_workspace(
             self._offsets[:1], 1
@@ -207,6 +208,7 @@ class SegmentIndex:
         _k.bounding_box(seg, self._box_lo[k], self._box_hi[k])
         self._count = k + 1
         self._longest = max(self._longest, seg.shape[0])
+        self._views = None
         return k
 
     def segment(self, index: int) -> np.ndarray:
@@ -235,8 +237,14 @@ class SegmentIndex:
         else:
             q = prepare(query, self._options, origin=origin, scale=scale)
         k = self._count
-        data = self._data[: self._offsets[k]]
-        offsets = self._offsets[: k + 1]
+        if self._views is None:  # the packed candidates, sliced once per change
+            self._views = (
+                self._data[: self._offsets[k]],
+                self._offsets[: k + 1],
+                self._box_lo[:k],
+                self._box_hi[:k],
+            )
+        data, offsets, box_lo, box_hi = self._views
         band = self._options.kernel_band
         normalize = self._options.normalize
         if self._keys.shape[0] < k:  # scratch for the search, grown with headroom
@@ -253,8 +261,8 @@ class SegmentIndex:
                 q,
                 data,
                 offsets,
-                self._box_lo[:k],
-                self._box_hi[:k],
+                box_lo,
+                box_hi,
                 band,
                 normalize,
                 self._keys,

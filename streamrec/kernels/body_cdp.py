@@ -18,9 +18,12 @@ Distinct reference states are stored once, transposed: ``ustates_t (P, U)`` and
 computes ``d`` for the ``U`` distinct states (part by part, so each part reads one row of
 its table), then runs CDP reading ``du[cell[r, m]]``; ``du_prev`` keeps the previous
 step's distances for branch (a) (``+inf`` before the first step, which disables (a) there
-without a test per cell). State arrays ``S``, ``L``, ``start`` (``(2, R, Nmax + 1)``) and
-``meta`` (steps done) are those of :mod:`streamrec.kernels.cdp`; ``start[., r, 0]`` holds
-the start a path leaving column 0 gets (one past the step that wrote the slot).
+without a test per cell). State: ``S`` float64 and ``path`` int64 (``(2, R, Nmax + 1)``),
+and ``meta`` (steps done), as in :mod:`streamrec.kernels.cdp` but with each cell's ``L``
+and start packed in one integer, ``path = start * LENGTH_SPAN + L`` (one load and store
+per branch instead of two; :func:`path_length`, :func:`path_start` unpack it).
+``path[., r, 0]`` holds the start a path leaving column 0 gets (one past the step that
+wrote the slot).
 """
 
 from __future__ import annotations
@@ -28,6 +31,22 @@ from __future__ import annotations
 import numpy as np
 
 from .config import jit_noalloc
+
+#: ``L`` stays below this (3 per matched state); starts take the bits above it.
+LENGTH_BITS = 20
+LENGTH_SPAN = 1 << LENGTH_BITS
+
+
+@jit_noalloc
+def path_length(path: int) -> int:
+    """``L`` of a packed cell."""
+    return path & (LENGTH_SPAN - 1)
+
+
+@jit_noalloc
+def path_start(path: int) -> int:
+    """Start of a packed cell (``-1``: none)."""
+    return path >> LENGTH_BITS
 
 
 @jit_noalloc
@@ -67,14 +86,13 @@ def body_local_distances(
 
 
 @jit_noalloc
-def body_cdp_reset(S: np.ndarray, L: np.ndarray, start: np.ndarray, meta: np.ndarray) -> None:
-    """Column 0 is ``S = 0, L = 0``; every other cell ``S = +inf``."""
+def body_cdp_reset(S: np.ndarray, path: np.ndarray, meta: np.ndarray) -> None:
+    """Column 0 is ``S = 0, L = 0``; every other cell ``S = +inf`` (no start)."""
     for k in range(S.shape[0]):
         for r in range(S.shape[1]):
             for m in range(S.shape[2]):
                 S[k, r, m] = np.inf
-                L[k, r, m] = 0
-                start[k, r, m] = -1
+                path[k, r, m] = -LENGTH_SPAN
             S[k, r, 0] = 0.0
     meta[0] = 0
 
@@ -87,8 +105,7 @@ def body_cdp_step(
     dist: np.ndarray,
     rest: np.ndarray,
     S: np.ndarray,
-    L: np.ndarray,
-    start: np.ndarray,
+    path: np.ndarray,
     du: np.ndarray,
     du_prev: np.ndarray,
     active: np.ndarray,
@@ -115,7 +132,7 @@ def body_cdp_step(
         for u in range(du_prev.shape[0]):
             du_prev[u] = inf
         for r in range(cell.shape[0]):
-            start[oth, r, 0] = t
+            path[oth, r, 0] = t * LENGTH_SPAN
     same = steps > 0
     for p in range(x.shape[0]):
         if x[p] != x_prev[p]:
@@ -127,36 +144,30 @@ def body_cdp_step(
         n = lengths[r]
         s_cur = S[cur, r]
         s_oth = S[oth, r]
-        l_cur = L[cur, r]
-        l_oth = L[oth, r]
-        b_cur = start[cur, r]
-        b_oth = start[oth, r]
+        p_cur = path[cur, r]
+        p_oth = path[oth, r]
         ref = cell[r]
         for m in range(n, 0, -1):  # downwards: (a) reads column m-1 of step t-2 in place
             u = ref[m - 1]
             d_t = du[u]
             best = s_cur[m - 1] + 2.0 * du_prev[u] + d_t  # (a) from (t-2, m-1)
-            best_l = l_cur[m - 1] + 3
-            best_s = b_cur[m - 1]
+            best_p = p_cur[m - 1] + 3
             s_b = s_oth[m - 1] + 2.0 * d_t  # (b) from (t-1, m-1)
             if s_b < best:
                 best = s_b
-                best_l = l_oth[m - 1] + 2
-                best_s = b_oth[m - 1]
+                best_p = p_oth[m - 1] + 2
             if m >= 2:  # (c) from (t-1, m-2)
                 s_c = s_oth[m - 2] + 2.0 * du[ref[m - 2]] + d_t
                 if s_c < best:
                     best = s_c
-                    best_l = l_oth[m - 2] + 3
-                    best_s = b_oth[m - 2]
+                    best_p = p_oth[m - 2] + 3
             s_cur[m] = best
-            l_cur[m] = best_l
-            b_cur[m] = best_s
-        b_cur[0] = t + 1
+            p_cur[m] = best_p
+        p_cur[0] = (t + 1) * LENGTH_SPAN
         end_s = s_cur[n]
         if end_s < inf:
-            scores[r] = end_s / l_cur[n]
-            starts[r] = b_cur[n]
+            scores[r] = end_s / path_length(p_cur[n])
+            starts[r] = path_start(p_cur[n])
         else:
             scores[r] = inf
             starts[r] = -1
@@ -181,8 +192,7 @@ def least_ratio(scores: np.ndarray, inv_threshold: np.ndarray) -> tuple[int, flo
 @jit_noalloc
 def partial_starts(
     S: np.ndarray,
-    L: np.ndarray,
-    start: np.ndarray,
+    path: np.ndarray,
     meta: np.ndarray,
     lengths: np.ndarray,
     inv_threshold: np.ndarray,
@@ -196,8 +206,8 @@ def partial_starts(
         first = -1
         for m in range(1, lengths[r]):
             s = S[cur, r, m]
-            if s < np.inf and s * inv_threshold[r] < L[cur, r, m]:
-                b = start[cur, r, m]
+            if s < np.inf and s * inv_threshold[r] < path_length(path[cur, r, m]):
+                b = path_start(path[cur, r, m])
                 if first < 0 or b < first:
                     first = b
         out[r] = first
