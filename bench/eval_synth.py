@@ -34,10 +34,11 @@ from typing import Any
 
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
+from streamrec.errors import ConfigError  # noqa: E402
 from streamrec.evaluation import evaluate_recordings, format_report  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
 from streamrec.train import TrainOptions, train  # noqa: E402
-from streamrec.train_body import BODY_DEFAULTS  # noqa: E402
+from streamrec.train_body import BODY_DEFAULTS, parse_body_option  # noqa: E402
 
 #: Recognizer options of each variant.
 VARIANTS: dict[str, dict[str, str]] = {
@@ -133,19 +134,11 @@ def split_rows(rows: list[tuple[str, str, dict[str, Any]]]) -> str:
 def _body_options(pairs: list[str], ap: argparse.ArgumentParser) -> dict[str, Any]:
     body: dict[str, Any] = {"method": "body", **BODY_DEFAULTS}
     for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or key not in BODY_DEFAULTS:
-            ap.error(
-                f"--body wants KEY=VALUE with KEY one of {sorted(BODY_DEFAULTS)}, got {pair!r}"
-            )
         try:
-            number = float(value)
-        except ValueError:
-            ap.error(f"--body {key}: {value!r} is not a number")
-        kind = type(BODY_DEFAULTS[key])
-        if kind is int and not number.is_integer():
-            ap.error(f"--body {key} takes a whole number, got {value!r}")
-        body[key] = kind(number)
+            key, value = parse_body_option(pair)
+        except ConfigError as exc:
+            ap.error(f"--body: {exc}")
+        body[key] = value
     return body
 
 

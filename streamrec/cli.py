@@ -73,6 +73,7 @@ def _takes(paths: Sequence[str], units: str | None):
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .train import TrainOptions, train
+    from .train_body import parse_body_option
 
     takes = _takes(args.recordings, args.units)
     parts = tuple(args.parts.split(",")) if args.parts else None
@@ -82,7 +83,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         if show is not None and stage.startswith("segment"):
             show(done, total)
 
-    model = train(takes, TrainOptions(parts=parts), progress)
+    body = dict(TrainOptions().body)
+    for pair in args.body:
+        key, value = parse_body_option(pair)
+        body[key] = value
+    model = train(takes, TrainOptions(parts=parts, body=body), progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})
     lost = sorted(set(kinds) - set(model.labels))
@@ -281,6 +286,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="MODEL")
     p.add_argument("--parts", help="comma-separated markers to use as body parts")
     p.add_argument("--units", choices=("m", "cm", "mm"), help="units of CSV files (default m)")
+    p.add_argument(
+        "--body",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a whole-body spotter option, e.g. snap_s=0, hold=false, cover=false, "
+        "horizon_s=1.0 (repeatable; see docs/RECOGNITION.md)",
+    )
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(

@@ -60,6 +60,33 @@ BODY_DEFAULTS: dict[str, Any] = {
 }
 
 
+def parse_body_option(pair: str) -> tuple[str, Any]:
+    """``"KEY=VALUE"`` (command lines) as a body option: a number, or for ``hold`` and
+    ``cover`` one of ``0 1 true false yes no on off``. A clear :class:`ConfigError`
+    otherwise."""
+    key, sep, text = pair.partition("=")
+    key, text = key.strip(), text.strip()
+    if not sep or key not in BODY_DEFAULTS:
+        raise ConfigError(f"body option wants KEY=VALUE with KEY one of {sorted(BODY_DEFAULTS)}, "
+                          f"got {pair!r}")  # fmt: skip
+    default = BODY_DEFAULTS[key]
+    if isinstance(default, bool):
+        words = {"1": True, "true": True, "yes": True, "on": True,
+                 "0": False, "false": False, "no": False, "off": False}  # fmt: skip
+        if text.lower() not in words:
+            raise ConfigError(f"body option {key} must be true or false, got {text!r}")
+        return key, words[text.lower()]
+    try:
+        number = float(text)
+    except ValueError:
+        raise ConfigError(f"body option {key} must be a number, got {text!r}") from None
+    if isinstance(default, int):
+        if not number.is_integer():
+            raise ConfigError(f"body option {key} takes a whole number, got {text!r}")
+        return key, int(number)
+    return key, number
+
+
 def check_body_options(body: Mapping[str, Any]) -> None:
     """A clear :class:`ConfigError` for a bad option of the body spotter's section."""
     unknown = sorted(set(body) - set(BODY_DEFAULTS) - {"method"})

@@ -101,6 +101,25 @@ def test_train_and_recognize_print_the_documented_lines(trained, capsys) -> None
     assert only == motions
 
 
+def test_train_takes_body_options(trained, tmp_path, capsys) -> None:
+    from streamrec.model import Model
+
+    _, paths = trained
+    plain = tmp_path / "plain.npz"
+    args = ["train", str(paths[0]), "-o", str(plain), "--body", "snap_s=0", "--body", "hold=off"]
+    assert main(args) == 0
+    body = Model.load(plain).body
+    assert body["snap_s"] == 0.0 and body["hold"] is False and body["cover"] is True
+    for bad, message in [
+        ("hold=maybe", "hold must be true or false"),
+        ("window=2.5", "window takes a whole number"),
+        ("snap=1", "KEY one of"),
+        ("snap_s=-1", "snap_s must be a number >= 0"),
+    ]:
+        assert main(["train", str(paths[0]), "-o", str(tmp_path / "x.npz"), "--body", bad]) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_recognize_errors(trained, tmp_path, capsys) -> None:
     model, paths = trained
     assert main(["recognize", str(tmp_path / "none.npz"), str(paths[1])]) == 2
