@@ -243,40 +243,15 @@ def _lb_rows_box(
     hi0: float,
     hi1: float,
     hi2: float,
+    limit: float = np.inf,
 ) -> float:
-    """:func:`lb_keogh` without band, given the bounding box ``[lo, hi]`` of ``b``. O(M)."""
-    m = a.shape[0]
-    n = b.shape[0]
-    lb = point_distance(a, 0, b, 0)
-    if m == 1:
-        if n > 1:
-            lb += point_distance(a, 0, b, n - 1)
-        return lb
-    for i in range(1, m - 1):
-        lb += box_distance(a[i, 0], a[i, 1], a[i, 2], lo0, lo1, lo2, hi0, hi1, hi2)
-    return lb + point_distance(a, m - 1, b, n - 1)
+    """:func:`lb_keogh` without band, given the bounding box ``[lo, hi]`` of ``b``. O(M).
 
-
-@jit
-def _lb_rows_box_upto(
-    a: np.ndarray,
-    b: np.ndarray,
-    lo0: float,
-    lo1: float,
-    lo2: float,
-    hi0: float,
-    hi1: float,
-    hi2: float,
-    limit: float,
-) -> float:
-    """:func:`_lb_rows_box`, abandoned (returning the partial sum, already ``> limit``) as
-    soon as the sum exceeds ``limit``: a partial sum is a lower bound too."""
-    m = a.shape[0]
-    n = b.shape[0]
-    if m == 1:
-        return _lb_rows_box(a, b, lo0, lo1, lo2, hi0, hi1, hi2)
-    lb = point_distance(a, 0, b, 0) + point_distance(a, m - 1, b, n - 1)
-    for i in range(1, m - 1):
+    LB_Kim's corner cells plus each middle row's distance to the box. With ``limit`` it
+    is abandoned as soon as the sum exceeds it, returning the partial sum (already
+    ``> limit``): a partial sum is a lower bound too."""
+    lb = lb_kim(a, b)
+    for i in range(1, a.shape[0] - 1):
         if lb > limit:
             return lb
         lb += box_distance(a[i, 0], a[i, 1], a[i, 2], lo0, lo1, lo2, hi0, hi1, hi2)
@@ -591,7 +566,7 @@ def nn_pruned(
             continue
         b = data[start : start + n]
         limit = best * _NORM_SLACK / scale
-        lb = _lb_rows_box_upto(query, b, lo0, lo1, lo2, hi0, hi1, hi2, limit) * scale
+        lb = _lb_rows_box(query, b, lo0, lo1, lo2, hi0, hi1, hi2, limit) * scale
         if lb <= best:
             keys[c] = lb
             order[n_sel] = c
