@@ -74,10 +74,15 @@ def summary_rows(results: dict[str, dict[str, Any]]) -> str:
                 *(_fmt(r["segment_accuracy"]["per_part"][p], "{:.1%}") for r in results.values()),
             ]
         )
+    return _table(head, rows, left=1)
+
+
+def _table(head: list[str], rows: list[list[str]], left: int) -> str:
+    """Text table: the first ``left`` columns left-aligned, the others right-aligned."""
     widths = [max(len(row[k]) for row in [head, *rows]) for k in range(len(head))]
     lines = [
         "  ".join(
-            c.ljust(w) if i == 0 else c.rjust(w)
+            c.ljust(w) if i < left else c.rjust(w)
             for i, (c, w) in enumerate(zip(row, widths, strict=True))
         )
         for row in [head, *rows]
@@ -119,16 +124,7 @@ def split_rows(rows: list[tuple[str, str, dict[str, Any]]]) -> str:
         seg = [r["segment_accuracy"]["overall"] for r in rs]
         mean["segment_accuracy"] = {"overall": sum(seg) / len(seg) if None not in seg else None}
         table.append(["mean", variant, *cells(mean)])
-    widths = [max(len(row[k]) for row in [head, *table]) for k in range(len(head))]
-    lines = [
-        "  ".join(
-            c.ljust(w) if i < 2 else c.rjust(w)
-            for i, (c, w) in enumerate(zip(row, widths, strict=True))
-        )
-        for row in [head, *table]
-    ]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return _table(head, table, left=2)
 
 
 def _body_options(pairs: list[str], ap: argparse.ArgumentParser) -> dict[str, Any]:
