@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 from .kernels import bodyframe as kbf
 
 AXES = ("x", "y", "z")
@@ -121,6 +121,12 @@ class BodyFrame:
 
     def update_block(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
         """``(n, n_markers, 3)`` world positions at ``times`` -> ``(n, n_parts, 3)``."""
+        if positions.ndim != 3 or positions.shape[1:] != (len(self.markers), 3):
+            raise InputError(
+                f"frames have shape {positions.shape}, expected (n, {len(self.markers)}, 3)"
+            )
+        if times.shape != (positions.shape[0],):  # the kernel reads one time per frame
+            raise InputError(f"{positions.shape[0]} frames but times has shape {times.shape}")
         out = np.empty((positions.shape[0], len(self.parts), 3), np.float64)
         kbf.body_frame(
             positions,

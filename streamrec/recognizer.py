@@ -179,16 +179,10 @@ class Recognizer:
             raise InputError("recognizer was flushed; call reset() before a new stream")
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         t = np.array(times, dtype=np.float64)
-        if pos.ndim != 3 or pos.shape[1:] != (len(self.model.markers), 3):
-            raise InputError(
-                f"frames have shape {pos.shape}, expected (n, {len(self.model.markers)}, 3)"
-            )
-        if t.shape != (pos.shape[0],):
-            raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
-        if t.size == 0:
-            return []
-        feats = self._bf.update_block(pos, t)
+        feats = self._bf.update_block(pos, t)  # checks the frames' shape and their times
         segments = self._seg.update_block(feats, t)
+        if t.size == 0:  # nothing fed: no segment, no event, no state moved
+            return []
         first = self._frame
         self._frame += t.size
         self._keep_times(t)

@@ -155,6 +155,9 @@ def test_bad_frames(model) -> None:
     r = Recognizer(model)
     with pytest.raises(InputError, match=r"expected \(24, 3\)"):
         r.update(np.zeros((3, 3)), 0.0)
+    with pytest.raises(InputError, match=r"5 frames but times has shape \(3,\)"):
+        r.update_block(np.zeros((5, 24, 3)), np.arange(3.0))
+    assert r.update_block(np.zeros((0, 24, 3)), np.zeros(0)) == []
 
 
 def test_sequential_mode_runs(model, held_out) -> None:
