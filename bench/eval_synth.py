@@ -42,6 +42,7 @@ from streamrec.train_body import BODY_DEFAULTS, parse_body_option  # noqa: E402
 
 #: Recognizer options of each variant.
 VARIANTS: dict[str, dict[str, str]] = {
+    "pose": {"method": "pose"},
     "body": {"method": "body"},
     "parts": {"method": "parts", "mode": "spotting"},
     "parts-sequential": {"method": "parts", "mode": "sequential"},

@@ -37,8 +37,11 @@ from .kernels.body_cdp import (
     LENGTH_SPAN,
     body_cdp_reset,
     body_cdp_step,
+    cdp_columns_step,
+    least_gated,
     least_ratio,
     partial_starts,
+    pose_local_distances,
 )
 
 
@@ -65,15 +68,16 @@ def _better(c: _Candidate, p: _Candidate) -> bool:
     return c.q < p.q or (c.q == p.q and c.end - c.start > p.end - p.start)
 
 
-def _covers_better(c: _Candidate, p: _Candidate) -> bool:
+def _covers_better(c: _Candidate, p: _Candidate, unexplained: float = 1.0) -> bool:
     """Whether ``c`` explains the union of the two spans at less cost than ``p``: a
-    candidate costs its ``q`` per step it covers and 1 (the most a candidate's ``q`` can
-    be) per step of the union it leaves unexplained. Ties: :func:`_better`."""
+    candidate costs its ``q`` per step it covers and ``unexplained`` (1, the most a
+    candidate's ``q`` can be) per step of the union it leaves unexplained. Ties:
+    :func:`_better`."""
     union = max(c.end, p.end) - min(c.start, p.start) + 1
     n_c = c.end - c.start + 1
     n_p = p.end - p.start + 1
-    cost_c = c.q * n_c + (union - n_c)
-    cost_p = p.q * n_p + (union - n_p)
+    cost_c = c.q * n_c + unexplained * (union - n_c)
+    cost_p = p.q * n_p + unexplained * (union - n_p)
     return cost_c < cost_p or (cost_c == cost_p and _better(c, p))
 
 
@@ -100,43 +104,27 @@ def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, n
     return np.ascontiguousarray(ranked[new]), cell, lengths
 
 
-class BodyCdp:
-    """Frame-synchronous CDP of a body-state stream against many references."""
+class _ColumnsCdp:
+    """Frame-synchronous CDP of a state stream against many references: the buffers,
+    the step count and the partial matches, whatever the states are."""
 
-    def __init__(
-        self, states: Sequence[np.ndarray], distances: np.ndarray, rest: np.ndarray
-    ) -> None:
-        self.ustates, self.cell, self.lengths = pack_states(states)
-        self.distances = np.ascontiguousarray(distances, dtype=np.float64)
-        self.rest = np.ascontiguousarray(rest, dtype=np.int64)
-        self._ustates_t = np.ascontiguousarray(self.ustates.T)
+    cell: np.ndarray
+    lengths: np.ndarray
+    n_states: int
+
+    def _check_lengths(self) -> None:
         if 3 * int(self.lengths.max()) + 3 >= LENGTH_SPAN:
             raise ConfigError(
                 f"a body reference of {int(self.lengths.max())} states is too long "
                 f"(at most {(LENGTH_SPAN - 4) // 3})"
             )
-        n_parts = self.ustates.shape[1]
-        if self.rest.shape != (n_parts,):
-            raise ConfigError(
-                f"rest must hold one rest symbol per part ({n_parts}), got shape {self.rest.shape}"
-            )
-        if self.distances.ndim != 3 or self.distances.shape[0] != n_parts:
-            raise ConfigError(
-                f"distance tables must be (parts, K, K) with {n_parts} parts, "
-                f"got {self.distances.shape}"
-            )
-        if self.ustates.max() >= self.distances.shape[1] or self.ustates.min() < 0:
-            raise ConfigError("a reference state holds a symbol outside the distance tables")
-        self.reset()
 
     def reset(self) -> None:
         r, nmax = self.cell.shape
         self._S = np.empty((2, r, nmax + 1))
         self._path = np.empty((2, r, nmax + 1), dtype=np.int64)
-        self._du = np.zeros(self.ustates.shape[0])
-        self._du_prev = np.zeros(self.ustates.shape[0])
-        self._active = np.zeros(self.ustates.shape[0], dtype=np.int64)
-        self._x_prev = np.zeros(self.ustates.shape[1], dtype=np.int64)
+        self._du = np.zeros(self.n_states)
+        self._du_prev = np.zeros(self.n_states)
         self._meta = np.zeros(1, dtype=np.int64)
         self.scores = np.full(r, np.inf)
         self.starts = np.full(r, -1, dtype=np.int64)
@@ -155,6 +143,54 @@ class BodyCdp:
             partial_starts(self._S, self._path, self._meta, self.lengths,
                            inv_threshold, out)  # fmt: skip
         return out
+
+    def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    def step_trusted(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    def run(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume ``(T, ...)`` states; new ``(T, R)`` arrays of scores and starts."""
+        scores = np.empty((len(states), self.cell.shape[0]))
+        starts = np.empty((len(states), self.cell.shape[0]), dtype=np.int64)
+        for k in range(len(states)):
+            s, b = self.step(states[k])
+            scores[k] = s
+            starts[k] = b
+        return scores, starts
+
+
+class BodyCdp(_ColumnsCdp):
+    """CDP over body states of symbols, local distance from the symbol tables."""
+
+    def __init__(
+        self, states: Sequence[np.ndarray], distances: np.ndarray, rest: np.ndarray
+    ) -> None:
+        self.ustates, self.cell, self.lengths = pack_states(states)
+        self.n_states = self.ustates.shape[0]
+        self.distances = np.ascontiguousarray(distances, dtype=np.float64)
+        self.rest = np.ascontiguousarray(rest, dtype=np.int64)
+        self._ustates_t = np.ascontiguousarray(self.ustates.T)
+        self._check_lengths()
+        n_parts = self.ustates.shape[1]
+        if self.rest.shape != (n_parts,):
+            raise ConfigError(
+                f"rest must hold one rest symbol per part ({n_parts}), got shape {self.rest.shape}"
+            )
+        if self.distances.ndim != 3 or self.distances.shape[0] != n_parts:
+            raise ConfigError(
+                f"distance tables must be (parts, K, K) with {n_parts} parts, "
+                f"got {self.distances.shape}"
+            )
+        if self.ustates.max() >= self.distances.shape[1] or self.ustates.min() < 0:
+            raise ConfigError("a reference state holds a symbol outside the distance tables")
+        self.reset()
+
+    def reset(self) -> None:
+        super().reset()
+        self._active = np.zeros(self.n_states, dtype=np.int64)
+        self._x_prev = np.zeros(self.ustates.shape[1], dtype=np.int64)
 
     def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Consume one state ``(P,)``; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
@@ -177,16 +213,52 @@ class BodyCdp:
         )  # fmt: skip
         return self.scores, self.starts
 
-    def run(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Consume ``(T, P)`` states; new ``(T, R)`` arrays of scores and starts."""
-        rows = np.asarray(states, dtype=np.int64)
-        scores = np.empty((rows.shape[0], self.cell.shape[0]))
-        starts = np.empty((rows.shape[0], self.cell.shape[0]), dtype=np.int64)
-        for k in range(rows.shape[0]):
-            s, b = self.step(rows[k])
-            scores[k] = s
-            starts[k] = b
-        return scores, starts
+
+class PoseCdp(_ColumnsCdp):
+    """CDP over pose vectors (:mod:`streamrec.pose`): the local distance is the RMS
+    difference of two vectors (:func:`~streamrec.kernels.body_cdp.pose_local_distances`)."""
+
+    def __init__(self, sequences: Sequence[np.ndarray]) -> None:
+        if not sequences:
+            raise ConfigError("at least one pose reference is needed, got none")
+        seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
+        dims = {s.shape[1] if s.ndim == 2 else -1 for s in seqs}
+        if len(dims) != 1 or -1 in dims:
+            raise ConfigError(f"pose references must be (N, D) arrays of one D, got {dims}")
+        self.lengths = np.array([len(s) for s in seqs], dtype=np.int64)
+        if self.lengths.min() < 1:
+            raise ConfigError("a pose reference needs at least one state")
+        self.poses = np.ascontiguousarray(np.concatenate(seqs))
+        if not np.all(np.isfinite(self.poses)):
+            raise ConfigError("pose references must be finite")
+        self.n_states = self.poses.shape[0]
+        self.dims = self.poses.shape[1]
+        self.cell = np.full((len(seqs), int(self.lengths.max())), -1, dtype=np.int64)
+        ends = np.cumsum(self.lengths)
+        for r, (end, n) in enumerate(zip(ends.tolist(), self.lengths.tolist(), strict=True)):
+            self.cell[r, :n] = np.arange(end - n, end)
+        self._check_lengths()
+        self.reset()
+
+    def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume one pose vector ``(D,)``; ``(scores (R,), starts (R,))`` (reused buffers)."""
+        pose = np.ascontiguousarray(x, dtype=np.float64)
+        if pose.shape != (self.dims,):
+            raise ConfigError(f"pose has shape {pose.shape}, expected ({self.dims},)")
+        if not np.all(np.isfinite(pose)):
+            raise ConfigError("pose holds NaN or infinite values")
+        return self.step_trusted(pose)
+
+    def step_trusted(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` for a contiguous finite float64 ``(D,)`` vector."""
+        if self.t == 0:
+            self._du_prev[:] = np.inf  # no x_{t-1}: branch (a) impossible
+        pose_local_distances(self.poses, pose, self._du)
+        cdp_columns_step(
+            self.cell, self.lengths, self._S, self._path, self._du, self._du_prev,
+            self._meta, self.t, self.scores, self.starts,
+        )  # fmt: skip
+        return self.scores, self.starts
 
 
 class BodySpotter:
@@ -199,9 +271,10 @@ class BodySpotter:
     def __init__(
         self,
         references: Sequence[BodyReference],
-        distances: np.ndarray,
-        rest: np.ndarray,
+        distances: np.ndarray | None = None,
+        rest: np.ndarray | None = None,
         *,
+        cdp: _ColumnsCdp | None = None,
         step_s: float,
         horizon: int = 10,
         overlap: float = 0.3,
@@ -209,6 +282,9 @@ class BodySpotter:
         end_offset_s: float = 0.0,
         hold: bool = False,
         cover: bool = False,
+        rank: str = "ratio",
+        unexplained: float = 1.0,
+        min_moving: float = 0.0,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -227,8 +303,25 @@ class BodySpotter:
         self.end_offset_s = float(end_offset_s)
         self.hold = bool(hold)
         self.cover = bool(cover)
+        if rank not in ("ratio", "score"):
+            raise ConfigError(f"body spotter rank must be 'ratio' or 'score', got {rank!r}")
+        if not (np.isfinite(unexplained) and unexplained > 0):
+            raise ConfigError(f"body spotter unexplained cost must be > 0, got {unexplained!r}")
+        self.rank = rank
+        self.unexplained = float(unexplained)
+        if not 0.0 <= min_moving <= 1.0:
+            raise ConfigError(f"body spotter min_moving must be in [0, 1], got {min_moving!r}")
+        self.min_moving = float(min_moving)
         self._inv_thr = 1.0 / thresholds
-        self._cdp = BodyCdp([r.states for r in references], distances, rest)
+        if cdp is None:
+            if distances is None or rest is None:
+                raise ConfigError("body spotting needs symbol distance tables or a cdp")
+            cdp = BodyCdp([r.states for r in references], distances, rest)
+        if cdp.cell.shape[0] != len(self.references):
+            raise ConfigError(
+                f"the cdp has {cdp.cell.shape[0]} references, the spotter {len(self.references)}"
+            )
+        self._cdp = cdp
         self._longest = int(self._cdp.lengths.max())
         self.origin = 0.0
         self.reset()
@@ -236,21 +329,49 @@ class BodySpotter:
     def reset(self, origin: float = 0.0) -> None:
         self._cdp.reset()
         self.origin = float(origin)
+        self._moving = np.zeros(1024, dtype=np.int64)  # moving steps before step k
         self._pending: list[_Candidate] = []
-        self._emitted: list[tuple[int, int]] = []  # recent emitted spans (steps)
+        self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
 
     def _overlaps(self, a0: int, a1: int, b0: int, b1: int) -> bool:
         inter = min(a1, b1) - max(a0, b0) + 1
         shorter = min(a1 - a0, b1 - b0) + 1
         return inter > self.overlap * shorter
 
-    def step(self, x: np.ndarray, decided_at: float, *, checked: bool = True) -> list[Detection]:
+    def _clashes(self, c: _Candidate) -> bool:
+        """Whether ``c`` overlaps an emitted event: by more than ``overlap`` of the shorter
+        span, or at all for an event of its own label (one motion fires once)."""
+        label = self.references[c.ref].label
+        for a, b, name in self._emitted:
+            if name == label and min(c.end, b) >= max(c.start, a):
+                return True
+            if self._overlaps(c.start, c.end, a, b):
+                return True
+        return False
+
+    def step(
+        self, x: np.ndarray, decided_at: float, *, checked: bool = True, moving: bool = True
+    ) -> list[Detection]:
         """Consume the next body state; the events confirmed at this step. ``checked=False``
-        skips validating ``x`` (for states from :class:`~streamrec.body_states.BodyStates`)."""
+        skips validating ``x`` (for states from :class:`~streamrec.body_states.BodyStates`);
+        ``moving`` says whether the body moves at this step: a candidate needs
+        ``min_moving`` of its steps moving (a match of rest is no motion)."""
         k = self._cdp.t
+        if k + 1 >= self._moving.size:
+            self._moving = np.concatenate([self._moving, np.zeros_like(self._moving)])
+        self._moving[k + 1] = self._moving[k] + bool(moving)
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
-        r, q = least_ratio(scores, self._inv_thr)
-        if q < 1.0:
+        if self.min_moving > 0:  # matches of mostly still steps are rest, not motion
+            moved = self._moving[k + 1] - self._moving[np.maximum(starts, 0)]
+            still = moved < self.min_moving * (k - starts + 1)
+            scores = np.where(still | (starts < 0), np.inf, scores)
+        if self.rank == "ratio":
+            r, q = least_ratio(scores, self._inv_thr)
+            found = q < 1.0
+        else:  # the best raw score among the references below their thresholds
+            r, q = least_gated(scores, self._inv_thr)
+            found = q < np.inf
+        if found:
             self._offer(_Candidate(q, r, int(starts[r]), k))
         return self._confirm(k, decided_at)
 
@@ -259,7 +380,7 @@ class BodySpotter:
         return self._confirm(None, decided_at)
 
     def _offer(self, c: _Candidate) -> None:
-        if any(self._overlaps(c.start, c.end, a, b) for a, b in self._emitted):
+        if self._clashes(c):
             return
         rivals = [p for p in self._pending if self._overlaps(c.start, c.end, p.start, p.end)]
         if all(self._wins(c, p) for p in rivals):
@@ -280,19 +401,19 @@ class BodySpotter:
                 if self._held(p, k, partial):
                     keep.append(p)
                     continue
-            if any(self._overlaps(p.start, p.end, a, b) for a, b in self._emitted):
+            if self._clashes(p):
                 continue
-            self._emitted.append((p.start, p.end))
+            self._emitted.append((p.start, p.end, self.references[p.ref].label))
             out.append(self._detection(p, decided_at))
         self._pending = keep
         if k is not None:  # a new candidate starts at most 2 * longest steps back
-            self._emitted = [(a, b) for a, b in self._emitted if b >= k - 2 * self._longest]
+            self._emitted = [e for e in self._emitted if e[1] >= k - 2 * self._longest]
         return out
 
     def _wins(self, c: _Candidate, p: _Candidate) -> bool:
         """Whether candidate ``c`` replaces the overlapping pending ``p``."""
         if self.cover and self.references[c.ref].label != self.references[p.ref].label:
-            return _covers_better(c, p)
+            return _covers_better(c, p, self.unexplained)
         return _better(c, p)
 
     def _held(self, p: _Candidate, k: int, partial: np.ndarray) -> bool:
@@ -316,6 +437,6 @@ class BodySpotter:
             "body",
             self.origin + c.start * self.step_s + self.start_offset_s,
             self.origin + c.end * self.step_s + self.end_offset_s,
-            float(c.q * ref.threshold),
+            float(c.q * ref.threshold) if self.rank == "ratio" else float(c.q),
             decided_at,
         )

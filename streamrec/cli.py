@@ -12,8 +12,11 @@ from . import __version__
 from .errors import ConfigError, StreamrecError
 
 #: ``streamrec.model.METHODS``, repeated here so that ``--help`` needs no numba import.
-METHODS = ("body", "parts")
-METHOD_HELP = "recognition method: whole-body spotting (default) or the paper's per-part votes"
+METHODS = ("pose", "body", "parts")
+METHOD_HELP = (
+    "recognition method: pose (CDP over body-frame poses, the default), body (CDP over "
+    "symbol states) or parts (the paper's per-part CDP and votes)"
+)
 
 
 def _progress(label: str):

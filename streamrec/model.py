@@ -24,8 +24,9 @@ from .symbolizer import Codebook, SymbolizerOptions
 FORMAT = "streamrec-model"
 VERSION = 2
 
-#: Recognition methods: the whole-body spotter, or the paper's per-part spotting + votes.
-METHODS = ("body", "parts")
+#: Recognition methods: CDP over body-frame poses, the whole-body spotter over symbol
+#: states, or the paper's per-part spotting + votes.
+METHODS = ("pose", "body", "parts")
 
 
 @dataclass(frozen=True)
@@ -59,16 +60,31 @@ class Model:
     body: dict[str, Any] = field(default_factory=dict)
     body_references: list[BodyReference] = field(default_factory=list)
     body_tables: np.ndarray | None = None
+    #: the pose method: options (:data:`streamrec.train.POSE_DEFAULTS`, with ``parts``
+    #: and the learned offsets) and references of pose vectors ``(N, 6 * len(parts))``
+    pose: dict[str, Any] = field(default_factory=dict)
+    pose_references: list[BodyReference] = field(default_factory=list)
 
     @property
     def labels(self) -> list[str]:
-        return sorted({r.label for r in self.references} | {r.label for r in self.body_references})
+        return sorted(
+            {r.label for r in self.references}
+            | {r.label for r in self.body_references}
+            | {r.label for r in self.pose_references}
+        )
 
     @property
     def method(self) -> str:
-        """The default recognition method: ``"body"`` if the model has body references."""
+        """The default recognition method (``body["method"]``), where the model has its
+        references; else ``"body"`` or ``"parts"``."""
         wanted = str(self.body.get("method", "body"))
-        return wanted if wanted == "parts" or self.body_references else "parts"
+        if wanted == "pose" and self.pose_references:
+            return "pose"
+        return "body" if wanted != "parts" and self.body_references else "parts"
+
+    @property
+    def pose_parts(self) -> tuple[str, ...]:
+        return tuple(self.pose.get("parts", ()))
 
     @property
     def body_rest(self) -> int:
@@ -101,6 +117,11 @@ class Model:
                 {"label": r.label, "threshold": r.threshold, "source": r.source}
                 for r in self.body_references
             ],
+            "pose": self.pose,
+            "pose_references": [
+                {"label": r.label, "threshold": r.threshold, "source": r.source}
+                for r in self.pose_references
+            ],
         }
         arrays: dict[str, np.ndarray] = {"meta": np.array(json.dumps(meta))}
         if self.body_references and self.body_tables is not None:
@@ -108,6 +129,10 @@ class Model:
             arrays["body_states"] = np.concatenate(seqs)
             arrays["body_offsets"] = np.cumsum([0] + [len(q) for q in seqs]).astype(np.int64)
             arrays["body_tables"] = self.body_tables
+        if self.pose_references:
+            poses = [np.asarray(r.states, np.float64) for r in self.pose_references]
+            arrays["pose_states"] = np.concatenate(poses)
+            arrays["pose_offsets"] = np.cumsum([0] + [len(q) for q in poses]).astype(np.int64)
         for i, part in enumerate(self.parts):
             for key, value in self.codebooks[part].to_arrays().items():
                 arrays[f"codebook{i}_{key}"] = value
@@ -187,6 +212,24 @@ class Model:
                             f"codebook {part!r} has {book.n_clusters} symbols but the body "
                             f"tables only {rest}"
                         )
+            pose = dict(meta.get("pose", {}))
+            pose_refs = []
+            if meta.get("pose_references"):
+                poses, offsets = files["pose_states"], files["pose_offsets"]
+                if len(offsets) != len(meta["pose_references"]) + 1:
+                    raise ValueError("pose reference arrays do not match the metadata")
+                dims = 6 * len(pose.get("parts", ()))
+                for i, r in enumerate(meta["pose_references"]):
+                    seq = np.ascontiguousarray(poses[offsets[i] : offsets[i + 1]], np.float64)
+                    if seq.ndim != 2 or seq.shape[0] == 0 or seq.shape[1] != dims:
+                        raise ValueError(
+                            f"pose reference {i} has shape {seq.shape}, want (N, {dims})"
+                        )
+                    if not np.all(np.isfinite(seq)):
+                        raise ValueError(f"pose reference {i} holds NaN or infinite values")
+                    pose_refs.append(
+                        BodyReference(r["label"], seq, float(r["threshold"]), r.get("source", ""))
+                    )
             return cls(
                 markers=tuple(meta["markers"]),
                 parts=parts,
@@ -202,6 +245,8 @@ class Model:
                 body=dict(meta.get("body", {})),
                 body_references=body_refs,
                 body_tables=None if tables is None else np.asarray(tables, np.float64),
+                pose=pose,
+                pose_references=pose_refs,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{path}: model file is incomplete or inconsistent: {exc!r}") from exc

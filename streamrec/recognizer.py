@@ -23,17 +23,19 @@ from typing import Any
 
 import numpy as np
 
-from .body_spotter import BodySpotter
+from .body_spotter import BodySpotter, PoseCdp
 from .body_states import TIME_EPS, BodyStates
 from .errors import ConfigError, InputError
 from .events import Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
 from .model import METHODS, Model
+from .pose import PoseStates, PoseStep
 from .segmenter import Segmenter
-from .snapping import BoundarySnapper
+from .snapping import BoundarySnapper, SpanGuard
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
+from .train_pose import pose_options
 
 Event = Symbol | Detection
 
@@ -75,6 +77,11 @@ class Recognizer:
             raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
         if method == "body" and not model.body_references:
             raise ConfigError("the model has no body references: use method 'parts' or retrain")
+        if method == "pose" and not model.pose_references:
+            raise ConfigError(
+                "the model has no pose references (trained by an older streamrec): use "
+                "method 'body' or 'parts', or retrain"
+            )
         self.method = method
         self.parts_events = parts_events
         fps = model.fps
@@ -123,14 +130,18 @@ class Recognizer:
         self._fusion = Fusion(self._parts or list(m.parts), **self._fusion_opts)
         self._states: BodyStates | None = None
         self._body: BodySpotter | None = None
+        self._pose: PoseStates | None = None
         self._snap = BoundarySnapper(0.0, 0.0)
+        self._guard = SpanGuard()
+        if self.method == "pose":
+            self._reset_pose()
         if self.method == "body":
             b = m.body
             step = float(b["step_s"])
             self._states = BodyStates(m.parts, {p: m.body_rest for p in m.parts}, step)
             self._body = BodySpotter(
                 m.body_references,
-                m.body_tables,  # type: ignore[arg-type]
+                m.body_tables,
                 np.full(len(m.parts), m.body_rest, np.int64),
                 step_s=step,
                 horizon=max(0, round(float(b["horizon_s"]) / step)),
@@ -159,6 +170,32 @@ class Recognizer:
         self._spot_due: float = math.inf  # earliest spotter time-out (frame)
         self._flushed = False
 
+    def _reset_pose(self) -> None:
+        m = self.model
+        o = m.pose
+        grid = pose_options(o)
+        self._pose_bf = BodyFrame(m.markers, m.pose_parts, m.fps, m.body_frame)
+        self._pose = PoseStates(len(m.pose_parts), grid)
+        self._body = BodySpotter(
+            m.pose_references,
+            cdp=PoseCdp([r.states for r in m.pose_references]),
+            step_s=grid.step_s,
+            horizon=max(0, round(float(o["horizon_s"]) / grid.step_s)),
+            overlap=float(o["overlap"]),
+            start_offset_s=float(o.get("start_offset_s", 0.0)),
+            end_offset_s=float(o.get("end_offset_s", 0.0)),
+            hold=bool(o.get("hold", False)),
+            cover=bool(o.get("cover", False)),
+            rank=str(o.get("rank", "ratio")),
+            unexplained=float(o.get("unexplained", 1.0)),
+            min_moving=float(o.get("min_moving", 0.0)),
+        )
+        self._still_speed = float(o.get("still_speed", 0.0))
+        window = float(o.get("snap_s", 0.0))
+        longest = max(len(r.states) for r in m.pose_references) * grid.step_s
+        keep = 4 * longest + float(o["horizon_s"]) + max(0.0, -float(o.get("start_offset_s", 0.0)))
+        self._snap = BoundarySnapper(window, keep + 2 * window + grid.step_s)
+
     @property
     def n_frames(self) -> int:
         return self._frame
@@ -186,9 +223,18 @@ class Recognizer:
         first = self._frame
         self._frame += t.size
         self._keep_times(t)
+        if self._pose is not None:
+            if first == 0:
+                assert self._body is not None
+                self._body.reset(float(t[0]))
+                self._guard.reset(float(t[0]))
+            steps = self._pose.update_block(self._pose_bf.update_block(pos, t), t)
+            self._t0 = first
+            return self._pose_visit(segments, steps, first)
         if self._states is not None and self._body is not None and first == 0:
             self._states.start(float(t[0]))
             self._body.reset(float(t[0]))
+            self._guard.reset(float(t[0]))
         self._t0 = first
         return self._visit(segments, first, first + t.size)
 
@@ -214,14 +260,17 @@ class Recognizer:
         events: list[Event] = []
         last = self._frame - 1
         segments = self._seg.flush()
+        if self._pose is not None:
+            self._flushed = True
+            return self._pose_flush(segments, last)
         k = 0
         while k < len(segments):
             k = self._step(max(last, segments[k].decided_at), segments, k, events)
         if self._states is not None and self._body is not None:
             end = self._time_of(last)
             for x in self._states.advance(end):
-                events.extend(map(self._snap.snap, self._body.step(x, end, checked=False)))
-            events.extend(map(self._snap.snap, self._body.flush(end)))
+                events.extend(self._sound(self._body.step(x, end, checked=False)))
+            events.extend(self._sound(self._body.flush(end)))
         for spotter in self._spotters.values():
             events.extend(self._detections(spotter.flush()))
         events.extend(self._fusion.flush())
@@ -271,8 +320,60 @@ class Recognizer:
             self._snap.add(symbol)
             k += 1
         for x in self._states.advance(self._time_back(f)):
-            events.extend(map(self._snap.snap, self._body.step(x, time, checked=False)))
+            events.extend(self._sound(self._body.step(x, time, checked=False)))
         return k
+
+    def _sound(self, found: Sequence[Detection]) -> list[Event]:
+        """Whole-body detections snapped, then made sound (:class:`SpanGuard`)."""
+        out: list[Event] = []
+        for d in found:
+            kept = self._guard.check(self._snap.snap(d))
+            if kept is not None:
+                out.append(kept)
+        return out
+
+    # --- the pose method ---------------------------------------------------------------
+    def _symbols_until(self, f: int, segments: Sequence[Segment], k: int, out: list[Event]) -> int:
+        while k < len(segments) and segments[k].decided_at <= f:
+            symbol = self._sym.update(segments[k])
+            out.append(symbol)
+            self._snap.add(symbol)
+            k += 1
+        return k
+
+    def _pose_visit(
+        self, segments: Sequence[Segment], steps: Sequence[PoseStep], first: int
+    ) -> list[Event]:
+        """Symbols and pose steps of a block, each at the frame that decided it."""
+        assert self._body is not None
+        events: list[Event] = []
+        k = 0
+        for st in steps:
+            f = first + st.frame
+            k = self._symbols_until(f, segments, k, events)
+            events.extend(self._pose_step(st, self._time_of(f)))
+        self._symbols_until(1 << 62, segments, k, events)
+        return events
+
+    def _pose_step(self, st: PoseStep, decided_at: float) -> list[Event]:
+        assert self._body is not None
+        n = len(self.model.pose_parts)
+        w = float(self.model.pose["velocity_weight"])
+        moving = True
+        if self._still_speed > 0 and w > 0:
+            v = st.pose[3 * n :].reshape(n, 3)
+            moving = bool(np.sqrt((v * v).sum(axis=1).max()) >= self._still_speed * w)
+        return self._sound(self._body.step(st.pose, decided_at, checked=False, moving=moving))
+
+    def _pose_flush(self, segments: Sequence[Segment], last: int) -> list[Event]:
+        assert self._pose is not None and self._body is not None
+        events: list[Event] = []
+        self._symbols_until(1 << 62, segments, 0, events)
+        end = self._time_of(last)
+        for st in self._pose.flush():
+            events.extend(self._pose_step(st, end))
+        events.extend(self._sound(self._body.flush(end)))
+        return events
 
     def _body_due(self) -> int:
         """First frame of the block at which the next body step becomes known by the

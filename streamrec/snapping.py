@@ -69,3 +69,32 @@ class BoundarySnapper:
             if d <= self.window_s and (d < gap or (d == gap and x < best)):
                 best, gap = x, d
         return best
+
+
+class SpanGuard:
+    """Last stage of whole-body detections: spans that are sound.
+
+    A detection never starts before the stream's first frame (``origin``) nor ends after
+    its ``decided_at``, and never overlaps an earlier detection of its own label (its
+    start moves to that one's end). A detection left with no span by these rules repeats
+    the earlier one and is dropped (counted in :attr:`merged`).
+    """
+
+    def __init__(self, origin: float = -math.inf) -> None:
+        self.reset(origin)
+
+    def reset(self, origin: float = -math.inf) -> None:
+        self.origin = float(origin)
+        self._last_end: dict[str, float] = {}
+        self.merged = 0
+
+    def check(self, detection: Detection) -> Detection | None:
+        start = max(detection.start, self.origin, self._last_end.get(detection.label, -math.inf))
+        end = min(detection.end, detection.decided_at)
+        if end <= start:
+            self.merged += 1
+            return None
+        self._last_end[detection.label] = max(end, self._last_end.get(detection.label, end))
+        if start == detection.start and end == detection.end:
+            return detection
+        return dataclasses.replace(detection, start=start, end=end)

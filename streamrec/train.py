@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .body_spotter import BodyCdp
 from .errors import ConfigError
 from .events import Segment, Symbol
 from .features import BodyFrame, BodyFrameOptions
@@ -32,6 +33,7 @@ from .train_body import (
     recording_states,
     symbol_distances,
 )
+from .train_pose import POSE_DEFAULTS, pose_options, pose_references
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).
@@ -85,7 +87,9 @@ class TrainOptions:
     )
     #: The whole-body spotter (:mod:`streamrec.train_body`); ``method`` is what the
     #: recognizer uses by default: ``"body"`` or the paper's per-part ``"parts"``.
-    body: dict[str, Any] = field(default_factory=lambda: {"method": "body", **BODY_DEFAULTS})
+    body: dict[str, Any] = field(default_factory=lambda: {"method": "pose", **BODY_DEFAULTS})
+    #: The pose method (:mod:`streamrec.train_pose`).
+    pose: dict[str, Any] = field(default_factory=lambda: dict(POSE_DEFAULTS))
 
 
 def choose_parts(markers: Sequence[str], parts: Sequence[str] | None) -> tuple[str, ...]:
@@ -225,17 +229,37 @@ def train(
         [float(rec.times[0]) for rec, _ in recs],
         [labels for _, labels in recs],
         [rec.name for rec, _ in recs],
-        tables,
-        rest,
+        lambda seqs: BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64)),
         body,
         progress,
     )
     body["start_offset_s"], body["end_offset_s"] = start_offset, end_offset
+
+    # 6. the pose method: references of body-frame poses, calibrated the same way
+    pose = {**POSE_DEFAULTS, **opts.pose}
+    unknown = sorted(set(pose) - set(POSE_DEFAULTS))
+    if unknown:
+        raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
+    pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
+    pose_refs, pose_dropped, (p_start, p_end) = pose_references(
+        recs,
+        pose["parts"],
+        body_frame,
+        fps,
+        pose_options(pose),
+        {**body, "still_speed": float(pose["still_speed"])},
+        progress,
+    )
+    pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end
+    if pose_refs:  # a step left unexplained costs about what a passable match costs
+        median = float(np.median([r.threshold for r in pose_refs]))
+        pose["unexplained"] = float(pose["unexplained_factor"]) * median
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),
         "references_dropped": dropped,
         "body_references_dropped": body_dropped,
+        "pose_references_dropped": pose_dropped,
         "table1": {
             p: {
                 "segments": sum(len(s[p]) for s in streams),
@@ -261,6 +285,8 @@ def train(
         body=body,
         body_references=body_refs,
         body_tables=tables,
+        pose=pose,
+        pose_references=pose_refs,
     )
 
 

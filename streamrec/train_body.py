@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from .body_spotter import BodyCdp, BodyReference
+from .body_spotter import BodyReference
 from .body_states import body_states
 from .distance import DtwOptions, dtw
 from .errors import ConfigError
@@ -156,14 +156,22 @@ def body_references(
     origins: Sequence[float],
     labels: Sequence[Sequence[Label]],
     names: Sequence[str],
-    tables: np.ndarray,
-    rest: int,
+    make_cdp: Callable[[list[np.ndarray]], Any],
     options: Mapping[str, Any],
     progress: Callable[[str, int, int], None] | None = None,
+    stage: str = "calibrate body",
+    offset_labels: Sequence[Sequence[Label]] | None = None,
 ) -> tuple[list[BodyReference], int, tuple[float, float]]:
     """Calibrated references of every labelled span, how many spans were left out (no
     step inside, or the motion is indistinguishable from the others), and the median
-    offsets ``(start, end)`` from the matched spans to the labelled ones in seconds."""
+    offsets ``(start, end)`` from the matched spans to the labelled ones in seconds.
+
+    ``states`` are per recording the steps (symbol states or pose vectors) and
+    ``make_cdp`` builds the CDP over the references' steps
+    (:class:`~streamrec.body_spotter.BodyCdp` or :class:`~streamrec.body_spotter.PoseCdp`).
+    ``offset_labels`` (default ``labels``), one per label, are the spans the offsets
+    lead to: the labelled spans as given, where ``labels`` were trimmed.
+    """
     step_s = float(options["step_s"])
     raw: list[tuple[str, int, int, int]] = []  # label, recording, first step, last step
     for n, labs in enumerate(labels):
@@ -174,16 +182,17 @@ def body_references(
     if not raw:
         return [], 0, (0.0, 0.0)
     seqs = [states[n][a : b + 1] for _, n, a, b in raw]
-    cdp = BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64))
+    cdp = make_cdp(seqs)
     own: list[list[float]] = [[] for _ in raw]
     own_same: list[list[float]] = [[] for _ in raw]
     other: list[list[float]] = [[] for _ in raw]
     offsets: list[tuple[float, float]] = []  # label start / end minus the match's
     win = int(options["window"])
     chunk = int(options["idle_chunk"])
+    other_inside = bool(options.get("other_inside", False))
     for n, x in enumerate(states):
         if progress:
-            progress("calibrate body", n, len(states))
+            progress(stage, n, len(states))
         if len(x) == 0:
             continue
         cdp.reset()
@@ -193,18 +202,26 @@ def body_references(
         spans = [(lab.label, *_steps_of(lab, origins[n], step_s, len(x))) for lab in labels[n]]
         for _, a, b in spans:
             inside[a : b + 1] = True
-        for (name, a, b), lab in zip(spans, labels[n], strict=True):
+        given = labels[n] if offset_labels is None else offset_labels[n]
+        for (name, a, b), lab in zip(spans, given, strict=True):
             if b < a:
                 continue
             w0 = max(a, b - win)
             window = scores[w0 : b + win + 1]
             best = window.min(axis=0)
             at = w0 + window.argmin(axis=0)
+            if other_inside:  # a match anywhere inside another motion is one to reject
+                first = max(0, a - win)
+                inner = scores[a : b + win + 1]
+                inner = np.where(starts[a : b + win + 1] >= first, inner, 1.0)
+                best_other = np.minimum(best, inner.min(axis=0))
+            else:
+                best_other = best
             for k, (label, src, ra, rb) in enumerate(raw):
                 if src == n and ra == a and rb == b:
                     continue  # the reference itself
                 if name != label:
-                    other[k].append(float(best[k]))
+                    other[k].append(float(best_other[k]))
                     continue
                 (own_same if src == n else own)[k].append(float(best[k]))
                 if starts[at[k], k] >= 0:
@@ -218,13 +235,13 @@ def body_references(
             for k in range(len(raw)):
                 other[k].append(float(best[k]))
     if progress:
-        progress("calibrate body", len(states), len(states))
+        progress(stage, len(states), len(states))
     refs: list[BodyReference] = []
     for k, (label, n, a, b) in enumerate(raw):
         mine = own[k] or own_same[k]
         hi = float(np.quantile(other[k], options["other_quantile"])) if other[k] else 1.0
         lo = float(np.quantile(mine, options["own_quantile"])) if mine else 0.0
-        if hi <= lo:
+        if hi <= lo and options.get("drop", True):
             continue  # matches other motions or idle time as well as its own
         threshold = calibrate_threshold(
             mine or [0.0],

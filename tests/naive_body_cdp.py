@@ -7,7 +7,7 @@ The same recurrences as :mod:`naive_cdp` (paper formulas 7-10, 1-based, ties (a)
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 INF = math.inf
 
@@ -29,10 +29,17 @@ def body_cdp_table(
     x: Sequence[State], r: Sequence[State], tables: Sequence, rest: Sequence[int]
 ) -> tuple[list[list[float]], list[list[int]], list[list[int]]]:
     """``S``, ``L`` and start of every cell ``(t, m)``, t = 0..T, m = 0..N."""
+    return cdp_table(x, r, lambda a, b: local_distance(a, b, tables, rest))
+
+
+def cdp_table(
+    x: Sequence, r: Sequence, local: Callable[[object, object], float]
+) -> tuple[list[list[float]], list[list[int]], list[list[int]]]:
+    """The recurrences with any local distance ``local(x_t, r_m)``."""
     T, N = len(x), len(r)
 
     def d(t: int, m: int) -> float:
-        return local_distance(x[t - 1], r[m - 1], tables, rest)
+        return local(x[t - 1], r[m - 1])
 
     S = [[INF] * (N + 1) for _ in range(T + 1)]
     L = [[0] * (N + 1) for _ in range(T + 1)]

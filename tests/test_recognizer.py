@@ -39,13 +39,15 @@ def key(e):
     return ("m", e.label, e.part, e.start, e.end, e.score, e.decided_at)
 
 
-METHODS = ["body", "parts"]
+METHODS = ["pose", "body", "parts"]
 
 
 # Three training performers are few for the body spotter: on this held-out performer it
 # finds a third of the motions (its arm circles fall into other primitives) but makes no
-# false event; with six performers it finds 98 % (bench/eval_synth.py).
-@pytest.mark.parametrize("method, recall", [("body", 0.3), ("parts", 0.5)])
+# false event; with six performers it finds 98 % (bench/eval_synth.py). The pose spotter's
+# thresholds, calibrated on two other synthetic performers, are tighter still here: it
+# finds one motion in nine, without a false event (with six performers 86 %).
+@pytest.mark.parametrize("method, recall", [("pose", 0.1), ("body", 0.3), ("parts", 0.5)])
 def test_recognizes_trained_motions_of_an_unseen_performer(model, held_out, method, recall) -> None:
     rec, labels = held_out
     events = recognize(model, rec.positions, rec.times, method=method)
@@ -55,8 +57,8 @@ def test_recognizes_trained_motions_of_an_unseen_performer(model, held_out, meth
     assert scores["event_recall"] >= recall and scores["event_precision"] >= 0.8
 
 
-def test_the_default_method_is_the_body_spotter(model) -> None:
-    assert model.method == "body" and Recognizer(model).method == "body"
+def test_the_default_method_is_the_pose_spotter(model) -> None:
+    assert model.method == "pose" and Recognizer(model).method == "pose"
     assert Recognizer(model, mode="sequential").method == "parts"
     with pytest.raises(ConfigError, match="method"):
         Recognizer(model, method="votes")
@@ -85,7 +87,7 @@ def test_body_states_while_streaming_equal_those_of_the_final_segments(model, he
     from streamrec.body_states import body_states
 
     rec, _ = held_out
-    r = Recognizer(model)
+    r = Recognizer(model, method="body")
     rows: list[np.ndarray] = []
     advance = r._states.advance  # type: ignore[union-attr]
 
@@ -118,7 +120,9 @@ def test_frame_by_frame_equals_one_call(model, held_out, method) -> None:
     assert [key(e) for e in stream] == [key(e) for e in batch]
 
 
-@pytest.mark.parametrize("opts", [{"method": "body"}, {"method": "parts", "parts_events": True}])
+@pytest.mark.parametrize(
+    "opts", [{"method": "pose"}, {"method": "body"}, {"method": "parts", "parts_events": True}]
+)
 def test_random_blocks_equal_one_call(model, held_out, opts) -> None:
     rec, _ = held_out
     batch = recognize(model, rec.positions, rec.times, **opts)

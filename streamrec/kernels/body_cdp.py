@@ -86,6 +86,22 @@ def body_local_distances(
 
 
 @jit_noalloc
+def pose_local_distances(ufeat: np.ndarray, x: np.ndarray, du: np.ndarray) -> None:
+    """``du[u] = sqrt(mean_k (x_k - ufeat[u, k])^2)``: the root-mean-square difference
+    between pose feature vector ``x`` ``(D,)`` and each distinct reference pose ``(U, D)``
+    (the pose method's formula 11)."""
+    n_states, n_dims = ufeat.shape
+    inv = 1.0 / max(n_dims, 1)
+    for u in range(n_states):
+        row = ufeat[u]
+        acc = 0.0
+        for k in range(n_dims):
+            e = x[k] - row[k]
+            acc += e * e
+        du[u] = np.sqrt(acc * inv)
+
+
+@jit_noalloc
 def body_cdp_reset(S: np.ndarray, path: np.ndarray, meta: np.ndarray) -> None:
     """Column 0 is ``S = 0, L = 0``; every other cell ``S = +inf`` (no start)."""
     for k in range(S.shape[0]):
@@ -125,14 +141,9 @@ def body_cdp_step(
     Ties go to (a), then (b), then (c), as in :mod:`streamrec.kernels.cdp`.
     """
     steps = meta[0]
-    cur = steps & 1
-    oth = 1 - cur
-    inf = np.inf
-    if steps == 0:  # no x_{t-1}: branch (a) impossible; paths from column 0 start at t
+    if steps == 0:  # no x_{t-1}: branch (a) impossible
         for u in range(du_prev.shape[0]):
-            du_prev[u] = inf
-        for r in range(cell.shape[0]):
-            path[oth, r, 0] = t * LENGTH_SPAN
+            du_prev[u] = np.inf
     same = steps > 0
     for p in range(x.shape[0]):
         if x[p] != x_prev[p]:
@@ -140,6 +151,34 @@ def body_cdp_step(
         x_prev[p] = x[p]
     if not same:  # else du still holds d(x, .): du_prev was set equal to it last step
         body_local_distances(ustates_t, dist, rest, x, du, active)
+    cdp_columns_step(cell, lengths, S, path, du, du_prev, meta, t, scores, starts)
+
+
+@jit_noalloc
+def cdp_columns_step(
+    cell: np.ndarray,
+    lengths: np.ndarray,
+    S: np.ndarray,
+    path: np.ndarray,
+    du: np.ndarray,
+    du_prev: np.ndarray,
+    meta: np.ndarray,
+    t: int,
+    scores: np.ndarray,
+    starts: np.ndarray,
+) -> None:
+    """The recurrences (a), (b), (c) of one step, given the local distances ``du`` of
+    this step to every distinct reference state and ``du_prev`` of the last step (both
+    ``(U,)``; ``du_prev`` is ``+inf`` before the first step). Whatever the states are
+    (symbols, pose features), formulas 7-10 are the same; ``du`` is copied into
+    ``du_prev`` and the step count in ``meta`` advances."""
+    steps = meta[0]
+    cur = steps & 1
+    oth = 1 - cur
+    inf = np.inf
+    if steps == 0:  # paths from column 0 start at t
+        for r in range(cell.shape[0]):
+            path[oth, r, 0] = t * LENGTH_SPAN
     for r in range(cell.shape[0]):
         n = lengths[r]
         s_cur = S[cur, r]
@@ -185,6 +224,21 @@ def least_ratio(scores: np.ndarray, inv_threshold: np.ndarray) -> tuple[int, flo
         q = scores[r] * inv_threshold[r]
         if q < best:
             best = q
+            best_r = r
+    return best_r, best
+
+
+@jit_noalloc
+def least_gated(scores: np.ndarray, inv_threshold: np.ndarray) -> tuple[int, float]:
+    """``(r, scores[r])`` with ``scores[r]`` least among the references below their
+    threshold (``scores[r] * inv_threshold[r] < 1``; ties: lowest ``r``); ``(0, inf)`` if
+    none is."""
+    best = np.inf
+    best_r = 0
+    for r in range(scores.shape[0]):
+        a = scores[r]
+        if a < best and a * inv_threshold[r] < 1.0:
+            best = a
             best_r = r
     return best_r, best
 

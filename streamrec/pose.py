@@ -1,0 +1,173 @@
+"""Stage: body-frame positions in, *pose vectors* on a fixed time grid out.
+
+The pose method's CDP (:class:`~streamrec.body_spotter.PoseCdp`) compares the performer's
+pose itself, not the primitive-motion symbols of it: on real Kinect captures the symbols
+of two people doing the same motion differ far more than their body-frame trajectories.
+
+Step ``k`` (time ``tau_k = origin + k * step_s``, ``origin`` the stream's first frame
+time) collects the frames with ``tau_k - step_s < time <= tau_k`` (step 0: the frames at
+the origin). Its pose is, per part, the mean of the part's valid (not NaN) positions in
+those frames, which also averages out sensor jitter faster than the step; a part with no
+valid position keeps its last pose (zeros before its first). The vector is the poses of
+every part, then their velocities over ``velocity_steps`` steps times
+``velocity_weight`` seconds (so ``0.5`` compares a 1 m/s difference like a 0.5 m one):
+``D = 6 * n_parts`` values. A step is decided by the first frame after it (its time
+exceeds ``tau_k``) or at :meth:`PoseStates.flush`, so feeding frames one by one gives
+exactly what one block gives.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from .body_states import TIME_EPS
+from .errors import ConfigError, InputError
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    """The pose grid: ``step_s`` seconds per step, velocities over ``velocity_steps``
+    steps weighted by ``velocity_weight`` seconds."""
+
+    step_s: float = 0.1
+    velocity_weight: float = 0.5
+    velocity_steps: int = 2
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.step_s) and self.step_s > 0):
+            raise ConfigError(f"pose step_s must be a number of seconds > 0, got {self.step_s!r}")
+        if not (math.isfinite(self.velocity_weight) and self.velocity_weight >= 0):
+            raise ConfigError(
+                f"pose velocity_weight must be a number >= 0, got {self.velocity_weight!r}"
+            )
+        if not (isinstance(self.velocity_steps, int) and self.velocity_steps >= 1):
+            raise ConfigError(
+                f"pose velocity_steps must be a whole number >= 1, got {self.velocity_steps!r}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PoseOptions:
+        return cls(
+            step_s=float(d["step_s"]),
+            velocity_weight=float(d["velocity_weight"]),
+            velocity_steps=int(d["velocity_steps"]),
+        )
+
+
+@dataclass(frozen=True)
+class PoseStep:
+    """One decided step: its index, its pose vector, and the block frame that decided it
+    (``-1``: decided at flush)."""
+
+    index: int
+    pose: np.ndarray
+    frame: int
+
+
+class PoseStates:
+    """Pose vectors of ``n_parts`` body-frame parts every ``options.step_s`` (module
+    docstring). :meth:`update_block` takes ``(n, n_parts, 3)`` positions and their times."""
+
+    def __init__(self, n_parts: int, options: PoseOptions | None = None) -> None:
+        if n_parts < 1:
+            raise ConfigError("pose states need at least one body part")
+        self.n_parts = int(n_parts)
+        self.options = options if options is not None else PoseOptions()
+        self.reset()
+
+    @property
+    def dims(self) -> int:
+        return 6 * self.n_parts
+
+    @property
+    def origin(self) -> float | None:
+        """The first frame's time (``None`` before the first frame)."""
+        return self._origin
+
+    def reset(self) -> None:
+        self._origin: float | None = None
+        self._open = -1  # the step collecting frames (-1: none yet)
+        self._frames: list[np.ndarray] = []  # the open step's frames so far
+        self._last = np.zeros((self.n_parts, 3))
+        self._history: deque[np.ndarray] = deque(maxlen=self.options.velocity_steps)
+        self._last_time = -math.inf
+
+    def update_block(self, positions: np.ndarray, times: np.ndarray) -> list[PoseStep]:
+        """Frames in; the steps they decide, in order."""
+        n = times.shape[0]
+        if positions.shape != (n, self.n_parts, 3):
+            raise InputError(
+                f"pose input has shape {positions.shape}, expected ({n}, {self.n_parts}, 3)"
+            )
+        if n == 0:
+            return []
+        if self._origin is None:
+            self._origin = float(times[0])
+        if times[0] < self._last_time or (n > 1 and np.any(np.diff(times) < 0)):
+            raise InputError("pose input times must not decrease")
+        self._last_time = float(times[-1])
+        step = self.options.step_s
+        bins = np.ceil((times - self._origin) / step - TIME_EPS).astype(np.int64)
+        np.maximum(bins, 0, out=bins)
+        firsts = np.flatnonzero(np.diff(bins, prepend=bins[0] - 1)).tolist()
+        out: list[PoseStep] = []
+        for g, first in enumerate(firsts):
+            k = int(bins[first])
+            if k != self._open:
+                if self._open >= 0:
+                    self._close(out, first, k)
+                self._open = k
+            last = firsts[g + 1] if g + 1 < len(firsts) else n
+            self._frames.append(positions[first:last])
+        return out
+
+    def flush(self) -> list[PoseStep]:
+        """End of stream: the open step is decided. A second flush returns nothing."""
+        out: list[PoseStep] = []
+        if self._open >= 0:
+            self._close(out, -1, self._open + 1)
+            self._open = -1
+        return out
+
+    def _close(self, out: list[PoseStep], frame: int, upto: int) -> None:
+        """Decide the open step and the empty steps before ``upto`` (held poses)."""
+        # the mean over the step's frames as one array: the same sums however the
+        # frames were split into blocks
+        frames = np.concatenate(self._frames) if len(self._frames) > 1 else self._frames[0]
+        self._frames = []
+        valid = ~np.isnan(frames).any(axis=2)
+        count = valid.sum(axis=0)
+        have = count > 0
+        total = np.where(valid[..., None], frames, 0.0).sum(axis=0)
+        self._last[have] = total[have] / count[have, None]
+        for k in range(self._open, upto):
+            out.append(PoseStep(k, self._vector(), frame))
+
+    def _vector(self) -> np.ndarray:
+        o = self.options
+        pose = self._last.copy()
+        if self._history:  # over velocity_steps steps, fewer at the start
+            vel = (pose - self._history[0]) / (len(self._history) * o.step_s)
+        else:
+            vel = np.zeros_like(pose)
+        self._history.append(pose)
+        return np.concatenate([pose.ravel(), (o.velocity_weight * vel).ravel()])
+
+
+def pose_sequence(
+    positions: np.ndarray, times: np.ndarray, options: PoseOptions | None = None
+) -> np.ndarray:
+    """All pose vectors ``(K, 6 * n_parts)`` of a recording's body-frame positions."""
+    states = PoseStates(positions.shape[1], options)
+    steps = states.update_block(positions, times) + states.flush()
+    if not steps:
+        return np.zeros((0, states.dims))
+    return np.stack([s.pose for s in steps])

@@ -1,0 +1,178 @@
+"""The pose method: pose vectors, its CDP against a plain reference, sound spans."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from naive_body_cdp import cdp_table
+
+from streamrec import ConfigError, InputError
+from streamrec.body_spotter import BodyReference, BodySpotter, PoseCdp
+from streamrec.events import Detection
+from streamrec.kernels.body_cdp import least_gated, pose_local_distances
+from streamrec.pose import PoseOptions, PoseStates, pose_sequence
+from streamrec.snapping import SpanGuard
+
+
+def rms(a: np.ndarray, b: np.ndarray) -> float:
+    return math.sqrt(sum((float(u) - float(v)) ** 2 for u, v in zip(a, b, strict=True)) / len(a))
+
+
+@pytest.mark.parametrize("n_states,dims", [(1, 1), (5, 6), (40, 12)])
+def test_pose_local_distances_match_numpy(n_states: int, dims: int) -> None:
+    rng = np.random.default_rng(n_states)
+    ufeat = rng.normal(size=(n_states, dims))
+    x = rng.normal(size=dims)
+    du = np.empty(n_states)
+    pose_local_distances(ufeat, x, du)
+    assert du == pytest.approx([rms(x, u) for u in ufeat], abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pose_cdp_matches_the_plain_recurrence(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    dims = int(rng.integers(1, 5))
+    refs = [rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)]
+    x = rng.normal(size=(int(rng.integers(1, 15)), dims))
+    # ties matter: repeat some input steps so equal costs occur
+    x[1::3] = x[::3][: len(x[1::3])]
+    scores, starts = PoseCdp(refs).run(x)
+    for r, ref in enumerate(refs):
+        S, L, sts = cdp_table(list(x), list(ref), rms)
+        n = len(ref)
+        for t in range(1, len(x) + 1):
+            if S[t][n] == math.inf:
+                assert scores[t - 1, r] == math.inf and starts[t - 1, r] == -1
+            else:
+                assert scores[t - 1, r] == pytest.approx(S[t][n] / L[t][n], rel=1e-12)
+                assert starts[t - 1, r] == sts[t][n]
+
+
+def test_pose_cdp_refuses_bad_input() -> None:
+    with pytest.raises(ConfigError, match="at least one"):
+        PoseCdp([])
+    with pytest.raises(ConfigError, match="one D"):
+        PoseCdp([np.zeros((2, 3)), np.zeros((2, 4))])
+    with pytest.raises(ConfigError, match="finite"):
+        PoseCdp([np.full((2, 3), np.nan)])
+    cdp = PoseCdp([np.zeros((2, 3))])
+    with pytest.raises(ConfigError, match="shape"):
+        cdp.step(np.zeros(4))
+    with pytest.raises(ConfigError, match="NaN"):
+        cdp.step(np.array([0.0, np.nan, 0.0]))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_least_gated_matches_a_loop(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    scores = rng.choice([0.1, 0.2, 0.3, np.inf], size=9)
+    inv = 1 / rng.choice([0.15, 0.25, 0.35], size=9)
+    ok = [(s, r) for r, s in enumerate(scores) if s * inv[r] < 1]
+    want = min(ok) if ok else (np.inf, 0)
+    r, s = least_gated(scores, inv)
+    assert (s, r) == (want[0], want[1]) or (s == want[0] == np.inf)
+
+
+def stream(seed: int, n: int = 200, parts: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    times = np.cumsum(rng.uniform(0.01, 0.07, size=n))
+    pos = np.cumsum(rng.normal(scale=0.01, size=(n, parts, 3)), axis=0)
+    pos[rng.random((n, parts)) < 0.1] = np.nan
+    return pos, times
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pose_states_stream_equals_one_block(seed: int) -> None:
+    pos, times = stream(seed)
+    whole = pose_sequence(pos, times)
+    states = PoseStates(pos.shape[1])
+    steps = []
+    for i in range(len(times)):
+        got = states.update_block(pos[i : i + 1], times[i : i + 1])
+        assert all(s.frame == 0 for s in got)  # decided by the frame just fed
+        steps += got
+    steps += states.flush()
+    assert [s.index for s in steps] == list(range(len(whole)))
+    np.testing.assert_array_equal(np.stack([s.pose for s in steps]), whole)
+    assert states.flush() == []
+
+
+def test_pose_vector_is_the_mean_position_and_its_velocity() -> None:
+    # one part moving at 1 m/s along x, 4 frames per 0.1 s step
+    times = np.arange(0, 1.0001, 0.025)
+    pos = np.zeros((len(times), 1, 3))
+    pos[:, 0, 0] = times
+    opts = PoseOptions(step_s=0.1, velocity_weight=0.5, velocity_steps=2)
+    x = pose_sequence(pos, times, opts)
+    assert x.shape == (11, 6)
+    # step k averages the frames in (0.1 (k - 1), 0.1 k]: mean time 0.1 k - 0.0375
+    assert x[3, 0] == pytest.approx(0.3 - 0.0375)
+    assert x[5, 3] == pytest.approx(0.5 * 1.0)  # velocity 1 m/s times the weight
+    assert np.all(x[:, [1, 2, 4, 5]] == 0)
+
+
+def test_pose_states_hold_a_lost_part_and_refuse_bad_input() -> None:
+    times = np.array([0.0, 0.1, 0.2, 0.3])
+    pos = np.ones((4, 2, 3))
+    pos[2:, 1] = np.nan
+    x = pose_sequence(pos, times)
+    assert np.all(np.isfinite(x)) and np.all(x[:, :6] == 1)
+    states = PoseStates(2)
+    with pytest.raises(InputError, match="shape"):
+        states.update_block(np.zeros((2, 3, 3)), np.zeros(2))
+    states.update_block(pos[:2], times[:2])
+    with pytest.raises(InputError, match="decrease"):
+        states.update_block(pos[:1], np.array([0.05]))
+    with pytest.raises(ConfigError, match="step_s"):
+        PoseOptions(step_s=0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(["a", "b"]),
+            st.floats(-5, 20),
+            st.floats(0, 5),
+            st.floats(0, 3),
+        ),
+        max_size=12,
+    )
+)
+def test_span_guard_makes_sound_spans(items: list[tuple[str, float, float, float]]) -> None:
+    guard = SpanGuard(origin=0.0)
+    out = []
+    decided = 0.0
+    for label, start, length, wait in items:
+        decided = max(decided, start + length + wait)
+        d = guard.check(Detection(label, "body", start, start + length, 0.1, decided))
+        if d is not None:
+            out.append(d)
+    for i, d in enumerate(out):
+        assert 0.0 <= d.start < d.end <= d.decided_at
+        for e in out[:i]:
+            if e.label == d.label:
+                assert min(d.end, e.end) <= max(d.start, e.start)  # never overlap
+    assert guard.merged == len(items) - len(out)
+
+
+def test_spotter_ranks_by_score_gated_by_threshold_and_skips_still_matches() -> None:
+    ref_a = np.linspace(0, 1, 5)[:, None] * np.ones((1, 6))
+    refs = [BodyReference("a", ref_a, 0.2), BodyReference("b", ref_a + 0.05, 0.5)]
+
+    def run(moving: bool) -> list[Detection]:
+        sp = BodySpotter(refs, cdp=PoseCdp([r.states for r in refs]), step_s=0.1, horizon=2,
+                         rank="score", min_moving=0.7)  # fmt: skip
+        out = []
+        for k, x in enumerate([*ref_a, *np.full((4, 6), 5.0)]):
+            out += sp.step(x, 0.1 * k, moving=moving)
+        return out + sp.flush(1.0)
+
+    found = run(True)
+    assert [d.label for d in found] == ["a"]  # "b" has the higher score, though a lower q
+    assert found[0].score == pytest.approx(0.0)
+    assert run(False) == []
