@@ -108,7 +108,7 @@ def join_clips(clips: Sequence[Clip], seed: int, name: str) -> tuple[Recording, 
 
 
 def body_detections(model: Model, rec: Recording, method: str) -> list[Detection]:
-    return [e for e in run_recognizer(model, rec, method=method)
+    return [e for e in run_recognizer(model, rec, method=method, symbols=False)
             if isinstance(e, Detection) and e.part == "body"]  # fmt: skip
 
 
@@ -208,7 +208,7 @@ def speed(
             if m == "dtw baseline":
                 base.spot(rec)
             else:
-                run_recognizer(model, rec, method=m)
+                run_recognizer(model, rec, method=m, symbols=False)
             best = min(best, time.perf_counter() - t0)
         res[m] = rec.n_frames / best
     for m, fps in res.items():

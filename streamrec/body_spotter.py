@@ -47,12 +47,14 @@ from .kernels.body_cdp import (
 
 @dataclass(frozen=True)
 class BodyReference:
-    """One labelled training motion as body states ``(N, P)``, with its threshold."""
+    """One labelled training motion as body states ``(N, P)``, with its threshold and the
+    share of its steps in which the body moves."""
 
     label: str
     states: np.ndarray
     threshold: float
     source: str = ""
+    moving: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -135,13 +137,16 @@ class _ColumnsCdp:
         """Index the next state will get."""
         return int(self._meta[0])
 
-    def partial_starts(self, inv_threshold: np.ndarray) -> np.ndarray:
+    def partial_starts(self, inv_threshold: np.ndarray, min_progress: float = 0.0) -> np.ndarray:
         """Per reference, the earliest start of a partial match below its threshold at the
-        last step (``-1``: none); see :func:`~streamrec.kernels.body_cdp.partial_starts`."""
+        last step, at least ``min_progress`` through the reference (``-1``: none); see
+        :func:`~streamrec.kernels.body_cdp.partial_starts`. :attr:`partial_scores` then
+        holds their least ``S / L``."""
         out = np.full(self.cell.shape[0], -1, dtype=np.int64)
+        self.partial_scores = np.full(self.cell.shape[0], np.inf)
         if self.t > 0:
             partial_starts(self._S, self._path, self._meta, self.lengths,
-                           inv_threshold, out)  # fmt: skip
+                           inv_threshold, out, min_progress, self.partial_scores)  # fmt: skip
         return out
 
     def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
@@ -285,6 +290,8 @@ class BodySpotter:
         rank: str = "ratio",
         unexplained: float = 1.0,
         min_moving: float = 0.0,
+        hold_progress: float = 0.0,
+        hold_margin: float = np.inf,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -312,6 +319,16 @@ class BodySpotter:
         if not 0.0 <= min_moving <= 1.0:
             raise ConfigError(f"body spotter min_moving must be in [0, 1], got {min_moving!r}")
         self.min_moving = float(min_moving)
+        # a candidate needs min_moving times its reference's share of moving steps
+        self._need_moving = self.min_moving * np.array([r.moving for r in self.references])
+        if not 0.0 <= hold_progress < 1.0:
+            raise ConfigError(
+                f"body spotter hold_progress must be in [0, 1), got {hold_progress!r}"
+            )
+        self.hold_progress = float(hold_progress)
+        if not hold_margin > 0:
+            raise ConfigError(f"body spotter hold_margin must be > 0, got {hold_margin!r}")
+        self.hold_margin = float(hold_margin)
         self._inv_thr = 1.0 / thresholds
         if cdp is None:
             if distances is None or rest is None:
@@ -355,7 +372,8 @@ class BodySpotter:
         """Consume the next body state; the events confirmed at this step. ``checked=False``
         skips validating ``x`` (for states from :class:`~streamrec.body_states.BodyStates`);
         ``moving`` says whether the body moves at this step: a candidate needs
-        ``min_moving`` of its steps moving (a match of rest is no motion)."""
+        ``min_moving`` times its reference's share of moving steps (a match of rest is no
+        motion)."""
         k = self._cdp.t
         if k + 1 >= self._moving.size:
             self._moving = np.concatenate([self._moving, np.zeros_like(self._moving)])
@@ -363,7 +381,7 @@ class BodySpotter:
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
         if self.min_moving > 0:  # matches of mostly still steps are rest, not motion
             moved = self._moving[k + 1] - self._moving[np.maximum(starts, 0)]
-            still = moved < self.min_moving * (k - starts + 1)
+            still = moved < self._need_moving * (k - starts + 1)
             scores = np.where(still | (starts < 0), np.inf, scores)
         if self.rank == "ratio":
             r, q = least_ratio(scores, self._inv_thr)
@@ -397,7 +415,7 @@ class BodySpotter:
                 continue
             if k is not None and self.hold and k - p.end < self.horizon + 2 * self._longest:
                 if partial is None:
-                    partial = self._cdp.partial_starts(self._inv_thr)
+                    partial = self._cdp.partial_starts(self._inv_thr, self.hold_progress)
                 if self._held(p, k, partial):
                     keep.append(p)
                     continue
@@ -421,9 +439,13 @@ class BodySpotter:
         partial match overlapping it), so that ``p`` may be the first part of it."""
         label = self.references[p.ref].label
         n = self._cdp.lengths[p.ref]
+        # with raw scores, only a partial match about as good per step as p can replace it
+        limit = self.hold_margin * p.q if self.rank == "score" else np.inf
+        scores = self._cdp.partial_scores
         for r in np.flatnonzero(partial >= 0).tolist():
             if (
-                self._cdp.lengths[r] > n
+                scores[r] < limit
+                and self._cdp.lengths[r] > n
                 and self.references[r].label != label
                 and self._overlaps(p.start, p.end, int(partial[r]), k)
             ):

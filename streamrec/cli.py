@@ -128,7 +128,7 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     if missing:
         raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
     rec = rec.select(model.markers)
-    r = Recognizer(model, mode=args.mode, method=args.method)
+    r = Recognizer(model, mode=args.mode, method=args.method, symbols=not args.motions_only)
     out = sys.stdout
     for event in r.update_block(rec.positions, rec.times) + r.flush():
         if args.motions_only and not isinstance(event, Detection):

@@ -81,12 +81,18 @@ class RecordingEvents:
 
 
 def run_recognizer(
-    model: Model, recording: Recording, *, mode: str | None = None, method: str | None = None
+    model: Model,
+    recording: Recording,
+    *,
+    mode: str | None = None,
+    method: str | None = None,
+    symbols: bool = True,
 ) -> list[Any]:
     """Every event of ``recording`` (symbols, part and body detections), in decision order.
 
     The recording's markers are reordered to the model's; a missing one is a
-    :class:`ConfigError` that names it.
+    :class:`ConfigError` that names it. ``symbols=False`` leaves the symbol events out
+    where the method does not need them (the pose method without snapping).
     """
     rec = recording
     if rec.markers != model.markers:
@@ -97,7 +103,7 @@ def run_recognizer(
                 f"{list(rec.markers)}"
             )
         rec = rec.select(model.markers)
-    recognizer = Recognizer(model, mode=mode, method=method, parts_events=True)
+    recognizer = Recognizer(model, mode=mode, method=method, parts_events=True, symbols=symbols)
     return recognizer.update_block(rec.positions, rec.times) + recognizer.flush()
 
 

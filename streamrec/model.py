@@ -64,6 +64,8 @@ class Model:
     #: and the learned offsets) and references of pose vectors ``(N, 6 * len(parts))``
     pose: dict[str, Any] = field(default_factory=dict)
     pose_references: list[BodyReference] = field(default_factory=list)
+    #: the axes pose references are on: ``mean (D,)``, ``basis (D, d)``
+    pose_projection: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def labels(self) -> list[str]:
@@ -119,7 +121,7 @@ class Model:
             ],
             "pose": self.pose,
             "pose_references": [
-                {"label": r.label, "threshold": r.threshold, "source": r.source}
+                {"label": r.label, "threshold": r.threshold, "source": r.source, "moving": r.moving}
                 for r in self.pose_references
             ],
         }
@@ -133,6 +135,9 @@ class Model:
             poses = [np.asarray(r.states, np.float64) for r in self.pose_references]
             arrays["pose_states"] = np.concatenate(poses)
             arrays["pose_offsets"] = np.cumsum([0] + [len(q) for q in poses]).astype(np.int64)
+            if self.pose_projection is None:
+                raise ModelError("pose references need their projection")
+            arrays["pose_mean"], arrays["pose_basis"] = self.pose_projection
         for i, part in enumerate(self.parts):
             for key, value in self.codebooks[part].to_arrays().items():
                 arrays[f"codebook{i}_{key}"] = value
@@ -214,11 +219,20 @@ class Model:
                         )
             pose = dict(meta.get("pose", {}))
             pose_refs = []
+            projection = None
             if meta.get("pose_references"):
                 poses, offsets = files["pose_states"], files["pose_offsets"]
                 if len(offsets) != len(meta["pose_references"]) + 1:
                     raise ValueError("pose reference arrays do not match the metadata")
-                dims = 6 * len(pose.get("parts", ()))
+                mean = np.asarray(files["pose_mean"], np.float64)
+                basis = np.asarray(files["pose_basis"], np.float64)
+                full = 6 * len(pose.get("parts", ()))
+                if mean.shape != (full,) or basis.ndim != 2 or basis.shape[0] != full:
+                    raise ValueError(
+                        f"pose projection has shapes {mean.shape}, {basis.shape} for {full} values"
+                    )
+                projection = (mean, basis)
+                dims = basis.shape[1]
                 for i, r in enumerate(meta["pose_references"]):
                     seq = np.ascontiguousarray(poses[offsets[i] : offsets[i + 1]], np.float64)
                     if seq.ndim != 2 or seq.shape[0] == 0 or seq.shape[1] != dims:
@@ -227,8 +241,13 @@ class Model:
                         )
                     if not np.all(np.isfinite(seq)):
                         raise ValueError(f"pose reference {i} holds NaN or infinite values")
+                    share = float(r.get("moving", 1.0))
+                    if not 0.0 <= share <= 1.0:
+                        raise ValueError(f"pose reference {i} has a moving share of {share}")
                     pose_refs.append(
-                        BodyReference(r["label"], seq, float(r["threshold"]), r.get("source", ""))
+                        BodyReference(
+                            r["label"], seq, float(r["threshold"]), r.get("source", ""), share
+                        )
                     )
             return cls(
                 markers=tuple(meta["markers"]),
@@ -247,6 +266,7 @@ class Model:
                 body_tables=None if tables is None else np.asarray(tables, np.float64),
                 pose=pose,
                 pose_references=pose_refs,
+                pose_projection=projection,
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{path}: model file is incomplete or inconsistent: {exc!r}") from exc

@@ -35,7 +35,7 @@ from .segmenter import Segmenter
 from .snapping import BoundarySnapper, SpanGuard
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
-from .train_pose import pose_options
+from .train_pose import pose_options, project
 
 Event = Symbol | Detection
 
@@ -68,6 +68,7 @@ class Recognizer:
         mode: str | None = None,
         parts_events: bool = False,
         method: str | None = None,
+        symbols: bool = True,
     ) -> None:
         self.model = model
         self.mode = mode or model.spotter.get("mode", "spotting")
@@ -77,13 +78,15 @@ class Recognizer:
             raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
         if method == "body" and not model.body_references:
             raise ConfigError("the model has no body references: use method 'parts' or retrain")
-        if method == "pose" and not model.pose_references:
+        if method == "pose" and (not model.pose_references or model.pose_projection is None):
             raise ConfigError(
                 "the model has no pose references (trained by an older streamrec): use "
                 "method 'body' or 'parts', or retrain"
             )
         self.method = method
         self.parts_events = parts_events
+        # the pose method needs segments only for their symbol events and for snapping
+        self.symbols = bool(symbols) or method != "pose" or float(model.pose.get("snap_s", 0)) > 0
         fps = model.fps
         sp = model.spotter
         self._timeout_frames = max(1, round(float(sp.get("timeout_s", 0.6)) * fps))
@@ -189,6 +192,8 @@ class Recognizer:
             rank=str(o.get("rank", "ratio")),
             unexplained=float(o.get("unexplained", 1.0)),
             min_moving=float(o.get("min_moving", 0.0)),
+            hold_progress=float(o.get("hold_progress", 0.0)),
+            hold_margin=float(o.get("hold_margin", np.inf)),
         )
         self._still_speed = float(o.get("still_speed", 0.0))
         window = float(o.get("snap_s", 0.0))
@@ -216,8 +221,11 @@ class Recognizer:
             raise InputError("recognizer was flushed; call reset() before a new stream")
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         t = np.array(times, dtype=np.float64)
-        feats = self._bf.update_block(pos, t)  # checks the frames' shape and their times
-        segments = self._seg.update_block(feats, t)
+        if self.symbols:
+            feats = self._bf.update_block(pos, t)  # checks the frames' shape and their times
+            segments = self._seg.update_block(feats, t)
+        else:  # the pose body frame checks the frames below
+            segments = []
         if t.size == 0:  # nothing fed: no segment, no event, no state moved
             return []
         first = self._frame
@@ -259,7 +267,7 @@ class Recognizer:
             return []
         events: list[Event] = []
         last = self._frame - 1
-        segments = self._seg.flush()
+        segments = self._seg.flush() if self.symbols else []
         if self._pose is not None:
             self._flushed = True
             return self._pose_flush(segments, last)
@@ -363,7 +371,9 @@ class Recognizer:
         if self._still_speed > 0 and w > 0:
             v = st.pose[3 * n :].reshape(n, 3)
             moving = bool(np.sqrt((v * v).sum(axis=1).max()) >= self._still_speed * w)
-        return self._sound(self._body.step(st.pose, decided_at, checked=False, moving=moving))
+        assert self.model.pose_projection is not None
+        x = project(st.pose, *self.model.pose_projection)
+        return self._sound(self._body.step(x, decided_at, checked=False, moving=moving))
 
     def _pose_flush(self, segments: Sequence[Segment], last: int) -> list[Event]:
         assert self._pose is not None and self._body is not None

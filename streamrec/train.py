@@ -33,7 +33,7 @@ from .train_body import (
     recording_states,
     symbol_distances,
 )
-from .train_pose import POSE_DEFAULTS, pose_options, pose_references
+from .train_pose import POSE_DEFAULTS, check_pose_options, pose_options, pose_references
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).
@@ -140,6 +140,11 @@ def train(
     if not takes:
         raise ConfigError("training needs at least one labelled recording")
     check_body_options({**BODY_DEFAULTS, **opts.body})
+    check_pose_options({**POSE_DEFAULTS, **opts.pose})
+    if opts.body.get("method", "pose") not in ("pose", "body", "parts"):
+        raise ConfigError(
+            f"training method must be pose, body or parts, got {opts.body.get('method')!r}"
+        )
     first = takes[0][0]
     markers = first.markers
     fps = first.fps
@@ -237,17 +242,28 @@ def train(
 
     # 6. the pose method: references of body-frame poses, calibrated the same way
     pose = {**POSE_DEFAULTS, **opts.pose}
-    unknown = sorted(set(pose) - set(POSE_DEFAULTS))
-    if unknown:
-        raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
+    check_pose_options(pose)
     pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
-    pose_refs, pose_dropped, (p_start, p_end) = pose_references(
+    pose_refs, pose_dropped, (p_start, p_end), (p_mean, p_basis) = pose_references(
         recs,
         pose["parts"],
         body_frame,
         fps,
         pose_options(pose),
-        {**body, "still_speed": float(pose["still_speed"])},
+        {
+            **body,
+            **{
+                k: pose[k]
+                for k in (
+                    "still_speed",
+                    "variance",
+                    "max_components",
+                    "position",
+                    "other_inside",
+                    "idle",
+                )
+            },
+        },
         progress,
     )
     pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end
@@ -287,6 +303,7 @@ def train(
         body_tables=tables,
         pose=pose,
         pose_references=pose_refs,
+        pose_projection=(p_mean, p_basis),
     )
 
 

@@ -161,6 +161,7 @@ def body_references(
     progress: Callable[[str, int, int], None] | None = None,
     stage: str = "calibrate body",
     offset_labels: Sequence[Sequence[Label]] | None = None,
+    moving: Sequence[np.ndarray] | None = None,
 ) -> tuple[list[BodyReference], int, tuple[float, float]]:
     """Calibrated references of every labelled span, how many spans were left out (no
     step inside, or the motion is indistinguishable from the others), and the median
@@ -170,7 +171,9 @@ def body_references(
     ``make_cdp`` builds the CDP over the references' steps
     (:class:`~streamrec.body_spotter.BodyCdp` or :class:`~streamrec.body_spotter.PoseCdp`).
     ``offset_labels`` (default ``labels``), one per label, are the spans the offsets
-    lead to: the labelled spans as given, where ``labels`` were trimmed.
+    lead to: the labelled spans as given, where ``labels`` were trimmed. ``moving`` (per
+    recording, per step: whether the body moves) gives each reference its share of
+    moving steps (default 1).
     """
     step_s = float(options["step_s"])
     raw: list[tuple[str, int, int, int]] = []  # label, recording, first step, last step
@@ -227,7 +230,7 @@ def body_references(
                 if starts[at[k], k] >= 0:
                     s0 = origins[n] + starts[at[k], k] * step_s
                     offsets.append((lab.start - s0, lab.end - (origins[n] + at[k] * step_s)))
-        idle = np.flatnonzero(~inside)
+        idle = np.flatnonzero(~inside) if options.get("idle", True) else np.zeros(0, np.int64)
         for c in range(0, idle.size, chunk):
             where = idle[c : c + chunk]
             sc = np.where(starts[where] >= where[0], scores[where], 1.0)
@@ -254,7 +257,10 @@ def body_references(
         )
         t0 = origins[n] + a * step_s
         t1 = origins[n] + b * step_s
-        refs.append(BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}"))
+        share = float(np.mean(moving[n][a : b + 1])) if moving is not None else 1.0
+        refs.append(
+            BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}", share)
+        )
     pads = (0.0, 0.0)
     if offsets:
         med = np.median(np.array(offsets), axis=0)

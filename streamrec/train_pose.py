@@ -10,12 +10,14 @@ examples in one take calibrate themselves without anybody else's data.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from .body_spotter import BodyReference, PoseCdp
+from .errors import ConfigError
 from .features import BodyFrame, BodyFrameOptions
 from .pose import PoseOptions, pose_sequence
 from .recording import Label, Recording
@@ -35,9 +37,40 @@ POSE_DEFAULTS: dict[str, Any] = {
     "rank": "score",
     "unexplained_factor": 2.5,
     "still_speed": 0.5,
-    "min_moving": 0.7,
+    "min_moving": 0.9,
+    "hold_margin": 1.0,
+    "hold_progress": 0.5,
+    "variance": 0.97,
+    "position": 0.5,
+    "other_inside": True,
+    "idle": False,
+    "max_components": 32,
     "parts": None,
 }
+
+
+def check_pose_options(pose: Mapping[str, Any]) -> None:
+    """A clear :class:`ConfigError` for a bad option of the pose section."""
+    unknown = sorted(set(pose) - set(POSE_DEFAULTS))
+    if unknown:
+        raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
+    for key in ("hold", "cover", "other_inside", "idle"):
+        if not isinstance(pose[key], bool | np.bool_):
+            raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
+    if pose["rank"] not in ("score", "ratio"):
+        raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
+    ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
+              "unexplained_factor": (0, None), "still_speed": (0, None),
+              "min_moving": (0, 1), "hold_margin": (0, None), "hold_progress": (0, 1),
+              "variance": (0, 1), "max_components": (1, None), "position": (0, 1)}  # fmt: skip
+    for key, (lo, hi) in ranges.items():
+        v = pose[key]
+        if not (
+            isinstance(v, int | float) and math.isfinite(v) and v >= lo and (hi is None or v <= hi)
+        ):
+            within = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+            raise ConfigError(f"pose option {key} must be a number {within}, got {v!r}")
+    pose_options(pose)  # the grid options check themselves
 
 
 def pose_options(section: Mapping[str, Any]) -> PoseOptions:
@@ -81,6 +114,27 @@ def _trim(lab: Label, moving: np.ndarray, origin: float, step_s: float) -> Label
     return Label(lab.label, origin + idx[0] * step_s, origin + idx[-1] * step_s)
 
 
+def fit_projection(
+    poses: Sequence[np.ndarray], variance: float, max_components: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Principal axes of the training poses: ``(mean (D,), basis (D, d))`` with the fewest
+    ``d <= max_components`` axes that keep ``variance`` of the variance. Comparing poses
+    on them is cheaper, and drops the directions sensor noise lives in."""
+    x = np.concatenate([p for p in poses if len(p)])
+    mean = x.mean(axis=0)
+    _, sv, vt = np.linalg.svd(x - mean, full_matrices=False)
+    kept = np.cumsum(sv**2) / max(float(np.sum(sv**2)), 1e-300)
+    d = min(int(np.searchsorted(kept, variance - 1e-12) + 1), max_components, vt.shape[0])
+    return mean, np.ascontiguousarray(vt[:d].T)
+
+
+def project(poses: np.ndarray, mean: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Poses ``(K, D)`` or ``(D,)`` on the axes: ``(x - mean) @ basis``, scaled by
+    ``sqrt(d / D)`` so RMS differences keep about the scale of the unprojected ones."""
+    scale = np.sqrt(basis.shape[1] / basis.shape[0])
+    return np.ascontiguousarray((poses - mean) @ basis * scale)
+
+
 def pose_references(
     takes: Sequence[tuple[Recording, Sequence[Label]]],
     parts: Sequence[str],
@@ -89,11 +143,14 @@ def pose_references(
     options: PoseOptions,
     calibration: Mapping[str, Any],
     progress: Callable[[str, int, int], None] | None = None,
-) -> tuple[list[BodyReference], int, tuple[float, float]]:
+) -> tuple[list[BodyReference], int, tuple[float, float], tuple[np.ndarray, np.ndarray]]:
     """Calibrated pose references of every labelled span, how many spans were left out,
-    and the median span offsets ``(start, end)`` in seconds."""
+    the median span offsets ``(start, end)`` in seconds, and the projection ``(mean,
+    basis)`` the references' poses are on (:func:`fit_projection` of every training
+    step, with the ``variance`` and ``max_components`` of ``calibration``)."""
     poses = []
     trimmed = []
+    moving_steps = []
     for n, (rec, labels) in enumerate(takes):
         if progress:
             progress("pose states", n, len(takes))
@@ -101,16 +158,23 @@ def pose_references(
         poses.append(x)
         speed = part_speeds(x, len(parts), options.velocity_weight)
         moving = speed >= float(calibration.get("still_speed", 0.0))
+        moving_steps.append(moving)
         origin = float(rec.times[0])
         trimmed.append([_trim(lab, moving, origin, options.step_s) for lab in labels])
-    return body_references(
+    projection = fit_projection(
+        poses, float(calibration["variance"]), int(calibration["max_components"])
+    )
+    poses = [project(x, *projection) for x in poses]
+    refs, dropped, offsets = body_references(
         poses,
         [float(rec.times[0]) for rec, _ in takes],
         trimmed,
         [rec.name for rec, _ in takes],
         PoseCdp,
-        {**calibration, "step_s": options.step_s, "drop": False, "other_inside": True},
+        {**calibration, "step_s": options.step_s, "drop": False},
         progress,
         stage="calibrate pose",
         offset_labels=[list(labels) for _, labels in takes],
+        moving=moving_steps,
     )
+    return refs, dropped, offsets, projection

@@ -44,10 +44,9 @@ METHODS = ["pose", "body", "parts"]
 
 # Three training performers are few for the body spotter: on this held-out performer it
 # finds a third of the motions (its arm circles fall into other primitives) but makes no
-# false event; with six performers it finds 98 % (bench/eval_synth.py). The pose spotter's
-# thresholds, calibrated on two other synthetic performers, are tighter still here: it
-# finds one motion in nine, without a false event (with six performers 86 %).
-@pytest.mark.parametrize("method, recall", [("pose", 0.1), ("body", 0.3), ("parts", 0.5)])
+# false event; with six performers it finds 98 % (bench/eval_synth.py). The pose spotter
+# finds all nine here.
+@pytest.mark.parametrize("method, recall", [("pose", 0.8), ("body", 0.3), ("parts", 0.5)])
 def test_recognizes_trained_motions_of_an_unseen_performer(model, held_out, method, recall) -> None:
     rec, labels = held_out
     events = recognize(model, rec.positions, rec.times, method=method)
@@ -269,3 +268,13 @@ def test_codebook_clusters_by_distance_and_round_trips() -> None:
     assert again.symbolize(base + 0.49) == book.symbolize(base + 0.49)
     paper = Codebook("p", SymbolizerOptions(theta=0.0))
     assert len({paper.learn(base + d) for d in (0.0, 0.001, 0.002)}) == 3
+
+
+def test_one_take_of_few_examples_recognizes_another_performer() -> None:
+    """A capture stage: one performer, two examples of each of two motions in one take."""
+    takes = [synthesize_session(s, exercises=["squat", "left_punch"], reps=(2, 2)) for s in (0, 1)]
+    model = train(takes[:1])
+    rec, labels = takes[1]
+    found = [e for e in recognize(model, rec.positions, rec.times) if isinstance(e, Detection)]
+    scores = event_scores(found, labels)
+    assert scores["event_recall"] >= 0.75 and scores["event_precision"] >= 0.75

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import jit_noalloc
+from .config import jit_noalloc, jit_noalloc_fast
 
 #: ``L`` stays below this (3 per matched state); starts take the bits above it.
 LENGTH_BITS = 20
@@ -85,7 +85,7 @@ def body_local_distances(
         du[u] = du[u] / max(active[u], 1)
 
 
-@jit_noalloc
+@jit_noalloc_fast
 def pose_local_distances(ufeat: np.ndarray, x: np.ndarray, du: np.ndarray) -> None:
     """``du[u] = sqrt(mean_k (x_k - ufeat[u, k])^2)``: the root-mean-square difference
     between pose feature vector ``x`` ``(D,)`` and each distinct reference pose ``(U, D)``
@@ -251,17 +251,27 @@ def partial_starts(
     lengths: np.ndarray,
     inv_threshold: np.ndarray,
     out: np.ndarray,
+    min_progress: float,
+    out_score: np.ndarray,
 ) -> None:
     """``out[r]``: the earliest start of a *partial* match of reference ``r`` ending at the
-    last step (a cell ``m`` with ``1 <= m < N_r`` and ``S / L`` below the reference's
-    threshold), ``-1`` if none: a motion that may still be under way."""
+    last step (a cell ``m`` with ``max(1, min_progress * N_r) <= m < N_r`` and ``S / L``
+    below the reference's threshold), ``-1`` if none: a motion that may still be under
+    way, at least ``min_progress`` of the way through. ``out_score[r]``: the least ``S / L``
+    of those cells (``inf`` if none)."""
     cur = (meta[0] - 1) & 1
     for r in range(S.shape[1]):
         first = -1
-        for m in range(1, lengths[r]):
+        best = np.inf
+        lo = max(1, int(np.ceil(min_progress * lengths[r])))
+        for m in range(lo, lengths[r]):
             s = S[cur, r, m]
-            if s < np.inf and s * inv_threshold[r] < path_length(path[cur, r, m]):
+            n = path_length(path[cur, r, m])
+            if s < np.inf and s * inv_threshold[r] < n:
                 b = path_start(path[cur, r, m])
                 if first < 0 or b < first:
                     first = b
+                if s / n < best:
+                    best = s / n
         out[r] = first
+        out_score[r] = best

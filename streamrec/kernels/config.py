@@ -37,3 +37,13 @@ def jit_noalloc_inline(func: Any) -> Any:
     """A small non-allocating helper, inlined into its callers at numba IR level (about
     2x faster per frame for the segmenter's per-part helpers; slower to compile once)."""
     return numba.njit(inline="always", **NOALLOC_OPTIONS)(func)
+
+
+#: For reductions that may be reordered (SIMD): the pose distances. Results differ from a
+#: sequential sum in the last bits only, and are the same in streaming and in one call.
+FAST_NOALLOC_OPTIONS: dict[str, Any] = {**NOALLOC_OPTIONS, "fastmath": True}
+
+
+def jit_noalloc_fast(func: Any) -> Any:
+    """:func:`jit_noalloc` with ``fastmath`` (reassociated float sums)."""
+    return numba.njit(**FAST_NOALLOC_OPTIONS)(func)
