@@ -77,6 +77,7 @@ def _takes(paths: Sequence[str], units: str | None):
 def cmd_train(args: argparse.Namespace) -> int:
     from .train import TrainOptions, train
     from .train_body import parse_body_option
+    from .train_pose import motion_summary
 
     takes = _takes(args.recordings, args.units)
     parts = tuple(args.parts.split(",")) if args.parts else None
@@ -93,18 +94,22 @@ def cmd_train(args: argparse.Namespace) -> int:
     model = train(takes, TrainOptions(parts=parts, body=body), progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})
-    lost = sorted(set(kinds) - set(model.labels))
+    refs = {"pose": model.pose_references, "body": model.body_references}
+    known = {r.label for r in refs.get(model.method, model.references)}
+    lost = sorted(set(kinds) - known)
     t1 = model.training["table1"]
     print(
         f"trained on {len(takes)} recordings, {model.training['n_labels']} labelled motions "
         f"({len(kinds)} kinds); {len(model.references)} reference patterns over "
-        f"{len(model.parts)} parts; wrote {args.output}",
+        f"{len(model.parts)} parts; default method {model.method}; wrote {args.output}",
         file=sys.stderr,
     )
+    for line in motion_summary(takes, model.pose_references):
+        print(line, file=sys.stderr)
     if lost:
         print(
-            f"warning: no reference pattern could tell these motions from the rest of the "
-            f"training data, so they will not be recognized: {', '.join(lost)}",
+            f"warning: no reference of the {model.method} method could tell these motions from "
+            f"the rest of the training data, so they will not be recognized: {', '.join(lost)}",
             file=sys.stderr,
         )
     for part, row in t1.items():

@@ -246,12 +246,15 @@ def body_references(
         lo = float(np.quantile(mine, options["own_quantile"])) if mine else 0.0
         if hi <= lo and options.get("drop", True):
             continue  # matches other motions or idle time as well as its own
+        # no other performance of the motion to learn from: nothing says how far another
+        # one may lie, so the threshold goes as far as the other motions allow
+        alone = not mine and "alone_position" in options
         threshold = calibrate_threshold(
             mine or [0.0],
             other[k],
             own_quantile=options["own_quantile"],
             other_quantile=options["other_quantile"],
-            position=options["position"],
+            position=options["alone_position"] if alone else options["position"],
             floor=0.01,
             ceiling=1.0,
         )

@@ -42,6 +42,7 @@ POSE_DEFAULTS: dict[str, Any] = {
     "hold_progress": 0.5,
     "variance": 0.97,
     "position": 0.5,
+    "alone_position": 1.0,
     "other_inside": True,
     "idle": False,
     "max_components": 32,
@@ -62,7 +63,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
               "unexplained_factor": (0, None), "still_speed": (0, None),
               "min_moving": (0, 1), "hold_margin": (0, None), "hold_progress": (0, 1),
-              "variance": (0, 1), "max_components": (1, None), "position": (0, 1)}  # fmt: skip
+              "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
+              "alone_position": (0, 1)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (
@@ -178,3 +180,31 @@ def pose_references(
         moving=moving_steps,
     )
     return refs, dropped, offsets, projection
+
+
+def motion_summary(
+    takes: Sequence[tuple[Recording, Sequence[Label]]], references: Sequence[BodyReference]
+) -> list[str]:
+    """One line per motion: its examples, its references and what few examples mean."""
+    examples: dict[str, int] = {}
+    takes_of: dict[str, set[int]] = {}
+    for n, (_, labels) in enumerate(takes):
+        for lab in labels:
+            examples[lab.label] = examples.get(lab.label, 0) + 1
+            takes_of.setdefault(lab.label, set()).add(n)
+    lines = []
+    for label in sorted(examples):
+        mine = [r.threshold for r in references if r.label == label]
+        line = f"  {label:<20} {examples[label]:>3} examples in {len(takes_of[label])} takes"
+        if mine:
+            line += f", {len(mine)} references, thresholds {min(mine):.3f}-{max(mine):.3f}"
+        else:
+            line += ", no reference: it will not be recognized"
+        if examples[label] == 1:
+            line += " (one example: its threshold comes from the other motions alone)"
+        elif len(takes_of[label]) == 1 and len(takes) > 1:
+            line += " (one take: own scores from the same performer, thresholds may be tight)"
+        elif examples[label] < 3:
+            line += " (fewer than 3 examples: 3-5 make thresholds that carry to other people)"
+        lines.append(line)
+    return lines

@@ -176,3 +176,44 @@ def test_spotter_ranks_by_score_gated_by_threshold_and_skips_still_matches() -> 
     assert [d.label for d in found] == ["a"]  # "b" has the higher score, though a lower q
     assert found[0].score == pytest.approx(0.0)
     assert run(False) == []
+
+
+@pytest.fixture(scope="module")
+def small_model():
+    from streamrec.synth import synthesize_session
+    from streamrec.train import train
+
+    takes = [synthesize_session(s, exercises=["squat", "left_punch"], reps=(2, 3)) for s in (0, 1)]
+    return train(takes)
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000), cut=st.integers(1, 400), jump=st.floats(0.0, 2.0))
+def test_recognized_events_are_sound_on_random_streams(small_model, seed, cut, jump) -> None:
+    """Random stretches of synthetic motion, re-timed with a jump and fed in random blocks:
+    no two events of a label overlap, none starts before the first frame or ends after
+    its decision, and the events equal one call on the same frames."""
+    from streamrec.recognizer import Recognizer, recognize
+    from streamrec.synth import synthesize_session
+
+    rec, _ = synthesize_session(seed % 7 + 10, exercises=["squat", "left_punch"], reps=(1, 2))
+    rng = np.random.default_rng(seed)
+    start = int(rng.integers(0, max(1, rec.n_frames // 2)))
+    pos = rec.positions[start:]
+    times = rec.times[start:] + 3.0
+    times[cut:] += jump  # a gap in the stream
+    whole = recognize(small_model, pos, times)
+    r = Recognizer(small_model)
+    got, i = [], 0
+    while i < len(times):
+        n = int(rng.integers(1, 300))
+        got += r.update_block(pos[i : i + n], times[i : i + n])
+        i += n
+    got += r.flush()
+    assert got == whole
+    dets = [e for e in got if isinstance(e, Detection)]
+    for k, d in enumerate(dets):
+        assert times[0] <= d.start < d.end <= d.decided_at
+        for e in dets[:k]:
+            if e.label == d.label:
+                assert min(d.end, e.end) <= max(d.start, e.start)
