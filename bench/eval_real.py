@@ -21,7 +21,9 @@ without it the script says so and exits 0. Every model is trained with default
 4. **Learning curve**: (1)-(2) with 1, 3 and 5 training clips per action (the first of
    the training subjects in subject, repetition order).
 5. **Speed**: ``recognize`` frames/s on one continuous stream, beside the baseline's
-   spotter on the same stream in the same run.
+   spotter on the same stream in the same run; then the same on a synthetic 24-marker
+   120 Hz session (a model of three synthetic performers, a fourth one's session), since
+   the baseline's cost grows with the frame rate and ours with the 0.1 s steps.
 """
 
 from __future__ import annotations
@@ -214,7 +216,16 @@ def speed(
     for m, fps in res.items():
         print(f"  {m:14s} {fps:10.0f} frames/s  {1e6 / fps:8.1f} us/frame  "
               f"{fps / res['dtw baseline']:.2f}x the baseline")  # fmt: skip
-    out["speed_frames_per_s"] = res
+    out.setdefault("speed_frames_per_s", {})[rec.name] = res
+
+
+def speed_synthetic(methods: Sequence[str], out: dict[str, Any]) -> None:
+    from streamrec.synth import synthesize_session
+
+    takes = [synthesize_session(s) for s in range(3)]
+    model = train(takes, TrainOptions())
+    base = DtwBaseline().fit(takes)
+    speed(model, base, synthesize_session(100)[0], methods, out)
 
 
 def evaluate_msrc12(data: Path, methods: Sequence[str], out: dict[str, Any]) -> None:
@@ -269,6 +280,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     clips = load_msr(args.data)
     evaluate_msr(clips, methods, None, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
+    speed_synthetic(methods, out)
     if not args.quick:
         for n in (1, 3, 5):
             evaluate_msr(clips, ["pose"], n, out["msr_action3d"])

@@ -77,7 +77,7 @@ def _takes(paths: Sequence[str], units: str | None):
 def cmd_train(args: argparse.Namespace) -> int:
     from .train import TrainOptions, train
     from .train_body import parse_body_option
-    from .train_pose import motion_summary
+    from .train_pose import motion_summary, parse_pose_option
 
     takes = _takes(args.recordings, args.units)
     parts = tuple(args.parts.split(",")) if args.parts else None
@@ -91,7 +91,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     for pair in args.body:
         key, value = parse_body_option(pair)
         body[key] = value
-    model = train(takes, TrainOptions(parts=parts, body=body), progress)
+    pose = dict(TrainOptions().pose)
+    for pair in args.pose:
+        key, value = parse_pose_option(pair)
+        pose[key] = value
+    model = train(takes, TrainOptions(parts=parts, body=body, pose=pose), progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})
     refs = {"pose": model.pose_references, "body": model.body_references}
@@ -301,6 +305,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="a whole-body spotter option, e.g. snap_s=0, hold=false, cover=false, "
         "horizon_s=1.0 (repeatable; see docs/RECOGNITION.md)",
+    )
+    p.add_argument(
+        "--pose",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a pose-method option, e.g. horizon_s=0.5, hold=false, min_moving=0.8 "
+        "(repeatable; see docs/RECOGNITION.md)",
     )
     p.set_defaults(func=cmd_train)
 

@@ -157,3 +157,18 @@ def test_cli_methods_match_the_model() -> None:
     from streamrec import cli, model
 
     assert cli.METHODS == model.METHODS
+
+
+def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys) -> None:
+    _, paths = trained
+    out = tmp_path / "m.npz"
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "horizon_s=0.5"]) == 0
+    from streamrec.model import Model
+
+    assert Model.load(out).pose["horizon_s"] == 0.5
+    err = capsys.readouterr().err
+    assert "squat" in err and "examples in 1 takes" in err
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "horizon=1"]) == 2
+    assert "pose option wants KEY=VALUE" in capsys.readouterr().err
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "min_moving=3"]) == 2
+    assert "min_moving must be a number in [0, 1]" in capsys.readouterr().err
