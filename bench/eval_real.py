@@ -185,6 +185,8 @@ def evaluate_msr(
                    "latency_p50_p90": [float(x) for x in np.quantile(lat, [0.5, 0.9])]
                    if lat else None, "latency": quantiles(lat)}  # fmt: skip
     res["streams"] = spot
+    if "pose" in methods:
+        res["candidates"] = candidate_figures(model, streams)
     out[tag] = res
     print(f"\nMSR Action3D cross-subject, training clips: {tag} ({len(train_clips)}), "
           f"test clips {len(test_clips)}, training {t_train:.0f} s")  # fmt: skip
@@ -193,8 +195,54 @@ def evaluate_msr(
         s = spot[m]
         print(f"  {m:14s} {pct(acc[m]):>9s}   {s['precision']:.2f} / {s['recall']:.2f} / "
               f"{s['f1']:.2f}      {s['latency']}")  # fmt: skip
+    if "candidates" in res:
+        c = res["candidates"]
+        print(f"  pose candidates: {c['candidates']} for {c['motions']} motions, "
+              f"{pct(c['cancel_rate']).strip()} cancelled; the candidate came "
+              f"{c['lead']} before its matched motion's event and "
+              f"{c['before_end']} before the motion's true end (p50 / p90)")  # fmt: skip
     if per_action is None:
         speed(model, base, streams[0][0], methods, out)
+
+
+def candidate_figures(
+    model: Model, streams: Sequence[tuple[Recording, list[Label]]]
+) -> dict[str, Any]:
+    """How early candidates come (before the matched motion's event, before its true end)
+    and how many are cancelled."""
+    from streamrec.events import Cancel, Candidate
+    from streamrec.recognizer import Recognizer
+
+    n_cand = n_cancel = n_motion = 0
+    lead: list[float] = []
+    before_end: list[float] = []
+    for rec, labels in streams:
+        r = Recognizer(model, candidates=True, symbols=False)
+        events = r.update_block(rec.positions, rec.times) + r.flush()
+        last: dict[str, Candidate] = {}
+        ended_by: dict[int, Candidate] = {}  # motion index -> its candidate
+        dets: list[Detection] = []
+        for e in events:
+            if isinstance(e, Candidate):
+                last[e.label] = e
+                n_cand += 1
+            elif isinstance(e, Cancel):
+                last.pop(e.label, None)
+                n_cancel += 1
+            elif isinstance(e, Detection):
+                if e.label in last:
+                    ended_by[len(dets)] = last.pop(e.label)
+                dets.append(e)
+        n_motion += len(dets)
+        index = {id(d): i for i, d in enumerate(dets)}
+        for m in match_events(dets, labels):
+            c = ended_by.get(index[id(m.detection)])
+            if c is not None:
+                lead.append(m.detection.decided_at - c.decided_at)
+                before_end.append(m.label.end - c.decided_at)
+    return {"candidates": n_cand, "cancelled": n_cancel, "motions": n_motion,
+            "cancel_rate": n_cancel / n_cand if n_cand else 0.0,
+            "lead": quantiles(lead), "before_end": quantiles(before_end)}  # fmt: skip
 
 
 def speed(
@@ -225,7 +273,16 @@ def speed_synthetic(methods: Sequence[str], out: dict[str, Any]) -> None:
     takes = [synthesize_session(s) for s in range(3)]
     model = train(takes, TrainOptions())
     base = DtwBaseline().fit(takes)
-    speed(model, base, synthesize_session(100)[0], methods, out)
+    rec, labels = synthesize_session(100)
+    dets = body_detections(model, rec, "pose")
+    sc = event_scores(dets, labels)
+    c = candidate_figures(model, [(rec, labels)])
+    print(f"\nsynthetic (3 performers -> synth-100): pose F1 {sc['event_f1']:.2f}, latency "
+          f"p50 / p90 {quantiles(latency(dets, labels))}; candidates {c['candidates']}, "
+          f"{pct(c['cancel_rate']).strip()} cancelled, {c['lead']} before the motion's "
+          f"event, {c['before_end']} before its true end")  # fmt: skip
+    out["synthetic_candidates"] = c
+    speed(model, base, rec, methods, out)
 
 
 def evaluate_msrc12(data: Path, methods: Sequence[str], out: dict[str, Any]) -> None:

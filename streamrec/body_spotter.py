@@ -28,11 +28,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .errors import ConfigError
-from .events import Detection
+from .events import Cancel, Candidate, Detection
 from .kernels.body_cdp import (
     LENGTH_SPAN,
     body_cdp_reset,
@@ -144,9 +145,10 @@ class _ColumnsCdp:
         holds their least ``S / L``."""
         out = np.full(self.cell.shape[0], -1, dtype=np.int64)
         self.partial_scores = np.full(self.cell.shape[0], np.inf)
+        self.partial_progress = np.zeros(self.cell.shape[0])
         if self.t > 0:
-            partial_starts(self._S, self._path, self._meta, self.lengths,
-                           inv_threshold, out, min_progress, self.partial_scores)  # fmt: skip
+            partial_starts(self._S, self._path, self._meta, self.lengths, inv_threshold, out,
+                           min_progress, self.partial_scores, self.partial_progress)  # fmt: skip
         return out
 
     def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
@@ -292,6 +294,9 @@ class BodySpotter:
         min_moving: float = 0.0,
         hold_progress: float = 0.0,
         hold_margin: float = np.inf,
+        candidates: bool = False,
+        candidate_progress: float = 0.5,
+        moving_share: float = 1.0,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -319,8 +324,12 @@ class BodySpotter:
         if not 0.0 <= min_moving <= 1.0:
             raise ConfigError(f"body spotter min_moving must be in [0, 1], got {min_moving!r}")
         self.min_moving = float(min_moving)
-        # a candidate needs min_moving times its reference's share of moving steps
-        self._need_moving = self.min_moving * np.array([r.moving for r in self.references])
+        # a candidate needs min_moving times its reference's share of moving steps (with
+        # moving_share < 1, a share pulled towards 1)
+        if not 0.0 <= moving_share <= 1.0:
+            raise ConfigError(f"body spotter moving_share must be in [0, 1], got {moving_share!r}")
+        share = np.array([r.moving for r in self.references])
+        self._need_moving = self.min_moving * (share + (1.0 - moving_share) * (1.0 - share))
         if not 0.0 <= hold_progress < 1.0:
             raise ConfigError(
                 f"body spotter hold_progress must be in [0, 1), got {hold_progress!r}"
@@ -329,6 +338,13 @@ class BodySpotter:
         if not hold_margin > 0:
             raise ConfigError(f"body spotter hold_margin must be > 0, got {hold_margin!r}")
         self.hold_margin = float(hold_margin)
+        if not 0.0 <= candidate_progress <= 1.0:
+            raise ConfigError(
+                f"body spotter candidate_progress must be in [0, 1], got {candidate_progress!r}"
+            )
+        self.candidates = bool(candidates)
+        self.candidate_progress = float(candidate_progress)
+        self._labels = [r.label for r in self.references]
         self._inv_thr = 1.0 / thresholds
         if cdp is None:
             if distances is None or rest is None:
@@ -349,6 +365,8 @@ class BodySpotter:
         self._moving = np.zeros(1024, dtype=np.int64)  # moving steps before step k
         self._pending: list[_Candidate] = []
         self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
+        self._just: list[_Candidate] = []  # emitted at the last step
+        self._open: list[Any] | None = None  # the open candidate: label, start, last alive
 
     def _overlaps(self, a0: int, a1: int, b0: int, b1: int) -> bool:
         inter = min(a1, b1) - max(a0, b0) + 1
@@ -368,7 +386,7 @@ class BodySpotter:
 
     def step(
         self, x: np.ndarray, decided_at: float, *, checked: bool = True, moving: bool = True
-    ) -> list[Detection]:
+    ) -> list[Detection | Candidate | Cancel]:
         """Consume the next body state; the events confirmed at this step. ``checked=False``
         skips validating ``x`` (for states from :class:`~streamrec.body_states.BodyStates`);
         ``moving`` says whether the body moves at this step: a candidate needs
@@ -391,11 +409,73 @@ class BodySpotter:
             found = q < np.inf
         if found:
             self._offer(_Candidate(q, r, int(starts[r]), k))
-        return self._confirm(k, decided_at)
+        out: list[Detection | Candidate | Cancel] = list(self._confirm(k, decided_at))
+        if self.candidates:
+            out.extend(self._track(k, decided_at))
+        return out
 
-    def flush(self, decided_at: float) -> list[Detection]:
-        """End of stream: every pending candidate is confirmed."""
-        return self._confirm(None, decided_at)
+    def flush(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
+        """End of stream: every pending candidate is confirmed; an open early candidate
+        that none of them ends is cancelled."""
+        out: list[Detection | Candidate | Cancel] = list(self._confirm(None, decided_at))
+        if self.candidates and self._open is not None:
+            if not self._closes(self._open, None):
+                out.append(Cancel(self._open[0], self._time(self._open[1]), decided_at))
+            self._open = None
+        return out
+
+    # --- early candidates: possible / began -> ended (a Detection) | cancelled --------
+    def _time(self, step: int) -> float:
+        return self.origin + step * self.step_s + self.start_offset_s
+
+    def _closes(self, o: list[Any], k: int | None) -> bool:
+        """Whether a detection emitted at this step ends the open candidate ``o``: one of
+        its label overlapping it. (One of another label over it cancels it.)"""
+        return any(self._labels[p.ref] == o[0] and p.end >= o[1] for p in self._just)
+
+    def _track(self, k: int, decided_at: float) -> list[Candidate | Cancel]:
+        """The candidate state machine after step ``k`` (docs/RECOGNITION.md)."""
+        out: list[Candidate | Cancel] = []
+        o = self._open
+        if o is not None:
+            if self._closes(o, k):
+                o = None
+            elif any(p.end >= o[1] for p in self._just):
+                out.append(Cancel(o[0], self._time(o[1]), decided_at))
+                o = None
+        partial = self._cdp.partial_starts(self._inv_thr, self.candidate_progress)
+        scores = self._cdp.partial_scores
+        ok = partial >= 0
+        if self.min_moving > 0 and ok.any():
+            moved = self._moving[k + 1] - self._moving[np.maximum(partial, 0)]
+            ok &= moved >= self._need_moving * (k - partial + 1)
+        if o is not None:
+            alive = any(self._labels[p.ref] == o[0] for p in self._pending) or any(
+                self._labels[r] == o[0] for r in np.flatnonzero(ok).tolist()
+            )
+            if alive:
+                o[2] = k
+            elif k - o[2] > self.horizon:
+                out.append(Cancel(o[0], self._time(o[1]), decided_at))
+                o = None
+        if o is None:
+            best: tuple[float, str, int, float] | None = None
+            for p in self._pending:  # full matches waiting for confirmation
+                score = p.q if self.rank == "score" else p.q * self.references[p.ref].threshold
+                if best is None or score < best[0]:
+                    best = (score, self._labels[p.ref], p.start, 1.0)
+            for r in np.flatnonzero(ok).tolist():
+                c = _Candidate(float(scores[r]), r, int(partial[r]), k)
+                if self._clashes(c):
+                    continue  # the rest of a motion already emitted
+                if best is None or scores[r] < best[0]:
+                    best = (float(scores[r]), self._labels[r], int(partial[r]),
+                            float(self._cdp.partial_progress[r]))  # fmt: skip
+            if best is not None:
+                o = [best[1], best[2], k]
+                out.append(Candidate(best[1], self._time(best[2]), best[0], best[3], decided_at))
+        self._open = o
+        return out
 
     def _offer(self, c: _Candidate) -> None:
         if self._clashes(c):
@@ -407,6 +487,7 @@ class BodySpotter:
 
     def _confirm(self, k: int | None, decided_at: float) -> list[Detection]:
         out: list[Detection] = []
+        self._just = []
         keep: list[_Candidate] = []
         partial: np.ndarray | None = None
         for p in sorted(self._pending, key=lambda p: p.end):
@@ -422,6 +503,7 @@ class BodySpotter:
             if self._clashes(p):
                 continue
             self._emitted.append((p.start, p.end, self.references[p.ref].label))
+            self._just.append(p)
             out.append(self._detection(p, decided_at))
         self._pending = keep
         if k is not None:  # a new candidate starts at most 2 * longest steps back

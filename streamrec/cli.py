@@ -126,7 +126,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_recognize(args: argparse.Namespace) -> int:
-    from .events import Detection
+    from .events import Symbol
     from .formats import read_recording
     from .model import Model
     from .recognizer import Recognizer
@@ -137,10 +137,16 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     if missing:
         raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
     rec = rec.select(model.markers)
-    r = Recognizer(model, mode=args.mode, method=args.method, symbols=not args.motions_only)
+    r = Recognizer(
+        model,
+        mode=args.mode,
+        method=args.method,
+        symbols=not args.motions_only,
+        candidates=args.candidates,
+    )
     out = sys.stdout
     for event in r.update_block(rec.positions, rec.times) + r.flush():
-        if args.motions_only and not isinstance(event, Detection):
+        if args.motions_only and isinstance(event, Symbol):
             continue
         out.write(json.dumps(event.to_json()) + "\n")
     return 0
@@ -226,6 +232,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 status=show if tty else None,
                 stop=stop,
                 idle_flush=args.idle_flush or None,
+                recognizer_options={"candidates": True} if args.candidates else None,
             )
 
     try:
@@ -325,7 +332,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("model", metavar="MODEL")
     p.add_argument("recording", metavar="RECORDING")
-    p.add_argument("--motions-only", action="store_true", help="print only motion lines")
+    p.add_argument(
+        "--motions-only", action="store_true", help="print only motion (and candidate) lines"
+    )
+    p.add_argument(
+        "--candidates",
+        action="store_true",
+        help="also emit early candidate events, each followed by its motion or a cancel "
+        "(docs/RECOGNITION.md)",
+    )
     p.add_argument("--mode", choices=("spotting", "sequential"), help="per-part spotting rule")
     p.add_argument("--method", choices=METHODS, help=METHOD_HELP)
     p.add_argument("--units", choices=("m", "cm", "mm"))
@@ -379,6 +394,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="decide a session's pending motions after S seconds without frames (default 2; "
         "0: only at the end)",
+    )
+    p.add_argument(
+        "--candidates",
+        action="store_true",
+        help="also emit early candidate events, each followed by its motion or a cancel "
+        "(docs/RECOGNITION.md)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log sessions and connections")
     p.set_defaults(func=cmd_run)

@@ -143,6 +143,54 @@ class Detection:
         }
 
 
+@dataclass(frozen=True)
+class Candidate:
+    """An early, provisional event: a motion ``label`` that began at ``start`` seconds is
+    under way (``progress`` of its reference matched so far, ``score`` as a Detection's).
+
+    It is followed by exactly one :class:`Detection` of its label (the motion ended) or
+    one :class:`Cancel` (it did not happen), like a touch gesture recognizer's
+    possible / began -> ended | cancelled (docs/RECOGNITION.md).
+    """
+
+    label: str
+    start: float
+    score: float
+    progress: float
+    decided_at: float
+    part: str = "body"
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"type": "candidate", "label", "start", "score", "progress", "decided_at"}``."""
+        return {
+            "type": "candidate",
+            "label": self.label,
+            "start": round(self.start, 6),
+            "score": round(self.score, 6),
+            "progress": round(self.progress, 6),
+            "decided_at": round(self.decided_at, 6),
+        }
+
+
+@dataclass(frozen=True)
+class Cancel:
+    """The :class:`Candidate` of ``label`` that began at ``start`` did not happen."""
+
+    label: str
+    start: float
+    decided_at: float
+    part: str = "body"
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"type": "cancel", "label", "start", "decided_at"}``."""
+        return {
+            "type": "cancel",
+            "label": self.label,
+            "start": round(self.start, 6),
+            "decided_at": round(self.decided_at, 6),
+        }
+
+
 @dataclass(frozen=True, eq=False)
 class Frame:
     """One frame of marker positions as a live source delivers it.

@@ -26,7 +26,7 @@ import numpy as np
 from .body_spotter import BodySpotter, PoseCdp
 from .body_states import TIME_EPS, BodyStates
 from .errors import ConfigError, InputError
-from .events import Detection, Segment, Symbol
+from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
 from .model import METHODS, Model
@@ -37,7 +37,7 @@ from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
 from .train_pose import pose_options, project
 
-Event = Symbol | Detection
+Event = Symbol | Detection | Candidate | Cancel
 
 FUSION_OPTIONS = (
     "min_parts",
@@ -69,6 +69,7 @@ class Recognizer:
         parts_events: bool = False,
         method: str | None = None,
         symbols: bool = True,
+        candidates: bool = False,
     ) -> None:
         self.model = model
         self.mode = mode or model.spotter.get("mode", "spotting")
@@ -85,6 +86,9 @@ class Recognizer:
             )
         self.method = method
         self.parts_events = parts_events
+        if candidates and method == "parts":
+            raise ConfigError("early candidates come from the pose and body methods, not parts")
+        self.candidates = bool(candidates)
         # the pose method needs segments only for their symbol events and for snapping
         self.symbols = bool(symbols) or method != "pose" or float(model.pose.get("snap_s", 0)) > 0
         fps = model.fps
@@ -136,6 +140,7 @@ class Recognizer:
         self._pose: PoseStates | None = None
         self._snap = BoundarySnapper(0.0, 0.0)
         self._guard = SpanGuard()
+        self._open: dict[str, Candidate] = {}  # early candidates not yet ended
         if self.method == "pose":
             self._reset_pose()
         if self.method == "body":
@@ -153,6 +158,7 @@ class Recognizer:
                 end_offset_s=float(b.get("end_offset_s", 0.0)),
                 hold=bool(b.get("hold", False)),
                 cover=bool(b.get("cover", False)),
+                candidates=self.candidates,
             )
             # breakpoints kept: back to the earliest start a detection can be given when it
             # is confirmed. A span is at most twice its reference (CDP's slope limit); it is
@@ -194,6 +200,8 @@ class Recognizer:
             min_moving=float(o.get("min_moving", 0.0)),
             hold_progress=float(o.get("hold_progress", 0.0)),
             hold_margin=float(o.get("hold_margin", np.inf)),
+            candidates=self.candidates,
+            moving_share=float(o.get("moving_share", 1.0)),
         )
         self._still_speed = float(o.get("still_speed", 0.0))
         window = float(o.get("snap_s", 0.0))
@@ -331,13 +339,25 @@ class Recognizer:
             events.extend(self._sound(self._body.step(x, time, checked=False)))
         return k
 
-    def _sound(self, found: Sequence[Detection]) -> list[Event]:
-        """Whole-body detections snapped, then made sound (:class:`SpanGuard`)."""
+    def _sound(self, found: Sequence[Detection | Candidate | Cancel]) -> list[Event]:
+        """Whole-body detections snapped, then made sound (:class:`SpanGuard`); early
+        candidates pass, and one whose detection the guard drops is cancelled."""
         out: list[Event] = []
         for d in found:
+            if isinstance(d, Candidate):
+                self._open[d.label] = d
+                out.append(d)
+                continue
+            if isinstance(d, Cancel):
+                self._open.pop(d.label, None)
+                out.append(d)
+                continue
             kept = self._guard.check(self._snap.snap(d))
+            c = self._open.pop(d.label, None)
             if kept is not None:
                 out.append(kept)
+            elif c is not None:
+                out.append(Cancel(c.label, c.start, d.decided_at))
         return out
 
     # --- the pose method ---------------------------------------------------------------

@@ -38,6 +38,7 @@ POSE_DEFAULTS: dict[str, Any] = {
     "unexplained_factor": 2.5,
     "still_speed": 0.5,
     "min_moving": 0.9,
+    "moving_share": 1.0,
     "hold_margin": 1.0,
     "hold_progress": 0.5,
     "variance": 0.97,
@@ -62,7 +63,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
         raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
     ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
               "unexplained_factor": (0, None), "still_speed": (0, None),
-              "min_moving": (0, 1), "hold_margin": (0, None), "hold_progress": (0, 1),
+              "min_moving": (0, 1), "moving_share": (0, 1), "hold_margin": (0, None),
+              "hold_progress": (0, 1),
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
               "alone_position": (0, 1)}  # fmt: skip
     for key, (lo, hi) in ranges.items():

@@ -209,6 +209,28 @@ def test_sink_publishes_motion_and_segment_qos1(broker: MosquittoBroker) -> None
     run(main())
 
 
+def test_sink_publishes_candidate_and_cancel_to_their_topics(broker: MosquittoBroker) -> None:
+    from streamrec.events import Cancel, Candidate
+
+    prefix = unique("t")
+    events = [Candidate("wave", 1.25, 0.125, 0.5, 2.0), Cancel("wave", 1.25, 2.5)]
+
+    async def main() -> None:
+        async with subscriber(broker, f"{prefix}/+/candidate", f"{prefix}/+/cancel") as queue:
+            async with MqttSink(broker.host, broker.port, topic_prefix=prefix, **FAST) as sink:
+                for event in events:
+                    await sink.send(event, session="alice")
+                await sink.flush(5.0)
+            got = [await next_message(queue) for _ in range(2)]
+        by_topic = {m.topic.value: json.loads(bytes(m.payload)) for m in got}
+        assert by_topic == {
+            f"{prefix}/alice/candidate": events[0].to_json(),
+            f"{prefix}/alice/cancel": events[1].to_json(),
+        }
+
+    run(main())
+
+
 def test_sink_rejects_bad_session_and_event(broker: MosquittoBroker) -> None:
     async def main() -> None:
         async with MqttSink(broker.host, broker.port, topic_prefix=unique("t"), **FAST) as sink:

@@ -217,3 +217,44 @@ def test_recognized_events_are_sound_on_random_streams(small_model, seed, cut, j
         for e in dets[:k]:
             if e.label == d.label:
                 assert min(d.end, e.end) <= max(d.start, e.start)
+
+
+@pytest.mark.parametrize("method", ["pose", "body"])
+def test_candidates_are_each_ended_once_and_change_no_motion(small_model, method) -> None:
+    """possible / began -> ended | cancelled: every candidate is followed by exactly one
+    motion of its label or one cancel, before the next candidate; motions are unchanged."""
+    from streamrec.events import Cancel, Candidate
+    from streamrec.recognizer import Recognizer, recognize
+    from streamrec.synth import synthesize_session
+
+    rec, _ = synthesize_session(20, exercises=["squat", "left_punch"], reps=(2, 3))
+    plain = recognize(small_model, rec.positions, rec.times, method=method)
+    r = Recognizer(small_model, method=method, candidates=True)
+    events = []
+    for i in range(0, rec.n_frames, 97):  # blocks: streaming equals one call
+        events += r.update_block(rec.positions[i : i + 97], rec.times[i : i + 97])
+    events += r.flush()
+    assert [e for e in events if not isinstance(e, Candidate | Cancel)] == plain
+    one = recognize(small_model, rec.positions, rec.times, method=method, candidates=True)
+    assert events == one
+    open_: Candidate | None = None
+    n_candidates = 0
+    for e in events:
+        if isinstance(e, Candidate):
+            assert open_ is None
+            assert 0.0 < e.progress <= 1.0 and e.start <= e.decided_at
+            open_, n_candidates = e, n_candidates + 1
+        elif isinstance(e, Cancel):
+            assert open_ is not None and (e.label, e.start) == (open_.label, open_.start)
+            open_ = None
+        elif isinstance(e, Detection) and open_ is not None and e.label == open_.label:
+            assert e.decided_at >= open_.decided_at
+            open_ = None
+    assert open_ is None and n_candidates > 0
+
+
+def test_candidates_are_refused_for_the_parts_method(small_model) -> None:
+    from streamrec.recognizer import Recognizer
+
+    with pytest.raises(ConfigError, match="candidates"):
+        Recognizer(small_model, method="parts", candidates=True)

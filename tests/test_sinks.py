@@ -151,6 +151,40 @@ def test_osc_sink_messages_have_at_most_four_typed_arguments() -> None:
     assert messages[4].params == ["left_foot", "kick", 0.5, 0.75]
 
 
+def test_candidate_and_cancel_events_over_osc_and_jsonl(tmp_path) -> None:
+    from streamrec.events import Cancel, Candidate
+    from streamrec.sinks.jsonl import JsonlSink
+
+    events = [Candidate("wave", 1.25, 0.125, 0.5, 2.0), Cancel("wave", 1.25, 2.5)]
+
+    async def send(port: int) -> None:
+        async with OscSink("127.0.0.1", port) as sink:
+            for event in events:
+                await sink.send(event)
+
+    datagrams = receive(2, send)
+    messages = [OscMessage(d) for d in datagrams]
+    assert [(m.address, type_tags(d)) for m, d in zip(messages, datagrams, strict=True)] == [
+        ("/streamrec/candidate", "sfff"),
+        ("/streamrec/cancel", "sf"),
+    ]
+    assert messages[0].params == ["wave", 1.25, 0.125, 0.5]
+    path = tmp_path / "events.jsonl"
+
+    async def write() -> None:
+        async with JsonlSink(path) as sink:
+            for event in events:
+                await sink.send(event)
+
+    run(write)
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    assert lines == [
+        {"type": "candidate", "label": "wave", "start": 1.25, "score": 0.125, "progress": 0.5,
+         "decided_at": 2.0},
+        {"type": "cancel", "label": "wave", "start": 1.25, "decided_at": 2.5},
+    ]  # fmt: skip
+
+
 def test_osc_sink_session_prefix_and_symbol_names() -> None:
     async def send(port: int) -> None:
         async with OscSink("127.0.0.1", port, "performer2", symbol_names={3: "arc"}) as sink:

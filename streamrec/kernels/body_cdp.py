@@ -253,16 +253,18 @@ def partial_starts(
     out: np.ndarray,
     min_progress: float,
     out_score: np.ndarray,
+    out_progress: np.ndarray,
 ) -> None:
     """``out[r]``: the earliest start of a *partial* match of reference ``r`` ending at the
     last step (a cell ``m`` with ``max(1, min_progress * N_r) <= m < N_r`` and ``S / L``
     below the reference's threshold), ``-1`` if none: a motion that may still be under
     way, at least ``min_progress`` of the way through. ``out_score[r]``: the least ``S / L``
-    of those cells (``inf`` if none)."""
+    of those cells (``inf`` if none) and ``out_progress[r]`` that cell's ``m / N_r``."""
     cur = (meta[0] - 1) & 1
     for r in range(S.shape[1]):
         first = -1
         best = np.inf
+        at = 0
         lo = max(1, int(np.ceil(min_progress * lengths[r])))
         for m in range(lo, lengths[r]):
             s = S[cur, r, m]
@@ -273,5 +275,7 @@ def partial_starts(
                     first = b
                 if s / n < best:
                     best = s / n
+                    at = m
         out[r] = first
         out_score[r] = best
+        out_progress[r] = at / lengths[r]

@@ -4,6 +4,8 @@ Some receivers (Unity OSC plug-ins among them) take no more than four arguments,
 
     /streamrec/motion   s:label  f:start  f:end  f:score      (Detection, seconds)
     /streamrec/segment  s:part   s:symbol f:start f:end       (Symbol, seconds)
+    /streamrec/candidate s:label f:start  f:score f:progress  (Candidate, early)
+    /streamrec/cancel   s:label  f:start                      (Cancel of a candidate)
     /streamrec/event    s:type   s:json                       (any other dict event)
 
 ``symbol`` is the string of ``Symbol.to_json()`` (``"PART:INDEX"`` or its name); with a
@@ -22,7 +24,7 @@ from typing import Any
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from ..errors import ConfigError, InputError, SourceError
-from ..events import Detection, Symbol
+from ..events import Cancel, Candidate, Detection, Symbol
 from ..osc_codec import check_session
 from ..sources.base import RateLimitedLog
 from .base import Event, Sink, event_json
@@ -126,7 +128,7 @@ def event_message(event: Event, prefix: str = "", names: dict[int, str] | None =
         )
     obj = event_json(event, names)
     kind = obj["type"]
-    if kind in _DICT_LAYOUTS and isinstance(event, Mapping):
+    if kind in _DICT_LAYOUTS and isinstance(event, Mapping | Candidate | Cancel):
         keys, types = _DICT_LAYOUTS[kind]
         missing = [k for k in keys if k not in obj]
         if missing:
@@ -148,6 +150,8 @@ def event_message(event: Event, prefix: str = "", names: dict[int, str] | None =
 _DICT_LAYOUTS: dict[str, tuple[tuple[str, ...], str]] = {
     "motion": (("label", "start", "end", "score"), "sfff"),
     "segment": (("part", "symbol", "start", "end"), "ssff"),
+    "candidate": (("label", "start", "score", "progress"), "sfff"),
+    "cancel": (("label", "start"), "sf"),
 }
 
 
