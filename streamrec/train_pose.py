@@ -37,7 +37,7 @@ POSE_DEFAULTS: dict[str, Any] = {
     "rank": "score",
     "unexplained_factor": 2.5,
     "still_speed": 0.5,
-    "min_moving": 0.9,
+    "min_moving": 0.8,
     "moving_share": 1.0,
     "hold_margin": 1.0,
     "hold_progress": 0.5,
