@@ -91,6 +91,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     for pair in args.body:
         key, value = parse_body_option(pair)
         body[key] = value
+    if args.method:
+        body["method"] = args.method
     pose = dict(TrainOptions().pose)
     for pair in args.pose:
         key, value = parse_pose_option(pair)
@@ -320,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="a pose-method option, e.g. horizon_s=0.5, hold=false, min_moving=0.8 "
         "(repeatable; see docs/RECOGNITION.md)",
+    )
+    p.add_argument(
+        "--method", choices=METHODS, help="the model's default recognition method (pose)"
     )
     p.set_defaults(func=cmd_train)
 

@@ -168,6 +168,9 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert Model.load(out).pose["horizon_s"] == 0.5
     err = capsys.readouterr().err
     assert "squat" in err and "examples in 1 takes" in err
+    assert main(["train", str(paths[0]), "-o", str(out), "--method", "body"]) == 0
+    assert Model.load(out).method == "body"
+    capsys.readouterr()
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "horizon=1"]) == 2
     assert "pose option wants KEY=VALUE" in capsys.readouterr().err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "min_moving=3"]) == 2
