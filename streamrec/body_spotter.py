@@ -28,7 +28,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -56,6 +55,15 @@ class BodyReference:
     threshold: float
     source: str = ""
     moving: float = 1.0
+
+
+@dataclass
+class _Open:
+    """The open early candidate: its label, start step and the last step it was alive."""
+
+    label: str
+    start: int
+    alive: int
 
 
 @dataclass(frozen=True)
@@ -366,7 +374,7 @@ class BodySpotter:
         self._pending: list[_Candidate] = []
         self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
         self._just: list[_Candidate] = []  # emitted at the last step
-        self._open: list[Any] | None = None  # the open candidate: label, start, last alive
+        self._open: _Open | None = None
 
     def _overlaps(self, a0: int, a1: int, b0: int, b1: int) -> bool:
         inter = min(a1, b1) - max(a0, b0) + 1
@@ -419,8 +427,8 @@ class BodySpotter:
         that none of them ends is cancelled."""
         out: list[Detection | Candidate | Cancel] = list(self._confirm(None, decided_at))
         if self.candidates and self._open is not None:
-            if not self._closes(self._open, None):
-                out.append(Cancel(self._open[0], self._time(self._open[1]), decided_at))
+            if not self._closes(self._open):
+                out.append(Cancel(self._open.label, self._time(self._open.start), decided_at))
             self._open = None
         return out
 
@@ -428,20 +436,20 @@ class BodySpotter:
     def _time(self, step: int) -> float:
         return self.origin + step * self.step_s + self.start_offset_s
 
-    def _closes(self, o: list[Any], k: int | None) -> bool:
+    def _closes(self, o: _Open) -> bool:
         """Whether a detection emitted at this step ends the open candidate ``o``: one of
         its label overlapping it. (One of another label over it cancels it.)"""
-        return any(self._labels[p.ref] == o[0] and p.end >= o[1] for p in self._just)
+        return any(self._labels[p.ref] == o.label and p.end >= o.start for p in self._just)
 
     def _track(self, k: int, decided_at: float) -> list[Candidate | Cancel]:
         """The candidate state machine after step ``k`` (docs/RECOGNITION.md)."""
         out: list[Candidate | Cancel] = []
         o = self._open
         if o is not None:
-            if self._closes(o, k):
+            if self._closes(o):
                 o = None
-            elif any(p.end >= o[1] for p in self._just):
-                out.append(Cancel(o[0], self._time(o[1]), decided_at))
+            elif any(p.end >= o.start for p in self._just):
+                out.append(Cancel(o.label, self._time(o.start), decided_at))
                 o = None
         partial = self._cdp.partial_starts(self._inv_thr, self.candidate_progress)
         scores = self._cdp.partial_scores
@@ -450,13 +458,13 @@ class BodySpotter:
             moved = self._moving[k + 1] - self._moving[np.maximum(partial, 0)]
             ok &= moved >= self._need_moving * (k - partial + 1)
         if o is not None:
-            alive = any(self._labels[p.ref] == o[0] for p in self._pending) or any(
-                self._labels[r] == o[0] for r in np.flatnonzero(ok).tolist()
+            alive = any(self._labels[p.ref] == o.label for p in self._pending) or any(
+                self._labels[r] == o.label for r in np.flatnonzero(ok).tolist()
             )
             if alive:
-                o[2] = k
-            elif k - o[2] > self.horizon:
-                out.append(Cancel(o[0], self._time(o[1]), decided_at))
+                o.alive = k
+            elif k - o.alive > self.horizon:
+                out.append(Cancel(o.label, self._time(o.start), decided_at))
                 o = None
         if o is None:
             best: tuple[float, str, int, float] | None = None
@@ -472,7 +480,7 @@ class BodySpotter:
                     best = (float(scores[r]), self._labels[r], int(partial[r]),
                             float(self._cdp.partial_progress[r]))  # fmt: skip
             if best is not None:
-                o = [best[1], best[2], k]
+                o = _Open(best[1], best[2], k)
                 out.append(Candidate(best[1], self._time(best[2]), best[0], best[3], decided_at))
         self._open = o
         return out

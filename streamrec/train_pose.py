@@ -21,7 +21,7 @@ from .errors import ConfigError
 from .features import BodyFrame, BodyFrameOptions
 from .pose import PoseOptions, pose_sequence
 from .recording import Label, Recording
-from .train_body import body_references
+from .train_body import body_references, parse_option
 
 #: Defaults of the model's ``pose`` section: the grid (:class:`~streamrec.pose.PoseOptions`),
 #: the decisions (as the body spotter's), and ``parts`` (``None``: every marker).
@@ -213,29 +213,6 @@ def motion_summary(
 
 
 def parse_pose_option(pair: str) -> tuple[str, Any]:
-    """``"KEY=VALUE"`` (command lines) as a pose option: a number, ``true``/``false``
-    for the switches, ``score``/``ratio`` for ``rank``. A clear :class:`ConfigError`
-    otherwise (ranges are checked by :func:`check_pose_options`)."""
-    key, sep, text = pair.partition("=")
-    key, text = key.strip(), text.strip()
-    if not sep or key not in POSE_DEFAULTS or key == "parts":
-        known = sorted(k for k in POSE_DEFAULTS if k != "parts")
-        raise ConfigError(f"pose option wants KEY=VALUE with KEY one of {known}, got {pair!r}")
-    default = POSE_DEFAULTS[key]
-    if isinstance(default, bool):
-        words = {"1": True, "true": True, "yes": True, "on": True,
-                 "0": False, "false": False, "no": False, "off": False}  # fmt: skip
-        if text.lower() not in words:
-            raise ConfigError(f"pose option {key} must be true or false, got {text!r}")
-        return key, words[text.lower()]
-    if isinstance(default, str):
-        return key, text
-    try:
-        number = float(text)
-    except ValueError:
-        raise ConfigError(f"pose option {key} must be a number, got {text!r}") from None
-    if isinstance(default, int):
-        if not number.is_integer():
-            raise ConfigError(f"pose option {key} takes a whole number, got {text!r}")
-        return key, int(number)
-    return key, number
+    """``"KEY=VALUE"`` as an option of the pose section
+    (:func:`~streamrec.train_body.parse_option`)."""
+    return parse_option(pair, POSE_DEFAULTS, "pose")
