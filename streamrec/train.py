@@ -33,7 +33,13 @@ from .train_body import (
     recording_states,
     symbol_distances,
 )
-from .train_pose import POSE_DEFAULTS, check_pose_options, pose_options, pose_references
+from .train_pose import (
+    POSE_CALIBRATION,
+    POSE_DEFAULTS,
+    check_pose_options,
+    pose_options,
+    pose_references,
+)
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).
@@ -250,20 +256,7 @@ def train(
         body_frame,
         fps,
         pose_options(pose),
-        {
-            **body,
-            **{
-                k: pose[k]
-                for k in (
-                    "still_speed",
-                    "variance",
-                    "max_components",
-                    "position",
-                    "other_inside",
-                    "idle",
-                )
-            },
-        },
+        {**body, **{k: pose[k] for k in POSE_CALIBRATION}},
         progress,
     )
     pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end

@@ -51,6 +51,18 @@ POSE_DEFAULTS: dict[str, Any] = {
 }
 
 
+#: The pose options that calibrate thresholds (they override the body section's).
+POSE_CALIBRATION = (
+    "still_speed",
+    "variance",
+    "max_components",
+    "position",
+    "alone_position",
+    "other_inside",
+    "idle",
+)
+
+
 def check_pose_options(pose: Mapping[str, Any]) -> None:
     """A clear :class:`ConfigError` for a bad option of the pose section."""
     unknown = sorted(set(pose) - set(POSE_DEFAULTS))
