@@ -32,11 +32,14 @@ from .errors import ConfigError, InputError
 @dataclass(frozen=True)
 class PoseOptions:
     """The pose grid: ``step_s`` seconds per step, velocities over ``velocity_steps``
-    steps weighted by ``velocity_weight`` seconds."""
+    steps weighted by ``velocity_weight`` seconds; ``center`` takes positions relative to
+    the mean of the parts (where no root marker puts them in the body frame)."""
 
     step_s: float = 0.1
     velocity_weight: float = 0.5
     velocity_steps: int = 2
+    #: positions relative to the mean of the parts (for marker sets with no known root)
+    center: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.step_s) and self.step_s > 0):
@@ -59,6 +62,7 @@ class PoseOptions:
             step_s=float(d["step_s"]),
             velocity_weight=float(d["velocity_weight"]),
             velocity_steps=int(d["velocity_steps"]),
+            center=bool(d.get("center", False)),
         )
 
 
@@ -153,7 +157,7 @@ class PoseStates:
 
     def _vector(self) -> np.ndarray:
         o = self.options
-        pose = self._last.copy()
+        pose = self._last - self._last.mean(axis=0) if o.center else self._last.copy()
         if self._history:  # over velocity_steps steps, fewer at the start
             vel = (pose - self._history[0]) / (len(self._history) * o.step_s)
         else:

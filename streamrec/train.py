@@ -250,6 +250,8 @@ def train(
     pose = {**POSE_DEFAULTS, **opts.pose}
     check_pose_options(pose)
     pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
+    # no root marker (an unknown marker set): positions relative to the parts' mean
+    pose["center"] = body_frame.root is None
     pose_refs, pose_dropped, (p_start, p_end), (p_mean, p_basis) = pose_references(
         recs,
         pose["parts"],

@@ -95,6 +95,7 @@ def pose_options(section: Mapping[str, Any]) -> PoseOptions:
         step_s=float(section["step_s"]),
         velocity_weight=float(section["velocity_weight"]),
         velocity_steps=int(section["velocity_steps"]),
+        center=bool(section.get("center", False)),
     )
 
 

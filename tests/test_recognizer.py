@@ -278,3 +278,23 @@ def test_one_take_of_few_examples_recognizes_another_performer() -> None:
     found = [e for e in recognize(model, rec.positions, rec.times) if isinstance(e, Detection)]
     scores = event_scores(found, labels)
     assert scores["event_recall"] >= 0.75 and scores["event_precision"] >= 0.75
+
+
+def test_an_unknown_marker_set_is_taken_relative_to_its_centre(held_out) -> None:
+    """Markers named nothing streamrec knows: no body frame, so the pose method takes
+    positions relative to the markers' mean, and a new performer is still recognized."""
+    import dataclasses
+
+    def renamed(take):
+        rec, labels = take
+        names = tuple(f"M{i:02d}" for i in range(rec.n_markers))
+        return dataclasses.replace(rec, markers=names), labels
+
+    takes = [renamed(synthesize_session(s, exercises=EXERCISES, reps=(2, 3))) for s in range(3)]
+    model = train(takes)
+    assert model.body_frame.root is None and model.pose["center"] is True
+    rec, labels = renamed(held_out)
+    moved = rec.positions + np.array([1.5, -0.8, 0.0])  # elsewhere in the room
+    found = [e for e in recognize(model, moved, rec.times) if isinstance(e, Detection)]
+    scores = event_scores(found, labels)
+    assert scores["event_recall"] >= 0.6 and scores["event_precision"] >= 0.6
