@@ -406,9 +406,7 @@ class BodySpotter:
         self._moving[k + 1] = self._moving[k] + bool(moving)
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
         if self.min_moving > 0:  # matches of mostly still steps are rest, not motion
-            moved = self._moving[k + 1] - self._moving[np.maximum(starts, 0)]
-            still = moved < self._need_moving * (k - starts + 1)
-            scores = np.where(still | (starts < 0), np.inf, scores)
+            scores = np.where(self._moving_enough(starts, k), scores, np.inf)
         if self.rank == "ratio":
             r, q = least_ratio(scores, self._inv_thr)
             found = q < 1.0
@@ -431,6 +429,12 @@ class BodySpotter:
                 out.append(Cancel(self._open.label, self._time(self._open.start), decided_at))
             self._open = None
         return out
+
+    def _moving_enough(self, starts: np.ndarray, k: int) -> np.ndarray:
+        """Per reference, whether its match from ``starts`` (``-1``: none) to step ``k`` has
+        at least ``min_moving`` times the reference's share of moving steps."""
+        moved = self._moving[k + 1] - self._moving[np.maximum(starts, 0)]
+        return (starts >= 0) & (moved >= self._need_moving * (k - starts + 1))
 
     # --- early candidates: possible / began -> ended (a Detection) | cancelled --------
     def _time(self, step: int) -> float:
@@ -455,8 +459,7 @@ class BodySpotter:
         scores = self._cdp.partial_scores
         ok = partial >= 0
         if self.min_moving > 0 and ok.any():
-            moved = self._moving[k + 1] - self._moving[np.maximum(partial, 0)]
-            ok &= moved >= self._need_moving * (k - partial + 1)
+            ok &= self._moving_enough(partial, k)
         if o is not None:
             alive = any(self._labels[p.ref] == o.label for p in self._pending) or any(
                 self._labels[r] == o.label for r in np.flatnonzero(ok).tolist()

@@ -35,7 +35,7 @@ from .segmenter import Segmenter
 from .snapping import BoundarySnapper, SpanGuard
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
-from .train_pose import pose_options, project
+from .train_pose import part_speeds, pose_options, project
 
 Event = Symbol | Detection | Candidate | Cancel
 
@@ -204,6 +204,7 @@ class Recognizer:
             moving_share=float(o.get("moving_share", 1.0)),
         )
         self._still_speed = float(o.get("still_speed", 0.0))
+        self._velocity_weight = grid.velocity_weight
         window = float(o.get("snap_s", 0.0))
         longest = max(len(r.states) for r in m.pose_references) * grid.step_s
         keep = 4 * longest + float(o["horizon_s"]) + max(0.0, -float(o.get("start_offset_s", 0.0)))
@@ -385,12 +386,9 @@ class Recognizer:
 
     def _pose_step(self, st: PoseStep, decided_at: float) -> list[Event]:
         assert self._body is not None
-        n = len(self.model.pose_parts)
-        w = float(self.model.pose["velocity_weight"])
-        moving = True
-        if self._still_speed > 0 and w > 0:
-            v = st.pose[3 * n :].reshape(n, 3)
-            moving = bool(np.sqrt((v * v).sum(axis=1).max()) >= self._still_speed * w)
+        # the rule that trimmed the references and measured their share of moving steps
+        speed = part_speeds(st.pose[None], len(self.model.pose_parts), self._velocity_weight)
+        moving = bool(speed[0] >= self._still_speed)
         assert self.model.pose_projection is not None
         x = project(st.pose, *self.model.pose_projection)
         return self._sound(self._body.step(x, decided_at, checked=False, moving=moving))
