@@ -10,6 +10,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import ConfigError, StreamrecError
+from .limits import MAX_GAP_S, MAX_SESSIONS
 
 #: ``streamrec.model.METHODS``, repeated here so that ``--help`` needs no numba import.
 METHODS = ("pose", "body", "parts")
@@ -184,6 +185,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+#: ``streamrec run``'s exit status when a sink did not deliver every event it was given.
+EXIT_UNDELIVERED = 3
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     import asyncio
     import logging
@@ -196,6 +201,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     if not args.idle_flush >= 0:
         raise ConfigError(f"--idle-flush must be >= 0 seconds, got {args.idle_flush}")
+    if not args.max_gap > 0:
+        raise ConfigError(f"--max-gap must be > 0 seconds, got {args.max_gap}")
+    if not args.max_sessions > 0:
+        raise ConfigError(f"--max-sessions must be at least 1, got {args.max_sessions}")
     source_url = parse_source(args.source)
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
     model = Model.load(args.model)
@@ -222,7 +231,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, on_signal)
-        source = make_source(source_url, model.markers)
+        source = make_source(source_url, model.markers, max_gap=args.max_gap)
         sinks = [make_sink(url) for url in sink_urls]
         async with source:
             name = getattr(source, "name", None) or source_url.url
@@ -234,6 +243,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                 status=show if tty else None,
                 stop=stop,
                 idle_flush=args.idle_flush or None,
+                max_gap=args.max_gap,
+                max_sessions=args.max_sessions,
                 recognizer_options={"candidates": True} if args.candidates else None,
             )
 
@@ -245,6 +256,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     if tty:
         sys.stderr.write("\r\033[K")
     print(f"streamrec run: {stats.summary()}", file=sys.stderr)
+    if stats.undelivered:
+        print(
+            f"streamrec run: {stats.undelivered} accepted event(s) were not delivered by a sink "
+            f"(exit status {EXIT_UNDELIVERED})",
+            file=sys.stderr,
+        )
+        return EXIT_UNDELIVERED
     return 0
 
 
@@ -385,7 +403,10 @@ def build_parser() -> argparse.ArgumentParser:
         "a terminal. Sources: osc://HOST:PORT?layout=flat|markers|qtm, "
         "mqtt://HOST:PORT/mocap/+/frame?payload=auto|json|binary, file:PATH?rate=1&loop=1. "
         "Sinks: jsonl:- (default), jsonl:PATH, osc://HOST:PORT?prefix=/ADDR, "
-        "mqtt://HOST:PORT?prefix=streamrec. See docs/LIVE.md.",
+        "mqtt://HOST:PORT?prefix=streamrec. The summary at the end names every loss by "
+        "cause. Exit status: 0; 2 on a bad option or a failure; 3 when a sink did not "
+        "deliver every event it was given; 130 when aborted (a second signal). "
+        "See docs/LIVE.md.",
     )
     p.add_argument("model", metavar="MODEL")
     p.add_argument("--source", required=True, metavar="URL", help="where frames come from")
@@ -399,6 +420,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="decide a session's pending motions after S seconds without frames (default 2; "
         "0: only at the end)",
+    )
+    p.add_argument(
+        "--max-gap",
+        type=float,
+        default=MAX_GAP_S,
+        metavar="S",
+        help="a session's clock jumping more than S seconds (forwards, or back: a restarted "
+        f"take) ends its stream and starts a new one (default {MAX_GAP_S:g})",
+    )
+    p.add_argument(
+        "--max-sessions",
+        type=int,
+        default=MAX_SESSIONS,
+        metavar="N",
+        help="sessions live at once; a new one flushes and evicts the least recently active "
+        f"(default {MAX_SESSIONS})",
     )
     p.add_argument(
         "--candidates",

@@ -38,6 +38,8 @@ from pythonosc import osc_bundle, osc_message
 from pythonosc.parsing import osc_types
 
 from .errors import ConfigError, InputError
+from .limits import MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS
+from .sessions import DEFAULT_SESSION, check_session, session_problem
 
 __all__ = [
     "DEFAULT_SESSION",
@@ -57,7 +59,6 @@ __all__ = [
     "osc_string",
 ]
 
-DEFAULT_SESSION = "default"
 LAYOUTS = ("flat", "markers", "qtm")
 
 _BUNDLE = b"#bundle\x00"
@@ -115,21 +116,6 @@ def check_address(address: str, what: str = "address") -> str:
     return address
 
 
-def check_session(session: str) -> str:
-    """``session`` if usable as one OSC address part (the ``/SESSION`` prefix)."""
-    if (
-        not isinstance(session, str)
-        or not session
-        or "/" in session
-        or _ADDRESS_BAD_CHARS.intersection(session)
-    ):
-        raise ConfigError(
-            f"session must be a non-empty name without '/', spaces or OSC wildcards, "
-            f"got {session!r}"
-        )
-    return session
-
-
 def _prefix(session: str | None) -> str:
     if session is None or session == DEFAULT_SESSION:
         return ""
@@ -180,6 +166,9 @@ def _split_session(address: str, roots: tuple[str, ...]) -> tuple[str, str]:
         return DEFAULT_SESSION, address
     k = address.find("/", 1)
     if address.startswith("/") and k > 1 and address[k:].startswith(roots):
+        problem = session_problem(address[1:k])
+        if problem is not None:
+            raise OscDecodeError(problem)
         return address[1:k], address[k:]
     expected = " or ".join(f"[/SESSION]{r}..." for r in roots)
     raise OscDecodeError(f"unexpected address {address!r}, expected {expected}")
@@ -193,11 +182,16 @@ def _walk(contents: Iterator[object]) -> Iterator[osc_message.OscMessage]:
             yield item
 
 
-def _check_bundle_sizes(data: bytes, start: int, stop: int) -> None:
-    """Element sizes must tile the bundle exactly (python-osc pads a short final float)."""
+def _check_bundle_sizes(data: bytes, start: int, stop: int, depth: int = 1) -> int:
+    """Element sizes must tile the bundle exactly (python-osc pads a short final float);
+    at most ``MAX_BUNDLE_DEPTH`` nested bundles and ``MAX_BUNDLE_ELEMENTS`` elements in
+    all, checked before python-osc parses anything. Returns the number of elements."""
+    if depth > MAX_BUNDLE_DEPTH:
+        raise OscDecodeError(f"bundles nested deeper than {MAX_BUNDLE_DEPTH} levels")
     i = start + 16  # "#bundle\0" and the timetag
     if stop < i:
         raise OscDecodeError(f"truncated bundle: {stop - start} bytes, shorter than its header")
+    count = 0
     while i < stop:
         if i + 4 > stop:
             raise OscDecodeError("truncated bundle: element size cut off")
@@ -207,9 +201,13 @@ def _check_bundle_sizes(data: bytes, start: int, stop: int) -> None:
             raise OscDecodeError(
                 f"bad bundle element size {size} at byte {i - 4} ({stop - i} bytes left)"
             )
+        count += 1
         if data.startswith(_BUNDLE, i):
-            _check_bundle_sizes(data, i, i + size)
+            count += _check_bundle_sizes(data, i, i + size, depth + 1)
+        if count > MAX_BUNDLE_ELEMENTS:
+            raise OscDecodeError(f"bundle holds more than {MAX_BUNDLE_ELEMENTS} elements")
         i += size
+    return count
 
 
 def _parse_bundle(data: bytes) -> tuple[float | None, list[osc_message.OscMessage]]:
@@ -391,6 +389,9 @@ class FlatCodec:
                     session = name.decode("utf-8")
                 except UnicodeDecodeError:
                     raise OscDecodeError(f"session prefix {name!r} is not UTF-8") from None
+                problem = session_problem(session)
+                if problem is not None:
+                    raise OscDecodeError(problem)
                 if len(self._sessions) < _MAX_CACHED_SESSIONS:
                     self._sessions[addr] = session
                 return session

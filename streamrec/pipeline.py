@@ -47,6 +47,7 @@ import numpy as np
 
 from .errors import ConfigError, InputError, SourceError
 from .events import Detection, Frame, Symbol
+from .limits import MAX_GAP_S, MAX_SESSIONS, is_new_take
 from .model import Model
 from .recognizer import Event, Recognizer
 from .sources.base import RateLimitedLog, SourceStats
@@ -59,6 +60,7 @@ __all__ = [
     "PipelineStats",
     "PipelineStatus",
     "SessionStats",
+    "SinkReport",
     "run_pipeline",
 ]
 
@@ -142,15 +144,34 @@ class LatencyHistogram:
 @dataclass
 class SessionStats:
     """Counters of one session (performer). ``recognizers``: recognizers created (more than
-    one after an idle flush); ``last_time``: stream time of its last frame."""
+    one after an idle flush); ``restarts``: new streams begun by a time jump of more than
+    ``max_gap`` (a restarted take); ``last_time``: stream time of its last frame."""
 
     frames: int = 0
     rejected: int = 0
     segments: int = 0
     motions: int = 0
     recognizers: int = 0
+    restarts: int = 0
     last_time: float = math.nan
     last_motion: Detection | None = None
+
+
+@dataclass
+class SinkReport:
+    """What became of the events given to one sink (from the pipeline's count of sends
+    that raised, and the sink's own ``stats`` where it has them)."""
+
+    sink: str
+    sent: int = 0
+    failed: int = 0
+    dropped: int = 0
+    unsent: int = 0
+    network_errors: int = 0
+
+    @property
+    def undelivered(self) -> int:
+        return self.failed + self.dropped + self.unsent + self.network_errors
 
 
 @dataclass
@@ -158,8 +179,12 @@ class PipelineStats:
     """What a pipeline did; :func:`run_pipeline` returns it at the end.
 
     ``frames``: frames fed to recognizers; ``rejected``: frames they refused (skipped);
+    ``restarts``: new streams begun by a session's clock jumping beyond ``max_gap``;
+    ``evicted``: sessions flushed and dropped to stay within ``max_sessions`` (``sessions``
+    keeps the counters of at most ``4 * max_sessions`` of them, the live ones first);
     ``events`` = ``segments`` (Symbol events) + ``motions`` (Detection events) + other;
-    ``source``: the source's counters (received, dropped, malformed, ...); ``sink_failures``:
+    ``source``: the source's counters (received, dropped, malformed, ...); ``sinks``:
+    what became of each sink's events (:class:`SinkReport`); ``sink_failures``:
     sends that raised; ``busy``: seconds spent inside the recognizers (``busy / frames`` is
     the per-frame cost); ``latency`` / ``send_latency``: see the module docstring;
     ``max_batch``: most frames taken in one go; ``kernel_drops``: datagrams the kernel
@@ -170,6 +195,8 @@ class PipelineStats:
 
     frames: int = 0
     rejected: int = 0
+    restarts: int = 0
+    evicted: int = 0
     events: int = 0
     segments: int = 0
     motions: int = 0
@@ -180,6 +207,7 @@ class PipelineStats:
     max_batch: int = 0
     sessions: dict[str, SessionStats] = field(default_factory=dict)
     source: SourceStats = field(default_factory=SourceStats)
+    sinks: list[SinkReport] = field(default_factory=list)
     latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     send_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     last_motion: tuple[str, Detection] | None = None
@@ -188,6 +216,15 @@ class PipelineStats:
     def lost(self) -> int:
         """Frames lost on the way in: the source's losses plus the kernel's drops."""
         return self.source.lost + (self.kernel_drops or 0)
+
+    @property
+    def undelivered(self) -> int:
+        """Events accepted by the pipeline that some sink did not deliver."""
+        return sum(r.undelivered for r in self.sinks)
+
+    def losses(self) -> dict[str, int]:
+        """Every loss by cause: frames on the way in, then events on the way out."""
+        return _losses(self.source, self.kernel_drops, self.rejected, self.sinks)
 
     @property
     def latency_p50(self) -> float | None:
@@ -203,24 +240,52 @@ class PipelineStats:
         return self.busy / self.frames if self.frames else None
 
     def summary(self) -> str:
-        """One line: frames, sessions, events, losses, latency."""
+        """One line: frames, sessions, events, every loss by cause, latency."""
         src = self.source
         return (
             f"{self.frames} frames from {len(self.sessions)} session(s) in {self.elapsed:.1f} s, "
             f"{self.motions} motions, {self.segments} segments; received {src.received}, "
-            f"lost {self.lost} (dropped {src.dropped}, malformed "
-            f"{src.malformed}, out of order {src.out_of_order + src.duplicate}"
-            + (f", kernel {self.kernel_drops}" if self.kernel_drops is not None else "")
-            + f"), rejected {self.rejected}, "
-            f"sink failures {self.sink_failures}; latency p50 {_ms(self.latency_p50)} "
+            f"lost {self.lost} ({_causes(self.losses(), _FRAME_CAUSES)}), rejected "
+            f"{self.rejected}; events undelivered {self.undelivered} "
+            f"({_causes(self.losses(), _EVENT_CAUSES)}); latency p50 {_ms(self.latency_p50)} "
             f"p99 {_ms(self.latency_p99)}, recognizer {_us(self.frame_cost)}/frame"
         )
+
+
+#: Loss causes, as :meth:`PipelineStats.losses` names them.
+_FRAME_CAUSES = ("malformed", "oversize", "queue_full", "out_of_order", "duplicate", "kernel",
+                 "broker_gaps")  # fmt: skip
+_EVENT_CAUSES = ("sink_failed", "sink_dropped", "unacknowledged", "network_errors")
+
+
+def _losses(
+    src: SourceStats, kernel: int | None, rejected: int, sinks: Sequence[SinkReport]
+) -> dict[str, int]:
+    return {
+        "malformed": src.malformed,
+        "oversize": src.oversize,
+        "queue_full": src.dropped,
+        "out_of_order": src.out_of_order,
+        "duplicate": src.duplicate,
+        "kernel": kernel or 0,
+        "broker_gaps": int(getattr(src, "skipped", 0)),
+        "rejected": rejected,
+        "sink_failed": sum(r.failed for r in sinks),
+        "sink_dropped": sum(r.dropped for r in sinks),
+        "unacknowledged": sum(r.unsent for r in sinks),
+        "network_errors": sum(r.network_errors for r in sinks),
+    }
+
+
+def _causes(losses: dict[str, int], keys: Sequence[str]) -> str:
+    return ", ".join(f"{k.replace('_', ' ')} {losses[k]}" for k in keys)
 
 
 @dataclass(frozen=True)
 class PipelineStatus:
     """A snapshot for the status callback. ``fps``: frames per second since the last one;
-    ``sessions``: sessions with a live recognizer; the rest as in :class:`PipelineStats`."""
+    ``sessions``: sessions with a live recognizer; ``losses``: every loss by cause so far
+    (:meth:`PipelineStats.losses`); the rest as in :class:`PipelineStats`."""
 
     elapsed: float
     fps: float
@@ -235,6 +300,7 @@ class PipelineStatus:
     latency_p50: float | None
     latency_p99: float | None
     last_motion: tuple[str, Detection] | None
+    losses: dict[str, int] = field(default_factory=dict)
 
     def line(self) -> str:
         """``12.0 s  6000 frames/s  sessions 50  lost 0  ...  last: p07 squat 3.10-4.20 s``,
@@ -302,7 +368,10 @@ class _Pipeline:
         status_interval: float,
         idle_flush: float | None,
         recognizer_options: dict[str, Any],
+        max_sessions: int = MAX_SESSIONS,
     ) -> None:
+        self.max_sessions = max_sessions
+        self.max_gap = float(recognizer_options.get("max_gap", MAX_GAP_S))
         self.model = model
         self.source = source
         self.sinks = list(sinks)
@@ -318,6 +387,11 @@ class _Pipeline:
             asyncio.Queue(SINK_QUEUE) for _ in self.sinks
         ]
         self._with_session = [_takes_session(s) for s in self.sinks]
+        self._failed = [0] * len(self.sinks)  # sends that raised, per sink
+        # sinks that publish the pipeline's losses (MqttSink.report)
+        self._reporters = [
+            r for r in (getattr(k, "report", None) for k in self.sinks) if callable(r)
+        ]
         self._lock = asyncio.Lock()  # one of recognize / idle flush touches sessions at a time
         self._log = RateLimitedLog(log)
         self._error: BaseException | None = None
@@ -349,6 +423,7 @@ class _Pipeline:
             self.stats.elapsed = time.perf_counter() - self._t0
             self.stats.source = self.source.stats.copy()
             self.stats.kernel_drops = self._kernel_drops()
+            self.stats.sinks = self._sink_reports()
         if self._error is not None:
             raise self._error
         return self.stats
@@ -394,6 +469,9 @@ class _Pipeline:
                 async with self._lock:
                     for name in list(self._live):
                         await self._flush_session(name)
+                losses = self.stats_losses()
+                for report in self._reporters:
+                    report(losses)
                 for queue in self._queues:
                     await queue.put(None)
             for task in helpers:
@@ -413,6 +491,7 @@ class _Pipeline:
                         await sink.send(event)
                 except Exception as exc:  # a sink failing must not stop recognition
                     self.stats.sink_failures += 1
+                    self._failed[i] += 1
                     self._log(
                         f"sink{i}",
                         logging.WARNING,
@@ -445,10 +524,14 @@ class _Pipeline:
                             if name in self._live and now - self._live[name].seen > self.idle_flush:
                                 log.info("session %r idle: flushing its recognizer", name)
                                 await self._flush_session(name)
-            if self.status is not None:
-                fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
-                last_frames, last_t = self.stats.frames, now
-                self.status(self._snapshot(now, fps))
+            fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
+            last_frames, last_t = self.stats.frames, now
+            if self.status is not None or self._reporters:
+                snapshot = self._snapshot(now, fps)
+                for report in self._reporters:
+                    report(snapshot.losses)
+                if self.status is not None:
+                    self.status(snapshot)
 
     async def _watch_stop(self) -> None:
         assert self.stop is not None
@@ -458,6 +541,26 @@ class _Pipeline:
         await self.source.close()
 
     # -- work -------------------------------------------------------------------------
+
+    def stats_losses(self) -> dict[str, int]:
+        st = self.stats
+        return _losses(self.source.stats, self._kernel_drops(), st.rejected, self._sink_reports())
+
+    def _sink_reports(self) -> list[SinkReport]:
+        reports = []
+        for i, sink in enumerate(self.sinks):
+            st = getattr(sink, "stats", None)
+            reports.append(
+                SinkReport(
+                    repr(sink),
+                    sent=int(getattr(st, "sent", 0)),
+                    failed=self._failed[i],
+                    dropped=int(getattr(st, "dropped", 0)),
+                    unsent=int(getattr(st, "unsent", 0)),
+                    network_errors=int(getattr(st, "network_errors", 0)),
+                )
+            )
+        return reports
 
     def _kernel_drops(self) -> int | None:
         """Kernel drops since the start; the last value read once the socket is closed."""
@@ -484,17 +587,49 @@ class _Pipeline:
             latency_p50=st.latency.quantile(0.5),
             latency_p99=st.latency.quantile(0.99),
             last_motion=st.last_motion,
+            losses=self.stats_losses(),
         )
 
-    def _session(self, name: str) -> _Session:
-        s = self._live.get(name)
+    def _session(self, name: str, items: list[_Item]) -> _Session:
+        """The live session ``name``, now the most recently active; a new one (with a new
+        recognizer) evicts the least recently active beyond ``max_sessions``, its pending
+        decisions flushed into ``items`` first."""
+        s = self._live.pop(name, None)
         if s is None:
-            stats = self.stats.sessions.setdefault(name, SessionStats())
+            if len(self._live) >= self.max_sessions:
+                self._evict(next(iter(self._live)), items)
+            stats = self.stats.sessions.get(name)
+            if stats is None:
+                stats = self._new_stats(name)
             stats.recognizers += 1
             recognizer = Recognizer(self.model, **self.recognizer_options)
-            s = self._live[name] = _Session(recognizer, stats)
+            s = _Session(recognizer, stats)
             log.info("session %r: new recognizer", name)
+        self._live[name] = s
         return s
+
+    def _new_stats(self, name: str) -> SessionStats:
+        book = self.stats.sessions
+        if len(book) >= 4 * self.max_sessions:  # forget the oldest ended session's counters
+            old = next((n for n in book if n not in self._live), None)
+            if old is not None:
+                del book[old]
+        stats = book[name] = SessionStats()
+        return stats
+
+    def _evict(self, name: str, items: list[_Item]) -> None:
+        s = self._live.pop(name)
+        items.extend((name, e, None) for e in s.recognizer.flush())
+        self.stats.evicted += 1
+        self._log(
+            "evicted",
+            logging.WARNING,
+            "%d sessions live, the most allowed (max_sessions): flushed and evicted the "
+            "least recently active, %r (%d evicted so far)",
+            self.max_sessions,
+            name,
+            self.stats.evicted,
+        )
 
     def _check(self, s: _Session, frame: Frame) -> str | None:
         """Why ``frame`` cannot go to the session's recognizer, or None. Checked here so
@@ -505,7 +640,7 @@ class _Pipeline:
             return f"positions of shape {shape}, expected ({self._n_markers}, 3)"
         if not math.isfinite(frame.time):
             return f"time {frame.time!r} is not finite"
-        if frame.time <= s.last_time:
+        if frame.time <= s.last_time and not is_new_take(s.last_time, frame.time, self.max_gap):
             return f"time {frame.time:.6f} s does not increase (last {s.last_time:.6f} s)"
         if np.isinf(pos).any():
             return "positions contain infinity"
@@ -532,7 +667,7 @@ class _Pipeline:
         items: list[_Item] = []
         fed: list[Frame] = []
         for name, frames in groups.items():
-            s = self._session(name)
+            s = self._session(name, items)
             good: list[Frame] = []
             for frame in frames:
                 why = self._check(s, frame)
@@ -545,6 +680,7 @@ class _Pipeline:
                 continue
             rec = s.recognizer
             first = rec.n_frames
+            restarts = rec.restarts
             t0 = time.perf_counter()
             try:
                 if len(good) == 1:
@@ -559,6 +695,8 @@ class _Pipeline:
                 continue
             finally:
                 self.stats.busy += time.perf_counter() - t0
+            if rec.restarts != restarts:
+                self._restarted(s, name, rec.restarts - restarts)
             s.seen = time.perf_counter()
             s.stats.frames += len(good)
             self.stats.frames += len(good)
@@ -576,6 +714,18 @@ class _Pipeline:
                 if frame.received > 0:
                     hist.add(done - frame.received)
 
+    def _restarted(self, s: _Session, session: str, n: int) -> None:
+        s.stats.restarts += n
+        self.stats.restarts += n
+        self._log(
+            "restart",
+            logging.INFO,
+            "session %r: its clock jumped more than %.3g s: a new stream (%d so far)",
+            session,
+            self.max_gap,
+            self.stats.restarts,
+        )
+
     async def _flush_session(self, name: str) -> None:
         s = self._live.pop(name)
         events = s.recognizer.flush()
@@ -586,7 +736,8 @@ class _Pipeline:
         for item in items:
             name, event, _ = item
             st.events += 1
-            ss = st.sessions[name]
+            # (an evicted session's counters may be forgotten already: a throwaway then)
+            ss = st.sessions.get(name) or SessionStats()
             if isinstance(event, Detection):
                 st.motions += 1
                 ss.motions += 1
@@ -644,6 +795,8 @@ async def run_pipeline(
     stop: asyncio.Event | None = None,
     status_interval: float = 0.5,
     idle_flush: float | None = None,
+    max_gap: float = MAX_GAP_S,
+    max_sessions: int = MAX_SESSIONS,
     recognizer_options: dict[str, Any] | None = None,
 ) -> PipelineStats:
     """Recognize the motions of ``model`` in ``source``'s frames and send every event to
@@ -653,14 +806,24 @@ async def run_pipeline(
     markers in the model's order (the sources map them). The sinks are opened here and
     closed at the end. ``status(PipelineStatus)`` is called every ``status_interval``
     seconds; ``idle_flush`` (seconds) flushes a session that sent nothing that long;
-    ``recognizer_options`` go to each :class:`~streamrec.recognizer.Recognizer`
-    (``mode``, ``parts_events``). A source failure (:class:`~streamrec.errors.SourceError`)
-    is raised after the recognizers were flushed and the sinks closed.
+    ``max_gap`` (seconds): a session's clock jumping further than this, either way, ends
+    its stream and starts a new one (:class:`~streamrec.recognizer.Recognizer`); the
+    source should use the same (its ``max_gap``). At most ``max_sessions`` sessions are
+    live at once: a new one evicts the least recently active (flushed first, counted in
+    ``evicted``, logged). ``recognizer_options`` go to each
+    :class:`~streamrec.recognizer.Recognizer` (``mode``, ``parts_events``).
+    A source failure (:class:`~streamrec.errors.SourceError`) is raised after the
+    recognizers were flushed and the sinks closed.
     """
     if not (isinstance(status_interval, int | float) and status_interval > 0):
         raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
     if idle_flush is not None and not (isinstance(idle_flush, int | float) and idle_flush > 0):
         raise ConfigError(f"idle_flush must be None or a positive number, got {idle_flush!r}")
+    if not (isinstance(max_gap, int | float) and max_gap > 0):
+        raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
+    if not (isinstance(max_sessions, int) and max_sessions > 0):
+        raise ConfigError(f"max_sessions must be a positive integer, got {max_sessions!r}")
+    options = {**(recognizer_options or {}), "max_gap": float(max_gap)}
     pipeline = _Pipeline(
         model,
         source,
@@ -669,6 +832,7 @@ async def run_pipeline(
         stop,
         float(status_interval),
         idle_flush,
-        dict(recognizer_options or {}),
+        options,
+        max_sessions,
     )
     return await pipeline.run()

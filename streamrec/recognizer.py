@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -29,6 +31,7 @@ from .errors import ConfigError, InputError
 from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
+from .limits import MAX_GAP_S
 from .model import METHODS, Model
 from .pose import PoseStates, PoseStep
 from .segmenter import Segmenter
@@ -59,6 +62,12 @@ class Recognizer:
     asking for ``"sequential"`` implies ``method="parts"``). With ``method="parts"``,
     ``parts_events`` also returns each part's own detections, not only the fused
     whole-body ones (``part="body"``).
+
+    A frame more than ``max_gap`` seconds after the previous one, or more than that
+    before it (a restarted clock), ends the stream: what is pending is decided (its events
+    come first in that call's result), the stages start afresh at that frame
+    (:attr:`restarts` counts it) and frame indices go on counting. So a time jump costs
+    O(1), never one step per 0.1 s of the gap.
     """
 
     def __init__(
@@ -70,8 +79,12 @@ class Recognizer:
         method: str | None = None,
         symbols: bool = True,
         candidates: bool = False,
+        max_gap: float = MAX_GAP_S,
     ) -> None:
         self.model = model
+        if not (isinstance(max_gap, int | float) and max_gap > 0) or math.isnan(max_gap):
+            raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
+        self.max_gap = float(max_gap)
         self.mode = mode or model.spotter.get("mode", "spotting")
         if method is None:
             method = "parts" if mode == "sequential" else model.method
@@ -121,6 +134,13 @@ class Recognizer:
         self.reset()
 
     def reset(self) -> None:
+        """Start a new stream: every stage afresh, frame indices from 0."""
+        self._reset_stages()
+        self._offset = 0  # frames of the streams before the current one (after a restart)
+        self._last_t: float | None = None
+        self.restarts = 0
+
+    def _reset_stages(self) -> None:
         m = self.model
         self._bf = BodyFrame(m.markers, m.parts, m.fps, m.body_frame)
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
@@ -212,7 +232,8 @@ class Recognizer:
 
     @property
     def n_frames(self) -> int:
-        return self._frame
+        """Frames fed since the last :meth:`reset` (across restarts after a time gap)."""
+        return self._offset + self._frame
 
     def update(self, positions: np.ndarray, time: float) -> list[Event]:
         """Feed one frame ``(n_markers, 3)`` metres at ``time`` seconds."""
@@ -225,11 +246,80 @@ class Recognizer:
         return self.update_block(pos[None], np.array([time], dtype=np.float64))
 
     def update_block(self, positions: np.ndarray, times: np.ndarray) -> list[Event]:
-        """Feed frames ``(n, n_markers, 3)`` at ``times`` ``(n,)``; events in decision order."""
+        """Feed frames ``(n, n_markers, 3)`` at ``times`` ``(n,)``; events in decision order.
+
+        The times are checked before any state moves: finite, increasing, except across a
+        gap of more than ``max_gap`` (forwards or back), which restarts the stream.
+        """
         if self._flushed:
             raise InputError("recognizer was flushed; call reset() before a new stream")
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         t = np.array(times, dtype=np.float64)
+        cuts = self._takes(pos, t)
+        if not cuts:
+            return self._update_stream(pos, t)
+        events: list[Event] = []
+        bounds = sorted({0, *cuts, t.size})
+        for lo, hi in pairwise(bounds):
+            if lo in cuts:
+                events.extend(self._restart())
+            events.extend(self._update_stream(pos[lo:hi], t[lo:hi]))
+        return events
+
+    def _takes(self, pos: np.ndarray, t: np.ndarray) -> list[int]:
+        """Check the block's shapes and times; the indices where a new stream starts."""
+        n_markers = len(self.model.markers)
+        if pos.ndim != 3 or pos.shape[1:] != (n_markers, 3):
+            raise InputError(f"frames have shape {pos.shape}, expected (n, {n_markers}, 3)")
+        if t.shape != (pos.shape[0],):
+            raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
+        if t.size == 0:
+            return []
+        if not np.isfinite(t).all():
+            i = int(np.flatnonzero(~np.isfinite(t))[0])
+            raise InputError(f"frame time {t[i]!r} is not finite")
+        prev = np.empty_like(t)
+        prev[0] = t[0] - 1.0 if self._last_t is None else self._last_t
+        prev[1:] = t[:-1]
+        jump = np.abs(t - prev) > self.max_gap
+        back = ~jump & (t <= prev)
+        if back.any():
+            i = int(np.flatnonzero(back)[0])
+            raise InputError(
+                f"frame time {t[i]:.6f} s does not increase (previous {prev[i]:.6f} s)"
+            )
+        self._last_t = float(t[-1])
+        return [int(i) for i in np.flatnonzero(jump)]
+
+    def _restart(self) -> list[Event]:
+        """End the stream at a time gap: decide what is pending, start the stages afresh."""
+        events = self.flush()
+        self._offset += self._frame
+        self._reset_stages()
+        self.restarts += 1
+        return events
+
+    def _shifted(self, events: list[Event]) -> list[Event]:
+        """Events of the current stream with frame indices counted from the first stream."""
+        o = self._offset
+        if not o or not events:
+            return events
+        out: list[Event] = []
+        for e in events:
+            if isinstance(e, Symbol):
+                e = replace(
+                    e, start_frame=e.start_frame + o, end_frame=e.end_frame + o,
+                    decided_at=e.decided_at + o,
+                )  # fmt: skip
+            elif isinstance(e, Detection) and e.start_frame >= 0:
+                e = replace(e, start_frame=e.start_frame + o, end_frame=e.end_frame + o)
+            out.append(e)
+        return out
+
+    def _update_stream(self, pos: np.ndarray, t: np.ndarray) -> list[Event]:
+        return self._shifted(self._update_checked(pos, t))
+
+    def _update_checked(self, pos: np.ndarray, t: np.ndarray) -> list[Event]:
         if self.symbols:
             feats = self._bf.update_block(pos, t)  # checks the frames' shape and their times
             segments = self._seg.update_block(feats, t)
@@ -274,6 +364,9 @@ class Recognizer:
         """End of stream: everything pending is decided. A second flush returns nothing."""
         if self._flushed:
             return []
+        return self._shifted(self._flush_stream())
+
+    def _flush_stream(self) -> list[Event]:
         events: list[Event] = []
         last = self._frame - 1
         segments = self._seg.flush() if self.symbols else []

@@ -4,6 +4,7 @@ Sources (frames in)::
 
     osc://HOST:PORT?layout=flat|markers|qtm[&address=/streamrec/frame][&queue=N]
     mqtt://HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
+    (both also [&max_payload=BYTES]: longer payloads are refused before parsing)
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
@@ -36,9 +37,11 @@ from typing import Any
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from .errors import ConfigError, StreamrecError
+from .limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
 from .osc_codec import DEFAULT_SESSION, LAYOUTS, check_address, check_session
 from .recording import UNIT_SCALE
-from .sinks.base import Event, Sink, event_json
+from .sessions import SESSION_RULE
+from .sinks.base import Event, Sink, SinkStats, event_json
 from .sinks.jsonl import JsonlSink
 from .sinks.osc import UdpSender, event_message
 
@@ -100,7 +103,7 @@ def _session(value: str) -> str | None:
     try:
         check_session(value)
     except ConfigError:
-        return "a session name without '/', spaces or OSC wildcards"
+        return f"a session name ({SESSION_RULE})"
     return None
 
 
@@ -126,13 +129,28 @@ def _mqtt_prefix(value: str) -> str | None:
 Check = tuple[str, ...] | Callable[[str], str | None] | None
 
 _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
-    "osc": {"layout": LAYOUTS, "address": _address, "queue": _positive_int},
-    "mqtt": {"payload": ("auto", "json", "binary"), "qos": ("0", "1", "2"), "queue": _positive_int},
+    "osc": {
+        "layout": LAYOUTS,
+        "address": _address,
+        "queue": _positive_int,
+        "max_payload": _positive_int,
+    },
+    "mqtt": {
+        "payload": ("auto", "json", "binary"),
+        "qos": ("0", "1", "2"),
+        "queue": _positive_int,
+        "max_payload": _positive_int,
+    },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
 }
 _SOURCE_DEFAULTS = {
-    "osc": {"layout": "flat", "address": "/streamrec/frame", "queue": "4096"},
-    "mqtt": {"payload": "auto", "qos": "0", "queue": "4096"},
+    "osc": {
+        "layout": "flat",
+        "address": "/streamrec/frame",
+        "queue": "4096",
+        "max_payload": str(MAX_PAYLOAD_BYTES),
+    },
+    "mqtt": {"payload": "auto", "qos": "0", "queue": "4096", "max_payload": str(MAX_PAYLOAD_BYTES)},
     "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
 }
 _SINK_OPTIONS: dict[str, dict[str, Check]] = {
@@ -291,8 +309,9 @@ def parse_sink(url: str) -> SinkUrl:
 # -- building -----------------------------------------------------------------------------
 
 
-def make_source(url: str | SourceUrl, markers: Sequence[str]) -> Any:
-    """The (not yet started) source a URL names, delivering frames of ``markers``."""
+def make_source(url: str | SourceUrl, markers: Sequence[str], *, max_gap: float = MAX_GAP_S) -> Any:
+    """The (not yet started) source a URL names, delivering frames of ``markers``;
+    ``max_gap``: see :class:`~streamrec.sources.base.QueueSource`."""
     spec = parse_source(url) if isinstance(url, str) else url
     o = spec.options
     try:
@@ -306,6 +325,8 @@ def make_source(url: str | SourceUrl, markers: Sequence[str]) -> Any:
                 o["layout"],
                 o["address"],
                 int(o["queue"]),
+                max_gap=max_gap,
+                max_payload=int(o["max_payload"]),
             )
         if spec.scheme == "mqtt":
             from .sources.mqtt import MqttSource
@@ -318,6 +339,8 @@ def make_source(url: str | SourceUrl, markers: Sequence[str]) -> Any:
                 o["payload"],  # type: ignore[arg-type]
                 int(o["queue"]),
                 qos=int(o["qos"]),
+                max_gap=max_gap,
+                max_payload=int(o["max_payload"]),
             )
         from .formats import read_recording
         from .sources.replay import ReplaySource
@@ -388,6 +411,11 @@ class SessionOscSink(Sink):
     def errors(self) -> int:
         """Errors the network reported (e.g. nobody listening)."""
         return self._sender.errors
+
+    @property
+    def stats(self) -> SinkStats:
+        self._stats.network_errors = self._sender.errors
+        return self._stats
 
     def _prefix(self, session: str) -> str:
         prefix = self._prefixes.get(session)

@@ -77,6 +77,10 @@ class Data:
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
+    return make_data(tmp_path_factory)
+
+
+def make_data(tmp_path_factory: pytest.TempPathFactory) -> Data:
     """A small model trained once on two short synthetic sessions, and two held-back takes."""
     folder = tmp_path_factory.mktemp("pipeline")
     takes = [synthesize_session(seed, exercises=EXERCISES, reps=(2, 2)) for seed in (1, 2)]
@@ -534,8 +538,11 @@ def test_source_urls() -> None:
     assert (osc.scheme, osc.host, osc.port) == ("osc", "127.0.0.1", 9000)
     assert osc.options["layout"] == "qtm"
     assert parse_source("osc://0.0.0.0:0").options == {
-        "layout": "flat", "address": "/streamrec/frame", "queue": "4096",
+        "layout": "flat", "address": "/streamrec/frame", "queue": "4096", "max_payload": "1048576",
     }  # fmt: skip
+    assert parse_source("mqtt://h?max_payload=500").options["max_payload"] == "500"
+    with pytest.raises(ConfigError, match="max_payload='0' is not a positive integer"):
+        parse_source("osc://127.0.0.1:9000?max_payload=0")
     mqtt = parse_source("mqtt://broker.local/mocap/+/frame?payload=binary&queue=100")
     assert (mqtt.port, mqtt.path, mqtt.options["payload"], mqtt.options["queue"]) == (
         1883, "mocap/+/frame", "binary", "100",

@@ -22,10 +22,25 @@ Event = Detection | Symbol | Mapping[str, Any]
 
 @dataclass
 class SinkStats:
-    """``sent``: events written or handed to the network; ``failed``: sends that errored."""
+    """What a sink did with the events it was given.
+
+    ``sent``: events written, or handed to the network (MQTT: acknowledged by the
+    broker); ``failed``: sends that errored; ``dropped``: refused because the sink's own
+    queue was full; ``unsent``: accepted but never acknowledged (still queued when the
+    sink closed); ``network_errors``: errors the network reported for datagrams already
+    sent (UDP: ICMP "port unreachable", nobody listening). :attr:`undelivered` sums them.
+    """
 
     sent: int = 0
     failed: int = 0
+    dropped: int = 0
+    unsent: int = 0
+    network_errors: int = 0
+
+    @property
+    def undelivered(self) -> int:
+        """Events given to the sink that did not (or may not) reach their receiver."""
+        return self.failed + self.dropped + self.unsent + self.network_errors
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)

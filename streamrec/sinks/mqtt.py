@@ -6,7 +6,13 @@
 event :func:`~streamrec.sinks.base.event_json` takes goes to ``PREFIX/SESSION/TYPE``), and keeps
 a retained status on ``PREFIX/status``: ``{"status": "online", ...}`` once connected, and
 ``{"status": "offline", ...}`` on a clean close or, through the MQTT last will, when the
-process or its connection dies.
+process or its connection dies. Every status carries ``client_id``, ``started`` (Unix
+time the sink was made) and ``seq`` (its connection's number, from 1): a receiver keeps,
+per ``(client_id, started)``, the status of the highest ``seq``, so an old connection's
+will that the broker publishes late never overrides a newer ``online``. While running,
+``online`` is republished (at most once a second) with ``losses``, every loss by cause
+that :meth:`MqttSink.report` was given (``streamrec run`` gives the pipeline's), and
+``events``, this sink's own counters.
 
 aiomqtt 2.5 does not reconnect by itself (its ``Client`` raises ``MqttError`` when the
 connection drops), so a background task owns the connection: it connects with a fresh
@@ -25,8 +31,10 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import os
 import secrets
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +42,7 @@ from typing import Any
 import aiomqtt
 
 from ..errors import ConfigError, InputError, SourceError, StreamrecError
+from ..sessions import session_problem
 from ..sources.base import RateLimitedLog
 from .base import Event, Sink, SinkStats, event_json
 
@@ -56,8 +65,6 @@ class MqttSinkStats(SinkStats):
     connection attempts that failed and connections that dropped.
     """
 
-    dropped: int = 0
-    unsent: int = 0
     reconnects: int = 0
     connect_failures: int = 0
 
@@ -174,6 +181,11 @@ class MqttSink(Sink):
         self._connected = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self._failure: BaseException | None = None
+        self._seq = 0  # connections made
+        self._started = round(time.time(), 3)
+        self._losses: dict[str, int] = {}
+        self._report_due = False
+        self._reported = -math.inf  # monotonic time of the last status with losses
 
     def __repr__(self) -> str:
         return f"MqttSink({self.host!r}, {self.port}, topic_prefix={self.topic_prefix!r})"
@@ -196,7 +208,10 @@ class MqttSink(Sink):
 
     def topic(self, kind: str, session: str = "default") -> str:
         """The topic events of ``kind`` (``"motion"``, ``"segment"``) of ``session`` go to."""
-        return f"{self.topic_prefix}/{check_topic_level(session)}/{check_topic_level(kind, 'type')}"
+        problem = session_problem(session)
+        if problem is not None:
+            raise InputError(problem)
+        return f"{self.topic_prefix}/{session}/{check_topic_level(kind, 'type')}"
 
     async def send(self, event: Event, session: str = "default") -> None:
         """Queue ``event`` for publication (refused, counted and logged if the queue is full).
@@ -296,15 +311,26 @@ class MqttSink(Sink):
                 f"MQTT sink {self._identifier} to {self.host}:{self.port} failed: {self._failure}"
             ) from self._failure
 
+    def report(self, losses: dict[str, int]) -> None:
+        """Losses by cause to publish with the next ``online`` status (at most 1/s)."""
+        if losses != self._losses:
+            self._losses = dict(losses)
+            self._report_due = True
+            self._wakeup.set()
+
     def _status(self, status: str) -> str:
-        return _compact(
-            {
-                "status": status,
-                "pid": os.getpid(),
-                "client_id": self._identifier,
-                "version": _version(),
-            }
-        )
+        obj: dict[str, Any] = {
+            "status": status,
+            "seq": self._seq,
+            "started": self._started,
+            "pid": os.getpid(),
+            "client_id": self._identifier,
+            "version": _version(),
+            "events": self._stats.as_dict(),
+        }
+        if self._losses:
+            obj["losses"] = self._losses
+        return _compact(obj)
 
     async def _run(self) -> None:
         delay = self.reconnect_interval
@@ -356,6 +382,7 @@ class MqttSink(Sink):
 
     async def _connection(self, reconnecting: bool) -> None:
         """One connection: publish online, then the queue; on close publish offline."""
+        self._seq += 1
         will = aiomqtt.Will(self.status_topic, self._status("offline"), qos=1, retain=True)
         client = aiomqtt.Client(
             self.host,
@@ -404,12 +431,21 @@ class MqttSink(Sink):
 
     async def _publish_queue(self, client: aiomqtt.Client) -> None:
         while True:
+            if self._report_due and time.monotonic() - self._reported >= 1.0:
+                self._report_due = False
+                self._reported = time.monotonic()
+                await client.publish(self.status_topic, self._status("online"), qos=1, retain=True)
             if not self._queue:
                 self._idle.set()
                 if self.closed:
                     return
                 self._wakeup.clear()
-                await self._wakeup.wait()
+                if self._report_due:  # not yet a second since the last: come back then
+                    wait = 1.0 - (time.monotonic() - self._reported)
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self._wakeup.wait(), max(wait, 0.01))
+                else:
+                    await self._wakeup.wait()
                 continue
             topic, payload = self._queue[0]
             await client.publish(topic, payload, qos=1, retain=False)

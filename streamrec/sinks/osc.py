@@ -27,7 +27,7 @@ from ..errors import ConfigError, InputError, SourceError
 from ..events import Cancel, Candidate, Detection, Symbol
 from ..osc_codec import check_session
 from ..sources.base import RateLimitedLog
-from .base import Event, Sink, event_json
+from .base import Event, Sink, SinkStats, event_json
 
 __all__ = ["OscSink", "UdpSender", "event_message"]
 
@@ -189,6 +189,11 @@ class OscSink(Sink):
     def errors(self) -> int:
         """Errors the network reported (e.g. nobody listening)."""
         return self._sender.errors
+
+    @property
+    def stats(self) -> SinkStats:
+        self._stats.network_errors = self._sender.errors
+        return self._stats
 
     async def _open(self) -> None:
         await self._sender.open()

@@ -11,7 +11,8 @@ A live source is an async context manager and an async iterator of
 :class:`QueueSource` is the base for network sources. The network side (a datagram
 callback, an MQTT message loop) calls :meth:`QueueSource._offer` for each decoded frame: it
 never blocks (``put_nowait``), drops frames whose time does not increase within their
-session (``duplicate`` / ``out_of_order``, because the recognizer needs increasing times),
+session (``duplicate`` / ``out_of_order``, because the recognizer needs increasing times;
+a clock that goes back by more than ``max_gap`` is a new take and is kept),
 and counts and logs a full queue (``dropped``). Nothing is discarded without being counted
 in :class:`SourceStats` and logged (rate-limited, so a flood cannot drown the log).
 
@@ -33,6 +34,7 @@ from typing import Any, Self
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
+from ..limits import MAX_GAP_S, is_new_take
 
 __all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
 
@@ -42,15 +44,17 @@ class SourceStats:
     """Counters of a source; ``received`` = every packet, the others say where it went.
 
     ``accepted``: frames put on the queue. ``malformed``: packets that are not a frame of
-    the expected layout (wrong address, argument count or types, NaN time, garbage).
+    the expected layout (wrong address, argument count or types, NaN time, garbage, a
+    session name that breaks :mod:`streamrec.sessions`' rule). ``oversize``: payloads
+    longer than the source's ``max_payload``, refused before parsing.
     ``dropped``: frames lost because the queue was full (the consumer is too slow).
     ``duplicate`` / ``out_of_order``: frames whose time equals / precedes the last
     accepted frame of their session. ``ignored``: well-formed packets that carry no frame
     (QTM command responses and events). ``unknown_marker``: marker entries with a name
     the model does not have (counted per entry, the frame itself is kept).
 
-    For a packet-per-frame source, ``received == accepted + malformed + dropped +
-    duplicate + out_of_order + ignored``.
+    For a packet-per-frame source, ``received == accepted + malformed + oversize +
+    dropped + duplicate + out_of_order + ignored``.
     """
 
     received: int = 0
@@ -61,11 +65,12 @@ class SourceStats:
     duplicate: int = 0
     out_of_order: int = 0
     ignored: int = 0
+    oversize: int = 0
 
     @property
     def lost(self) -> int:
         """Frames that arrived but will not be delivered."""
-        return self.malformed + self.dropped + self.duplicate + self.out_of_order
+        return self.malformed + self.oversize + self.dropped + self.duplicate + self.out_of_order
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -102,6 +107,8 @@ class RateLimitedLog:
 
 
 _NEW, _OPEN, _CLOSED = "new", "open", "closed"
+#: Sessions whose last frame time a source remembers (for its order checks).
+TRACKED_SESSIONS = 8192
 
 
 class QueueSource:
@@ -113,10 +120,19 @@ class QueueSource:
     from the network side. ``name`` appears in every log line (``"OSC 127.0.0.1:9000"``).
     """
 
-    def __init__(self, queue_size: int = 4096, *, logger: logging.Logger | None = None) -> None:
+    def __init__(
+        self,
+        queue_size: int = 4096,
+        *,
+        logger: logging.Logger | None = None,
+        max_gap: float = MAX_GAP_S,
+    ) -> None:
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be a positive integer, got {queue_size!r}")
+        if not (isinstance(max_gap, int | float) and max_gap > 0):
+            raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
         self.queue_size = queue_size
+        self.max_gap = float(max_gap)
         self._logger = logger or logging.getLogger(type(self).__module__)
         self._log = RateLimitedLog(self._logger)
         self._stats = SourceStats()
@@ -217,9 +233,11 @@ class QueueSource:
     # -- called from the network side ---------------------------------------------------
 
     def _offer(self, frame: Frame) -> bool:
-        """Queue ``frame`` unless its time does not increase or the queue is full."""
+        """Queue ``frame`` unless its time does not increase or the queue is full. A time
+        more than ``max_gap`` before the last one is a restarted clock: a new take, kept."""
         last = self._last_time.get(frame.session)
-        if last is not None and frame.time <= last:
+        late = last is not None and frame.time <= last
+        if late and not is_new_take(last, frame.time, self.max_gap):  # type: ignore[arg-type]
             if frame.time == last:
                 self._stats.duplicate += 1
                 self._log(
@@ -262,7 +280,10 @@ class QueueSource:
                 self._stats.dropped,
             )
             return False
-        self._last_time[frame.session] = frame.time
+        times = self._last_time
+        if last is None and len(times) >= TRACKED_SESSIONS:  # a flood of names: forget
+            del times[next(iter(times))]  # the oldest one's order (bounded memory)
+        times[frame.session] = frame.time
         self._stats.accepted += 1
         return True
 
@@ -279,6 +300,20 @@ class QueueSource:
             length,
             reason,
             self._stats.malformed,
+        )
+
+    def _oversize(self, size: int, limit: int, peer: object = None) -> None:
+        self._stats.oversize += 1
+        origin = f" from {_peer(peer)}" if peer is not None else ""
+        self._log(
+            "oversize",
+            logging.WARNING,
+            "%s: refused a payload of %d bytes%s, over max_payload %d (%d refused so far)",
+            self.name,
+            size,
+            origin,
+            limit,
+            self._stats.oversize,
         )
 
     def _ignored(self, what: str, peer: object = None) -> None:

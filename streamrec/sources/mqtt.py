@@ -46,7 +46,9 @@ from paho.mqtt.reasoncodes import ReasonCode
 
 from ..errors import ConfigError
 from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
-from .base import QueueSource, SourceStats
+from ..limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
+from ..sessions import session_problem
+from .base import TRACKED_SESSIONS, QueueSource, SourceStats
 
 __all__ = ["MqttSource", "MqttSourceStats"]
 
@@ -107,6 +109,10 @@ class MqttSource(QueueSource):
     keepalive, timeout:
         MQTT keepalive seconds (how fast a silently dead broker is noticed) and seconds
         to wait for the broker's CONNACK / SUBACK.
+    max_gap:
+        A session's clock going back more than this many seconds is a new take (kept).
+    max_payload:
+        Longer payloads are refused before parsing (``stats.oversize``).
 
     ::
 
@@ -130,8 +136,13 @@ class MqttSource(QueueSource):
         client_id: str | None = None,
         keepalive: int = 10,
         timeout: float = 5.0,
+        max_gap: float = MAX_GAP_S,
+        max_payload: int = MAX_PAYLOAD_BYTES,
     ) -> None:
-        super().__init__(queue_size, logger=log)
+        super().__init__(queue_size, logger=log, max_gap=max_gap)
+        if not isinstance(max_payload, int) or max_payload < 1:
+            raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
+        self.max_payload = max_payload
         self.markers = tuple(markers)
         self.host = host
         self.port = port
@@ -303,9 +314,15 @@ class MqttSource(QueueSource):
             session = "default"
             if self._session_level is not None:
                 session = topic.split("/")[self._session_level]
+                if session not in self._last_time and (why := session_problem(session)):
+                    self._malformed(why, topic)
+                    return
             data = message.payload
             if not isinstance(data, bytes | bytearray):
                 self._malformed(f"payload of type {type(data).__name__}", topic)
+                return
+            if len(data) > self.max_payload:
+                self._oversize(len(data), self.max_payload, topic)
                 return
             try:
                 if self.payload == "binary" or (
@@ -342,6 +359,8 @@ class MqttSource(QueueSource):
                         frame.frame,
                         self._stats.skipped,
                     )
+                if last is None and len(self._last_number) >= TRACKED_SESSIONS:
+                    del self._last_number[next(iter(self._last_number))]
                 self._last_number[session] = frame.frame
         except Exception as exc:  # a bug; count the message, keep the connection
             self._stats.malformed += 1

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
+from ..limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..osc_codec import LAYOUTS, Codec, NotAFrame, OscDecodeError, make_codec
 from .base import QueueSource
 
@@ -54,7 +55,9 @@ class OscSource(QueueSource):
     (``flat`` and ``markers``), ``marker_address`` the prefix of the ``markers`` layout's
     per-marker messages. ``port=0`` binds a free port: read it from :attr:`port` once
     started. ``queue_size`` frames wait for the consumer; beyond that frames are dropped
-    (counted in ``stats.dropped`` and logged).
+    (counted in ``stats.dropped`` and logged). A session's clock going back more than
+    ``max_gap`` seconds is a new take (kept); less is out of order (dropped). Datagrams
+    over ``max_payload`` bytes are refused before parsing (``stats.oversize``).
 
     ::
 
@@ -74,8 +77,13 @@ class OscSource(QueueSource):
         *,
         marker_address: str = "/streamrec/marker",
         receive_buffer: int = RECEIVE_BUFFER,
+        max_gap: float = MAX_GAP_S,
+        max_payload: int = MAX_PAYLOAD_BYTES,
     ) -> None:
-        super().__init__(queue_size, logger=log)
+        super().__init__(queue_size, logger=log, max_gap=max_gap)
+        if not isinstance(max_payload, int) or max_payload < 1:
+            raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
+        self.max_payload = max_payload
         if layout not in LAYOUTS:
             raise ConfigError(f"unknown OSC layout {layout!r}: expected one of {LAYOUTS}")
         if not isinstance(port, int) or not 0 <= port < 65536:
@@ -132,6 +140,9 @@ class OscSource(QueueSource):
     def _datagram(self, data: bytes, addr: object) -> None:
         received = time.perf_counter()
         self._stats.received += 1
+        if len(data) > self.max_payload:
+            self._oversize(len(data), self.max_payload, addr)
+            return
         try:
             decoded = self._codec.decode(data)
         except OscDecodeError as exc:

@@ -1,0 +1,36 @@
+"""The limits that keep hostile or broken input from costing unbounded time or memory.
+
+Each has a default here, an option where it applies (``Recognizer(max_gap=...)``, source
+URLs' ``max_gap`` / ``max_payload`` / ``max_sessions``, ``streamrec run --max-sessions``),
+and is counted and logged when hit.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "MAX_BUNDLE_DEPTH",
+    "MAX_BUNDLE_ELEMENTS",
+    "MAX_GAP_S",
+    "MAX_PAYLOAD_BYTES",
+    "MAX_SESSIONS",
+    "is_new_take",
+]
+
+#: Seconds of stream time between two frames of one session beyond which the second
+#: starts a new stream (the pending decisions of the old one are flushed first). Also a
+#: clock that goes *back* by more than this: a restarted take (a new QTM measurement, a
+#: replay started again). Work per frame is then bounded whatever its time says.
+MAX_GAP_S = 5.0
+#: Live sessions (performers) at once; the least recently active is flushed and evicted.
+MAX_SESSIONS = 256
+#: Bytes of one MQTT payload, checked before parsing (a 120-marker JSON frame is ~6 kB).
+MAX_PAYLOAD_BYTES = 1 << 20
+#: Nesting of OSC bundles in one datagram, and messages in one bundle.
+MAX_BUNDLE_DEPTH = 4
+MAX_BUNDLE_ELEMENTS = 4096
+
+
+def is_new_take(last: float, time: float, max_gap: float) -> bool:
+    """Whether a frame at ``time`` after one at ``last`` starts a new stream: the clock
+    jumped forward more than ``max_gap`` seconds, or back more than that."""
+    return abs(time - last) > max_gap

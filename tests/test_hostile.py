@@ -1,0 +1,330 @@
+"""Hostile input and faults: time jumps, floods of sessions, oversize payloads, losses
+reported; real UDP sockets, a real broker and real subprocesses."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_pipeline import (
+    REPO,
+    Data,
+    ListSink,
+    assert_same,
+    batch,
+    make_data,
+    over_osc,
+    run,
+    wait_received,
+)
+
+from streamrec.osc_codec import FlatCodec
+from streamrec.pipeline import PipelineStats, run_pipeline
+from streamrec.sources import OscSource
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
+    return make_data(tmp_path_factory)
+
+
+def jumped(data: Data) -> tuple[np.ndarray, np.ndarray, int]:
+    """The take, then one frame 1e5 s later, then the take again from time 0 (a restart)."""
+    rec = data.take
+    pos = np.concatenate([rec.positions, rec.positions[-1:], rec.positions])
+    times = np.concatenate([rec.times, rec.times[-1:] + 1e5, rec.times])
+    return pos, times, rec.n_frames
+
+
+def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
+    """The exact frames that froze the loop for 22 s: one frame +1e5 s ahead, then the
+    sender's clock starts again from 0. Each begins a new stream; every frame is taken."""
+    pos, times, n = jumped(data)
+    codec = FlatCodec(len(data.model.markers))
+    sent = [codec.encode(float(times[i]), pos[i]) for i in range(times.size)]
+    sink = ListSink()
+
+    async def main() -> PipelineStats:
+        stop = asyncio.Event()
+        async with OscSource(data.model.markers, port=0) as source:
+            task = asyncio.create_task(run_pipeline(data.model, source, [sink], stop=stop))
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.connect(("127.0.0.1", source.port))
+                for i, datagram in enumerate(sent):
+                    sock.send(datagram)
+                    if i % 50 == 49:
+                        await asyncio.sleep(0.002)
+            await wait_received(source, len(sent))
+            stop.set()
+            return await task
+
+    t0 = time.perf_counter()
+    stats = run(main, timeout=60)
+    assert time.perf_counter() - t0 < 40
+    assert stats.source.accepted == len(sent) and stats.source.lost == 0
+    assert stats.frames == len(sent) and stats.rejected == 0
+    assert stats.restarts == 2 and stats.sessions["default"].restarts == 2
+    assert_same(sink.events(), batch(data.model, over_osc_all(pos), times))
+    # the same as the three streams recognized alone
+    parts = [batch(data.model, over_osc_all(pos[a:b]), times[a:b]) for a, b in
+             ((0, n), (n, n + 1), (n + 1, 2 * n + 1))]  # fmt: skip
+    motions = [e for e in sink.events() if type(e).__name__ == "Detection"]
+    assert len(motions) == sum(type(e).__name__ == "Detection" for p in parts for e in p)
+
+
+def over_osc_all(pos: np.ndarray) -> np.ndarray:
+    return pos.astype(np.float32).astype(np.float64)
+
+
+def test_sigint_is_honoured_after_a_time_jump(data: Data, tmp_path: Path) -> None:
+    """``streamrec run`` on UDP; a frame jumps 1e6 s ahead mid-stream, then SIGINT: the
+    process exits 0 within seconds (it used to block for minutes and grow to 2 GB)."""
+    port_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    port_sock.bind(("127.0.0.1", 0))
+    port = port_sock.getsockname()[1]
+    port_sock.close()
+    err_path = tmp_path / "err.txt"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    rec = data.take.frames(0, 1200)
+    codec = FlatCodec(len(data.model.markers))
+    with err_path.open("w") as err:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "streamrec.cli", "run", str(data.model_path),
+             "--source", f"osc://127.0.0.1:{port}", "--sink", f"jsonl:{tmp_path / 'e.jsonl'}"],
+            stdout=subprocess.DEVNULL, stderr=err, env=env,
+        )  # fmt: skip
+        try:
+            deadline = time.monotonic() + 30
+            while "reading" not in err_path.read_text() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.connect(("127.0.0.1", port))
+                for i in range(rec.n_frames):
+                    t = float(rec.times[i]) + (1e6 if i >= 600 else 0.0)
+                    sock.send(codec.encode(t, rec.positions[i]))
+                    if i % 100 == 99:
+                        time.sleep(0.01)
+            time.sleep(0.5)
+            t0 = time.monotonic()
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=20)
+            waited = time.monotonic() - t0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    text = err_path.read_text()
+    assert proc.returncode == 0, text
+    assert waited < 5, text
+    assert f"{rec.n_frames} frames from 1 session(s)" in text, text
+
+
+@pytest.mark.parametrize("back", [2.0, 10.0])
+def test_a_clock_going_back_is_out_of_order_within_max_gap_and_a_new_take_beyond(
+    data: Data, back: float
+) -> None:
+    rec = data.take.frames(0, 600)
+    codec = FlatCodec(len(data.model.markers))
+    t = rec.times.copy()
+    t[300:] -= t[300] - (t[299] - back)  # the clock steps back by `back` seconds
+    sent = [codec.encode(float(t[i]), rec.positions[i]) for i in range(rec.n_frames)]
+
+    async def main() -> PipelineStats:
+        stop = asyncio.Event()
+        async with OscSource(data.model.markers, port=0, max_gap=5.0) as source:
+            task = asyncio.create_task(run_pipeline(data.model, source, [], stop=stop, max_gap=5))
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.connect(("127.0.0.1", source.port))
+                for datagram in sent:
+                    sock.send(datagram)
+                    await asyncio.sleep(0)
+            await wait_received(source, len(sent))
+            stop.set()
+            return await task
+
+    stats = run(main)
+    if back < 5:
+        assert stats.restarts == 0 and stats.source.out_of_order > 0
+        late = stats.source.out_of_order + stats.source.duplicate
+        assert stats.frames + late == rec.n_frames
+    else:
+        assert stats.restarts == 1 and stats.source.out_of_order == 0
+        assert stats.frames == rec.n_frames
+
+
+# -- limits ---------------------------------------------------------------------------
+
+
+def test_a_flood_of_sessions_keeps_max_sessions_live_and_flushes_the_evicted(data: Data) -> None:
+    """Every one-frame session beyond ``max_sessions`` evicts the least recently active
+    (flushed first); the performer who keeps sending is never evicted and loses nothing."""
+    rec = data.take
+    codec = FlatCodec(len(data.model.markers))
+    frames = []
+    for i in range(rec.n_frames):
+        frames.append(codec.encode(float(rec.times[i]), rec.positions[i], session="alice"))
+        if i % 4 == 0:  # a flood: a new session every 4th frame, one frame each
+            frames.append(codec.encode(0.0, rec.positions[i], session=f"flood{i}"))
+    sink = ListSink()
+
+    async def main() -> PipelineStats:
+        stop = asyncio.Event()
+        async with OscSource(data.model.markers, port=0) as source:
+            task = asyncio.create_task(
+                run_pipeline(data.model, source, [sink], stop=stop, max_sessions=8)
+            )
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.connect(("127.0.0.1", source.port))
+                for i, datagram in enumerate(frames):
+                    sock.send(datagram)
+                    if i % 50 == 49:
+                        await asyncio.sleep(0.002)
+            await wait_received(source, len(frames))
+            stop.set()
+            return await task
+
+    stats = run(main, timeout=90)
+    n_flood = sum(1 for i in range(rec.n_frames) if i % 4 == 0)
+    assert stats.source.lost == 0 and stats.frames == len(frames)
+    assert stats.evicted == n_flood + 1 - 8
+    assert len(stats.sessions) <= 4 * 8
+    assert stats.sessions["alice"].recognizers == 1
+    assert_same(sink.events("alice"), batch(data.model, over_osc(rec), rec.times))
+
+
+def test_oversize_payloads_are_refused_before_parsing(data: Data) -> None:
+    codec = FlatCodec(len(data.model.markers))
+    good = [codec.encode(0.01 * (i + 1), data.take.positions[i]) for i in range(20)]
+
+    async def main() -> OscSource:
+        source = OscSource(data.model.markers, port=0, max_payload=len(good[0]))
+        async with source:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.connect(("127.0.0.1", source.port))
+                for i, datagram in enumerate(good):
+                    sock.send(datagram)
+                    if i == 10:
+                        sock.send(datagram + b"\x00" * 4000)
+            await wait_received(source, 21)
+        return source
+
+    source = run(main)
+    assert (source.stats.oversize, source.stats.accepted, source.stats.lost) == (1, 20, 1)
+
+
+def test_osc_bundles_nested_too_deep_or_too_long_are_malformed() -> None:
+    from streamrec.limits import MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS
+    from streamrec.osc_codec import OscDecodeError, encode_bundle, encode_message, make_codec
+
+    codec = make_codec("markers", ("a", "b"))
+    msg = encode_message("/streamrec/marker/a", "fff", [1.0, 2.0, 3.0])
+    deep = encode_bundle([msg], 1.0)
+    for _ in range(MAX_BUNDLE_DEPTH - 1):
+        deep = encode_bundle([deep], 1.0)
+    assert codec.decode(deep).positions[0].tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(OscDecodeError, match="nested deeper than"):
+        codec.decode(encode_bundle([deep], 1.0))
+    with pytest.raises(OscDecodeError, match="more than 4096 elements"):
+        codec.decode(encode_bundle([msg] * (MAX_BUNDLE_ELEMENTS + 1), 1.0))
+    # 16,000 levels of nesting in one datagram: refused, no RecursionError
+    wall = b""
+    for _ in range(3000):
+        wall = encode_bundle([wall], 1.0) if wall else encode_bundle([msg], 1.0)
+    with pytest.raises(OscDecodeError):
+        codec.decode(wall)
+
+
+# -- one rule for session names ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["a b", "*", "[x]", "a,b", "a+b", "a#b", "", "x" * 65, "é"])
+def test_every_source_and_sink_refuses_the_same_session_names(name: str) -> None:
+    from streamrec.errors import ConfigError, InputError
+    from streamrec.osc_codec import OscDecodeError, make_codec
+    from streamrec.sessions import check_session, session_problem
+    from streamrec.sinks.mqtt import MqttSink
+    from streamrec.urls import SessionOscSink, parse_source
+
+    assert session_problem(name) is not None
+    with pytest.raises(ConfigError, match="breaks the rule"):
+        check_session(name)
+    codec = make_codec("flat", ("a",))
+    raw = (b"/" + name.encode() + b"/streamrec/frame\x00").ljust(4 * 40, b"\x00")
+    with pytest.raises(OscDecodeError):
+        codec.decode(raw)
+    with pytest.raises((ConfigError, InputError)):
+        MqttSink().topic("motion", name)
+    sink = SessionOscSink()
+    with pytest.raises((ConfigError, InputError)):
+        sink._prefix(name)
+    with pytest.raises(ConfigError):
+        parse_source(f"file:x.csv?session={name}")
+
+
+@pytest.mark.parametrize("name", ["default", "p07", "alice.smith", "take-2_b", "X" * 64])
+def test_valid_session_names_pass_everywhere(name: str) -> None:
+    from streamrec.osc_codec import make_codec
+    from streamrec.sessions import check_session
+    from streamrec.sinks.mqtt import MqttSink
+
+    assert check_session(name) == name
+    codec = make_codec("flat", ("a",))
+    frame = codec.decode(codec.encode(1.0, np.zeros((1, 3)), session=name))
+    assert frame.session == name
+    assert MqttSink().topic("motion", name) == f"streamrec/{name}/motion"
+
+
+# -- every loss reported ------------------------------------------------------------------
+
+
+def test_undelivered_events_make_run_exit_3_and_the_summary_names_them(
+    data: Data, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An MQTT sink whose broker never answers: every event stays unacknowledged. The
+    summary says so by cause and ``streamrec run`` exits 3 (it said "sink failures 0" and
+    exited 0)."""
+    from mqtt_broker import free_port
+
+    from streamrec.cli import main as cli_main
+
+    port = free_port()
+    src = f"file:{data.take_path}?rate=0"
+    code = cli_main(["run", str(data.model_path), "--source", src, "--sink",
+                     f"mqtt://127.0.0.1:{port}", "--sink", "jsonl:-"])  # fmt: skip
+    captured = capsys.readouterr()
+    n_events = len(batch(data.model, data.take.positions, data.take.times))
+    assert code == 3, captured.err
+    assert f"events undelivered {n_events} (" in captured.err
+    assert f"unacknowledged {n_events}" in captured.err
+    assert f"{n_events} accepted event(s) were not delivered" in captured.err
+    assert len(captured.out.splitlines()) == n_events  # the other sink delivered all
+
+
+def test_summary_names_every_loss_cause(data: Data) -> None:
+    from streamrec.pipeline import PipelineStats, SinkReport
+    from streamrec.sources.mqtt import MqttSourceStats
+
+    stats = PipelineStats(
+        rejected=2,
+        kernel_drops=5,
+        source=MqttSourceStats(
+            malformed=1, oversize=3, dropped=4, out_of_order=6, duplicate=7, skipped=8
+        ),
+        sinks=[SinkReport("a", failed=1, dropped=2), SinkReport("b", unsent=3, network_errors=4)],
+    )
+    line = stats.summary()
+    expected = [
+        "malformed 1", "oversize 3", "queue full 4", "out of order 6", "duplicate 7",
+        "kernel 5", "broker gaps 8", "rejected 2", "events undelivered 10",
+        "sink failed 1", "sink dropped 2", "unacknowledged 3", "network errors 4",
+    ]  # fmt: skip
+    for text in expected:
+        assert text in line, (text, line)
+    assert stats.undelivered == 10 and stats.losses()["broker_gaps"] == 8
