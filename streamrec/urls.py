@@ -3,8 +3,9 @@
 Sources (frames in)::
 
     osc://HOST:PORT?layout=flat|markers|qtm[&address=/streamrec/frame][&queue=N]
-    mqtt://HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
-    (both also [&max_payload=BYTES]: longer payloads are refused before parsing)
+    mqtt://[USER@]HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
+    mqtts://[USER@]HOST[:8883][/TOPIC_FILTER][?ca=FILE][&cert=FILE&key=FILE][&...as mqtt]
+    (osc and mqtt also [&max_payload=BYTES]: longer payloads are refused before parsing)
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
@@ -18,6 +19,10 @@ Sinks (events out)::
 
     jsonl:-              JSON lines on stdout           jsonl:PATH[?append=1]
     osc://HOST:PORT[?prefix=/ADDRESS]                   mqtt://HOST[:PORT][?prefix=streamrec]
+    mqtts://[USER@]HOST[:8883][?ca=FILE][&cert=FILE&key=FILE][&prefix=...]
+
+MQTT logins and TLS (sources and sinks): ``USER@`` logs in with the password from
+``$STREAMREC_MQTT_PASSWORD`` or ``?password_env=NAME``; see :mod:`streamrec.mqtt_security`.
 
 Every sink is told the session of each event: JSON lines carry a ``"session"`` key; OSC
 addresses are ``[PREFIX][/SESSION]/streamrec/motion`` (no session part for the session
@@ -30,6 +35,7 @@ that is wrong.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -38,6 +44,7 @@ from urllib.parse import parse_qs, unquote, urlsplit
 
 from .errors import ConfigError, StreamrecError
 from .limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
+from .mqtt_security import PASSWORD_ENV, MqttSecurity
 from .osc_codec import DEFAULT_SESSION, LAYOUTS, check_address, check_session
 from .recording import UNIT_SCALE
 from .sessions import SESSION_RULE
@@ -56,6 +63,8 @@ __all__ = [
     "parse_source",
 ]
 
+log = logging.getLogger(__name__)
+
 _FLAG = ("0", "1")
 
 
@@ -70,6 +79,7 @@ class SourceUrl:
     port: int = 0
     path: str = ""
     options: Mapping[str, str] = field(default_factory=dict)
+    security: MqttSecurity | None = None
 
 
 @dataclass(frozen=True)
@@ -83,6 +93,7 @@ class SinkUrl:
     port: int = 0
     path: str = ""
     options: Mapping[str, str] = field(default_factory=dict)
+    security: MqttSecurity | None = None
 
 
 def _positive_int(value: str) -> str | None:
@@ -143,6 +154,10 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
 }
+_LOGIN: dict[str, Check] = {"password_env": None}
+_TLS: dict[str, Check] = {"ca": None, "cert": None, "key": None}
+_SOURCE_OPTIONS["mqtt"].update(_LOGIN | _TLS)  # (TLS ones refused with a hint: mqtts://)
+_SOURCE_OPTIONS["mqtts"] = _SOURCE_OPTIONS["mqtt"]
 _SOURCE_DEFAULTS = {
     "osc": {
         "layout": "flat",
@@ -158,7 +173,13 @@ _SINK_OPTIONS: dict[str, dict[str, Check]] = {
     "mqtt": {"prefix": _mqtt_prefix},
     "jsonl": {"append": _FLAG},
 }
+_SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
+_SINK_OPTIONS["mqtts"] = _SINK_OPTIONS["mqtt"]
 _SINK_DEFAULTS = {"osc": {"prefix": ""}, "mqtt": {"prefix": "streamrec"}, "jsonl": {"append": "0"}}
+_SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
+_SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
+_MQTT = ("mqtt", "mqtts")
+_MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
     "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame or file:PATH?rate=1"
@@ -242,12 +263,15 @@ def parse_source(url: str) -> SourceUrl:
             role, url, scheme, query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
         )
         return SourceUrl(url, scheme, path=path, options=options)
-    if scheme not in ("osc", "mqtt"):
+    if scheme not in ("osc", *_MQTT):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
         )
+    user = password = None
+    if scheme in _MQTT:
+        url, user, password = _mqtt_login(role, url)
     # '#' is MQTT's multi-level wildcard here, not the start of a URL fragment
-    parts = urlsplit(url.replace("#", "%23") if scheme == "mqtt" else url)
+    parts = urlsplit(url.replace("#", "%23") if scheme in _MQTT else url)
     options = _options(
         role, url, scheme, parts.query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
     )
@@ -261,13 +285,49 @@ def parse_source(url: str) -> SourceUrl:
         if options["layout"] == "qtm" and "address=" in parts.query:
             raise ConfigError(f"{role} URL {url!r}: the qtm layout has fixed /qtm/... addresses")
         return SourceUrl(url, scheme, host, port, options=options)
-    host, port = _host_port(role, url, 1883, allow_zero=False)
+    host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
     topic = unquote(parts.path[1:] if parts.path.startswith("/") else parts.path)
     topic = topic or "mocap/+/frame"
     problem = _topic_filter_problem(topic)
     if problem:
         raise ConfigError(f"{role} URL {url!r}: topic filter {topic!r}: {problem}")
-    return SourceUrl(url, scheme, host, port, topic, options)
+    security = _security(role, url, scheme, user, password, options)
+    return SourceUrl(url, scheme, host, port, topic, options, security)
+
+
+def _mqtt_login(role: str, url: str) -> tuple[str, str | None, str | None]:
+    """``(url with its password hidden, user, password)`` of ``mqtt://USER[:PASS]@HOST``."""
+    parts = urlsplit(url.replace("#", "%23"))
+    if "@" not in parts.netloc:
+        return url, None, None
+    userinfo, _, hostport = parts.netloc.rpartition("@")
+    user, sep, password = userinfo.partition(":")
+    if not user:
+        raise ConfigError(f"{role} URL: no user name before '@' (mqtt://USER@HOST)")
+    shown = f"{user}:***@{hostport}" if sep else f"{user}@{hostport}"
+    shown_url = url.replace(parts.netloc, shown, 1)
+    if sep:
+        log.warning(
+            "%s URL %s: a password in a URL is visible to every user of this machine (ps); "
+            "set %s (or ?password_env=NAME) instead",
+            role,
+            shown_url,
+            PASSWORD_ENV,
+        )
+    return shown_url, unquote(user), unquote(password) if sep else None
+
+
+def _security(
+    role: str, url: str, scheme: str, user: str | None, password: str | None,
+    options: dict[str, str],
+) -> MqttSecurity:  # fmt: skip
+    """The login and TLS settings; their options leave ``options``."""
+    env = options.pop("password_env", None)
+    tls = {k: options.pop(k) for k in ("ca", "cert", "key") if k in options}
+    try:
+        return MqttSecurity.from_env(user, password, env, tls=scheme == "mqtts", **tls)
+    except ConfigError as exc:
+        raise ConfigError(f"{role} URL {url!r}: {exc}") from None
 
 
 def _topic_filter_problem(topic: str) -> str | None:
@@ -290,10 +350,13 @@ def parse_sink(url: str) -> SinkUrl:
         path, query = _file_path(role, url, "jsonl")
         options = _options(role, url, scheme, query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme])
         return SinkUrl(url, scheme, path=path, options=options)
-    if scheme not in ("osc", "mqtt"):
+    if scheme not in ("osc", *_MQTT):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"
         )
+    user = password = None
+    if scheme in _MQTT:
+        url, user, password = _mqtt_login(role, url)
     parts = urlsplit(url)
     options = _options(
         role, url, scheme, parts.query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme]
@@ -302,8 +365,12 @@ def parse_sink(url: str) -> SinkUrl:
         raise ConfigError(
             f"{role} URL {url!r}: a {scheme} sink URL has no path {parts.path!r}; use ?prefix=..."
         )
-    host, port = _host_port(role, url, None if scheme == "osc" else 1883, allow_zero=False)
-    return SinkUrl(url, scheme, host, port, options=options)
+    if scheme == "osc":
+        host, port = _host_port(role, url, None, allow_zero=False)
+        return SinkUrl(url, scheme, host, port, options=options)
+    host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
+    security = _security(role, url, scheme, user, password, options)
+    return SinkUrl(url, scheme, host, port, options=options, security=security)
 
 
 # -- building -----------------------------------------------------------------------------
@@ -328,7 +395,7 @@ def make_source(url: str | SourceUrl, markers: Sequence[str], *, max_gap: float 
                 max_gap=max_gap,
                 max_payload=int(o["max_payload"]),
             )
-        if spec.scheme == "mqtt":
+        if spec.scheme in _MQTT:
             from .sources.mqtt import MqttSource
 
             return MqttSource(
@@ -341,6 +408,7 @@ def make_source(url: str | SourceUrl, markers: Sequence[str], *, max_gap: float 
                 qos=int(o["qos"]),
                 max_gap=max_gap,
                 max_payload=int(o["max_payload"]),
+                security=spec.security,
             )
         from .formats import read_recording
         from .sources.replay import ReplaySource
@@ -363,7 +431,13 @@ def make_sink(url: str | SinkUrl, *, symbol_names: dict[int, str] | None = None)
     from .sinks.mqtt import MqttSink
 
     try:
-        return MqttSink(spec.host, spec.port, topic_prefix=o["prefix"], symbol_names=symbol_names)
+        return MqttSink(
+            spec.host,
+            spec.port,
+            topic_prefix=o["prefix"],
+            symbol_names=symbol_names,
+            security=spec.security,
+        )
     except StreamrecError as exc:
         raise type(exc)(f"sink {spec.url!r}: {exc}") from exc
 

@@ -8,6 +8,7 @@ Persistence is off, so a restart also forgets retained messages and sessions.
 
 from __future__ import annotations
 
+import getpass
 import os
 import shutil
 import socket
@@ -43,17 +44,21 @@ def free_port(host: str = "127.0.0.1") -> int:
 class MosquittoBroker:
     """One ``mosquitto`` process on ``host:port``; stop / start / restart keep the port."""
 
-    def __init__(self, binary: str, workdir: Path, host: str = "127.0.0.1") -> None:
+    def __init__(
+        self, binary: str, workdir: Path, host: str = "127.0.0.1", listeners: str | None = None
+    ) -> None:
         self.binary = binary
         self.host = host
         self.port = free_port(host)
         self.workdir = workdir
         self.config = workdir / "mosquitto.conf"
         self.log = workdir / "mosquitto.log"
+        if listeners is None:
+            listeners = f"listener {self.port} {host}\nallow_anonymous true\n"
         self.config.write_text(
-            f"listener {self.port} {host}\n"
-            "allow_anonymous true\n"
-            "persistence false\n"
+            # run as whoever runs the tests (as root, mosquitto would drop to a user that
+            # cannot read the test's certificates and password file)
+            f"user {getpass.getuser()}\n" + listeners + "persistence false\n"
             "log_dest stderr\n"
             "log_type error\n"
             "log_type warning\n"
@@ -132,3 +137,75 @@ def mosquitto(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MosquittoBro
         yield broker
     finally:
         broker.stop()
+
+
+# -- logins and TLS ------------------------------------------------------------------------
+
+
+class SecureBroker:
+    """A Mosquitto with three listeners: ``login`` (plain TCP, user ``alice`` / password
+    ``s3cret`` required), ``tls`` (TLS, the same login) and ``mtls`` (TLS, a client
+    certificate required). Certificates are made here with ``openssl``: a CA, a server
+    certificate for 127.0.0.1, and a client certificate."""
+
+    USER, PASSWORD = "alice", "s3cret"
+
+    def __init__(self, binary: str, workdir: Path) -> None:
+        self.dir = workdir
+        self.make_certificates()
+        pw = workdir / "passwords"
+        subprocess.run(
+            ["mosquitto_passwd", "-c", "-b", str(pw), self.USER, self.PASSWORD],
+            check=True, capture_output=True,
+        )  # fmt: skip
+        self.login_port, self.tls_port, self.mtls_port = free_port(), free_port(), free_port()
+        tls = (f"cafile {self.ca}\ncertfile {workdir / 'server.crt'}\n"
+               f"keyfile {workdir / 'server.key'}\n")  # fmt: skip
+        listeners = (
+            "per_listener_settings true\n"
+            f"listener {self.login_port} 127.0.0.1\nallow_anonymous false\npassword_file {pw}\n"
+            f"listener {self.tls_port} 127.0.0.1\nallow_anonymous false\npassword_file {pw}\n"
+            + tls
+            + f"listener {self.mtls_port} 127.0.0.1\nallow_anonymous true\n"
+            + tls
+            + "require_certificate true\n"
+        )
+        self.broker = MosquittoBroker(binary, workdir, listeners=listeners)
+        self.broker.port = self.login_port  # start() waits for this one
+
+    @property
+    def ca(self) -> Path:
+        return self.dir / "ca.crt"
+
+    def make_certificates(self) -> None:
+        d = self.dir
+
+        def openssl(*args: str) -> None:
+            subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=d)
+
+        openssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key",
+                "-out", "ca.crt", "-days", "2", "-subj", "/CN=streamrec test CA")  # fmt: skip
+        (d / "san.ext").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
+        for name, ext in (("server", ["-extfile", "san.ext"]), ("client", [])):
+            openssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key",
+                    "-out", f"{name}.csr", "-subj", f"/CN={name}")  # fmt: skip
+            openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.crt", "-CAkey", "ca.key",
+                    "-CAcreateserial", "-out", f"{name}.crt", "-days", "2", *ext)  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def secure_broker(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SecureBroker]:
+    """A running :class:`SecureBroker`; FAILS where mosquitto or openssl is missing."""
+    binary = find_mosquitto()
+    if binary is None or shutil.which("openssl") is None or not shutil.which("mosquitto_passwd"):
+        pytest.fail(
+            f"the MQTT login / TLS tests need mosquitto, mosquitto_passwd and openssl: "
+            f"{INSTALL_HINT} openssl",
+            pytrace=False,
+        )
+    secure = SecureBroker(binary, tmp_path_factory.mktemp("mosquitto-tls"))
+    secure.broker.start()
+    try:
+        yield secure
+    finally:
+        secure.broker.stop()

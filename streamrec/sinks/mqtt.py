@@ -42,6 +42,7 @@ from typing import Any
 import aiomqtt
 
 from ..errors import ConfigError, InputError, SourceError, StreamrecError
+from ..mqtt_security import MqttSecurity, fatal_connect_error
 from ..sessions import session_problem
 from ..sources.base import RateLimitedLog
 from .base import Event, Sink, SinkStats, event_json
@@ -120,6 +121,10 @@ class MqttSink(Sink):
         the connection and reconnecting.
     close_timeout:
         On close, how long to keep trying to deliver queued events and the offline status.
+    security:
+        Login and TLS (:class:`~streamrec.mqtt_security.MqttSecurity`); a broker that
+        refuses them fails the sink (later sends raise
+        :class:`~streamrec.errors.SourceError`).
     """
 
     def __init__(
@@ -136,6 +141,7 @@ class MqttSink(Sink):
         keepalive: int = 10,
         timeout: float = 5.0,
         close_timeout: float = 5.0,
+        security: MqttSecurity | None = None,
     ) -> None:
         super().__init__()
         self.host = host
@@ -149,6 +155,7 @@ class MqttSink(Sink):
         self.keepalive = keepalive
         self.timeout = timeout
         self.close_timeout = close_timeout
+        self.security = security or MqttSecurity()
         if not isinstance(port, int) or not 0 < port < 65536:
             raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
         if not isinstance(queue_size, int) or queue_size < 1:
@@ -347,7 +354,11 @@ class MqttSink(Sink):
                 except* aiomqtt.MqttError as group:
                     exc = group.exceptions[0]
                     self._stats.connect_failures += 1
-                    if self._connected.is_set():
+                    if (why := fatal_connect_error(exc)) is not None:
+                        log.error("MQTT sink to %s:%d: %s", self.host, self.port, why)
+                        self._failure = SourceError(why)
+                        self._failure.__cause__ = exc
+                    elif self._connected.is_set():
                         self._connected.clear()
                         ever_connected = True
                         delay = self.reconnect_interval
@@ -372,6 +383,8 @@ class MqttSink(Sink):
                             len(self._queue),
                             delay,
                         )
+                if self._failure is not None:
+                    return
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, self.max_reconnect_interval)
         except Exception as exc:  # not the broker being away: a bug or a bad setting
@@ -389,6 +402,7 @@ class MqttSink(Sink):
             self.port,
             identifier=self._identifier,
             will=will,
+            **self.security.client_options(),
             keepalive=self.keepalive,
             timeout=self.timeout,
         )

@@ -47,6 +47,7 @@ from paho.mqtt.reasoncodes import ReasonCode
 from ..errors import ConfigError
 from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
 from ..limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
+from ..mqtt_security import MqttSecurity, fatal_connect_error
 from ..sessions import session_problem
 from .base import TRACKED_SESSIONS, QueueSource, SourceStats
 
@@ -113,6 +114,9 @@ class MqttSource(QueueSource):
         A session's clock going back more than this many seconds is a new take (kept).
     max_payload:
         Longer payloads are refused before parsing (``stats.oversize``).
+    security:
+        Login and TLS (:class:`~streamrec.mqtt_security.MqttSecurity`); a broker that
+        refuses them ends the stream with :class:`~streamrec.errors.SourceError`.
 
     ::
 
@@ -138,11 +142,13 @@ class MqttSource(QueueSource):
         timeout: float = 5.0,
         max_gap: float = MAX_GAP_S,
         max_payload: int = MAX_PAYLOAD_BYTES,
+        security: MqttSecurity | None = None,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap)
         if not isinstance(max_payload, int) or max_payload < 1:
             raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
         self.max_payload = max_payload
+        self.security = security or MqttSecurity()
         self.markers = tuple(markers)
         self.host = host
         self.port = port
@@ -241,6 +247,10 @@ class MqttSource(QueueSource):
                 await self._connection(reconnecting=ever_connected)
             except aiomqtt.MqttError as exc:
                 self._stats.connect_failures += 1
+                if (why := fatal_connect_error(exc)) is not None:
+                    self._connected.clear()
+                    self._fail(exc, why)
+                    return
                 if self._connected.is_set():
                     self._connected.clear()
                     ever_connected = True
@@ -282,6 +292,7 @@ class MqttSource(QueueSource):
             self.port,
             identifier=self._identifier,
             queue_type=Handoff,
+            **self.security.client_options(),
             keepalive=self.keepalive,
             timeout=self.timeout,
         )

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import logging
 import socket
 import time
@@ -29,6 +30,16 @@ log = logging.getLogger(__name__)
 #: Socket receive buffer asked for (the kernel caps it at net.core.rmem_max): bursts of
 #: frames wait there while the event loop is busy instead of being dropped by the kernel.
 RECEIVE_BUFFER = 4 << 20
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names this machine only (127.x, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: it resolves to some interface
+        return False
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -132,6 +143,15 @@ class OscSource(QueueSource):
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer)
             self._bound_port = int(sock.getsockname()[1])
         log.info("%s listening (%d markers)", self.name, len(self.markers))
+        if not is_loopback(self.host):
+            log.warning(
+                "%s: listening beyond this machine: any host that reaches %s:%d can send "
+                "frames (and create sessions); bind 127.0.0.1 unless the sender is elsewhere "
+                "on a network you trust (docs/LIVE.md)",
+                self.name,
+                self.host,
+                self.port,
+            )
 
     async def _shutdown(self) -> None:
         if self._transport is not None:
