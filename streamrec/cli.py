@@ -201,6 +201,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     if not args.idle_flush >= 0:
         raise ConfigError(f"--idle-flush must be >= 0 seconds, got {args.idle_flush}")
+    if not args.silence_flush >= 0:
+        raise ConfigError(f"--silence-flush must be >= 0 seconds, got {args.silence_flush}")
     if not args.max_gap > 0:
         raise ConfigError(f"--max-gap must be > 0 seconds, got {args.max_gap}")
     if not args.max_sessions > 0:
@@ -243,6 +245,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 status=show if tty else None,
                 stop=stop,
                 idle_flush=args.idle_flush or None,
+                silence_flush=args.silence_flush or None,
                 max_gap=args.max_gap,
                 max_sessions=args.max_sessions,
                 recognizer_options={"candidates": True} if args.candidates else None,
@@ -418,7 +421,16 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=2.0,
         metavar="S",
-        help="decide a session's pending motions after S seconds without frames (default 2; "
+        help="decide a session's pending motions once it sent nothing for S seconds while "
+        "other sessions' frames kept coming (default 2; 0: off)",
+    )
+    p.add_argument(
+        "--silence-flush",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="decide every session's pending motions once the source delivered nothing at "
+        "all for S seconds; a shorter stall (a frozen broker) changes nothing (default 10; "
         "0: only at the end)",
     )
     p.add_argument(

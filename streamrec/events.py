@@ -1,8 +1,14 @@
-"""What the stages emit: frozen dataclasses, one per kind of event."""
+"""What the stages emit: frozen dataclasses, one per kind of event.
+
+The events a live pipeline sends carry an ``id`` (``RUN-N``: the run's random tag and
+the event's number in it; not compared by ``==``). It is the same on every delivery of
+the event, so a receiver that may see an event twice (MQTT QoS 1 is at-least-once) drops
+the second by it. Events of the offline recognizer have none (``""``, left out of JSON).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -100,6 +106,7 @@ class Symbol:
     rest: bool
     decided_at: int
     end_kind: int = 0
+    id: str = field(default="", compare=False)
 
     def to_json(self, names: dict[int, str] | None = None) -> dict[str, Any]:
         """``{"type": "segment", "part", "symbol", "start", "end"}``."""
@@ -109,7 +116,7 @@ class Symbol:
             "symbol": names[self.symbol] if names else f"{self.part}:{self.symbol}",
             "start": round(self.start, 6),
             "end": round(self.end, 6),
-        }
+        } | _id(self.id)
 
 
 @dataclass(frozen=True)
@@ -129,6 +136,7 @@ class Detection:
     decided_at: float
     start_frame: int = -1
     end_frame: int = -1
+    id: str = field(default="", compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """``{"type": "motion", "label", "start", "end", "score", "part", "decided_at"}``."""
@@ -140,7 +148,7 @@ class Detection:
             "score": round(self.score, 6),
             "part": self.part,
             "decided_at": round(self.decided_at, 6),
-        }
+        } | _id(self.id)
 
 
 @dataclass(frozen=True)
@@ -159,6 +167,7 @@ class Candidate:
     progress: float
     decided_at: float
     part: str = "body"
+    id: str = field(default="", compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """``{"type": "candidate", "label", "start", "score", "progress", "decided_at"}``."""
@@ -169,7 +178,7 @@ class Candidate:
             "score": round(self.score, 6),
             "progress": round(self.progress, 6),
             "decided_at": round(self.decided_at, 6),
-        }
+        } | _id(self.id)
 
 
 @dataclass(frozen=True)
@@ -180,6 +189,7 @@ class Cancel:
     start: float
     decided_at: float
     part: str = "body"
+    id: str = field(default="", compare=False)
 
     def to_json(self) -> dict[str, Any]:
         """``{"type": "cancel", "label", "start", "decided_at"}``."""
@@ -188,7 +198,12 @@ class Cancel:
             "label": self.label,
             "start": round(self.start, 6),
             "decided_at": round(self.decided_at, 6),
-        }
+        } | _id(self.id)
+
+
+def _id(event_id: str) -> dict[str, str]:
+    """The ``"id"`` key of an event that has one (given by the live pipeline)."""
+    return {"id": event_id} if event_id else {}
 
 
 @dataclass(frozen=True, eq=False)

@@ -18,8 +18,10 @@ decides and closes the sinks. One :class:`asyncio.TaskGroup` owns every task:
   sink whose ``send`` takes no ``session``). A full queue makes ``recognize`` wait (and
   the source's own bounded queue then counts what it has to drop): nothing is lost
   silently. A failing send is counted and logged; the other sinks and recognition go on;
-* ``status``: every ``status_interval`` seconds calls ``status(PipelineStatus)`` and
-  flushes sessions idle for ``idle_flush`` seconds (their next frame starts afresh);
+* ``status``: every ``status_interval`` seconds calls ``status(PipelineStatus)``, gives
+  the losses to sinks that report them (``report``), and flushes idle sessions (their
+  next frame starts afresh): silent for ``idle_flush`` seconds while others' frames kept
+  coming, or, all of them, when the whole source was silent for ``silence_flush``;
 * ``stop``: waits for the ``stop`` event and closes the source (end of stream).
 
 A frame a recognizer cannot take (time not increasing in its session, infinite
@@ -38,9 +40,10 @@ import contextlib
 import inspect
 import logging
 import math
+import secrets
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -335,13 +338,13 @@ def _us(seconds: float | None) -> str:
 
 
 class _Session:
-    __slots__ = ("last_time", "recognizer", "seen", "stats")
+    __slots__ = ("last_time", "received", "recognizer", "stats")
 
     def __init__(self, recognizer: Recognizer, stats: SessionStats) -> None:
         self.recognizer = recognizer
         self.stats = stats
         self.last_time = -math.inf
-        self.seen = time.perf_counter()
+        self.received = time.perf_counter()  # receipt of its last frame
 
 
 _Item = tuple[str, Event, float | None]  # session, event, receipt of its frame (None: flush)
@@ -369,6 +372,7 @@ class _Pipeline:
         idle_flush: float | None,
         recognizer_options: dict[str, Any],
         max_sessions: int = MAX_SESSIONS,
+        silence_flush: float | None = None,
     ) -> None:
         self.max_sessions = max_sessions
         self.max_gap = float(recognizer_options.get("max_gap", MAX_GAP_S))
@@ -379,6 +383,8 @@ class _Pipeline:
         self.stop = stop
         self.status_interval = status_interval
         self.idle_flush = idle_flush
+        self.silence_flush = silence_flush
+        self._arrival = time.perf_counter()  # receipt of the latest frame fed
         self.recognizer_options = recognizer_options
         self.stats = PipelineStats()
         self._n_markers = len(model.markers)
@@ -396,6 +402,7 @@ class _Pipeline:
         self._log = RateLimitedLog(log)
         self._error: BaseException | None = None
         self._t0 = time.perf_counter()
+        self._run = secrets.token_hex(4)  # events' ids: RUN-N
         self._udp_port: int | None = None
         self._udp_base: int | None = None
         self._udp_last: int | None = None
@@ -516,14 +523,11 @@ class _Pipeline:
             await asyncio.sleep(self.status_interval)
             now = time.perf_counter()
             self._kernel_drops()
-            if self.idle_flush is not None:
-                idle = [n for n, s in self._live.items() if now - s.seen > self.idle_flush]
-                if idle:
-                    async with self._lock:
-                        for name in idle:
-                            if name in self._live and now - self._live[name].seen > self.idle_flush:
-                                log.info("session %r idle: flushing its recognizer", name)
-                                await self._flush_session(name)
+            if self._idle(now):
+                async with self._lock:
+                    for name in self._idle(now):
+                        log.info("session %r idle: flushing its recognizer", name)
+                        await self._flush_session(name)
             fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
             last_frames, last_t = self.stats.frames, now
             if self.status is not None or self._reporters:
@@ -532,6 +536,20 @@ class _Pipeline:
                     report(snapshot.losses)
                 if self.status is not None:
                     self.status(snapshot)
+
+    def _idle(self, now: float) -> list[str]:
+        """Sessions to flush: silent for ``idle_flush`` seconds while frames of others
+        kept arriving, or all of them once nothing at all came for ``silence_flush``. A
+        stall of the whole stream shorter than that (a frozen broker) flushes nothing;
+        neither does anything while frames wait in the source's queue."""
+        if getattr(self.source, "pending", 0):
+            return []
+        if self.silence_flush is not None and now - self._arrival > self.silence_flush:
+            return list(self._live)
+        if self.idle_flush is None:
+            return []
+        latest = self._arrival
+        return [n for n, s in self._live.items() if latest - s.received > self.idle_flush]
 
     async def _watch_stop(self) -> None:
         assert self.stop is not None
@@ -697,7 +715,8 @@ class _Pipeline:
                 self.stats.busy += time.perf_counter() - t0
             if rec.restarts != restarts:
                 self._restarted(s, name, rec.restarts - restarts)
-            s.seen = time.perf_counter()
+            s.received = good[-1].received or time.perf_counter()
+            self._arrival = max(self._arrival, s.received)
             s.stats.frames += len(good)
             self.stats.frames += len(good)
             fed.extend(good)
@@ -733,9 +752,11 @@ class _Pipeline:
 
     async def _emit(self, items: list[_Item]) -> None:
         st = self.stats
-        for item in items:
-            name, event, _ = item
+        for name, event, received in items:
             st.events += 1
+            if is_dataclass(event) and hasattr(event, "id"):
+                event = replace(event, id=f"{self._run}-{st.events}")
+            item = (name, event, received)
             # (an evicted session's counters may be forgotten already: a throwaway then)
             ss = st.sessions.get(name) or SessionStats()
             if isinstance(event, Detection):
@@ -795,6 +816,7 @@ async def run_pipeline(
     stop: asyncio.Event | None = None,
     status_interval: float = 0.5,
     idle_flush: float | None = None,
+    silence_flush: float | None = None,
     max_gap: float = MAX_GAP_S,
     max_sessions: int = MAX_SESSIONS,
     recognizer_options: dict[str, Any] | None = None,
@@ -805,7 +827,9 @@ async def run_pipeline(
     ``source`` must be started (inside its ``async with``); its frames carry the model's
     markers in the model's order (the sources map them). The sinks are opened here and
     closed at the end. ``status(PipelineStatus)`` is called every ``status_interval``
-    seconds; ``idle_flush`` (seconds) flushes a session that sent nothing that long;
+    seconds; ``idle_flush`` (seconds) flushes a session that sent nothing that long
+    while other sessions' frames kept coming, ``silence_flush`` every session once the
+    source delivered nothing at all that long (a stall shorter than it changes nothing);
     ``max_gap`` (seconds): a session's clock jumping further than this, either way, ends
     its stream and starts a new one (:class:`~streamrec.recognizer.Recognizer`); the
     source should use the same (its ``max_gap``). At most ``max_sessions`` sessions are
@@ -817,8 +841,9 @@ async def run_pipeline(
     """
     if not (isinstance(status_interval, int | float) and status_interval > 0):
         raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
-    if idle_flush is not None and not (isinstance(idle_flush, int | float) and idle_flush > 0):
-        raise ConfigError(f"idle_flush must be None or a positive number, got {idle_flush!r}")
+    for name, value in (("idle_flush", idle_flush), ("silence_flush", silence_flush)):
+        if value is not None and not (isinstance(value, int | float) and value > 0):
+            raise ConfigError(f"{name} must be None or a positive number, got {value!r}")
     if not (isinstance(max_gap, int | float) and max_gap > 0):
         raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
     if not (isinstance(max_sessions, int) and max_sessions > 0):
@@ -834,5 +859,6 @@ async def run_pipeline(
         idle_flush,
         options,
         max_sessions,
+        silence_flush,
     )
     return await pipeline.run()

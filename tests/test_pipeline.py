@@ -120,6 +120,16 @@ def assert_same(got: list[Any], expected: list[Any]) -> None:
     assert any(isinstance(e, Detection) and e.part == "body" for e in expected)
 
 
+def without_ids(objs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The JSON objects without their ``id``, after checking that each has its own
+    ``RUN-N`` id, numbered in order within one run."""
+    ids = [obj["id"] for obj in objs]
+    runs = {i.rpartition("-")[0] for i in ids}
+    numbers = [int(i.rpartition("-")[2]) for i in ids]
+    assert len(runs) <= 1 and numbers == sorted(set(numbers)), ids
+    return [{k: v for k, v in obj.items() if k != "id"} for obj in objs]
+
+
 class ListSink:
     """Keeps every ``(session, event)``."""
 
@@ -138,7 +148,8 @@ class ListSink:
 
 
 class ListSource:
-    """Frames from a list (no checks), optionally pausing before some of them."""
+    """Frames from a list (no checks, stamped ``received`` as they are taken),
+    optionally pausing before some of them."""
 
     def __init__(self, frames: list[Frame], pauses: dict[int, float] | None = None) -> None:
         self.frames = frames
@@ -161,7 +172,10 @@ class ListSource:
             self.stats.received += 1
             self.stats.accepted += 1
             await asyncio.sleep(0)
-            yield frame
+            # stamped on receipt, as a real source does
+            yield Frame(
+                frame.session, frame.time, frame.positions, frame.frame, time.perf_counter()
+            )
 
 
 def frames_of(rec: Recording, session: str = "default") -> list[Frame]:
@@ -313,7 +327,7 @@ def test_two_sessions_over_mqtt_binary_in_and_mqtt_out(
         expected = batch(data.model, rec.positions.astype(np.float32), rec.times)
         assert_same(sink.events(name), expected)
         mine = [obj for topic, obj in published if topic == f"test-pipeline-out/{name}/motion"]
-        assert mine == [event_json(e) for e in expected if isinstance(e, Detection)]
+        assert without_ids(mine) == [event_json(e) for e in expected if isinstance(e, Detection)]
 
 
 def test_malformed_and_out_of_order_packets_mid_stream_are_counted_and_skipped(
@@ -436,24 +450,68 @@ def test_stop_flushes_pending_decisions_and_closes_the_sinks(data: Data) -> None
     assert "frames/s" in statuses[-1].line() and statuses[-1].sessions == 1
 
 
-def test_an_idle_session_is_flushed_and_starts_afresh(data: Data) -> None:
+def test_a_silent_source_flushes_its_sessions_and_they_start_afresh(data: Data) -> None:
     rec = data.take
     frames = frames_of(rec.frames(0, 1200), "alice")
     later = [
-        Frame("alice", f.time + 100.0, f.positions, f.frame, f.received)
+        Frame("alice", f.time + 3.0, f.positions, f.frame, f.received)
         for f in frames_of(rec.frames(0, 1200))
     ]
     sink = ListSink()
 
     async def main() -> PipelineStats:
         source = ListSource(frames + later, pauses={len(frames): 0.6})
+        return await run_pipeline(
+            data.model, source, [sink], silence_flush=0.2, status_interval=0.05
+        )
+
+    stats = run(main)
+    assert stats.sessions["alice"].recognizers == 2 and stats.restarts == 0
+    first = batch(data.model, rec.positions[:1200], rec.times[:1200])
+    second = batch(data.model, rec.positions[:1200], rec.times[:1200] + 3.0)
+    assert [key(e) for e in sink.events()] == [key(e) for e in first + second]
+
+
+def test_a_stall_of_the_whole_stream_flushes_nothing(data: Data) -> None:
+    """A frozen broker: nothing arrives for a while, then the frames that waited, their
+    times continuous. Shorter than ``silence_flush``, it changes nothing (an 8 s stall
+    used to reset the recognizer mid-motion: 15 motions against 13 offline)."""
+    rec = data.take
+    frames = frames_of(rec, "alice")
+    sink = ListSink()
+
+    async def main() -> PipelineStats:
+        source = ListSource(frames, pauses={1500: 0.8, 3000: 0.8})
+        return await run_pipeline(
+            data.model, source, [sink], idle_flush=0.2, silence_flush=5.0, status_interval=0.05
+        )
+
+    stats = run(main)
+    assert stats.sessions["alice"].recognizers == 1
+    assert_same(sink.events(), batch(data.model, rec.positions, rec.times))
+
+
+def test_a_session_silent_while_others_go_on_is_flushed(data: Data) -> None:
+    rec = data.take
+    alice = frames_of(rec.frames(0, 1000), "alice")
+    bob = frames_of(rec, "bob")
+    # alice stops after 1000 frames; bob goes on for about half a second more
+    mixed = [f for pair in zip(alice, bob[:1000], strict=True) for f in pair] + bob[1000:]
+    pauses = {2000 + k: 0.02 for k in range(0, len(bob) - 1000, 60)}
+    sink = ListSink()
+
+    async def main() -> PipelineStats:
+        source = ListSource(mixed, pauses=pauses)
         return await run_pipeline(data.model, source, [sink], idle_flush=0.2, status_interval=0.05)
 
     stats = run(main)
-    assert stats.sessions["alice"].recognizers == 2
-    first = batch(data.model, rec.positions[:1200], rec.times[:1200])
-    second = batch(data.model, rec.positions[:1200], rec.times[:1200] + 100.0)
-    assert [key(e) for e in sink.events()] == [key(e) for e in first + second]
+    assert stats.sessions["alice"].recognizers == 1
+    # alice was flushed while bob went on: her last events were decided before his end
+    alice_events = sink.events("alice")
+    assert alice_events == batch(data.model, rec.positions[:1000], rec.times[:1000])
+    order = [s for s, _ in sink.items]
+    last_alice = max(i for i, s in enumerate(order) if s == "alice")
+    assert any(s == "bob" for s in order[last_alice + 1 :])
 
 
 def test_a_failing_sink_is_counted_and_the_others_get_everything(data: Data) -> None:
@@ -663,7 +721,7 @@ def test_run_on_a_file_writes_every_event_as_json_lines(
     assert cli_main(["run", str(data.model_path), "--source", src, "--sink", f"jsonl:{out}"]) == 0
     lines = [json.loads(x) for x in out.read_text().splitlines()]
     expected = batch(data.model, data.take.positions, data.take.times)
-    assert lines == [{**event_json(e), "session": "p1"} for e in expected]
+    assert without_ids(lines) == [{**event_json(e), "session": "p1"} for e in expected]
     err = capsys.readouterr().err
     assert f"{data.take.n_frames} frames from 1 session(s)" in err and "lost 0" in err
 
@@ -697,7 +755,7 @@ def test_sigint_flushes_pending_decisions_and_exits_0(data: Data, tmp_path: Path
     assert 0 < k < data.take.n_frames
     lines = [json.loads(x) for x in out_path.read_text().splitlines()]
     expected = batch(data.model, data.take.positions[:k], data.take.times[:k])
-    assert lines == [{**event_json(e), "session": "default"} for e in expected]
+    assert without_ids(lines) == [{**event_json(e), "session": "default"} for e in expected]
     # the flush decided something the stream alone had not: the last lines come from it
     r = Recognizer(data.model)
     unflushed = r.update_block(data.take.positions[:k], data.take.times[:k])
