@@ -70,9 +70,40 @@ def cmd_segment(args: argparse.Namespace) -> int:
 
 
 def _takes(paths: Sequence[str], units: str | None):
+    """Recordings and their labels; a warning for every label outside its recording."""
     from .formats import read_recording, read_sidecar_labels
 
-    return [(read_recording(p, units=units), read_sidecar_labels(p)) for p in paths]
+    takes = []
+    for p in paths:
+        rec, labels = read_recording(p, units=units), read_sidecar_labels(p)
+        t0, t1 = float(rec.times[0]), float(rec.times[-1])
+        outside = [lab for lab in labels if lab.end < t0 or lab.start > t1]
+        beyond = [lab for lab in labels if lab not in outside and (lab.start < t0 or lab.end > t1)]
+        for what, found in (("lie outside", outside), ("reach beyond", beyond)):
+            if found:
+                shown = ", ".join(f"{x.label} {x.start:g}-{x.end:g} s" for x in found[:3])
+                print(
+                    f"warning: {p}: {len(found)} label(s) {what} the recording's "
+                    f"{t0:g}-{t1:g} s ({shown}{', ...' if len(found) > 3 else ''})",
+                    file=sys.stderr,
+                )
+        takes.append((rec, labels))
+    return takes
+
+
+def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
+    """Warn about the model's markers that are missing in every frame of ``rec``."""
+    import numpy as np
+
+    positions = rec.positions  # type: ignore[attr-defined]
+    names = list(rec.markers)  # type: ignore[attr-defined]
+    empty = [m for m in markers if m in names and np.isnan(positions[:, names.index(m)]).all()]
+    if empty:
+        print(
+            f"warning: {path}: the model's markers {', '.join(empty)} are missing in every "
+            "frame; recognition works without them, but worse",
+            file=sys.stderr,
+        )
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -139,6 +170,7 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     missing = [m for m in model.markers if m not in rec.markers]
     if missing:
         raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
+    _missing_markers(args.recording, rec, model.markers)
     rec = rec.select(model.markers)
     r = Recognizer(
         model,
@@ -161,6 +193,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     model = Model.load(args.model)
     takes = _takes(args.recordings, args.units)
+    known = set(model.labels)
+    unknown: dict[str, int] = {}
+    for _, labels in takes:
+        for lab in labels:
+            if lab.label not in known:
+                unknown[lab.label] = unknown.get(lab.label, 0) + 1
+    if unknown:
+        shown = ", ".join(f"{k} ({n})" for k, n in sorted(unknown.items()))
+        print(
+            f"warning: the model knows no motion of these labels; they count as misses: {shown}",
+            file=sys.stderr,
+        )
     result = evaluate_recordings(model, takes, mode=args.mode, method=args.method)
     print(format_report(result))
     if args.json:

@@ -149,6 +149,13 @@ class Model:
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"{path}: no such model file")
+        with path.open("rb") as fh:
+            magic = fh.read(4)
+        if magic != b"PK\x03\x04":
+            raise ModelError(
+                f"{path}: not a streamrec model (not an .npz file: it starts with {magic!r}; "
+                "make one with `streamrec train`)"
+            )
         try:
             with np.load(path, allow_pickle=False) as z:
                 files = {k: z[k] for k in z.files}
@@ -201,6 +208,7 @@ class Model:
                 states, offsets = files["body_states"], files["body_offsets"]
                 if len(offsets) != len(meta["body_references"]) + 1 or tables is None:
                     raise ValueError("body reference arrays do not match the metadata")
+                _check_offsets("body", offsets, len(states))
                 for i, r in enumerate(meta["body_references"]):
                     seq = np.ascontiguousarray(states[offsets[i] : offsets[i + 1]], np.int64)
                     if seq.ndim != 2 or seq.shape[0] == 0 or seq.shape[1] != len(parts):
@@ -224,6 +232,7 @@ class Model:
                 poses, offsets = files["pose_states"], files["pose_offsets"]
                 if len(offsets) != len(meta["pose_references"]) + 1:
                     raise ValueError("pose reference arrays do not match the metadata")
+                _check_offsets("pose", offsets, len(poses))
                 mean = np.asarray(files["pose_mean"], np.float64)
                 basis = np.asarray(files["pose_basis"], np.float64)
                 full = 6 * len(pose.get("parts", ()))
@@ -249,7 +258,7 @@ class Model:
                             r["label"], seq, float(r["threshold"]), r.get("source", ""), share
                         )
                     )
-            return cls(
+            model = cls(
                 markers=tuple(meta["markers"]),
                 parts=parts,
                 fps=float(meta["fps"]),
@@ -268,5 +277,63 @@ class Model:
                 pose_references=pose_refs,
                 pose_projection=projection,
             )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelError(f"{path}: model file is incomplete or inconsistent: {exc!r}") from exc
+            check_model(model)
+        except ModelError as exc:
+            raise ModelError(f"{path}: model file is inconsistent: {exc}") from None
+        except (KeyError, IndexError) as exc:
+            raise ModelError(f"{path}: model file is incomplete: no {exc}") from exc
+        except (TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise ModelError(f"{path}: model file is inconsistent: {exc}") from exc
+        return model
+
+
+def _check_offsets(kind: str, offsets: np.ndarray, n: int) -> None:
+    if (
+        offsets.ndim != 1
+        or offsets.dtype.kind not in "iu"
+        or offsets[0] != 0
+        or offsets[-1] != n
+        or np.any(np.diff(offsets) < 1)
+    ):
+        raise ValueError(f"{kind} reference offsets do not index its {n} states")
+
+
+def check_model(m: Model) -> None:
+    """Every cross-reference of a model holds, else :class:`ModelError` naming the first
+    that does not (what :meth:`Model.load` checks after reading the arrays)."""
+
+    def fail(why: str) -> None:
+        raise ModelError(why)
+
+    if not m.markers or not all(isinstance(x, str) and x for x in m.markers):
+        fail(f"markers must be non-empty names, got {list(m.markers)!r}")
+    if len(set(m.markers)) != len(m.markers):
+        fail("markers are not distinct")
+    if not (np.isfinite(m.fps) and m.fps > 0):
+        fail(f"frame rate {m.fps!r} is not a positive number")
+    unknown = [p for p in (*m.parts, *m.pose_parts) if p not in m.markers]
+    if unknown:
+        fail(f"parts {unknown} are not among the markers")
+    if set(m.codebooks) != set(m.parts):
+        fail("there is not one codebook per part")
+    for i, r in enumerate(m.references):
+        if r.part not in m.codebooks:
+            fail(f"reference {i} ({r.label!r}) is of part {r.part!r}, which has no codebook")
+        k = m.codebooks[r.part].n_clusters
+        if not r.symbols or min(r.symbols) < 0 or max(r.symbols) >= k:
+            fail(f"reference {i} ({r.label!r}, {r.part}) holds symbols outside 0..{k - 1}")
+    kinds = {
+        "": [(r.label, r.threshold) for r in m.references],
+        "body ": [(r.label, r.threshold) for r in m.body_references],
+        "pose ": [(r.label, r.threshold) for r in m.pose_references],
+    }
+    for kind, named in kinds.items():
+        for i, (label, threshold) in enumerate(named):
+            if not isinstance(label, str) or not label:
+                fail(f"{kind}reference {i} has no label")
+            if not (np.isfinite(threshold) and threshold >= 0):
+                fail(f"{kind}reference {i} ({label!r}) has threshold {threshold!r}")
+    if m.pose_references and not m.pose_parts:
+        fail("pose references but no pose parts")
+    if m.method not in METHODS:  # pragma: no cover - the property picks among them
+        fail(f"unknown method {m.method!r}")

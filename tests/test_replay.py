@@ -418,6 +418,6 @@ def test_replay_tool_bad_recording_and_unreachable_broker(
     assert main([str(tmp_path / "nope.npz"), "--to", "osc://127.0.0.1:9000"]) == 2
     assert "nope.npz" in capsys.readouterr().err
     path = tmp_path / "take.npz"
-    write_recording(path, random_motion(0, n_frames=5, n_parts=1))
+    write_recording(path, random_motion(0, n_frames=5, n_parts=1, gaps=False))
     assert main([str(path), "--to", "mqtt://127.0.0.1:1/mocap/a/frame"]) == 1
     assert "cannot connect to the MQTT broker 127.0.0.1:1" in capsys.readouterr().err

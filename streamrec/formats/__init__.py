@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import RecordingError
 from ..recording import Recording
 from .c3d import read_c3d
@@ -29,17 +31,27 @@ def read_recording(path: str | os.PathLike[str], *, units: str | None = None) ->
     """
     p = Path(path)
     suffix = p.suffix.lower()
+    if not p.exists():
+        raise RecordingError(f"{p}: no such file")
+    if suffix not in READ_SUFFIXES:
+        raise RecordingError(
+            f"{p}: unknown recording suffix {p.suffix!r}: expected one of "
+            f"{', '.join(READ_SUFFIXES)}"
+        )
     if suffix == ".c3d":
-        return read_c3d(p, units=units)
-    if suffix == ".csv":
-        return read_csv(p, units=units)
-    if suffix == ".npz":
+        rec = read_c3d(p, units=units)
+    elif suffix == ".csv":
+        rec = read_csv(p, units=units)
+    else:
         if units is not None:
             raise RecordingError(f"{p}: units={units!r} given, but .npz recordings are in metres")
-        return read_npz(p)
-    raise RecordingError(
-        f"{p}: unknown recording suffix {p.suffix!r}: expected one of {', '.join(READ_SUFFIXES)}"
-    )
+        rec = read_npz(p)
+    if rec.positions.size and not np.isfinite(rec.positions).any():
+        raise RecordingError(
+            f"{p}: every marker position of its {rec.n_frames} frames is missing (NaN): "
+            "nothing to recognize or train on"
+        )
+    return rec
 
 
 def write_recording(path: str | os.PathLike[str], recording: Recording) -> None:
