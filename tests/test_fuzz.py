@@ -3,6 +3,7 @@ loader and the CLI on bad files never raise anything but their documented errors
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -109,7 +110,7 @@ def test_mqtt_frame_parsers_raise_only_frame_decode_errors(data: bytes) -> None:
             | st.dictionaries(
                 st.sampled_from(["time", "frame", "markers", "a", "b", "c"]), inner, max_size=4
             )
-        ),  # fmt: skip
+        ),
         max_leaves=12,
     )
 )
@@ -118,10 +119,8 @@ def test_json_frame_parser_on_any_json_document(doc: object) -> None:
         payload = json.dumps(doc).encode()
     except ValueError:
         return
-    try:
+    with contextlib.suppress(FrameDecodeError):
         decode_json_frame(payload, MARKERS)
-    except FrameDecodeError:
-        pass
 
 
 # -- the model loader -----------------------------------------------------------------------
@@ -198,7 +197,7 @@ def test_the_model_loader_gives_model_errors_or_a_working_model(
     saved: tuple[dict[str, np.ndarray], Model], tmp_path_factory: pytest.TempPathFactory,
     data: st.DataObject,
 ) -> None:  # fmt: skip
-    files, model = saved
+    files, _model = saved
     arrays = data.draw(broken_model(files))
     path = tmp_path_factory.mktemp("fuzz") / "m.npz"
     np.savez(path, **arrays)  # type: ignore[arg-type]

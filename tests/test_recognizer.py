@@ -196,7 +196,7 @@ def test_bad_model_files(model, tmp_path) -> None:
         Model.load(tmp_path / "missing.npz")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip at all")
-    with pytest.raises(ModelError, match="not an .npz file: it starts with b'not '"):
+    with pytest.raises(ModelError, match=r"not an \.npz file: it starts with b'not '"):
         Model.load(junk)
     foreign = tmp_path / "foreign.npz"
     np.savez(foreign, x=np.zeros(3))
