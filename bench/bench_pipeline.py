@@ -150,11 +150,12 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_mosquitto(folder: Path) -> tuple[subprocess.Popen[bytes], int]:
+def start_mosquitto(folder: Path, port: int = 0) -> tuple[subprocess.Popen[bytes], int]:
+    """A Mosquitto on ``port`` (0: a free one), once it accepts connections."""
     binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
     if not os.access(binary, os.X_OK):
         raise SystemExit("mosquitto not found (apt-get install mosquitto)")
-    port = free_port()
+    port = port or free_port()
     conf = folder / "mosquitto.conf"
     conf.write_text(
         f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n"

@@ -181,6 +181,7 @@ def decode_binary_frame(
         )
     if not math.isfinite(t):
         raise FrameDecodeError(f"time is {t} (must be a finite number of seconds)")
-    pos = np.frombuffer(payload, "<f4", 3 * n, _HEADER.size).astype(np.float64).reshape(n, 3)
+    with np.errstate(invalid="ignore"):  # a signalling NaN (a corrupt payload) is NaN
+        pos = np.frombuffer(payload, "<f4", 3 * n, _HEADER.size).astype(np.float64).reshape(n, 3)
     frame = -1 if number == _NO_FRAME else int(number)
     return DecodedPayload(Frame(session, float(t), pos, frame, received))

@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "MAX_BUNDLE_DEPTH",
     "MAX_BUNDLE_ELEMENTS",
+    "MAX_COORDINATE_M",
     "MAX_GAP_S",
     "MAX_PAYLOAD_BYTES",
     "MAX_SESSIONS",
@@ -25,6 +26,9 @@ MAX_GAP_S = 5.0
 MAX_SESSIONS = 256
 #: Bytes of one MQTT payload, checked before parsing (a 120-marker JSON frame is ~6 kB).
 MAX_PAYLOAD_BYTES = 1 << 20
+#: Metres from the origin beyond which a coordinate is not a body in a capture volume
+#: (a corrupt packet, a unit mix-up): the live pipeline rejects such a frame.
+MAX_COORDINATE_M = 1000.0
 #: Nesting of OSC bundles in one datagram, and messages in one bundle.
 MAX_BUNDLE_DEPTH = 4
 MAX_BUNDLE_ELEMENTS = 4096

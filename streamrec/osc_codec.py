@@ -371,7 +371,8 @@ class FlatCodec:
             self._bad_size(len(data), size, args_at)
         time = _check_time(struct.unpack_from(fmt, data, args_at)[0], self.address)
         pos = np.frombuffer(data, ">f4", self._coords, args_at + width)
-        return DecodedFrame(session, time, -1, pos.astype(np.float64).reshape(-1, 3))
+        with np.errstate(invalid="ignore"):  # a signalling NaN (a corrupt datagram) is NaN
+            return DecodedFrame(session, time, -1, pos.astype(np.float64).reshape(-1, 3))
 
     def _bad_size(self, got: int, want: int, args_at: int) -> NoReturn:
         if got < want:

@@ -50,7 +50,7 @@ import numpy as np
 
 from .errors import ConfigError, InputError, SourceError
 from .events import Detection, Frame, Symbol
-from .limits import MAX_GAP_S, MAX_SESSIONS, is_new_take
+from .limits import MAX_COORDINATE_M, MAX_GAP_S, MAX_SESSIONS, is_new_take
 from .model import Model
 from .recognizer import Event, Recognizer
 from .sources.base import RateLimitedLog, SourceStats
@@ -660,8 +660,8 @@ class _Pipeline:
             return f"time {frame.time!r} is not finite"
         if frame.time <= s.last_time and not is_new_take(s.last_time, frame.time, self.max_gap):
             return f"time {frame.time:.6f} s does not increase (last {s.last_time:.6f} s)"
-        if np.isinf(pos).any():
-            return "positions contain infinity"
+        if (np.abs(pos) > MAX_COORDINATE_M).any():  # (NaN compares False: missing is fine)
+            return f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
         return None
 
     def _reject(self, s: _Session, session: str, frames: Sequence[Frame], why: str) -> None:

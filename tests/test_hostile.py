@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -44,40 +45,72 @@ def jumped(data: Data) -> tuple[np.ndarray, np.ndarray, int]:
     return pos, times, rec.n_frames
 
 
-def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
-    """The exact frames that froze the loop for 22 s: one frame +1e5 s ahead, then the
-    sender's clock starts again from 0. Each begins a new stream; every frame is taken."""
-    pos, times, n = jumped(data)
+def send_over_osc(data: Data, pos: np.ndarray, times: np.ndarray, **source: Any) -> tuple[
+    PipelineStats, ListSink
+]:  # fmt: skip
     codec = FlatCodec(len(data.model.markers))
     sent = [codec.encode(float(times[i]), pos[i]) for i in range(times.size)]
     sink = ListSink()
 
     async def main() -> PipelineStats:
         stop = asyncio.Event()
-        async with OscSource(data.model.markers, port=0) as source:
-            task = asyncio.create_task(run_pipeline(data.model, source, [sink], stop=stop))
+        async with OscSource(data.model.markers, port=0, **source) as src:
+            task = asyncio.create_task(run_pipeline(data.model, src, [sink], stop=stop))
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-                sock.connect(("127.0.0.1", source.port))
+                sock.connect(("127.0.0.1", src.port))
                 for i, datagram in enumerate(sent):
                     sock.send(datagram)
                     if i % 50 == 49:
                         await asyncio.sleep(0.002)
-            await wait_received(source, len(sent))
+            await wait_received(src, len(sent))
             stop.set()
             return await task
 
+    return run(main, timeout=60), sink
+
+
+def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
+    """The exact frames that froze the loop for 22 s: one frame +1e5 s ahead, then the
+    sender's clock starts again from 0. The lone frame is an outlier (the next one does
+    not go on from it), the restart a new stream; every other frame is taken."""
+    pos, times, n = jumped(data)
     t0 = time.perf_counter()
-    stats = run(main, timeout=60)
+    stats, sink = send_over_osc(data, pos, times)
     assert time.perf_counter() - t0 < 40
-    assert stats.source.accepted == len(sent) and stats.source.lost == 0
-    assert stats.frames == len(sent) and stats.rejected == 0
-    assert stats.restarts == 2 and stats.sessions["default"].restarts == 2
-    assert_same(sink.events(), batch(data.model, over_osc_all(pos), times))
-    # the same as the three streams recognized alone
+    src = stats.source
+    assert (src.outlier, src.accepted, src.lost) == (1, times.size - 1, 1)
+    assert stats.frames == times.size - 1 and stats.rejected == 0
+    assert stats.restarts == 1 and stats.sessions["default"].restarts == 1
+    keep = np.arange(times.size) != n
+    assert_same(sink.events(), batch(data.model, over_osc_all(pos[keep]), times[keep]))
+    # the same as the two takes recognized alone
     parts = [batch(data.model, over_osc_all(pos[a:b]), times[a:b]) for a, b in
-             ((0, n), (n, n + 1), (n + 1, 2 * n + 1))]  # fmt: skip
+             ((0, n), (n + 1, 2 * n + 1))]  # fmt: skip
     motions = [e for e in sink.events() if type(e).__name__ == "Detection"]
     assert len(motions) == sum(type(e).__name__ == "Detection" for p in parts for e in p)
+
+
+@pytest.mark.parametrize("jump", [1e5, -1e5, 7.0])
+def test_a_lone_frame_with_a_wild_time_is_dropped_and_changes_nothing(
+    data: Data, jump: float
+) -> None:
+    rec = data.take
+    times = rec.times.copy()
+    times[1000] += jump  # one corrupt time mid-stream, either way
+    stats, sink = send_over_osc(data, rec.positions, times)
+    assert stats.source.outlier == 1 and stats.restarts == 0
+    keep = np.arange(rec.n_frames) != 1000
+    assert_same(sink.events(), batch(data.model, over_osc(rec)[keep], rec.times[keep]))
+
+
+def test_a_jump_at_the_end_of_the_stream_is_kept(data: Data) -> None:
+    """Nothing after it said it was wrong: the held frame goes to the recognizer."""
+    rec = data.take.frames(0, 800)
+    times = rec.times.copy()
+    times[-1] += 100.0
+    stats, _ = send_over_osc(data, rec.positions, times)
+    assert stats.source.outlier == 0 and stats.frames == rec.n_frames
+    assert stats.restarts == 1
 
 
 def over_osc_all(pos: np.ndarray) -> np.ndarray:

@@ -575,13 +575,13 @@ def test_queue_overflow_is_counted_not_blocking_and_logged(
             await settle(source, 20)  # nobody consumes meanwhile
             assert source.pending == 5
             got = await take(source, 5)
-            send(codec.encode(100.0, np.zeros((1, 3))))
+            send(codec.encode(4.5, np.zeros((1, 3))))
             got += await take(source, 1)
             send.close()
         return got, source
 
     got, source = run(main)
-    assert [f.time for f in got] == [0.0, 1.0, 2.0, 3.0, 4.0, 100.0]
+    assert [f.time for f in got] == [0.0, 1.0, 2.0, 3.0, 4.0, 4.5]
     assert source.stats.dropped == 15 and source.stats.accepted == 6
     assert any("queue full" in r.getMessage() for r in caplog.records)
 

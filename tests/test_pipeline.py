@@ -407,17 +407,20 @@ def test_frames_the_recognizer_cannot_take_are_rejected_and_recognition_resumes(
     bad_time = Frame("default", float(rec.times[300]), rec.positions[301].copy())  # goes back
     bad_pos = Frame("default", float(rec.times[700]) + 1e-4, np.full((24, 3), np.inf))
     bad_shape = Frame("default", float(rec.times[800]) + 1e-4, np.zeros((3, 3)))
+    far = rec.positions[900].copy()
+    far[3] = [0.0, 3e4, 0.0]  # 30 km away: a corrupt packet or a unit mix-up
+    bad_far = Frame("default", float(rec.times[900]) + 1e-4, far)
     stream = [*frames[:600], bad_time, *frames[600:701], bad_pos, *frames[701:801]]
-    stream += [bad_shape, *frames[801:]]
+    stream += [bad_shape, *frames[801:901], bad_far, *frames[901:]]
     sink = ListSink()
 
     async def main() -> PipelineStats:
         return await run_pipeline(data.model, ListSource(stream), [sink])
 
     stats = run(main)
-    assert stats.rejected == 3 and stats.sessions["default"].rejected == 3
+    assert stats.rejected == 4 and stats.sessions["default"].rejected == 4
     assert stats.frames == rec.n_frames
-    assert "does not increase" in caplog.text
+    assert "does not increase" in caplog.text  # (the next ones: rate-limited)
     assert_same(sink.events(), batch(data.model, rec.positions, rec.times))
 
 

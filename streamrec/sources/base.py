@@ -46,7 +46,9 @@ class SourceStats:
     ``accepted``: frames put on the queue. ``malformed``: packets that are not a frame of
     the expected layout (wrong address, argument count or types, NaN time, garbage, a
     session name that breaks :mod:`streamrec.sessions`' rule). ``oversize``: payloads
-    longer than the source's ``max_payload``, refused before parsing.
+    longer than the source's ``max_payload``, refused before parsing. ``outlier``: a
+    lone frame whose time jumped beyond ``max_gap`` while the session's next frame went on
+    from the old clock (a corrupt time, not a new take).
     ``dropped``: frames lost because the queue was full (the consumer is too slow).
     ``duplicate`` / ``out_of_order``: frames whose time equals / precedes the last
     accepted frame of their session. ``ignored``: well-formed packets that carry no frame
@@ -54,7 +56,8 @@ class SourceStats:
     the model does not have (counted per entry, the frame itself is kept).
 
     For a packet-per-frame source, ``received == accepted + malformed + oversize +
-    dropped + duplicate + out_of_order + ignored``.
+    dropped + duplicate + out_of_order + outlier + ignored`` (+1 while a jumped frame
+    waits for the next).
     """
 
     received: int = 0
@@ -66,11 +69,15 @@ class SourceStats:
     out_of_order: int = 0
     ignored: int = 0
     oversize: int = 0
+    outlier: int = 0
 
     @property
     def lost(self) -> int:
         """Frames that arrived but will not be delivered."""
-        return self.malformed + self.oversize + self.dropped + self.duplicate + self.out_of_order
+        return (
+            self.malformed + self.oversize + self.dropped + self.duplicate + self.out_of_order
+            + self.outlier
+        )  # fmt: skip
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -138,6 +145,7 @@ class QueueSource:
         self._stats = SourceStats()
         self._queue: asyncio.Queue[Frame | None] | None = None
         self._last_time: dict[str, float] = {}
+        self._held: dict[str, Frame] = {}  # a frame per session whose time jumped
         self._state = _NEW
         self._error: SourceError | None = None
         self._closing_task: asyncio.Task[None] | None = None
@@ -191,6 +199,9 @@ class QueueSource:
         if was_open:
             await self._shutdown()
         if self._queue is not None:
+            held, self._held = self._held, {}
+            for frame in held.values():  # the stream ends: nothing said they were wrong
+                self._put(frame, self._last_time.get(frame.session), closing=True)
             # wakes a consumer blocked on an empty queue; a full queue has none waiting
             with contextlib.suppress(asyncio.QueueFull):
                 self._queue.put_nowait(None)
@@ -233,11 +244,30 @@ class QueueSource:
     # -- called from the network side ---------------------------------------------------
 
     def _offer(self, frame: Frame) -> bool:
-        """Queue ``frame`` unless its time does not increase or the queue is full. A time
-        more than ``max_gap`` before the last one is a restarted clock: a new take, kept."""
-        last = self._last_time.get(frame.session)
-        late = last is not None and frame.time <= last
-        if late and not is_new_take(last, frame.time, self.max_gap):  # type: ignore[arg-type]
+        """Queue ``frame`` unless its time does not increase or the queue is full.
+
+        A time more than ``max_gap`` away from the last one (either way) is held until the
+        session's next frame says which clock is right: if that one goes on from it, both
+        are a new take (a restarted sender, a clock step) and are queued; if it goes on
+        from the old clock, the held frame was a lone outlier (a corrupt time) and is
+        dropped (``outlier``). Returns False if ``frame`` was dropped."""
+        session = frame.session
+        last = self._last_time.get(session)
+        held = self._held.pop(session, None)
+        if held is not None:
+            if 0 < frame.time - held.time <= self.max_gap:  # the new clock goes on
+                if not self._put(held, last):
+                    return self._put(frame, last)
+                last = held.time
+            else:
+                self._outlier(held, last)
+        if last is not None and is_new_take(last, frame.time, self.max_gap):
+            if len(self._held) >= TRACKED_SESSIONS:
+                oldest = next(iter(self._held))
+                self._outlier(self._held.pop(oldest), self._last_time.get(oldest))
+            self._held[session] = frame
+            return True
+        if last is not None and frame.time <= last:
             if frame.time == last:
                 self._stats.duplicate += 1
                 self._log(
@@ -245,7 +275,7 @@ class QueueSource:
                     logging.WARNING,
                     "%s: dropped a duplicate frame of session %r (time %.6f s again)",
                     self.name,
-                    frame.session,
+                    session,
                     frame.time,
                 )
             else:
@@ -255,12 +285,15 @@ class QueueSource:
                     logging.WARNING,
                     "%s: dropped an out-of-order frame of session %r: time %.6f s after %.6f s",
                     self.name,
-                    frame.session,
+                    session,
                     frame.time,
                     last,
                 )
             return False
-        if self._state != _OPEN or self._queue is None:
+        return self._put(frame, last)
+
+    def _put(self, frame: Frame, last: float | None, *, closing: bool = False) -> bool:
+        if (self._state != _OPEN and not closing) or self._queue is None:
             self._stats.dropped += 1
             self._log("closed", logging.WARNING, "%s: frame after close dropped", self.name)
             return False
@@ -286,6 +319,20 @@ class QueueSource:
         times[frame.session] = frame.time
         self._stats.accepted += 1
         return True
+
+    def _outlier(self, frame: Frame, last: float | None) -> None:
+        self._stats.outlier += 1
+        self._log(
+            "outlier",
+            logging.WARNING,
+            "%s: dropped a lone frame of session %r whose time jumped from %s to %.6f s "
+            "while the next went on from the old clock (%d so far)",
+            self.name,
+            frame.session,
+            "-" if last is None else f"{last:.6f}",
+            frame.time,
+            self._stats.outlier,
+        )
 
     def _malformed(self, reason: str, peer: object = None, size: int | None = None) -> None:
         self._stats.malformed += 1
