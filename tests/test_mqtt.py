@@ -263,6 +263,30 @@ def test_sink_status_online_while_running_offline_after_close(broker: MosquittoB
     run(main())
 
 
+def test_sink_status_carries_the_losses_it_is_given(broker: MosquittoBroker) -> None:
+    prefix = unique("t")
+
+    async def main() -> None:
+        async with (
+            subscriber(broker, f"{prefix}/status") as queue,
+            MqttSink(broker.host, broker.port, topic_prefix=prefix, **FAST) as sink,
+        ):
+            await sink.wait_connected(5.0)
+            assert "losses" not in json.loads(bytes((await next_message(queue)).payload))
+            sink.report({"malformed": 3, "unacknowledged": 0})
+            sink.report({"malformed": 4, "unacknowledged": 0})  # within a second: one publish
+            status = json.loads(bytes((await next_message(queue, 3.0)).payload))
+            assert status["status"] == "online" and status["losses"]["malformed"] in (3, 4)
+            if status["losses"]["malformed"] == 3:
+                status = json.loads(bytes((await next_message(queue, 3.0)).payload))
+            assert status["losses"] == {"malformed": 4, "unacknowledged": 0}
+            assert status["events"]["sent"] == 0
+        status = await retained(broker, f"{prefix}/status")
+        assert status["status"] == "offline" and status["losses"]["malformed"] == 4
+
+    run(main())
+
+
 def test_sink_last_will_and_queued_events_when_connection_is_cut(
     broker: MosquittoBroker, caplog: pytest.LogCaptureFixture
 ) -> None:
@@ -278,22 +302,24 @@ def test_sink_last_will_and_queued_events_when_connection_is_cut(
             MqttSink(proxy.host, proxy.port, topic_prefix=prefix, **FAST) as sink,
         ):
             await sink.wait_connected(5.0)
-            first = await next_message(queue)
-            assert json.loads(bytes(first.payload))["status"] == "online"
+            first = json.loads(bytes((await next_message(queue)).payload))
+            assert (first["status"], first["seq"]) == ("online", 1)
 
             await proxy.pause()
             proxy.drop()  # the socket closes without DISCONNECT
             will = await next_message(queue)
             assert will.topic.value == f"{prefix}/status"
-            assert json.loads(bytes(will.payload))["status"] == "offline"
+            will_status = json.loads(bytes(will.payload))
+            assert (will_status["status"], will_status["seq"]) == ("offline", 1)
+            assert will_status["started"] == first["started"]
             await eventually(lambda: not sink.connected)
             await sink.send(DETECTION, session="s")  # queued while disconnected
             await eventually(lambda: sink.stats.connect_failures >= 2)  # it keeps trying
             assert sink.pending == 1
 
             await proxy.resume()
-            online = await next_message(queue)
-            assert json.loads(bytes(online.payload))["status"] == "online"
+            online = json.loads(bytes((await next_message(queue)).payload))
+            assert online["status"] == "online" and online["seq"] > will_status["seq"]
             motion = await next_message(queue)
             assert motion.topic.value == f"{prefix}/s/motion"
             assert json.loads(bytes(motion.payload)) == DETECTION.to_json()

@@ -7,7 +7,7 @@ event :func:`~streamrec.sinks.base.event_json` takes goes to ``PREFIX/SESSION/TY
 a retained status on ``PREFIX/status``: ``{"status": "online", ...}`` once connected, and
 ``{"status": "offline", ...}`` on a clean close or, through the MQTT last will, when the
 process or its connection dies. Every status carries ``client_id``, ``started`` (Unix
-time the sink was made) and ``seq`` (its connection's number, from 1): a receiver keeps,
+time the sink was made) and ``seq`` (its connection attempt's number, from 1): a receiver keeps,
 per ``(client_id, started)``, the status of the highest ``seq``, so an old connection's
 will that the broker publishes late never overrides a newer ``online``. While running,
 ``online`` is republished (at most once a second) with ``losses``, every loss by cause
@@ -188,7 +188,7 @@ class MqttSink(Sink):
         self._connected = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self._failure: BaseException | None = None
-        self._seq = 0  # connections made
+        self._seq = 0  # connection attempts made
         self._started = round(time.time(), 3)
         self._losses: dict[str, int] = {}
         self._report_due = False
