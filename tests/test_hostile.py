@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -361,3 +362,21 @@ def test_summary_names_every_loss_cause(data: Data) -> None:
     for text in expected:
         assert text in line, (text, line)
     assert stats.undelivered == 10 and stats.losses()["broker_gaps"] == 8
+
+
+def test_osc_sink_with_nobody_listening_counts_network_errors_and_exits_3(
+    data: Data, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """ICMP "port unreachable" for the events a UDP sink sent: reported, exit status 3."""
+    from streamrec.cli import main as cli_main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # closed again: nobody listens there
+    src = f"file:{data.take_path}?rate=0"
+    code = cli_main(["run", str(data.model_path), "--source", src, "--sink",
+                     f"osc://127.0.0.1:{port}"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 3, err
+    match = re.search(r"network errors (\d+)", err)
+    assert match and int(match.group(1)) > 0, err
