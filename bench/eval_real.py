@@ -218,6 +218,7 @@ def candidate_figures(
     before_end: list[float] = []
     for rec, labels in streams:
         r = Recognizer(model, candidates=True, symbols=False)
+        rec = rec.select(model.markers)
         events = r.update_block(rec.positions, rec.times) + r.flush()
         last: dict[str, Candidate] = {}
         ended_by: dict[int, Candidate] = {}  # motion index -> its candidate

@@ -69,13 +69,15 @@ def cmd_segment(args: argparse.Namespace) -> int:
     return 0
 
 
-def _takes(paths: Sequence[str], units: str | None):
-    """Recordings and their labels; a warning for every label outside its recording."""
+def _takes(paths: Sequence[str], units: str | None, csv_units: str | None = None):
+    """Recordings and their labels (``csv_units``: the default of CSV files); a warning
+    for every label outside its recording."""
     from .formats import read_recording, read_sidecar_labels
 
     takes = []
     for p in paths:
-        rec, labels = read_recording(p, units=units), read_sidecar_labels(p)
+        u = units or (csv_units if p.lower().endswith(".csv") else None)
+        rec, labels = read_recording(p, units=u), read_sidecar_labels(p)
         t0, t1 = float(rec.times[0]), float(rec.times[-1])
         outside = [lab for lab in labels if lab.end < t0 or lab.start > t1]
         beyond = [lab for lab in labels if lab not in outside and (lab.start < t0 or lab.end > t1)]
@@ -106,13 +108,34 @@ def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
         )
 
 
+def cmd_skeletons(args: argparse.Namespace) -> int:
+    from .skeleton import load_skeleton, preset_names
+
+    for name in preset_names():
+        sk = load_skeleton(name)
+        markers = len({m for names in sk.points.values() for m in names})
+        print(f"{name:20s} {len(sk.points):2d} points from {markers:2d} marker names, up "
+              f"{sk.up:2s} {sk.units or '':2s}  {sk.description}")  # fmt: skip
+    print("\n(train --skeleton NAME|FILE; a file is TOML like streamrec/skeletons/*.toml, "
+          "docs/SKELETONS.md)")  # fmt: skip
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    from .skeleton import detect_skeleton, load_skeleton
     from .train import TrainOptions, train
     from .train_body import parse_body_option
     from .train_pose import motion_summary, parse_pose_option
 
-    takes = _takes(args.recordings, args.units)
+    csv_units = None
+    if args.skeleton not in ("auto", "none"):
+        chosen = load_skeleton(args.skeleton)  # a bad name or file fails before reading
+        csv_units = chosen.units
+    takes = _takes(args.recordings, args.units, csv_units)
     parts = tuple(args.parts.split(",")) if args.parts else None
+    if args.skeleton == "auto" and parts is None:
+        found, why = detect_skeleton(takes[0][0].markers)
+        print(("" if found else "warning: ") + why, file=sys.stderr)
     show = _progress("train")
 
     def progress(stage: str, done: int, total: int) -> None:
@@ -129,7 +152,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     for pair in args.pose:
         key, value = parse_pose_option(pair)
         pose[key] = value
-    model = train(takes, TrainOptions(parts=parts, body=body, pose=pose), progress)
+    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=args.skeleton)
+    model = train(takes, options, progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})
     refs = {"pose": model.pose_references, "body": model.body_references}
@@ -363,6 +387,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_segment)
 
     p = sub.add_parser(
+        "skeletons",
+        help="list the marker-set presets",
+        description="List the skeleton presets: which capture system's markers make "
+        "streamrec's body points (train --skeleton NAME|FILE).",
+    )
+    p.set_defaults(func=cmd_skeletons)
+
+    p = sub.add_parser(
         "train",
         help="train a model on labelled recordings",
         description="Train a model on RECORDING files with label sidecars "
@@ -370,8 +402,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("recordings", nargs="+", metavar="RECORDING")
     p.add_argument("-o", "--output", required=True, metavar="MODEL")
+    p.add_argument(
+        "--skeleton",
+        default="auto",
+        metavar="NAME|FILE",
+        help="the marker set: a preset (streamrec skeletons), a TOML file, 'auto' (default: "
+        "the preset the markers match, said on stderr) or 'none' (markers as they are)",
+    )
     p.add_argument("--parts", help="comma-separated markers to use as body parts")
-    p.add_argument("--units", choices=("m", "cm", "mm"), help="units of CSV files (default m)")
+    p.add_argument(
+        "--units",
+        choices=("m", "cm", "mm"),
+        help="units of CSV files (default m, or the skeleton's)",
+    )
     p.add_argument(
         "--body",
         action="append",

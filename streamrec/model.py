@@ -19,6 +19,7 @@ from .distance import DtwOptions
 from .errors import ModelError
 from .features import BodyFrameOptions
 from .segmenter import SegmenterOptions
+from .skeleton import SkeletonMap
 from .symbolizer import Codebook, SymbolizerOptions
 
 FORMAT = "streamrec-model"
@@ -66,6 +67,18 @@ class Model:
     pose_references: list[BodyReference] = field(default_factory=list)
     #: the axes pose references are on: ``mean (D,)``, ``basis (D, d)``
     pose_projection: tuple[np.ndarray, np.ndarray] | None = None
+    #: the marker set (:class:`~streamrec.skeleton.SkeletonMap` as a dict): frames of
+    #: ``markers`` become frames of its canonical points first; None: markers as they are
+    skeleton: dict[str, Any] | None = None
+
+    def skeleton_map(self) -> SkeletonMap | None:
+        return None if self.skeleton is None else SkeletonMap.from_dict(self.skeleton)
+
+    @property
+    def canonical(self) -> tuple[str, ...]:
+        """The points the recognizer works on: the skeleton's, else the markers."""
+        sk = self.skeleton_map()
+        return self.markers if sk is None else sk.outputs
 
     @property
     def labels(self) -> list[str]:
@@ -120,6 +133,7 @@ class Model:
                 for r in self.body_references
             ],
             "pose": self.pose,
+            "skeleton": self.skeleton,
             "pose_references": [
                 {"label": r.label, "threshold": r.threshold, "source": r.source, "moving": r.moving}
                 for r in self.pose_references
@@ -276,6 +290,7 @@ class Model:
                 pose=pose,
                 pose_references=pose_refs,
                 pose_projection=projection,
+                skeleton=meta.get("skeleton"),
             )
             check_model(model)
         except ModelError as exc:
@@ -311,9 +326,16 @@ def check_model(m: Model) -> None:
         fail("markers are not distinct")
     if not (np.isfinite(m.fps) and m.fps > 0):
         fail(f"frame rate {m.fps!r} is not a positive number")
-    unknown = [p for p in (*m.parts, *m.pose_parts) if p not in m.markers]
+    if m.skeleton is not None:
+        try:
+            sk = SkeletonMap.from_dict(m.skeleton)
+        except (KeyError, TypeError, AttributeError, ValueError) as exc:
+            fail(f"its skeleton does not read: {exc}")
+        if sk.inputs != tuple(m.markers):
+            fail("its skeleton's markers are not the model's")
+    unknown = [p for p in (*m.parts, *m.pose_parts) if p not in m.canonical]
     if unknown:
-        fail(f"parts {unknown} are not among the markers")
+        fail(f"parts {unknown} are not among the points {list(m.canonical)}")
     if set(m.codebooks) != set(m.parts):
         fail("there is not one codebook per part")
     for i, r in enumerate(m.references):

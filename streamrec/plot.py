@@ -81,7 +81,10 @@ def plot_recording(
         rec = rec.select(model.markers)
 
     # the part's trajectory in the body frame, and the breakpoints the segmenter confirms
-    bf = BodyFrame(model.markers, model.parts, model.fps, model.body_frame)
+    sk = model.skeleton_map()
+    if sk is not None and not sk.identity:
+        rec = Recording(sk.apply(rec.positions), rec.times, sk.outputs, rec.fps, "m", rec.name)
+    bf = BodyFrame(model.canonical, model.parts, model.fps, model.body_frame)
     feats = bf.update_block(rec.positions, rec.times)
     seg = Segmenter(model.parts, model.fps, model.segmenter, keep_breakpoints=True)
     seg.update_block(feats, rec.times)

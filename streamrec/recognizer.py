@@ -55,7 +55,8 @@ FUSION_OPTIONS = (
 
 
 class Recognizer:
-    """Recognizes the motions of ``model`` in a stream of frames of ``model.markers``.
+    """Recognizes the motions of ``model`` in a stream of frames of ``model.markers``
+    (mapped to its skeleton's points first, where it has one).
 
     ``method`` overrides the model's (``"body"`` or the paper's per-part ``"parts"``);
     ``mode`` the per-part spotting mode (``"spotting"`` or the paper's ``"sequential"``;
@@ -82,6 +83,8 @@ class Recognizer:
         max_gap: float = MAX_GAP_S,
     ) -> None:
         self.model = model
+        sk = model.skeleton_map()
+        self._skeleton = None if sk is None or sk.identity else sk
         if not (isinstance(max_gap, int | float) and max_gap > 0) or math.isnan(max_gap):
             raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
         self.max_gap = float(max_gap)
@@ -142,7 +145,7 @@ class Recognizer:
 
     def _reset_stages(self) -> None:
         m = self.model
-        self._bf = BodyFrame(m.markers, m.parts, m.fps, m.body_frame)
+        self._bf = BodyFrame(m.canonical, m.parts, m.fps, m.body_frame)
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
         self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
         self._spotters = {
@@ -203,7 +206,7 @@ class Recognizer:
         m = self.model
         o = m.pose
         grid = pose_options(o)
-        self._pose_bf = BodyFrame(m.markers, m.pose_parts, m.fps, m.body_frame)
+        self._pose_bf = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
         self._pose = PoseStates(len(m.pose_parts), grid)
         self._body = BodySpotter(
             m.pose_references,
@@ -320,6 +323,8 @@ class Recognizer:
         return self._shifted(self._update_checked(pos, t))
 
     def _update_checked(self, pos: np.ndarray, t: np.ndarray) -> list[Event]:
+        if self._skeleton is not None:  # the marker set's markers -> canonical points
+            pos = np.ascontiguousarray(self._skeleton.apply(pos))
         if self.symbols:
             feats = self._bf.update_block(pos, t)  # checks the frames' shape and their times
             segments = self._seg.update_block(feats, t)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -24,6 +24,7 @@ from .kernels.cdp import CdpState
 from .model import Model, ReferencePattern
 from .recording import Label, Recording
 from .segmenter import Segmenter, SegmenterOptions
+from .skeleton import SkeletonMap, detect_skeleton, load_skeleton
 from .spotter import calibrate_threshold
 from .symbolizer import Codebook, SymbolizerOptions, is_still
 from .train_body import (
@@ -64,6 +65,10 @@ class TrainOptions:
     have them, else every marker; ``body_frame=None`` detects a known skeleton."""
 
     parts: tuple[str, ...] | None = None
+    #: The marker set (:mod:`streamrec.skeleton`): ``"auto"`` detects a preset from the
+    #: markers (not when ``parts`` or ``body_frame`` name markers themselves), ``"none"``
+    #: takes the markers as they are, else a preset name or a TOML file.
+    skeleton: str = "auto"
     body_frame: BodyFrameOptions | None = None
     segmenter: SegmenterOptions = field(default_factory=SegmenterOptions)
     symbolizer: SymbolizerOptions = field(default_factory=SymbolizerOptions)
@@ -96,6 +101,26 @@ class TrainOptions:
     body: dict[str, Any] = field(default_factory=lambda: {"method": "pose", **BODY_DEFAULTS})
     #: The pose method (:mod:`streamrec.train_pose`).
     pose: dict[str, Any] = field(default_factory=lambda: dict(POSE_DEFAULTS))
+
+
+def choose_skeleton(markers: Sequence[str], opts: TrainOptions) -> SkeletonMap | None:
+    """The marker set's map to canonical points (see :attr:`TrainOptions.skeleton`)."""
+    if opts.skeleton == "none":
+        return None
+    if opts.skeleton == "auto":
+        if opts.parts is not None or opts.body_frame is not None:
+            return None  # the caller named markers themselves
+        found, _ = detect_skeleton(tuple(markers))
+        return None if found is None else found.bind(tuple(markers))
+    return load_skeleton(opts.skeleton).bind(tuple(markers))
+
+
+def to_points(rec: Recording, skeleton: SkeletonMap | None) -> Recording:
+    """``rec`` as frames of the skeleton's canonical points."""
+    if skeleton is None or skeleton.identity:
+        return rec
+    pos = skeleton.apply(rec.positions)
+    return Recording(pos, rec.times, skeleton.outputs, rec.fps, "m", rec.name)
 
 
 def choose_parts(markers: Sequence[str], parts: Sequence[str] | None) -> tuple[str, ...]:
@@ -152,20 +177,25 @@ def train(
             f"training method must be pose, body or parts, got {opts.body.get('method')!r}"
         )
     first = takes[0][0]
-    markers = first.markers
     fps = first.fps
-    parts = choose_parts(markers, opts.parts)
-    body_frame = (
-        opts.body_frame if opts.body_frame is not None else BodyFrameOptions.detect(markers)
-    )
+    skeleton = choose_skeleton(first.markers, opts)
+    inputs = first.markers if skeleton is None else skeleton.inputs
     recs = []
     for rec, labels in takes:
-        missing = [m for m in markers if m not in rec.markers]
+        missing = [m for m in inputs if m not in rec.markers]
         if missing:
             raise ConfigError(f"recording {rec.name!r} lacks markers {missing} of {first.name!r}")
         if not labels:
             raise ConfigError(f"recording {rec.name!r} has no labels to train on")
-        recs.append((rec.select(markers) if rec.markers != markers else rec, list(labels)))
+        rec = rec.select(inputs) if rec.markers != inputs else rec
+        recs.append((to_points(rec, skeleton), list(labels)))
+    markers = recs[0][0].markers
+    parts = choose_parts(markers, opts.parts)
+    body_frame = opts.body_frame
+    if body_frame is None:
+        body_frame = BodyFrameOptions.detect(markers)
+        if skeleton is not None:  # the points' vertical is the marker set's
+            body_frame = replace(body_frame, up=skeleton.up_axis)
 
     # 1. segments, 2. primitive motions (clusters learned in time order)
     books = {p: Codebook(p, opts.symbolizer) for p in parts}
@@ -281,8 +311,10 @@ def train(
         },
     }
     spotter = dict(opts.spotter)
+    if skeleton is not None:
+        training["skeleton"] = skeleton.name
     return Model(
-        markers=markers,
+        markers=tuple(inputs),
         parts=parts,
         fps=fps,
         body_frame=body_frame,
@@ -299,6 +331,7 @@ def train(
         pose=pose,
         pose_references=pose_refs,
         pose_projection=(p_mean, p_basis),
+        skeleton=None if skeleton is None else skeleton.to_dict(),
     )
 
 
