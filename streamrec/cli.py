@@ -263,6 +263,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     import shutil
     import signal
 
+    from .limits import back_gap_for
     from .model import Model
     from .pipeline import PipelineStats, PipelineStatus, run_pipeline
     from .urls import make_sink, make_source, parse_sink, parse_source
@@ -301,7 +302,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, on_signal)
-        source = make_source(source_url, model.markers, max_gap=args.max_gap)
+        back = back_gap_for(model.fps)  # a replay started again is a new take, not late
+        source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
         sinks = [make_sink(url) for url in sink_urls]
         async with source:
             name = getattr(source, "name", None) or source_url.url

@@ -8,12 +8,14 @@ and is counted and logged when hit.
 from __future__ import annotations
 
 __all__ = [
+    "BACK_GAP_S",
     "MAX_BUNDLE_DEPTH",
     "MAX_BUNDLE_ELEMENTS",
     "MAX_COORDINATE_M",
     "MAX_GAP_S",
     "MAX_PAYLOAD_BYTES",
     "MAX_SESSIONS",
+    "back_gap_for",
     "is_new_take",
 ]
 
@@ -34,7 +36,19 @@ MAX_BUNDLE_DEPTH = 4
 MAX_BUNDLE_ELEMENTS = 4096
 
 
-def is_new_take(last: float, time: float, max_gap: float) -> bool:
+#: A clock going back by more than this many seconds is a restarted take (a replay started
+#: again, a new measurement), not frames out of order; see :func:`back_gap_for`.
+BACK_GAP_S = 0.5
+
+
+def back_gap_for(fps: float) -> float:
+    """How far back a session's clock may go and still be frames out of order: ten frame
+    intervals at ``fps``, at least a quarter second (UDP never reorders that far)."""
+    return max(0.25, 10.0 / fps) if fps > 0 else BACK_GAP_S
+
+
+def is_new_take(last: float, time: float, max_gap: float, back_gap: float | None = None) -> bool:
     """Whether a frame at ``time`` after one at ``last`` starts a new stream: the clock
-    jumped forward more than ``max_gap`` seconds, or back more than that."""
-    return abs(time - last) > max_gap
+    jumped forward more than ``max_gap`` seconds, or back more than ``back_gap``
+    (default ``max_gap``)."""
+    return time - last > max_gap or last - time > (max_gap if back_gap is None else back_gap)

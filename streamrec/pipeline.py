@@ -50,7 +50,7 @@ import numpy as np
 
 from .errors import ConfigError, InputError, SourceError
 from .events import Detection, Frame, Symbol
-from .limits import MAX_COORDINATE_M, MAX_GAP_S, MAX_SESSIONS, is_new_take
+from .limits import MAX_COORDINATE_M, MAX_GAP_S, MAX_SESSIONS, back_gap_for, is_new_take
 from .model import Model
 from .recognizer import Event, Recognizer
 from .sources.base import RateLimitedLog, SourceStats
@@ -376,6 +376,7 @@ class _Pipeline:
     ) -> None:
         self.max_sessions = max_sessions
         self.max_gap = float(recognizer_options.get("max_gap", MAX_GAP_S))
+        self.back_gap = float(recognizer_options.get("back_gap") or back_gap_for(model.fps))
         self.model = model
         self.source = source
         self.sinks = list(sinks)
@@ -658,7 +659,8 @@ class _Pipeline:
             return f"positions of shape {shape}, expected ({self._n_markers}, 3)"
         if not math.isfinite(frame.time):
             return f"time {frame.time!r} is not finite"
-        if frame.time <= s.last_time and not is_new_take(s.last_time, frame.time, self.max_gap):
+        late = frame.time <= s.last_time
+        if late and not is_new_take(s.last_time, frame.time, self.max_gap, self.back_gap):
             return f"time {frame.time:.6f} s does not increase (last {s.last_time:.6f} s)"
         if (np.abs(pos) > MAX_COORDINATE_M).any():  # (NaN compares False: missing is fine)
             return f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"

@@ -31,7 +31,7 @@ from .errors import ConfigError, InputError
 from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
-from .limits import MAX_GAP_S
+from .limits import MAX_GAP_S, back_gap_for
 from .model import METHODS, Model
 from .pose import PoseStates, PoseStep
 from .segmenter import Segmenter
@@ -64,11 +64,12 @@ class Recognizer:
     ``parts_events`` also returns each part's own detections, not only the fused
     whole-body ones (``part="body"``).
 
-    A frame more than ``max_gap`` seconds after the previous one, or more than that
-    before it (a restarted clock), ends the stream: what is pending is decided (its events
-    come first in that call's result), the stages start afresh at that frame
-    (:attr:`restarts` counts it) and frame indices go on counting. So a time jump costs
-    O(1), never one step per 0.1 s of the gap.
+    A frame more than ``max_gap`` seconds after the previous one, or more than
+    ``back_gap`` before it (a restarted clock; by default ten frame intervals at the
+    model's rate, at least 0.25 s: :func:`~streamrec.limits.back_gap_for`), ends the
+    stream: what is pending is decided (its events come first in that call's result),
+    the stages start afresh at that frame (:attr:`restarts` counts it) and frame indices
+    go on counting. So a time jump costs O(1), never one step per 0.1 s of the gap.
     """
 
     def __init__(
@@ -81,6 +82,7 @@ class Recognizer:
         symbols: bool = True,
         candidates: bool = False,
         max_gap: float = MAX_GAP_S,
+        back_gap: float | None = None,
     ) -> None:
         self.model = model
         sk = model.skeleton_map()
@@ -88,6 +90,11 @@ class Recognizer:
         if not (isinstance(max_gap, int | float) and max_gap > 0) or math.isnan(max_gap):
             raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
         self.max_gap = float(max_gap)
+        if back_gap is None:
+            back_gap = back_gap_for(model.fps)
+        if not (isinstance(back_gap, int | float) and back_gap > 0) or math.isnan(back_gap):
+            raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
+        self.back_gap = float(back_gap)
         self.mode = mode or model.spotter.get("mode", "spotting")
         if method is None:
             method = "parts" if mode == "sequential" else model.method
@@ -284,7 +291,7 @@ class Recognizer:
         prev = np.empty_like(t)
         prev[0] = t[0] - 1.0 if self._last_t is None else self._last_t
         prev[1:] = t[:-1]
-        jump = np.abs(t - prev) > self.max_gap
+        jump = (t - prev > self.max_gap) | (prev - t > self.back_gap)
         back = ~jump & (t <= prev)
         if back.any():
             i = int(np.flatnonzero(back)[0])

@@ -43,7 +43,7 @@ from typing import Any
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from .errors import ConfigError, StreamrecError
-from .limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
+from .limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from .mqtt_security import PASSWORD_ENV, MqttSecurity
 from .osc_codec import DEFAULT_SESSION, LAYOUTS, check_address, check_session
 from .recording import UNIT_SCALE
@@ -376,9 +376,15 @@ def parse_sink(url: str) -> SinkUrl:
 # -- building -----------------------------------------------------------------------------
 
 
-def make_source(url: str | SourceUrl, markers: Sequence[str], *, max_gap: float = MAX_GAP_S) -> Any:
+def make_source(
+    url: str | SourceUrl,
+    markers: Sequence[str],
+    *,
+    max_gap: float = MAX_GAP_S,
+    back_gap: float = BACK_GAP_S,
+) -> Any:
     """The (not yet started) source a URL names, delivering frames of ``markers``;
-    ``max_gap``: see :class:`~streamrec.sources.base.QueueSource`."""
+    ``max_gap`` and ``back_gap``: see :class:`~streamrec.sources.base.QueueSource`."""
     spec = parse_source(url) if isinstance(url, str) else url
     o = spec.options
     try:
@@ -393,6 +399,7 @@ def make_source(url: str | SourceUrl, markers: Sequence[str], *, max_gap: float 
                 o["address"],
                 int(o["queue"]),
                 max_gap=max_gap,
+                back_gap=back_gap,
                 max_payload=int(o["max_payload"]),
             )
         if spec.scheme in _MQTT:
@@ -407,6 +414,7 @@ def make_source(url: str | SourceUrl, markers: Sequence[str], *, max_gap: float 
                 int(o["queue"]),
                 qos=int(o["qos"]),
                 max_gap=max_gap,
+                back_gap=back_gap,
                 max_payload=int(o["max_payload"]),
                 security=spec.security,
             )

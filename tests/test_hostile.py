@@ -22,6 +22,7 @@ from test_pipeline import (
     ListSink,
     assert_same,
     batch,
+    key,
     make_data,
     over_osc,
     run,
@@ -68,6 +69,19 @@ def send_over_osc(data: Data, pos: np.ndarray, times: np.ndarray, **source: Any)
             return await task
 
     return run(main, timeout=60), sink
+
+
+def test_one_file_replayed_twice_gives_its_events_twice(data: Data) -> None:
+    """A short take (shorter than max_gap) played again from its start: a new take, not
+    frames out of order; both plays give the same events."""
+    rec = data.take.frames(0, 500)  # 4.2 s
+    pos = np.concatenate([rec.positions, rec.positions])
+    times = np.concatenate([rec.times, rec.times])
+    stats, sink = send_over_osc(data, pos, times, back_gap=0.25)
+    assert stats.restarts == 1 and stats.source.lost == 0
+    once = batch(data.model, over_osc(rec), rec.times)
+    got = sink.events()
+    assert [key(e) for e in got] == [key(e) for e in once + once]
 
 
 def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
@@ -160,10 +174,11 @@ def test_sigint_is_honoured_after_a_time_jump(data: Data, tmp_path: Path) -> Non
     assert f"{rec.n_frames} frames from 1 session(s)" in text, text
 
 
-@pytest.mark.parametrize("back", [2.0, 10.0])
-def test_a_clock_going_back_is_out_of_order_within_max_gap_and_a_new_take_beyond(
+@pytest.mark.parametrize("back", [0.2, 1.0, 10.0])
+def test_a_clock_going_back_is_out_of_order_within_back_gap_and_a_new_take_beyond(
     data: Data, back: float
 ) -> None:
+    """``back_gap`` 0.25 s here (ten frames at 120 Hz, at least 0.25 s)."""
     rec = data.take.frames(0, 600)
     codec = FlatCodec(len(data.model.markers))
     t = rec.times.copy()
@@ -172,7 +187,7 @@ def test_a_clock_going_back_is_out_of_order_within_max_gap_and_a_new_take_beyond
 
     async def main() -> PipelineStats:
         stop = asyncio.Event()
-        async with OscSource(data.model.markers, port=0, max_gap=5.0) as source:
+        async with OscSource(data.model.markers, port=0, max_gap=5.0, back_gap=0.25) as source:
             task = asyncio.create_task(run_pipeline(data.model, source, [], stop=stop, max_gap=5))
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
                 sock.connect(("127.0.0.1", source.port))
@@ -184,7 +199,7 @@ def test_a_clock_going_back_is_out_of_order_within_max_gap_and_a_new_take_beyond
             return await task
 
     stats = run(main)
-    if back < 5:
+    if back < 0.25:
         assert stats.restarts == 0 and stats.source.out_of_order > 0
         late = stats.source.out_of_order + stats.source.duplicate
         assert stats.frames + late == rec.n_frames

@@ -341,7 +341,7 @@ def test_malformed_and_out_of_order_packets_mid_stream_are_counted_and_skipped(
     junk = {
         400: [b"\x00garbage", b"/streamrec/frame\x00\x00\x00\x00,f\x00\x00\x00\x00\x00\x00"],
         900: [sent[899]],  # the same frame again: a duplicate
-        1500: [sent[1200], codec.encode(0.5, rec.positions[0])[:-4]],  # late; truncated
+        1500: [sent[1490], codec.encode(0.5, rec.positions[0])[:-4]],  # late; truncated
     }
     sink = ListSink()
 
@@ -404,7 +404,7 @@ def test_frames_the_recognizer_cannot_take_are_rejected_and_recognition_resumes(
 ) -> None:
     rec = data.take
     frames = frames_of(rec)
-    bad_time = Frame("default", float(rec.times[300]), rec.positions[301].copy())  # goes back
+    bad_time = Frame("default", float(rec.times[590]), rec.positions[591].copy())  # goes back
     bad_pos = Frame("default", float(rec.times[700]) + 1e-4, np.full((24, 3), np.inf))
     bad_shape = Frame("default", float(rec.times[800]) + 1e-4, np.zeros((3, 3)))
     far = rec.positions[900].copy()

@@ -88,7 +88,7 @@ def test_a_refused_frame_changes_nothing(model, take, method) -> None:
     r = Recognizer(model, method=method)
     got = r.update_block(take.positions[:n], take.times[:n])
     with pytest.raises(InputError, match="does not increase"):
-        r.update(take.positions[n], take.times[n - 1] - 0.5)
+        r.update(take.positions[n], take.times[n - 1] - 0.1)
     with pytest.raises(InputError, match="not finite"):
         r.update(take.positions[n], float("nan"))
     with pytest.raises(InputError, match="does not increase"):

@@ -12,7 +12,7 @@ A live source is an async context manager and an async iterator of
 callback, an MQTT message loop) calls :meth:`QueueSource._offer` for each decoded frame: it
 never blocks (``put_nowait``), drops frames whose time does not increase within their
 session (``duplicate`` / ``out_of_order``, because the recognizer needs increasing times;
-a clock that goes back by more than ``max_gap`` is a new take and is kept),
+a clock that goes back by more than ``back_gap`` is a new take and is kept),
 and counts and logs a full queue (``dropped``). Nothing is discarded without being counted
 in :class:`SourceStats` and logged (rate-limited, so a flood cannot drown the log).
 
@@ -34,7 +34,7 @@ from typing import Any, Self
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
-from ..limits import MAX_GAP_S, is_new_take
+from ..limits import BACK_GAP_S, MAX_GAP_S, is_new_take
 
 __all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
 
@@ -133,13 +133,17 @@ class QueueSource:
         *,
         logger: logging.Logger | None = None,
         max_gap: float = MAX_GAP_S,
+        back_gap: float = BACK_GAP_S,
     ) -> None:
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be a positive integer, got {queue_size!r}")
         if not (isinstance(max_gap, int | float) and max_gap > 0):
             raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
         self.queue_size = queue_size
+        if not (isinstance(back_gap, int | float) and back_gap > 0):
+            raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
         self.max_gap = float(max_gap)
+        self.back_gap = float(back_gap)
         self._logger = logger or logging.getLogger(type(self).__module__)
         self._log = RateLimitedLog(self._logger)
         self._stats = SourceStats()
@@ -246,7 +250,8 @@ class QueueSource:
     def _offer(self, frame: Frame) -> bool:
         """Queue ``frame`` unless its time does not increase or the queue is full.
 
-        A time more than ``max_gap`` away from the last one (either way) is held until the
+        A time more than ``max_gap`` after the last one, or ``back_gap`` before it (a
+        restarted take, or a corrupt time), is held until the
         session's next frame says which clock is right: if that one goes on from it, both
         are a new take (a restarted sender, a clock step) and are queued; if it goes on
         from the old clock, the held frame was a lone outlier (a corrupt time) and is
@@ -261,7 +266,7 @@ class QueueSource:
                 last = held.time
             else:
                 self._outlier(held, last)
-        if last is not None and is_new_take(last, frame.time, self.max_gap):
+        if last is not None and is_new_take(last, frame.time, self.max_gap, self.back_gap):
             if len(self._held) >= TRACKED_SESSIONS:
                 oldest = next(iter(self._held))
                 self._outlier(self._held.pop(oldest), self._last_time.get(oldest))

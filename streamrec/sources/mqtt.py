@@ -46,7 +46,7 @@ from paho.mqtt.reasoncodes import ReasonCode
 
 from ..errors import ConfigError
 from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
-from ..limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
+from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..mqtt_security import MqttSecurity, fatal_connect_error
 from ..sessions import session_problem
 from .base import TRACKED_SESSIONS, QueueSource, SourceStats
@@ -141,10 +141,11 @@ class MqttSource(QueueSource):
         keepalive: int = 10,
         timeout: float = 5.0,
         max_gap: float = MAX_GAP_S,
+        back_gap: float = BACK_GAP_S,
         max_payload: int = MAX_PAYLOAD_BYTES,
         security: MqttSecurity | None = None,
     ) -> None:
-        super().__init__(queue_size, logger=log, max_gap=max_gap)
+        super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
         if not isinstance(max_payload, int) or max_payload < 1:
             raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
         self.max_payload = max_payload

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
-from ..limits import MAX_GAP_S, MAX_PAYLOAD_BYTES
+from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..osc_codec import LAYOUTS, Codec, NotAFrame, OscDecodeError, make_codec
 from .base import QueueSource
 
@@ -89,9 +89,10 @@ class OscSource(QueueSource):
         marker_address: str = "/streamrec/marker",
         receive_buffer: int = RECEIVE_BUFFER,
         max_gap: float = MAX_GAP_S,
+        back_gap: float = BACK_GAP_S,
         max_payload: int = MAX_PAYLOAD_BYTES,
     ) -> None:
-        super().__init__(queue_size, logger=log, max_gap=max_gap)
+        super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
         if not isinstance(max_payload, int) or max_payload < 1:
             raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
         self.max_payload = max_payload
