@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
 
 from .errors import (
     ConfigError,
@@ -12,7 +13,19 @@ from .errors import (
     SourceError,
     StreamrecError,
 )
-from .recording import Label, Recording
+
+if TYPE_CHECKING:
+    from .recording import Label, Recording
+
+
+def __getattr__(name: str) -> Any:
+    """``Label`` and ``Recording`` on first use: ``streamrec --help`` needs no numpy."""
+    if name in ("Label", "Recording"):
+        from . import recording
+
+        return getattr(recording, name)
+    raise AttributeError(f"module 'streamrec' has no attribute {name!r}")
+
 
 try:
     __version__ = version("streamrec")

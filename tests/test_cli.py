@@ -175,3 +175,21 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert "pose option wants KEY=VALUE" in capsys.readouterr().err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "min_moving=3"]) == 2
     assert "min_moving must be a number in [0, 1]" in capsys.readouterr().err
+
+
+def test_help_imports_no_numpy() -> None:
+    """``streamrec --help`` and the parser load no numpy (nor numba): it stays quick."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, contextlib, io\n"
+        "from streamrec.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        "    main(['--help'])\n"
+        "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        "    main(['run', '--help'])\n"
+        "heavy = sorted(m for m in ('numpy', 'numba', 'aiomqtt') if m in sys.modules)\n"
+        "assert not heavy, heavy\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
