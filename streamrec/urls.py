@@ -5,7 +5,8 @@ Sources (frames in)::
     osc://HOST:PORT?layout=flat|markers|qtm[&address=/streamrec/frame][&queue=N]
     mqtt://[USER@]HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
     mqtts://[USER@]HOST[:8883][/TOPIC_FILTER][?ca=FILE][&cert=FILE&key=FILE][&...as mqtt]
-    (osc and mqtt also [&max_payload=BYTES]: longer payloads are refused before parsing)
+    (osc and mqtt also [&max_payload=BYTES]: longer payloads are refused before parsing;
+    mqtt also [&connect_timeout=S], default 30: a broker that never answers ends the run)
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
@@ -154,7 +155,17 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
 }
-_LOGIN: dict[str, Check] = {"password_env": None}
+
+
+def _seconds(value: str) -> str | None:
+    try:
+        x = float(value)
+    except ValueError:
+        return "a number of seconds > 0"
+    return None if math.isfinite(x) and x > 0 else "a number of seconds > 0"
+
+
+_LOGIN: dict[str, Check] = {"password_env": None, "connect_timeout": _seconds}
 _TLS: dict[str, Check] = {"ca": None, "cert": None, "key": None}
 _SOURCE_OPTIONS["mqtt"].update(_LOGIN | _TLS)  # (TLS ones refused with a hint: mqtts://)
 _SOURCE_OPTIONS["mqtts"] = _SOURCE_OPTIONS["mqtt"]
@@ -417,6 +428,7 @@ def make_source(
                 back_gap=back_gap,
                 max_payload=int(o["max_payload"]),
                 security=spec.security,
+                connect_timeout=float(o.get("connect_timeout", 30.0)),
             )
         from .formats import read_recording
         from .sources.replay import ReplaySource
@@ -445,6 +457,7 @@ def make_sink(url: str | SinkUrl, *, symbol_names: dict[int, str] | None = None)
             topic_prefix=o["prefix"],
             symbol_names=symbol_names,
             security=spec.security,
+            connect_timeout=float(o.get("connect_timeout", 30.0)),
         )
     except StreamrecError as exc:
         raise type(exc)(f"sink {spec.url!r}: {exc}") from exc

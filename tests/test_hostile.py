@@ -395,3 +395,47 @@ def test_osc_sink_with_nobody_listening_counts_network_errors_and_exits_3(
     assert code == 3, err
     match = re.search(r"network errors (\d+)", err)
     assert match and int(match.group(1)) > 0, err
+
+
+def test_a_broker_that_never_answers_ends_run_after_connect_timeout(
+    data: Data, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """It used to retry for ever with no word on a terminal-less run."""
+    from mqtt_broker import free_port
+
+    from streamrec.cli import main as cli_main
+
+    port = free_port()
+    t0 = time.monotonic()
+    code = cli_main(["run", str(data.model_path), "--source",
+                     f"mqtt://127.0.0.1:{port}/t/+/frame?connect_timeout=1"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and time.monotonic() - t0 < 15, err
+    assert "no broker answered within connect_timeout=1 s" in err
+    from streamrec.errors import ConfigError
+    from streamrec.urls import parse_source
+
+    with pytest.raises(ConfigError, match="connect_timeout='0' is not a number of seconds"):
+        parse_source("mqtt://h/t/+/f?connect_timeout=0")
+
+
+def test_an_mqtt_sink_that_never_connects_fails_after_connect_timeout() -> None:
+    from mqtt_broker import free_port
+
+    from streamrec.errors import SourceError
+    from streamrec.events import Detection
+    from streamrec.sinks.mqtt import MqttSink
+
+    sink = MqttSink("127.0.0.1", free_port(), connect_timeout=0.5, reconnect_interval=0.1,
+                    max_reconnect_interval=0.2, close_timeout=0.5)  # fmt: skip
+
+    async def main() -> None:
+        async with sink:
+            await sink.send(Detection("squat", "body", 0.0, 1.0, 0.1, 1.2))
+            await asyncio.sleep(1.5)
+            with pytest.raises(SourceError, match=r"connect_timeout=0\.5 s"):
+                await sink.send(Detection("squat", "body", 2.0, 3.0, 0.1, 3.2))
+
+    with pytest.raises(SourceError):  # closing reports the failure too
+        asyncio.run(main())
+    assert sink.stats.unsent == 1 and sink.stats.failed == 0

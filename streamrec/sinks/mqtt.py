@@ -125,6 +125,9 @@ class MqttSink(Sink):
         Login and TLS (:class:`~streamrec.mqtt_security.MqttSecurity`); a broker that
         refuses them fails the sink (later sends raise
         :class:`~streamrec.errors.SourceError`).
+    connect_timeout:
+        Seconds to keep trying a broker that never answered before the sink fails the
+        same way (its queued events count as unsent); None: for ever.
     """
 
     def __init__(
@@ -142,6 +145,7 @@ class MqttSink(Sink):
         timeout: float = 5.0,
         close_timeout: float = 5.0,
         security: MqttSecurity | None = None,
+        connect_timeout: float | None = 30.0,
     ) -> None:
         super().__init__()
         self.host = host
@@ -156,6 +160,9 @@ class MqttSink(Sink):
         self.timeout = timeout
         self.close_timeout = close_timeout
         self.security = security or MqttSecurity()
+        if connect_timeout is not None and not connect_timeout > 0:
+            raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
+        self.connect_timeout = connect_timeout
         if not isinstance(port, int) or not 0 < port < 65536:
             raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
         if not isinstance(queue_size, int) or queue_size < 1:
@@ -343,6 +350,7 @@ class MqttSink(Sink):
         delay = self.reconnect_interval
         ever_connected = False
         attempt = 0
+        started = time.monotonic()
         try:
             # Closing with an empty queue ends the task; while disconnected that is fine
             # too: the broker published our will (offline) when the connection dropped.
@@ -372,6 +380,17 @@ class MqttSink(Sink):
                             len(self._queue),
                             delay,
                         )
+                    elif (
+                        not ever_connected
+                        and self.connect_timeout
+                        and time.monotonic() - started > self.connect_timeout
+                    ):
+                        why = (
+                            f"no broker answered within connect_timeout={self.connect_timeout:g} s"
+                        )
+                        log.error("MQTT sink to %s:%d: %s", self.host, self.port, why)
+                        self._failure = SourceError(why)
+                        self._failure.__cause__ = exc
                     else:
                         log.warning(
                             "MQTT sink cannot connect to %s:%d (attempt %d: %s); %d event(s) "

@@ -117,6 +117,10 @@ class MqttSource(QueueSource):
     security:
         Login and TLS (:class:`~streamrec.mqtt_security.MqttSecurity`); a broker that
         refuses them ends the stream with :class:`~streamrec.errors.SourceError`.
+    connect_timeout:
+        Seconds to keep trying a broker that never answered (then
+        :class:`~streamrec.errors.SourceError`); None: for ever. Once connected, a lost
+        broker is retried for ever.
 
     ::
 
@@ -144,12 +148,16 @@ class MqttSource(QueueSource):
         back_gap: float = BACK_GAP_S,
         max_payload: int = MAX_PAYLOAD_BYTES,
         security: MqttSecurity | None = None,
+        connect_timeout: float | None = 30.0,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
         if not isinstance(max_payload, int) or max_payload < 1:
             raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
         self.max_payload = max_payload
         self.security = security or MqttSecurity()
+        if connect_timeout is not None and not connect_timeout > 0:
+            raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
+        self.connect_timeout = connect_timeout
         self.markers = tuple(markers)
         self.host = host
         self.port = port
@@ -242,6 +250,7 @@ class MqttSource(QueueSource):
         delay = self.reconnect_interval
         attempt = 0
         ever_connected = False
+        started = time.monotonic()
         while True:
             attempt += 1
             try:
@@ -261,6 +270,17 @@ class MqttSource(QueueSource):
                         "%s: connection lost (%s); reconnecting in %.2g s", self.name, exc, delay
                     )
                 else:
+                    waited = time.monotonic() - started
+                    if (
+                        not ever_connected
+                        and self.connect_timeout
+                        and waited > self.connect_timeout
+                    ):
+                        self._fail(
+                            exc,
+                            f"no broker answered within connect_timeout={self.connect_timeout:g} s",
+                        )
+                        return
                     log.warning(
                         "%s: cannot connect (attempt %d: %s); retrying in %.2g s",
                         self.name,
