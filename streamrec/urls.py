@@ -3,6 +3,7 @@
 Sources (frames in)::
 
     osc://HOST:PORT?layout=flat|markers|qtm[&address=/streamrec/frame][&queue=N]
+        [&qtm=QTMHOST[:22225]]: with layout=qtm, ask QTM to stream here (its handshake)
     mqtt://[USER@]HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
     mqtts://[USER@]HOST[:8883][/TOPIC_FILTER][?ca=FILE][&cert=FILE&key=FILE][&...as mqtt]
     (osc and mqtt also [&max_payload=BYTES]: longer payloads are refused before parsing;
@@ -97,6 +98,19 @@ class SinkUrl:
     security: MqttSecurity | None = None
 
 
+#: QTM's OSC port: its base port (22222) + 3.
+QTM_OSC_PORT = 22225
+
+
+def _qtm_address(value: str) -> tuple[str, int] | None:
+    host, sep, port = value.rpartition(":")
+    if not sep:
+        host, port = value, str(QTM_OSC_PORT)
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return None
+    return host, int(port)
+
+
 def _positive_int(value: str) -> str | None:
     return None if value.isdigit() and int(value) > 0 else "a positive integer"
 
@@ -146,6 +160,7 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "address": _address,
         "queue": _positive_int,
         "max_payload": _positive_int,
+        "qtm": lambda v: None if _qtm_address(v) else "QTMHOST[:PORT] (QTM's OSC port, 22225)",
     },
     "mqtt": {
         "payload": ("auto", "json", "binary"),
@@ -295,6 +310,8 @@ def parse_source(url: str) -> SourceUrl:
             )
         if options["layout"] == "qtm" and "address=" in parts.query:
             raise ConfigError(f"{role} URL {url!r}: the qtm layout has fixed /qtm/... addresses")
+        if "qtm" in options and options["layout"] != "qtm":
+            raise ConfigError(f"{role} URL {url!r}: qtm= (the QTM handshake) needs layout=qtm")
         return SourceUrl(url, scheme, host, port, options=options)
     host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
     topic = unquote(parts.path[1:] if parts.path.startswith("/") else parts.path)
@@ -412,6 +429,7 @@ def make_source(
                 max_gap=max_gap,
                 back_gap=back_gap,
                 max_payload=int(o["max_payload"]),
+                qtm=_qtm_address(o["qtm"]) if "qtm" in o else None,
             )
         if spec.scheme in _MQTT:
             from .sources.mqtt import MqttSource

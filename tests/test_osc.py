@@ -676,3 +676,43 @@ def test_oscsend_bytes_decode_like_python_osc() -> None:
     reference = OscMessage(data).params
     assert decoded.time == reference[0] == 12.5
     np.testing.assert_array_equal(decoded.positions.ravel(), np.array(reference[1:]))
+
+
+def test_qtm_streams_only_after_the_handshake_which_is_sent_again_after_silence() -> None:
+    """Against a fake QTM that, like QTM, streams only to a client that sent Connect and
+    StreamFrames; it then forgets the client (QTM restarted): the source asks again."""
+    from fake_qtm import FakeQtm
+
+    markers = ("a", "b")
+    pos = np.arange(60.0).reshape(10, 2, 3) * 0.01
+
+    async def main() -> tuple[FakeQtm, list[Frame], int]:
+        qtm = FakeQtm(markers, pos, fps=100.0)
+        qtm_port = await qtm.start()
+        try:
+            silent = OscSource(markers, port=0, layout="qtm")  # no handshake: nothing comes
+            async with silent:
+                await asyncio.sleep(0.3)
+                assert silent.stats.received == 0 and qtm.commands == []
+            source = OscSource(markers, port=0, layout="qtm", qtm=("127.0.0.1", qtm_port),
+                               qtm_resend=0.3)  # fmt: skip
+            async with source:
+                first = await take(source, 5)
+                qtm.forget()
+                await asyncio.sleep(0.2)
+                while source.pending:
+                    await anext(source)
+                again = await take(source, 5)  # asked again after 0.3 s without frames
+                port = source.port
+            await asyncio.sleep(0.1)
+        finally:
+            await qtm.stop()
+        return qtm, first + again, port
+
+    qtm, frames, port = run(main)
+    assert len(frames) == 10
+    np.testing.assert_allclose(frames[0].positions, pos[0], atol=1e-6)
+    connects = [c for c in qtm.commands if c[1:] == ("Connect", port)]
+    streams = [c for c in qtm.commands if c[1:] == ("StreamFrames AllFrames 3D",)]
+    assert len(connects) >= 2 and len(streams) >= 2
+    assert qtm.commands[-1] == ("/qtm", "Disconnect")

@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import ipaddress
 import logging
+import math
 import socket
 import time
 from collections.abc import Sequence
@@ -20,7 +21,7 @@ from collections.abc import Sequence
 from ..errors import ConfigError, SourceError
 from ..events import Frame
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
-from ..osc_codec import LAYOUTS, Codec, NotAFrame, OscDecodeError, make_codec
+from ..osc_codec import LAYOUTS, Codec, NotAFrame, OscDecodeError, encode_message, make_codec
 from .base import QueueSource
 
 __all__ = ["OscSource"]
@@ -70,6 +71,12 @@ class OscSource(QueueSource):
     ``max_gap`` seconds is a new take (kept); less is out of order (dropped). Datagrams
     over ``max_payload`` bytes are refused before parsing (``stats.oversize``).
 
+    ``qtm=(HOST, PORT)`` (layout ``qtm``) does QTM's handshake from the listening socket:
+    QTM streams over OSC only to a client that sent ``/qtm "Connect" PORT`` (``,si``) and
+    ``/qtm "StreamFrames AllFrames 3D"`` to its OSC port (22225 by default). Both are sent
+    at start and again after ``qtm_resend`` seconds without a frame; ``/qtm "Disconnect"``
+    on close.
+
     ::
 
         async with OscSource(markers, port=9000) as source:
@@ -91,8 +98,20 @@ class OscSource(QueueSource):
         max_gap: float = MAX_GAP_S,
         back_gap: float = BACK_GAP_S,
         max_payload: int = MAX_PAYLOAD_BYTES,
+        qtm: tuple[str, int] | None = None,
+        qtm_resend: float = 2.0,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
+        if qtm is not None and layout != "qtm":
+            raise ConfigError("qtm= (the QTM handshake) needs layout='qtm'")
+        if qtm is not None and not (isinstance(qtm[1], int) and 0 < qtm[1] < 65536):
+            raise ConfigError(f"QTM port must be an integer in 1..65535, got {qtm[1]!r}")
+        if not qtm_resend > 0:
+            raise ConfigError(f"qtm_resend must be > 0 seconds, got {qtm_resend!r}")
+        self.qtm = qtm
+        self.qtm_resend = qtm_resend
+        self._qtm_task: asyncio.Task[None] | None = None
+        self._last_frame = 0.0  # monotonic time of the last frame decoded
         if not isinstance(max_payload, int) or max_payload < 1:
             raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
         self.max_payload = max_payload
@@ -154,9 +173,50 @@ class OscSource(QueueSource):
                 self.port,
             )
 
+        if self.qtm is not None:
+            self._qtm_task = asyncio.create_task(self._qtm_handshake(), name="qtm-handshake")
+
     async def _shutdown(self) -> None:
+        task, self._qtm_task = self._qtm_task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            self._qtm_command("Disconnect")
         if self._transport is not None:
             self._transport.close()
+
+    # -- the QTM handshake ------------------------------------------------------------
+
+    def _qtm_command(self, *args: str | int) -> None:
+        assert self.qtm is not None
+        if self._transport is None:
+            return
+        types = "".join("s" if isinstance(a, str) else "i" for a in args)
+        try:
+            self._transport.sendto(encode_message("/qtm", types, list(args)), self.qtm)
+        except OSError as exc:
+            self._log("qtm", logging.WARNING, "%s: cannot reach QTM at %s:%d: %s", self.name,
+                      *self.qtm, exc)  # fmt: skip
+
+    async def _qtm_handshake(self) -> None:
+        """Ask QTM to stream to this socket, and again whenever frames stop coming for
+        ``qtm_resend`` seconds (QTM restarted, a new measurement, a lost datagram)."""
+        assert self.qtm is not None
+        asked = -math.inf
+        while True:
+            now = time.monotonic()
+            if now - max(self._last_frame, asked) >= self.qtm_resend:
+                self._qtm_command("Connect", self.port)
+                self._qtm_command("StreamFrames AllFrames 3D")
+                if asked > -math.inf:
+                    log.info("%s: no frame from QTM for %.1f s: asked again", self.name,
+                             now - max(self._last_frame, asked))  # fmt: skip
+                else:
+                    log.info("%s: asked QTM at %s:%d to stream 3D frames here", self.name,
+                             *self.qtm)  # fmt: skip
+                asked = now
+            await asyncio.sleep(min(0.25, self.qtm_resend / 4))
 
     def _datagram(self, data: bytes, addr: object) -> None:
         received = time.perf_counter()
@@ -177,6 +237,7 @@ class OscSource(QueueSource):
             return
         if decoded.unknown:
             self._unknown_markers(decoded.unknown, decoded.session)
+        self._last_frame = time.monotonic()
         self._offer(
             Frame(decoded.session, decoded.time, decoded.positions, decoded.frame, received)
         )
