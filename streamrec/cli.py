@@ -108,6 +108,15 @@ def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
         )
 
 
+def cmd_labels(args: argparse.Namespace) -> int:
+    from .model import Model
+
+    model = Model.load(args.model)
+    for label, i in sorted(model.label_ids.items(), key=lambda kv: kv[1]):
+        print(f"{i}\t{label}")
+    return 0
+
+
 def cmd_skeletons(args: argparse.Namespace) -> int:
     from .skeleton import load_skeleton, preset_names
 
@@ -304,7 +313,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, on_signal)
         back = back_gap_for(model.fps)  # a replay started again is a new take, not late
         source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
-        sinks = [make_sink(url) for url in sink_urls]
+        sinks = [make_sink(url, label_ids=model.label_ids) for url in sink_urls]
         async with source:
             name = getattr(source, "name", None) or source_url.url
             print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
@@ -387,6 +396,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--units", choices=("m", "cm", "mm"), help="units of a CSV file (default m)")
     p.add_argument("--v-min", type=float, help="speed threshold in m/s (default 0.10)")
     p.set_defaults(func=cmd_segment)
+
+    p = sub.add_parser(
+        "labels",
+        help="the model's motions and their integer ids",
+        description="Print each motion of MODEL with its stable integer id (what the OSC "
+        "sink's full layout sends beside the name), one 'ID<TAB>LABEL' line each.",
+    )
+    p.add_argument("model", metavar="MODEL")
+    p.set_defaults(func=cmd_labels)
 
     p = sub.add_parser(
         "skeletons",

@@ -89,6 +89,15 @@ class Model:
         )
 
     @property
+    def label_ids(self) -> dict[str, int]:
+        """A stable integer per label (``streamrec labels MODEL``): the one training gave,
+        else the label's place in :attr:`labels`."""
+        given = self.training.get("label_ids")
+        if isinstance(given, dict) and given:
+            return {str(k): int(v) for k, v in given.items()}
+        return {label: i for i, label in enumerate(self.labels)}
+
+    @property
     def method(self) -> str:
         """The default recognition method (``body["method"]``), where the model has its
         references; else ``"body"`` or ``"parts"``."""

@@ -313,6 +313,8 @@ def train(
     spotter = dict(opts.spotter)
     if skeleton is not None:
         training["skeleton"] = skeleton.name
+    kinds = sorted({lab.label for _, labels in recs for lab in labels})
+    training["label_ids"] = {label: i for i, label in enumerate(kinds)}
     return Model(
         markers=tuple(inputs),
         parts=parts,

@@ -20,7 +20,8 @@ the number of frames a network source holds for the pipeline (default 4096).
 Sinks (events out)::
 
     jsonl:-              JSON lines on stdout           jsonl:PATH[?append=1]
-    osc://HOST:PORT[?prefix=/ADDRESS]                   mqtt://HOST[:PORT][?prefix=streamrec]
+    osc://HOST:PORT[?prefix=/ADDRESS][&events=motion,candidate,cancel,segment][&layout=compact|full]
+    mqtt://HOST[:PORT][?prefix=streamrec]
     mqtts://[USER@]HOST[:8883][?ca=FILE][&cert=FILE&key=FILE][&prefix=...]
 
 MQTT logins and TLS (sources and sinks): ``USER@`` logs in with the password from
@@ -52,7 +53,14 @@ from .recording import UNIT_SCALE
 from .sessions import SESSION_RULE
 from .sinks.base import Event, Sink, SinkStats, event_json
 from .sinks.jsonl import JsonlSink
-from .sinks.osc import UdpSender, event_message
+from .sinks.osc import (
+    DEFAULT_EVENTS,
+    EVENT_KINDS,
+    UdpSender,
+    check_osc_events,
+    kind_of,
+    osc_message,
+)
 
 __all__ = [
     "SessionJsonlSink",
@@ -145,6 +153,13 @@ def _osc_prefix(value: str) -> str | None:
     return None if value == "" else _address(value)
 
 
+def _osc_events(value: str) -> str | None:
+    kinds = value.split(",")
+    if not value or not set(kinds) <= set(EVENT_KINDS):
+        return f"a comma-separated list of {', '.join(EVENT_KINDS)}"
+    return None
+
+
 def _mqtt_prefix(value: str) -> str | None:
     levels = value.split("/")
     if not value or any(not lvl or any(c in lvl for c in "+#\0") for lvl in levels):
@@ -195,13 +210,17 @@ _SOURCE_DEFAULTS = {
     "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
 }
 _SINK_OPTIONS: dict[str, dict[str, Check]] = {
-    "osc": {"prefix": _osc_prefix},
+    "osc": {"prefix": _osc_prefix, "events": _osc_events, "layout": ("compact", "full")},
     "mqtt": {"prefix": _mqtt_prefix},
     "jsonl": {"append": _FLAG},
 }
 _SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
 _SINK_OPTIONS["mqtts"] = _SINK_OPTIONS["mqtt"]
-_SINK_DEFAULTS = {"osc": {"prefix": ""}, "mqtt": {"prefix": "streamrec"}, "jsonl": {"append": "0"}}
+_SINK_DEFAULTS = {
+    "osc": {"prefix": "", "events": ",".join(DEFAULT_EVENTS), "layout": "compact"},
+    "mqtt": {"prefix": "streamrec"},
+    "jsonl": {"append": "0"},
+}
 _SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
 _SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
 _MQTT = ("mqtt", "mqtts")
@@ -458,14 +477,28 @@ def make_source(
         raise type(exc)(f"source {spec.url!r}: {exc}") from exc
 
 
-def make_sink(url: str | SinkUrl, *, symbol_names: dict[int, str] | None = None) -> Any:
-    """The (not yet opened) session-aware sink a URL names."""
+def make_sink(
+    url: str | SinkUrl,
+    *,
+    symbol_names: dict[int, str] | None = None,
+    label_ids: Mapping[str, int] | None = None,
+) -> Any:
+    """The (not yet opened) session-aware sink a URL names (``label_ids``: the model's,
+    for the OSC ``full`` layout)."""
     spec = parse_sink(url) if isinstance(url, str) else url
     o = spec.options
     if spec.scheme == "jsonl":
         return SessionJsonlSink(spec.path, append=o["append"] == "1", symbol_names=symbol_names)
     if spec.scheme == "osc":
-        return SessionOscSink(spec.host, spec.port, o["prefix"], symbol_names=symbol_names)
+        return SessionOscSink(
+            spec.host,
+            spec.port,
+            o["prefix"],
+            symbol_names=symbol_names,
+            layout=o["layout"],
+            events=tuple(o["events"].split(",")),
+            label_ids=label_ids,
+        )
     from .sinks.mqtt import MqttSink
 
     try:
@@ -504,12 +537,18 @@ class SessionOscSink(Sink):
         prefix: str = "",
         *,
         symbol_names: dict[int, str] | None = None,
+        layout: str = "compact",
+        events: tuple[str, ...] | frozenset[str] = DEFAULT_EVENTS,
+        label_ids: Mapping[str, int] | None = None,
     ) -> None:
         super().__init__()
         if not isinstance(port, int) or not 0 < port < 65536:
             raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
         if prefix:
             check_address(prefix, "prefix")
+        self.events = check_osc_events(events, layout)
+        self.layout = layout
+        self.label_ids = dict(label_ids or {})
         self.host = host
         self.port = port
         self.prefix = prefix
@@ -540,9 +579,15 @@ class SessionOscSink(Sink):
     async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
         if self.closed:
             raise StreamrecError("SessionOscSink: closed; send() after aclose()")
+        kind = kind_of(event)
+        if kind not in self.events and kind in EVENT_KINDS:
+            self._stats.skipped += 1
+            return
         await self.open()
         try:
-            await self._sender.send(event_message(event, self._prefix(session), self.symbol_names))
+            data = osc_message(event, self._prefix(session), self.symbol_names, self.layout,
+                               self.label_ids)  # fmt: skip
+            await self._sender.send(data)
         except Exception:
             self._stats.failed += 1
             raise

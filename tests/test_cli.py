@@ -101,6 +101,16 @@ def test_train_and_recognize_print_the_documented_lines(trained, capsys) -> None
     assert only == motions
 
 
+def test_labels_prints_stable_ids(trained, capsys) -> None:
+    from streamrec.model import Model
+
+    model, _ = trained
+    capsys.readouterr()
+    assert main(["labels", str(model)]) == 0
+    assert capsys.readouterr().out.splitlines() == ["0\tleft_punch", "1\tsquat"]
+    assert Model.load(model).label_ids == {"left_punch": 0, "squat": 1}
+
+
 def test_train_takes_body_options(trained, tmp_path, capsys) -> None:
     from streamrec.model import Model
 

@@ -578,7 +578,7 @@ def test_osc_sink_addresses_carry_prefix_and_session() -> None:
         port = rx.getsockname()[1]
 
         async def main() -> None:
-            sink = SessionOscSink("127.0.0.1", port, "/unity")
+            sink = SessionOscSink("127.0.0.1", port, "/unity", events=("motion", "segment"))
             await sink.send(d, "alice")
             await sink.send(s)
             await sink.aclose()

@@ -32,6 +32,8 @@ SYMBOL = Symbol("right_hand", 3, 150, 180, 1.25, 1.5, 0.01, False, 190)
 SEGMENT = Segment("right_hand", 150, 151, 1.25, 1.26, np.zeros((2, 3)), np.zeros(2), False, 160)
 STATUS = {"type": "status", "frames": 1200, "dropped": 0}
 
+ALL = ("motion", "segment", "candidate", "cancel")  # the OSC sink sends no segment by default
+
 
 def run(coro_fn: Callable[[], Awaitable[T]], timeout: float = 10.0) -> T:
     async def main() -> T:
@@ -128,7 +130,7 @@ def test_osc_sink_messages_have_at_most_four_typed_arguments() -> None:
     ]
 
     async def send(port: int) -> None:
-        async with OscSink("127.0.0.1", port) as sink:
+        async with OscSink("127.0.0.1", port, events=ALL) as sink:
             for event in events:
                 await sink.send(event)
             assert sink.stats.sent == len(events)
@@ -151,6 +153,54 @@ def test_osc_sink_messages_have_at_most_four_typed_arguments() -> None:
     assert messages[4].params == ["left_foot", "kick", 0.5, 0.75]
 
 
+def test_osc_full_layout_carries_decision_times_label_ids_and_float64_times() -> None:
+    from streamrec.events import Cancel, Candidate, Detection
+
+    epoch = 1_797_576_350.123456  # Unix time: float32 would round it to 128 s
+    motion = Detection("wave", "body", epoch, epoch + 1.5, 0.125, epoch + 1.75)
+    events: list[Any] = [
+        Candidate("wave", epoch, 0.25, 0.5, epoch + 0.5), motion, SYMBOL,
+        Cancel("jump", epoch + 2, epoch + 3),
+    ]  # fmt: skip
+
+    async def send(port: int) -> None:
+        ids = {"jump": 0, "wave": 1}
+        async with OscSink("127.0.0.1", port, layout="full", events=ALL, label_ids=ids) as sink:
+            for event in events:
+                await sink.send(event)
+
+    datagrams = receive(len(events), send)
+    got = [(OscMessage(d).address, type_tags(d), OscMessage(d).params) for d in datagrams]
+    assert got[0] == ("/streamrec/candidate", "sidffd", ["wave", 1, epoch, 0.25, 0.5, epoch + 0.5])
+    assert got[1] == ("/streamrec/motion", "siddfd",
+                      ["wave", 1, epoch, epoch + 1.5, 0.125, epoch + 1.75])  # fmt: skip
+    assert got[2] == ("/streamrec/segment", "ssdd", ["right_hand", "right_hand:3", 1.25, 1.5])
+    assert got[3] == ("/streamrec/cancel", "sidd", ["jump", 0, epoch + 2, epoch + 3])
+
+
+def test_osc_sink_sends_only_the_kinds_asked_for() -> None:
+    from streamrec.urls import make_sink
+
+    async def send(port: int) -> None:
+        sink = make_sink(f"osc://127.0.0.1:{port}")  # default: no segments
+        async with sink:
+            await sink.send(SYMBOL, session="p1")
+            await sink.send(DETECTION, session="p1")
+        assert (sink.stats.sent, sink.stats.skipped) == (1, 1)
+        only = make_sink(f"osc://127.0.0.1:{port}?events=segment&layout=full")
+        async with only:
+            await only.send(DETECTION, session="p1")
+            await only.send(SYMBOL, session="p1")
+        assert (only.stats.sent, only.stats.skipped) == (1, 1)
+
+    first, second = (OscMessage(d) for d in receive(2, send))
+    assert first.address == "/p1/streamrec/motion" and second.address == "/p1/streamrec/segment"
+    with pytest.raises(ConfigError, match="events='segments' is not a comma-separated list"):
+        from streamrec.urls import parse_sink
+
+        parse_sink("osc://127.0.0.1:9001?events=segments")
+
+
 def test_candidate_and_cancel_events_over_osc_and_jsonl(tmp_path) -> None:
     from streamrec.events import Cancel, Candidate
     from streamrec.sinks.jsonl import JsonlSink
@@ -158,7 +208,7 @@ def test_candidate_and_cancel_events_over_osc_and_jsonl(tmp_path) -> None:
     events = [Candidate("wave", 1.25, 0.125, 0.5, 2.0), Cancel("wave", 1.25, 2.5)]
 
     async def send(port: int) -> None:
-        async with OscSink("127.0.0.1", port) as sink:
+        async with OscSink("127.0.0.1", port, events=ALL) as sink:
             for event in events:
                 await sink.send(event)
 
@@ -187,7 +237,9 @@ def test_candidate_and_cancel_events_over_osc_and_jsonl(tmp_path) -> None:
 
 def test_osc_sink_session_prefix_and_symbol_names() -> None:
     async def send(port: int) -> None:
-        async with OscSink("127.0.0.1", port, "performer2", symbol_names={3: "arc"}) as sink:
+        async with OscSink(
+            "127.0.0.1", port, "performer2", symbol_names={3: "arc"}, events=ALL
+        ) as sink:
             await sink.send(DETECTION)
             await sink.send(SYMBOL)
 
@@ -255,7 +307,7 @@ def test_osc_sink_events_arrive_in_oscdump() -> None:
         wait_until_bound(port)
 
         async def main() -> None:
-            async with OscSink("127.0.0.1", port, "live") as sink:
+            async with OscSink("127.0.0.1", port, "live", events=ALL) as sink:
                 await sink.send(DETECTION)
                 await sink.send(SYMBOL)
 

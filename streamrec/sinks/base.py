@@ -29,6 +29,7 @@ class SinkStats:
     queue was full; ``unsent``: accepted but never acknowledged (still queued when the
     sink closed); ``network_errors``: errors the network reported for datagrams already
     sent (UDP: ICMP "port unreachable", nobody listening). :attr:`undelivered` sums them.
+    ``skipped``: events of a kind the sink was told not to send (not a loss).
     """
 
     sent: int = 0
@@ -36,6 +37,7 @@ class SinkStats:
     dropped: int = 0
     unsent: int = 0
     network_errors: int = 0
+    skipped: int = 0
 
     @property
     def undelivered(self) -> int:

@@ -1,6 +1,7 @@
-"""Events as OSC messages over UDP, at most four typed arguments each.
+"""Events as OSC messages over UDP, in one of two layouts.
 
-Some receivers (Unity OSC plug-ins among them) take no more than four arguments, so::
+``compact`` (the default): at most four typed arguments each, since some receivers
+(Unity OSC plug-ins among them) take no more::
 
     /streamrec/motion   s:label  f:start  f:end  f:score      (Detection, seconds)
     /streamrec/segment  s:part   s:symbol f:start f:end       (Symbol, seconds)
@@ -8,9 +9,21 @@ Some receivers (Unity OSC plug-ins among them) take no more than four arguments,
     /streamrec/cancel   s:label  f:start                      (Cancel of a candidate)
     /streamrec/event    s:type   s:json                       (any other dict event)
 
+Times are float32 (what such receivers read): 1 ms resolution or better for the first
+2.3 hours of stream time, 128 s for Unix-epoch times.
+
+``full``: the decision time, the label's integer id (``streamrec labels MODEL``; -1 for
+a label the model does not know) and float64 times, for receivers that read more::
+
+    /streamrec/motion    s:label i:id d:start d:end f:score d:decided_at
+    /streamrec/segment   s:part  s:symbol d:start d:end
+    /streamrec/candidate s:label i:id d:start f:score f:progress d:decided_at
+    /streamrec/cancel    s:label i:id d:start d:decided_at
+
 ``symbol`` is the string of ``Symbol.to_json()`` (``"PART:INDEX"`` or its name); with a
-``session_prefix`` every address starts with ``/SESSION``. Times are float32 (what such
-receivers read): 1 ms resolution or better for the first 2.3 hours of stream time.
+``session_prefix`` every address starts with ``/SESSION``. ``events`` chooses the kinds
+sent (default motions, candidates and cancels; segments, about 28 per motion, only when
+asked); the others are left out (counted in ``stats.skipped``).
 """
 
 from __future__ import annotations
@@ -29,7 +42,7 @@ from ..osc_codec import check_session
 from ..sources.base import RateLimitedLog
 from .base import Event, Sink, SinkStats, event_json
 
-__all__ = ["OscSink", "UdpSender", "event_message"]
+__all__ = ["DEFAULT_EVENTS", "OscSink", "UdpSender", "event_message", "full_message"]
 
 log = logging.getLogger(__name__)
 
@@ -113,8 +126,76 @@ def _build(address: str, args: list[tuple[Any, str]]) -> bytes:
     return builder.build().dgram
 
 
+#: The kinds of event an OSC sink sends by default.
+DEFAULT_EVENTS = ("motion", "candidate", "cancel")
+EVENT_KINDS = ("motion", "segment", "candidate", "cancel")
+LAYOUTS = ("compact", "full")
+
+
+def check_osc_events(events: object, layout: object) -> frozenset[str]:
+    """The event kinds to send, checked (with the layout)."""
+    if layout not in LAYOUTS:
+        raise ConfigError(f"OSC sink layout must be one of {LAYOUTS}, got {layout!r}")
+    kinds = frozenset(events) if isinstance(events, list | tuple | set | frozenset) else None
+    if not kinds or not kinds <= set(EVENT_KINDS):
+        raise ConfigError(f"OSC sink events must be some of {EVENT_KINDS}, got {events!r}")
+    return kinds
+
+
+def full_message(
+    event: Event, prefix: str, names: dict[int, str] | None, ids: Mapping[str, int]
+) -> bytes:
+    """The ``full`` layout's datagram of one event."""
+    if isinstance(event, Detection):
+        return _build(prefix + "/streamrec/motion", [
+            (event.label, "s"), (ids.get(event.label, -1), "i"), (event.start, "d"),
+            (event.end, "d"), (event.score, "f"), (event.decided_at, "d"),
+        ])  # fmt: skip
+    if isinstance(event, Candidate):
+        return _build(prefix + "/streamrec/candidate", [
+            (event.label, "s"), (ids.get(event.label, -1), "i"), (event.start, "d"),
+            (event.score, "f"), (event.progress, "f"), (event.decided_at, "d"),
+        ])  # fmt: skip
+    if isinstance(event, Cancel):
+        return _build(prefix + "/streamrec/cancel", [
+            (event.label, "s"), (ids.get(event.label, -1), "i"), (event.start, "d"),
+            (event.decided_at, "d"),
+        ])  # fmt: skip
+    if isinstance(event, Symbol):
+        obj = event.to_json(names)
+        return _build(prefix + "/streamrec/segment", [
+            (obj["part"], "s"), (obj["symbol"], "s"), (event.start, "d"), (event.end, "d"),
+        ])  # fmt: skip
+    return event_message(event, prefix, names)
+
+
+def osc_message(
+    event: Event,
+    prefix: str,
+    names: dict[int, str] | None,
+    layout: str,
+    ids: Mapping[str, int],
+) -> bytes:
+    if layout == "full":
+        return full_message(event, prefix, names, ids)
+    return event_message(event, prefix, names)
+
+
+def kind_of(event: Event) -> str:
+    if isinstance(event, Detection):
+        return "motion"
+    if isinstance(event, Symbol):
+        return "segment"
+    if isinstance(event, Candidate):
+        return "candidate"
+    if isinstance(event, Cancel):
+        return "cancel"
+    obj = event_json(event)
+    return str(obj["type"])
+
+
 def event_message(event: Event, prefix: str = "", names: dict[int, str] | None = None) -> bytes:
-    """The OSC datagram of one event (see the module docstring for the layouts)."""
+    """The ``compact`` datagram of one event (see the module docstring for the layouts)."""
     if isinstance(event, Detection):
         return _build(
             prefix + "/streamrec/motion",
@@ -159,7 +240,9 @@ class OscSink(Sink):
     """Send events as OSC messages to ``host:port`` (UDP).
 
     ``session_prefix`` (e.g. the performer's session) is put in front of every address:
-    ``/SESSION/streamrec/motion``. ``symbol_names`` names the symbols of Symbol events.
+    ``/SESSION/streamrec/motion``. ``symbol_names`` names the symbols of Symbol events;
+    ``layout``, ``events`` and ``label_ids`` (a model's :attr:`~streamrec.model.Model.label_ids`)
+    as in the module docstring.
     """
 
     def __init__(
@@ -169,8 +252,14 @@ class OscSink(Sink):
         session_prefix: str | None = None,
         *,
         symbol_names: dict[int, str] | None = None,
+        layout: str = "compact",
+        events: tuple[str, ...] | frozenset[str] = DEFAULT_EVENTS,
+        label_ids: Mapping[str, int] | None = None,
     ) -> None:
         super().__init__()
+        self.events = check_osc_events(events, layout)
+        self.layout = layout
+        self.label_ids = dict(label_ids or {})
         if not isinstance(port, int) or not 0 < port < 65536:
             raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
         if session_prefix is not None:
@@ -198,8 +287,15 @@ class OscSink(Sink):
     async def _open(self) -> None:
         await self._sender.open()
 
+    async def send(self, event: Event) -> None:
+        if kind_of(event) not in self.events and kind_of(event) in EVENT_KINDS:
+            self._stats.skipped += 1
+            return
+        await super().send(event)
+
     async def _send(self, event: Event) -> None:
-        await self._sender.send(event_message(event, self._prefix, self.symbol_names))
+        await self._sender.send(osc_message(event, self._prefix, self.symbol_names,
+                                            self.layout, self.label_ids))  # fmt: skip
 
     async def _close(self) -> None:
         await self._sender.close()
