@@ -313,7 +313,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(sig, on_signal)
         back = back_gap_for(model.fps)  # a replay started again is a new take, not late
         source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
-        sinks = [make_sink(url, label_ids=model.label_ids) for url in sink_urls]
+        sinks = [make_sink(url, label_ids=model.label_ids, markers=model.markers, fps=model.fps)
+                 for url in sink_urls]  # fmt: skip
         async with source:
             name = getattr(source, "name", None) or source_url.url
             print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)

@@ -395,6 +395,10 @@ class _Pipeline:
         ]
         self._with_session = [_takes_session(s) for s in self.sinks]
         self._failed = [0] * len(self.sinks)  # sends that raised, per sink
+        # sinks that keep the frames themselves (record:PATH)
+        self._recorders: list[Callable[[str, Sequence[Frame]], object]] = [
+            w for w in (getattr(k, "write_frames", None) for k in self.sinks) if callable(w)
+        ]
         # sinks that publish the pipeline's losses (MqttSink.report)
         self._reporters = [
             r for r in (getattr(k, "report", None) for k in self.sinks) if callable(r)
@@ -722,6 +726,8 @@ class _Pipeline:
             s.stats.frames += len(good)
             self.stats.frames += len(good)
             fed.extend(good)
+            for record in self._recorders:
+                record(name, good)
             if events:
                 times = [f.time for f in good]
                 for event in events:

@@ -22,6 +22,7 @@ Sinks (events out)::
     jsonl:-              JSON lines on stdout           jsonl:PATH[?append=1]
     osc://HOST:PORT[?prefix=/ADDRESS][&events=motion,candidate,cancel,segment][&layout=compact|full]
     mqtt://HOST[:PORT][?prefix=streamrec]
+    record:PATH.npz|PATH.csv   the frames as received (streamrec.sinks.record), not events
     mqtts://[USER@]HOST[:8883][?ca=FILE][&cert=FILE&key=FILE][&prefix=...]
 
 MQTT logins and TLS (sources and sinks): ``USER@`` logs in with the password from
@@ -42,6 +43,7 @@ import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, unquote, urlsplit
 
@@ -213,6 +215,7 @@ _SINK_OPTIONS: dict[str, dict[str, Check]] = {
     "osc": {"prefix": _osc_prefix, "events": _osc_events, "layout": ("compact", "full")},
     "mqtt": {"prefix": _mqtt_prefix},
     "jsonl": {"append": _FLAG},
+    "record": {},
 }
 _SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
 _SINK_OPTIONS["mqtts"] = _SINK_OPTIONS["mqtt"]
@@ -220,6 +223,7 @@ _SINK_DEFAULTS = {
     "osc": {"prefix": "", "events": ",".join(DEFAULT_EVENTS), "layout": "compact"},
     "mqtt": {"prefix": "streamrec"},
     "jsonl": {"append": "0"},
+    "record": {},
 }
 _SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
 _SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
@@ -229,7 +233,7 @@ _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 _SOURCE_FORMS = (
     "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame or file:PATH?rate=1"
 )
-_SINK_FORMS = "jsonl:-, jsonl:PATH, osc://HOST:PORT or mqtt://HOST:PORT"
+_SINK_FORMS = "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT or mqtt://HOST:PORT"
 
 
 def _options(
@@ -393,9 +397,11 @@ def parse_sink(url: str) -> SinkUrl:
     """Check a ``--sink`` URL; :class:`ConfigError` says which part is wrong."""
     role = "sink"
     scheme = url.partition(":")[0].lower() if ":" in url else ""
-    if scheme == "jsonl":
-        path, query = _file_path(role, url, "jsonl")
+    if scheme in ("jsonl", "record"):
+        path, query = _file_path(role, url, scheme)
         options = _options(role, url, scheme, query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme])
+        if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
+            raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
         return SinkUrl(url, scheme, path=path, options=options)
     if scheme not in ("osc", *_MQTT):
         raise ConfigError(
@@ -482,11 +488,20 @@ def make_sink(
     *,
     symbol_names: dict[int, str] | None = None,
     label_ids: Mapping[str, int] | None = None,
+    markers: Sequence[str] | None = None,
+    fps: float | None = None,
 ) -> Any:
     """The (not yet opened) session-aware sink a URL names (``label_ids``: the model's,
-    for the OSC ``full`` layout)."""
+    for the OSC ``full`` layout; ``markers`` and ``fps``: the frames a ``record:`` sink
+    writes)."""
     spec = parse_sink(url) if isinstance(url, str) else url
     o = spec.options
+    if spec.scheme == "record":
+        from .sinks.record import RecordSink
+
+        if markers is None or fps is None:
+            raise ConfigError(f"sink URL {spec.url!r}: a record sink needs the model's markers")
+        return RecordSink(spec.path, markers, fps)
     if spec.scheme == "jsonl":
         return SessionJsonlSink(spec.path, append=o["append"] == "1", symbol_names=symbol_names)
     if spec.scheme == "osc":

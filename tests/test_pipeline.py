@@ -763,3 +763,46 @@ def test_sigint_flushes_pending_decisions_and_exits_0(data: Data, tmp_path: Path
     r = Recognizer(data.model)
     unflushed = r.update_block(data.take.positions[:k], data.take.times[:k])
     assert len(lines) > len(unflushed)
+
+
+def test_record_sink_writes_the_frames_of_each_session_and_a_label_template(
+    data: Data, tmp_path: Path
+) -> None:
+    from streamrec.formats import read_labels, read_recording, sidecar_path
+    from streamrec.sinks.record import RecordSink
+
+    rec, other = data.take, data.other
+    stream = [f for pair in zip(frames_of(rec), frames_of(other, "p2"), strict=False)
+              for f in pair]  # fmt: skip
+    sink = RecordSink(tmp_path / "take.npz", data.model.markers, data.model.fps)
+
+    async def main() -> PipelineStats:
+        return await run_pipeline(data.model, ListSource(stream), [sink])
+
+    stats = run(main)
+    assert stats.frames == len(stream) == sink.frames
+    assert set(sink.written) == {"default", "p2"}
+    back = read_recording(tmp_path / "take.npz")
+    np.testing.assert_array_equal(back.positions, rec.positions[: len(stream) // 2])
+    np.testing.assert_array_equal(back.times, rec.times[: len(stream) // 2])
+    assert back.markers == data.model.markers
+    p2 = read_recording(tmp_path / "take.p2.npz")
+    assert p2.n_frames == len(stream) // 2
+    assert read_labels(sidecar_path(tmp_path / "take.npz")) == []
+
+
+def test_run_records_a_live_take_that_trains_later(data: Data, tmp_path: Path) -> None:
+    from streamrec.formats import read_recording, sidecar_path, write_labels
+    from streamrec.synth import synthesize_session
+
+    out = tmp_path / "live.csv"
+    src = f"file:{data.take_path}?rate=0"
+    assert cli_main(["run", str(data.model_path), "--source", src, "--sink", f"record:{out}",
+                     "--sink", f"jsonl:{tmp_path / 'e.jsonl'}"]) == 0  # fmt: skip
+    live = read_recording(out)
+    np.testing.assert_allclose(live.positions, data.take.positions, atol=1e-9, equal_nan=True)
+    _, labels = synthesize_session(3, exercises=EXERCISES, reps=(2, 2))  # the take's labels
+    write_labels(sidecar_path(out), labels)
+    assert cli_main(["train", str(out), "-o", str(tmp_path / "m.npz")]) == 0
+    with pytest.raises(ConfigError, match=r"must end in \.npz or \.csv"):
+        parse_sink("record:take.txt")
