@@ -302,16 +302,16 @@ def test_suffix_is_case_insensitive(tmp_path: Path, recording: Recording) -> Non
 
 
 def test_unknown_suffix(tmp_path: Path, recording: Recording) -> None:
-    path = _write(tmp_path / "take.trc", "x")
-    with pytest.raises(RecordingError, match=_match(path, r"'\.trc'.*\.c3d, \.csv, \.npz")):
+    path = _write(tmp_path / "take.xyz", "x")
+    with pytest.raises(RecordingError, match=_match(path, r"'\.xyz'.*\.c3d, \.csv, \.npz")):
         read_recording(path)
-    with pytest.raises(RecordingError, match=_match(path, r"'\.trc'.*\.csv, \.npz")):
+    with pytest.raises(RecordingError, match=_match(path, r"'\.xyz'.*\.csv, \.npz")):
         write_recording(path, recording)
     with pytest.raises(RecordingError, match=_match(tmp_path / "t.c3d", r"cannot write")):
         write_recording(tmp_path / "t.c3d", recording)
 
 
-@pytest.mark.parametrize("suffix", [".csv", ".npz", ".c3d"])
+@pytest.mark.parametrize("suffix", [".csv", ".npz", ".c3d", ".bvh", ".trc"])
 def test_missing_empty_and_directory(tmp_path: Path, suffix: str) -> None:
     missing = tmp_path / f"nope{suffix}"
     with pytest.raises(RecordingError, match=_match(missing, "no such file")):

@@ -99,7 +99,7 @@ def test_a_renamed_performer_gives_the_original_events_without_a_flag(
     assert found is not None and found.name == preset, why
     model = train(renamed)
     assert model.training["skeleton"] == preset
-    test = as_marker_set(held, sk)
+    test = as_marker_set(held, sk).select(model.markers)
     got = [e for e in recognize(model, test.positions, test.times) if isinstance(e, Detection)]
     points = model.canonical
     plain = train([(r.select(points), labels) for r, labels in takes])

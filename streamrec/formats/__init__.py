@@ -1,4 +1,4 @@
-"""Recording and label files: C3D, CSV and the native ``.npz`` format.
+"""Recording and label files: C3D, CSV, BVH, TRC and the native ``.npz`` format.
 
 ``read_recording`` / ``write_recording`` choose the format by suffix (case-insensitive).
 Every problem with a file raises :class:`~streamrec.errors.RecordingError` whose message
@@ -14,20 +14,23 @@ import numpy as np
 
 from ..errors import RecordingError
 from ..recording import Recording
+from .bvh import read_bvh
 from .c3d import read_c3d
 from .csv import read_csv, write_csv
 from .labels import read_labels, read_sidecar_labels, sidecar_path, write_labels
 from .npz import read_npz, write_npz
+from .trc import read_trc
 
-READ_SUFFIXES = (".c3d", ".csv", ".npz")
+READ_SUFFIXES = (".c3d", ".csv", ".npz", ".bvh", ".trc")
 WRITE_SUFFIXES = (".csv", ".npz")
 
 
 def read_recording(path: str | os.PathLike[str], *, units: str | None = None) -> Recording:
-    """Read a recording by suffix: ``.c3d``, ``.csv`` or ``.npz``.
+    """Read a recording by suffix: ``.c3d``, ``.csv``, ``.bvh``, ``.trc`` or ``.npz``.
 
-    ``units`` are those of the file's numbers: for CSV the default is ``'m'``, for C3D the
-    file's ``POINT:UNITS``. Native ``.npz`` files are in metres and take no ``units``.
+    ``units`` are those of the file's numbers: for CSV the default is ``'m'``, for BVH
+    ``'cm'``, for C3D and TRC the file's own. Native ``.npz`` files are in metres and take
+    no ``units``. A BVH file's joint rotations become joint positions (:mod:`.bvh`).
     """
     p = Path(path)
     suffix = p.suffix.lower()
@@ -40,6 +43,10 @@ def read_recording(path: str | os.PathLike[str], *, units: str | None = None) ->
         )
     if suffix == ".c3d":
         rec = read_c3d(p, units=units)
+    elif suffix == ".bvh":
+        rec = read_bvh(p, units=units)
+    elif suffix == ".trc":
+        rec = read_trc(p, units=units)
     elif suffix == ".csv":
         rec = read_csv(p, units=units)
     else:
@@ -71,12 +78,14 @@ def write_recording(path: str | os.PathLike[str], recording: Recording) -> None:
 __all__ = [
     "READ_SUFFIXES",
     "WRITE_SUFFIXES",
+    "read_bvh",
     "read_c3d",
     "read_csv",
     "read_labels",
     "read_npz",
     "read_recording",
     "read_sidecar_labels",
+    "read_trc",
     "sidecar_path",
     "write_csv",
     "write_labels",
