@@ -4,7 +4,8 @@
 
 1. Decoding one 24-marker ``flat`` frame (73 float arguments): streamrec's fast decoder
    (``FlatCodec.decode``) beside python-osc's parser (``OscMessage``, ``OscPacket``), and
-   the ratio; the bundle layouts (``markers``, ``qtm``, parsed with python-osc) for scale.
+   the ratio; the bundle layouts (``markers``, ``qtm``): a bundle of a layout already
+   seen (every frame but the first of a stream) and the first one (python-osc, checked).
 2. Sustained load: ``--senders`` concurrent senders (one UDP socket and one session each,
    in a separate process) at ``--hz`` each, 24-marker ``flat`` frames, for ``--seconds``
    into one :class:`~streamrec.sources.OscSource`. Each frame's time is the sender's
@@ -64,8 +65,18 @@ def bench_decode(n_markers: int) -> None:
         ("flat, streamrec FlatCodec.decode (',f fff...')", lambda: flat.decode(dgram_f), 20000),
         ("flat, python-osc OscMessage(dgram).params", lambda: OscMessage(dgram_f).params, 3000),
         ("flat, python-osc OscPacket(dgram)", lambda: osc_packet.OscPacket(dgram_f), 3000),
-        ("markers bundle, MarkersCodec (python-osc)", lambda: markers.decode(bundle_m), 500),
-        ("qtm bundle, QtmCodec (python-osc)", lambda: qtm.decode(bundle_q), 500),
+        ("markers bundle, MarkersCodec (its layout kept)", lambda: markers.decode(bundle_m), 5000),
+        ("qtm bundle, QtmCodec (its layout kept)", lambda: qtm.decode(bundle_q), 5000),
+        (
+            "markers bundle, first of a layout (python-osc, checked)",
+            lambda: markers._decode_checked(bundle_m),
+            300,
+        ),
+        (
+            "qtm bundle, first of a layout (python-osc, checked)",
+            lambda: qtm._decode_checked(bundle_q),
+            300,
+        ),
     ]
     results = {}
     for label, fn, number in rows:

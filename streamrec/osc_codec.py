@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Iterator, Sequence
-from typing import NamedTuple, NoReturn, cast
+from typing import Any, NamedTuple, NoReturn, cast
 
 import numpy as np
 from pythonosc import osc_bundle, osc_message
@@ -427,6 +427,122 @@ class FlatCodec:
         return DecodedFrame(session, time, -1, pos)
 
 
+# -- a decoded bundle's layout, kept: the next bundle of the same layout is read fast ----
+
+
+def _message_offsets(
+    data: bytes,
+    start: int,
+    stop: int,
+    out: list[tuple[int, int, str, str, int]],
+    bundles: list[int],
+) -> bool:
+    """Append ``(element start, structure end, address, type tags, arguments offset)`` of
+    every message in the bundle ``data[start:stop]`` to ``out`` (and the element start of
+    every nested bundle to ``bundles``); False if a message has other than i / f / d
+    arguments (its layout then depends on its values)."""
+    i = start + 16
+    while i < stop:
+        (size,) = struct.unpack_from(">i", data, i)
+        body = i + 4
+        if data.startswith(_BUNDLE, body):
+            bundles.append(i)
+            if not _message_offsets(data, body, body + size, out, bundles):
+                return False
+        else:
+            a_end = data.index(b"\x00", body)
+            address = data[body:a_end].decode("utf-8")
+            t_start = (a_end // 4 + 1) * 4
+            t_end = data.index(b"\x00", t_start)
+            tags = data[t_start + 1 : t_end].decode("ascii")
+            if any(c not in "ifd" for c in tags):
+                return False
+            out.append((i, (t_end // 4 + 1) * 4, address, tags, (t_end // 4 + 1) * 4))
+        i = body + size
+    return True
+
+
+class _LayoutCache:
+    """What the slow, checking decoder found in a bundle, kept by the bundle's layout (its
+    header, element sizes, addresses and type tags: every byte but the arguments').
+
+    A later datagram with the same layout is read with two numpy operations: a masked
+    compare of its layout bytes, and a gather of its float words. The layout is only kept
+    once the fast read of the datagram it came from gave exactly what the slow one did.
+    """
+
+    MAX = 8  # layouts kept (a stream has one or two)
+
+    def __init__(self) -> None:
+        self._layouts: dict[int, tuple[np.ndarray, np.ndarray, Any]] = {}
+
+    def get(self, data: bytes) -> DecodedFrame | None:
+        found = self._layouts.get(len(data))
+        if found is None:
+            return None
+        mask, ref, read = found
+        buf = np.frombuffer(data, np.uint8)
+        if np.bitwise_and(np.bitwise_xor(buf, ref), mask).any():
+            return None
+        return read(data)
+
+    def learn(self, data: bytes, slow: DecodedFrame, plan: Any) -> None:
+        """Keep the layout of ``data``; ``plan(messages)`` gives its reader or None."""
+        if len(data) % 4 or len(self._layouts) >= self.MAX:
+            return
+        messages: list[tuple[int, int, str, str, int]] = []
+        bundles: list[int] = []
+        try:
+            if not _message_offsets(data, 0, len(data), messages, bundles):
+                return
+        except (ValueError, struct.error, UnicodeDecodeError):
+            return
+        read = plan(messages)
+        if read is None:
+            return
+        fast = read(data)
+        same = (
+            fast.session == slow.session and fast.time == slow.time
+            and fast.frame == slow.frame and fast.unknown == slow.unknown
+            and np.array_equal(fast.positions, slow.positions, equal_nan=True)
+        )  # fmt: skip
+        if not same:
+            return
+        mask = np.zeros(len(data), np.uint8)
+        mask[:8] = 0xFF  # "#bundle\0"; the timetag is not layout
+        for elem, struct_end, _, _, _ in messages:
+            mask[elem:struct_end] = 0xFF
+        for elem in bundles:  # a nested bundle's size and "#bundle\0"
+            mask[elem : elem + 12] = 0xFF
+        self._layouts[len(data)] = (mask, np.frombuffer(data, np.uint8).copy(), read)
+
+
+def _rows_reader(
+    n_markers: int,
+    rows: list[tuple[int, int]],
+    scale: float,
+    session: str,
+    unknown: tuple[str, ...],
+    time_frame: Any,
+) -> Any:
+    """A reader: marker ``rows[k] = (marker, word offset of its x)``, scaled; ``time_frame(
+    data) -> (time, frame)``."""
+    idx = np.array([w + j for _, w in rows for j in range(3)], np.int64)
+    which = np.array([m for m, _ in rows], np.int64)
+
+    def read(data: bytes) -> DecodedFrame:
+        words = np.frombuffer(data, ">f4")
+        pos = np.full((n_markers, 3), np.nan)
+        with np.errstate(invalid="ignore"):
+            pos[which] = words[idx].astype(np.float64).reshape(-1, 3)
+        if scale != 1.0:
+            pos *= scale
+        time, frame = time_frame(data)
+        return DecodedFrame(session, time, frame, pos, unknown)
+
+    return read
+
+
 class MarkersCodec:
     """The ``markers`` layout: a bundle of ``/streamrec/marker/NAME fff`` per frame.
 
@@ -450,6 +566,7 @@ class MarkersCodec:
         self._marker_root = self.marker_address + "/"
         self._roots = (self.address, self._marker_root)
         self._index = {m: i for i, m in enumerate(self.markers)}
+        self._cache = _LayoutCache()
 
     def encode(
         self,
@@ -480,6 +597,37 @@ class MarkersCodec:
         return encode_bundle(elements, time if timetag is None else timetag)
 
     def decode(self, data: bytes) -> DecodedFrame:
+        fast = self._cache.get(data)
+        if fast is not None:
+            return fast
+        decoded = self._decode_checked(data)
+        self._cache.learn(data, decoded, lambda msgs: self._plan(msgs, decoded))
+        return decoded
+
+    def _plan(self, messages: list[tuple[int, int, str, str, int]], d: DecodedFrame) -> Any:
+        """The fast reader of this layout, or None (time from the timetag: not cached)."""
+        rows: list[tuple[int, int]] = []
+        timing: tuple[int, str] | None = None
+        for _, _, address, tags, at in messages:
+            _, rest = _split_session(address, self._roots)
+            if rest.startswith(self._marker_root):
+                i = self._index.get(rest[len(self._marker_root) :])
+                if i is not None:
+                    rows.append((i, at // 4))
+            elif rest == self.address:
+                timing = (at, tags)
+        if timing is None:
+            return None
+        at, tags = timing
+        fmt = ">i" + ("d" if tags[1] == "d" else "f")
+
+        def time_frame(data: bytes) -> tuple[float, int]:
+            frame, time = struct.unpack_from(fmt, data, at)
+            return _check_time(time, "bundle"), frame
+
+        return _rows_reader(len(self.markers), rows, 1.0, d.session, d.unknown, time_frame)
+
+    def _decode_checked(self, data: bytes) -> DecodedFrame:
         if not data.startswith(_BUNDLE):
             if data.startswith(b"/"):
                 addr = _parse_message(data).address
@@ -577,6 +725,7 @@ class QtmCodec:
     def __init__(self, markers: Sequence[str]) -> None:
         self.markers = _check_markers(markers)
         self._index = {m: i for i, m in enumerate(self.markers)}
+        self._cache = _LayoutCache()
 
     def encode(
         self,
@@ -606,6 +755,35 @@ class QtmCodec:
         return encode_bundle(elements, None)
 
     def decode(self, data: bytes) -> DecodedFrame:
+        fast = self._cache.get(data)
+        if fast is not None:
+            return fast
+        decoded = self._decode_checked(data)
+        self._cache.learn(data, decoded, lambda msgs: self._plan(msgs, decoded))
+        return decoded
+
+    def _plan(self, messages: list[tuple[int, int, str, str, int]], d: DecodedFrame) -> Any:
+        rows: list[tuple[int, int]] = []
+        header: int | None = None
+        for _, _, address, _, at in messages:
+            _, rest = _split_session(address, ("/qtm/",))
+            if rest == "/qtm/data":
+                header = at
+            elif rest.startswith(("/qtm/3d/", "/qtm/3d_res/")):
+                i = self._index.get(rest.split("/", 3)[3])
+                if i is not None:
+                    rows.append((i, at // 4))
+        if header is None:
+            return None
+        at = header
+
+        def time_frame(data: bytes) -> tuple[float, int]:
+            hi, lo, _, frame = struct.unpack_from(">iiii", data, at)
+            return (((hi & 0xFFFFFFFF) << 32) | (lo & 0xFFFFFFFF)) * 1e-6, frame
+
+        return _rows_reader(len(self.markers), rows, 0.001, d.session, d.unknown, time_frame)
+
+    def _decode_checked(self, data: bytes) -> DecodedFrame:
         if not data.startswith(_BUNDLE):
             if not data.startswith(b"/"):
                 raise OscDecodeError("not an OSC packet")

@@ -716,3 +716,31 @@ def test_qtm_streams_only_after_the_handshake_which_is_sent_again_after_silence(
     streams = [c for c in qtm.commands if c[1:] == ("StreamFrames AllFrames 3D",)]
     assert len(connects) >= 2 and len(streams) >= 2
     assert qtm.commands[-1] == ("/qtm", "Disconnect")
+
+
+@pytest.mark.parametrize("layout", ["markers", "qtm"])
+def test_bundles_of_a_kept_layout_decode_as_the_checking_decoder_does(layout: str) -> None:
+    """The fast read of a layout seen before equals python-osc's checked parse, frame
+    after frame (gaps, sessions, unknown markers), and a same-length bundle of another
+    layout is not read with the wrong one."""
+    names = ("ab", "cd", "ef")
+    rng = np.random.default_rng(3)
+    fast = make_codec(layout, names)
+    sender = make_codec(layout, (*names, "zz"))  # "zz": a marker the model lacks
+    for k in range(60):
+        pos = rng.uniform(-2, 2, (4, 3))
+        if k % 3 == 0:
+            pos[1] = np.nan  # missing: left out (markers) or sent as NaN (qtm)
+        session = ("p1", "p2", None)[k % 3]
+        data = sender.encode(0.01 * k + 1, pos, frame=k, session=session)
+        slow = make_codec(layout, names)._decode_checked(data)  # type: ignore[union-attr]
+        got = fast.decode(data)
+        assert (got.session, got.time, got.frame, got.unknown) == (
+            slow.session, slow.time, slow.frame, slow.unknown,
+        )  # fmt: skip
+        np.testing.assert_array_equal(got.positions, slow.positions)
+    swapped = make_codec(layout, ("cd", "ab", "ef", "zz"))
+    data = swapped.encode(9.0, np.arange(12.0).reshape(4, 3), frame=1)
+    assert len(data) in fast._cache._layouts  # type: ignore[union-attr]
+    got = fast.decode(data)  # metres in, metres out (QTM's mm on the wire)
+    np.testing.assert_allclose(got.positions[0], [3.0, 4.0, 5.0], rtol=1e-6)
