@@ -11,6 +11,7 @@ from pathlib import Path
 from . import __version__
 from .errors import ConfigError, StreamrecError
 from .limits import MAX_GAP_S, MAX_SESSIONS
+from .progress import bar, compile_notice, stages
 
 #: ``streamrec.model.METHODS``, repeated here so that ``--help`` needs no numba import.
 METHODS = ("pose", "body", "parts")
@@ -18,18 +19,6 @@ METHOD_HELP = (
     "recognition method: pose (CDP over body-frame poses, the default), body (CDP over "
     "symbol states) or parts (the paper's per-part CDP and votes)"
 )
-
-
-def _progress(label: str):
-    """A one-line progress counter on a terminal, nothing otherwise."""
-    if not sys.stderr.isatty():
-        return None
-
-    def show(done: int, total: int) -> None:
-        end = "\n" if done >= total else ""
-        print(f"\r{label}: {done}/{total}", end=end, file=sys.stderr, flush=True)
-
-    return show
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
@@ -41,7 +30,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
         args.seed,
         fmt=args.format,
         fps=args.fps,
-        progress=_progress("sessions"),
+        progress=bar("synth"),
     )
     for path in paths:
         print(path)
@@ -145,11 +134,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.skeleton == "auto" and parts is None:
         found, why = detect_skeleton(takes[0][0].markers)
         print(("" if found else "warning: ") + why, file=sys.stderr)
-    show = _progress("train")
+    compile_notice("train")
+    show = stages("train")
 
     def progress(stage: str, done: int, total: int) -> None:
-        if show is not None and stage.startswith("segment"):
-            show(done, total)
+        if show is not None:
+            show(stage, done, total)
 
     body = dict(TrainOptions().body)
     for pair in args.body:
@@ -200,6 +190,7 @@ def cmd_recognize(args: argparse.Namespace) -> int:
 
     model = Model.load(args.model)
     rec = read_recording(args.recording, units=args.units)
+    compile_notice("recognize")
     missing = [m for m in model.markers if m not in rec.markers]
     if missing:
         raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
@@ -238,7 +229,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"warning: the model knows no motion of these labels; they count as misses: {shown}",
             file=sys.stderr,
         )
-    result = evaluate_recordings(model, takes, mode=args.mode, method=args.method)
+    compile_notice("evaluate")
+    result = evaluate_recordings(
+        model, takes, mode=args.mode, method=args.method, progress=bar("evaluate")
+    )
     print(format_report(result))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
@@ -288,6 +282,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     source_url = parse_source(args.source)
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
     model = Model.load(args.model)
+    compile_notice("run")
     tty = sys.stderr.isatty()
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
@@ -353,6 +348,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
     exercises = args.exercises.split(",") if args.exercises else None
+    compile_notice("demo")
     result = run_demo(
         sessions=args.sessions,
         seed=args.seed,

@@ -203,3 +203,42 @@ def test_help_imports_no_numpy() -> None:
         "assert not heavy, heavy\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_progress_bars_show_on_a_terminal_only(tmp_path) -> None:
+    """synth on a pseudo-terminal draws a tqdm bar on stderr; into a pipe, nothing."""
+    import os
+    import pty
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "streamrec.cli", "synth", str(tmp_path / "a"), "--sessions", "2"]
+    import fcntl
+    import select
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a real size
+    proc = subprocess.Popen(cmd, stderr=slave, stdout=subprocess.DEVNULL)
+    os.close(slave)
+    seen = b""
+    while True:  # read while it runs: a closed pty may drop what was not read
+        ready, _, _ = select.select([master], [], [], 0.2)
+        if ready:
+            try:
+                chunk = os.read(master, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            seen += chunk
+        elif proc.poll() is not None:
+            break
+    proc.wait(timeout=120)
+    os.close(master)
+    assert proc.returncode == 0
+    assert b"synth" in seen and b"2/2" in seen, seen
+    piped = subprocess.run([*cmd[:4], str(tmp_path / "b"), "--sessions", "2"],
+                           capture_output=True, timeout=120)  # fmt: skip
+    assert piped.returncode == 0 and piped.stderr == b""
