@@ -182,12 +182,19 @@ def _walk(contents: Iterator[object]) -> Iterator[osc_message.OscMessage]:
             yield item
 
 
-def _check_bundle_sizes(data: bytes, start: int, stop: int, depth: int = 1) -> int:
+def _check_bundle_sizes(
+    data: bytes,
+    start: int,
+    stop: int,
+    depth: int = 1,
+    max_depth: int = MAX_BUNDLE_DEPTH,
+    max_elements: int = MAX_BUNDLE_ELEMENTS,
+) -> int:
     """Element sizes must tile the bundle exactly (python-osc pads a short final float);
     at most ``MAX_BUNDLE_DEPTH`` nested bundles and ``MAX_BUNDLE_ELEMENTS`` elements in
     all, checked before python-osc parses anything. Returns the number of elements."""
-    if depth > MAX_BUNDLE_DEPTH:
-        raise OscDecodeError(f"bundles nested deeper than {MAX_BUNDLE_DEPTH} levels")
+    if depth > max_depth:
+        raise OscDecodeError(f"bundles nested deeper than {max_depth} levels (max_bundle_depth)")
     i = start + 16  # "#bundle\0" and the timetag
     if stop < i:
         raise OscDecodeError(f"truncated bundle: {stop - start} bytes, shorter than its header")
@@ -203,16 +210,20 @@ def _check_bundle_sizes(data: bytes, start: int, stop: int, depth: int = 1) -> i
             )
         count += 1
         if data.startswith(_BUNDLE, i):
-            count += _check_bundle_sizes(data, i, i + size, depth + 1)
-        if count > MAX_BUNDLE_ELEMENTS:
-            raise OscDecodeError(f"bundle holds more than {MAX_BUNDLE_ELEMENTS} elements")
+            count += _check_bundle_sizes(data, i, i + size, depth + 1, max_depth, max_elements)
+        if count > max_elements:
+            raise OscDecodeError(
+                f"bundle holds more than {max_elements} elements (max_bundle_elements)"
+            )
         i += size
     return count
 
 
-def _parse_bundle(data: bytes) -> tuple[float | None, list[osc_message.OscMessage]]:
+def _parse_bundle(
+    data: bytes, limits: tuple[int, int] = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)
+) -> tuple[float | None, list[osc_message.OscMessage]]:
     """python-osc's parse of a bundle: (Unix-time timetag or None = immediately, messages)."""
-    _check_bundle_sizes(data, 0, len(data))
+    _check_bundle_sizes(data, 0, len(data), 1, *limits)
     try:
         bundle = osc_bundle.OscBundle(data)
     except (osc_bundle.ParseError, osc_message.ParseError, osc_types.ParseError) as exc:
@@ -567,6 +578,8 @@ class MarkersCodec:
         self._roots = (self.address, self._marker_root)
         self._index = {m: i for i, m in enumerate(self.markers)}
         self._cache = _LayoutCache()
+        #: (nesting depth, elements) a bundle may have (OscSource's max_bundle_*)
+        self.bundle_limits = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)
 
     def encode(
         self,
@@ -636,7 +649,7 @@ class MarkersCodec:
                     "bundle per frame"
                 )
             raise OscDecodeError("not an OSC bundle")
-        timetag, messages = _parse_bundle(data)
+        timetag, messages = _parse_bundle(data, self.bundle_limits)
         if not messages:
             raise OscDecodeError("empty bundle")
         session: str | None = None
@@ -726,6 +739,8 @@ class QtmCodec:
         self.markers = _check_markers(markers)
         self._index = {m: i for i, m in enumerate(self.markers)}
         self._cache = _LayoutCache()
+        #: (nesting depth, elements) a bundle may have (OscSource's max_bundle_*)
+        self.bundle_limits = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)
 
     def encode(
         self,
@@ -792,7 +807,7 @@ class QtmCodec:
             if rest in self._CONTROL:
                 raise NotAFrame(f"{msg.address} {' '.join(map(str, msg.params))[:200]}")
             raise OscDecodeError(f"unexpected message {msg.address!r}: QTM sends frames as bundles")
-        _, messages = _parse_bundle(data)
+        _, messages = _parse_bundle(data, self.bundle_limits)
         session: str | None = None
         header: list[int] | None = None
         pos = np.full((len(self.markers), 3), np.nan)

@@ -48,7 +48,13 @@ from typing import Any
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from .errors import ConfigError, StreamrecError
-from .limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
+from .limits import (
+    BACK_GAP_S,
+    MAX_BUNDLE_DEPTH,
+    MAX_BUNDLE_ELEMENTS,
+    MAX_GAP_S,
+    MAX_PAYLOAD_BYTES,
+)
 from .mqtt_security import PASSWORD_ENV, MqttSecurity
 from .osc_codec import DEFAULT_SESSION, LAYOUTS, check_address, check_session
 from .recording import UNIT_SCALE
@@ -178,6 +184,8 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "queue": _positive_int,
         "max_payload": _positive_int,
         "qtm": lambda v: None if _qtm_address(v) else "QTMHOST[:PORT] (QTM's OSC port, 22225)",
+        "max_bundle_depth": _positive_int,
+        "max_bundle_elements": _positive_int,
     },
     "mqtt": {
         "payload": ("auto", "json", "binary"),
@@ -455,6 +463,8 @@ def make_source(
                 back_gap=back_gap,
                 max_payload=int(o["max_payload"]),
                 qtm=_qtm_address(o["qtm"]) if "qtm" in o else None,
+                max_bundle_depth=int(o.get("max_bundle_depth", MAX_BUNDLE_DEPTH)),
+                max_bundle_elements=int(o.get("max_bundle_elements", MAX_BUNDLE_ELEMENTS)),
             )
         if spec.scheme in _MQTT:
             from .sources.mqtt import MqttSource

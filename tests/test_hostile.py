@@ -290,6 +290,27 @@ def test_osc_bundles_nested_too_deep_or_too_long_are_malformed() -> None:
         codec.decode(wall)
 
 
+def test_bundle_limits_are_options_of_the_source() -> None:
+    from streamrec.osc_codec import encode_bundle, encode_message
+    from streamrec.urls import make_source
+
+    msg = encode_message("/streamrec/marker/a", "fff", [1.0, 2.0, 3.0])
+    nested = encode_bundle([encode_bundle([msg], 1.0)], 1.0)
+
+    async def main() -> tuple[int, int]:
+        strict = make_source("osc://127.0.0.1:0?layout=markers&max_bundle_depth=1", ("a",))
+        loose = make_source("osc://127.0.0.1:0?layout=markers", ("a",))
+        async with strict, loose:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.sendto(nested, ("127.0.0.1", strict.port))
+                sock.sendto(nested, ("127.0.0.1", loose.port))
+            await wait_received(strict, 1)
+            await wait_received(loose, 1)
+        return strict.stats.malformed, loose.stats.accepted
+
+    assert run(main) == (1, 1)
+
+
 # -- one rule for session names ----------------------------------------------------------
 
 

@@ -20,8 +20,22 @@ from collections.abc import Sequence
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
-from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
-from ..osc_codec import LAYOUTS, Codec, NotAFrame, OscDecodeError, encode_message, make_codec
+from ..limits import (
+    BACK_GAP_S,
+    MAX_BUNDLE_DEPTH,
+    MAX_BUNDLE_ELEMENTS,
+    MAX_GAP_S,
+    MAX_PAYLOAD_BYTES,
+)
+from ..osc_codec import (
+    LAYOUTS,
+    Codec,
+    FlatCodec,
+    NotAFrame,
+    OscDecodeError,
+    encode_message,
+    make_codec,
+)
 from .base import QueueSource
 
 __all__ = ["OscSource"]
@@ -100,6 +114,8 @@ class OscSource(QueueSource):
         max_payload: int = MAX_PAYLOAD_BYTES,
         qtm: tuple[str, int] | None = None,
         qtm_resend: float = 2.0,
+        max_bundle_depth: int = MAX_BUNDLE_DEPTH,
+        max_bundle_elements: int = MAX_BUNDLE_ELEMENTS,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
         if qtm is not None and layout != "qtm":
@@ -126,6 +142,12 @@ class OscSource(QueueSource):
         self.marker_address = marker_address
         self.receive_buffer = receive_buffer
         self._codec: Codec = make_codec(layout, self.markers, address, marker_address)
+        for name, value in (("max_bundle_depth", max_bundle_depth),
+                            ("max_bundle_elements", max_bundle_elements)):  # fmt: skip
+            if not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self._codec, FlatCodec):
+            self._codec.bundle_limits = (max_bundle_depth, max_bundle_elements)
         self._requested_port = port
         self._bound_port: int | None = None
         self._transport: asyncio.DatagramTransport | None = None
