@@ -9,6 +9,7 @@ Sources (frames in)::
     (osc and mqtt also [&max_payload=BYTES]: longer payloads are refused before parsing;
     mqtt also [&connect_timeout=S], default 30: a broker that never answers ends the run)
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
+    lsl://NAME[?type=MoCap][&session=NAME][&units=m|cm|mm][&timeout=10]  (pip install pylsl)
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
 ``mqtt``: a broker (port 1883), topic filter ``mocap/+/frame`` by default (its ``+`` level
@@ -194,6 +195,13 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "max_payload": _positive_int,
     },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
+    "lsl": {
+        "type": None,
+        "session": _session,
+        "units": tuple(UNIT_SCALE),
+        "timeout": None,
+        "queue": _positive_int,
+    },
 }
 
 
@@ -234,12 +242,14 @@ _SINK_DEFAULTS = {
     "record": {},
 }
 _SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
+_SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
 _SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
 _MQTT = ("mqtt", "mqtts")
 _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
-    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame or file:PATH?rate=1"
+    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME or "
+    "file:PATH?rate=1"
 )
 _SINK_FORMS = "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT or mqtt://HOST:PORT"
 
@@ -320,6 +330,17 @@ def parse_source(url: str) -> SourceUrl:
             role, url, scheme, query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
         )
         return SourceUrl(url, scheme, path=path, options=options)
+    if scheme == "lsl":
+        rest = url[len("lsl:") :].removeprefix("//")
+        name, _, query = rest.partition("?")
+        options = _options(
+            role, url, scheme, query, _SOURCE_OPTIONS["lsl"], _SOURCE_DEFAULTS["lsl"]
+        )
+        if _seconds(options["timeout"]):
+            raise ConfigError(f"{role} URL {url!r}: timeout={options['timeout']!r} is not > 0 s")
+        if not unquote(name) and "type" not in options:
+            raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
+        return SourceUrl(url, scheme, path=unquote(name), options=options)
     if scheme not in ("osc", *_MQTT):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
@@ -482,6 +503,20 @@ def make_source(
                 max_payload=int(o["max_payload"]),
                 security=spec.security,
                 connect_timeout=float(o.get("connect_timeout", 30.0)),
+            )
+        if spec.scheme == "lsl":
+            from .sources.lsl import LslSource
+
+            return LslSource(
+                markers,
+                spec.path or None,
+                stream_type=o.get("type"),
+                session=o.get("session"),
+                units=o.get("units"),
+                resolve_timeout=float(o["timeout"]),
+                queue_size=int(o["queue"]),
+                max_gap=max_gap,
+                back_gap=back_gap,
             )
         from .formats import read_recording
         from .sources.replay import ReplaySource

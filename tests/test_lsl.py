@@ -1,0 +1,108 @@
+"""Lab Streaming Layer: a real LSL outlet (pylsl, liblsl) on this machine streams a take;
+an lsl:// source and the pipeline give what the offline recognizer gives."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+from test_pipeline import Data, ListSink, make_data, run
+
+from streamrec.errors import ConfigError, SourceError
+from streamrec.events import Detection
+from streamrec.pipeline import PipelineStats, run_pipeline
+from streamrec.recognizer import Recognizer
+from streamrec.sources.lsl import channel_markers
+from streamrec.urls import make_source, parse_source
+
+pylsl = pytest.importorskip("pylsl", reason="pylsl is not installed (pip install pylsl)")
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
+    return make_data(tmp_path_factory)
+
+
+def outlet(name: str, markers: tuple[str, ...], unit: str = "millimeters") -> object:
+    info = pylsl.StreamInfo(name, "MoCap", 3 * len(markers), 120, "float32", uuid.uuid4().hex)
+    channels = info.desc().append_child("channels")
+    for m in markers:
+        for axis in "XYZ":
+            ch = channels.append_child("channel")
+            ch.append_child_value("label", f"{m}_{axis}")
+            ch.append_child_value("unit", unit)
+    return pylsl.StreamOutlet(info)
+
+
+def test_an_lsl_stream_is_recognized_as_offline(data: Data) -> None:
+    rec = data.take.frames(0, 2400)
+    name = f"streamrec-{uuid.uuid4().hex[:6]}"
+    # the sender's markers in another order, plus one the model lacks, in millimetres
+    sent = (*reversed(data.model.markers), "extra")
+    out = outlet(name, sent)
+    order = [data.model.markers.index(m) for m in reversed(data.model.markers)]
+    mm = np.concatenate([rec.positions[:, order], np.zeros((rec.n_frames, 1, 3))], 1) * 1000
+    sink = ListSink()
+    stamps: list[float] = []
+
+    def push() -> None:
+        time.sleep(1.0)  # the inlet is open by then
+        t0 = pylsl.local_clock()
+        for i in range(rec.n_frames):
+            stamp = t0 + float(rec.times[i])
+            out.push_sample(mm[i].ravel().astype(np.float32).tolist(), stamp)  # type: ignore[attr-defined]
+            stamps.append(stamp)
+            if i % 120 == 119:
+                time.sleep(0.02)
+
+    async def main() -> PipelineStats:
+        stop = asyncio.Event()
+        source = make_source(f"lsl://{name}?session=p1", data.model.markers)
+        async with source:
+            task = asyncio.create_task(run_pipeline(data.model, source, [sink], stop=stop))
+            sender = threading.Thread(target=push)
+            sender.start()
+            await asyncio.to_thread(sender.join)
+            deadline = time.monotonic() + 10
+            while source.stats.received < rec.n_frames and time.monotonic() < deadline:
+                await asyncio.sleep(0.05)
+            stop.set()
+            return await task
+
+    stats = run(main, timeout=60)
+    assert stats.source.received == rec.n_frames and stats.source.lost == 0
+    assert stats.source.unknown_marker == 1 and "p1" in stats.sessions
+    r = Recognizer(data.model)
+    got_pos = rec.positions.astype(np.float32).astype(np.float64)  # what float32 carried
+    times = np.array(stamps)
+    offline = [e for e in r.update_block(got_pos, times) + r.flush() if isinstance(e, Detection)]
+    live = [e for e in sink.events("p1") if isinstance(e, Detection)]
+    assert [e.label for e in live] == [e.label for e in offline] and len(live) >= 2
+    for a, b in zip(live, offline, strict=True):
+        assert abs(a.start - b.start) < 0.02 and abs(a.end - b.end) < 0.02
+
+
+def test_channel_labels_make_markers() -> None:
+    index, unknown = channel_markers(
+        ["b_X", "b_Y", "b_Z", "a.x", "a.y", "a.z", "c X", "c Y", "c Z", "Trigger"], ("a", "b")
+    )
+    assert index.tolist() == [[3, 4, 5], [0, 1, 2]]
+    assert unknown == ("c", "Trigger")
+
+
+def test_lsl_urls_and_a_stream_that_is_not_there() -> None:
+    assert parse_source("lsl://Mocap Stage 1?units=mm").path == "Mocap Stage 1"
+    assert parse_source("lsl://?type=MoCap").options["type"] == "MoCap"
+    with pytest.raises(ConfigError, match="name the stream"):
+        parse_source("lsl://")
+
+    async def main() -> None:
+        async with make_source("lsl://no-such-stream?timeout=0.5", ("a",)):
+            pass
+
+    with pytest.raises(SourceError, match="no LSL stream with name 'no-such-stream'"):
+        asyncio.run(main())
