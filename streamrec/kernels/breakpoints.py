@@ -11,7 +11,7 @@ axes. Frames go in one at a time or in blocks; kept breakpoints come out as rows
 
 import numpy as np
 
-from .config import jit_noalloc, jit_noalloc_inline
+from .config import jit_noalloc, jit_noalloc_inline, jit_noalloc_shared
 
 # Breakpoint kinds (bit flags; a hard boundary may carry several).
 SOFT = 1
@@ -411,7 +411,7 @@ def _advance(st, iparams, fparams, out, n_out, p, decided):
     return n_out
 
 
-@jit_noalloc_inline
+@jit_noalloc_shared
 def _end_run(st, iparams, fparams, out, n_out, p, decided):
     """Close the part's run at its last valid frame and drain every stage."""
     istate, _, ring_t, ring_x, ring_s, ring_v, ring_flag, _ = st

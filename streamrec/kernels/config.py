@@ -47,3 +47,11 @@ FAST_NOALLOC_OPTIONS: dict[str, Any] = {**NOALLOC_OPTIONS, "fastmath": True}
 def jit_noalloc_fast(func: Any) -> Any:
     """:func:`jit_noalloc` with ``fastmath`` (reassociated float sums)."""
     return numba.njit(**FAST_NOALLOC_OPTIONS)(func)
+
+
+def jit_noalloc_shared(func: Any) -> Any:
+    """A non-allocating helper off the hot path that several kernels call: compiled once
+    on its own (its helpers inlined into it) instead of inlined into every caller. The
+    segmenter's ``_end_run`` (a run's end: rare) this way compiles the two kernels in 9 s
+    less, at no cost per frame (``bench/bench_compile.py``, ``bench/bench_segment.py``)."""
+    return numba.njit(**NOALLOC_OPTIONS)(func)
