@@ -285,6 +285,20 @@ class Recognizer:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return []
+        if t.size == 1:  # one frame (update): the same checks on Python floats
+            x = float(t[0])
+            if not math.isfinite(x):
+                raise InputError(f"frame time {x!r} is not finite")
+            last = self._last_t
+            if last is not None and not (x - last > self.max_gap or last - x > self.back_gap):
+                if x <= last:
+                    raise InputError(
+                        f"frame time {x:.6f} s does not increase (previous {last:.6f} s)"
+                    )
+                self._last_t = x
+                return []
+            self._last_t = x
+            return [] if last is None else [0]
         if not np.isfinite(t).all():
             i = int(np.flatnonzero(~np.isfinite(t))[0])
             raise InputError(f"frame time {t[i]!r} is not finite")
