@@ -81,10 +81,14 @@ class MqttSecurity:
 def fatal_connect_error(exc: BaseException) -> str | None:
     """Why a failed connection will not succeed by retrying (refused credentials, a
     certificate that does not verify), or None for a broker that is merely away."""
-    rc = getattr(exc, "rc", None)
-    text = str(rc if rc is not None else "")
-    if rc is not None and (rc in (4, 5) or text in ("Not authorized", "Bad user name or password")):
-        return f"the broker refused the login ({text or rc})"
+    from aiomqtt.exceptions import MqttConnectError
+
+    if isinstance(exc, MqttConnectError):  # a CONNACK refusal, not a lost socket
+        text = str(getattr(exc, "rc", ""))
+        if text in ("Not authorized", "Bad user name or password") or text.endswith(
+            ("not authorised", "bad username or password")
+        ):
+            return f"the broker refused the login ({text})"
     seen: set[int] = set()
     e: BaseException | None = exc
     while e is not None and id(e) not in seen:

@@ -482,24 +482,25 @@ class _LayoutCache:
     once the fast read of the datagram it came from gave exactly what the slow one did.
     """
 
-    MAX = 8  # layouts kept (a stream has one or two)
+    MAX = 32  # layouts kept (a stream has one or two per session)
 
     def __init__(self) -> None:
-        self._layouts: dict[int, tuple[np.ndarray, np.ndarray, Any]] = {}
+        self._layouts: dict[int, list[tuple[np.ndarray, np.ndarray, Any]]] = {}
+        self._count = 0
 
     def get(self, data: bytes) -> DecodedFrame | None:
         found = self._layouts.get(len(data))
-        if found is None:
+        if not found:
             return None
-        mask, ref, read = found
         buf = np.frombuffer(data, np.uint8)
-        if np.bitwise_and(np.bitwise_xor(buf, ref), mask).any():
-            return None
-        return read(data)
+        for mask, ref, read in found:  # (sessions of one size: one layout each)
+            if not np.bitwise_and(np.bitwise_xor(buf, ref), mask).any():
+                return read(data)
+        return None
 
     def learn(self, data: bytes, slow: DecodedFrame, plan: Any) -> None:
         """Keep the layout of ``data``; ``plan(messages)`` gives its reader or None."""
-        if len(data) % 4 or len(self._layouts) >= self.MAX:
+        if len(data) % 4 or self._count >= self.MAX:
             return
         messages: list[tuple[int, int, str, str, int]] = []
         bundles: list[int] = []
@@ -525,7 +526,9 @@ class _LayoutCache:
             mask[elem:struct_end] = 0xFF
         for elem in bundles:  # a nested bundle's size and "#bundle\0"
             mask[elem : elem + 12] = 0xFF
-        self._layouts[len(data)] = (mask, np.frombuffer(data, np.uint8).copy(), read)
+        ref = np.frombuffer(data, np.uint8).copy()
+        self._layouts.setdefault(len(data), []).append((mask, ref, read))
+        self._count += 1
 
 
 def _rows_reader(
@@ -624,6 +627,8 @@ class MarkersCodec:
         for _, _, address, tags, at in messages:
             _, rest = _split_session(address, self._roots)
             if rest.startswith(self._marker_root):
+                if tags != "fff":  # doubles: their words are not float32 (left to python-osc)
+                    return None
                 i = self._index.get(rest[len(self._marker_root) :])
                 if i is not None:
                     rows.append((i, at // 4))
@@ -780,11 +785,15 @@ class QtmCodec:
     def _plan(self, messages: list[tuple[int, int, str, str, int]], d: DecodedFrame) -> Any:
         rows: list[tuple[int, int]] = []
         header: int | None = None
-        for _, _, address, _, at in messages:
+        for _, _, address, tags, at in messages:
             _, rest = _split_session(address, ("/qtm/",))
             if rest == "/qtm/data":
+                if not tags.startswith("iiii"):
+                    return None
                 header = at
             elif rest.startswith(("/qtm/3d/", "/qtm/3d_res/")):
+                if tags not in ("fff", "ffff"):  # doubles: left to python-osc
+                    return None
                 i = self._index.get(rest.split("/", 3)[3])
                 if i is not None:
                     rows.append((i, at // 4))

@@ -654,24 +654,26 @@ class _Pipeline:
             self.stats.evicted,
         )
 
-    def _check(self, s: _Session, frame: Frame) -> str | None:
-        """Why ``frame`` cannot go to the session's recognizer, or None. Checked here so
-        that a bad frame never reaches (and half-updates) the recognizer's state."""
+    def _check(self, last_time: float, frame: Frame) -> str | None:
+        """Why ``frame`` cannot go to the session's recognizer (whose last frame was at
+        ``last_time``), or None. Checked here so that a bad frame never reaches (and
+        half-updates) the recognizer's state, nor makes a session."""
         pos = frame.positions
         if not isinstance(pos, np.ndarray) or pos.shape != (self._n_markers, 3):
             shape = getattr(pos, "shape", type(pos).__name__)
             return f"positions of shape {shape}, expected ({self._n_markers}, 3)"
         if not math.isfinite(frame.time):
             return f"time {frame.time!r} is not finite"
-        late = frame.time <= s.last_time
-        if late and not is_new_take(s.last_time, frame.time, self.max_gap, self.back_gap):
-            return f"time {frame.time:.6f} s does not increase (last {s.last_time:.6f} s)"
+        late = frame.time <= last_time
+        if late and not is_new_take(last_time, frame.time, self.max_gap, self.back_gap):
+            return f"time {frame.time:.6f} s does not increase (last {last_time:.6f} s)"
         if (np.abs(pos) > MAX_COORDINATE_M).any():  # (NaN compares False: missing is fine)
             return f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
         return None
 
-    def _reject(self, s: _Session, session: str, frames: Sequence[Frame], why: str) -> None:
-        s.stats.rejected += len(frames)
+    def _reject(self, s: _Session | None, session: str, frames: Sequence[Frame], why: str) -> None:
+        if s is not None:
+            s.stats.rejected += len(frames)
         self.stats.rejected += len(frames)
         self._log(
             "rejected",
@@ -691,17 +693,20 @@ class _Pipeline:
         items: list[_Item] = []
         fed: list[Frame] = []
         for name, frames in groups.items():
-            s = self._session(name, items)
+            known = self._live.get(name)
+            last = -math.inf if known is None else known.last_time
             good: list[Frame] = []
             for frame in frames:
-                why = self._check(s, frame)
+                why = self._check(last, frame)
                 if why is None:
                     good.append(frame)
-                    s.last_time = frame.time
+                    last = frame.time
                 else:
-                    self._reject(s, name, (frame,), why)
-            if not good:
+                    self._reject(known, name, (frame,), why)
+            if not good:  # (frames that cannot be taken make no session, evict none)
                 continue
+            s = self._session(name, items)
+            s.last_time = last
             rec = s.recognizer
             first = rec.n_frames
             restarts = rec.restarts

@@ -306,6 +306,8 @@ class Recognizer:
         prev[0] = t[0] - 1.0 if self._last_t is None else self._last_t
         prev[1:] = t[:-1]
         jump = (t - prev > self.max_gap) | (prev - t > self.back_gap)
+        if self._last_t is None:
+            jump[0] = False  # the stream's first frame follows nothing
         back = ~jump & (t <= prev)
         if back.any():
             i = int(np.flatnonzero(back)[0])

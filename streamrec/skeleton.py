@@ -124,7 +124,16 @@ class Skeleton:
                 f"skeleton {self.name!r}: the markers give no {', '.join(gone)} (each needs one "
                 f"of: {'; '.join(f'{p}: ' + ', '.join(self.points.get(p, ())) for p in gone)})"
             )
-        by_key = {_key(m): m for m in markers}
+        by_key: dict[str, str] = {}
+        wanted = {_key(n) for names in self.points.values() for n in names}
+        for m in markers:
+            k = _key(m)
+            if k in wanted and k in by_key:
+                raise ConfigError(
+                    f"skeleton {self.name!r}: markers {by_key[k]!r} and {m!r} are the same "
+                    "point (two subjects in one recording?); select one subject's markers"
+                )
+            by_key[k] = m
         sources: dict[str, tuple[str, ...]] = {}
         for point in CANONICAL:
             found = tuple(by_key[_key(n)] for n in self.points.get(point, ()) if _key(n) in by_key)

@@ -29,6 +29,7 @@ from test_pipeline import (
     wait_received,
 )
 
+from streamrec.events import Frame
 from streamrec.osc_codec import FlatCodec
 from streamrec.pipeline import PipelineStats, run_pipeline
 from streamrec.sources import OscSource
@@ -460,3 +461,100 @@ def test_an_mqtt_sink_that_never_connects_fails_after_connect_timeout() -> None:
     with pytest.raises(SourceError):  # closing reports the failure too
         asyncio.run(main())
     assert sink.stats.unsent == 1 and sink.stats.failed == 0
+
+
+# -- found in review ------------------------------------------------------------------------
+
+
+def test_a_layout_with_double_marker_arguments_is_never_read_as_float32() -> None:
+    """All-zero doubles read the same as float32 words; the next frame must not."""
+    from streamrec.osc_codec import encode_bundle, encode_message, make_codec
+
+    codec = make_codec("markers", ("a",))
+    for vals in ([0.0, 0.0, 0.0], [1.5, 2.5, 3.5]):
+        frame = encode_message("/streamrec/frame", "id", [1, 1.0 + vals[0]])
+        data = encode_bundle([frame, encode_message("/streamrec/marker/a", "ddd", vals)], None)
+        assert codec.decode(data).positions[0].tolist() == vals
+
+
+def test_a_corrupt_time_a_little_in_the_past_is_an_outlier_not_a_take() -> None:
+    """10.0, 10.01, then 9.0 (beyond back_gap), then 10.02: 9.0 is the outlier."""
+    from streamrec.sources.base import QueueSource
+
+    class Fed(QueueSource):
+        async def _open(self) -> None:
+            pass
+
+    async def main() -> tuple[list[float], int]:
+        source = Fed(back_gap=0.25)
+        async with source:
+            for t in (10.0, 10.01, 9.0, 10.02, 10.03):
+                source._offer(Frame("p", t, np.zeros((1, 3))))
+        got = [f.time async for f in source]
+        return got, source.stats.outlier
+
+    assert run(main) == ([10.0, 10.01, 10.02, 10.03], 1)
+
+
+def test_frames_that_cannot_be_taken_make_no_session_and_evict_none(data: Data) -> None:
+    from test_pipeline import ListSource, frames_of
+
+    from streamrec.events import Frame as F
+
+    rec = data.take.frames(0, 600)
+    alice = frames_of(rec, "alice")
+    far = np.full((len(data.model.markers), 3), 5e4)  # 50 km: rejected
+    junk = [F(f"bad{i}", 1.0, far) for i in range(40)]
+    sink = ListSink()
+
+    async def main() -> PipelineStats:
+        stream = alice[:300] + junk + alice[300:]
+        return await run_pipeline(data.model, ListSource(stream), [sink], max_sessions=2)
+
+    stats = run(main)
+    assert stats.rejected == 40 and stats.evicted == 0
+    assert set(stats.sessions) == {"alice"} and stats.sessions["alice"].recognizers == 1
+
+
+def test_a_small_max_gap_does_not_restart_on_the_first_frames(data: Data) -> None:
+    from streamrec.recognizer import Recognizer
+
+    rec = data.take.frames(0, 300)
+    r = Recognizer(data.model, max_gap=0.5)
+    r.update_block(rec.positions, rec.times)
+    assert r.restarts == 0
+
+
+def test_record_sink_writes_one_file_per_take_of_a_restarted_clock(
+    data: Data, tmp_path: Path
+) -> None:
+    from test_pipeline import ListSource, frames_of
+
+    from streamrec.formats import read_recording
+    from streamrec.sinks.record import RecordSink
+
+    rec = data.take.frames(0, 300)
+    stream = frames_of(rec, "p1") + frames_of(rec, "p1") + frames_of(rec, "p2")
+    sink = RecordSink(tmp_path / "take.npz", data.model.markers, data.model.fps)
+
+    async def main() -> PipelineStats:
+        return await run_pipeline(data.model, ListSource(stream), [sink])
+
+    stats = run(main)
+    assert stats.restarts == 1
+    names = sorted(p.name for p in sink.files)
+    assert names == ["take.p1.2.npz", "take.p1.npz", "take.p2.npz"]
+    for name in names:
+        assert read_recording(tmp_path / name).n_frames == 300
+    assert not (tmp_path / "take.npz").exists()
+
+
+def test_two_subjects_in_one_recording_are_a_clear_error() -> None:
+    from streamrec.errors import ConfigError
+    from streamrec.skeleton import load_skeleton
+
+    sk = load_skeleton("kinect-v1")
+    names = [m for names in sk.points.values() for m in names]
+    both = [f"A:{m}" for m in names] + [f"B:{m}" for m in names]
+    with pytest.raises(ConfigError, match="two subjects"):
+        sk.bind(both)

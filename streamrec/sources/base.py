@@ -257,13 +257,20 @@ class QueueSource:
         from the old clock, the held frame was a lone outlier (a corrupt time) and is
         dropped (``outlier``). Returns False if ``frame`` was dropped."""
         session = frame.session
+        if self._state != _OPEN:
+            return self._put(frame, None)  # counted as dropped after close
         last = self._last_time.get(session)
         held = self._held.pop(session, None)
         if held is not None:
-            if 0 < frame.time - held.time <= self.max_gap:  # the new clock goes on
+            old_clock = last is not None and 0 < frame.time - last <= self.max_gap
+            if not old_clock and 0 < frame.time - held.time <= self.max_gap:  # a new take
                 if not self._put(held, last):
                     return self._put(frame, last)
                 last = held.time
+            elif frame.time == held.time:  # the jumped frame again: still undecided
+                self._held[session] = held
+                self._stats.duplicate += 1
+                return False
             else:
                 self._outlier(held, last)
         if last is not None and is_new_take(last, frame.time, self.max_gap, self.back_gap):
@@ -320,7 +327,8 @@ class QueueSource:
             return False
         times = self._last_time
         if last is None and len(times) >= TRACKED_SESSIONS:  # a flood of names: forget
-            del times[next(iter(times))]  # the oldest one's order (bounded memory)
+            del times[next(iter(times))]  # the least recently active one's order
+        times.pop(frame.session, None)  # (re-inserted: the dict keeps recency order)
         times[frame.session] = frame.time
         self._stats.accepted += 1
         return True

@@ -118,8 +118,11 @@ class LslSource(QueueSource):
                 f"{self.resolve_timeout:g} s"
             )
         info = found[0]
-        inlet = pylsl.StreamInlet(info, max_buflen=30, recover=True)
-        full = await asyncio.to_thread(inlet.info, self.resolve_timeout)
+        try:
+            inlet = pylsl.StreamInlet(info, max_buflen=30, recover=True)
+            full = await asyncio.to_thread(inlet.info, self.resolve_timeout)
+        except Exception as exc:  # pylsl's TimeoutError / RuntimeError: found, not reachable
+            raise SourceError(f"{self.name}: cannot open the stream: {exc}") from exc
         labels, units = _channels(full, info.channel_count())
         self._index, unknown = channel_markers(labels, self.markers)
         if not (self._index >= 0).any():
@@ -129,7 +132,11 @@ class LslSource(QueueSource):
             )
         if unknown:
             self._unknown_markers(unknown, self._session)
-        self._scale = unit_scale(self.units or (units if units in ("m", "cm", "mm") else "m"))
+        if units and units not in ("m", "cm", "mm") and self.units is None:
+            raise SourceError(
+                f"{self.name}: channel unit {units!r} is not m, cm or mm: give ?units="
+            )
+        self._scale = unit_scale(self.units or units or "m")
         if not self.session:
             self._session = _session_name(info.name())
         loop = asyncio.get_running_loop()
@@ -155,13 +162,14 @@ class LslSource(QueueSource):
         while not self._stop.is_set():
             try:
                 chunk, stamps = inlet.pull_chunk(timeout=0.2)
-            except Exception as exc:  # the stream is lost for good
+                if not stamps:
+                    continue
+                data = np.asarray(chunk, np.float64)  # (a string stream fails here)
+                t = np.asarray(stamps, np.float64) + offset
+            except Exception as exc:  # the stream is lost, or not numbers
                 loop.call_soon_threadsafe(self._fail, exc, "the LSL inlet failed")
                 return
-            if stamps:
-                data = np.asarray(chunk, np.float64)
-                t = np.asarray(stamps, np.float64) + offset
-                loop.call_soon_threadsafe(self._deliver, data, t, time.perf_counter())
+            loop.call_soon_threadsafe(self._deliver, data, t, time.perf_counter())
 
     def _deliver(self, data: np.ndarray, stamps: np.ndarray, received: float) -> None:
         idx = self._index
@@ -175,14 +183,25 @@ class LslSource(QueueSource):
 
 def _channels(info: Any, n: int) -> tuple[list[str], str]:
     labels: list[str] = []
-    units = ""
+    found: set[str] = set()
     ch = info.desc().child("channels").child("channel")
     while not ch.empty() and len(labels) < n:
         labels.append(ch.child_value("label") or f"ch{len(labels)}")
-        units = units or ch.child_value("unit").strip().lower()
+        unit = ch.child_value("unit").strip().lower()
+        if unit:
+            found.add(_UNITS.get(unit, unit))
         ch = ch.next_sibling("channel")
     labels += [f"ch{i}" for i in range(len(labels), n)]
-    return labels, {"millimeters": "mm", "centimeters": "cm", "meters": "m"}.get(units, units)
+    if len(found) > 1:
+        raise SourceError(f"the stream's channels mix units {sorted(found)}: give ?units=")
+    return labels, found.pop() if found else ""
+
+
+_UNITS = {
+    "millimeters": "mm", "millimetres": "mm", "millimeter": "mm", "millimetre": "mm",
+    "centimeters": "cm", "centimetres": "cm", "meters": "m", "metres": "m", "meter": "m",
+    "metre": "m",
+}  # fmt: skip
 
 
 def _session_name(stream: str) -> str:
