@@ -44,6 +44,8 @@ def test_an_lsl_stream_is_recognized_as_offline(data: Data) -> None:
     # the sender's markers in another order, plus one the model lacks, in millimetres
     sent = (*reversed(data.model.markers), "extra")
     out = outlet(name, sent)
+    if not pylsl.resolve_byprop("name", name, 1, 5.0):
+        pytest.skip("LSL stream discovery (UDP multicast on this host) finds nothing here")
     order = [data.model.markers.index(m) for m in reversed(data.model.markers)]
     mm = np.concatenate([rec.positions[:, order], np.zeros((rec.n_frames, 1, 3))], 1) * 1000
     sink = ListSink()
