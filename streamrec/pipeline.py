@@ -256,8 +256,8 @@ class PipelineStats:
 
 
 #: Loss causes, as :meth:`PipelineStats.losses` names them.
-_FRAME_CAUSES = ("malformed", "oversize", "queue_full", "out_of_order", "duplicate", "kernel",
-                 "broker_gaps")  # fmt: skip
+_FRAME_CAUSES = ("malformed", "oversize", "queue_full", "out_of_order", "duplicate", "outlier",
+                 "kernel", "broker_gaps")  # fmt: skip
 _EVENT_CAUSES = ("sink_failed", "sink_dropped", "unacknowledged", "network_errors")
 
 
@@ -270,6 +270,7 @@ def _losses(
         "queue_full": src.dropped,
         "out_of_order": src.out_of_order,
         "duplicate": src.duplicate,
+        "outlier": src.outlier,
         "kernel": kernel or 0,
         "broker_gaps": int(getattr(src, "skipped", 0)),
         "rejected": rejected,

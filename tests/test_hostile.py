@@ -386,13 +386,13 @@ def test_summary_names_every_loss_cause(data: Data) -> None:
         rejected=2,
         kernel_drops=5,
         source=MqttSourceStats(
-            malformed=1, oversize=3, dropped=4, out_of_order=6, duplicate=7, skipped=8
+            malformed=1, oversize=3, dropped=4, out_of_order=6, duplicate=7, skipped=8, outlier=9
         ),
         sinks=[SinkReport("a", failed=1, dropped=2), SinkReport("b", unsent=3, network_errors=4)],
     )
     line = stats.summary()
     expected = [
-        "malformed 1", "oversize 3", "queue full 4", "out of order 6", "duplicate 7",
+        "malformed 1", "oversize 3", "queue full 4", "out of order 6", "duplicate 7", "outlier 9",
         "kernel 5", "broker gaps 8", "rejected 2", "events undelivered 10",
         "sink failed 1", "sink dropped 2", "unacknowledged 3", "network errors 4",
     ]  # fmt: skip
