@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import RecordingError
 from ..recording import Recording, unit_scale
+from ..rotations import axis_rotations
 from .csv import require_file
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
@@ -37,20 +38,6 @@ class _Joint:
     offset: np.ndarray
     channels: list[str] = field(default_factory=list)
     first: int = 0  # index of its first channel in a frame line
-
-
-def _rotation(axis: int, degrees: np.ndarray) -> np.ndarray:
-    """``(n, 3, 3)`` rotations about ``axis`` by ``degrees`` ``(n,)``."""
-    a = np.radians(degrees)
-    c, s = np.cos(a), np.sin(a)
-    r = np.zeros((a.size, 3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    r[:, axis, axis] = 1.0
-    r[:, i, i] = c
-    r[:, j, j] = c
-    r[:, i, j] = -s
-    r[:, j, i] = s
-    return r
 
 
 def read_bvh(path: str | os.PathLike[str], *, units: str | None = None) -> Recording:
@@ -167,7 +154,7 @@ def _forward(
             if name.endswith("position"):
                 local_t[:, axis] += v
             else:
-                local_r = local_r @ _rotation(axis, v)
+                local_r = local_r @ axis_rotations(axis, v)
         if j.parent < 0:
             rot[k], pos[k] = local_r, local_t
         else:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
+from ..rotations import axis_rotations as _rot
 
 #: The 24 markers (the paper's count), in column order.
 MARKERS: tuple[str, ...] = (
@@ -256,20 +257,6 @@ def neutral_vector() -> np.ndarray:
 
 
 # --- rotations, vectorised over frames ---------------------------------------------------
-
-
-def _rot(axis: int, deg: np.ndarray) -> np.ndarray:
-    """``(T, 3, 3)`` rotations by ``deg`` degrees about the x (0), y (1) or z (2) axis."""
-    a = np.deg2rad(deg)
-    c, s = np.cos(a), np.sin(a)
-    r = np.zeros((a.shape[0], 3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    r[:, axis, axis] = 1.0
-    r[:, i, i] = c
-    r[:, j, j] = c
-    r[:, i, j] = -s
-    r[:, j, i] = s
-    return r
 
 
 def _apply(r: np.ndarray, v: np.ndarray | tuple[float, float, float]) -> np.ndarray:
