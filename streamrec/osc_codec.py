@@ -557,7 +557,29 @@ def _rows_reader(
     return read
 
 
-class MarkersCodec:
+class _BundleCodec:
+    """What the bundle layouts share: ``decode`` reads a bundle of a layout seen before
+    through the :class:`_LayoutCache`, else checks it (``_decode_checked``) and keeps its
+    layout (``_plan`` gives the fast reader)."""
+
+    _cache: _LayoutCache
+
+    def decode(self, data: bytes) -> DecodedFrame:
+        fast = self._cache.get(data)
+        if fast is not None:
+            return fast
+        decoded = self._decode_checked(data)
+        self._cache.learn(data, decoded, lambda msgs: self._plan(msgs, decoded))
+        return decoded
+
+    def _decode_checked(self, data: bytes) -> DecodedFrame:  # pragma: no cover
+        raise NotImplementedError
+
+    def _plan(self, messages: list[tuple[int, int, str, str, int]], d: DecodedFrame) -> Any:
+        raise NotImplementedError  # pragma: no cover
+
+
+class MarkersCodec(_BundleCodec):
     """The ``markers`` layout: a bundle of ``/streamrec/marker/NAME fff`` per frame.
 
     The optional ``/streamrec/frame i:frame f|d:time`` message gives frame number and
@@ -611,14 +633,6 @@ class MarkersCodec:
         if frame_message:
             return encode_bundle(elements, timetag)
         return encode_bundle(elements, time if timetag is None else timetag)
-
-    def decode(self, data: bytes) -> DecodedFrame:
-        fast = self._cache.get(data)
-        if fast is not None:
-            return fast
-        decoded = self._decode_checked(data)
-        self._cache.learn(data, decoded, lambda msgs: self._plan(msgs, decoded))
-        return decoded
 
     def _plan(self, messages: list[tuple[int, int, str, str, int]], d: DecodedFrame) -> Any:
         """The fast reader of this layout, or None (time from the timetag: not cached)."""
@@ -703,7 +717,7 @@ class MarkersCodec:
         return DecodedFrame(session, time, frame, pos, tuple(unknown))
 
 
-class QtmCodec:
+class QtmCodec(_BundleCodec):
     """Qualisys Track Manager's real-time stream over OSC (3D component), metres out.
 
     What QTM sends, from the QTM RT protocol documentation (github.com/qualisys/
@@ -773,14 +787,6 @@ class QtmCodec:
             coords = _QTM_MISSING * 3 if np.any(np.isnan(row)) else raw.tobytes()
             elements.append(osc_string(root + name) + tag + coords)
         return encode_bundle(elements, None)
-
-    def decode(self, data: bytes) -> DecodedFrame:
-        fast = self._cache.get(data)
-        if fast is not None:
-            return fast
-        decoded = self._decode_checked(data)
-        self._cache.learn(data, decoded, lambda msgs: self._plan(msgs, decoded))
-        return decoded
 
     def _plan(self, messages: list[tuple[int, int, str, str, int]], d: DecodedFrame) -> Any:
         rows: list[tuple[int, int]] = []
