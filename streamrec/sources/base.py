@@ -34,7 +34,7 @@ from typing import Any, Self
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
-from ..limits import BACK_GAP_S, MAX_GAP_S, is_new_take
+from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES, is_new_take
 
 __all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
 
@@ -134,6 +134,7 @@ class QueueSource:
         logger: logging.Logger | None = None,
         max_gap: float = MAX_GAP_S,
         back_gap: float = BACK_GAP_S,
+        max_payload: int = MAX_PAYLOAD_BYTES,
     ) -> None:
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be a positive integer, got {queue_size!r}")
@@ -142,8 +143,11 @@ class QueueSource:
         self.queue_size = queue_size
         if not (isinstance(back_gap, int | float) and back_gap > 0):
             raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
+        if not isinstance(max_payload, int) or max_payload < 1:
+            raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
         self.max_gap = float(max_gap)
         self.back_gap = float(back_gap)
+        self.max_payload = max_payload
         self._logger = logger or logging.getLogger(type(self).__module__)
         self._log = RateLimitedLog(self._logger)
         self._stats = SourceStats()
@@ -362,7 +366,11 @@ class QueueSource:
             self._stats.malformed,
         )
 
-    def _oversize(self, size: int, limit: int, peer: object = None) -> None:
+    def _oversize(self, size: int, peer: object = None) -> bool:
+        """Whether a payload of ``size`` bytes is over ``max_payload`` (then counted and
+        logged, to be refused before parsing)."""
+        if size <= self.max_payload:
+            return False
         self._stats.oversize += 1
         origin = f" from {_peer(peer)}" if peer is not None else ""
         self._log(
@@ -372,9 +380,10 @@ class QueueSource:
             self.name,
             size,
             origin,
-            limit,
+            self.max_payload,
             self._stats.oversize,
         )
+        return True
 
     def _ignored(self, what: str, peer: object = None) -> None:
         self._stats.ignored += 1

@@ -150,10 +150,9 @@ class MqttSource(QueueSource):
         security: MqttSecurity | None = None,
         connect_timeout: float | None = 30.0,
     ) -> None:
-        super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
-        if not isinstance(max_payload, int) or max_payload < 1:
-            raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
-        self.max_payload = max_payload
+        super().__init__(
+            queue_size, logger=log, max_gap=max_gap, back_gap=back_gap, max_payload=max_payload
+        )
         self.security = security or MqttSecurity()
         if connect_timeout is not None and not connect_timeout > 0:
             raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
@@ -353,8 +352,7 @@ class MqttSource(QueueSource):
             if not isinstance(data, bytes | bytearray):
                 self._malformed(f"payload of type {type(data).__name__}", topic)
                 return
-            if len(data) > self.max_payload:
-                self._oversize(len(data), self.max_payload, topic)
+            if self._oversize(len(data), topic):
                 return
             try:
                 if self.payload == "binary" or (

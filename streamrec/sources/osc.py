@@ -243,8 +243,7 @@ class OscSource(QueueSource):
     def _datagram(self, data: bytes, addr: object) -> None:
         received = time.perf_counter()
         self._stats.received += 1
-        if len(data) > self.max_payload:
-            self._oversize(len(data), self.max_payload, addr)
+        if self._oversize(len(data), addr):
             return
         try:
             decoded = self._codec.decode(data)
