@@ -245,12 +245,13 @@ class PipelineStats:
     def summary(self) -> str:
         """One line: frames, sessions, events, every loss by cause, latency."""
         src = self.source
+        losses = self.losses()
         return (
             f"{self.frames} frames from {len(self.sessions)} session(s) in {self.elapsed:.1f} s, "
             f"{self.motions} motions, {self.segments} segments; received {src.received}, "
-            f"lost {self.lost} ({_causes(self.losses(), _FRAME_CAUSES)}), rejected "
+            f"lost {self.lost} ({_causes(losses, _FRAME_CAUSES)}), rejected "
             f"{self.rejected}; events undelivered {self.undelivered} "
-            f"({_causes(self.losses(), _EVENT_CAUSES)}); latency p50 {_ms(self.latency_p50)} "
+            f"({_causes(losses, _EVENT_CAUSES)}); latency p50 {_ms(self.latency_p50)} "
             f"p99 {_ms(self.latency_p99)}, recognizer {_us(self.frame_cost)}/frame"
         )
 
@@ -482,7 +483,7 @@ class _Pipeline:
                 async with self._lock:
                     for name in list(self._live):
                         await self._flush_session(name)
-                losses = self.stats_losses()
+                losses = self._losses_now(self._kernel_drops())
                 for report in self._reporters:
                     report(losses)
                 for queue in self._queues:
@@ -528,7 +529,7 @@ class _Pipeline:
         while True:
             await asyncio.sleep(self.status_interval)
             now = time.perf_counter()
-            self._kernel_drops()
+            kernel = self._kernel_drops()  # (read every tick: the last value outlives the socket)
             if self._idle(now):
                 async with self._lock:
                     for name in self._idle(now):
@@ -537,7 +538,7 @@ class _Pipeline:
             fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
             last_frames, last_t = self.stats.frames, now
             if self.status is not None or self._reporters:
-                snapshot = self._snapshot(now, fps)
+                snapshot = self._snapshot(now, fps, kernel)
                 for report in self._reporters:
                     report(snapshot.losses)
                 if self.status is not None:
@@ -566,9 +567,8 @@ class _Pipeline:
 
     # -- work -------------------------------------------------------------------------
 
-    def stats_losses(self) -> dict[str, int]:
-        st = self.stats
-        return _losses(self.source.stats, self._kernel_drops(), st.rejected, self._sink_reports())
+    def _losses_now(self, kernel: int | None) -> dict[str, int]:
+        return _losses(self.source.stats, kernel, self.stats.rejected, self._sink_reports())
 
     def _sink_reports(self) -> list[SinkReport]:
         reports = []
@@ -595,7 +595,7 @@ class _Pipeline:
             self._udp_last = now - self._udp_base
         return self._udp_last
 
-    def _snapshot(self, now: float, fps: float) -> PipelineStatus:
+    def _snapshot(self, now: float, fps: float, kernel: int | None) -> PipelineStatus:
         st = self.stats
         return PipelineStatus(
             elapsed=now - self._t0,
@@ -606,12 +606,12 @@ class _Pipeline:
             motions=st.motions,
             rejected=st.rejected,
             sink_failures=st.sink_failures,
-            kernel_drops=self._kernel_drops(),
+            kernel_drops=kernel,
             source=self.source.stats.copy(),
             latency_p50=st.latency.quantile(0.5),
             latency_p99=st.latency.quantile(0.99),
             last_motion=st.last_motion,
-            losses=self.stats_losses(),
+            losses=self._losses_now(kernel),
         )
 
     def _session(self, name: str, items: list[_Item]) -> _Session:
