@@ -31,7 +31,7 @@ from .errors import ConfigError, InputError
 from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
-from .limits import MAX_GAP_S, back_gap_for
+from .limits import MAX_GAP_S, back_gap_for, is_new_take
 from .model import METHODS, Model
 from .pose import PoseStates, PoseStep
 from .segmenter import Segmenter
@@ -290,15 +290,11 @@ class Recognizer:
             if not math.isfinite(x):
                 raise InputError(f"frame time {x!r} is not finite")
             last = self._last_t
-            if last is not None and not (x - last > self.max_gap or last - x > self.back_gap):
-                if x <= last:
-                    raise InputError(
-                        f"frame time {x:.6f} s does not increase (previous {last:.6f} s)"
-                    )
-                self._last_t = x
-                return []
+            take = last is not None and is_new_take(last, x, self.max_gap, self.back_gap)
+            if last is not None and not take and x <= last:
+                raise InputError(f"frame time {x:.6f} s does not increase (previous {last:.6f} s)")
             self._last_t = x
-            return [] if last is None else [0]
+            return [0] if take else []
         if not np.isfinite(t).all():
             i = int(np.flatnonzero(~np.isfinite(t))[0])
             raise InputError(f"frame time {t[i]!r} is not finite")
