@@ -131,9 +131,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         csv_units = chosen.units
     takes = _takes(args.recordings, args.units, csv_units)
     parts = tuple(args.parts.split(",")) if args.parts else None
-    if args.skeleton == "auto" and parts is None:
+    skeleton = args.skeleton
+    if skeleton == "auto" and parts is None:  # detected here, once, to say which
         found, why = detect_skeleton(takes[0][0].markers)
         print(("" if found else "warning: ") + why, file=sys.stderr)
+        skeleton = found.name if found else "none"
     compile_notice("train")
     show = stages("train")
 
@@ -151,7 +153,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     for pair in args.pose:
         key, value = parse_pose_option(pair)
         pose[key] = value
-    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=args.skeleton)
+    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton)
     model = train(takes, options, progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})

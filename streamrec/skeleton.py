@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -210,10 +211,12 @@ class SkeletonMap:
         return cls(str(d["name"]), str(d["up"]), sources, tuple(d["inputs"]))
 
 
-def preset_names() -> list[str]:
-    """The names of the presets shipped in ``streamrec/skeletons/``."""
+@cache
+def preset_names() -> tuple[str, ...]:
+    """The names of the presets shipped in ``streamrec/skeletons/`` (package data: read
+    once)."""
     folder = resources.files("streamrec") / "skeletons"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    return tuple(sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml")))
 
 
 def load_skeleton(name_or_path: str | Path) -> Skeleton:
