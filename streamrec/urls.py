@@ -67,7 +67,7 @@ from .sinks.osc import (
     EVENT_KINDS,
     UdpSender,
     check_osc_events,
-    kind_of,
+    left_out,
     osc_message,
 )
 
@@ -639,8 +639,7 @@ class SessionOscSink(Sink):
     async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
         if self.closed:
             raise StreamrecError("SessionOscSink: closed; send() after aclose()")
-        kind = kind_of(event)
-        if kind not in self.events and kind in EVENT_KINDS:
+        if left_out(event, self.events):
             self._stats.skipped += 1
             return
         await self.open()

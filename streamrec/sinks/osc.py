@@ -181,6 +181,13 @@ def osc_message(
     return event_message(event, prefix, names)
 
 
+def left_out(event: Event, events: frozenset[str]) -> bool:
+    """Whether an OSC sink told to send ``events`` leaves ``event`` out (a kind it knows
+    and was not asked for; other dict events always go, as ``/streamrec/event``)."""
+    kind = kind_of(event)
+    return kind not in events and kind in EVENT_KINDS
+
+
 def kind_of(event: Event) -> str:
     if isinstance(event, Detection):
         return "motion"
@@ -288,7 +295,7 @@ class OscSink(Sink):
         await self._sender.open()
 
     async def send(self, event: Event) -> None:
-        if kind_of(event) not in self.events and kind_of(event) in EVENT_KINDS:
+        if left_out(event, self.events):
             self._stats.skipped += 1
             return
         await super().send(event)
