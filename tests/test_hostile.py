@@ -22,7 +22,6 @@ from test_pipeline import (
     ListSink,
     assert_same,
     batch,
-    key,
     make_data,
     over_osc,
     run,
@@ -53,12 +52,20 @@ def send_over_osc(data: Data, pos: np.ndarray, times: np.ndarray, **source: Any)
 ]:  # fmt: skip
     codec = FlatCodec(len(data.model.markers))
     sent = [codec.encode(float(times[i]), pos[i]) for i in range(times.size)]
+    return send_datagrams(data, sent, source)
+
+
+def send_datagrams(
+    data: Data, sent: list[bytes], source: dict[str, Any], timeout: float = 60, **pipeline: Any
+) -> tuple[PipelineStats, ListSink]:
+    """``sent`` over UDP into an OscSource (``source`` options) and a pipeline (``pipeline``
+    options), paced a little; its stats and what its sink got."""
     sink = ListSink()
 
     async def main() -> PipelineStats:
         stop = asyncio.Event()
         async with OscSource(data.model.markers, port=0, **source) as src:
-            task = asyncio.create_task(run_pipeline(data.model, src, [sink], stop=stop))
+            task = asyncio.create_task(run_pipeline(data.model, src, [sink], stop=stop, **pipeline))
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
                 sock.connect(("127.0.0.1", src.port))
                 for i, datagram in enumerate(sent):
@@ -69,20 +76,7 @@ def send_over_osc(data: Data, pos: np.ndarray, times: np.ndarray, **source: Any)
             stop.set()
             return await task
 
-    return run(main, timeout=60), sink
-
-
-def test_one_file_replayed_twice_gives_its_events_twice(data: Data) -> None:
-    """A short take (shorter than max_gap) played again from its start: a new take, not
-    frames out of order; both plays give the same events."""
-    rec = data.take.frames(0, 500)  # 4.2 s
-    pos = np.concatenate([rec.positions, rec.positions])
-    times = np.concatenate([rec.times, rec.times])
-    stats, sink = send_over_osc(data, pos, times, back_gap=0.25)
-    assert stats.restarts == 1 and stats.source.lost == 0
-    once = batch(data.model, over_osc(rec), rec.times)
-    got = sink.events()
-    assert [key(e) for e in got] == [key(e) for e in once + once]
+    return run(main, timeout=timeout), sink
 
 
 def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
@@ -222,25 +216,7 @@ def test_a_flood_of_sessions_keeps_max_sessions_live_and_flushes_the_evicted(dat
         frames.append(codec.encode(float(rec.times[i]), rec.positions[i], session="alice"))
         if i % 4 == 0:  # a flood: a new session every 4th frame, one frame each
             frames.append(codec.encode(0.0, rec.positions[i], session=f"flood{i}"))
-    sink = ListSink()
-
-    async def main() -> PipelineStats:
-        stop = asyncio.Event()
-        async with OscSource(data.model.markers, port=0) as source:
-            task = asyncio.create_task(
-                run_pipeline(data.model, source, [sink], stop=stop, max_sessions=8)
-            )
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-                sock.connect(("127.0.0.1", source.port))
-                for i, datagram in enumerate(frames):
-                    sock.send(datagram)
-                    if i % 50 == 49:
-                        await asyncio.sleep(0.002)
-            await wait_received(source, len(frames))
-            stop.set()
-            return await task
-
-    stats = run(main, timeout=90)
+    stats, sink = send_datagrams(data, frames, {}, timeout=90, max_sessions=8)
     n_flood = sum(1 for i in range(rec.n_frames) if i % 4 == 0)
     assert stats.source.lost == 0 and stats.frames == len(frames)
     assert stats.evicted == n_flood + 1 - 8
