@@ -51,6 +51,15 @@ async def receive_one(url: str, publisher: dict[str, object], port: int) -> Fram
             return await anext(aiter(source))
 
 
+async def read_all(url: str) -> None:
+    """Read the source of ``url`` until its stream ends (or 10 s pass)."""
+    source = make_source(url, MARKERS)
+    async with source:
+        async with asyncio.timeout(10):
+            async for _ in source:
+                pass
+
+
 def run(coro):  # type: ignore[no-untyped-def]
     return asyncio.run(asyncio.wait_for(coro, 30))
 
@@ -111,15 +120,8 @@ def test_a_refused_login_ends_the_source_with_a_clear_error(
     monkeypatch.delenv(PASSWORD_ENV, raising=False)
     b = secure_broker
 
-    async def main() -> None:
-        source = make_source(f"mqtt://{login}127.0.0.1:{b.login_port}/{topic()}/+/frame", MARKERS)
-        async with source:
-            async with asyncio.timeout(10):
-                async for _ in source:
-                    pass
-
     with pytest.raises(SourceError, match="refused the login"):
-        run(main())
+        run(read_all(f"mqtt://{login}127.0.0.1:{b.login_port}/{topic()}/+/frame"))
 
 
 def test_mqtts_sink_publishes_over_tls_with_the_test_ca(secure_broker: SecureBroker) -> None:
@@ -159,15 +161,8 @@ def test_a_certificate_that_does_not_verify_ends_the_source(secure_broker: Secur
     """Without ``ca=`` the system CAs do not know the test's CA."""
     b = secure_broker
 
-    async def main() -> None:
-        source = make_source(f"mqtts://alice@127.0.0.1:{b.tls_port}/{topic()}/+/frame", MARKERS)
-        async with source:
-            async with asyncio.timeout(10):
-                async for _ in source:
-                    pass
-
     with pytest.raises(SourceError, match="certificate does not verify"):
-        run(main())
+        run(read_all(f"mqtts://alice@127.0.0.1:{b.tls_port}/{topic()}/+/frame"))
 
 
 def test_security_options_are_checked(tmp_path) -> None:  # type: ignore[no-untyped-def]
