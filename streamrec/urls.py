@@ -178,6 +178,15 @@ def _mqtt_prefix(value: str) -> str | None:
 
 Check = tuple[str, ...] | Callable[[str], str | None] | None
 
+
+def _seconds(value: str) -> str | None:
+    try:
+        x = float(value)
+    except ValueError:
+        return "a number of seconds > 0"
+    return None if math.isfinite(x) and x > 0 else "a number of seconds > 0"
+
+
 _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     "osc": {
         "layout": LAYOUTS,
@@ -199,18 +208,10 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "type": None,
         "session": _session,
         "units": tuple(UNIT_SCALE),
-        "timeout": None,
+        "timeout": _seconds,
         "queue": _positive_int,
     },
 }
-
-
-def _seconds(value: str) -> str | None:
-    try:
-        x = float(value)
-    except ValueError:
-        return "a number of seconds > 0"
-    return None if math.isfinite(x) and x > 0 else "a number of seconds > 0"
 
 
 _LOGIN: dict[str, Check] = {"password_env": None, "connect_timeout": _seconds}
@@ -336,8 +337,6 @@ def parse_source(url: str) -> SourceUrl:
         options = _options(
             role, url, scheme, query, _SOURCE_OPTIONS["lsl"], _SOURCE_DEFAULTS["lsl"]
         )
-        if _seconds(options["timeout"]):
-            raise ConfigError(f"{role} URL {url!r}: timeout={options['timeout']!r} is not > 0 s")
         if not unquote(name) and "type" not in options:
             raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
         return SourceUrl(url, scheme, path=unquote(name), options=options)
