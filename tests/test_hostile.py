@@ -22,6 +22,7 @@ from test_pipeline import (
     ListSink,
     assert_same,
     batch,
+    key,
     make_data,
     over_osc,
     run,
@@ -77,6 +78,19 @@ def send_datagrams(
             return await task
 
     return run(main, timeout=timeout), sink
+
+
+def test_one_file_replayed_twice_gives_its_events_twice(data: Data) -> None:
+    """A short take (shorter than max_gap) played again from its start: a new take, not
+    frames out of order; both plays give the same events."""
+    rec = data.take.frames(0, 500)  # 4.2 s
+    pos = np.concatenate([rec.positions, rec.positions])
+    times = np.concatenate([rec.times, rec.times])
+    stats, sink = send_over_osc(data, pos, times, back_gap=0.25)
+    assert stats.restarts == 1 and stats.source.lost == 0
+    once = batch(data.model, over_osc(rec), rec.times)
+    got = sink.events()
+    assert [key(e) for e in got] == [key(e) for e in once + once]
 
 
 def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
