@@ -21,20 +21,32 @@ Decisions, frame-synchronous:
   emitting its first part (a left punch) would drop it;
 - a candidate that overlaps an emitted event is dropped, so one motion fires once.
 
+With ``anchor_gap`` (pose references only) and references whose examples were whole
+activities (rest before and after), the body's activities are tracked
+(:mod:`streamrec.activity`): matches that reach an open activity wait for it to close
+(up to twice the longest such reference);
+then the activity is matched whole against every reference, and the best, if its score
+is at most ``anchor_factor`` times its reference's threshold, replaces the sub-span
+matches it overlaps (none replaces it) where it explains the activity at less cost than
+they do (as ``cover`` counts costs). Otherwise they go on as before.
+
 Two spans *overlap* when their intersection exceeds ``overlap`` times the shorter one.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from .activity import Activity, ActivityTracker
 from .errors import ConfigError
 from .events import Cancel, Candidate, Detection
 from .kernels.body_cdp import (
     LENGTH_SPAN,
+    anchored_dtw,
     body_cdp_reset,
     body_cdp_step,
     cdp_columns_step,
@@ -55,6 +67,9 @@ class BodyReference:
     threshold: float
     source: str = ""
     moving: float = 1.0
+    #: its example was a whole activity (rest before and after it): only such references
+    #: make matches wait for the activity they reach (:mod:`streamrec.activity`)
+    whole: bool = False
 
 
 @dataclass
@@ -72,6 +87,9 @@ class _Candidate:
     ref: int
     start: int
     end: int
+    #: a whole-activity match (:mod:`streamrec.activity`): CDP's sub-span matches never
+    #: replace it
+    anchored: bool = False
 
 
 def _better(c: _Candidate, p: _Candidate) -> bool:
@@ -275,6 +293,39 @@ class PoseCdp(_ColumnsCdp):
         )  # fmt: skip
         return self.scores, self.starts
 
+    def follower(self) -> PoseCdp:
+        """A CDP over the same references whose matches all start at its first step after
+        :meth:`reset`, fed with :meth:`follow` the local distances this one has just
+        computed (no second distance computation)."""
+        f = copy.copy(self)
+        f.reset()
+        return f
+
+    def follow(self, leader: PoseCdp) -> tuple[np.ndarray, np.ndarray]:
+        """One step on the distances of ``leader``'s last step; matches start only at this
+        CDP's first step."""
+        if self.t == 0:
+            self._du_prev[:] = np.inf
+        cdp_columns_step(
+            self.cell, self.lengths, self._S, self._path, leader._du, self._du_prev,
+            self._meta, self.t, self.scores, self.starts,
+        )  # fmt: skip
+        # no later start: column 0 of step 0 and then of step 1 unreachable (branch (a)
+        # of step 1 still leaves from the origin)
+        if self.t <= 2:
+            self._S[self.t - 1, :, 0] = np.inf
+        return self.scores, self.starts
+
+    def anchored(self, window: np.ndarray) -> np.ndarray:
+        """Every reference's whole-span score on ``window`` ``(T, D)`` (both ends anchored;
+        :func:`~streamrec.kernels.body_cdp.anchored_dtw`)."""
+        w = np.ascontiguousarray(window, dtype=np.float64)
+        out = np.empty(self.cell.shape[0])
+        du = np.empty((len(w), self.n_states))
+        row = np.empty((2, self.cell.shape[1] + 1))
+        anchored_dtw(self.poses, self.cell, self.lengths, w, du, row, out)
+        return out
+
 
 class BodySpotter:
     """Spots the motions of ``references`` in a stream of body states (module docstring).
@@ -305,6 +356,8 @@ class BodySpotter:
         candidates: bool = False,
         candidate_progress: float = 0.5,
         moving_share: float = 1.0,
+        anchor_gap: int = 0,
+        anchor_factor: float = 1.5,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -364,6 +417,22 @@ class BodySpotter:
             )
         self._cdp = cdp
         self._longest = int(self._cdp.lengths.max())
+        if anchor_gap < 0:
+            raise ConfigError(f"body spotter anchor_gap must be >= 0 steps, got {anchor_gap}")
+        if not (np.isfinite(anchor_factor) and anchor_factor > 0):
+            raise ConfigError(f"body spotter anchor_factor must be > 0, got {anchor_factor!r}")
+        self.anchor_factor = float(anchor_factor)
+        self._activity: ActivityTracker | None = None
+        self._whole = np.array([r.whole for r in self.references], dtype=bool)
+        if anchor_gap > 0 and not isinstance(cdp, PoseCdp):
+            raise ConfigError("whole-activity matching (anchor_gap) needs pose references")
+        whole = [int(n) for n, r in zip(self._cdp.lengths, self.references, strict=True) if r.whole]
+        if anchor_gap > 0 and whole:  # no whole reference: no motion is one activity
+            self._activity = ActivityTracker(anchor_gap, 2 * max(whole))
+        self._from_start: PoseCdp | None = None
+        if self._activity is not None and isinstance(cdp, PoseCdp):
+            self._from_start = cdp.follower()
+
         self.origin = 0.0
         self.reset()
 
@@ -375,6 +444,11 @@ class BodySpotter:
         self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
         self._just: list[_Candidate] = []  # emitted at the last step
         self._open: _Open | None = None
+        if self._activity is not None and self._from_start is not None:
+            self._activity.reset()
+            cap = self._activity.max_steps + self._activity.gap + 2
+            self._recent = np.zeros((2 * cap, self._from_start.dims))  # the last states
+            self._n_recent = 0
 
     def _overlaps(self, a0: int, a1: int, b0: int, b1: int) -> bool:
         inter = min(a1, b1) - max(a0, b0) + 1
@@ -415,6 +489,11 @@ class BodySpotter:
             found = q < np.inf
         if found:
             self._offer(_Candidate(q, r, int(starts[r]), k))
+        if self._activity is not None:
+            self._remember(x)
+            done = self._track_activity(k, bool(moving))
+            if done is not None:
+                self._anchor(done, k)
         out: list[Detection | Candidate | Cancel] = list(self._confirm(k, decided_at))
         if self.candidates:
             out.extend(self._track(k, decided_at))
@@ -422,7 +501,11 @@ class BodySpotter:
 
     def flush(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
         """End of stream: every pending candidate is confirmed; an open early candidate
-        that none of them ends is cancelled."""
+        that none of them ends is cancelled; an open activity is closed and matched."""
+        if self._activity is not None:
+            done = self._activity.close()
+            if done is not None:
+                self._anchor(done, self._cdp.t - 1)
         out: list[Detection | Candidate | Cancel] = list(self._confirm(None, decided_at))
         if self.candidates and self._open is not None:
             if not self._closes(self._open):
@@ -488,6 +571,80 @@ class BodySpotter:
         self._open = o
         return out
 
+    def _remember(self, x: np.ndarray) -> None:
+        """Keep state ``x`` among the last ones (enough for the longest activity)."""
+        buf = self._recent
+        if self._n_recent == len(buf):  # full: keep the newer half
+            half = len(buf) // 2
+            buf[:half] = buf[half:]
+            self._n_recent = half
+        buf[self._n_recent] = x
+        self._n_recent += 1
+
+    def _awaits_activity(self, p: _Candidate) -> bool:
+        """Whether the sub-span match ``p`` waits for the open activity it reaches."""
+        return not p.anchored and self._activity is not None and self._activity.waits_for(p.end)
+
+    def _track_activity(self, k: int, moving: bool) -> Activity | None:
+        """Step ``k`` of the activity tracker and of the CDP anchored at the open
+        activity's start; an activity no whole-activity reference can still explain
+        (none has a match from its start, partial or full, under ``anchor_factor`` times
+        its threshold) is given up: what waits for it goes on at once."""
+        act = self._activity
+        assert act is not None and self._from_start is not None
+        opened = act.start is None and moving
+        done = act.step(k, moving)
+        if opened:
+            self._from_start.reset()
+        if act.start is not None and not act.long:
+            assert isinstance(self._cdp, PoseCdp)
+            scores, _ = self._from_start.follow(self._cdp)
+            inv = self._inv_thr / self.anchor_factor
+            viable = self._whole & (self._from_start.partial_starts(inv) >= 0)
+            viable |= self._whole & (scores * inv < 1.0)
+            if not viable.any():
+                act.long = True
+        return done
+
+    def _anchor(self, a: Activity, k: int) -> None:
+        """Match the closed activity ``a`` whole (references of half to twice its length:
+        the tempo range of CDP's slopes). The best, if close enough and a cheaper
+        explanation of the activity than the sub-span matches pending over it (their
+        ``q`` per step they cover, ``unexplained`` per step they leave), replaces them."""
+        assert isinstance(self._cdp, PoseCdp)
+        n = a.end - a.start + 1
+        first = self._n_recent - 1 - (k - a.start)  # index of step a.start in _recent
+        scores = self._cdp.anchored(self._recent[first : first + n])
+        lengths = self._cdp.lengths
+        scores[(2 * lengths < n) | (lengths > 2 * n)] = np.inf
+        r = int(np.argmin(scores))
+        threshold = self.references[r].threshold
+        if not scores[r] <= self.anchor_factor * threshold:
+            return
+        q = float(scores[r]) if self.rank == "score" else float(scores[r]) / threshold
+        c = _Candidate(q, r, a.start, a.end, anchored=True)
+        if self._clashes(c):
+            return
+        # every pending match it touches: one left pending would make it clash later
+        rivals = [p for p in self._pending if min(c.end, p.end) >= max(c.start, p.start)]
+        if rivals and self._moving_cost(rivals, c) <= self._moving_cost([c], *rivals):
+            return
+        self._pending = [p for p in self._pending if p not in rivals]
+        self._pending.append(c)
+
+    def _moving_cost(self, mine: Sequence[_Candidate], *others: _Candidate) -> float:
+        """What the matches ``mine`` cost as the explanation of the union of their spans
+        and ``others``': ``q`` per step they cover, ``unexplained`` per *moving* step of the
+        union they leave (cover's count, where still steps need no explaining)."""
+        lo = min(p.start for p in (*mine, *others))
+        hi = max(p.end for p in (*mine, *others))
+        moving = np.diff(self._moving[lo : hi + 2]).astype(bool)
+        covered = np.zeros(hi - lo + 1, dtype=bool)
+        for p in mine:
+            covered[p.start - lo : p.end - lo + 1] = True
+        cost = sum(p.q * (p.end - p.start + 1) for p in mine)
+        return cost + self.unexplained * int(np.count_nonzero(moving & ~covered))
+
     def _offer(self, c: _Candidate) -> None:
         if self._clashes(c):
             return
@@ -505,14 +662,20 @@ class BodySpotter:
             if k is not None and k - p.end < self.horizon:
                 keep.append(p)
                 continue
+            if k is not None and self._awaits_activity(p):
+                keep.append(p)
+                continue
             if k is not None and self.hold and k - p.end < self.horizon + 2 * self._longest:
                 if partial is None:
                     partial = self._cdp.partial_starts(self._inv_thr, self.hold_progress)
-                if self._held(p, k, partial):
+                if self._held_anchored(p, partial) if p.anchored else self._held(p, k, partial):
                     keep.append(p)
                     continue
             if self._clashes(p):
-                continue
+                trimmed = self._after_own(p)
+                if trimmed is None:
+                    continue
+                p = trimmed
             self._emitted.append((p.start, p.end, self.references[p.ref].label))
             self._just.append(p)
             out.append(self._detection(p, decided_at))
@@ -521,8 +684,28 @@ class BodySpotter:
             self._emitted = [e for e in self._emitted if e[1] >= k - 2 * self._longest]
         return out
 
+    def _after_own(self, p: _Candidate) -> _Candidate | None:
+        """``p`` started after the emitted events of its label it touches, where it only
+        touches them (by less than ``overlap`` of the shorter span: two repetitions that
+        waited together share a boundary) and keeps at least half its steps; else None."""
+        label = self.references[p.ref].label
+        start = p.start
+        for a, b, name in self._emitted:
+            if self._overlaps(p.start, p.end, a, b):
+                return None
+            if name == label and min(p.end, b) >= max(p.start, a):
+                start = max(start, b + 1)
+        if 2 * (p.end - start + 1) < p.end - p.start + 1:
+            return None
+        return _Candidate(p.q, p.ref, start, p.end, p.anchored)
+
     def _wins(self, c: _Candidate, p: _Candidate) -> bool:
         """Whether candidate ``c`` replaces the overlapping pending ``p``."""
+        if c.anchored:  # it won against what was pending when its activity closed
+            return True
+        if p.anchored:  # a sub-span match replaces a whole-activity match only where it
+            # explains more of the movement around it at less cost
+            return self._moving_cost([c], p) < self._moving_cost([p], c)
         if self.cover and self.references[c.ref].label != self.references[p.ref].label:
             return _covers_better(c, p, self.unexplained)
         return _better(c, p)
@@ -544,6 +727,17 @@ class BodySpotter:
             ):
                 return True
         return False
+
+    def _held_anchored(self, p: _Candidate, partial: np.ndarray) -> bool:
+        """Whether a whole-activity match ``p`` may be the first part of a longer motion
+        (one with a pause in it): a partial match under its threshold, of a reference
+        longer than ``p``'s span, began with it, at most ``hold_margin`` times ``p``'s
+        score per step (with raw scores)."""
+        longer = self._cdp.lengths > p.end - p.start + 1
+        began = longer & (partial >= 0) & (partial <= p.start + 2)
+        if self.rank == "score":
+            began &= self._cdp.partial_scores <= self.hold_margin * p.q
+        return bool(np.any(began))
 
     def _detection(self, c: _Candidate, decided_at: float) -> Detection:
         ref = self.references[c.ref]

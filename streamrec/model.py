@@ -144,7 +144,13 @@ class Model:
             "pose": self.pose,
             "skeleton": self.skeleton,
             "pose_references": [
-                {"label": r.label, "threshold": r.threshold, "source": r.source, "moving": r.moving}
+                {
+                    "label": r.label,
+                    "threshold": r.threshold,
+                    "source": r.source,
+                    "moving": r.moving,
+                    "whole": r.whole,
+                }
                 for r in self.pose_references
             ],
         }
@@ -278,7 +284,12 @@ class Model:
                         raise ValueError(f"pose reference {i} has a moving share of {share}")
                     pose_refs.append(
                         BodyReference(
-                            r["label"], seq, float(r["threshold"]), r.get("source", ""), share
+                            r["label"],
+                            seq,
+                            float(r["threshold"]),
+                            r.get("source", ""),
+                            share,
+                            bool(r.get("whole", False)),
                         )
                     )
             model = cls(

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from .activity import Activity, ActivityTracker
 from .body_spotter import BodyReference
 from .body_states import body_states
 from .distance import DtwOptions, dtw
@@ -181,9 +182,12 @@ def body_references(
     ``offset_labels`` (default ``labels``), one per label, are the spans the offsets
     lead to: the labelled spans as given, where ``labels`` were trimmed. ``moving`` (per
     recording, per step: whether the body moves) gives each reference its share of
-    moving steps (default 1).
+    moving steps (default 1) and, with ``options["anchor_gap"]`` (steps), says whether
+    its span is a whole activity (:func:`_is_whole`).
     """
     step_s = float(options["step_s"])
+    gap = int(options.get("anchor_gap", 0))
+    activities = [_activities(m, gap) for m in moving] if moving is not None and gap > 0 else []
     raw: list[tuple[str, int, int, int]] = []  # label, recording, first step, last step
     for n, labs in enumerate(labels):
         for lab in labs:
@@ -269,11 +273,28 @@ def body_references(
         t0 = origins[n] + a * step_s
         t1 = origins[n] + b * step_s
         share = float(np.mean(moving[n][a : b + 1])) if moving is not None else 1.0
+        whole = bool(activities and _is_whole(a, b, activities[n]))
         refs.append(
-            BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}", share)
+            BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}", share, whole)
         )
     pads = (0.0, 0.0)
     if offsets:
         med = np.median(np.array(offsets), axis=0)
         pads = (float(med[0]), float(med[1]))
     return refs, len(raw) - len(refs), pads
+
+
+def _activities(moving: np.ndarray, gap: int) -> list[Activity]:
+    """Every activity of one recording's moving flags (any length)."""
+    tracker = ActivityTracker(gap, max(1, len(moving)), min_steps=1)
+    found = [tracker.step(k, bool(f)) for k, f in enumerate(moving.tolist())]
+    return [a for a in [*found, tracker.close()] if a is not None]
+
+
+def _is_whole(a: int, b: int, activities: Sequence[Activity]) -> bool:
+    """Whether steps ``a..b`` are one activity: IoU >= 0.5 with one (as events match)."""
+    for act in activities:
+        inter = min(b, act.end) - max(a, act.start) + 1
+        if inter > 0 and inter >= 0.5 * (max(b, act.end) - min(a, act.start) + 1):
+            return True
+    return False

@@ -47,6 +47,8 @@ POSE_DEFAULTS: dict[str, Any] = {
     "other_inside": True,
     "idle": False,
     "max_components": 32,
+    "anchor_gap_s": 0.3,
+    "anchor_factor": 1.5,
     "parts": None,
 }
 
@@ -60,6 +62,7 @@ POSE_CALIBRATION = (
     "alone_position",
     "other_inside",
     "idle",
+    "anchor_gap_s",
 )
 
 
@@ -78,7 +81,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "min_moving": (0, 1), "moving_share": (0, 1), "hold_margin": (0, None),
               "hold_progress": (0, 1),
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
-              "alone_position": (0, 1)}  # fmt: skip
+              "alone_position": (0, 1), "anchor_gap_s": (0, None),
+              "anchor_factor": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (
@@ -188,7 +192,12 @@ def pose_references(
         trimmed,
         [rec.name for rec, _ in takes],
         PoseCdp,
-        {**calibration, "step_s": options.step_s, "drop": False},
+        {
+            **calibration,
+            "step_s": options.step_s,
+            "drop": False,
+            "anchor_gap": round(float(calibration.get("anchor_gap_s", 0.0)) / options.step_s),
+        },
         progress,
         stage="calibrate pose",
         offset_labels=[list(labels) for _, labels in takes],

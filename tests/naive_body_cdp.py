@@ -33,9 +33,10 @@ def body_cdp_table(
 
 
 def cdp_table(
-    x: Sequence, r: Sequence, local: Callable[[object, object], float]
+    x: Sequence, r: Sequence, local: Callable[[object, object], float], free_start: bool = True
 ) -> tuple[list[list[float]], list[list[int]], list[list[int]]]:
-    """The recurrences with any local distance ``local(x_t, r_m)``."""
+    """The recurrences with any local distance ``local(x_t, r_m)``; without
+    ``free_start``, every path starts at the origin (before step 1)."""
     T, N = len(x), len(r)
 
     def d(t: int, m: int) -> float:
@@ -44,7 +45,7 @@ def cdp_table(
     S = [[INF] * (N + 1) for _ in range(T + 1)]
     L = [[0] * (N + 1) for _ in range(T + 1)]
     st = [[-1] * (N + 1) for _ in range(T + 1)]
-    for t in range(T + 1):
+    for t in range(T + 1 if free_start else 1):
         S[t][0], L[t][0], st[t][0] = 0.0, 0, t
     for t in range(1, T + 1):
         for m in range(1, N + 1):

@@ -279,3 +279,52 @@ def partial_starts(
         out[r] = first
         out_score[r] = best
         out_progress[r] = at / lengths[r]
+
+
+@jit_noalloc_fast
+def anchored_dtw(
+    ufeat: np.ndarray,
+    cell: np.ndarray,
+    lengths: np.ndarray,
+    window: np.ndarray,
+    du: np.ndarray,
+    row: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Whole-span match of pose ``window`` ``(T, D)`` against every reference: symmetric
+    DTW (steps (1, 1) weight 2, (1, 0) and (0, 1) weight 1, no slope limit) with both ends
+    anchored, normalised by ``T + N``, so ``out[r]`` is the mean RMS distance along the
+    best path, on the scale of the CDP's scores. Scratch: ``du (T, U)``, ``row (2, Nmax + 1)``."""
+    n_t = window.shape[0]
+    n_states, n_dims = ufeat.shape
+    inv = 1.0 / max(n_dims, 1)
+    for t in range(n_t):
+        for u in range(n_states):
+            acc = 0.0
+            for k in range(n_dims):
+                e = window[t, k] - ufeat[u, k]
+                acc += e * e
+            du[t, u] = np.sqrt(acc * inv)
+    inf = np.inf
+    for r in range(cell.shape[0]):
+        n = lengths[r]
+        ref = cell[r]
+        prev = row[0]
+        cur = row[1]
+        prev[0] = 0.0
+        for m in range(1, n + 1):
+            prev[m] = inf
+        for t in range(n_t):
+            cur[0] = inf
+            for m in range(1, n + 1):
+                d = du[t, ref[m - 1]]
+                best = prev[m - 1] + 2.0 * d
+                v = prev[m] + d
+                if v < best:
+                    best = v
+                v = cur[m - 1] + d
+                if v < best:
+                    best = v
+                cur[m] = best
+            prev, cur = cur, prev
+        out[r] = prev[n] / (n_t + n) if n_t > 0 else inf

@@ -1,0 +1,138 @@
+"""Whole-activity matching: the tracker, its DTW kernel against a plain recursion, and the
+spotter preferring the reference that explains the whole activity."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from naive_body_cdp import cdp_table
+
+from streamrec import ConfigError
+from streamrec.activity import Activity, ActivityTracker
+from streamrec.body_spotter import BodyReference, BodySpotter, PoseCdp
+from streamrec.events import Detection
+
+
+def rms(a: np.ndarray, b: np.ndarray) -> float:
+    return math.sqrt(sum((float(u) - float(v)) ** 2 for u, v in zip(a, b, strict=True)) / len(a))
+
+
+def plain_anchored_dtw(x: np.ndarray, ref: np.ndarray) -> float:
+    """Symmetric DTW, both ends anchored, by the textbook recursion over the full table."""
+
+    def d(i: int, j: int) -> float:
+        return rms(x[i], ref[j])
+
+    m, n = len(x), len(ref)
+    g = [[math.inf] * (n + 1) for _ in range(m + 1)]
+    g[0][0] = 0.0
+    for i in range(1, m + 1):
+        for j in range(1, n + 1):
+            c = d(i - 1, j - 1)
+            g[i][j] = min(g[i - 1][j - 1] + 2 * c, g[i - 1][j] + c, g[i][j - 1] + c)
+    return g[m][n] / (m + n)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_anchored_dtw_matches_the_plain_recursion(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    dims = int(rng.integers(1, 6))
+    refs = [rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(4)]
+    window = rng.normal(size=(int(rng.integers(1, 12)), dims))
+    got = PoseCdp(refs).anchored(window)
+    assert got == pytest.approx([plain_anchored_dtw(window, r) for r in refs], rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_follower_cdp_is_cdp_with_every_path_from_its_first_step(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    dims = int(rng.integers(1, 4))
+    refs = [rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)]
+    x = rng.normal(size=(int(rng.integers(2, 14)), dims))
+    skip = int(rng.integers(0, len(x)))  # the leader has run these steps already
+    leader = PoseCdp(refs)
+    leader.run(x[:skip])
+    follower = leader.follower()
+    for k in range(skip, len(x)):
+        leader.step(x[k])
+        scores, starts = follower.follow(leader)
+        t = k - skip + 1
+        for r, ref in enumerate(refs):
+            S, L, _ = cdp_table(list(x[skip : k + 1]), list(ref), rms, free_start=False)
+            n = len(ref)
+            if S[t][n] == math.inf:
+                assert scores[r] == math.inf
+            else:
+                assert scores[r] == pytest.approx(S[t][n] / L[t][n], rel=1e-12)
+                assert starts[r] == 0
+
+
+def test_tracker_closes_after_more_than_gap_still_steps_and_skips_short_and_long() -> None:
+    tr = ActivityTracker(gap=2, max_steps=6, min_steps=3)
+    flags = [0, 1, 1, 0, 0, 1, 1, 0, 0, 0, 1, 1, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0]
+    closed = [(k, a) for k, f in enumerate(flags) if (a := tr.step(k, bool(f))) is not None]
+    # steps 1-6 (two stills inside are merged), closed at the third still step (9); the
+    # two-step run 10-11 is too short; the seven-step run 15-21 too long
+    assert closed == [(9, Activity(1, 6))]
+    tr.step(30, True)
+    assert tr.waits_for(30) and not tr.waits_for(29)
+    assert tr.close() is None  # one step: too short
+    assert not tr.waits_for(30)
+    with pytest.raises(ConfigError, match="gap"):
+        ActivityTracker(gap=-1, max_steps=5)
+    with pytest.raises(ConfigError, match="lengths"):
+        ActivityTracker(gap=1, max_steps=2, min_steps=3)
+
+
+def spot(refs: list[BodyReference], x: np.ndarray, moving: list[bool], **kw) -> list[Detection]:
+    sp = BodySpotter(refs, cdp=PoseCdp([r.states for r in refs]), step_s=0.1, horizon=2,
+                     rank="score", **kw)  # fmt: skip
+    out = []
+    for k, (xk, mk) in enumerate(zip(x, moving, strict=True)):
+        out += sp.step(xk, 0.1 * k, moving=mk)
+    out += sp.flush(0.1 * len(x))
+    return [e for e in out if isinstance(e, Detection)]
+
+
+def test_the_whole_activity_beats_a_perfect_match_of_its_first_part() -> None:
+    motion = np.stack([np.sin(np.linspace(0, 3, 8)), np.linspace(0, 1, 8)], axis=1)
+    refs = [BodyReference("start only", motion[:4], 0.2, whole=True),
+            BodyReference("whole", motion + 0.05, 0.2, whole=True)]  # fmt: skip
+    x = np.concatenate([motion, np.full((6, 2), [0.2, 1.0])])
+    moving = [True] * 8 + [False] * 6
+    plain = spot(refs, x, moving)
+    assert [d.label for d in plain][:1] == ["start only"]  # CDP: its first half, exactly
+    anchored = spot(refs, x, moving, anchor_gap=2)
+    assert [(d.label, d.start, d.end) for d in anchored] == [("whole", 0.0, pytest.approx(0.7))]
+    assert anchored[0].score == pytest.approx(PoseCdp([refs[1].states]).anchored(motion)[0])
+    # too far from every reference: the activity is given up at its first step, and
+    # CDP's matches go on exactly as without anchoring
+    assert spot(refs, x, moving, anchor_gap=2, anchor_factor=0.01) == plain
+    # references that were no whole activity in training (repetitions of a bout): nothing
+    # waits, nothing changes
+    parts = [dataclasses.replace(r, whole=False) for r in refs]
+    assert spot(parts, x, moving, anchor_gap=2) == spot(parts, x, moving)
+
+
+def test_an_activity_at_the_end_of_the_stream_is_matched_at_flush() -> None:
+    motion = np.stack([np.linspace(0, 1, 8), np.linspace(1, 0, 8)], axis=1)
+    refs = [BodyReference("m", motion, 0.2, whole=True)]
+    found = spot(refs, motion, [True] * 8, anchor_gap=3)
+    assert [(d.label, d.end) for d in found] == [("m", pytest.approx(0.7))]
+    assert found[0].score == pytest.approx(0.0)
+
+
+def test_anchoring_needs_pose_references_and_sane_options() -> None:
+    refs = [BodyReference("m", np.zeros((3, 2)), 0.2)]
+    with pytest.raises(ConfigError, match="anchor_gap"):
+        BodySpotter(refs, cdp=PoseCdp([r.states for r in refs]), step_s=0.1, anchor_gap=-1)
+    with pytest.raises(ConfigError, match="anchor_factor"):
+        BodySpotter(refs, cdp=PoseCdp([r.states for r in refs]), step_s=0.1, anchor_gap=2,
+                    anchor_factor=0.0)  # fmt: skip
+    sym = [BodyReference("m", np.zeros((3, 2), dtype=np.int64), 0.2)]
+    with pytest.raises(ConfigError, match="pose references"):
+        BodySpotter(sym, np.zeros((2, 1, 1)), np.zeros(2, dtype=np.int64), step_s=0.1,
+                    anchor_gap=2)  # fmt: skip
