@@ -110,6 +110,17 @@ def _covers_better(c: _Candidate, p: _Candidate, unexplained: float = 1.0) -> bo
     return cost_c < cost_p or (cost_c == cost_p and _better(c, p))
 
 
+def excursion(states: np.ndarray) -> float:
+    """How far a sequence of pose states ``(n, D)`` moves from rest: the mean over its
+    states of the RMS distance to the nearer of its first and last state."""
+    x = np.asarray(states, dtype=np.float64)
+    if len(x) == 0:
+        return 0.0
+    to_first = np.sqrt(((x - x[0]) ** 2).mean(axis=1))
+    to_last = np.sqrt(((x - x[-1]) ** 2).mean(axis=1))
+    return float(np.minimum(to_first, to_last).mean())
+
+
 def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distinct states ``(U, P)`` (sorted), cell index ``(R, Nmax)`` (-1 past the end) and
     lengths."""
@@ -358,6 +369,7 @@ class BodySpotter:
         moving_share: float = 1.0,
         anchor_gap: int = 0,
         anchor_factor: float = 1.5,
+        min_excursion: float = 0.0,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -432,6 +444,18 @@ class BodySpotter:
         self._from_start: PoseCdp | None = None
         if self._activity is not None and isinstance(cdp, PoseCdp):
             self._from_start = cdp.follower()
+        if not (np.isfinite(min_excursion) and min_excursion >= 0):
+            raise ConfigError(f"body spotter min_excursion must be >= 0, got {min_excursion!r}")
+        if min_excursion > 0 and not isinstance(cdp, PoseCdp):
+            raise ConfigError("the excursion check (min_excursion) needs pose references")
+        self.min_excursion = float(min_excursion)
+        self._excursion = np.array([excursion(r.states) for r in self.references])
+        # the last states, for whole-activity matches and the excursion check
+        self._keep = 0
+        if isinstance(cdp, PoseCdp) and (self._activity is not None or self.min_excursion > 0):
+            self._keep = 2 * self._longest + 2
+            if self._activity is not None:
+                self._keep = max(self._keep, self._activity.max_steps + self._activity.gap + 2)
 
         self.origin = 0.0
         self.reset()
@@ -444,10 +468,11 @@ class BodySpotter:
         self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
         self._just: list[_Candidate] = []  # emitted at the last step
         self._open: _Open | None = None
-        if self._activity is not None and self._from_start is not None:
+        if self._activity is not None:
             self._activity.reset()
-            cap = self._activity.max_steps + self._activity.gap + 2
-            self._recent = np.zeros((2 * cap, self._from_start.dims))  # the last states
+        if self._keep:
+            assert isinstance(self._cdp, PoseCdp)
+            self._recent = np.zeros((2 * self._keep, self._cdp.dims))  # the last states
             self._n_recent = 0
 
     def _overlaps(self, a0: int, a1: int, b0: int, b1: int) -> bool:
@@ -479,6 +504,8 @@ class BodySpotter:
             self._moving = np.concatenate([self._moving, np.zeros_like(self._moving)])
         self._moving[k + 1] = self._moving[k] + bool(moving)
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
+        if self._keep:
+            self._remember(x)
         if self.min_moving > 0:  # matches of mostly still steps are rest, not motion
             scores = np.where(self._moving_enough(starts, k), scores, np.inf)
         if self.rank == "ratio":
@@ -487,10 +514,11 @@ class BodySpotter:
         else:  # the best raw score among the references below their thresholds
             r, q = least_gated(scores, self._inv_thr)
             found = q < np.inf
+        if found and self.min_excursion > 0:
+            found = self._moves_enough(r, int(starts[r]), k, k)
         if found:
             self._offer(_Candidate(q, r, int(starts[r]), k))
         if self._activity is not None:
-            self._remember(x)
             done = self._track_activity(k, bool(moving))
             if done is not None:
                 self._anchor(done, k)
@@ -571,6 +599,19 @@ class BodySpotter:
         self._open = o
         return out
 
+    def _states(self, start: int, end: int, k: int) -> np.ndarray:
+        """The kept states of steps ``start..end`` (``k``: the last step)."""
+        first = self._n_recent - 1 - (k - start)
+        return self._recent[first : first + end - start + 1]
+
+    def _moves_enough(self, r: int, start: int, end: int, k: int) -> bool:
+        """Whether steps ``start..end`` move about as much as reference ``r`` does: their
+        excursion from their own end poses (:func:`excursion`) is at least
+        ``min_excursion`` times the reference's. A shift of weight or a posture change
+        between two motions lies as close to some reference as people lie to each other,
+        but moves far less."""
+        return excursion(self._states(start, end, k)) >= self.min_excursion * self._excursion[r]
+
     def _remember(self, x: np.ndarray) -> None:
         """Keep state ``x`` among the last ones (enough for the longest activity)."""
         buf = self._recent
@@ -613,13 +654,14 @@ class BodySpotter:
         ``q`` per step they cover, ``unexplained`` per step they leave), replaces them."""
         assert isinstance(self._cdp, PoseCdp)
         n = a.end - a.start + 1
-        first = self._n_recent - 1 - (k - a.start)  # index of step a.start in _recent
-        scores = self._cdp.anchored(self._recent[first : first + n])
+        scores = self._cdp.anchored(self._states(a.start, a.end, k))
         lengths = self._cdp.lengths
         scores[(2 * lengths < n) | (lengths > 2 * n)] = np.inf
         r = int(np.argmin(scores))
         threshold = self.references[r].threshold
         if not scores[r] <= self.anchor_factor * threshold:
+            return
+        if self.min_excursion > 0 and not self._moves_enough(r, a.start, a.end, k):
             return
         q = float(scores[r]) if self.rank == "score" else float(scores[r]) / threshold
         c = _Candidate(q, r, a.start, a.end, anchored=True)

@@ -234,6 +234,7 @@ class Recognizer:
             moving_share=float(o.get("moving_share", 1.0)),
             anchor_gap=max(0, round(float(o.get("anchor_gap_s", 0.0)) / grid.step_s)),
             anchor_factor=float(o.get("anchor_factor", 1.5)),
+            min_excursion=float(o.get("min_excursion", 0.0)),
         )
         self._still_speed = float(o.get("still_speed", 0.0))
         self._velocity_weight = grid.velocity_weight

@@ -49,6 +49,7 @@ POSE_DEFAULTS: dict[str, Any] = {
     "max_components": 32,
     "anchor_gap_s": 0.2,
     "anchor_factor": 1.5,
+    "min_excursion": 0.5,
     "parts": None,
 }
 
@@ -82,7 +83,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "hold_progress": (0, 1),
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
               "alone_position": (0, 1), "anchor_gap_s": (0, None),
-              "anchor_factor": (0, None)}  # fmt: skip
+              "anchor_factor": (0, None), "min_excursion": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (

@@ -136,3 +136,30 @@ def test_anchoring_needs_pose_references_and_sane_options() -> None:
     with pytest.raises(ConfigError, match="pose references"):
         BodySpotter(sym, np.zeros((2, 1, 1)), np.zeros(2, dtype=np.int64), step_s=0.1,
                     anchor_gap=2)  # fmt: skip
+
+
+def test_excursion_is_the_mean_distance_to_the_nearer_end_pose() -> None:
+    from streamrec.body_spotter import excursion
+
+    x = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [1.0, 0.0]])
+    # to first / last: 0, 2, 4, 1 / 1, 1, 3, 0 -> nearer: 0, 1, 3, 0
+    assert excursion(x) == pytest.approx((0 + 1 / math.sqrt(2) + 3 / math.sqrt(2) + 0) / 4)
+    assert excursion(np.zeros((0, 2))) == 0.0
+
+
+def test_a_match_that_moves_far_less_than_its_reference_is_no_motion() -> None:
+    """A posture change (a straight move from one pose to another) close to a reference
+    that goes out and back is refused; the motion itself is found."""
+    out_and_back = np.stack([np.sin(np.linspace(0, np.pi, 9)), np.zeros(9)], axis=1)
+    refs = [BodyReference("reach", out_and_back, 0.5)]
+    shift = np.stack([np.linspace(0, 0.4, 9), np.zeros(9)], axis=1)  # within the threshold
+    still = np.zeros((6, 2))
+    for x, found in ((shift, []), (out_and_back, ["reach"])):
+        stream = np.concatenate([still, x, still + x[-1]])
+        moving = [False] * 6 + [True] * 9 + [False] * 6
+        assert [d.label for d in spot(refs, stream, moving, min_excursion=0.5)] == found
+    stream = np.concatenate([still, shift, still + shift[-1]])
+    unchecked = spot(refs, stream, [False] * 6 + [True] * 9 + [False] * 6)
+    assert {d.label for d in unchecked} == {"reach"}  # without the check, it passes
+    with pytest.raises(ConfigError, match="min_excursion"):
+        spot(refs, stream, [True] * len(stream), min_excursion=-1.0)
