@@ -232,6 +232,13 @@ def motion_summary(
         elif examples[label] < 3:
             line += " (fewer than 3 examples: 3-5 make thresholds that carry to other people)"
         lines.append(line)
+    if references:
+        whole = sum(r.whole for r in references)
+        lines.append(
+            f"  {whole} of {len(references)} examples had rest before and after them: where a "
+            f"performer rests between motions, each movement is matched whole"
+            + ("" if whole else " (none here: spotting by sub-spans alone)")
+        )
     return lines
 
 

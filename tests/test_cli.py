@@ -178,6 +178,8 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert Model.load(out).pose["horizon_s"] == 0.5
     err = capsys.readouterr().err
     assert "squat" in err and "examples in 1 takes" in err
+    whole = sum(r.whole for r in Model.load(out).pose_references)
+    assert f"  {whole} of {len(Model.load(out).pose_references)} examples had rest" in err
     assert main(["train", str(paths[0]), "-o", str(out), "--method", "body"]) == 0
     assert Model.load(out).method == "body"
     capsys.readouterr()
