@@ -8,6 +8,7 @@ the second by it. Events of the offline recognizer have none (``""``, left out o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -215,6 +216,10 @@ class Frame:
     clock; ``frame`` the sender's frame number if it sent one (else -1); ``session`` names
     the performer / stream (MQTT topic level, OSC session prefix; ``"default"`` otherwise);
     ``received`` is the local ``time.perf_counter()`` at receipt, for latency figures.
+
+    A frame with a non-empty ``end_of_take`` carries no positions (``(0, 3)``): it says
+    that the sender ended the session's take (why), so its recognizer is flushed now and
+    the next frame starts a new stream (:meth:`Frame.take_end`).
     """
 
     session: str
@@ -222,3 +227,9 @@ class Frame:
     positions: np.ndarray
     frame: int = -1
     received: float = 0.0
+    end_of_take: str = ""
+
+    @classmethod
+    def take_end(cls, session: str, why: str, received: float = 0.0) -> Frame:
+        """The marker that ends ``session``'s take (``why``: what the sender said)."""
+        return cls(session, math.nan, np.zeros((0, 3)), -1, received, why or "take ended")

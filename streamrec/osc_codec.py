@@ -74,7 +74,48 @@ class OscDecodeError(InputError):
 
 
 class NotAFrame(Exception):
-    """A well-formed OSC packet that carries no frame (QTM command responses, events)."""
+    """A well-formed OSC packet that carries no frame (QTM command responses, events).
+    ``ends_take`` says why, where the packet ends the sender's take (QTM's ``no_data``, a
+    capture or file playback started or stopped); ``session`` is whose take."""
+
+    def __init__(self, what: str, session: str = DEFAULT_SESSION, ends_take: str = "") -> None:
+        super().__init__(what)
+        self.session = session
+        self.ends_take = ends_take
+
+
+#: QTM's RT protocol events (``QRTEvent`` numbering) that end a take: a new measurement or
+#: playback starts, or the one streaming stopped, or the stream itself ends.
+QTM_TAKE_EVENTS = {
+    2: "Connection Closed",
+    3: "Capture Started",
+    4: "Capture Stopped",
+    6: "Calibration Started",
+    8: "RT From File Started",
+    9: "RT From File Stopped",
+    12: "QTM Shutting Down",
+}
+_TAKE_EVENT_KEYS = {v.lower().replace(" ", ""): v for v in QTM_TAKE_EVENTS.values()}
+
+
+def qtm_take_end(rest: str, params: Sequence[object]) -> str:
+    """Why a QTM control message ends the take (``""``: it does not): ``/qtm/no_data``
+    (no measurement running) or a ``/qtm/event`` of :data:`QTM_TAKE_EVENTS`, given as its
+    number or its name (any case, spaces optional)."""
+    if rest == "/qtm/no_data":
+        return "QTM has no data (no measurement running)"
+    if rest != "/qtm/event" or not params:
+        return ""
+    p = params[0]
+    if type(p) is int:
+        name = QTM_TAKE_EVENTS.get(p)
+    elif isinstance(p, str):
+        key = p.lower().replace(" ", "").replace("_", "")
+        key = key.removeprefix("qtmevent:").removeprefix("event")
+        name = _TAKE_EVENT_KEYS.get(key)
+    else:
+        name = None
+    return f"QTM event {name}" if name else ""
 
 
 class DecodedFrame(NamedTuple):
@@ -734,7 +775,8 @@ class QtmCodec(_BundleCodec):
       document gives its address as ``/qtm/3d/NAME`` too, which may be a copy-paste slip
       for ``/qtm/3d_res/NAME``: both are accepted);
     * coordinates are millimetres (QTM's unit); other messages are ``/qtm/cmd_res``,
-      ``/qtm/xml``, ``/qtm/error``, ``/qtm/event``, ``/qtm/no_data`` (not frames).
+      ``/qtm/xml``, ``/qtm/error``, ``/qtm/event``, ``/qtm/no_data`` (not frames;
+      ``no_data`` and the events of :data:`QTM_TAKE_EVENTS` end the sender's take).
 
     Not stated for OSC, so handled both ways: a missing marker's coordinates. The binary
     protocol's 3D component sends every labelled marker each frame, a missing one with all
@@ -818,9 +860,13 @@ class QtmCodec(_BundleCodec):
             if not data.startswith(b"/"):
                 raise OscDecodeError("not an OSC packet")
             msg = _parse_message(data)
-            _, rest = _split_session(msg.address, ("/qtm",))
+            sender, rest = _split_session(msg.address, ("/qtm",))
             if rest in self._CONTROL:
-                raise NotAFrame(f"{msg.address} {' '.join(map(str, msg.params))[:200]}")
+                raise NotAFrame(
+                    f"{msg.address} {' '.join(map(str, msg.params))[:200]}",
+                    sender,
+                    qtm_take_end(rest, msg.params),
+                )
             raise OscDecodeError(f"unexpected message {msg.address!r}: QTM sends frames as bundles")
         _, messages = _parse_bundle(data, self.bundle_limits)
         session: str | None = None

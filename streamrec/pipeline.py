@@ -183,6 +183,8 @@ class PipelineStats:
 
     ``frames``: frames fed to recognizers; ``rejected``: frames they refused (skipped);
     ``restarts``: new streams begun by a session's clock jumping beyond ``max_gap``;
+    ``takes_ended``: takes the sender said it ended (QTM's ``no_data``, start / stop
+    events), each session's recognizer flushed there;
     ``evicted``: sessions flushed and dropped to stay within ``max_sessions`` (``sessions``
     keeps the counters of at most ``4 * max_sessions`` of them, the live ones first);
     ``events`` = ``segments`` (Symbol events) + ``motions`` (Detection events) + other;
@@ -199,6 +201,7 @@ class PipelineStats:
     frames: int = 0
     rejected: int = 0
     restarts: int = 0
+    takes_ended: int = 0
     evicted: int = 0
     events: int = 0
     segments: int = 0
@@ -476,7 +479,7 @@ class _Pipeline:
                     done = True
                 if batch:
                     async with self._lock:
-                        await self._process(batch)
+                        await self._process_with_take_ends(batch)
         finally:
             # end of stream (or failure, or cancellation): decide what is pending, deliver
             if not _cancelling():
@@ -685,6 +688,23 @@ class _Pipeline:
             why,
             self.stats.rejected,
         )
+
+    async def _process_with_take_ends(self, batch: list[Frame]) -> None:
+        """:meth:`_process` the frames between the markers of ended takes, in order; at a
+        marker, its session's recognizer is flushed (its events out now)."""
+        start = 0
+        for i, frame in enumerate(batch):
+            if frame.end_of_take:
+                if i > start:
+                    await self._process(batch[start:i])
+                start = i + 1
+                self.stats.takes_ended += 1
+                if frame.session in self._live:
+                    log.info("session %r: %s: flushing its recognizer", frame.session,
+                             frame.end_of_take)  # fmt: skip
+                    await self._flush_session(frame.session)
+        if start < len(batch):
+            await self._process(batch[start:] if start else batch)
 
     async def _process(self, batch: list[Frame]) -> None:
         self.stats.max_batch = max(self.stats.max_batch, len(batch))

@@ -93,6 +93,41 @@ def test_one_file_replayed_twice_gives_its_events_twice(data: Data) -> None:
     assert [key(e) for e in got] == [key(e) for e in once + once]
 
 
+@pytest.mark.parametrize("event", ["RT From File Started", 3, "/qtm/no_data"])
+def test_a_qtm_take_end_flushes_the_session_and_the_next_take_starts_afresh(
+    data: Data, event: str | int
+) -> None:
+    """QTM says a take ended (a playback or capture started, or no data): the session's
+    recognizer is flushed there, and the next take, its clock back at 0, is a new stream
+    without waiting for the clock check. Played twice: its events twice, nothing lost."""
+    from streamrec.osc_codec import QtmCodec, encode_message
+
+    rec = data.take.frames(0, 500)
+    codec = QtmCodec(data.model.markers)
+    play = [codec.encode(float(rec.times[i]), rec.positions[i], frame=i) for i in range(500)]
+    if event == "/qtm/no_data":
+        end = encode_message("/qtm/no_data", "", [])
+    else:
+        end = encode_message("/qtm/event", "i" if isinstance(event, int) else "s", [event])
+    stats, sink = send_datagrams(data, [*play, end, *play], {"layout": "qtm", "back_gap": 1e6})
+    assert stats.takes_ended == 1 and stats.source.takes_ended == 1
+    assert stats.restarts == 0 and stats.source.lost == 0 and stats.source.ignored == 1
+    got = [codec.decode(d) for d in play]  # what the source reads: mm float32, µs clock
+    once = batch(data.model, np.stack([g.positions for g in got]), np.array([g.time for g in got]))
+    assert [key(e) for e in sink.events()] == [key(e) for e in once + once]
+
+
+def test_other_qtm_events_end_no_take() -> None:
+    from streamrec.osc_codec import qtm_take_end
+
+    assert qtm_take_end("/qtm/event", ["Capture Stopped"]) == "QTM event Capture Stopped"
+    assert qtm_take_end("/qtm/event", ["capture_started"]) == "QTM event Capture Started"
+    assert qtm_take_end("/qtm/event", [9]) == "QTM event RT From File Stopped"
+    for params in (["Trigger"], [16], [1.5], []):
+        assert qtm_take_end("/qtm/event", params) == ""
+    assert qtm_take_end("/qtm/cmd_res", ["Ok"]) == ""
+
+
 def test_a_time_jump_and_a_restarted_take_cost_o1_and_lose_nothing(data: Data) -> None:
     """The exact frames that froze the loop for 22 s: one frame +1e5 s ahead, then the
     sender's clock starts again from 0. The lone frame is an outlier (the next one does

@@ -54,6 +54,9 @@ class SourceStats:
     accepted frame of their session. ``ignored``: well-formed packets that carry no frame
     (QTM command responses and events). ``unknown_marker``: marker entries with a name
     the model does not have (counted per entry, the frame itself is kept).
+    ``takes_ended``: takes the sender said it ended (QTM's ``no_data`` and start / stop
+    events; the packets are counted as ``ignored`` too): each is queued as a
+    :meth:`~streamrec.events.Frame.take_end` marker.
 
     For a packet-per-frame source, ``received == accepted + malformed + oversize +
     dropped + duplicate + out_of_order + outlier + ignored`` (+1 while a jumped frame
@@ -70,6 +73,7 @@ class SourceStats:
     ignored: int = 0
     oversize: int = 0
     outlier: int = 0
+    takes_ended: int = 0
 
     @property
     def lost(self) -> int:
@@ -336,6 +340,30 @@ class QueueSource:
         times[frame.session] = frame.time
         self._stats.accepted += 1
         return True
+
+    def _end_take(self, session: str, why: str, received: float = 0.0) -> None:
+        """The sender ended ``session``'s take (``why``): a frame held for its jumped clock
+        is queued, the session's order check starts afresh, and a
+        :meth:`~streamrec.events.Frame.take_end` marker follows on the queue."""
+        self._stats.takes_ended += 1
+        self._logger.info("%s: session %r: %s: its take ends", self.name, session, why)
+        if self._state != _OPEN or self._queue is None:
+            return
+        held = self._held.pop(session, None)
+        if held is not None:
+            self._put(held, self._last_time.get(session))
+        self._last_time.pop(session, None)
+        try:
+            self._queue.put_nowait(Frame.take_end(session, why, received))
+        except asyncio.QueueFull:
+            self._log(
+                "take_end",
+                logging.WARNING,
+                "%s: queue full: the end of session %r's take is not queued (the session "
+                "is flushed once idle)",
+                self.name,
+                session,
+            )
 
     def _outlier(self, frame: Frame, last: float | None) -> None:
         self._stats.outlier += 1

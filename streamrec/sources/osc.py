@@ -252,6 +252,8 @@ class OscSource(QueueSource):
             return
         except NotAFrame as exc:
             self._ignored(str(exc), addr)
+            if exc.ends_take:
+                self._end_take(exc.session, exc.ends_take, received)
             return
         except Exception as exc:  # a parser bug must not kill the callback
             self._malformed(f"{type(exc).__name__}: {exc}", addr, len(data))
