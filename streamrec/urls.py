@@ -10,6 +10,7 @@ Sources (frames in)::
     mqtt also [&connect_timeout=S], default 30: a broker that never answers ends the run)
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
     lsl://NAME[?type=MoCap][&session=NAME][&units=m|cm|mm][&timeout=10]  (pip install pylsl)
+    qtm://HOST[:22223][?session=NAME][&connect_timeout=10][&queue=4096]  (pip install qtm-rt)
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
 ``mqtt``: a broker (port 1883), topic filter ``mocap/+/frame`` by default (its ``+`` level
@@ -204,6 +205,7 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "max_payload": _positive_int,
     },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
+    "qtm": {"session": _session, "connect_timeout": _seconds, "queue": _positive_int},
     "lsl": {
         "type": None,
         "session": _session,
@@ -244,13 +246,14 @@ _SINK_DEFAULTS = {
 }
 _SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
 _SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
+_SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
 _SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
 _MQTT = ("mqtt", "mqtts")
 _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
-    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME or "
-    "file:PATH?rate=1"
+    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME, "
+    "qtm://HOST or file:PATH?rate=1"
 )
 _SINK_FORMS = "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT or mqtt://HOST:PORT"
 
@@ -340,6 +343,15 @@ def parse_source(url: str) -> SourceUrl:
         if not unquote(name) and "type" not in options:
             raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
         return SourceUrl(url, scheme, path=unquote(name), options=options)
+    if scheme == "qtm":
+        parts = urlsplit(url)
+        options = _options(
+            role, url, scheme, parts.query, _SOURCE_OPTIONS["qtm"], _SOURCE_DEFAULTS["qtm"]
+        )
+        if parts.path not in ("", "/"):
+            raise ConfigError(f"{role} URL {url!r}: a QTM URL has no path {parts.path!r}")
+        host, port = _host_port(role, url, 22223, allow_zero=False)
+        return SourceUrl(url, scheme, host, port, options=options)
     if scheme not in ("osc", *_MQTT):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
@@ -502,6 +514,19 @@ def make_source(
                 max_payload=int(o["max_payload"]),
                 security=spec.security,
                 connect_timeout=float(o.get("connect_timeout", 30.0)),
+            )
+        if spec.scheme == "qtm":
+            from .sources.qtm import QtmSource
+
+            return QtmSource(
+                markers,
+                spec.host,
+                spec.port,
+                session=o.get("session"),
+                connect_timeout=float(o["connect_timeout"]),
+                queue_size=int(o["queue"]),
+                max_gap=max_gap,
+                back_gap=back_gap,
             )
         if spec.scheme == "lsl":
             from .sources.lsl import LslSource
