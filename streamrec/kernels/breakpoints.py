@@ -164,7 +164,7 @@ def _fml_push(istate, fstate, pend, p, k, frame, val):
     fstate[p, fa + B_MVAL] = val
 
 
-@jit_noalloc_inline
+@jit_noalloc_shared
 def _piece_start(istate, fstate, ring_s, slot, p, frame):
     for k in range(3):
         ia = S_AXIS + k * A_STRIDE
@@ -175,7 +175,7 @@ def _piece_start(istate, fstate, ring_s, slot, p, frame):
         fstate[p, k * B_STRIDE + B_FVAL] = ring_s[slot, p, k]
 
 
-@jit_noalloc_inline
+@jit_noalloc_shared
 def _axis_candidate(istate, fstate, pend, iparams, fparams, p, k, frame, kind, val):
     """Vibration filter on a new candidate, then hand survivors to the F-M-L filter."""
     ia = S_AXIS + k * A_STRIDE
@@ -208,7 +208,7 @@ def _axis_candidate(istate, fstate, pend, iparams, fparams, p, k, frame, kind, v
     fstate[p, fa + B_SUMSQ] = 0.0
 
 
-@jit_noalloc_inline
+@jit_noalloc_shared
 def _axis_piece_end(istate, fstate, pend, p, k, frame, val):
     ia = S_AXIS + k * A_STRIDE
     fa = k * B_STRIDE
@@ -248,7 +248,7 @@ def _merge_decide(istate, pend, iparams, out, n_out, p, frame, decided):
     return n_out
 
 
-@jit_noalloc_inline
+@jit_noalloc_shared
 def _merge_hard(istate, pend, iparams, out, n_out, p, frame, kind, decided):
     """A hard boundary: settle every queued soft breakpoint, then keep the boundary."""
     min_gap = iparams[IP_MINGAP]

@@ -53,5 +53,7 @@ def jit_noalloc_shared(func: Any) -> Any:
     """A non-allocating helper off the hot path that several kernels call: compiled once
     on its own (its helpers inlined into it) instead of inlined into every caller. The
     segmenter's ``_end_run`` (a run's end: rare) this way compiles the two kernels in 9 s
-    less, at no cost per frame (``bench/bench_compile.py``, ``bench/bench_segment.py``)."""
+    less, at no cost per frame; its rare per-axis helpers (a candidate, a piece's end, a
+    hard merge) in 18 s less again, for about 10 % of the kernel's time per frame, which
+    is a fifth of ``update_block``'s (``bench/bench_compile.py``, ``bench/bench_segment.py``)."""
     return numba.njit(**NOALLOC_OPTIONS)(func)
