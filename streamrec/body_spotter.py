@@ -47,6 +47,7 @@ from .events import Cancel, Candidate, Detection
 from .kernels.body_cdp import (
     LENGTH_SPAN,
     anchored_dtw,
+    any_match_under,
     body_cdp_reset,
     body_cdp_step,
     cdp_columns_step,
@@ -55,6 +56,7 @@ from .kernels.body_cdp import (
     partial_starts,
     pose_local_distances,
 )
+from .kernels.body_cdp import excursion as _excursion
 
 
 @dataclass(frozen=True)
@@ -112,13 +114,9 @@ def _covers_better(c: _Candidate, p: _Candidate, unexplained: float = 1.0) -> bo
 
 def excursion(states: np.ndarray) -> float:
     """How far a sequence of pose states ``(n, D)`` moves from rest: the mean over its
-    states of the RMS distance to the nearer of its first and last state."""
-    x = np.asarray(states, dtype=np.float64)
-    if len(x) == 0:
-        return 0.0
-    to_first = np.sqrt(((x - x[0]) ** 2).mean(axis=1))
-    to_last = np.sqrt(((x - x[-1]) ** 2).mean(axis=1))
-    return float(np.minimum(to_first, to_last).mean())
+    states of the RMS distance to the nearer of its first and last state
+    (:func:`~streamrec.kernels.body_cdp.excursion`)."""
+    return float(_excursion(np.ascontiguousarray(states, dtype=np.float64)))
 
 
 def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -327,14 +325,17 @@ class PoseCdp(_ColumnsCdp):
             self._S[self.t - 1, :, 0] = np.inf
         return self.scores, self.starts
 
-    def anchored(self, window: np.ndarray) -> np.ndarray:
+    def anchored(self, window: np.ndarray, among: np.ndarray | None = None) -> np.ndarray:
         """Every reference's whole-span score on ``window`` ``(T, D)`` (both ends anchored;
-        :func:`~streamrec.kernels.body_cdp.anchored_dtw`)."""
+        :func:`~streamrec.kernels.body_cdp.anchored_dtw`); with ``among``, only those
+        references' (the others ``inf``)."""
         w = np.ascontiguousarray(window, dtype=np.float64)
-        out = np.empty(self.cell.shape[0])
-        du = np.empty((len(w), self.n_states))
+        r = self.cell.shape[0]
+        use = np.ones(r, dtype=bool) if among is None else np.asarray(among, dtype=bool)
+        out = np.empty(r)
+        du = np.full((max(len(w), 1), self.n_states), -1.0)
         row = np.empty((2, self.cell.shape[1] + 1))
-        anchored_dtw(self.poses, self.cell, self.lengths, w, du, row, out)
+        anchored_dtw(self.poses, self.cell, self.lengths, w, use, du, row, out)
         return out
 
 
@@ -436,6 +437,7 @@ class BodySpotter:
         self.anchor_factor = float(anchor_factor)
         self._activity: ActivityTracker | None = None
         self._whole = np.array([r.whole for r in self.references], dtype=bool)
+        self._inv_anchor = self._inv_thr / self.anchor_factor
         if anchor_gap > 0 and not isinstance(cdp, PoseCdp):
             raise ConfigError("whole-activity matching (anchor_gap) needs pose references")
         whole = [int(n) for n, r in zip(self._cdp.lengths, self.references, strict=True) if r.whole]
@@ -639,11 +641,10 @@ class BodySpotter:
             self._from_start.reset()
         if act.start is not None and not act.long:
             assert isinstance(self._cdp, PoseCdp)
-            scores, _ = self._from_start.follow(self._cdp)
-            inv = self._inv_thr / self.anchor_factor
-            viable = self._whole & (self._from_start.partial_starts(inv) >= 0)
-            viable |= self._whole & (scores * inv < 1.0)
-            if not viable.any():
+            f = self._from_start
+            f.follow(self._cdp)
+            inv = self._inv_anchor
+            if not any_match_under(f._S, f._path, f._meta, f.lengths, inv, self._whole):
                 act.long = True
         return done
 
@@ -654,9 +655,9 @@ class BodySpotter:
         ``q`` per step they cover, ``unexplained`` per step they leave), replaces them."""
         assert isinstance(self._cdp, PoseCdp)
         n = a.end - a.start + 1
-        scores = self._cdp.anchored(self._states(a.start, a.end, k))
         lengths = self._cdp.lengths
-        scores[(2 * lengths < n) | (lengths > 2 * n)] = np.inf
+        fits = (2 * lengths >= n) & (lengths <= 2 * n)
+        scores = self._cdp.anchored(self._states(a.start, a.end, k), fits)
         r = int(np.argmin(scores))
         threshold = self.references[r].threshold
         if not scores[r] <= self.anchor_factor * threshold:

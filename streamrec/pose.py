@@ -147,11 +147,15 @@ class PoseStates:
         # frames were split into blocks
         frames = np.concatenate(self._frames) if len(self._frames) > 1 else self._frames[0]
         self._frames = []
-        valid = ~np.isnan(frames).any(axis=2)
-        count = valid.sum(axis=0)
-        have = count > 0
-        total = np.where(valid[..., None], frames, 0.0).sum(axis=0)
-        self._last[have] = total[have] / count[have, None]
+        nan = np.isnan(frames)
+        if not nan.any():  # (the same sums as below, without the masks)
+            self._last[:] = frames[0] if len(frames) == 1 else frames.sum(axis=0) / len(frames)
+        else:
+            valid = ~nan.any(axis=2)
+            count = valid.sum(axis=0)
+            have = count > 0
+            total = np.where(valid[..., None], frames, 0.0).sum(axis=0)
+            self._last[have] = total[have] / count[have, None]
         for k in range(self._open, upto):
             out.append(PoseStep(k, self._vector(), frame))
 

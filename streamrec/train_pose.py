@@ -122,7 +122,7 @@ def part_speeds(poses: np.ndarray, n_parts: int, velocity_weight: float) -> np.n
     if velocity_weight <= 0 or len(poses) == 0:
         return np.full(len(poses), np.inf)
     v = poses[:, 3 * n_parts :].reshape(len(poses), n_parts, 3) / velocity_weight
-    return np.linalg.norm(v, axis=2).max(axis=1)
+    return np.sqrt((v * v).sum(axis=2)).max(axis=1)  # (np.linalg.norm's own sums)
 
 
 def _trim(lab: Label, moving: np.ndarray, origin: float, step_s: float) -> Label:

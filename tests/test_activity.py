@@ -43,7 +43,12 @@ def test_anchored_dtw_matches_the_plain_recursion(seed: int) -> None:
     refs = [rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(4)]
     window = rng.normal(size=(int(rng.integers(1, 12)), dims))
     got = PoseCdp(refs).anchored(window)
-    assert got == pytest.approx([plain_anchored_dtw(window, r) for r in refs], rel=1e-9)
+    want = [plain_anchored_dtw(window, r) for r in refs]
+    assert got == pytest.approx(want, rel=1e-9)
+    among = np.array([True, False, True, False])
+    some = PoseCdp(refs).anchored(window, among)
+    assert some[among] == pytest.approx(np.array(want)[among], rel=1e-9)
+    assert np.isinf(some[~among]).all()
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -163,3 +168,30 @@ def test_a_match_that_moves_far_less_than_its_reference_is_no_motion() -> None:
     assert {d.label for d in unchecked} == {"reach"}  # without the check, it passes
     with pytest.raises(ConfigError, match="min_excursion"):
         spot(refs, stream, [True] * len(stream), min_excursion=-1.0)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_any_match_under_is_partial_starts_or_a_full_match(seed: int) -> None:
+    from streamrec.kernels.body_cdp import any_match_under
+
+    rng = np.random.default_rng(seed)
+    refs = [rng.normal(size=(int(rng.integers(1, 6)), 2)) for _ in range(5)]
+    cdp = PoseCdp(refs)
+    inv = 1.0 / rng.uniform(0.3, 1.5, 5)
+    among = rng.random(5) < 0.6
+    for x in rng.normal(size=(12, 2)):
+        scores, _ = cdp.step(x)
+        partial = cdp.partial_starts(inv)
+        expected = bool(np.any(among & ((partial >= 0) | (scores * inv < 1.0))))
+        assert any_match_under(cdp._S, cdp._path, cdp._meta, cdp.lengths, inv, among) == expected
+
+
+def test_excursion_kernel_equals_numpy() -> None:
+    from streamrec.body_spotter import excursion
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7):
+        x = rng.normal(size=(n, 4))
+        a = np.sqrt(((x - x[0]) ** 2).mean(axis=1))
+        b = np.sqrt(((x - x[-1]) ** 2).mean(axis=1))
+        assert excursion(x) == pytest.approx(float(np.minimum(a, b).mean()), rel=1e-12)

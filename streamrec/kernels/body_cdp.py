@@ -287,26 +287,37 @@ def anchored_dtw(
     cell: np.ndarray,
     lengths: np.ndarray,
     window: np.ndarray,
+    among: np.ndarray,
     du: np.ndarray,
     row: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """Whole-span match of pose ``window`` ``(T, D)`` against every reference: symmetric
-    DTW (steps (1, 1) weight 2, (1, 0) and (0, 1) weight 1, no slope limit) with both ends
-    anchored, normalised by ``T + N``, so ``out[r]`` is the mean RMS distance along the
-    best path, on the scale of the CDP's scores. Scratch: ``du (T, U)``, ``row (2, Nmax + 1)``."""
+    """Whole-span match of pose ``window`` ``(T, D)`` against every reference ``r`` with
+    ``among[r]`` (the others get ``inf``): symmetric DTW (steps (1, 1) weight 2, (1, 0)
+    and (0, 1) weight 1, no slope limit) with both ends anchored, normalised by ``T + N``,
+    so ``out[r]`` is the mean RMS distance along the best path, on the scale of the CDP's
+    scores. Scratch: ``du (T, U)``, ``row (2, Nmax + 1)``."""
     n_t = window.shape[0]
     n_states, n_dims = ufeat.shape
     inv = 1.0 / max(n_dims, 1)
-    for t in range(n_t):
-        for u in range(n_states):
+    inf = np.inf
+    for r in range(cell.shape[0]):  # which states are needed: du[0, u] = 0 marks them
+        if among[r]:
+            for m in range(lengths[r]):
+                du[0, cell[r, m]] = 0.0
+    for u in range(n_states):
+        if du[0, u] != 0.0:
+            continue
+        for t in range(n_t):
             acc = 0.0
             for k in range(n_dims):
                 e = window[t, k] - ufeat[u, k]
                 acc += e * e
             du[t, u] = np.sqrt(acc * inv)
-    inf = np.inf
     for r in range(cell.shape[0]):
+        if not among[r] or n_t == 0:
+            out[r] = inf
+            continue
         n = lengths[r]
         ref = cell[r]
         prev = row[0]
@@ -327,4 +338,48 @@ def anchored_dtw(
                     best = v
                 cur[m] = best
             prev, cur = cur, prev
-        out[r] = prev[n] / (n_t + n) if n_t > 0 else inf
+        out[r] = prev[n] / (n_t + n)
+
+
+@jit_noalloc
+def excursion(x: np.ndarray) -> float:
+    """How far states ``x`` ``(n, D)`` move from rest: the mean over them of the RMS
+    distance to the nearer of the first and the last state (0 for no state)."""
+    n, n_dims = x.shape
+    if n == 0:
+        return 0.0
+    inv = 1.0 / max(n_dims, 1)
+    total = 0.0
+    for t in range(n):
+        a = 0.0
+        b = 0.0
+        for k in range(n_dims):
+            u = x[t, k] - x[0, k]
+            v = x[t, k] - x[n - 1, k]
+            a += u * u
+            b += v * v
+        total += np.sqrt(min(a, b) * inv)
+    return total / n
+
+
+@jit_noalloc
+def any_match_under(
+    S: np.ndarray,
+    path: np.ndarray,
+    meta: np.ndarray,
+    lengths: np.ndarray,
+    inv_threshold: np.ndarray,
+    among: np.ndarray,
+) -> bool:
+    """Whether a reference ``r`` with ``among[r]`` has a match at the last step, partial
+    (any cell ``1 <= m <= N_r``) or full, with ``S / L`` under its threshold
+    (``S * inv_threshold < L``): :func:`partial_starts`' test, stopping at the first."""
+    cur = (meta[0] - 1) & 1
+    for r in range(S.shape[1]):
+        if not among[r]:
+            continue
+        for m in range(1, lengths[r] + 1):
+            s = S[cur, r, m]
+            if s < np.inf and s * inv_threshold[r] < path_length(path[cur, r, m]):
+                return True
+    return False
