@@ -277,6 +277,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--idle-flush must be >= 0 seconds, got {args.idle_flush}")
     if not args.silence_flush >= 0:
         raise ConfigError(f"--silence-flush must be >= 0 seconds, got {args.silence_flush}")
+    if not args.max_lag >= 0:
+        raise ConfigError(f"--max-lag must be >= 0 seconds, got {args.max_lag}")
     if not args.max_gap > 0:
         raise ConfigError(f"--max-gap must be > 0 seconds, got {args.max_gap}")
     if not args.max_sessions > 0:
@@ -326,6 +328,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 max_gap=args.max_gap,
                 max_sessions=args.max_sessions,
                 recognizer_options={"candidates": True} if args.candidates else None,
+                max_lag=args.max_lag or None,
             )
 
     try:
@@ -538,6 +541,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="decide every session's pending motions once the source delivered nothing at "
         "all for S seconds; a shorter stall (a frozen broker) changes nothing (default 10; "
         "0: only at the end)",
+    )
+    p.add_argument(
+        "--max-lag",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="load shedding: drop, unprocessed, a frame that waited more than S seconds "
+        "since its receipt (counted as 'shed', per session), so latency stays bounded "
+        "when the process cannot keep up (default 0: off; the bounded queue and the "
+        "socket drop instead, counted too)",
     )
     p.add_argument(
         "--max-gap",

@@ -152,6 +152,7 @@ class SessionStats:
 
     frames: int = 0
     rejected: int = 0
+    shed: int = 0
     segments: int = 0
     motions: int = 0
     recognizers: int = 0
@@ -183,6 +184,8 @@ class PipelineStats:
 
     ``frames``: frames fed to recognizers; ``rejected``: frames they refused (skipped);
     ``restarts``: new streams begun by a session's clock jumping beyond ``max_gap``;
+    ``shed``: frames dropped unprocessed because they waited longer than ``max_lag``
+    (the pipeline could not keep up; per session too);
     ``takes_ended``: takes the sender said it ended (QTM's ``no_data``, start / stop
     events), each session's recognizer flushed there;
     ``evicted``: sessions flushed and dropped to stay within ``max_sessions`` (``sessions``
@@ -200,6 +203,7 @@ class PipelineStats:
 
     frames: int = 0
     rejected: int = 0
+    shed: int = 0
     restarts: int = 0
     takes_ended: int = 0
     evicted: int = 0
@@ -221,7 +225,7 @@ class PipelineStats:
     @property
     def lost(self) -> int:
         """Frames lost on the way in: the source's losses plus the kernel's drops."""
-        return self.source.lost + (self.kernel_drops or 0)
+        return self.source.lost + (self.kernel_drops or 0) + self.shed
 
     @property
     def undelivered(self) -> int:
@@ -230,7 +234,7 @@ class PipelineStats:
 
     def losses(self) -> dict[str, int]:
         """Every loss by cause: frames on the way in, then events on the way out."""
-        return _losses(self.source, self.kernel_drops, self.rejected, self.sinks)
+        return _losses(self.source, self.kernel_drops, self.rejected, self.sinks, self.shed)
 
     @property
     def latency_p50(self) -> float | None:
@@ -261,12 +265,16 @@ class PipelineStats:
 
 #: Loss causes, as :meth:`PipelineStats.losses` names them.
 _FRAME_CAUSES = ("malformed", "oversize", "queue_full", "out_of_order", "duplicate", "outlier",
-                 "kernel", "broker_gaps")  # fmt: skip
+                 "kernel", "broker_gaps", "shed")  # fmt: skip
 _EVENT_CAUSES = ("sink_failed", "sink_dropped", "unacknowledged", "network_errors")
 
 
 def _losses(
-    src: SourceStats, kernel: int | None, rejected: int, sinks: Sequence[SinkReport]
+    src: SourceStats,
+    kernel: int | None,
+    rejected: int,
+    sinks: Sequence[SinkReport],
+    shed: int = 0,
 ) -> dict[str, int]:
     return {
         "malformed": src.malformed,
@@ -277,6 +285,7 @@ def _losses(
         "outlier": src.outlier,
         "kernel": kernel or 0,
         "broker_gaps": int(getattr(src, "skipped", 0)),
+        "shed": shed,
         "rejected": rejected,
         "sink_failed": sum(r.failed for r in sinks),
         "sink_dropped": sum(r.dropped for r in sinks),
@@ -378,8 +387,10 @@ class _Pipeline:
         recognizer_options: dict[str, Any],
         max_sessions: int = MAX_SESSIONS,
         silence_flush: float | None = None,
+        max_lag: float | None = None,
     ) -> None:
         self.max_sessions = max_sessions
+        self.max_lag = max_lag
         self.max_gap = float(recognizer_options.get("max_gap", MAX_GAP_S))
         self.back_gap = float(recognizer_options.get("back_gap") or back_gap_for(model.fps))
         self.model = model
@@ -571,7 +582,9 @@ class _Pipeline:
     # -- work -------------------------------------------------------------------------
 
     def _losses_now(self, kernel: int | None) -> dict[str, int]:
-        return _losses(self.source.stats, kernel, self.stats.rejected, self._sink_reports())
+        return _losses(
+            self.source.stats, kernel, self.stats.rejected, self._sink_reports(), self.stats.shed
+        )
 
     def _sink_reports(self) -> list[SinkReport]:
         reports = []
@@ -692,6 +705,8 @@ class _Pipeline:
     async def _process_with_take_ends(self, batch: list[Frame]) -> None:
         """:meth:`_process` the frames between the markers of ended takes, in order; at a
         marker, its session's recognizer is flushed (its events out now)."""
+        if self.max_lag is not None:
+            batch = self._shed(batch)
         start = 0
         for i, frame in enumerate(batch):
             if frame.end_of_take:
@@ -705,6 +720,30 @@ class _Pipeline:
                     await self._flush_session(frame.session)
         if start < len(batch):
             await self._process(batch[start:] if start else batch)
+
+    def _shed(self, batch: list[Frame]) -> list[Frame]:
+        """``batch`` without the frames that waited longer than ``max_lag`` (counted per
+        session as ``shed``, logged); take-end markers are always kept."""
+        assert self.max_lag is not None
+        oldest = time.perf_counter() - self.max_lag
+        kept = [f for f in batch if f.end_of_take or not 0 < f.received < oldest]
+        if len(kept) == len(batch):
+            return batch
+        for f in batch:
+            if not f.end_of_take and 0 < f.received < oldest:
+                self.stats.shed += 1
+                ss = self.stats.sessions.get(f.session)
+                if ss is not None:
+                    ss.shed += 1
+        self._log(
+            "shed",
+            logging.WARNING,
+            "behind by more than max_lag %.3f s: shed %d frames (%d so far)",
+            self.max_lag,
+            len(batch) - len(kept),
+            self.stats.shed,
+        )
+        return kept
 
     async def _process(self, batch: list[Frame]) -> None:
         self.stats.max_batch = max(self.stats.max_batch, len(batch))
@@ -854,6 +893,7 @@ async def run_pipeline(
     max_gap: float = MAX_GAP_S,
     max_sessions: int = MAX_SESSIONS,
     recognizer_options: dict[str, Any] | None = None,
+    max_lag: float | None = None,
 ) -> PipelineStats:
     """Recognize the motions of ``model`` in ``source``'s frames and send every event to
     every sink, until the source ends or ``stop`` is set; see the module docstring.
@@ -870,12 +910,20 @@ async def run_pipeline(
     live at once: a new one evicts the least recently active (flushed first, counted in
     ``evicted``, logged). ``recognizer_options`` go to each
     :class:`~streamrec.recognizer.Recognizer` (``mode``, ``parts_events``).
-    A source failure (:class:`~streamrec.errors.SourceError`) is raised after the
-    recognizers were flushed and the sinks closed.
+    ``max_lag`` (seconds, default off) is the load-shedding policy: a frame that waited
+    longer than that since its receipt is dropped unprocessed (``shed``, per session,
+    logged), so when the process cannot keep up, latency stays bounded and the newest
+    frames are recognized; without it the bounded source queue and the socket do the
+    dropping (counted too). A source failure (:class:`~streamrec.errors.SourceError`) is
+    raised after the recognizers were flushed and the sinks closed.
     """
     if not (isinstance(status_interval, int | float) and status_interval > 0):
         raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
-    for name, value in (("idle_flush", idle_flush), ("silence_flush", silence_flush)):
+    for name, value in (
+        ("idle_flush", idle_flush),
+        ("silence_flush", silence_flush),
+        ("max_lag", max_lag),
+    ):
         if value is not None and not (isinstance(value, int | float) and value > 0):
             raise ConfigError(f"{name} must be None or a positive number, got {value!r}")
     if not (isinstance(max_gap, int | float) and max_gap > 0):
@@ -894,5 +942,6 @@ async def run_pipeline(
         options,
         max_sessions,
         silence_flush,
+        max_lag,
     )
     return await pipeline.run()

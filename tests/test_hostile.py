@@ -583,3 +583,43 @@ def test_two_subjects_in_one_recording_are_a_clear_error() -> None:
     both = [f"A:{m}" for m in names] + [f"B:{m}" for m in names]
     with pytest.raises(ConfigError, match="two subjects"):
         sk.bind(both)
+
+
+def test_frames_that_waited_longer_than_max_lag_are_shed_and_counted(data: Data) -> None:
+    """Load shedding: frames whose receipt lies more than max_lag back (a consumer that fell
+    behind) are dropped unprocessed, counted per session and in the losses; the rest are
+    recognized as if the shed ones never came."""
+    from test_pipeline import frames_of
+
+    from streamrec.sources.base import SourceStats
+
+    rec = data.take.frames(0, 1200)
+    frames = frames_of(rec)
+    now = time.perf_counter()
+    stale = range(400, 700)  # these waited 5 s
+
+    class Stale:
+        stats = SourceStats()
+
+        async def close(self) -> None:
+            pass
+
+        def __aiter__(self):
+            return self._gen()
+
+        async def _gen(self):
+            for i, f in enumerate(frames):
+                self.stats.received += 1
+                self.stats.accepted += 1
+                got = now - 5.0 if i in stale else time.perf_counter()
+                yield Frame(f.session, f.time, f.positions, f.frame, got)
+
+    sink = ListSink()
+    stats = run(lambda: run_pipeline(data.model, Stale(), [sink], max_lag=1.0))
+    assert stats.shed == len(stale) and stats.sessions["default"].shed == len(stale)
+    assert stats.losses()["shed"] == len(stale) and stats.lost >= len(stale)
+    assert f"shed {len(stale)}" in stats.summary()
+    keep = np.array([i not in stale for i in range(rec.n_frames)])
+    assert_same(sink.events(), batch(data.model, rec.positions[keep], rec.times[keep]))
+    with pytest.raises(Exception, match="max_lag"):
+        run(lambda: run_pipeline(data.model, Stale(), [sink], max_lag=-1.0))
