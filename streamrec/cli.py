@@ -7,6 +7,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from . import __version__
 from .errors import ConfigError, StreamrecError
@@ -285,6 +286,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--max-sessions must be at least 1, got {args.max_sessions}")
     source_url = parse_source(args.source)
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
+    if not args.workers >= 1:
+        raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+    if args.workers > 1 and source_url.scheme != "osc":
+        raise ConfigError(
+            f"--workers {args.workers} shares one UDP port among processes: it needs an "
+            f"osc:// source, got {source_url.scheme}: (use --workers 1)"
+        )
+    if args.workers > 1 and any(u.scheme == "record" for u in sink_urls):
+        raise ConfigError("a record: sink keeps the frames of one process: use --workers 1")
     model = Model.load(args.model)
     compile_notice("run")
     tty = sys.stderr.isatty()
@@ -311,9 +321,29 @@ def cmd_run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, on_signal)
         back = back_gap_for(model.fps)  # a replay started again is a new take, not late
-        source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
         sinks = [make_sink(url, label_ids=model.label_ids, markers=model.markers, fps=model.fps)
                  for url in sink_urls]  # fmt: skip
+        pipeline_options: dict[str, Any] = dict(
+            idle_flush=args.idle_flush or None,
+            silence_flush=args.silence_flush or None,
+            max_gap=args.max_gap,
+            max_sessions=args.max_sessions,
+            recognizer_options={"candidates": True} if args.candidates else None,
+            max_lag=args.max_lag or None,
+        )
+        if args.workers > 1:
+            from .workers import run_workers
+
+            def ready(port: int) -> None:
+                print(f"streamrec run: {args.workers} workers reading OSC on "
+                      f"{source_url.host}:{port}", file=sys.stderr, flush=True)  # fmt: skip
+
+            return await run_workers(
+                args.workers, args.model, args.source, sinks, stop,
+                source_options={"max_gap": args.max_gap, "back_gap": back},
+                pipeline_options=pipeline_options, on_ready=ready,
+            )  # fmt: skip
+        source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
         async with source:
             name = getattr(source, "name", None) or source_url.url
             print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
@@ -323,12 +353,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 sinks,
                 status=show if tty else None,
                 stop=stop,
-                idle_flush=args.idle_flush or None,
-                silence_flush=args.silence_flush or None,
-                max_gap=args.max_gap,
-                max_sessions=args.max_sessions,
-                recognizer_options={"candidates": True} if args.candidates else None,
-                max_lag=args.max_lag or None,
+                **pipeline_options,
             )
 
     try:
@@ -559,6 +584,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="a session's clock jumping more than S seconds (forwards, or back: a restarted "
         f"take) ends its stream and starts a new one (default {MAX_GAP_S:g})",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="worker processes sharing an osc:// source's port (SO_REUSEPORT: the kernel "
+        "keeps each sender on one worker); their events reach the sinks as one stream "
+        "(default 1: this process)",
     )
     p.add_argument(
         "--max-sessions",

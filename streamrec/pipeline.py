@@ -118,6 +118,12 @@ class LatencyHistogram:
         if seconds > self.max:
             self.max = seconds
 
+    def merge(self, other: LatencyHistogram) -> None:
+        """Add ``other``'s latencies (another worker's) to these."""
+        self._counts = [a + b for a, b in zip(self._counts, other._counts, strict=True)]
+        self.count += other.count
+        self.max = max(self.max, other.max)
+
     def quantile(self, q: float) -> float | None:
         """The ``q`` quantile (upper edge of its bin, at most the maximum); None if empty."""
         if not 0 <= q <= 1:

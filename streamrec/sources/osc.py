@@ -116,8 +116,12 @@ class OscSource(QueueSource):
         qtm_resend: float = 2.0,
         max_bundle_depth: int = MAX_BUNDLE_DEPTH,
         max_bundle_elements: int = MAX_BUNDLE_ELEMENTS,
+        reuse_port: bool = False,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
+        #: SO_REUSEPORT: several processes listen on one port, the kernel keeps each
+        #: sender (its address and port) on one of them (``streamrec run --workers``)
+        self.reuse_port = bool(reuse_port)
         if qtm is not None and layout != "qtm":
             raise ConfigError("qtm= (the QTM handshake) needs layout='qtm'")
         if qtm is not None and not (isinstance(qtm[1], int) and 0 < qtm[1] < 65536):
@@ -171,7 +175,9 @@ class OscSource(QueueSource):
         loop = asyncio.get_running_loop()
         try:
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), local_addr=(self.host, self._requested_port)
+                lambda: _Protocol(self),
+                local_addr=(self.host, self._requested_port),
+                reuse_port=self.reuse_port or None,
             )
         except OSError as exc:
             reason = exc.strerror or str(exc)
