@@ -1,6 +1,6 @@
 """The live pipeline under sustained load: many performers over OSC and MQTT, a real model.
 
-    python bench/bench_pipeline.py [--sessions 50] [--hz 120] [--seconds 10]
+    python bench/bench_pipeline.py [--sessions 50] [--hz 120] [--seconds 10] [--workers N]
                                    [--model MODEL | --exercises a,b,c] [--transport osc,mqtt]
                                    [--json OUT]
 
@@ -203,6 +203,58 @@ def self_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+async def load_workers(
+    workers: int, model: Model, folder: Path, sessions: int, hz: float, seconds: float
+) -> dict[str, Any]:
+    """The OSC load into ``streamrec run --workers N``'s engine (run_workers)."""
+    from streamrec.pipeline import udp_drops
+    from streamrec.workers import run_workers
+
+    path = folder / "model.npz"
+    model.save(path)
+    stop = asyncio.Event()
+    ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+    sink = SessionJsonlSink(os.devnull)
+    task = asyncio.create_task(run_workers(
+        workers, str(path), "osc://127.0.0.1:0?layout=flat", [sink], stop,
+        on_ready=ready.set_result,
+    ))  # fmt: skip
+    port = await asyncio.wait_for(ready, 300)
+    sender = await asyncio.create_subprocess_exec(
+        sys.executable, __file__, "--sender", "osc", f"127.0.0.1:{port}", str(folder),
+        str(sessions), str(hz), str(seconds),
+        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    assert sender.stdin is not None and sender.stdout is not None
+    assert (await sender.stdout.readline()).strip() == b"ready"
+    wall0 = time.perf_counter()
+    sender.stdin.write(b"go\n")
+    await sender.stdin.drain()
+    out, _ = await sender.communicate()
+    report = json.loads(out.decode().strip().splitlines()[-1])
+    await asyncio.sleep(3.0)  # drain (the workers' queues are not visible from here)
+    drops = udp_drops(port)
+    wall = time.perf_counter() - wall0
+    stop.set()
+    stats: PipelineStats = await task
+    sent = int(report["sent"])
+    return {
+        "transport": f"osc, {workers} workers",
+        "offered_fps": sessions * hz,
+        "sent": sent,
+        "received": stats.source.received,
+        "processed": stats.frames,
+        "lost": sent - stats.frames,
+        "dropped_queue_full": stats.source.dropped,
+        "kernel_socket_drops": drops,
+        "sessions": len(stats.sessions),
+        "motions": stats.motions,
+        "latency_ms": {k: (v * 1e3 if v is not None else None) for k, v in _lat(stats).items()},
+        "recognizer_us_per_frame": (stats.frame_cost or 0.0) * 1e6,
+        "wall_s": wall,
+    }
+
+
 async def load(
     transport: str, model: Model, folder: Path, sessions: int, hz: float, seconds: float
 ) -> dict[str, Any]:
@@ -362,6 +414,12 @@ def main() -> None:
     parser.add_argument("--exercises", help="train on these exercises only (default all)")
     parser.add_argument("--transport", default="osc,mqtt", help="osc, mqtt or osc,mqtt")
     parser.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        help="also the OSC load into N worker processes (run --workers N)",
+    )
     args = parser.parse_args()
     exercises = args.exercises.split(",") if args.exercises else None
     results: dict[str, Any] = {"cpus": os.cpu_count()}
@@ -399,6 +457,20 @@ def main() -> None:
             r = asyncio.run(load(transport, model, folder, args.sessions, args.hz, args.seconds))
             results[transport] = r
             print_result(r, args.sessions, args.hz)
+        if args.workers > 1:
+            w = asyncio.run(
+                load_workers(args.workers, model, folder, args.sessions, args.hz, args.seconds)
+            )
+            results[f"osc_workers_{args.workers}"] = w
+            lat = w["latency_ms"]
+            print(
+                f"\nOSC into {args.workers} workers: frames sent {w['sent']}, processed "
+                f"{w['processed']}, lost {w['lost']} ({100 * w['lost'] / max(w['sent'], 1):.2f} "
+                f"%; kernel socket drops {w['kernel_socket_drops']}, queue full "
+                f"{w['dropped_queue_full']}); {w['sessions']} sessions, {w['motions']} motions; "
+                f"latency receipt -> events out p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms; "
+                f"recognizer {w['recognizer_us_per_frame']:.0f} µs/frame"
+            )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
         print(f"\nwrote {args.json}")

@@ -54,8 +54,8 @@ def merge_stats(parts: Sequence[PipelineStats]) -> PipelineStats:
         out.busy += st.busy
         out.elapsed = max(out.elapsed, st.elapsed)
         out.max_batch = max(out.max_batch, st.max_batch)
-        if st.kernel_drops is not None:
-            out.kernel_drops = (out.kernel_drops or 0) + st.kernel_drops
+        if st.kernel_drops is not None:  # each worker reads the port's total: the largest
+            out.kernel_drops = max(out.kernel_drops or 0, st.kernel_drops)
         for name, ss in st.sessions.items():
             out.sessions.setdefault(name, SessionStats())
             mine = out.sessions[name]
