@@ -288,10 +288,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
     if not args.workers >= 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
-    if args.workers > 1 and source_url.scheme != "osc":
+    if args.workers > 1 and source_url.scheme not in ("osc", "mqtt", "mqtts"):
         raise ConfigError(
-            f"--workers {args.workers} shares one UDP port among processes: it needs an "
-            f"osc:// source, got {source_url.scheme}: (use --workers 1)"
+            f"--workers {args.workers} needs an osc:// or mqtt:// source, got "
+            f"{source_url.scheme}: (use --workers 1)"
         )
     if args.workers > 1 and any(u.scheme == "record" for u in sink_urls):
         raise ConfigError("a record: sink keeps the frames of one process: use --workers 1")
@@ -335,7 +335,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             from .workers import run_workers
 
             def ready(port: int) -> None:
-                print(f"streamrec run: {args.workers} workers reading OSC on "
+                print(f"streamrec run: {args.workers} workers reading {source_url.scheme} "
                       f"{source_url.host}:{port}", file=sys.stderr, flush=True)  # fmt: skip
 
             return await run_workers(
@@ -590,9 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         metavar="N",
-        help="worker processes sharing an osc:// source's port (SO_REUSEPORT: the kernel "
-        "keeps each sender on one worker); their events reach the sinks as one stream "
-        "(default 1: this process)",
+        help="worker processes, each session on one: an osc:// source's port shared "
+        "(SO_REUSEPORT keeps each sender on one worker), an mqtt:// source's sessions "
+        "split by a stable hash; their events reach the sinks as one stream (default 1)",
     )
     p.add_argument(
         "--max-sessions",

@@ -9,6 +9,7 @@ as malformed; a sink refuses it; a URL or option with one is a ConfigError.
 from __future__ import annotations
 
 import re
+import zlib
 
 from .errors import ConfigError
 
@@ -33,3 +34,9 @@ def check_session(name: str, what: str = "session") -> str:
     if problem is not None:
         raise ConfigError(problem if what == "session" else f"{what}: {problem}")
     return name
+
+
+def shard_of(session: str, n: int) -> int:
+    """Which of ``n`` workers reads ``session``: a stable hash (CRC-32 of its UTF-8 name),
+    the same in every process and every run."""
+    return zlib.crc32(session.encode("utf-8")) % n

@@ -1,12 +1,19 @@
-"""Every core of one machine: ``streamrec run --workers N`` for an OSC source.
+"""Every core of one machine: ``streamrec run --workers N``.
 
-N worker processes each run a whole pipeline (source, recognizers) on the same UDP port
-with ``SO_REUSEPORT``: the kernel hashes each datagram's sender (address and port) to one
-of the sockets, so every frame of a sender reaches one worker, in order, and each
-session's recognizer lives in one process. (A session whose frames come from several
-sender sockets would be split: one sender per session, as capture systems and
-``tools/replay`` send.) Each worker hands its events to the parent over a pipe; the
-parent runs the sinks, so they get one stream, and adds the workers' counters into one
+N worker processes each run a whole pipeline (source, recognizers), so each session's
+recognizer lives in one process and gets its frames in order:
+
+* **OSC**: all N listen on the same UDP port with ``SO_REUSEPORT``; the kernel hashes
+  each datagram's sender (address and port) to one of the sockets, so every frame of a
+  sender reaches one worker. (A session whose frames come from several sender sockets
+  would be split: one sender per session, as capture systems and ``tools/replay`` send.)
+* **MQTT**: each worker subscribes to the same topic filter and reads only the sessions
+  whose stable hash (:func:`~streamrec.sessions.shard_of`) is its own, skipping the others
+  before decoding (``foreign``). Mosquitto's shared subscriptions would balance per
+  *message* and split every session between workers, so they are not used.
+
+Each worker hands its events to the parent over a pipe; the parent runs the sinks, so
+they get one stream, and adds the workers' counters into one
 :class:`~streamrec.pipeline.PipelineStats` at the end.
 
 What a worker does not have: sinks that keep frames (``record:``), which stay with one
@@ -65,6 +72,9 @@ def merge_stats(parts: Sequence[PipelineStats]) -> PipelineStats:
             mine.last_time, mine.last_motion = ss.last_time, ss.last_motion
         for f in dataclasses.fields(SourceStats):
             setattr(out.source, f.name, getattr(out.source, f.name) + getattr(st.source, f.name))
+        # (an MQTT worker receives every session's frames: the fleet received each once)
+        out.source.received -= st.source.foreign
+        out.source.foreign -= st.source.foreign
         out.latency.merge(st.latency)
         out.send_latency.merge(st.send_latency)
         if st.last_motion is not None:
@@ -94,7 +104,10 @@ def _worker(index: int, options: dict[str, Any], conn: Any, stop: Any) -> None:
     async def main() -> PipelineStats:
         model = Model.load(options["model"])
         src = make_source(options["source"], model.markers, **options["source_options"])
-        src.reuse_port = True
+        if options["source"].scheme == "osc":
+            src.reuse_port = True
+        else:
+            src.shard = (index, options["workers"])
         halt = asyncio.Event()
 
         async def watch() -> None:
@@ -103,6 +116,9 @@ def _worker(index: int, options: dict[str, Any], conn: Any, stop: Any) -> None:
             halt.set()
 
         async with src:
+            connected = getattr(src, "wait_connected", None)
+            if connected is not None:  # subscribed before the parent says it listens
+                await connected(30.0)
             conn.send(("ready", index))
             watcher = asyncio.create_task(watch())
             try:
@@ -143,17 +159,16 @@ async def run_workers(
     if n < 2:
         raise ConfigError(f"run_workers needs at least 2 workers, got {n}")
     spec = parse_source(source_url)
-    if spec.scheme != "osc":
+    if spec.scheme not in ("osc", "mqtt", "mqtts"):
         raise ConfigError(
-            f"--workers shares one UDP port among processes: it needs an osc:// source, "
-            f"got {spec.scheme}://"
+            f"--workers needs an osc:// or mqtt:// source, got {spec.scheme}: (use --workers 1)"
         )
     port = spec.port or free_udp_port(spec.host)
     url = dataclasses.replace(spec, port=port)
     ctx = mp.get_context("spawn")
     halt = ctx.Event()
     options = {"model": model_path, "source": url, "source_options": source_options or {},
-               "pipeline": pipeline_options or {}}  # fmt: skip
+               "pipeline": pipeline_options or {}, "workers": n}  # fmt: skip
     with_session = [_takes_session(s) for s in sinks]
     loop = asyncio.get_running_loop()
     inbox: asyncio.Queue[tuple[str, Any]] = asyncio.Queue()

@@ -6,7 +6,9 @@ from __future__ import annotations
 import asyncio
 import socket
 
+import numpy as np
 import pytest
+from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
 from test_pipeline import Data, ListSink, batch, key, make_data, over_osc
 
 from streamrec.cli import main
@@ -75,11 +77,52 @@ def test_merged_stats_add_up() -> None:
     assert m.latency.count == 2 and m.latency.max == pytest.approx(0.003)
 
 
+def test_two_workers_split_mqtt_sessions_by_their_hash(
+    data: Data,
+    mosquitto: MosquittoBroker,  # noqa: F811
+) -> None:
+    import aiomqtt
+
+    from streamrec.events import Frame
+    from streamrec.frame_codec import encode_binary_frame
+    from streamrec.sessions import shard_of
+
+    rec = data.take.frames(0, 900)
+    names = [f"m{k}" for k in range(6)]
+    assert {shard_of(n, 2) for n in names} == {0, 1}  # both workers get sessions
+    sink = ListSink()
+
+    async def go() -> PipelineStats:
+        stop = asyncio.Event()
+        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        url = f"mqtt://{mosquitto.host}:{mosquitto.port}/test-workers/+/frame?payload=binary"
+        task = asyncio.create_task(
+            run_workers(2, str(data.model_path), url, [sink], stop, on_ready=ready.set_result)
+        )
+        await asyncio.wait_for(ready, 120)
+        async with aiomqtt.Client(mosquitto.host, mosquitto.port) as pub:
+            for i in range(rec.n_frames):
+                for name in names:
+                    f = Frame(name, float(rec.times[i]), rec.positions[i], i)
+                    await pub.publish(f"test-workers/{name}/frame", encode_binary_frame(f), qos=1)
+        await asyncio.sleep(1.5)
+        stop.set()
+        return await task
+
+    stats = asyncio.run(asyncio.wait_for(go(), 240))
+    n = len(names) * rec.n_frames
+    assert stats.frames == n and stats.source.received == n and stats.lost == 0
+    once = batch(data.model, rec.positions.astype(np.float32).astype(np.float64), rec.times)
+    for name in names:
+        got = [e for s, e in sink.items if s == name]
+        assert [key(e) for e in got] == [key(e) for e in once]
+
+
 def test_workers_need_an_osc_source_and_no_record_sink(data: Data, capsys) -> None:
     model = str(data.model_path)
-    assert main(["run", model, "--source", "mqtt://127.0.0.1:1/mocap/+/frame",
-                 "--workers", "2"]) == 2  # fmt: skip
-    assert "needs an osc:// source" in capsys.readouterr().err
+    take = str(data.take_path)
+    assert main(["run", model, "--source", f"file:{take}", "--workers", "2"]) == 2
+    assert "needs an osc:// or mqtt:// source" in capsys.readouterr().err
     assert main(["run", model, "--source", "osc://127.0.0.1:0", "--workers", "2",
                  "--sink", "record:/tmp/x.npz"]) == 2  # fmt: skip
     assert "record: sink" in capsys.readouterr().err

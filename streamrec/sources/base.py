@@ -54,12 +54,14 @@ class SourceStats:
     accepted frame of their session. ``ignored``: well-formed packets that carry no frame
     (QTM command responses and events). ``unknown_marker``: marker entries with a name
     the model does not have (counted per entry, the frame itself is kept).
+    ``foreign``: frames of sessions another worker of ``streamrec run --workers`` reads
+    (skipped before decoding; no loss).
     ``takes_ended``: takes the sender said it ended (QTM's ``no_data`` and start / stop
     events; the packets are counted as ``ignored`` too): each is queued as a
     :meth:`~streamrec.events.Frame.take_end` marker.
 
     For a packet-per-frame source, ``received == accepted + malformed + oversize +
-    dropped + duplicate + out_of_order + outlier + ignored`` (+1 while a jumped frame
+    dropped + duplicate + out_of_order + outlier + ignored + foreign`` (+1 while a jumped frame
     waits for the next).
     """
 
@@ -74,6 +76,7 @@ class SourceStats:
     oversize: int = 0
     outlier: int = 0
     takes_ended: int = 0
+    foreign: int = 0
 
     @property
     def lost(self) -> int:

@@ -48,7 +48,7 @@ from ..errors import ConfigError
 from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..mqtt_security import MqttSecurity, fatal_connect_error
-from ..sessions import session_problem
+from ..sessions import session_problem, shard_of
 from .base import TRACKED_SESSIONS, QueueSource, SourceStats
 
 __all__ = ["MqttSource", "MqttSourceStats"]
@@ -154,6 +154,8 @@ class MqttSource(QueueSource):
             queue_size, logger=log, max_gap=max_gap, back_gap=back_gap, max_payload=max_payload
         )
         self.security = security or MqttSecurity()
+        #: ``(i, n)``: read only the sessions of shard ``i`` of ``n`` (``run --workers``)
+        self.shard: tuple[int, int] | None = None
         if connect_timeout is not None and not connect_timeout > 0:
             raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
         self.connect_timeout = connect_timeout
@@ -348,6 +350,9 @@ class MqttSource(QueueSource):
                 if session not in self._last_time and (why := session_problem(session)):
                     self._malformed(why, topic)
                     return
+            if self.shard is not None and shard_of(session, self.shard[1]) != self.shard[0]:
+                self._stats.foreign += 1  # another worker's session
+                return
             data = message.payload
             if not isinstance(data, bytes | bytearray):
                 self._malformed(f"payload of type {type(data).__name__}", topic)
