@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from streamrec.events import Detection
 from streamrec.formats.datasets import MSR_ACTION3D_ACTIONS, msr_action3d_info, read_msr_action3d
@@ -91,3 +93,33 @@ def test_a_real_stream_frame_by_frame_equals_one_call(msr, msr_model) -> None:
         for y in motions:
             if x is not y and x.label == y.label:
                 assert x.end <= y.start or y.end <= x.start
+
+
+@settings(
+    max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(seed=st.integers(0, 10_000), cut=st.integers(1, 600), jump=st.floats(0.0, 2.0))
+def test_whole_activity_events_are_sound_on_random_real_streams(msr, msr_model, seed, cut, jump):
+    """A model whose references are whole activities (the whole-activity path runs):
+    random orders of subject 2's clips, re-timed with a jump and fed in random blocks,
+    give what one call gives, and the events are sound."""
+    rng = np.random.default_rng(seed)
+    clips = [msr[2][i] for i in rng.permutation(len(msr[2]))[:6]]
+    rec, _ = joined(clips)
+    times = rec.times + 3.0
+    times[cut:] += jump
+    whole = recognize(msr_model, rec.positions, times)
+    r = Recognizer(msr_model)
+    got, i = [], 0
+    while i < len(times):
+        n = int(rng.integers(1, 200))
+        got += r.update_block(rec.positions[i : i + n], times[i : i + n])
+        i += n
+    got += r.flush()
+    assert got == whole
+    dets = [e for e in got if isinstance(e, Detection)]
+    for k, d in enumerate(dets):
+        assert times[0] <= d.start <= d.end <= d.decided_at
+        for e in dets[:k]:
+            if e.label == d.label:
+                assert min(d.end, e.end) <= max(d.start, e.start)
