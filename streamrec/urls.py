@@ -11,6 +11,8 @@ Sources (frames in)::
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
     lsl://NAME[?type=MoCap][&session=NAME][&units=m|cm|mm][&timeout=10]  (pip install pylsl)
     qtm://HOST[:22223][?session=NAME][&connect_timeout=10][&queue=4096]  (pip install qtm-rt)
+    nats://HOST[:4222][,HOST2:PORT...]/mocap.*.frame[?payload=auto|json|binary][&partition=K/N]
+        [&connect_timeout=30][&queue=4096]  (pip install nats-py)
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
 ``mqtt``: a broker (port 1883), topic filter ``mocap/+/frame`` by default (its ``+`` level
@@ -206,6 +208,13 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
     "qtm": {"session": _session, "connect_timeout": _seconds, "queue": _positive_int},
+    "nats": {
+        "payload": ("auto", "json", "binary"),
+        "partition": lambda v: None if _partition(v) else "K/N with 0 <= K < N",
+        "connect_timeout": _seconds,
+        "queue": _positive_int,
+        "max_payload": _positive_int,
+    },
     "lsl": {
         "type": None,
         "session": _session,
@@ -247,15 +256,21 @@ _SINK_DEFAULTS = {
 _SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
 _SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
 _SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
+_SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
+                            "max_payload": str(MAX_PAYLOAD_BYTES)}  # fmt: skip
+_SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds}
+_SINK_DEFAULTS["nats"] = {"prefix": "streamrec"}
 _SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
 _MQTT = ("mqtt", "mqtts")
 _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
     "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME, "
-    "qtm://HOST or file:PATH?rate=1"
+    "qtm://HOST, nats://HOST/mocap.*.frame or file:PATH?rate=1"
 )
-_SINK_FORMS = "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT or mqtt://HOST:PORT"
+_SINK_FORMS = (
+    "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT, mqtt://HOST:PORT or nats://HOST"
+)
 
 
 def _options(
@@ -343,6 +358,12 @@ def parse_source(url: str) -> SourceUrl:
         if not unquote(name) and "type" not in options:
             raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
         return SourceUrl(url, scheme, path=unquote(name), options=options)
+    if scheme == "nats":
+        servers, subject, query = _nats_parts(role, url)
+        options = _options(
+            role, url, scheme, query, _SOURCE_OPTIONS["nats"], _SOURCE_DEFAULTS["nats"]
+        )
+        return SourceUrl(url, scheme, servers[0], 0, subject or "mocap.*.frame", options)
     if scheme == "qtm":
         parts = urlsplit(url)
         options = _options(
@@ -384,6 +405,33 @@ def parse_source(url: str) -> SourceUrl:
         raise ConfigError(f"{role} URL {url!r}: topic filter {topic!r}: {problem}")
     security = _security(role, url, scheme, user, password, options)
     return SourceUrl(url, scheme, host, port, topic, options, security)
+
+
+def _partition(value: str) -> tuple[int, int] | None:
+    """``(K, N)`` of ``"K/N"`` with ``0 <= K < N``, else None."""
+    k, _, n = value.partition("/")
+    if not (k.isdigit() and n.isdigit()) or not 0 <= int(k) < int(n):
+        return None
+    return int(k), int(n)
+
+
+def _nats_parts(role: str, url: str) -> tuple[list[str], str, str]:
+    """``(servers as nats://HOST:PORT, subject, query)`` of ``nats://H[:P][,H2[:P2]]/S?Q``."""
+    rest = url[len("nats://") :] if url.lower().startswith("nats://") else ""
+    netloc, _, tail = rest.partition("/")
+    if "?" in netloc:
+        netloc, _, q = netloc.partition("?")
+        tail = "?" + q
+    subject, _, query = tail.partition("?")
+    servers = []
+    for item in netloc.split(","):
+        host, _, port = item.rpartition(":") if ":" in item else (item, "", "4222")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ConfigError(
+                f"{role} URL {url!r}: servers are HOST[:PORT] separated by commas, got {item!r}"
+            )
+        servers.append(f"nats://{host}:{port}")
+    return servers, unquote(subject), query
 
 
 def _mqtt_login(role: str, url: str) -> tuple[str, str | None, str | None]:
@@ -443,6 +491,12 @@ def parse_sink(url: str) -> SinkUrl:
         if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
             raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
         return SinkUrl(url, scheme, path=path, options=options)
+    if scheme == "nats":
+        servers, subject, query = _nats_parts(role, url)
+        if subject:
+            raise ConfigError(f"{role} URL {url!r}: a nats sink URL has no path; use ?prefix=...")
+        options = _options(role, url, scheme, query, _SINK_OPTIONS["nats"], _SINK_DEFAULTS["nats"])
+        return SinkUrl(url, scheme, servers[0], 0, options=options)
     if scheme not in ("osc", *_MQTT):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"
@@ -515,6 +569,22 @@ def make_source(
                 security=spec.security,
                 connect_timeout=float(o.get("connect_timeout", 30.0)),
             )
+        if spec.scheme == "nats":
+            from .sources.nats import NatsSource
+
+            servers, _, _ = _nats_parts("source", spec.url)
+            return NatsSource(
+                markers,
+                servers,
+                spec.path,
+                o["payload"],
+                int(o["queue"]),
+                partition=_partition(o["partition"]) if "partition" in o else None,
+                connect_timeout=float(o["connect_timeout"]),
+                max_gap=max_gap,
+                back_gap=back_gap,
+                max_payload=int(o["max_payload"]),
+            )
         if spec.scheme == "qtm":
             from .sources.qtm import QtmSource
 
@@ -582,6 +652,16 @@ def make_sink(
             layout=o["layout"],
             events=tuple(o["events"].split(",")),
             label_ids=label_ids,
+        )
+    if spec.scheme == "nats":
+        from .sinks.nats import NatsSink
+
+        servers, _, _ = _nats_parts("sink", spec.url)
+        return NatsSink(
+            servers,
+            o["prefix"],
+            symbol_names=symbol_names,
+            connect_timeout=float(o.get("connect_timeout", 30.0)),
         )
     from .sinks.mqtt import MqttSink
 

@@ -1,0 +1,59 @@
+"""A real ``nats-server`` for the tests, on a free loopback port (Debian's package; the
+tests skip with the reason where it is missing, except in CI)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import pytest
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class NatsServer:
+    host: str
+    port: int
+    proc: subprocess.Popen[bytes]
+
+    @property
+    def url(self) -> str:
+        return f"{self.host}:{self.port}"
+
+
+def start_nats() -> NatsServer:
+    binary = shutil.which("nats-server") or shutil.which("nats-server", path="/usr/sbin")
+    if binary is None:
+        if os.environ.get("CI"):
+            raise RuntimeError("nats-server is missing (.ci/run installs Debian's nats-server)")
+        pytest.skip("nats-server is not installed (Debian: apt install nats-server)")
+    port = free_port()
+    proc = subprocess.Popen([binary, "-a", "127.0.0.1", "-p", str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return NatsServer("127.0.0.1", port, proc)
+        time.sleep(0.05)
+    proc.kill()
+    raise RuntimeError("nats-server did not start")
+
+
+@pytest.fixture(scope="module")
+def nats_server() -> Iterator[NatsServer]:
+    pytest.importorskip("nats", reason="nats-py is not installed (pip install 'streamrec[nats]')")
+    server = start_nats()
+    yield server
+    server.proc.terminate()
+    server.proc.wait(5)

@@ -1,0 +1,128 @@
+"""NATS in and out: ``nats://`` sources and sinks against a real ``nats-server``, sessions
+split by ``?partition=K/N``."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import numpy as np
+import pytest
+from nats_server import NatsServer, free_port, nats_server  # noqa: F401
+from test_pipeline import Data, ListSink, batch, key, make_data
+
+from streamrec.errors import SourceError
+from streamrec.events import Frame
+from streamrec.frame_codec import encode_binary_frame
+from streamrec.pipeline import PipelineStats, run_pipeline
+from streamrec.sessions import shard_of
+from streamrec.urls import make_sink, make_source
+
+NAMES = ["n0", "n1", "n2", "n3", "n4"]
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
+    return make_data(tmp_path_factory)
+
+
+async def publish(server: NatsServer, rec, names: list[str]) -> None:
+    import nats
+
+    nc = await nats.connect(f"nats://{server.url}")
+    for i in range(rec.n_frames):
+        for name in names:
+            f = Frame(name, float(rec.times[i]), rec.positions[i], i)
+            await nc.publish(f"test.{name}.frame", encode_binary_frame(f))
+        if i % 50 == 0:
+            await nc.flush()
+    await nc.flush()
+    await nc.close()
+
+
+def f32(rec) -> np.ndarray:
+    return rec.positions.astype(np.float32).astype(np.float64)
+
+
+def test_a_pipeline_reads_and_publishes_over_nats(data: Data, nats_server: NatsServer) -> None:  # noqa: F811
+    import nats
+
+    rec = data.take.frames(0, 900)
+    sink = ListSink()
+    got: list[tuple[str, dict]] = []
+
+    async def go() -> PipelineStats:
+        watcher = await nats.connect(f"nats://{nats_server.url}")
+
+        async def keep(msg) -> None:
+            got.append((msg.subject, json.loads(msg.data)))
+
+        await watcher.subscribe("test-out.*.motion", cb=keep)
+        out = make_sink(f"nats://{nats_server.url}?prefix=test-out")
+        stop = asyncio.Event()
+        source = make_source(f"nats://{nats_server.url}/test.*.frame", data.model.markers)
+        async with source:
+            task = asyncio.create_task(run_pipeline(data.model, source, [sink, out], stop=stop))
+            await publish(nats_server, rec, NAMES[:2])
+            while source.stats.received < 2 * rec.n_frames:
+                await asyncio.sleep(0.05)
+            stop.set()
+            stats = await task
+        await watcher.flush()
+        await asyncio.sleep(0.2)
+        await watcher.close()
+        return stats
+
+    stats = asyncio.run(asyncio.wait_for(go(), 120))
+    assert stats.frames == 2 * rec.n_frames and stats.lost == 0
+    once = batch(data.model, f32(rec), rec.times)
+    for name in NAMES[:2]:
+        assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
+    motions = [e for s, e in sink.items if type(e).__name__ == "Detection"]
+    assert motions and len(got) == len(motions)
+    assert {subject for subject, _ in got} == {f"test-out.{n}.motion" for n in NAMES[:2]}
+    assert all(obj["type"] == "motion" and obj["session"] in NAMES for _, obj in got)
+
+
+def test_partitions_split_the_sessions_deterministically(
+    data: Data,
+    nats_server: NatsServer,  # noqa: F811
+) -> None:
+    rec = data.take.frames(0, 300)
+    assert {shard_of(n, 2) for n in NAMES} == {0, 1}
+
+    async def go() -> list:
+        sources = [
+            make_source(
+                f"nats://{nats_server.url}/test.*.frame?partition={k}/2", data.model.markers
+            )
+            for k in range(2)
+        ]
+        async with sources[0], sources[1]:
+            await publish(nats_server, rec, NAMES)
+            total = len(NAMES) * rec.n_frames
+            while sum(s.stats.accepted for s in sources) < total:
+                await asyncio.sleep(0.05)
+            frames = [[], []]
+            for k, s in enumerate(sources):
+                while s.pending:
+                    frames[k].append(await anext(s))
+        return [(s.stats, f) for s, f in zip(sources, frames, strict=True)]
+
+    (a, fa), (b, fb) = asyncio.run(asyncio.wait_for(go(), 60))
+    mine = [{f.session for f in fa}, {f.session for f in fb}]
+    assert mine == [{n for n in NAMES if shard_of(n, 2) == k} for k in range(2)]
+    assert a.foreign == b.accepted and b.foreign == a.accepted and a.lost == b.lost == 0
+
+
+def test_no_nats_server_is_a_clear_error(data: Data) -> None:
+    pytest.importorskip("nats")
+    port = free_port()
+
+    async def go() -> None:
+        async with make_source(f"nats://127.0.0.1:{port}/a.*.b?connect_timeout=2",
+                               data.model.markers):  # fmt: skip
+            pass
+
+    with pytest.raises(SourceError, match="no NATS server answered"):
+        asyncio.run(asyncio.wait_for(go(), 30))
