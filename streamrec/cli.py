@@ -288,9 +288,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
     if not args.workers >= 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
-    if args.workers > 1 and source_url.scheme not in ("osc", "mqtt", "mqtts"):
+    if args.workers > 1 and source_url.scheme not in ("osc", "mqtt", "mqtts", "nats"):
         raise ConfigError(
-            f"--workers {args.workers} needs an osc:// or mqtt:// source, got "
+            f"--workers {args.workers} needs an osc://, mqtt:// or nats:// source, got "
             f"{source_url.scheme}: (use --workers 1)"
         )
     if args.workers > 1 and any(u.scheme == "record" for u in sink_urls):

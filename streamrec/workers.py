@@ -7,10 +7,11 @@ recognizer lives in one process and gets its frames in order:
   each datagram's sender (address and port) to one of the sockets, so every frame of a
   sender reaches one worker. (A session whose frames come from several sender sockets
   would be split: one sender per session, as capture systems and ``tools/replay`` send.)
-* **MQTT**: each worker subscribes to the same topic filter and reads only the sessions
-  whose stable hash (:func:`~streamrec.sessions.shard_of`) is its own, skipping the others
-  before decoding (``foreign``). Mosquitto's shared subscriptions would balance per
-  *message* and split every session between workers, so they are not used.
+* **MQTT** and **NATS**: each worker subscribes to the same topic filter (subject) and
+  reads only the sessions whose stable hash (:func:`~streamrec.sessions.shard_of`) is its
+  own, skipping the others before decoding (``foreign``). Mosquitto's shared
+  subscriptions would balance per *message* and split every session between workers,
+  so they are not used.
 
 Each worker hands its events to the parent over a pipe; the parent runs the sinks, so
 they get one stream, and adds the workers' counters into one
@@ -106,6 +107,8 @@ def _worker(index: int, options: dict[str, Any], conn: Any, stop: Any) -> None:
         src = make_source(options["source"], model.markers, **options["source_options"])
         if options["source"].scheme == "osc":
             src.reuse_port = True
+        elif options["source"].scheme == "nats":
+            src.partition = (index, options["workers"])
         else:
             src.shard = (index, options["workers"])
         halt = asyncio.Event()
@@ -159,11 +162,14 @@ async def run_workers(
     if n < 2:
         raise ConfigError(f"run_workers needs at least 2 workers, got {n}")
     spec = parse_source(source_url)
-    if spec.scheme not in ("osc", "mqtt", "mqtts"):
+    if spec.scheme not in ("osc", "mqtt", "mqtts", "nats"):
         raise ConfigError(
-            f"--workers needs an osc:// or mqtt:// source, got {spec.scheme}: (use --workers 1)"
+            f"--workers needs an osc://, mqtt:// or nats:// source, got {spec.scheme}: (use "
+            "--workers 1)"
         )
-    port = spec.port or free_udp_port(spec.host)
+    if spec.scheme == "nats" and "partition" in spec.options:
+        raise ConfigError("--workers gives each worker its partition: leave ?partition= out")
+    port = spec.port or (free_udp_port(spec.host) if spec.scheme == "osc" else 0)
     url = dataclasses.replace(spec, port=port)
     ctx = mp.get_context("spawn")
     halt = ctx.Event()

@@ -126,3 +126,33 @@ def test_no_nats_server_is_a_clear_error(data: Data) -> None:
 
     with pytest.raises(SourceError, match="no NATS server answered"):
         asyncio.run(asyncio.wait_for(go(), 30))
+
+
+def test_workers_on_a_nats_source_take_a_partition_each(
+    data: Data,
+    nats_server: NatsServer,  # noqa: F811
+) -> None:
+    from streamrec.workers import run_workers
+
+    rec = data.take.frames(0, 600)
+    sink = ListSink()
+
+    async def go() -> PipelineStats:
+        stop = asyncio.Event()
+        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        url = f"nats://{nats_server.url}/test.*.frame"
+        task = asyncio.create_task(
+            run_workers(2, str(data.model_path), url, [sink], stop, on_ready=ready.set_result)
+        )
+        await asyncio.wait_for(ready, 120)
+        await publish(nats_server, rec, NAMES)
+        await asyncio.sleep(1.5)
+        stop.set()
+        return await task
+
+    stats = asyncio.run(asyncio.wait_for(go(), 240))
+    n = len(NAMES) * rec.n_frames
+    assert stats.frames == n and stats.source.received == n and stats.lost == 0
+    once = batch(data.model, f32(rec), rec.times)
+    for name in NAMES:
+        assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]

@@ -122,7 +122,7 @@ def test_workers_need_an_osc_source_and_no_record_sink(data: Data, capsys) -> No
     model = str(data.model_path)
     take = str(data.take_path)
     assert main(["run", model, "--source", f"file:{take}", "--workers", "2"]) == 2
-    assert "needs an osc:// or mqtt:// source" in capsys.readouterr().err
+    assert "needs an osc://, mqtt:// or nats:// source" in capsys.readouterr().err
     assert main(["run", model, "--source", "osc://127.0.0.1:0", "--workers", "2",
                  "--sink", "record:/tmp/x.npz"]) == 2  # fmt: skip
     assert "record: sink" in capsys.readouterr().err
