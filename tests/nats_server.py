@@ -57,3 +57,43 @@ def nats_server() -> Iterator[NatsServer]:
     yield server
     server.proc.terminate()
     server.proc.wait(5)
+
+
+def start_cluster(n: int = 3) -> list[NatsServer]:
+    """``n`` nats-servers on loopback ports, routed into one cluster."""
+    binary = shutil.which("nats-server") or shutil.which("nats-server", path="/usr/sbin")
+    if binary is None:
+        if os.environ.get("CI"):
+            raise RuntimeError("nats-server is missing (.ci/run installs Debian's nats-server)")
+        pytest.skip("nats-server is not installed (Debian: apt install nats-server)")
+    ports = [free_port() for _ in range(n)]
+    routes = [free_port() for _ in range(n)]
+    servers = []
+    for i in range(n):
+        others = ",".join(f"nats://127.0.0.1:{routes[j]}" for j in range(n) if j != i)
+        proc = subprocess.Popen(
+            [binary, "-a", "127.0.0.1", "-p", str(ports[i]), "-n", f"node{i}",
+             "--cluster_name", "streamrec-test", "--cluster", f"nats://127.0.0.1:{routes[i]}",
+             "--routes", others],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        servers.append(NatsServer("127.0.0.1", ports[i], proc))
+    deadline = time.monotonic() + 10
+    for s in servers:
+        while time.monotonic() < deadline:
+            with socket.socket() as sock:
+                if sock.connect_ex(("127.0.0.1", s.port)) == 0:
+                    break
+            time.sleep(0.05)
+    return servers
+
+
+@pytest.fixture(scope="module")
+def nats_cluster() -> Iterator[list[NatsServer]]:
+    pytest.importorskip("nats", reason="nats-py is not installed (pip install 'streamrec[nats]')")
+    servers = start_cluster(3)
+    yield servers
+    for s in servers:
+        s.proc.terminate()
+    for s in servers:
+        s.proc.wait(5)

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from nats_server import NatsServer, free_port, nats_server  # noqa: F401
+from nats_server import NatsServer, free_port, nats_cluster, nats_server  # noqa: F401
 from test_pipeline import Data, ListSink, batch, key, make_data
 
 from streamrec.errors import SourceError
@@ -155,4 +155,67 @@ def test_workers_on_a_nats_source_take_a_partition_each(
     assert stats.frames == n and stats.source.received == n and stats.lost == 0
     once = batch(data.model, f32(rec), rec.times)
     for name in NAMES:
+        assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
+
+
+async def routed(cluster: list[NatsServer]) -> None:
+    """Wait until a message published on the first node reaches a subscriber on the last."""
+    import nats
+
+    a = await nats.connect(f"nats://{cluster[0].url}")
+    b = await nats.connect(f"nats://{cluster[-1].url}")
+    got = asyncio.Event()
+
+    async def mark(msg) -> None:
+        got.set()
+
+    await b.subscribe("route.check", cb=mark)
+    await b.flush()
+    for _ in range(100):
+        await a.publish("route.check", b"x")
+        await a.flush()
+        try:
+            await asyncio.wait_for(got.wait(), 0.1)
+            break
+        except TimeoutError:
+            continue
+    await a.close()
+    await b.close()
+    assert got.is_set(), "the cluster's routes did not form"
+
+
+def test_three_workers_on_a_three_node_cluster_give_one_process_events(
+    data: Data,
+    nats_cluster: list[NatsServer],  # noqa: F811
+) -> None:
+    """30 sessions published on one node of a 3-node cluster, read by 3 workers (each on
+    any node of the URL's list, partition i/3): every session's events equal one
+    recognizer's on the same frames."""
+    from streamrec.workers import run_workers
+
+    rec = data.take.frames(0, 300)
+    names = [f"c{k:02d}" for k in range(30)]
+    sink = ListSink()
+    servers = ",".join(s.url for s in nats_cluster)
+
+    async def go() -> PipelineStats:
+        await routed(nats_cluster)
+        stop = asyncio.Event()
+        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        url = f"nats://{servers}/test.*.frame"
+        task = asyncio.create_task(
+            run_workers(3, str(data.model_path), url, [sink], stop, on_ready=ready.set_result)
+        )
+        await asyncio.wait_for(ready, 180)
+        await asyncio.sleep(0.5)  # the workers' subscriptions reach every node
+        await publish(nats_cluster[0], rec, names)
+        await asyncio.sleep(2.0)
+        stop.set()
+        return await task
+
+    stats = asyncio.run(asyncio.wait_for(go(), 300))
+    n = len(names) * rec.n_frames
+    assert stats.frames == n and stats.source.received == n and stats.lost == 0
+    once = batch(data.model, f32(rec), rec.times)
+    for name in names:
         assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
