@@ -45,6 +45,7 @@ __all__ = [
     "binary_frame_size",
     "decode_binary_frame",
     "decode_json_frame",
+    "decode_payload",
     "encode_binary_frame",
     "encode_json_frame",
 ]
@@ -185,3 +186,19 @@ def decode_binary_frame(
         pos = np.frombuffer(payload, "<f4", 3 * n, _HEADER.size).astype(np.float64).reshape(n, 3)
     frame = -1 if number == _NO_FRAME else int(number)
     return DecodedPayload(Frame(session, float(t), pos, frame, received))
+
+
+def decode_payload(
+    payload: bytes,
+    layout: str,
+    markers: Sequence[str],
+    *,
+    session: str = "default",
+    received: float = 0.0,
+    index: Mapping[str, int] | None = None,
+) -> DecodedPayload:
+    """A message's frame in ``layout`` ``"binary"``, ``"json"`` or ``"auto"`` (binary if it
+    starts with :data:`BINARY_MAGIC`, else JSON), as the MQTT and NATS sources carry them."""
+    if layout == "binary" or (layout == "auto" and payload.startswith(BINARY_MAGIC)):
+        return decode_binary_frame(payload, len(markers), session=session, received=received)
+    return decode_json_frame(payload, markers, session=session, received=received, index=index)

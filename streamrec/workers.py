@@ -107,8 +107,6 @@ def _worker(index: int, options: dict[str, Any], conn: Any, stop: Any) -> None:
         src = make_source(options["source"], model.markers, **options["source_options"])
         if options["source"].scheme == "osc":
             src.reuse_port = True
-        elif options["source"].scheme == "nats":
-            src.partition = (index, options["workers"])
         else:
             src.shard = (index, options["workers"])
         halt = asyncio.Event()

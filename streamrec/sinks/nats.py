@@ -63,9 +63,6 @@ class NatsSink(Sink):
             raise
         self._stats.sent += 1
 
-    async def _send(self, event: Event) -> None:  # pragma: no cover - send() is overridden
-        await self.send(event)
-
     async def _open(self) -> None:
         try:
             import nats

@@ -35,6 +35,7 @@ from typing import Any, Self
 from ..errors import ConfigError, SourceError
 from ..events import Frame
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES, is_new_take
+from ..sessions import shard_of
 
 __all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
 
@@ -163,6 +164,9 @@ class QueueSource:
         self._held: dict[str, Frame] = {}  # a frame per session whose time jumped
         self._state = _NEW
         self._error: SourceError | None = None
+        #: ``(i, n)``: take only the sessions of shard ``i`` of ``n`` (:func:`_foreign`);
+        #: set by ``run --workers`` and ``nats://...?partition=``
+        self.shard: tuple[int, int] | None = None
         self._closing_task: asyncio.Task[None] | None = None
 
     # -- what subclasses provide ------------------------------------------------------
@@ -342,6 +346,14 @@ class QueueSource:
         times.pop(frame.session, None)  # (re-inserted: the dict keeps recency order)
         times[frame.session] = frame.time
         self._stats.accepted += 1
+        return True
+
+    def _foreign(self, session: str) -> bool:
+        """Whether ``session`` is another worker's (not of :attr:`shard`); counted as
+        ``foreign``, to be skipped before decoding."""
+        if self.shard is None or shard_of(session, self.shard[1]) == self.shard[0]:
+            return False
+        self._stats.foreign += 1
         return True
 
     def _end_take(self, session: str, why: str, received: float = 0.0) -> None:

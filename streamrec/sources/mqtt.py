@@ -45,10 +45,10 @@ import aiomqtt
 from paho.mqtt.reasoncodes import ReasonCode
 
 from ..errors import ConfigError
-from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
+from ..frame_codec import FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..mqtt_security import MqttSecurity, fatal_connect_error
-from ..sessions import session_problem, shard_of
+from ..sessions import session_problem
 from .base import TRACKED_SESSIONS, QueueSource, SourceStats
 
 __all__ = ["MqttSource", "MqttSourceStats"]
@@ -154,8 +154,6 @@ class MqttSource(QueueSource):
             queue_size, logger=log, max_gap=max_gap, back_gap=back_gap, max_payload=max_payload
         )
         self.security = security or MqttSecurity()
-        #: ``(i, n)``: read only the sessions of shard ``i`` of ``n`` (``run --workers``)
-        self.shard: tuple[int, int] | None = None
         if connect_timeout is not None and not connect_timeout > 0:
             raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
         self.connect_timeout = connect_timeout
@@ -350,8 +348,7 @@ class MqttSource(QueueSource):
                 if session not in self._last_time and (why := session_problem(session)):
                     self._malformed(why, topic)
                     return
-            if self.shard is not None and shard_of(session, self.shard[1]) != self.shard[0]:
-                self._stats.foreign += 1  # another worker's session
+            if self._foreign(session):
                 return
             data = message.payload
             if not isinstance(data, bytes | bytearray):
@@ -360,20 +357,10 @@ class MqttSource(QueueSource):
             if self._oversize(len(data), topic):
                 return
             try:
-                if self.payload == "binary" or (
-                    self.payload == "auto" and data.startswith(BINARY_MAGIC)
-                ):
-                    decoded = decode_binary_frame(
-                        bytes(data), len(self.markers), session=session, received=received
-                    )
-                else:
-                    decoded = decode_json_frame(
-                        bytes(data),
-                        self.markers,
-                        session=session,
-                        received=received,
-                        index=self._index,
-                    )
+                decoded = decode_payload(
+                    bytes(data), self.payload, self.markers, session=session,
+                    received=received, index=self._index,
+                )  # fmt: skip
             except FrameDecodeError as exc:
                 self._malformed(str(exc), topic, len(data))
                 return

@@ -21,9 +21,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..errors import ConfigError, SourceError
-from ..frame_codec import BINARY_MAGIC, FrameDecodeError, decode_binary_frame, decode_json_frame
+from ..frame_codec import FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
-from ..sessions import session_problem, shard_of
+from ..sessions import session_problem
 from .base import QueueSource
 
 __all__ = ["NatsSource"]
@@ -65,7 +65,7 @@ class NatsSource(QueueSource):
         self.servers = list(servers)
         self.subject = subject
         self.payload = payload
-        self.partition = partition
+        self.shard = partition
         self.connect_timeout = float(connect_timeout)
         self._level = tokens.index("*") if "*" in tokens else None
         self._index = {m: i for i, m in enumerate(self.markers)}
@@ -119,24 +119,16 @@ class NatsSource(QueueSource):
             if session not in self._last_time and (why := session_problem(session)):
                 self._malformed(why, subject)
                 return
-        if self.partition is not None and shard_of(session, self.partition[1]) != self.partition[0]:
-            self._stats.foreign += 1
+        if self._foreign(session):
             return
         data = msg.data
         if self._oversize(len(data), subject):
             return
         try:
-            if self.payload == "binary" or (
-                self.payload == "auto" and data.startswith(BINARY_MAGIC)
-            ):
-                frame = decode_binary_frame(
-                    bytes(data), len(self.markers), session=session, received=received
-                )
-            else:
-                frame = decode_json_frame(
-                    bytes(data), self.markers, session=session, received=received,
-                    index=self._index,
-                )  # fmt: skip
+            frame = decode_payload(
+                bytes(data), self.payload, self.markers, session=session, received=received,
+                index=self._index,
+            )  # fmt: skip
         except FrameDecodeError as exc:
             self._malformed(str(exc), subject, len(data))
             return
