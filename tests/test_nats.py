@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from nats_server import NatsServer, free_port, nats_cluster, nats_server  # noqa: F401
 from test_pipeline import Data, ListSink, batch, key, make_data
+from test_workers import assert_each_session_as_one, run_fleet
 
 from streamrec.errors import SourceError
 from streamrec.events import Frame
@@ -132,30 +133,14 @@ def test_workers_on_a_nats_source_take_a_partition_each(
     data: Data,
     nats_server: NatsServer,  # noqa: F811
 ) -> None:
-    from streamrec.workers import run_workers
-
     rec = data.take.frames(0, 600)
-    sink = ListSink()
 
-    async def go() -> PipelineStats:
-        stop = asyncio.Event()
-        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-        url = f"nats://{nats_server.url}/test.*.frame"
-        task = asyncio.create_task(
-            run_workers(2, str(data.model_path), url, [sink], stop, on_ready=ready.set_result)
-        )
-        await asyncio.wait_for(ready, 120)
+    async def feed(_: int) -> None:
         await publish(nats_server, rec, NAMES)
-        await asyncio.sleep(1.5)
-        stop.set()
-        return await task
 
-    stats = asyncio.run(asyncio.wait_for(go(), 240))
-    n = len(NAMES) * rec.n_frames
-    assert stats.frames == n and stats.source.received == n and stats.lost == 0
-    once = batch(data.model, f32(rec), rec.times)
-    for name in NAMES:
-        assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
+    url = f"nats://{nats_server.url}/test.*.frame"
+    stats, sink = run_fleet(2, str(data.model_path), url, feed)
+    assert_each_session_as_one(stats, sink, data, rec, NAMES, f32(rec))
 
 
 async def routed(cluster: list[NatsServer]) -> None:
@@ -191,31 +176,14 @@ def test_three_workers_on_a_three_node_cluster_give_one_process_events(
     """30 sessions published on one node of a 3-node cluster, read by 3 workers (each on
     any node of the URL's list, partition i/3): every session's events equal one
     recognizer's on the same frames."""
-    from streamrec.workers import run_workers
-
-    rec = data.take.frames(0, 300)
+    rec = data.take.frames(0, 600)  # (300 frames held no motion: nothing was compared)
     names = [f"c{k:02d}" for k in range(30)]
-    sink = ListSink()
-    servers = ",".join(s.url for s in nats_cluster)
 
-    async def go() -> PipelineStats:
+    async def feed(_: int) -> None:
         await routed(nats_cluster)
-        stop = asyncio.Event()
-        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-        url = f"nats://{servers}/test.*.frame"
-        task = asyncio.create_task(
-            run_workers(3, str(data.model_path), url, [sink], stop, on_ready=ready.set_result)
-        )
-        await asyncio.wait_for(ready, 180)
         await asyncio.sleep(0.5)  # the workers' subscriptions reach every node
         await publish(nats_cluster[0], rec, names)
-        await asyncio.sleep(2.0)
-        stop.set()
-        return await task
 
-    stats = asyncio.run(asyncio.wait_for(go(), 300))
-    n = len(names) * rec.n_frames
-    assert stats.frames == n and stats.source.received == n and stats.lost == 0
-    once = batch(data.model, f32(rec), rec.times)
-    for name in names:
-        assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
+    url = f"nats://{','.join(s.url for s in nats_cluster)}/test.*.frame"
+    stats, sink = run_fleet(3, str(data.model_path), url, feed, settle=2.0, timeout=300)
+    assert_each_session_as_one(stats, sink, data, rec, names, f32(rec))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+from collections.abc import Awaitable, Callable
 
 import numpy as np
 import pytest
@@ -22,44 +23,68 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
     return make_data(tmp_path_factory)
 
 
-def test_two_workers_give_each_session_what_one_recognizer_gives(data: Data) -> None:
-    rec = data.take.frames(0, 1200)
+def run_fleet(
+    n: int,
+    model_path: str,
+    url: str,
+    feed: Callable[[int], Awaitable[None]],
+    *,
+    settle: float = 1.5,
+    timeout: float = 240,
+) -> tuple[PipelineStats, ListSink]:
+    """``n`` workers on ``url``: once all listen, ``feed(port)`` sends the frames; after
+    ``settle`` seconds the run is stopped. Its merged stats and what its sink got."""
     sink = ListSink()
-    n_sessions = 6
 
     async def go() -> PipelineStats:
         stop = asyncio.Event()
         ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-        task = asyncio.create_task(run_workers(
-            2, str(data.model_path), "osc://127.0.0.1:0", [sink], stop,
-            on_ready=ready.set_result,
-        ))  # fmt: skip
-        port = await asyncio.wait_for(ready, 120)
+        task = asyncio.create_task(
+            run_workers(n, model_path, url, [sink], stop, on_ready=ready.set_result)
+        )
+        await feed(await asyncio.wait_for(ready, timeout / 2))
+        await asyncio.sleep(settle)
+        stop.set()
+        return await task
+
+    return asyncio.run(asyncio.wait_for(go(), timeout)), sink
+
+
+def assert_each_session_as_one(
+    stats: PipelineStats, sink: ListSink, data: Data, rec, names, positions: np.ndarray
+) -> None:
+    """Every frame of every session taken once, nothing lost, and each session's events
+    what one recognizer gives on ``positions`` at ``rec``'s times."""
+    n = len(names) * rec.n_frames
+    assert stats.frames == n and stats.source.received == n and stats.lost == 0, stats.summary()
+    once = batch(data.model, positions, rec.times)
+    assert any(type(e).__name__ == "Detection" for e in once)
+    for name in names:
+        assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
+
+
+def test_two_workers_give_each_session_what_one_recognizer_gives(data: Data) -> None:
+    rec = data.take.frames(0, 1200)
+    names = [f"p{k}" for k in range(6)]
+
+    async def feed(port: int) -> None:
         codec = FlatCodec(len(data.model.markers))
-        senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n_sessions)]
+        senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in names]
         try:
             for s in senders:  # one sender socket per session: the kernel keeps it on a worker
                 s.connect(("127.0.0.1", port))
             for i in range(rec.n_frames):
-                for k, s in enumerate(senders):
-                    s.send(codec.encode(float(rec.times[i]), rec.positions[i], session=f"p{k}"))
+                for name, s in zip(names, senders, strict=True):
+                    s.send(codec.encode(float(rec.times[i]), rec.positions[i], session=name))
                 if i % 5 == 0:  # paced: about 6 x 1000 frames/s
                     await asyncio.sleep(0.005)
         finally:
             for s in senders:
                 s.close()
-        await asyncio.sleep(1.0)
-        stop.set()
-        return await task
 
-    stats = asyncio.run(asyncio.wait_for(go(), 240))
-    assert stats.frames == n_sessions * rec.n_frames and stats.lost == 0, stats.summary()
-    assert sorted(stats.sessions) == [f"p{k}" for k in range(n_sessions)]
-    once = batch(data.model, over_osc(rec), rec.times)
-    assert any(type(e).__name__ == "Detection" for e in once)
-    for k in range(n_sessions):
-        got = [e for s, e in sink.items if s == f"p{k}"]
-        assert [key(e) for e in got] == [key(e) for e in once]
+    stats, sink = run_fleet(2, str(data.model_path), "osc://127.0.0.1:0", feed, settle=1.0)
+    assert_each_session_as_one(stats, sink, data, rec, names, over_osc(rec))
+    assert sorted(stats.sessions) == names
     ids = [e.id for _, e in sink.items if getattr(e, "id", "")]
     assert len(ids) == len(set(ids))  # the workers' event ids do not collide
 
@@ -90,32 +115,18 @@ def test_two_workers_split_mqtt_sessions_by_their_hash(
     rec = data.take.frames(0, 900)
     names = [f"m{k}" for k in range(6)]
     assert {shard_of(n, 2) for n in names} == {0, 1}  # both workers get sessions
-    sink = ListSink()
 
-    async def go() -> PipelineStats:
-        stop = asyncio.Event()
-        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-        url = f"mqtt://{mosquitto.host}:{mosquitto.port}/test-workers/+/frame?payload=binary"
-        task = asyncio.create_task(
-            run_workers(2, str(data.model_path), url, [sink], stop, on_ready=ready.set_result)
-        )
-        await asyncio.wait_for(ready, 120)
+    async def feed(_: int) -> None:
         async with aiomqtt.Client(mosquitto.host, mosquitto.port) as pub:
             for i in range(rec.n_frames):
                 for name in names:
                     f = Frame(name, float(rec.times[i]), rec.positions[i], i)
                     await pub.publish(f"test-workers/{name}/frame", encode_binary_frame(f), qos=1)
-        await asyncio.sleep(1.5)
-        stop.set()
-        return await task
 
-    stats = asyncio.run(asyncio.wait_for(go(), 240))
-    n = len(names) * rec.n_frames
-    assert stats.frames == n and stats.source.received == n and stats.lost == 0
-    once = batch(data.model, rec.positions.astype(np.float32).astype(np.float64), rec.times)
-    for name in names:
-        got = [e for s, e in sink.items if s == name]
-        assert [key(e) for e in got] == [key(e) for e in once]
+    url = f"mqtt://{mosquitto.host}:{mosquitto.port}/test-workers/+/frame?payload=binary"
+    stats, sink = run_fleet(2, str(data.model_path), url, feed)
+    f32 = rec.positions.astype(np.float32).astype(np.float64)
+    assert_each_session_as_one(stats, sink, data, rec, names, f32)
 
 
 def test_workers_need_an_osc_source_and_no_record_sink(data: Data, capsys) -> None:
