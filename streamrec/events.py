@@ -220,6 +220,11 @@ class Frame:
     A frame with a non-empty ``end_of_take`` carries no positions (``(0, 3)``): it says
     that the sender ended the session's take (why), so its recognizer is flushed now and
     the next frame starts a new stream (:meth:`Frame.take_end`).
+
+    A frame with a non-empty ``handover`` carries no positions either: a worker of a
+    fleet takes the session over (``takeover``: a new recognizer, whose motions that end
+    by ``time``, already reported by the worker before, are not sent again) or hands it
+    to another (``release``: its recognizer is dropped unflushed; :mod:`streamrec.fleet`).
     """
 
     session: str
@@ -228,6 +233,23 @@ class Frame:
     frame: int = -1
     received: float = 0.0
     end_of_take: str = ""
+    handover: str = ""
+
+    @property
+    def is_marker(self) -> bool:
+        """Whether this says something of the session instead of carrying a frame."""
+        return bool(self.end_of_take or self.handover)
+
+    @classmethod
+    def takeover(cls, session: str, reported_until: float) -> Frame:
+        """The marker before a taken-over session's replayed frames: its motions ending
+        by ``reported_until`` seconds were reported already (``-inf``: none were)."""
+        return cls(session, reported_until, np.zeros((0, 3)), handover="takeover")
+
+    @classmethod
+    def release(cls, session: str) -> Frame:
+        """The marker of a session another worker takes over: drop it, unflushed."""
+        return cls(session, math.nan, np.zeros((0, 3)), handover="release")
 
     @classmethod
     def take_end(cls, session: str, why: str, received: float = 0.0) -> Frame:

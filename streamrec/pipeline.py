@@ -49,7 +49,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .errors import ConfigError, InputError, SourceError
-from .events import Detection, Frame, Symbol
+from .events import Cancel, Candidate, Detection, Frame, Symbol
 from .limits import MAX_COORDINATE_M, MAX_GAP_S, MAX_SESSIONS, back_gap_for, is_new_take
 from .model import Model
 from .recognizer import Event, Recognizer
@@ -196,6 +196,9 @@ class PipelineStats:
     events), each session's recognizer flushed there;
     ``evicted``: sessions flushed and dropped to stay within ``max_sessions`` (``sessions``
     keeps the counters of at most ``4 * max_sessions`` of them, the live ones first);
+    ``taken_over`` / ``released``: sessions this worker of a fleet took from a worker that
+    went / handed to one that came (:mod:`streamrec.fleet`); ``suppressed``: events of a
+    taken-over session's replayed frames that its last worker had reported already;
     ``events`` = ``segments`` (Symbol events) + ``motions`` (Detection events) + other;
     ``source``: the source's counters (received, dropped, malformed, ...); ``sinks``:
     what became of each sink's events (:class:`SinkReport`); ``sink_failures``:
@@ -213,6 +216,9 @@ class PipelineStats:
     restarts: int = 0
     takes_ended: int = 0
     evicted: int = 0
+    taken_over: int = 0
+    released: int = 0
+    suppressed: int = 0
     events: int = 0
     segments: int = 0
     motions: int = 0
@@ -412,6 +418,7 @@ class _Pipeline:
         self.stats = PipelineStats()
         self._n_markers = len(model.markers)
         self._live: dict[str, _Session] = {}
+        self._reported: dict[str, float] = {}  # taken-over sessions: reported until (s)
         self._queues: list[asyncio.Queue[_Item | None]] = [
             asyncio.Queue(SINK_QUEUE) for _ in self.sinks
         ]
@@ -665,7 +672,8 @@ class _Pipeline:
 
     def _evict(self, name: str, items: list[_Item]) -> None:
         s = self._live.pop(name)
-        items.extend((name, e, None) for e in s.recognizer.flush())
+        items.extend((name, e, None) for e in s.recognizer.flush() if not self._suppressed(name, e))
+        self._reported.pop(name, None)
         self.stats.evicted += 1
         self._log(
             "evicted",
@@ -709,16 +717,20 @@ class _Pipeline:
         )
 
     async def _process_with_take_ends(self, batch: list[Frame]) -> None:
-        """:meth:`_process` the frames between the markers of ended takes, in order; at a
-        marker, its session's recognizer is flushed (its events out now)."""
+        """:meth:`_process` the frames between the markers, in order; at the marker of an
+        ended take, its session's recognizer is flushed (its events out now); at a
+        handover marker, :meth:`_handover`."""
         if self.max_lag is not None:
             batch = self._shed(batch)
         start = 0
         for i, frame in enumerate(batch):
-            if frame.end_of_take:
+            if frame.is_marker:
                 if i > start:
                     await self._process(batch[start:i])
                 start = i + 1
+                if frame.handover:
+                    self._handover(frame)
+                    continue
                 self.stats.takes_ended += 1
                 if frame.session in self._live:
                     log.info("session %r: %s: flushing its recognizer", frame.session,
@@ -727,16 +739,46 @@ class _Pipeline:
         if start < len(batch):
             await self._process(batch[start:] if start else batch)
 
+    def _handover(self, marker: Frame) -> None:
+        """A fleet's move of ``marker.session``: its recognizer (if any) is dropped
+        unflushed, another worker goes on from its frames (``release``), or this one does
+        from the replayed ones that follow (``takeover``: events of motions ending by
+        ``marker.time``, reported already, are suppressed)."""
+        name = marker.session
+        self._live.pop(name, None)
+        if marker.handover == "release":
+            self.stats.released += 1
+            self._reported.pop(name, None)
+            log.info("session %r: handed to another worker of the fleet", name)
+            return
+        self.stats.taken_over += 1
+        if math.isfinite(marker.time):
+            self._reported[name] = marker.time
+        log.info("session %r: taken over in the fleet (a new recognizer)", name)
+
+    def _suppressed(self, name: str, event: object) -> bool:
+        """Whether ``event`` of taken-over session ``name`` was reported already: a motion
+        ending by the time its last worker had reported, or a candidate / cancel of a
+        motion that began before it."""
+        until = self._reported.get(name)
+        if until is None:
+            return False
+        if isinstance(event, Detection):
+            return event.end <= until + 1e-6
+        if isinstance(event, Candidate | Cancel):
+            return event.start < until
+        return False
+
     def _shed(self, batch: list[Frame]) -> list[Frame]:
         """``batch`` without the frames that waited longer than ``max_lag`` (counted per
         session as ``shed``, logged); take-end markers are always kept."""
         assert self.max_lag is not None
         oldest = time.perf_counter() - self.max_lag
-        kept = [f for f in batch if f.end_of_take or not 0 < f.received < oldest]
+        kept = [f for f in batch if f.is_marker or not 0 < f.received < oldest]
         if len(kept) == len(batch):
             return batch
         for f in batch:
-            if not f.end_of_take and 0 < f.received < oldest:
+            if not f.is_marker and 0 < f.received < oldest:
                 self.stats.shed += 1
                 ss = self.stats.sessions.get(f.session)
                 if ss is not None:
@@ -813,6 +855,7 @@ class _Pipeline:
                     hist.add(done - frame.received)
 
     def _restarted(self, s: _Session, session: str, n: int) -> None:
+        self._reported.pop(session, None)
         s.stats.restarts += n
         self.stats.restarts += n
         self._log(
@@ -828,10 +871,14 @@ class _Pipeline:
         s = self._live.pop(name)
         events = s.recognizer.flush()
         await self._emit([(name, e, None) for e in events])
+        self._reported.pop(name, None)  # (its next take starts its clock afresh)
 
     async def _emit(self, items: list[_Item]) -> None:
         st = self.stats
         for name, event, received in items:
+            if self._reported and self._suppressed(name, event):
+                st.suppressed += 1
+                continue
             st.events += 1
             if is_dataclass(event) and hasattr(event, "id"):
                 event = replace(event, id=f"{self._run}-{st.events}")

@@ -13,6 +13,8 @@ Sources (frames in)::
     qtm://HOST[:22223][?session=NAME][&connect_timeout=10][&queue=4096]  (pip install qtm-rt)
     nats://HOST[:4222][,HOST2:PORT...]/mocap.*.frame[?payload=auto|json|binary][&partition=K/N]
         [&connect_timeout=30][&queue=4096]  (pip install nats-py)
+        or, for a fleet that moves a gone worker's sessions, [&group=NAME][&heartbeat=0.25]
+        [&timeout=1][&window=10][&events=streamrec] (streamrec.fleet)
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
 ``mqtt``: a broker (port 1883), topic filter ``mocap/+/frame`` by default (its ``+`` level
@@ -52,6 +54,7 @@ from typing import Any
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from .errors import ConfigError, StreamrecError
+from .fleet import group_problem
 from .limits import (
     BACK_GAP_S,
     MAX_BUNDLE_DEPTH,
@@ -211,6 +214,11 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     "nats": {
         "payload": ("auto", "json", "binary"),
         "partition": lambda v: None if _partition(v) else "K/N with 0 <= K < N",
+        "group": group_problem,
+        "heartbeat": _seconds,
+        "timeout": _seconds,
+        "window": _seconds,
+        "events": lambda v: None if _subject_prefix(v) else "a subject prefix, e.g. streamrec",
         "connect_timeout": _seconds,
         "queue": _positive_int,
         "max_payload": _positive_int,
@@ -407,6 +415,10 @@ def parse_source(url: str) -> SourceUrl:
     return SourceUrl(url, scheme, host, port, topic, options, security)
 
 
+def _subject_prefix(value: str) -> bool:
+    return bool(value) and all(t and t not in ("*", ">") for t in value.split("."))
+
+
 def _partition(value: str) -> tuple[int, int] | None:
     """``(K, N)`` of ``"K/N"`` with ``0 <= K < N``, else None."""
     k, _, n = value.partition("/")
@@ -580,6 +592,11 @@ def make_source(
                 o["payload"],
                 int(o["queue"]),
                 partition=_partition(o["partition"]) if "partition" in o else None,
+                group=o.get("group"),
+                heartbeat=float(o.get("heartbeat", 0.25)),
+                timeout=float(o.get("timeout", 1.0)),
+                window=float(o.get("window", 10.0)),
+                events=o.get("events", "streamrec"),
                 connect_timeout=float(o["connect_timeout"]),
                 max_gap=max_gap,
                 back_gap=back_gap,

@@ -57,7 +57,8 @@ def merge_stats(parts: Sequence[PipelineStats]) -> PipelineStats:
         for f in dataclasses.fields(PipelineStats):
             v = getattr(st, f.name)
             if f.name in ("frames", "rejected", "shed", "restarts", "takes_ended", "evicted",
-                          "events", "segments", "motions", "sink_failures"):  # fmt: skip
+                          "taken_over", "released", "suppressed", "events", "segments",
+                          "motions", "sink_failures"):  # fmt: skip
                 setattr(out, f.name, getattr(out, f.name) + v)
         out.busy += st.busy
         out.elapsed = max(out.elapsed, st.elapsed)
@@ -74,7 +75,7 @@ def merge_stats(parts: Sequence[PipelineStats]) -> PipelineStats:
         for f in dataclasses.fields(SourceStats):
             setattr(out.source, f.name, getattr(out.source, f.name) + getattr(st.source, f.name))
         # (an MQTT worker receives every session's frames: the fleet received each once)
-        out.source.received -= st.source.foreign
+        out.source.received -= st.source.foreign + st.source.standby
         out.source.foreign -= st.source.foreign
         out.latency.merge(st.latency)
         out.send_latency.merge(st.send_latency)
@@ -107,7 +108,7 @@ def _worker(index: int, options: dict[str, Any], conn: Any, stop: Any) -> None:
         src = make_source(options["source"], model.markers, **options["source_options"])
         if options["source"].scheme == "osc":
             src.reuse_port = True
-        else:
+        elif getattr(src, "group", None) is None:  # (a group shares its sessions itself)
             src.shard = (index, options["workers"])
         halt = asyncio.Event()
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 
 import numpy as np
 import pytest
@@ -28,14 +29,28 @@ def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
 
 
 async def publish(server: NatsServer, rec, names: list[str]) -> None:
+    await publish_frames(server, rec, names, 0, rec.n_frames)
+
+
+async def publish_frames(
+    server: NatsServer, rec, names: list[str], a: int, b: int, rate: float | None = None
+) -> None:
+    """Frames ``a`` to ``b`` of every session on ``test.NAME.frame``: as fast as they go,
+    or at ``rate`` times the recording's own pace."""
     import nats
 
     nc = await nats.connect(f"nats://{server.url}")
-    for i in range(rec.n_frames):
+    t0, c0 = time.monotonic(), float(rec.times[a])
+    for i in range(a, b):
         for name in names:
             f = Frame(name, float(rec.times[i]), rec.positions[i], i)
             await nc.publish(f"test.{name}.frame", encode_binary_frame(f))
-        if i % 50 == 0:
+        if rate is not None:
+            await nc.flush()
+            ahead = (float(rec.times[i]) - c0) / rate - (time.monotonic() - t0)
+            if ahead > 0:
+                await asyncio.sleep(ahead)
+        elif i % 50 == 0:
             await nc.flush()
     await nc.flush()
     await nc.close()

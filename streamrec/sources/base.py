@@ -57,13 +57,17 @@ class SourceStats:
     the model does not have (counted per entry, the frame itself is kept).
     ``foreign``: frames of sessions another worker of ``streamrec run --workers`` reads
     (skipped before decoding; no loss).
+    In a fleet (:mod:`streamrec.fleet`): ``standby``: frames of sessions another worker
+    reads, kept a while in case this one takes them over; ``replayed``: kept frames put on
+    the queue at a takeover (counted in ``accepted`` too); ``taken_over`` / ``released``:
+    sessions this worker took from a worker that went / handed to one that came.
     ``takes_ended``: takes the sender said it ended (QTM's ``no_data`` and start / stop
     events; the packets are counted as ``ignored`` too): each is queued as a
     :meth:`~streamrec.events.Frame.take_end` marker.
 
     For a packet-per-frame source, ``received == accepted + malformed + oversize +
-    dropped + duplicate + out_of_order + outlier + ignored + foreign`` (+1 while a jumped frame
-    waits for the next).
+    dropped + duplicate + out_of_order + outlier + ignored + foreign + standby - replayed``
+    (+1 while a jumped frame waits for the next).
     """
 
     received: int = 0
@@ -78,6 +82,10 @@ class SourceStats:
     outlier: int = 0
     takes_ended: int = 0
     foreign: int = 0
+    standby: int = 0
+    replayed: int = 0
+    taken_over: int = 0
+    released: int = 0
 
     @property
     def lost(self) -> int:
@@ -347,6 +355,12 @@ class QueueSource:
         times[frame.session] = frame.time
         self._stats.accepted += 1
         return True
+
+    def forget_session(self, session: str) -> None:
+        """Start ``session``'s order check afresh (it went to another worker); a frame held
+        for its jumped clock is dropped with it."""
+        self._last_time.pop(session, None)
+        self._held.pop(session, None)
 
     def _foreign(self, session: str) -> bool:
         """Whether ``session`` is another worker's (not of :attr:`shard`); counted as

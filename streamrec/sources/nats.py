@@ -7,7 +7,14 @@ binary frame or JSON, :mod:`streamrec.frame_codec`). With ``partition=(K, N)`` t
 source reads only the sessions whose stable hash (:func:`~streamrec.sessions.shard_of`)
 is ``K``: N workers with ``?partition=K/N`` (on one machine or many) split the sessions
 between them deterministically, every session on one worker, each seeing every message
-and skipping the others' before decoding (``foreign``). nats-py reconnects on its own;
+and skipping the others' before decoding (``foreign``).
+
+With ``group=NAME`` instead, the workers of the group share the sessions among those
+alive (:mod:`streamrec.fleet`): heartbeats on ``_streamrec.fleet.NAME`` every
+``heartbeat`` seconds, a worker silent for ``timeout`` seconds is gone and its sessions
+move to their standbys, which replay the last ``window`` seconds they kept; the motions
+the fleet reported (heard on ``EVENTS.*.motion``) are not reported twice. nats-py
+reconnects on its own;
 a server that never answers within ``connect_timeout`` is a clear
 :class:`~streamrec.errors.SourceError`.
 """
@@ -15,16 +22,24 @@ a server that never answers within ``connect_timeout`` is a clear
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import json
 import logging
+import math
+import os
+import secrets
+import socket
 import time
 from collections.abc import Sequence
 from typing import Any
 
 from ..errors import ConfigError, SourceError
+from ..fleet import ACTIVE, JOINING, LEAVING, NONE, OWN, Heartbeat, Membership, check_group
 from ..frame_codec import FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..sessions import session_problem
 from .base import QueueSource
+from .handover import Handover
 
 __all__ = ["NatsSource"]
 
@@ -43,6 +58,11 @@ class NatsSource(QueueSource):
         queue_size: int = 4096,
         *,
         partition: tuple[int, int] | None = None,
+        group: str | None = None,
+        heartbeat: float = 0.25,
+        timeout: float = 1.0,
+        window: float = 10.0,
+        events: str = "streamrec",
         connect_timeout: float = 30.0,
         max_gap: float = MAX_GAP_S,
         back_gap: float = BACK_GAP_S,
@@ -61,6 +81,25 @@ class NatsSource(QueueSource):
             raise ConfigError(f"payload must be auto, binary or json, got {payload!r}")
         if partition is not None and not (0 <= partition[0] < partition[1]):
             raise ConfigError(f"partition K/N needs 0 <= K < N, got {partition[0]}/{partition[1]}")
+        if group is not None:
+            check_group(group)
+            if partition is not None:
+                raise ConfigError("a NATS source takes partition=K/N or group=NAME, not both")
+            if not 0 < heartbeat < timeout:
+                raise ConfigError(
+                    f"fleet heartbeat ({heartbeat!r} s) must be > 0 and below its timeout "
+                    f"({timeout!r} s)"
+                )
+            if not (math.isfinite(window) and window > 0):
+                raise ConfigError(f"fleet window must be a number of seconds > 0, got {window!r}")
+        self.group = group
+        self.heartbeat = float(heartbeat)
+        self.timeout = float(timeout)
+        self.window = float(window)
+        self.events = events
+        self.member = f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(3)}"
+        self._handover: Handover | None = None
+        self._fleet_task: asyncio.Task[None] | None = None
         self.markers = tuple(markers)
         self.servers = list(servers)
         self.subject = subject
@@ -98,10 +137,83 @@ class NatsSource(QueueSource):
                 f"{self.name}: no NATS server answered within {self.connect_timeout:g} s: "
                 f"{type(exc).__name__}: {exc}"
             ) from exc
+        if self.group is not None:
+            membership = Membership(self.member, self.timeout)
+            self._handover = Handover(self, membership, self.window, log)
+            await self._nc.subscribe(self._fleet_subject, cb=self._beat)
+            await self._nc.subscribe(f"{self.events}.*.motion", cb=self._motion)
         await self._nc.subscribe(self.subject, cb=self._message)
         await self._nc.flush()
+        if self._handover is not None:
+            self._fleet_task = asyncio.get_running_loop().create_task(self._fleet())
+
+    @property
+    def _fleet_subject(self) -> str:
+        return f"_streamrec.fleet.{self.group}"
+
+    async def _fleet(self) -> None:
+        """Heartbeats; joining for ``window`` seconds, then active; members expired."""
+        assert self._handover is not None
+        membership = self._handover.membership
+        joined = time.monotonic() + self.window
+        log.info("%s: joining group %r as %s: keeping frames for %.3g s before taking "
+                 "sessions", self.name, self.group, self.member, self.window)  # fmt: skip
+        while True:
+            now = time.monotonic()
+            if not membership.active and now >= joined:
+                membership.active = True
+                log.info("%s: active in group %r (members: %s)", self.name, self.group,
+                         ", ".join(membership.members()))  # fmt: skip
+                self._handover.reassign()
+            state = ACTIVE if membership.active else JOINING
+            with contextlib.suppress(Exception):  # (a reconnecting client: the next one)
+                await self._nc.publish(self._fleet_subject, Heartbeat(self.member, state).encode())
+            gone = membership.expire(now)
+            if gone:
+                log.warning("%s: group %r: %s silent for %.3g s: taking over its sessions",
+                            self.name, self.group, ", ".join(gone), self.timeout)  # fmt: skip
+                self._handover.reassign()
+            await asyncio.sleep(self.heartbeat)
+
+    async def _beat(self, msg: Any) -> None:
+        assert self._handover is not None
+        try:
+            beat = Heartbeat.decode(msg.data)
+        except ValueError as exc:
+            self._log("heartbeat", logging.WARNING, "%s: a bad heartbeat on %s: %s",
+                      self.name, msg.subject, exc)  # fmt: skip
+            return
+        if self._handover.membership.heard(beat, time.monotonic()):
+            log.info("%s: group %r: %s is %s", self.name, self.group, beat.member, beat.state)
+            self._handover.reassign()
+
+    async def _motion(self, msg: Any) -> None:
+        assert self._handover is not None
+        try:
+            obj = json.loads(msg.data)
+            self._handover.heard_motion(str(obj["session"]), float(obj["end"]))
+        except (ValueError, KeyError, TypeError):
+            return  # (not ours to judge: the sink's consumers see it)
 
     async def _shutdown(self) -> None:
+        if self._fleet_task is not None:
+            self._fleet_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._fleet_task
+        if self._handover is not None:
+            # Say so, and hear whether the others stay: a worker that leaves alone hands
+            # its sessions on (released, unflushed); a fleet that stops flushes them.
+            with contextlib.suppress(Exception):
+                leaving = Heartbeat(self.member, LEAVING).encode()
+                await self._nc.publish(self._fleet_subject, leaving)
+                await self._nc.flush(timeout=1)
+            await asyncio.sleep(2 * self.heartbeat)
+            self._handover.membership.expire(time.monotonic())
+            released = self._handover.release_all()
+            if released:
+                log.info("%s: left group %r: %d sessions handed to the others", self.name,
+                         self.group, released)  # fmt: skip
+            await self._handover.aclose()
         nc, self._nc = self._nc, None
         if nc is not None:
             try:
@@ -119,7 +231,11 @@ class NatsSource(QueueSource):
             if session not in self._last_time and (why := session_problem(session)):
                 self._malformed(why, subject)
                 return
-        if self._foreign(session):
+        role = OWN if self._handover is None else self._handover.role(session)
+        if role == NONE:
+            self._stats.foreign += 1
+            return
+        if self._handover is None and self._foreign(session):
             return
         data = msg.data
         if self._oversize(len(data), subject):
@@ -134,4 +250,7 @@ class NatsSource(QueueSource):
             return
         if frame.unknown:
             self._unknown_markers(frame.unknown, session)
-        self._offer(frame.frame)
+        if role == OWN:
+            self._offer(frame.frame)
+        else:  # standby, or replaying: kept, in order behind the replay
+            self._handover.keep(frame.frame)  # type: ignore[union-attr]
