@@ -14,7 +14,8 @@ Sources (frames in)::
     nats://HOST[:4222][,HOST2:PORT...]/mocap.*.frame[?payload=auto|json|binary][&partition=K/N]
         [&connect_timeout=30][&queue=4096]  (pip install nats-py)
         or, for a fleet that moves a gone worker's sessions, [&group=NAME][&heartbeat=0.25]
-        [&timeout=1][&window=10][&events=streamrec] (streamrec.fleet)
+        [&timeout=1][&window=10][&events=streamrec] (streamrec.fleet); with the server's
+        partition mapping, a subject with two '*' (partition, session) and [&partitions=P]
 
 ``osc``: UDP on ``HOST:PORT`` (port 0: a free one), layout ``flat`` by default.
 ``mqtt``: a broker (port 1883), topic filter ``mocap/+/frame`` by default (its ``+`` level
@@ -215,6 +216,7 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "payload": ("auto", "json", "binary"),
         "partition": lambda v: None if _partition(v) else "K/N with 0 <= K < N",
         "group": group_problem,
+        "partitions": _positive_int,
         "heartbeat": _seconds,
         "timeout": _seconds,
         "window": _seconds,
@@ -593,6 +595,7 @@ def make_source(
                 int(o["queue"]),
                 partition=_partition(o["partition"]) if "partition" in o else None,
                 group=o.get("group"),
+                partitions=int(o["partitions"]) if "partitions" in o else None,
                 heartbeat=float(o.get("heartbeat", 0.25)),
                 timeout=float(o.get("timeout", 1.0)),
                 window=float(o.get("window", 10.0)),

@@ -7,6 +7,7 @@ import os
 import shutil
 import socket
 import subprocess
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -59,8 +60,16 @@ def nats_server() -> Iterator[NatsServer]:
     server.proc.wait(5)
 
 
-def start_cluster(n: int = 3) -> list[NatsServer]:
-    """``n`` nats-servers on loopback ports, routed into one cluster."""
+#: The server-side partitioning the fleet tests use: ``ptest.S.frame`` is delivered as
+#: ``part.P.S.frame``, ``P`` one of 32 by the server's hash of ``S``.
+PARTITION_MAPPING = (
+    'mappings = { "ptest.*.frame": "part.{{partition(32,1)}}.{{wildcard(1)}}.frame" }'
+)
+
+
+def start_cluster(n: int = 3, config: str = "") -> list[NatsServer]:
+    """``n`` nats-servers on loopback ports, routed into one cluster (with ``config``,
+    e.g. :data:`PARTITION_MAPPING`, in each one's configuration file)."""
     binary = shutil.which("nats-server") or shutil.which("nats-server", path="/usr/sbin")
     if binary is None:
         if os.environ.get("CI"):
@@ -69,10 +78,14 @@ def start_cluster(n: int = 3) -> list[NatsServer]:
     ports = [free_port() for _ in range(n)]
     routes = [free_port() for _ in range(n)]
     servers = []
+    folder = tempfile.mkdtemp(prefix="nats-cluster-")
+    conf = os.path.join(folder, "nats.conf")
+    with open(conf, "w") as f:
+        f.write(config + "\n")
     for i in range(n):
         others = ",".join(f"nats://127.0.0.1:{routes[j]}" for j in range(n) if j != i)
         proc = subprocess.Popen(
-            [binary, "-a", "127.0.0.1", "-p", str(ports[i]), "-n", f"node{i}",
+            [binary, "-c", conf, "-a", "127.0.0.1", "-p", str(ports[i]), "-n", f"node{i}",
              "--cluster_name", "streamrec-test", "--cluster", f"nats://127.0.0.1:{routes[i]}",
              "--routes", others],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -90,8 +103,9 @@ def start_cluster(n: int = 3) -> list[NatsServer]:
 
 @pytest.fixture(scope="module")
 def nats_cluster() -> Iterator[list[NatsServer]]:
+    """3 routed nodes, each with :data:`PARTITION_MAPPING`."""
     pytest.importorskip("nats", reason="nats-py is not installed (pip install 'streamrec[nats]')")
-    servers = start_cluster(3)
+    servers = start_cluster(3, PARTITION_MAPPING)
     yield servers
     for s in servers:
         s.proc.terminate()

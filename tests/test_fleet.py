@@ -9,6 +9,7 @@ import itertools
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -17,11 +18,11 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from nats_server import NatsServer, nats_cluster  # noqa: F401
-from test_nats import publish_frames, routed
+from test_nats import f32, publish_frames, routed
 from test_pipeline import Data, ListSink, batch, key, make_data
+from test_workers import assert_each_session_as_one, run_fleet
 
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Frame, Symbol
@@ -32,6 +33,7 @@ from streamrec.sources.base import SourceStats
 from streamrec.urls import make_source
 
 REPO = Path(__file__).resolve().parents[1]
+RATE = 0.5  # times real time: 30 x 120 Hz and 3 workers share 2 cores with the cluster
 SESSIONS = [f"s{k:03d}" for k in range(300)]
 
 
@@ -174,6 +176,29 @@ def test_a_release_drops_the_session_unflushed_and_a_takeover_starts_afresh(data
     assert [key(e) for e in sink.events("p")] == [key(e) for e in decided + fresh]
 
 
+def test_workers_on_server_side_partitions_receive_only_their_own(
+    data: Data,
+    nats_cluster: list[NatsServer],  # noqa: F811
+) -> None:
+    """``run --workers 2`` on ``part.*.*.frame?partitions=32`` (the cluster's mapping puts
+    each session in one of 32 partitions): each worker subscribes to every other partition
+    and so receives only its own sessions' frames (none skipped as foreign); every
+    session's events equal one recognizer's."""
+    rec = data.take.frames(0, 600)
+    names = [f"q{k:02d}" for k in range(12)]
+
+    async def feed(_: int) -> None:
+        await routed(nats_cluster)
+        await asyncio.sleep(0.5)
+        await publish_frames(nats_cluster[0], rec, names, 0, rec.n_frames, prefix="ptest")
+
+    servers = ",".join(s.url for s in nats_cluster)
+    url = f"nats://{servers}/part.*.*.frame?partitions=32"
+    stats, sink = run_fleet(2, str(data.model_path), url, feed, settle=2.0, timeout=300)
+    assert stats.source.foreign == 0
+    assert_each_session_as_one(stats, sink, data, rec, names, f32(rec))
+
+
 # -- real workers, one killed -----------------------------------------------------------
 
 
@@ -187,20 +212,26 @@ def start_worker(model: Path, url: str, sink: str, log: Path) -> subprocess.Pope
         )  # fmt: skip
 
 
+@pytest.mark.parametrize("assign", ["sessions", "partitions"])
 def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_lost(
     data: Data,
     nats_cluster: list[NatsServer],  # noqa: F811
     tmp_path: Path,
+    assign: str,
 ) -> None:
     """3 workers (group ``g``) on a 3-node cluster, 30 sessions at real time; one worker
     is killed (SIGKILL) halfway: its sessions go to the others within ``timeout`` +
     ``heartbeat``, and every motion one recognizer finds that ends after the kill is
-    reported once, from whichever worker; no two motions of one label overlap."""
+    reported once, from whichever worker; no two motions of one label overlap. The group
+    shares the sessions themselves, or the server's 32 partitions of them (each worker
+    then receives only the partitions it reads or stands by for)."""
     rec = data.take.frames(0, 720)
     names = [f"f{k:02d}" for k in range(30)]
     servers = ",".join(s.url for s in nats_cluster)
     window, timeout, heartbeat = 4.0, 1.0, 0.25
-    url = (f"nats://{servers}/test.*.frame?group=g&heartbeat={heartbeat}&timeout={timeout}"
+    subject = "test.*.frame?" if assign == "sessions" else "part.*.*.frame?partitions=32&"
+    prefix = "test" if assign == "sessions" else "ptest"  # (the cluster maps ptest to part)
+    url = (f"nats://{servers}/{subject}group=g&heartbeat={heartbeat}&timeout={timeout}"
            f"&window={window}&events=out")  # fmt: skip
     sink = f"nats://{servers}?prefix=out"
     workers = [start_worker(data.model_path, url, sink, tmp_path / f"w{i}.log") for i in range(3)]
@@ -228,10 +259,10 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
             assert time.monotonic() < deadline, [w.poll() for w in workers]
             await asyncio.sleep(0.1)
         half = rec.n_frames // 2
-        await publish_frames(nats_cluster[0], rec, names, 0, half, rate=1.0)
+        await publish_frames(nats_cluster[0], rec, names, 0, half, RATE, prefix)
         killed_at = float(rec.times[half - 1])
         workers[0].send_signal(signal.SIGKILL)
-        await publish_frames(nats_cluster[0], rec, names, half, rec.n_frames, rate=1.0)
+        await publish_frames(nats_cluster[0], rec, names, half, rec.n_frames, RATE, prefix)
         await asyncio.sleep(2.0)
         for w in workers[1:]:
             w.send_signal(signal.SIGINT)
@@ -247,6 +278,16 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
     logs = "\n".join(text[-3000:] for text in full)
     assert [w.returncode for w in workers[1:]] == [0, 0], logs
     assert all("taking over its sessions" in text for text in full[1:]), logs
+    replays = [int(n) for text in full[1:] for n in re.findall(r"taken over, (\d+) kept", text)]
+    assert max(replays) > 0, logs  # (the killed worker had sessions, and they moved)
+    lost = [int(re.findall(r"lost (\d+)", text)[-1]) for text in full[1:]]
+    assert lost == [0, 0], logs
+    received = [int(re.findall(r"received (\d+)", text)[-1]) for text in full[1:]]
+    total = len(names) * rec.n_frames
+    if assign == "partitions":  # its own and standby partitions only, of 3 workers
+        assert all(r < 0.9 * total for r in received), (received, total)
+    else:
+        assert all(r == total for r in received), (received, total)
     once = [e for e in batch(data.model, f32(rec), rec.times) if isinstance(e, Detection)]
     after = [m for m in once if m.end > killed_at]
     assert after, "no motion ended after the kill: the test shows nothing"
@@ -258,10 +299,6 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
             same = [g for g in mine if g["label"] == label]
             for a, b in itertools.pairwise(same):
                 assert b["start"] >= a["end"] - 1e-6, (name, a, b)
-
-
-def f32(rec: Any) -> np.ndarray:
-    return rec.positions.astype(np.float32).astype(np.float64)
 
 
 def iou(g: dict[str, Any], m: Detection) -> float:

@@ -33,10 +33,16 @@ async def publish(server: NatsServer, rec, names: list[str]) -> None:
 
 
 async def publish_frames(
-    server: NatsServer, rec, names: list[str], a: int, b: int, rate: float | None = None
+    server: NatsServer,
+    rec,
+    names: list[str],
+    a: int,
+    b: int,
+    rate: float | None = None,
+    prefix: str = "test",
 ) -> None:
-    """Frames ``a`` to ``b`` of every session on ``test.NAME.frame``: as fast as they go,
-    or at ``rate`` times the recording's own pace."""
+    """Frames ``a`` to ``b`` of every session on ``PREFIX.NAME.frame``: as fast as they
+    go, or at ``rate`` times the recording's own pace."""
     import nats
 
     nc = await nats.connect(f"nats://{server.url}")
@@ -44,7 +50,7 @@ async def publish_frames(
     for i in range(a, b):
         for name in names:
             f = Frame(name, float(rec.times[i]), rec.positions[i], i)
-            await nc.publish(f"test.{name}.frame", encode_binary_frame(f))
+            await nc.publish(f"{prefix}.{name}.frame", encode_binary_frame(f))
         if rate is not None:
             await nc.flush()
             ahead = (float(rec.times[i]) - c0) / rate - (time.monotonic() - t0)

@@ -19,7 +19,7 @@ import asyncio
 import logging
 import math
 from collections import deque
-from collections.abc import Coroutine
+from collections.abc import Callable, Coroutine
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -41,9 +41,15 @@ class Handover:
     """The roles, kept frames and moves of ``source`` in a fleet (module docstring)."""
 
     def __init__(
-        self, source: QueueSource, membership: Membership, window: float, logger: logging.Logger
+        self,
+        source: QueueSource,
+        membership: Membership,
+        window: float,
+        logger: logging.Logger,
+        key: Callable[[str], str] = str,
     ) -> None:
         self.source = source
+        self.key = key  # what the fleet assigns for a session: itself, or its partition
         self.membership = membership
         self.window = float(window)
         self._log = logger
@@ -60,7 +66,7 @@ class Handover:
             if len(self._roles) >= TRACKED_SESSIONS:  # forget a session it does not read
                 old = next((s for s, r in self._roles.items() if r == NONE), None)
                 self._roles.pop(old if old is not None else next(iter(self._roles)))
-            role = self._roles[session] = self.membership.role(session)
+            role = self._roles[session] = self.membership.role(self.key(session))
         return role
 
     def keep(self, frame: Frame) -> None:
@@ -85,7 +91,7 @@ class Handover:
     def reassign(self) -> None:
         """Move the sessions whose role the members' change altered (module docstring)."""
         for session, old in list(self._roles.items()):
-            new = self.membership.role(session)
+            new = self.membership.role(self.key(session))
             if new == old or (old == REPLAYING and new == OWN):
                 continue
             if old in (OWN, REPLAYING):
@@ -135,7 +141,7 @@ class Handover:
         await self._put(Frame.takeover(session, until))
         kept = self._kept.get(session, deque())
         n = 0
-        while kept and self._roles.get(session) == REPLAYING:
+        while kept and self._roles.get(session) == REPLAYING and not src.closed:
             await self._room()
             src._offer(replace(kept.popleft(), received=0.0))
             n += 1

@@ -59,6 +59,7 @@ class NatsSource(QueueSource):
         *,
         partition: tuple[int, int] | None = None,
         group: str | None = None,
+        partitions: int | None = None,
         heartbeat: float = 0.25,
         timeout: float = 1.0,
         window: float = 10.0,
@@ -72,11 +73,23 @@ class NatsSource(QueueSource):
             queue_size, logger=log, max_gap=max_gap, back_gap=back_gap, max_payload=max_payload
         )
         tokens = subject.split(".")
-        if not subject or any(not t for t in tokens) or tokens.count("*") > 1 or ">" in tokens:
+        stars = 2 if partitions is not None else 1
+        if not subject or any(not t for t in tokens) or tokens.count("*") > stars or ">" in tokens:
             raise ConfigError(
                 f"NATS subject {subject!r}: dot-separated tokens with at most one '*' (the "
                 "session), e.g. mocap.*.frame"
+                if partitions is None
+                else f"NATS subject {subject!r}: with partitions, two '*' tokens (the partition "
+                "the server's mapping put first, then the session), e.g. part.*.*.frame"
             )
+        if partitions is not None:
+            if not (isinstance(partitions, int) and partitions >= 1):
+                raise ConfigError(f"partitions must be a whole number >= 1, got {partitions!r}")
+            if tokens.count("*") != 2:
+                raise ConfigError(
+                    f"NATS subject {subject!r}: with partitions, two '*' tokens (the partition "
+                    "the server's mapping put first, then the session), e.g. part.*.*.frame"
+                )
         if payload not in ("auto", "binary", "json"):
             raise ConfigError(f"payload must be auto, binary or json, got {payload!r}")
         if partition is not None and not (0 <= partition[0] < partition[1]):
@@ -106,7 +119,13 @@ class NatsSource(QueueSource):
         self.payload = payload
         self.shard = partition
         self.connect_timeout = float(connect_timeout)
-        self._level = tokens.index("*") if "*" in tokens else None
+        stars_at = [i for i, t in enumerate(tokens) if t == "*"]
+        self.partitions = partitions
+        self._part_level = stars_at[0] if partitions is not None else None
+        self._level = stars_at[-1] if stars_at else None
+        self._part_of: dict[str, int] = {}  # session -> its partition (as the server put it)
+        self._subs: dict[int, Any] = {}  # partition -> subscription
+        self._resubscribing: asyncio.Task[None] | None = None
         self._index = {m: i for i, m in enumerate(self.markers)}
         self._nc: Any = None
 
@@ -139,13 +158,62 @@ class NatsSource(QueueSource):
             ) from exc
         if self.group is not None:
             membership = Membership(self.member, self.timeout)
-            self._handover = Handover(self, membership, self.window, log)
+            self._handover = Handover(self, membership, self.window, log, self._key)
             await self._nc.subscribe(self._fleet_subject, cb=self._beat)
             await self._nc.subscribe(f"{self.events}.*.motion", cb=self._motion)
-        await self._nc.subscribe(self.subject, cb=self._message)
+        if self.partitions is None:
+            await self._nc.subscribe(self.subject, cb=self._message)
+        else:
+            await self._resubscribe()
         await self._nc.flush()
         if self._handover is not None:
             self._fleet_task = asyncio.get_running_loop().create_task(self._fleet())
+
+    def _key(self, session: str) -> str:
+        """What the fleet assigns: the session, or with partitions its partition."""
+        if self.partitions is None:
+            return session
+        return f"partition-{self._part_of.get(session, -1)}"
+
+    def _wanted(self) -> set[int]:
+        """The partitions to subscribe to: the group's own and standby ones, or those of
+        ``shard`` (K/N: every N-th from K), or all."""
+        assert self.partitions is not None
+        every = range(self.partitions)
+        if self._handover is not None:
+            m = self._handover.membership
+            return {p for p in every if m.role(f"partition-{p}") != NONE}
+        if self.shard is not None:
+            k, n = self.shard
+            return {p for p in every if p % n == k}
+        return set(every)
+
+    async def _resubscribe(self) -> None:
+        """Subscribe to the partitions :meth:`_wanted` gives, and only those."""
+        wanted = self._wanted()
+        tokens = self.subject.split(".")
+        assert self._part_level is not None
+        for p in sorted(set(self._subs) - wanted):
+            with contextlib.suppress(Exception):
+                await self._subs.pop(p).unsubscribe()
+        for p in sorted(wanted - set(self._subs)):
+            tokens[self._part_level] = str(p)
+            self._subs[p] = await self._nc.subscribe(".".join(tokens), cb=self._message)
+
+    def _reassign(self) -> None:
+        assert self._handover is not None
+        if self.closed:  # (stopping: its members heard, for the leave; no more moves)
+            return
+        self._handover.reassign()
+        if self.partitions is not None and self._nc is not None:
+            previous = self._resubscribing
+
+            async def again() -> None:
+                if previous is not None:
+                    await previous
+                await self._resubscribe()
+
+            self._resubscribing = asyncio.get_running_loop().create_task(again())
 
     @property
     def _fleet_subject(self) -> str:
@@ -164,7 +232,7 @@ class NatsSource(QueueSource):
                 membership.active = True
                 log.info("%s: active in group %r (members: %s)", self.name, self.group,
                          ", ".join(membership.members()))  # fmt: skip
-                self._handover.reassign()
+                self._reassign()
             state = ACTIVE if membership.active else JOINING
             with contextlib.suppress(Exception):  # (a reconnecting client: the next one)
                 await self._nc.publish(self._fleet_subject, Heartbeat(self.member, state).encode())
@@ -172,7 +240,7 @@ class NatsSource(QueueSource):
             if gone:
                 log.warning("%s: group %r: %s silent for %.3g s: taking over its sessions",
                             self.name, self.group, ", ".join(gone), self.timeout)  # fmt: skip
-                self._handover.reassign()
+                self._reassign()
             await asyncio.sleep(self.heartbeat)
 
     async def _beat(self, msg: Any) -> None:
@@ -185,7 +253,7 @@ class NatsSource(QueueSource):
             return
         if self._handover.membership.heard(beat, time.monotonic()):
             log.info("%s: group %r: %s is %s", self.name, self.group, beat.member, beat.state)
-            self._handover.reassign()
+            self._reassign()
 
     async def _motion(self, msg: Any) -> None:
         assert self._handover is not None
@@ -196,6 +264,9 @@ class NatsSource(QueueSource):
             return  # (not ours to judge: the sink's consumers see it)
 
     async def _shutdown(self) -> None:
+        if self._resubscribing is not None:
+            with contextlib.suppress(Exception):
+                await self._resubscribing
         if self._fleet_task is not None:
             self._fleet_task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -221,21 +292,40 @@ class NatsSource(QueueSource):
             except Exception as exc:  # closing anyway
                 log.debug("%s: drain failed: %s", self.name, exc)
 
+    def _partition_known(self, session: str, token: str, subject: str) -> bool:
+        """Note ``session``'s partition from its subject; False (malformed) if the token
+        is not one of the ``partitions``."""
+        if self._part_of.get(session) is not None and str(self._part_of[session]) == token:
+            return True
+        assert self.partitions is not None
+        if not (token.isdigit() and int(token) < self.partitions):
+            self._malformed(f"partition {token!r} is not 0-{self.partitions - 1}", subject)
+            return False
+        if session not in self._part_of and len(self._part_of) >= 65536:
+            self._part_of.pop(next(iter(self._part_of)))
+        self._part_of[session] = int(token)
+        return True
+
     async def _message(self, msg: Any) -> None:
         received = time.perf_counter()
         self._stats.received += 1
         subject = msg.subject
         session = "default"
         if self._level is not None:
-            session = subject.split(".")[self._level]
+            tokens = subject.split(".")
+            session = tokens[self._level]
             if session not in self._last_time and (why := session_problem(session)):
                 self._malformed(why, subject)
+                return
+            if self._part_level is not None and not self._partition_known(
+                session, tokens[self._part_level], subject
+            ):
                 return
         role = OWN if self._handover is None else self._handover.role(session)
         if role == NONE:
             self._stats.foreign += 1
             return
-        if self._handover is None and self._foreign(session):
+        if self._handover is None and self.partitions is None and self._foreign(session):
             return
         data = msg.data
         if self._oversize(len(data), subject):

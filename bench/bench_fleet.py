@@ -1,0 +1,280 @@
+"""A partitioned fleet on one machine: many performers over NATS into K workers.
+
+    python bench/bench_fleet.py [--sessions 50] [--hz 120] [--seconds 10] [--workers 1,2]
+                                [--nodes 3] [--model MODEL] [--json OUT]
+
+A ``nats-server`` cluster of ``--nodes`` nodes on loopback ports (Debian's ``nats-server``),
+a sender process publishing ``--sessions`` performers at ``--hz`` (binary frames, as
+``bench_pipeline.py``'s MQTT load, on ``mocap.SESSION.frame`` via node 0), and for each K
+of ``--workers`` the fleet ``streamrec run --workers K`` runs (partition i/K each; K = 1:
+one pipeline in this process), its events back to JSON lines on ``/dev/null``.
+
+Reported per K, side by side in one run: frames sent / processed / lost, frames/s per
+worker, recognizer µs per frame, receipt-to-event latency p50 / p99, and **the engine
+hop**: a probe of the frames' size published every 10 ms on node 0 and received on the
+last node during the load, its one-way latency p50 / p99 (one process's clock). That is
+the latency the engine adds per frame over a capture system sending straight to one
+worker. The figures feed the 1,000-performer projection in docs/LIVE.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_pipeline import N_TAKES, _lat, _streams
+
+from streamrec.events import Frame
+from streamrec.formats import write_recording
+from streamrec.frame_codec import encode_binary_frame
+from streamrec.model import Model
+from streamrec.pipeline import PipelineStats, run_pipeline
+from streamrec.synth import session_seed, synthesize_session
+from streamrec.train import train
+from streamrec.urls import SessionJsonlSink, make_source
+
+PROBE_BYTES = 306  # a 24-marker binary frame
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_cluster(n: int) -> list[tuple[subprocess.Popen[bytes], int]]:
+    binary = shutil.which("nats-server") or shutil.which("nats-server", path="/usr/sbin")
+    if binary is None:
+        raise SystemExit("nats-server not found (apt-get install nats-server)")
+    ports = [free_port() for _ in range(n)]
+    routes = [free_port() for _ in range(n)]
+    out = []
+    for i in range(n):
+        args = [binary, "-a", "127.0.0.1", "-p", str(ports[i])]
+        if n > 1:
+            others = ",".join(f"nats://127.0.0.1:{routes[j]}" for j in range(n) if j != i)
+            args += ["-n", f"node{i}", "--cluster_name", "bench", "--cluster",
+                     f"nats://127.0.0.1:{routes[i]}", "--routes", others]  # fmt: skip
+        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        out.append((proc, ports[i]))
+    deadline = time.monotonic() + 10
+    for _, port in out:
+        while socket.socket().connect_ex(("127.0.0.1", port)) != 0:
+            if time.monotonic() > deadline:
+                raise SystemExit("nats-server did not start")
+            time.sleep(0.05)
+    time.sleep(0.5 if n > 1 else 0.0)  # routes form
+    return out
+
+
+# -- the sender (a separate process) ----------------------------------------------------
+
+
+def sender_main(server: str, folder: str, sessions: int, hz: float, seconds: float) -> None:
+    asyncio.run(_send(server, Path(folder), sessions, hz, seconds))
+
+
+async def _send(server: str, folder: Path, sessions: int, hz: float, seconds: float) -> None:
+    import nats
+
+    streams = _streams(folder, sessions, hz, seconds)
+    n = len(streams[0][1])
+    payloads = [[encode_binary_frame(Frame(name, t[k], pos[k], k)) for name, t, pos in streams]
+                for k in range(n)]  # fmt: skip
+    subjects = [f"mocap.{name}.frame" for name, _, _ in streams]
+    nc = await nats.connect(f"nats://{server}", pending_size=64 << 20)
+    print("ready", flush=True)
+    await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)  # go
+    sent = 0
+    period = 1.0 / hz
+    cpu0 = time.process_time()
+    t0 = time.perf_counter() + 0.05
+    for k in range(n):
+        for j in range(len(streams)):
+            due = t0 + (k + j / len(streams)) * period
+            wait = due - time.perf_counter()
+            if wait > 5e-4:
+                await asyncio.sleep(wait)
+            await nc.publish(subjects[j], payloads[k][j])
+            sent += 1
+        await asyncio.sleep(0)  # (the client's flusher)
+    await nc.flush()
+    wall = time.perf_counter() - t0
+    await nc.close()
+    print(json.dumps({"sent": sent, "cpu": time.process_time() - cpu0, "wall": wall}), flush=True)
+
+
+# -- the engine hop -----------------------------------------------------------------------
+
+
+async def probe(first: str, last: str, done: asyncio.Event) -> list[float]:
+    """One-way seconds of probes published on ``first`` every 10 ms, received on ``last``."""
+    import nats
+
+    pub = await nats.connect(f"nats://{first}")
+    sub = await nats.connect(f"nats://{last}")
+    got: list[float] = []
+
+    async def heard(msg: Any) -> None:
+        got.append(time.perf_counter() - float(msg.data[:24].decode()))
+
+    await sub.subscribe("bench.probe", cb=heard)
+    await sub.flush()
+    await asyncio.sleep(0.3)  # the subscription reaches every node
+    while not done.is_set():
+        stamp = f"{time.perf_counter():<24.9f}".encode()
+        await pub.publish("bench.probe", stamp + b"x" * (PROBE_BYTES - len(stamp)))
+        await pub.flush()
+        await asyncio.sleep(0.01)
+    await asyncio.sleep(0.2)
+    await pub.close()
+    await sub.close()
+    return got
+
+
+# -- one fleet ------------------------------------------------------------------------------
+
+
+async def fleet(
+    k: int, model_path: Path, model: Model, servers: list[str], folder: Path, args: Any
+) -> dict[str, Any]:
+    from streamrec.workers import run_workers
+
+    url = f"nats://{','.join(servers)}/mocap.*.frame?payload=binary"
+    stop = asyncio.Event()
+    sink = SessionJsonlSink(os.devnull)
+    if k == 1:
+        source = make_source(url, model.markers)
+        await source.start()
+        task = asyncio.create_task(run_pipeline(model, source, [sink], stop=stop))
+    else:
+        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        task = asyncio.create_task(
+            run_workers(k, str(model_path), url, [sink], stop, on_ready=ready.set_result)
+        )
+        await asyncio.wait_for(ready, 300)
+    await asyncio.sleep(0.5)  # every subscription on every node
+    sender = await asyncio.create_subprocess_exec(
+        sys.executable, __file__, "--sender", servers[0], str(folder), str(args.sessions),
+        str(args.hz), str(args.seconds),
+        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    assert sender.stdin is not None and sender.stdout is not None
+    assert (await sender.stdout.readline()).strip() == b"ready"
+    done = asyncio.Event()
+    hop = asyncio.create_task(probe(servers[0], servers[-1], done))
+    wall0 = time.perf_counter()
+    sender.stdin.write(b"go\n")
+    await sender.stdin.drain()
+    out, _ = await sender.communicate()
+    report = json.loads(out.decode().strip().splitlines()[-1])
+    done.set()
+    hops = np.array(await hop) * 1e3
+    await asyncio.sleep(3.0)  # drain
+    wall = time.perf_counter() - wall0
+    stop.set()
+    stats: PipelineStats = await task
+    if k == 1:
+        await source.close()
+    sent = int(report["sent"])
+    busy_s = stats.frames / max(wall - 3.0, 1e-9)
+    return {
+        "workers": k,
+        "sent": sent,
+        "processed": stats.frames,
+        "lost": sent - stats.frames,
+        "dropped_queue_full": stats.source.dropped,
+        "sessions": len(stats.sessions),
+        "motions": stats.motions,
+        "frames_per_s_per_worker": busy_s / k,
+        "recognizer_us_per_frame": (stats.frame_cost or 0.0) * 1e6,
+        "latency_ms": {key: (v * 1e3 if v is not None else None) for key, v in _lat(stats).items()},
+        "hop_ms": {
+            "p50": float(np.median(hops)) if hops.size else None,
+            "p99": float(np.percentile(hops, 99)) if hops.size else None,
+            "n": int(hops.size),
+        },
+        "sender_cpu_share": report["cpu"] / report["wall"],
+    }
+
+
+def show(r: dict[str, Any], offered: float) -> None:
+    lat, hop = r["latency_ms"], r["hop_ms"]
+
+    def ms(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
+
+    print(
+        f"  K={r['workers']}: sent {r['sent']}, processed {r['processed']}, lost {r['lost']} "
+        f"({r['lost'] / max(r['sent'], 1):.1%}; queue full {r['dropped_queue_full']}); "
+        f"{r['frames_per_s_per_worker']:.0f} frames/s per worker (offered {offered:g} in "
+        f"all); recognizer {r['recognizer_us_per_frame']:.0f} µs/frame (at most "
+        f"{1e6 / max(r['recognizer_us_per_frame'], 1e-9):.0f} frames/s per core); receipt -> event "
+        f"p50 {ms(lat['p50'])} p99 {ms(lat['p99'])} ms; engine hop p50 {ms(hop['p50'])} p99 "
+        f"{ms(hop['p99'])} ms ({hop['n']} probes)"
+    )
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--sender":
+        server, folder, sessions, hz, seconds = sys.argv[2:7]
+        sender_main(server, folder, int(sessions), float(hz), float(seconds))
+        return
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sessions", type=int, default=50)
+    ap.add_argument("--hz", type=float, default=120.0)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--workers", default="1,2", help="fleet sizes to run, e.g. 1,2,4")
+    ap.add_argument("--nodes", type=int, default=3, help="nats-server cluster nodes")
+    ap.add_argument("--model", help="a trained model (default: train one here)")
+    ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    args = ap.parse_args()
+    sizes = [int(x) for x in args.workers.split(",")]
+    cluster = start_cluster(args.nodes)
+    servers = [f"127.0.0.1:{port}" for _, port in cluster]
+    results: dict[str, Any] = {"cpus": os.cpu_count(), "nodes": args.nodes, "fleets": []}
+    try:
+        with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+            folder = Path(tmp)
+            if args.model:
+                model = Model.load(args.model)
+            else:
+                takes = [synthesize_session(session_seed(0, i)) for i in range(4)]
+                model = train(takes)
+            model_path = folder / "model.npz"
+            model.save(model_path)
+            for k in range(N_TAKES):
+                write_recording(folder / f"take_{k}.npz", synthesize_session(session_seed(1, k))[0])
+            offered = args.sessions * args.hz
+            print(
+                f"{args.sessions} performers x {args.hz:g} Hz = {offered:g} frames/s over a "
+                f"{args.nodes}-node NATS cluster, {args.seconds:g} s; {os.cpu_count()} CPUs"
+            )
+            for k in sizes:
+                r = asyncio.run(fleet(k, model_path, model, servers, folder, args))
+                results["fleets"].append(r)
+                show(r, offered)
+    finally:
+        for proc, _ in cluster:
+            proc.terminate()
+            proc.wait(5)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
