@@ -1,18 +1,24 @@
 """A partitioned fleet on one machine: many performers over NATS into K workers.
 
     python bench/bench_fleet.py [--sessions 50] [--hz 120] [--seconds 10] [--workers 1,2]
-                                [--nodes 3] [--model MODEL] [--json OUT]
+                                [--nodes 3] [--assign hash,partitions] [--model MODEL]
+                                [--json OUT]
 
 A ``nats-server`` cluster of ``--nodes`` nodes on loopback ports (Debian's ``nats-server``),
 a sender process publishing ``--sessions`` performers at ``--hz`` (binary frames, as
 ``bench_pipeline.py``'s MQTT load, on ``mocap.SESSION.frame`` via node 0), and for each K
 of ``--workers`` the fleet ``streamrec run --workers K`` runs (partition i/K each; K = 1:
-one pipeline in this process), its events back to JSON lines on ``/dev/null``.
+one pipeline in this process), its events back to JSON lines on ``/dev/null``. Two ways
+to split the sessions (``--assign``): ``hash``, every worker receives every frame and
+skips the others' sessions (CRC-32 of the name); ``partitions``, the servers' subject
+mapping (of ``pmocap.SESSION.frame``, which the sender then publishes) puts each session
+in one of 256 partitions and each worker subscribes to its own only (docs/LIVE.md).
 
-Reported per K, side by side in one run: frames sent / processed / lost, frames/s per
-worker, recognizer µs per frame, receipt-to-event latency p50 / p99, and **the engine
-hop**: a probe of the frames' size published every 10 ms on node 0 and received on the
-last node during the load, its one-way latency p50 / p99 (one process's clock). That is
+Reported per K and way, side by side in one run: frames sent / processed / lost, frames/s
+per worker, each worker's CPU (share of one core), recognizer µs per frame,
+receipt-to-event latency p50 / p99, and **the engine hop**: a probe of the frames' size
+published every 10 ms on node 0 and received on the last node during the load, its
+one-way latency p50 / p99 (one process's clock). That is
 the latency the engine adds per frame over a capture system sending straight to one
 worker. The figures feed the 1,000-performer projection in docs/LIVE.md.
 """
@@ -35,7 +41,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_pipeline import N_TAKES, _lat, _streams
+from bench_pipeline import N_TAKES, _lat, _streams, proc_cpu, self_cpu
 
 from streamrec.events import Frame
 from streamrec.formats import write_recording
@@ -55,15 +61,25 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_cluster(n: int) -> list[tuple[subprocess.Popen[bytes], int]]:
+PARTITIONS = 256
+MAPPING = (
+    'mappings = { "pmocap.*.frame": "part.{{partition(P,1)}}.{{wildcard(1)}}.frame" }'.replace(
+        "P", str(PARTITIONS)
+    )
+)
+
+
+def start_cluster(n: int, folder: Path) -> list[tuple[subprocess.Popen[bytes], int]]:
     binary = shutil.which("nats-server") or shutil.which("nats-server", path="/usr/sbin")
     if binary is None:
         raise SystemExit("nats-server not found (apt-get install nats-server)")
     ports = [free_port() for _ in range(n)]
     routes = [free_port() for _ in range(n)]
     out = []
+    conf = folder / "nats.conf"
+    conf.write_text(MAPPING + "\n")
     for i in range(n):
-        args = [binary, "-a", "127.0.0.1", "-p", str(ports[i])]
+        args = [binary, "-c", str(conf), "-a", "127.0.0.1", "-p", str(ports[i])]
         if n > 1:
             others = ",".join(f"nats://127.0.0.1:{routes[j]}" for j in range(n) if j != i)
             args += ["-n", f"node{i}", "--cluster_name", "bench", "--cluster",
@@ -83,18 +99,22 @@ def start_cluster(n: int) -> list[tuple[subprocess.Popen[bytes], int]]:
 # -- the sender (a separate process) ----------------------------------------------------
 
 
-def sender_main(server: str, folder: str, sessions: int, hz: float, seconds: float) -> None:
-    asyncio.run(_send(server, Path(folder), sessions, hz, seconds))
+def sender_main(
+    server: str, folder: str, sessions: int, hz: float, seconds: float, prefix: str
+) -> None:
+    asyncio.run(_send(server, Path(folder), sessions, hz, seconds, prefix))
 
 
-async def _send(server: str, folder: Path, sessions: int, hz: float, seconds: float) -> None:
+async def _send(
+    server: str, folder: Path, sessions: int, hz: float, seconds: float, prefix: str
+) -> None:
     import nats
 
     streams = _streams(folder, sessions, hz, seconds)
     n = len(streams[0][1])
     payloads = [[encode_binary_frame(Frame(name, t[k], pos[k], k)) for name, t, pos in streams]
                 for k in range(n)]  # fmt: skip
-    subjects = [f"mocap.{name}.frame" for name, _, _ in streams]
+    subjects = [f"{prefix}.{name}.frame" for name, _, _ in streams]
     nc = await nats.connect(f"nats://{server}", pending_size=64 << 20)
     print("ready", flush=True)
     await asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)  # go
@@ -148,12 +168,34 @@ async def probe(first: str, last: str, done: asyncio.Event) -> list[float]:
 # -- one fleet ------------------------------------------------------------------------------
 
 
+def worker_cpu() -> dict[int, float]:
+    """CPU seconds so far of this process's worker processes (Linux)."""
+    import multiprocessing
+
+    out = {}
+    for child in multiprocessing.active_children():
+        if child.pid is not None and (cpu := proc_cpu(child.pid)) is not None:
+            out[child.pid] = cpu
+    return out
+
+
 async def fleet(
-    k: int, model_path: Path, model: Model, servers: list[str], folder: Path, args: Any
+    k: int,
+    assign: str,
+    model_path: Path,
+    model: Model,
+    servers: list[str],
+    folder: Path,
+    args: Any,
 ) -> dict[str, Any]:
     from streamrec.workers import run_workers
 
-    url = f"nats://{','.join(servers)}/mocap.*.frame?payload=binary"
+    subject = (
+        "mocap.*.frame?payload=binary"
+        if assign == "hash"
+        else f"part.*.*.frame?payload=binary&partitions={PARTITIONS}"
+    )
+    url = f"nats://{','.join(servers)}/{subject}"
     stop = asyncio.Event()
     sink = SessionJsonlSink(os.devnull)
     if k == 1:
@@ -169,7 +211,7 @@ async def fleet(
     await asyncio.sleep(0.5)  # every subscription on every node
     sender = await asyncio.create_subprocess_exec(
         sys.executable, __file__, "--sender", servers[0], str(folder), str(args.sessions),
-        str(args.hz), str(args.seconds),
+        str(args.hz), str(args.seconds), "mocap" if assign == "hash" else "pmocap",
         stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
     )  # fmt: skip
     assert sender.stdin is not None and sender.stdout is not None
@@ -177,6 +219,7 @@ async def fleet(
     done = asyncio.Event()
     hop = asyncio.create_task(probe(servers[0], servers[-1], done))
     wall0 = time.perf_counter()
+    cpu0 = worker_cpu() if k > 1 else {0: self_cpu()}
     sender.stdin.write(b"go\n")
     await sender.stdin.drain()
     out, _ = await sender.communicate()
@@ -185,6 +228,8 @@ async def fleet(
     hops = np.array(await hop) * 1e3
     await asyncio.sleep(3.0)  # drain
     wall = time.perf_counter() - wall0
+    cpu1 = worker_cpu() if k > 1 else {0: self_cpu()}
+    shares = [(cpu1[p] - cpu0[p]) / wall for p in cpu0 if p in cpu1]
     stop.set()
     stats: PipelineStats = await task
     if k == 1:
@@ -193,6 +238,8 @@ async def fleet(
     busy_s = stats.frames / max(wall - 3.0, 1e-9)
     return {
         "workers": k,
+        "assign": assign,
+        "worker_cpu_share": float(np.mean(shares)) if shares else None,
         "sent": sent,
         "processed": stats.frames,
         "lost": sent - stats.frames,
@@ -217,21 +264,22 @@ def show(r: dict[str, Any], offered: float) -> None:
     def ms(v: float | None) -> str:
         return "-" if v is None else f"{v:.2f}"
 
+    cost = r["recognizer_us_per_frame"]
     print(
-        f"  K={r['workers']}: sent {r['sent']}, processed {r['processed']}, lost {r['lost']} "
-        f"({r['lost'] / max(r['sent'], 1):.1%}; queue full {r['dropped_queue_full']}); "
-        f"{r['frames_per_s_per_worker']:.0f} frames/s per worker (offered {offered:g} in "
-        f"all); recognizer {r['recognizer_us_per_frame']:.0f} µs/frame (at most "
-        f"{1e6 / max(r['recognizer_us_per_frame'], 1e-9):.0f} frames/s per core); receipt -> event "
-        f"p50 {ms(lat['p50'])} p99 {ms(lat['p99'])} ms; engine hop p50 {ms(hop['p50'])} p99 "
-        f"{ms(hop['p99'])} ms ({hop['n']} probes)"
+        f"  K={r['workers']} {r['assign']:<10}: sent {r['sent']}, processed "
+        f"{r['processed']}, lost {r['lost']} ({r['lost'] / max(r['sent'], 1):.1%}; queue "
+        f"full {r['dropped_queue_full']}); {r['frames_per_s_per_worker']:.0f} frames/s per "
+        f"worker (offered {offered:g} in all), worker CPU {r['worker_cpu_share'] or 0:.0%} "
+        f"of a core; recognizer {cost:.0f} µs/frame (at most {1e6 / max(cost, 1e-9):.0f} "
+        f"frames/s per core); receipt -> event p50 {ms(lat['p50'])} p99 {ms(lat['p99'])} "
+        f"ms; engine hop p50 {ms(hop['p50'])} p99 {ms(hop['p99'])} ms ({hop['n']} probes)"
     )
 
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--sender":
-        server, folder, sessions, hz, seconds = sys.argv[2:7]
-        sender_main(server, folder, int(sessions), float(hz), float(seconds))
+        server, folder, sessions, hz, seconds, prefix = sys.argv[2:8]
+        sender_main(server, folder, int(sessions), float(hz), float(seconds), prefix)
         return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sessions", type=int, default=50)
@@ -239,16 +287,17 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--workers", default="1,2", help="fleet sizes to run, e.g. 1,2,4")
     ap.add_argument("--nodes", type=int, default=3, help="nats-server cluster nodes")
+    ap.add_argument("--assign", default="hash,partitions", help="hash, partitions or both")
     ap.add_argument("--model", help="a trained model (default: train one here)")
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     args = ap.parse_args()
     sizes = [int(x) for x in args.workers.split(",")]
-    cluster = start_cluster(args.nodes)
-    servers = [f"127.0.0.1:{port}" for _, port in cluster]
     results: dict[str, Any] = {"cpus": os.cpu_count(), "nodes": args.nodes, "fleets": []}
-    try:
-        with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
-            folder = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+        folder = Path(tmp)
+        cluster = start_cluster(args.nodes, folder)
+        servers = [f"127.0.0.1:{port}" for _, port in cluster]
+        try:
             if args.model:
                 model = Model.load(args.model)
             else:
@@ -264,13 +313,14 @@ def main() -> None:
                 f"{args.nodes}-node NATS cluster, {args.seconds:g} s; {os.cpu_count()} CPUs"
             )
             for k in sizes:
-                r = asyncio.run(fleet(k, model_path, model, servers, folder, args))
-                results["fleets"].append(r)
-                show(r, offered)
-    finally:
-        for proc, _ in cluster:
-            proc.terminate()
-            proc.wait(5)
+                for assign in args.assign.split(","):
+                    r = asyncio.run(fleet(k, assign, model_path, model, servers, folder, args))
+                    results["fleets"].append(r)
+                    show(r, offered)
+        finally:
+            for proc, _ in cluster:
+                proc.terminate()
+                proc.wait(5)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
         print(f"wrote {args.json}")
