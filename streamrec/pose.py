@@ -115,7 +115,9 @@ class PoseStates:
             return []
         if self._origin is None:
             self._origin = float(times[0])
-        if times[0] < self._last_time or (n > 1 and np.any(np.diff(times) < 0)):
+        if n == 1:  # (live frames one by one: the same steps without the array work)
+            return self._update_one(positions, float(times[0]))
+        if times[0] < self._last_time or np.any(np.diff(times) < 0):
             raise InputError("pose input times must not decrease")
         self._last_time = float(times[-1])
         step = self.options.step_s
@@ -131,6 +133,21 @@ class PoseStates:
                 self._open = k
             last = firsts[g + 1] if g + 1 < len(firsts) else n
             self._frames.append(positions[first:last])
+        return out
+
+    def _update_one(self, positions: np.ndarray, time: float) -> list[PoseStep]:
+        """:meth:`update_block` of one frame (the same float operations, in Python)."""
+        if time < self._last_time:
+            raise InputError("pose input times must not decrease")
+        self._last_time = time
+        assert self._origin is not None
+        k = max(0, math.ceil((time - self._origin) / self.options.step_s - TIME_EPS))
+        out: list[PoseStep] = []
+        if k != self._open:
+            if self._open >= 0:
+                self._close(out, 0, k)
+            self._open = k
+        self._frames.append(positions)
         return out
 
     def flush(self) -> list[PoseStep]:
