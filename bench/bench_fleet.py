@@ -182,6 +182,7 @@ def worker_cpu() -> dict[int, float]:
 async def fleet(
     k: int,
     assign: str,
+    nodes: list[int],
     model_path: Path,
     model: Model,
     servers: list[str],
@@ -220,6 +221,7 @@ async def fleet(
     hop = asyncio.create_task(probe(servers[0], servers[-1], done))
     wall0 = time.perf_counter()
     cpu0 = worker_cpu() if k > 1 else {0: self_cpu()}
+    node0 = [proc_cpu(pid) or 0.0 for pid in nodes]
     sender.stdin.write(b"go\n")
     await sender.stdin.drain()
     out, _ = await sender.communicate()
@@ -230,6 +232,7 @@ async def fleet(
     wall = time.perf_counter() - wall0
     cpu1 = worker_cpu() if k > 1 else {0: self_cpu()}
     shares = [(cpu1[p] - cpu0[p]) / wall for p in cpu0 if p in cpu1]
+    node_shares = [((proc_cpu(pid) or 0.0) - c) / wall for pid, c in zip(nodes, node0, strict=True)]
     stop.set()
     stats: PipelineStats = await task
     if k == 1:
@@ -240,6 +243,7 @@ async def fleet(
         "workers": k,
         "assign": assign,
         "worker_cpu_share": float(np.mean(shares)) if shares else None,
+        "nats_cpu_share": node_shares,
         "sent": sent,
         "processed": stats.frames,
         "lost": sent - stats.frames,
@@ -265,12 +269,14 @@ def show(r: dict[str, Any], offered: float) -> None:
         return "-" if v is None else f"{v:.2f}"
 
     cost = r["recognizer_us_per_frame"]
+    nodes = "/".join(f"{c:.0%}" for c in r["nats_cpu_share"])
     print(
         f"  K={r['workers']} {r['assign']:<10}: sent {r['sent']}, processed "
         f"{r['processed']}, lost {r['lost']} ({r['lost'] / max(r['sent'], 1):.1%}; queue "
         f"full {r['dropped_queue_full']}); {r['frames_per_s_per_worker']:.0f} frames/s per "
         f"worker (offered {offered:g} in all), worker CPU {r['worker_cpu_share'] or 0:.0%} "
-        f"of a core; recognizer {cost:.0f} µs/frame (at most {1e6 / max(cost, 1e-9):.0f} "
+        f"of a core, NATS nodes {nodes}; recognizer {cost:.0f} µs/frame (at most "
+        f"{1e6 / max(cost, 1e-9):.0f} "
         f"frames/s per core); receipt -> event p50 {ms(lat['p50'])} p99 {ms(lat['p99'])} "
         f"ms; engine hop p50 {ms(hop['p50'])} p99 {ms(hop['p99'])} ms ({hop['n']} probes)"
     )
@@ -297,6 +303,7 @@ def main() -> None:
         folder = Path(tmp)
         cluster = start_cluster(args.nodes, folder)
         servers = [f"127.0.0.1:{port}" for _, port in cluster]
+        pids = [proc.pid for proc, _ in cluster]
         try:
             if args.model:
                 model = Model.load(args.model)
@@ -314,7 +321,9 @@ def main() -> None:
             )
             for k in sizes:
                 for assign in args.assign.split(","):
-                    r = asyncio.run(fleet(k, assign, model_path, model, servers, folder, args))
+                    r = asyncio.run(
+                        fleet(k, assign, pids, model_path, model, servers, folder, args)
+                    )
                     results["fleets"].append(r)
                     show(r, offered)
         finally:
