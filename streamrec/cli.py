@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -263,6 +264,16 @@ def cmd_plot(args: argparse.Namespace) -> int:
 EXIT_UNDELIVERED = 3
 
 
+def _workers(text: str) -> int | str:
+    """``--workers``: a whole number, or ``auto``."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a whole number or auto, got {text!r}") from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     import asyncio
     import logging
@@ -286,6 +297,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--max-sessions must be at least 1, got {args.max_sessions}")
     source_url = parse_source(args.source)
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
+    if args.workers == "auto":
+        cores = os.cpu_count() or 1
+        many = source_url.scheme in ("osc", "mqtt", "mqtts", "nats")
+        args.workers = cores if many and not any(u.scheme == "record" for u in sink_urls) else 1
     if not args.workers >= 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
     if args.workers > 1 and source_url.scheme not in ("osc", "mqtt", "mqtts", "nats"):
@@ -587,12 +602,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--workers",
-        type=int,
-        default=1,
+        type=_workers,
+        default="auto",
         metavar="N",
         help="worker processes, each session on one: an osc:// source's port shared "
-        "(SO_REUSEPORT keeps each sender on one worker), an mqtt:// source's sessions "
-        "split by a stable hash; their events reach the sinks as one stream (default 1)",
+        "(SO_REUSEPORT keeps each sender on one worker), an mqtt:// or nats:// source's "
+        "sessions split by a stable hash; their events reach the sinks as one stream "
+        "(default auto: one per core for osc, mqtt and nats sources without a record: "
+        "sink, else 1)",
     )
     p.add_argument(
         "--max-sessions",

@@ -39,12 +39,12 @@ import secrets
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import aiomqtt
 from paho.mqtt.reasoncodes import ReasonCode
 
-from ..errors import ConfigError
+from ..errors import ConfigError, SourceError
 from ..frame_codec import FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..mqtt_security import MqttSecurity, fatal_connect_error
@@ -219,9 +219,20 @@ class MqttSource(QueueSource):
         return self._connected.is_set()
 
     async def wait_connected(self, timeout: float | None = None) -> None:
-        """Wait until connected and subscribed (``TimeoutError`` after ``timeout`` s)."""
+        """Wait until connected and subscribed (``TimeoutError`` after ``timeout`` s); the
+        source's :class:`~streamrec.errors.SourceError` at once if it gave up first (a
+        broker that never answered within ``connect_timeout``, a refused login)."""
         async with asyncio.timeout(timeout):
-            await self._connected.wait()
+            connected = asyncio.ensure_future(self._connected.wait())
+            try:
+                waits: set[asyncio.Future[Any]] = {connected}
+                if self._task is not None:
+                    waits.add(self._task)
+                await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                connected.cancel()
+        if not self._connected.is_set():
+            raise self._error or SourceError(f"{self.name}: the connection task ended")
 
     def forget(self, session: str) -> None:
         """Forget the last frame time of ``session`` (for a sender that restarted its
