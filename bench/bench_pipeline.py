@@ -5,8 +5,9 @@
                                    [--json OUT]
 
 1. A model: ``--model`` or one trained here on 4 synthetic sessions (all 17 exercises, or
-   ``--exercises``). Its cost per frame is measured offline first: ``Recognizer.update``
-   frame by frame over a held-back session (mean, p99, max µs per frame).
+   ``--exercises``). Its cost per frame is measured offline first, the peer of the
+   pipeline's: ``Recognizer.update`` on the very frames the load will send, in its order,
+   one recognizer per performer (mean, p99, max µs per frame).
 2. Load: ``--sessions`` performers at ``--hz`` each (50 x 120 Hz = 6,000 frames/s), for
    ``--seconds``, from a sender in another process. Each performer plays a held-back
    synthetic session (24 markers; real motion, so the recognizer does real work) from
@@ -51,7 +52,6 @@ from streamrec.model import Model
 from streamrec.osc_codec import FlatCodec
 from streamrec.pipeline import PipelineStats, PipelineStatus, run_pipeline
 from streamrec.recognizer import Recognizer
-from streamrec.recording import Recording
 from streamrec.synth import session_seed, synthesize_session
 from streamrec.train import train
 from streamrec.urls import SessionJsonlSink, make_source
@@ -344,17 +344,23 @@ def _lat(stats: PipelineStats) -> dict[str, float | None]:
     return {"p50": h.quantile(0.5), "p99": h.quantile(0.99), "max": h.max or None}
 
 
-def offline_cost(model: Model, rec: Recording) -> dict[str, float]:
-    """µs per ``Recognizer.update`` call over a whole session, frame by frame."""
-    r = Recognizer(model)
-    r.update_block(rec.positions[:50], rec.times[:50])  # warm-up (numba)
-    r = Recognizer(model)
-    cost = np.empty(rec.n_frames)
-    for i in range(rec.n_frames):
-        t = time.perf_counter()
-        r.update(rec.positions[i], rec.times[i])
-        cost[i] = time.perf_counter() - t
-    cost *= 1e6
+def offline_cost(
+    model: Model, folder: Path, sessions: int, hz: float, seconds: float
+) -> dict[str, float]:
+    """µs per ``Recognizer.update`` call on the very frames the load sends, in its order
+    (one recognizer per performer, frames round-robin), without any pipeline."""
+    streams = _streams(folder, sessions, hz, seconds)
+    warm = Recognizer(model)
+    warm.update_block(streams[0][2][:50], np.asarray(streams[0][1][:50]))  # (numba)
+    recognizers = [Recognizer(model) for _ in streams]
+    n = len(streams[0][1])
+    cost = np.empty((n, len(streams)))
+    for k in range(n):
+        for j, (_, times, pos) in enumerate(streams):
+            t = time.perf_counter()
+            recognizers[j].update(pos[k], times[k])
+            cost[k, j] = time.perf_counter() - t
+    cost = cost.ravel() * 1e6
     return {
         "mean": float(cost.mean()),
         "p50": float(np.median(cost)),
@@ -364,7 +370,7 @@ def offline_cost(model: Model, rec: Recording) -> dict[str, float]:
     }
 
 
-def print_result(r: dict[str, Any], sessions: int, hz: float) -> None:
+def print_result(r: dict[str, Any], sessions: int, hz: float, offline: float) -> None:
     lat = r["latency_ms"]
 
     def ms(v: float | None) -> str:
@@ -394,9 +400,10 @@ def print_result(r: dict[str, Any], sessions: int, hz: float) -> None:
     )
     broker = r["broker_cpu_share"]
     print(
-        f"  recognizer {r['recognizer_us_per_frame']:.0f} µs/frame; largest batch "
-        f"{r['max_batch']}; CPU (share of one core): receiver {r['receiver_cpu_share']:.0%}, "
-        f"sender {r['sender_cpu_share']:.0%}"
+        f"  recognizer {r['recognizer_us_per_frame']:.0f} µs/frame "
+        f"({r['recognizer_us_per_frame'] / offline:.2f}x offline on the same frames); "
+        f"largest batch {r['max_batch']}; CPU (share of one core): receiver "
+        f"{r['receiver_cpu_share']:.0%}, sender {r['sender_cpu_share']:.0%}"
         + (f", broker {broker:.0%}" if broker is not None else "")
     )
 
@@ -445,10 +452,11 @@ def main() -> None:
         ]
         for k, rec in enumerate(held):
             write_recording(folder / f"take_{k}.npz", rec)
-        cost = offline_cost(model, held[0])
+        cost = offline_cost(model, folder, args.sessions, args.hz, args.seconds)
         results["offline_us_per_frame"] = cost
         print(
-            f"recognizer offline, frame by frame over a {held[0].duration:.0f} s session: mean "
+            f"recognizer offline on the same frames in the same order ({args.sessions} "
+            f"recognizers, frame by frame, no pipeline): mean "
             f"{cost['mean']:.0f} µs, p50 {cost['p50']:.0f} µs, p99 {cost['p99']:.0f} µs, max "
             f"{cost['max']:.0f} µs per frame -> at most {cost['capacity_fps']:.0f} frames/s "
             f"on one core (offered: {args.sessions * args.hz:g})"
@@ -456,7 +464,7 @@ def main() -> None:
         for transport in args.transport.split(","):
             r = asyncio.run(load(transport, model, folder, args.sessions, args.hz, args.seconds))
             results[transport] = r
-            print_result(r, args.sessions, args.hz)
+            print_result(r, args.sessions, args.hz, cost["mean"])
         if args.workers > 1:
             w = asyncio.run(
                 load_workers(args.workers, model, folder, args.sessions, args.hz, args.seconds)

@@ -643,14 +643,18 @@ class _Pipeline:
             losses=self._losses_now(kernel),
         )
 
-    def _session(self, name: str, items: list[_Item]) -> _Session:
+    def _session(
+        self, name: str, items: list[_Item], batch_last: dict[str, int] | None = None
+    ) -> _Session:
         """The live session ``name``, now the most recently active; a new one (with a new
         recognizer) evicts the least recently active beyond ``max_sessions``, its pending
-        decisions flushed into ``items`` first."""
+        decisions flushed into ``items`` first. Within a batch, recency is the batch's
+        order: a session with frames in it (``batch_last``: its last frame's index) goes
+        only after every other, the one whose last frame came first first."""
         s = self._live.pop(name, None)
         if s is None:
             if len(self._live) >= self.max_sessions:
-                self._evict(next(iter(self._live)), items)
+                self._evict(self._least_recent(batch_last or {}), items)
             stats = self.stats.sessions.get(name)
             if stats is None:
                 stats = self._new_stats(name)
@@ -660,6 +664,12 @@ class _Pipeline:
             log.info("session %r: new recognizer", name)
         self._live[name] = s
         return s
+
+    def _least_recent(self, batch_last: dict[str, int]) -> str:
+        for other in self._live:
+            if other not in batch_last:
+                return other
+        return min(self._live, key=lambda other: batch_last[other])
 
     def _new_stats(self, name: str) -> SessionStats:
         book = self.stats.sessions
@@ -796,8 +806,10 @@ class _Pipeline:
     async def _process(self, batch: list[Frame]) -> None:
         self.stats.max_batch = max(self.stats.max_batch, len(batch))
         groups: dict[str, list[Frame]] = {}
-        for frame in batch:
+        batch_last: dict[str, int] = {}
+        for i, frame in enumerate(batch):
             groups.setdefault(frame.session, []).append(frame)
+            batch_last[frame.session] = i
         items: list[_Item] = []
         fed: list[Frame] = []
         for name, frames in groups.items():
@@ -813,7 +825,7 @@ class _Pipeline:
                     self._reject(known, name, (frame,), why)
             if not good:  # (frames that cannot be taken make no session, evict none)
                 continue
-            s = self._session(name, items)
+            s = self._session(name, items, batch_last)
             s.last_time = last
             rec = s.recognizer
             first = rec.n_frames

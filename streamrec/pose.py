@@ -21,12 +21,17 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
 
 from .body_states import TIME_EPS
 from .errors import ConfigError, InputError
+
+#: Blocks of at most this many frames take the frame-by-frame path (numpy's per-call cost
+#: exceeds the work there).
+SMALL_BLOCK = 16
 
 
 @dataclass(frozen=True)
@@ -115,8 +120,13 @@ class PoseStates:
             return []
         if self._origin is None:
             self._origin = float(times[0])
-        if n == 1:  # (live frames one by one: the same steps without the array work)
-            return self._update_one(positions, float(times[0]))
+        if n <= SMALL_BLOCK:  # (live frames, a few at a time: the same steps, no array work)
+            if n > 1 and any(b < a for a, b in pairwise(times.tolist())):
+                raise InputError("pose input times must not decrease")
+            steps: list[PoseStep] = []
+            for i in range(n):
+                steps += self._update_one(positions[i : i + 1], float(times[i]), i)
+            return steps
         if times[0] < self._last_time or np.any(np.diff(times) < 0):
             raise InputError("pose input times must not decrease")
         self._last_time = float(times[-1])
@@ -135,8 +145,9 @@ class PoseStates:
             self._frames.append(positions[first:last])
         return out
 
-    def _update_one(self, positions: np.ndarray, time: float) -> list[PoseStep]:
-        """:meth:`update_block` of one frame (the same float operations, in Python)."""
+    def _update_one(self, positions: np.ndarray, time: float, index: int = 0) -> list[PoseStep]:
+        """:meth:`update_block` of one frame (the same float operations, in Python), the
+        block's frame ``index``."""
         if time < self._last_time:
             raise InputError("pose input times must not decrease")
         self._last_time = time
@@ -145,7 +156,7 @@ class PoseStates:
         out: list[PoseStep] = []
         if k != self._open:
             if self._open >= 0:
-                self._close(out, 0, k)
+                self._close(out, index, k)
             self._open = k
         self._frames.append(positions)
         return out

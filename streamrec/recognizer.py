@@ -288,16 +288,24 @@ class Recognizer:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return []
-        if t.size == 1:  # one frame (update): the same checks on Python floats
-            x = float(t[0])
-            if not math.isfinite(x):
-                raise InputError(f"frame time {x!r} is not finite")
+        if t.size <= 16:  # live frames, a few at a time: the same checks on Python floats
+            xs = t.tolist()
+            for x in xs:
+                if not math.isfinite(x):
+                    raise InputError(f"frame time {x!r} is not finite")
+            cuts = []
             last = self._last_t
-            take = last is not None and is_new_take(last, x, self.max_gap, self.back_gap)
-            if last is not None and not take and x <= last:
-                raise InputError(f"frame time {x:.6f} s does not increase (previous {last:.6f} s)")
-            self._last_t = x
-            return [0] if take else []
+            for i, x in enumerate(xs):
+                take = last is not None and is_new_take(last, x, self.max_gap, self.back_gap)
+                if last is not None and not take and x <= last:
+                    raise InputError(
+                        f"frame time {x:.6f} s does not increase (previous {last:.6f} s)"
+                    )
+                if take:
+                    cuts.append(i)
+                last = x
+            self._last_t = last
+            return cuts
         if not np.isfinite(t).all():
             i = int(np.flatnonzero(~np.isfinite(t))[0])
             raise InputError(f"frame time {t[i]!r} is not finite")

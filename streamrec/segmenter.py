@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -193,9 +194,16 @@ class Segmenter:
         if t.size == 0:
             return
         first = float(t[0])
-        if not (math.isfinite(first) if t.size == 1 else np.all(np.isfinite(t))):
+        if t.size <= 16:  # (live frames: Python floats cost less than numpy's calls)
+            xs = t.tolist()
+            finite = all(math.isfinite(x) for x in xs)
+            rising = all(b > a for a, b in pairwise(xs))
+        else:
+            finite = bool(np.all(np.isfinite(t)))
+            rising = not np.any(np.diff(t) <= 0)
+        if not finite:
             raise InputError("frame times must be finite numbers")
-        if first <= self._last_time or (t.size > 1 and np.any(np.diff(t) <= 0)):
+        if first <= self._last_time or not rising:
             raise InputError(
                 f"frame times must increase (last time {self._last_time:.6f} s, "
                 f"got {first:.6f} s ...)"

@@ -119,17 +119,18 @@ def test_frame_by_frame_equals_one_call(model, held_out, method) -> None:
     assert [key(e) for e in stream] == [key(e) for e in batch]
 
 
+@pytest.mark.parametrize("most", [20, 900])  # (a live pipeline's few frames; big blocks)
 @pytest.mark.parametrize(
     "opts", [{"method": "pose"}, {"method": "body"}, {"method": "parts", "parts_events": True}]
 )
-def test_random_blocks_equal_one_call(model, held_out, opts) -> None:
+def test_random_blocks_equal_one_call(model, held_out, opts, most) -> None:
     rec, _ = held_out
     batch = recognize(model, rec.positions, rec.times, **opts)
     r = Recognizer(model, **opts)
     rng = np.random.default_rng(1)
     out, i = [], 0
     while i < rec.n_frames:
-        n = int(rng.integers(1, 900))
+        n = int(rng.integers(1, most))
         out.extend(r.update_block(rec.positions[i : i + n], rec.times[i : i + n]))
         i += n
     out.extend(r.flush())

@@ -57,12 +57,18 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+#: Datagrams read after one the event loop delivered, at most (then other tasks run).
+DRAIN_DATAGRAMS = 256
+RECV_BYTES = 65536  # (the largest UDP payload, and a byte more)
+
+
 class _Protocol(asyncio.DatagramProtocol):
     def __init__(self, source: OscSource) -> None:
         self._source = source
 
     def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
         self._source._datagram(data, addr)
+        self._source._drain()
 
     def error_received(self, exc: Exception) -> None:
         self._source._transport_error(exc)
@@ -155,6 +161,7 @@ class OscSource(QueueSource):
         self._requested_port = port
         self._bound_port: int | None = None
         self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
 
     @property
     def port(self) -> int:
@@ -174,22 +181,18 @@ class OscSource(QueueSource):
     async def _open(self) -> None:
         loop = asyncio.get_running_loop()
         try:
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self),
-                local_addr=(self.host, self._requested_port),
-                reuse_port=self.reuse_port or None,
-            )
+            sock = await self._bind(loop)
+            transport, _ = await loop.create_datagram_endpoint(lambda: _Protocol(self), sock=sock)
         except OSError as exc:
             reason = exc.strerror or str(exc)
             raise SourceError(
                 f"OSC source cannot listen on UDP {self.host}:{self._requested_port}: {reason}"
             ) from exc
         self._transport = transport
-        sock = transport.get_extra_info("socket")
-        if sock is not None:
-            with contextlib.suppress(OSError):  # a platform without the option
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer)
-            self._bound_port = int(sock.getsockname()[1])
+        self._sock = sock
+        with contextlib.suppress(OSError):  # a platform without the option
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer)
+        self._bound_port = int(sock.getsockname()[1])
         log.info("%s listening (%d markers)", self.name, len(self.markers))
         if not is_loopback(self.host):
             log.warning(
@@ -204,6 +207,39 @@ class OscSource(QueueSource):
         if self.qtm is not None:
             self._qtm_task = asyncio.create_task(self._qtm_handshake(), name="qtm-handshake")
 
+    async def _bind(self, loop: asyncio.AbstractEventLoop) -> socket.socket:
+        """The UDP socket on ``host:port`` (``SO_REUSEPORT`` for ``reuse_port``)."""
+        infos = await loop.getaddrinfo(self.host, self._requested_port, type=socket.SOCK_DGRAM)
+        family, kind, proto, _, addr = infos[0]
+        sock = socket.socket(family, kind, proto)
+        try:
+            if self.reuse_port:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.bind(addr)
+            sock.setblocking(False)
+        except OSError:
+            sock.close()
+            raise
+        return sock
+
+    def _drain(self) -> None:
+        """After a datagram, the ones already waiting in the socket (up to
+        ``DRAIN_DATAGRAMS``): read in one go instead of one per turn of the event loop,
+        so a receiver that falls behind finds them on its queue, where the pipeline takes
+        a session's frames together, rather than in the kernel's buffer, which drops."""
+        sock = self._sock
+        if sock is None:
+            return
+        for _ in range(DRAIN_DATAGRAMS):
+            try:
+                data, addr = sock.recvfrom(RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # (an ICMP error of an earlier send, as error_received)
+                self._transport_error(exc)
+                return
+            self._datagram(data, addr)
+
     async def _shutdown(self) -> None:
         task, self._qtm_task = self._qtm_task, None
         if task is not None:
@@ -211,6 +247,7 @@ class OscSource(QueueSource):
             with contextlib.suppress(asyncio.CancelledError):
                 await task
             self._qtm_command("Disconnect")
+        self._sock = None
         if self._transport is not None:
             self._transport.close()
 
