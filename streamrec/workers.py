@@ -112,8 +112,10 @@ def _worker(index: int, options: dict[str, Any], conn: Any, stop: Any) -> None:
             src.shard = (index, options["workers"])
         halt = asyncio.Event()
 
-        async def watch() -> None:
-            while not stop.is_set():
+        parent = mp.parent_process()
+
+        async def watch() -> None:  # the parent says stop, or died (killed): end cleanly
+            while not stop.is_set() and (parent is None or parent.is_alive()):
                 await asyncio.sleep(0.05)
             halt.set()
 

@@ -207,7 +207,7 @@ def start_worker(model: Path, url: str, sink: str, log: Path) -> subprocess.Pope
     with open(log, "wb") as out:
         return subprocess.Popen(
             [sys.executable, "-m", "streamrec", "run", str(model), "--source", url,
-             "--sink", sink, "-v"],
+             "--sink", sink, "--workers", "1", "-v"],
             cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT,
         )  # fmt: skip
 

@@ -139,3 +139,50 @@ def test_workers_need_an_osc_source_and_no_record_sink(data: Data, capsys) -> No
     assert "record: sink" in capsys.readouterr().err
     assert main(["run", model, "--source", "osc://127.0.0.1:0", "--workers", "0"]) == 2
     assert "--workers must be at least 1" in capsys.readouterr().err
+
+
+def test_killing_the_parent_ends_its_workers(data: Data, tmp_path) -> None:
+    """``run --workers 2`` killed with SIGKILL: its workers see the parent gone and end
+    (they would otherwise go on, a fleet member nobody reads, holding the port)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    log = tmp_path / "run.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "streamrec", "run", str(data.model_path), "--source",
+             "osc://127.0.0.1:0", "--workers", "2"],
+            stdout=out, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while b"2 workers reading" not in log.read_bytes():
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.1)
+    children = [int(p) for p in subprocess.run(
+        ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
+    ).stdout.split()]  # fmt: skip
+    assert len(children) >= 2, children  # (the workers, and multiprocessing's tracker)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(10)
+    deadline = time.monotonic() + 15
+    alive = children
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.1)
+        alive = [c for c in alive if _running(c)]
+    assert not alive, f"workers {alive} outlived their parent"
+
+
+def _running(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is gone too (nobody waits for it once the parent died)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
