@@ -276,6 +276,7 @@ def _workers(text: str) -> int | str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     import asyncio
+    import contextlib
     import logging
     import shutil
     import signal
@@ -284,6 +285,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .model import Model
     from .pipeline import PipelineStats, PipelineStatus, run_pipeline
     from .urls import make_sink, make_source, parse_sink, parse_source
+    from .view.server import parse_view_address
 
     if not args.idle_flush >= 0:
         raise ConfigError(f"--idle-flush must be >= 0 seconds, got {args.idle_flush}")
@@ -297,10 +299,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--max-sessions must be at least 1, got {args.max_sessions}")
     source_url = parse_source(args.source)
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
+    view_at = parse_view_address(args.view) if args.view else None
+    keeps_frames = view_at is not None or any(u.scheme == "record" for u in sink_urls)
     if args.workers == "auto":
         cores = os.cpu_count() or 1
         many = source_url.scheme in ("osc", "mqtt", "mqtts", "nats")
-        args.workers = cores if many and not any(u.scheme == "record" for u in sink_urls) else 1
+        args.workers = cores if many and not keeps_frames else 1
+    if view_at is not None and args.workers > 1:
+        raise ConfigError("--view shows the frames of one process: use --workers 1")
     if not args.workers >= 1:
         raise ConfigError(f"--workers must be at least 1, got {args.workers}")
     if args.workers > 1 and source_url.scheme not in ("osc", "mqtt", "mqtts", "nats"):
@@ -336,8 +342,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, on_signal)
         back = back_gap_for(model.fps)  # a replay started again is a new take, not late
-        sinks = [make_sink(url, label_ids=model.label_ids, markers=model.markers, fps=model.fps)
-                 for url in sink_urls]  # fmt: skip
+        sinks: list[Any] = [
+            make_sink(url, label_ids=model.label_ids, markers=model.markers, fps=model.fps)
+            for url in sink_urls
+        ]
+        server = None
+        if view_at is not None:
+            from .view import start_view
+
+            server = await start_view(model, *view_at)
+            sinks.append(server.hub)
         pipeline_options: dict[str, Any] = dict(
             idle_flush=args.idle_flush or None,
             silence_flush=args.silence_flush or None,
@@ -359,17 +373,26 @@ def cmd_run(args: argparse.Namespace) -> int:
                 pipeline_options=pipeline_options, on_ready=ready,
             )  # fmt: skip
         source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
-        async with source:
-            name = getattr(source, "name", None) or source_url.url
-            print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
-            return await run_pipeline(
-                model,
-                source,
-                sinks,
-                status=show if tty else None,
-                stop=stop,
-                **pipeline_options,
-            )
+        try:
+            async with source:
+                name = getattr(source, "name", None) or source_url.url
+                print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
+                return await run_pipeline(
+                    model,
+                    source,
+                    sinks,
+                    status=show if tty else None,
+                    stop=stop,
+                    **pipeline_options,
+                )
+        finally:
+            if server is not None:
+                if args.view_linger > 0:
+                    print(f"streamrec run: the view stays at {server.url} for "
+                          f"{args.view_linger:g} s", file=sys.stderr, flush=True)  # fmt: skip
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await asyncio.wait_for(stop.wait(), args.view_linger)
+                await server.close()
 
     try:
         stats = asyncio.run(serve())
@@ -391,6 +414,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
+    from .view.server import parse_view_address
 
     exercises = args.exercises.split(",") if args.exercises else None
     compile_notice("demo")
@@ -401,6 +425,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         rate=args.rate,
         out_dir=args.out,
         exercises=exercises,
+        view=parse_view_address(args.view) if args.view else None,
+        view_linger=args.view_linger,
     )
     return 130 if result.interrupted else 0
 
@@ -612,6 +638,19 @@ def build_parser() -> argparse.ArgumentParser:
         "sink, else 1)",
     )
     p.add_argument(
+        "--view",
+        metavar="HOST:PORT",
+        help="serve a live web page of the stream, its symbols and events there (loopback "
+        "unless another address is given; needs aiohttp: pip install 'streamrec[view]')",
+    )
+    p.add_argument(
+        "--view-linger",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="keep the view up S seconds after the stream ends (default 0)",
+    )
+    p.add_argument(
         "--max-sessions",
         type=int,
         default=MAX_SESSIONS,
@@ -644,6 +683,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", metavar="DIR", help="keep the sessions, model and events here")
     p.add_argument("--exercises", metavar="LIST", help="comma-separated exercises (default all)")
+    p.add_argument(
+        "--view",
+        metavar="HOST:PORT",
+        help="serve the live web page there while the demo runs, e.g. 127.0.0.1:8080 "
+        "(needs aiohttp: pip install 'streamrec[view]')",
+    )
+    p.add_argument(
+        "--view-linger",
+        type=float,
+        default=float("inf"),
+        metavar="S",
+        help="with --view, keep the page up S seconds after the stream (default: until Ctrl-C)",
+    )
     p.set_defaults(func=cmd_demo)
     return parser
 

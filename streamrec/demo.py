@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -24,7 +25,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from .errors import ConfigError, SourceError
 from .events import Detection
@@ -174,14 +175,19 @@ async def _live(
     rate: float,
     out_dir: Path,
     out: TextIO,
+    view: tuple[str, int] | None = None,
+    view_linger: float = math.inf,
 ) -> tuple[PipelineStats, PrintSink, bool]:
     path, rec, _ = held
     stop = asyncio.Event()
     interrupted = False
     loop = asyncio.get_running_loop()
 
+    leave = asyncio.Event()  # Ctrl-C, also while the view stays after the stream
+
     def interrupt() -> None:
         nonlocal interrupted
+        leave.set()
         interrupted = True
         stop.set()
 
@@ -191,7 +197,14 @@ async def _live(
             loop.add_signal_handler(sig, interrupt)
     printer = PrintSink(out)
     jsonl = SessionJsonlSink(out_dir / "events.jsonl")
+    sinks: list[Any] = [printer, jsonl]
+    server = None
     try:
+        if view is not None:
+            from .view import start_view
+
+            server = await start_view(model, *view)
+            sinks.append(server.hub)
         async with OscSource(model.markers, "127.0.0.1", port, "flat") as source:
             _say(
                 out,
@@ -201,15 +214,22 @@ async def _live(
             try:
                 async with asyncio.TaskGroup() as tg:
                     tg.create_task(_replay(path, source.port, rate, source, rec.n_frames, stop))
-                    pipeline = tg.create_task(
-                        run_pipeline(model, source, [printer, jsonl], stop=stop)
-                    )
+                    pipeline = tg.create_task(run_pipeline(model, source, sinks, stop=stop))
             except BaseExceptionGroup as group:
                 if len(group.exceptions) == 1:
                     raise group.exceptions[0] from None
                 raise
-            return pipeline.result(), printer, interrupted
+            was_interrupted = interrupted
+            if server is not None and not interrupted and view_linger > 0:
+                forever = math.isinf(view_linger)
+                until = " until Ctrl-C" if forever else f" for {view_linger:g} s"
+                _say(out, f"the view stays at {server.url}{until}")
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(leave.wait(), None if forever else view_linger)
+            return pipeline.result(), printer, was_interrupted
     finally:
+        if server is not None:
+            await server.close()
         for sig in signals:
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.remove_signal_handler(sig)
@@ -224,6 +244,8 @@ def run_demo(
     out_dir: str | os.PathLike[str] | None = None,
     exercises: Sequence[str] | None = None,
     out: TextIO | None = None,
+    view: tuple[str, int] | None = None,
+    view_linger: float = math.inf,
 ) -> DemoResult:
     """Run the demo (see the module docstring), printing to ``out`` (stdout)."""
     stream = sys.stdout if out is None else out
@@ -260,7 +282,7 @@ def run_demo(
             f"{len(model.parts)} body parts (trained in {t2 - t1:.1f} s)",
         )
         stats, printer, interrupted = asyncio.run(
-            _live(model, made[-1], port, rate, folder, stream)
+            _live(model, made[-1], port, rate, folder, stream, view, view_linger)
         )
         labels = made[-1][2]
         scores = event_scores(printer.detections, labels)

@@ -432,6 +432,10 @@ class _Pipeline:
         self._reporters = [
             r for r in (getattr(k, "report", None) for k in self.sinks) if callable(r)
         ]
+        # sinks that show the whole status every tick (the live view)
+        self._observers = [
+            o for o in (getattr(k, "observe", None) for k in self.sinks) if callable(o)
+        ]
         self._lock = asyncio.Lock()  # one of recognize / idle flush touches sessions at a time
         self._log = RateLimitedLog(log)
         self._error: BaseException | None = None
@@ -513,6 +517,12 @@ class _Pipeline:
                 losses = self._losses_now(self._kernel_drops())
                 for report in self._reporters:
                     report(losses)
+                if self._observers:  # the whole run's figures, last
+                    now = time.perf_counter()
+                    fps = self.stats.frames / max(now - self._t0, 1e-9)
+                    snapshot = self._snapshot(now, fps, self._kernel_drops())
+                    for observe in self._observers:
+                        observe(snapshot)
                 for queue in self._queues:
                     await queue.put(None)
             for task in helpers:
@@ -564,10 +574,12 @@ class _Pipeline:
                         await self._flush_session(name)
             fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
             last_frames, last_t = self.stats.frames, now
-            if self.status is not None or self._reporters:
+            if self.status is not None or self._reporters or self._observers:
                 snapshot = self._snapshot(now, fps, kernel)
                 for report in self._reporters:
                     report(snapshot.losses)
+                for observe in self._observers:
+                    observe(snapshot)
                 if self.status is not None:
                     self.status(snapshot)
 

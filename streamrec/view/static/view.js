@@ -1,0 +1,167 @@
+// streamrec's live view: one WebSocket (/ws), read-only. The server sends a snapshot
+// (hello, health, every session's last pose, symbols and recent events), then what is new.
+"use strict";
+
+const view = {
+  points: [], bones: [], up: "z", history: 30, health: null,
+  sessions: new Map(), current: null, dirty: true,
+};
+
+function session(name) {
+  let s = view.sessions.get(name);
+  if (!s) {
+    s = { pose: null, t: 0, symbols: new Map(), events: [], newest: -Infinity };
+    view.sessions.set(name, s);
+    if (view.current === null) view.current = name;
+    renderTabs();
+  }
+  return s;
+}
+
+function take(msg) {
+  switch (msg.type) {
+    case "hello":
+      view.points = msg.points; view.bones = msg.bones; view.up = msg.up;
+      view.history = msg.history_s; view.sessions.clear(); view.current = null;
+      document.getElementById("window").textContent = String(view.history);
+      renderTabs();
+      break;
+    case "health": view.health = msg; break;
+    case "end": document.getElementById("link").textContent = "stream ended"; break;
+    case "pose": {
+      const s = session(msg.session);
+      s.pose = msg.p; s.t = msg.t; s.newest = Math.max(s.newest, msg.t);
+      break;
+    }
+    case "segment": session(msg.session).symbols.set(msg.part, msg); break;
+    case "motion": case "candidate": case "cancel": {
+      const s = session(msg.session);
+      s.events.push(msg);
+      s.newest = Math.max(s.newest, msg.end ?? msg.start);
+      const old = s.newest - view.history;
+      while (s.events.length && (s.events[0].end ?? s.events[0].start) < old) s.events.shift();
+      break;
+    }
+  }
+  view.dirty = true;
+}
+
+let delay = 250;
+function connect() {
+  const link = document.getElementById("link");
+  const ws = new WebSocket(`ws://${location.host}/ws`);
+  ws.onopen = () => { link.textContent = "live"; link.className = "up"; delay = 250; };
+  ws.onmessage = (e) => take(JSON.parse(e.data));
+  ws.onclose = () => {
+    link.textContent = "reconnecting"; link.className = "down";
+    setTimeout(connect, delay); delay = Math.min(delay * 2, 5000);
+  };
+}
+
+function renderTabs() {
+  const nav = document.getElementById("sessions");
+  nav.replaceChildren(...[...view.sessions.keys()].sort().map((name) => {
+    const b = document.createElement("button");
+    b.textContent = name;
+    b.className = name === view.current ? "current" : "";
+    b.onclick = () => { view.current = name; view.dirty = true; renderTabs(); };
+    return b;
+  }));
+}
+
+function axes() {
+  const sign = view.up.startsWith("-") ? -1 : 1;
+  const u = "xyz".indexOf(view.up.replace("-", ""));
+  const rest = [0, 1, 2].filter((i) => i !== u);
+  return { u, sign, front: rest[0], side: rest[1] };
+}
+
+function drawSkeleton(canvas, pose, horizontal) {
+  const g = canvas.getContext("2d");
+  g.clearRect(0, 0, canvas.width, canvas.height);
+  if (!pose) return;
+  const { u, sign } = axes();
+  const ok = pose.filter((p) => p && p[0] !== null);
+  if (!ok.length) return;
+  const cx = ok.reduce((a, p) => a + p[horizontal], 0) / ok.length;
+  const low = Math.min(...ok.map((p) => sign * p[u]));
+  const scale = (canvas.height - 30) / 2.2; // 2.2 m of height
+  const xy = (p) => [canvas.width / 2 + (p[horizontal] - cx) * scale,
+                     canvas.height - 15 - (sign * p[u] - low) * scale];
+  const index = new Map(view.points.map((name, i) => [name, i]));
+  g.strokeStyle = "#20303f"; g.lineWidth = 3;
+  for (const [a, b] of view.bones) {
+    const pa = pose[index.get(a)], pb = pose[index.get(b)];
+    if (!pa || !pb || pa[0] === null || pb[0] === null) continue;
+    g.beginPath(); g.moveTo(...xy(pa)); g.lineTo(...xy(pb)); g.stroke();
+  }
+  g.fillStyle = "#d0602a";
+  for (const p of ok) { const [x, y] = xy(p); g.fillRect(x - 2, y - 2, 4, 4); }
+}
+
+function drawTimeline(s) {
+  const c = document.getElementById("timeline"), g = c.getContext("2d");
+  g.clearRect(0, 0, c.width, c.height);
+  const right = s.newest, left = right - view.history;
+  const x = (t) => ((t - left) / view.history) * (c.width - 20) + 10;
+  g.strokeStyle = "#bbb"; g.fillStyle = "#888"; g.font = "10px sans-serif";
+  for (let t = Math.ceil(left / 5) * 5; t <= right; t += 5) {
+    g.beginPath(); g.moveTo(x(t), 0); g.lineTo(x(t), c.height - 12); g.stroke();
+    g.fillText(`${t.toFixed(0)} s`, x(t) + 2, c.height - 2);
+  }
+  for (const e of s.events) {
+    if (e.type === "motion") {
+      g.fillStyle = "#1d5f9e"; g.fillRect(x(e.start), 8, Math.max(2, x(e.end) - x(e.start)), 30);
+      g.fillStyle = "#fff"; g.font = "11px sans-serif"; g.fillText(e.label, x(e.start) + 3, 27);
+    } else if (e.type === "candidate") {
+      g.strokeStyle = "#8a6d00"; g.strokeRect(x(e.start), 46, Math.max(2, x(e.decided_at) - x(e.start)), 18);
+      g.fillStyle = "#8a6d00"; g.font = "10px sans-serif"; g.fillText(e.label + "?", x(e.start) + 2, 59);
+    } else if (e.type === "cancel") {
+      g.fillStyle = "#a33"; g.font = "12px sans-serif"; g.fillText("x " + e.label, x(e.start), 82);
+    }
+  }
+}
+
+function renderHealth() {
+  const h = view.health, el = document.getElementById("health");
+  if (!h) return;
+  const lost = Object.entries(h.losses || {}).filter(([, n]) => n > 0)
+    .map(([k, n]) => `${k} ${n}`).join(", ") || "none";
+  const ms = (v) => (v === null ? "-" : `${v.toFixed(2)} ms`);
+  el.textContent = `${h.fps.toFixed(0)} frames/s  frames ${h.frames}  sessions ${h.sessions}  ` +
+    `motions ${h.motions}  lost: ${lost}  latency p50 ${ms(h.latency_p50_ms)} p99 ` +
+    `${ms(h.latency_p99_ms)}  view dropped ${h.view_dropped}`;
+}
+
+function render() {
+  if (view.dirty) {
+    view.dirty = false;
+    renderHealth();
+    const s = view.current === null ? null : view.sessions.get(view.current);
+    const { front, side } = axes();
+    drawSkeleton(document.getElementById("front"), s && s.pose, front);
+    drawSkeleton(document.getElementById("side"), s && s.pose, side);
+    const rows = s ? [...s.symbols.values()].sort((a, b) => a.part.localeCompare(b.part)) : [];
+    document.querySelector("#parts tbody").replaceChildren(...rows.map((m) => {
+      const tr = document.createElement("tr");
+      for (const v of [m.part, m.symbol, `${m.start.toFixed(2)}-${m.end.toFixed(2)} s`]) {
+        const td = document.createElement("td"); td.textContent = String(v); tr.append(td);
+      }
+      return tr;
+    }));
+    if (s) drawTimeline(s);
+    const list = s ? s.events.slice(-40).reverse() : [];
+    document.getElementById("events").replaceChildren(...list.map((e) => {
+      const li = document.createElement("li");
+      li.className = e.type;
+      li.textContent = e.type === "motion"
+        ? `${e.label} ${e.start.toFixed(2)}-${e.end.toFixed(2)} s score ${e.score.toFixed(3)}`
+        : `${e.type} ${e.label} from ${e.start.toFixed(2)} s`;
+      return li;
+    }));
+  }
+  setTimeout(() => requestAnimationFrame(render), 33); // at most 30 frames/s
+}
+
+connect();
+render();

@@ -1,0 +1,194 @@
+"""The live view (``--view``): its hub, its server over real sockets, and the page in a
+real browser (headless Chromium) during a real ``streamrec run``."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import logging
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from browser import open_page
+from test_pipeline import Data, batch, make_data
+
+from streamrec.errors import ConfigError
+from streamrec.events import Candidate, Detection, Frame, Symbol
+from streamrec.view import ViewHub, ViewServer, parse_view_address
+
+pytest.importorskip("aiohttp", reason="aiohttp is not installed (pip install 'streamrec[view]')")
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Data:
+    return make_data(tmp_path_factory)
+
+
+def motion(label: str, start: float, end: float) -> Detection:
+    return Detection(label, "body", start, end, 0.05, end + 0.2)
+
+
+def messages(page: Any) -> list[dict[str, Any]]:
+    out = []
+    while not page.queue.empty():
+        out.append(json.loads(page.queue.get_nowait()))
+    return out
+
+
+def test_a_page_opened_mid_take_gets_the_last_30_s_at_once() -> None:
+    async def go() -> list[dict[str, Any]]:
+        hub = ViewHub(["a", "b"], "z")
+        for k in range(40):  # 40 s of motions, one a second
+            await hub.send(motion("wave", k, k + 0.8), "p1")
+        await hub.send(Symbol("l_wrist", 3, 0, 0, 39.0, 39.5, 0.1, False, 40), "p1")
+        hub.write_frames("p1", [Frame("p1", 39.9, np.ones((2, 3)))])
+        return messages(hub.connect())
+
+    got = asyncio.run(go())
+    kinds = [m["type"] for m in got]
+    assert kinds[0] == "hello" and kinds.count("pose") == 1 and kinds.count("segment") == 1
+    starts = [m["start"] for m in got if m["type"] == "motion"]
+    assert starts == [float(k) for k in range(9, 40)]  # ends within 30 s of the newest
+
+
+def test_a_slow_page_loses_messages_counted_and_the_pipeline_never_waits() -> None:
+    async def go() -> tuple[int, int, int]:
+        hub = ViewHub(["a"], "z", page_queue=10)
+        stalled = hub.connect()  # never read
+        t0 = time.perf_counter()
+        for k in range(500):
+            await hub.send(motion("wave", k, k + 0.5), "p1")
+        dt = time.perf_counter() - t0
+        assert dt < 5.0  # (no wait on the page: a generous bound, not a speed test)
+        return stalled.dropped, hub.dropped, stalled.queue.qsize(), stalled.queue.maxsize
+
+    dropped, total, held, room = asyncio.run(go())
+    assert held == room and held + dropped == 1 + 500  # (the hello, then 500 motions)
+    assert dropped > 300 and total == dropped
+
+
+def test_poses_go_out_at_most_30_times_a_second_whatever_the_rate() -> None:
+    async def go() -> int:
+        hub = ViewHub(["a"], "z", max_fps=30.0)
+        page = hub.connect()
+        messages(page)
+        t0 = time.perf_counter()
+        k = 0
+        while time.perf_counter() - t0 < 0.5:  # frames as fast as they come
+            hub.write_frames("p1", [Frame("p1", k / 1000, np.zeros((1, 3)))])
+            k += 1
+        assert k > 100
+        return sum(m["type"] == "pose" for m in messages(page))
+
+    n = asyncio.run(go())
+    assert 5 <= n <= 17  # 0.5 s at 30 a second, give or take a tick
+
+
+def test_view_addresses_and_a_warning_beyond_loopback(caplog: pytest.LogCaptureFixture) -> None:
+    assert parse_view_address("127.0.0.1:8080") == ("127.0.0.1", 8080)
+    assert parse_view_address("8080") == ("127.0.0.1", 8080)
+    assert parse_view_address("[::1]:0") == ("::1", 0)
+    with pytest.raises(ConfigError, match="HOST:PORT"):
+        parse_view_address("localhost:http")
+
+    async def go() -> None:
+        server = ViewServer(ViewHub(["a"], "z"), "0.0.0.0", 0)
+        await server.start()
+        await server.close()
+
+    with caplog.at_level(logging.WARNING):
+        asyncio.run(go())
+    assert "reachable beyond this machine" in caplog.text
+
+
+def test_the_socket_is_read_only_and_a_reconnect_catches_up() -> None:
+    import aiohttp
+
+    async def go() -> tuple[list[str], list[str]]:
+        hub = ViewHub(["a"], "z")
+        server = ViewServer(hub, "127.0.0.1", 0)
+        await server.start()
+        try:
+            await hub.send(motion("wave", 1.0, 2.0), "p1")
+            async with aiohttp.ClientSession() as http:
+                async with http.ws_connect(f"ws://127.0.0.1:{server.port}/ws") as ws:
+                    await ws.send_str('{"type": "motion", "label": "forged", "start": 0}')
+                    await ws.send_str("garbage")
+                    first = [json.loads((await ws.receive()).data)["type"] for _ in range(2)]
+                await hub.send(Candidate("kick", 3.0, 0.1, 0.5, 3.4), "p1")
+                async with http.ws_connect(f"ws://127.0.0.1:{server.port}/ws") as ws:
+                    again = [json.loads((await ws.receive()).data) for _ in range(3)]
+            return first, [m.get("label", m["type"]) for m in again]
+        finally:
+            await server.close()
+
+    first, again = asyncio.run(go())
+    assert first == ["hello", "motion"]
+    assert again == ["hello", "wave", "kick"]  # nothing forged: the page cannot write
+
+
+def test_run_with_view_shows_recognize_events_in_a_real_browser(data: Data, tmp_path: Path) -> None:
+    """``streamrec run`` on a replayed file with ``--view``: headless Chromium opens the
+    page, and every motion ``recognize`` gives for the file is listed there; a screenshot
+    of it is not blank."""
+    from PIL import Image
+
+    take = data.take.frames(0, min(data.take.n_frames, round(28 * data.take.fps)))
+    path = tmp_path / "take.npz"
+    from streamrec.formats import write_recording
+
+    write_recording(path, take)
+    expected = [e for e in batch(data.model, take.positions, take.times)
+                if isinstance(e, Detection)]  # fmt: skip
+    assert expected, "the take holds no motion: the test would show nothing"
+    port = free_tcp_port()
+    log = tmp_path / "run.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "streamrec", "run", str(data.model_path), "--source",
+             f"file:{path}?rate=0", "--view", f"127.0.0.1:{port}", "--view-linger", "120",
+             "--workers", "1"],
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=out,
+        )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while b"the view stays" not in log.read_bytes():
+            assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.1)
+
+        async def look() -> tuple[str, bytes]:
+            async with open_page(f"http://127.0.0.1:{port}/", tmp_path / "profile") as page:
+                want = [f"{e.label} {e.start:.2f}-{e.end:.2f} s" for e in expected]
+                text = ""
+                for _ in range(100):
+                    text = await page.evaluate("document.body.innerText") or ""
+                    if all(w in text for w in want):
+                        break
+                    await asyncio.sleep(0.2)
+                return text, await page.screenshot()
+
+        text, png = asyncio.run(asyncio.wait_for(look(), 120))
+    finally:
+        proc.terminate()
+        proc.wait(20)
+    for e in expected:
+        assert f"{e.label} {e.start:.2f}-{e.end:.2f} s" in text, text
+    assert "live" in text or "stream ended" in text
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    assert img.shape[0] > 200 and img.std() > 10, "the screenshot is blank"
+    (tmp_path / "view.png").write_bytes(png)
+
+
+def free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
