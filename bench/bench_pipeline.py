@@ -255,8 +255,34 @@ async def load_workers(
     }
 
 
+def pages_main(url: str, n: int) -> None:
+    """``n`` pages on the view's WebSocket (another process, as browsers are): each reads
+    every message until the server ends; prints what each got."""
+    import aiohttp
+
+    async def page() -> int:
+        got = 0
+        async with aiohttp.ClientSession() as http, http.ws_connect(url) as ws:
+            async for msg in ws:
+                if msg.type != aiohttp.WSMsgType.TEXT:
+                    break
+                got += 1
+        return got
+
+    async def main() -> list[int]:
+        return list(await asyncio.gather(*(page() for _ in range(n))))
+
+    print(json.dumps({"messages": asyncio.run(main())}), flush=True)
+
+
 async def load(
-    transport: str, model: Model, folder: Path, sessions: int, hz: float, seconds: float
+    transport: str,
+    model: Model,
+    folder: Path,
+    sessions: int,
+    hz: float,
+    seconds: float,
+    view_pages: int = 0,
 ) -> dict[str, Any]:
     broker: subprocess.Popen[bytes] | None = None
     if transport == "osc":
@@ -265,6 +291,20 @@ async def load(
         broker, port = start_mosquitto(folder)
         source = make_source(f"mqtt://127.0.0.1:{port}/mocap/+/frame?payload=binary", model.markers)
     statuses: list[PipelineStatus] = []
+    server: Any = None
+    pages: Any = None
+    extra: list[Any] = []
+    if view_pages:
+        from streamrec.view import start_view
+
+        server = await start_view(model, "127.0.0.1", 0)
+        extra.append(server.hub)
+        pages = await asyncio.create_subprocess_exec(
+            sys.executable, __file__, "--pages", f"ws://127.0.0.1:{server.port}/ws",
+            str(view_pages), stdout=asyncio.subprocess.PIPE,
+        )  # fmt: skip
+        while len(server.hub.pages) < view_pages:
+            await asyncio.sleep(0.05)
     try:
         async with source:
             if transport == "osc":
@@ -284,7 +324,7 @@ async def load(
             cpu0, wall0 = self_cpu(), time.perf_counter()
             broker_cpu0 = proc_cpu(broker.pid) if broker else None
             pipeline = asyncio.create_task(
-                run_pipeline(model, source, [sink], status=statuses.append, stop=stop)
+                run_pipeline(model, source, [sink, *extra], status=statuses.append, stop=stop)
             )
             sender.stdin.write(b"go\n")
             await sender.stdin.drain()
@@ -308,11 +348,23 @@ async def load(
         if broker is not None:
             broker.terminate()
             broker.wait(5)
+        if server is not None:
+            await server.close()
+    view: dict[str, Any] | None = None
+    if pages is not None:
+        out_pages, _ = await pages.communicate()
+        view = {
+            "pages": view_pages,
+            "messages": json.loads(out_pages.decode().strip().splitlines()[-1])["messages"],
+            "dropped": [p.dropped for p in server.hub.pages] or server.hub.dropped,
+            "dropped_all": server.hub.dropped,
+        }
     src = stats.source
     sent = int(report["sent"])
     fps = [s.fps for s in statuses[1:-1]] or [0.0]
     return {
-        "transport": transport,
+        "transport": transport + (f" + view, {view_pages} pages" if view_pages else ""),
+        "view": view,
         "offered_fps": sessions * hz,
         "sent": sent,
         "received": src.received,
@@ -409,6 +461,9 @@ def print_result(r: dict[str, Any], sessions: int, hz: float, offline: float) ->
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--pages":
+        pages_main(sys.argv[2], int(sys.argv[3]))
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "--sender":
         transport, target, data_dir, sessions, hz, seconds = sys.argv[2:8]
         sender_main(transport, target, data_dir, int(sessions), float(hz), float(seconds))
@@ -421,6 +476,13 @@ def main() -> None:
     parser.add_argument("--exercises", help="train on these exercises only (default all)")
     parser.add_argument("--transport", default="osc,mqtt", help="osc, mqtt or osc,mqtt")
     parser.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
+    parser.add_argument(
+        "--view",
+        type=int,
+        default=0,
+        metavar="PAGES",
+        help="also each load with the live view and PAGES pages reading it (e.g. 2)",
+    )
     parser.add_argument(
         "--workers",
         type=int,
@@ -465,6 +527,16 @@ def main() -> None:
             r = asyncio.run(load(transport, model, folder, args.sessions, args.hz, args.seconds))
             results[transport] = r
             print_result(r, args.sessions, args.hz, cost["mean"])
+            if args.view:
+                v = asyncio.run(
+                    load(transport, model, folder, args.sessions, args.hz, args.seconds, args.view)
+                )
+                results[f"{transport}_view"] = v
+                print_result(v, args.sessions, args.hz, cost["mean"])
+                print(
+                    f"  view: {args.view} pages got {v['view']['messages']} messages; the "
+                    f"pages' queues dropped {v['view']['dropped_all']}"
+                )
         if args.workers > 1:
             w = asyncio.run(
                 load_workers(args.workers, model, folder, args.sessions, args.hz, args.seconds)
