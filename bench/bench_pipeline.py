@@ -263,6 +263,7 @@ def pages_main(url: str, n: int) -> None:
     async def page() -> int:
         got = 0
         async with aiohttp.ClientSession() as http, http.ws_connect(url) as ws:
+            await ws.send_str(json.dumps({"watch": "p00"}))  # (a page shows one performer)
             async for msg in ws:
                 if msg.type != aiohttp.WSMsgType.TEXT:
                     break

@@ -74,10 +74,13 @@ def test_a_slow_page_loses_messages_counted_and_the_pipeline_never_waits() -> No
     assert dropped > 300 and total == dropped
 
 
-def test_poses_go_out_at_most_30_times_a_second_whatever_the_rate() -> None:
+def test_poses_go_out_at_most_30_times_a_second_to_the_pages_showing_them() -> None:
     async def go() -> int:
         hub = ViewHub(["a"], "z", max_fps=30.0)
         page = hub.connect()
+        other = hub.connect()  # shows another session: none of these poses
+        hub.watch(page, "p1")
+        hub.watch(other, "p2")
         messages(page)
         t0 = time.perf_counter()
         k = 0
@@ -85,6 +88,7 @@ def test_poses_go_out_at_most_30_times_a_second_whatever_the_rate() -> None:
             hub.write_frames("p1", [Frame("p1", k / 1000, np.zeros((1, 3)))])
             k += 1
         assert k > 100
+        assert not [m for m in messages(other) if m["type"] == "pose"]
         return sum(m["type"] == "pose" for m in messages(page))
 
     n = asyncio.run(go())
@@ -125,6 +129,14 @@ def test_the_socket_is_read_only_and_a_reconnect_catches_up() -> None:
                 await hub.send(Candidate("kick", 3.0, 0.1, 0.5, 3.4), "p1")
                 async with http.ws_connect(f"ws://127.0.0.1:{server.port}/ws") as ws:
                     again = [json.loads((await ws.receive()).data) for _ in range(3)]
+                    await ws.send_str('{"watch": "p1"}')  # the one thing a page may say
+                    for _ in range(50):
+                        if hub.pages and next(iter(hub.pages)).watch == "p1":
+                            break
+                        await asyncio.sleep(0.02)
+                    hub.write_frames("p1", [Frame("p1", 5.0, np.ones((1, 3)))])
+                    pose = json.loads((await ws.receive(timeout=5)).data)
+            assert pose["type"] == "pose" and pose["p"] == [[1.0, 1.0, 1.0]]
             return first, [m.get("label", m["type"]) for m in again]
         finally:
             await server.close()

@@ -7,7 +7,8 @@ and the last pose, so a page that opens (or reconnects) mid-take gets all of tha
 once (:meth:`snapshot`). Everything new goes to every page as JSON text through a
 bounded queue per page: a page that falls behind loses messages (counted, and shown to
 it), never the pipeline's time. Poses go out at most ``max_fps`` times a second per
-session whatever the capture rate.
+session whatever the capture rate, and only to the pages that show that session
+(:meth:`watch`): a page shows one performer's skeleton at a time.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class Page:
 
     queue: asyncio.Queue[str]
     dropped: int = 0
+    watch: str | None = None  # the session whose poses it gets
 
 
 @dataclass
@@ -117,7 +119,9 @@ class ViewHub:
         pos = last.positions if self.mapper is None else self.mapper(last.positions[None])[0]
         p = [[None if math.isnan(v) else round(v, 4) for v in row] for row in pos.tolist()]
         s.pose = json.dumps({"type": "pose", "session": session, "t": round(last.time, 4), "p": p})
-        self._broadcast(s.pose)
+        for page in self.pages:
+            if page.watch == session and not _offer(page, s.pose):
+                self.dropped += 1
 
     def observe(self, status: Any) -> None:
         """The pipeline's status every tick: the stream's health, for every page."""
@@ -142,6 +146,13 @@ class ViewHub:
             page.queue.put_nowait(msg)
         self.pages.add(page)
         return page
+
+    def watch(self, page: Page, session: str) -> None:
+        """``page`` shows ``session`` now: its poses go there (the last one at once)."""
+        page.watch = session
+        s = self.sessions.get(session)
+        if s is not None and s.pose is not None and not _offer(page, s.pose):
+            self.dropped += 1
 
     def disconnect(self, page: Page) -> None:
         self.pages.discard(page)

@@ -3,7 +3,8 @@
 An aiohttp application on the pipeline's own event loop: ``/`` the page, ``/view.js``
 and ``/view.css`` its script and style (shipped in the package, nothing fetched at run
 time, no build step), ``/ws`` a WebSocket that sends the hub's snapshot, then everything
-new. The page is read-only: what a browser sends on the socket is ignored. Loopback by
+new. The page is read-only: it may say which session it shows (``{"watch": SESSION}``,
+whose poses then come to it), and anything else it sends is ignored. Loopback by
 default; another address is served only when given, with a warning in the log.
 """
 
@@ -12,11 +13,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ipaddress
+import json
 import logging
 from importlib import resources
 from typing import Any
 
 from ..errors import ConfigError, SourceError
+from ..sessions import session_problem
 from .hub import ViewHub
 
 __all__ = ["ViewServer", "parse_view_address"]
@@ -36,6 +39,16 @@ def parse_view_address(text: str) -> tuple[str, int]:
     if not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ConfigError(f"--view {text!r}: HOST:PORT with a port 0-65535, e.g. 127.0.0.1:8080")
     return host, int(port)
+
+
+def _watched(text: str) -> str | None:
+    """The session of a page's ``{"watch": SESSION}``; None for anything else."""
+    try:
+        obj = json.loads(text)
+    except ValueError:
+        return None
+    name = obj.get("watch") if isinstance(obj, dict) else None
+    return name if isinstance(name, str) and session_problem(name) is None else None
 
 
 def _loopback(host: str) -> bool:
@@ -117,10 +130,12 @@ class ViewServer:
         if task is not None:
             self._tasks.add(task)
 
-        async def drain_input() -> None:  # read-only: what the page sends is ignored
+        async def drain_input() -> None:  # read-only: only which session it shows counts
             async for msg in ws:
                 if msg.type in (WSMsgType.CLOSE, WSMsgType.ERROR):
                     break
+                if msg.type == WSMsgType.TEXT and (session := _watched(msg.data)) is not None:
+                    self.hub.watch(page, session)
 
         reader = asyncio.create_task(drain_input())
         try:

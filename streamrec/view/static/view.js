@@ -4,7 +4,7 @@
 
 const view = {
   points: [], bones: [], up: "z", history: 30, health: null,
-  sessions: new Map(), current: null, dirty: true,
+  sessions: new Map(), current: null, wanted: null, dirty: true,
 };
 
 function session(name) {
@@ -12,7 +12,7 @@ function session(name) {
   if (!s) {
     s = { pose: null, t: 0, symbols: new Map(), events: [], newest: -Infinity };
     view.sessions.set(name, s);
-    if (view.current === null) view.current = name;
+    if (view.current === null || name === view.wanted) choose(name);
     renderTabs();
   }
   return s;
@@ -46,11 +46,21 @@ function take(msg) {
   view.dirty = true;
 }
 
+let socket = null;
+function choose(name) { // the session shown: its poses come to this page only
+  view.current = name; view.wanted = name; view.dirty = true;
+  if (socket && socket.readyState === WebSocket.OPEN) socket.send(JSON.stringify({ watch: name }));
+}
+
 let delay = 250;
 function connect() {
   const link = document.getElementById("link");
   const ws = new WebSocket(`ws://${location.host}/ws`);
-  ws.onopen = () => { link.textContent = "live"; link.className = "up"; delay = 250; };
+  socket = ws;
+  ws.onopen = () => {
+    link.textContent = "live"; link.className = "up"; delay = 250;
+    if (view.current !== null) choose(view.current);
+  };
   ws.onmessage = (e) => take(JSON.parse(e.data));
   ws.onclose = () => {
     link.textContent = "reconnecting"; link.className = "down";
@@ -64,7 +74,7 @@ function renderTabs() {
     const b = document.createElement("button");
     b.textContent = name;
     b.className = name === view.current ? "current" : "";
-    b.onclick = () => { view.current = name; view.dirty = true; renderTabs(); };
+    b.onclick = () => { choose(name); renderTabs(); };
     return b;
   }));
 }
