@@ -255,7 +255,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
         labels = read_sidecar_labels(args.recording)
     except StreamrecError:
         labels = []
-    plot_recording(model, rec, labels, args.output, part=args.part)
+    plot_recording(
+        model, rec, labels, args.output, part=args.part, t_from=args.t_from, t_to=args.t_to
+    )
     print(f"wrote {args.output}", file=sys.stderr)
     return 0
 
@@ -571,6 +573,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="FILE.png")
     p.add_argument("--part", help="body part whose speed is drawn (default: the first)")
     p.add_argument("--units", choices=("m", "cm", "mm"))
+    p.add_argument("--from", dest="t_from", type=float, metavar="S",
+                   help="draw from S seconds on (the recording's times)")  # fmt: skip
+    p.add_argument("--to", dest="t_to", type=float, metavar="S",
+                   help="draw up to S seconds (default: the end)")  # fmt: skip
     p.set_defaults(func=cmd_plot)
     p = sub.add_parser(
         "run",

@@ -68,3 +68,28 @@ def test_clear_error_without_matplotlib(tmp_path, monkeypatch, model: Model, tak
     assert str(info.value) == MISSING_MATPLOTLIB
     assert "pip install 'streamrec[plot]'" in str(info.value)
     assert not (tmp_path / "none.png").exists()
+
+
+def test_a_window_a_legend_misses_false_alarms_and_the_f1(model: Model, take) -> None:
+    """``--from/--to`` draws that window only; the legend names the motions shown and the
+    two kinds of error; a true motion nothing found is counted missed, a detection with
+    no true motion a false alarm; the title gives the event F1."""
+    pytest.importorskip("matplotlib")
+    from streamrec.plot import draw
+
+    rec, labels = take
+    t0, t1 = float(rec.times[0]), float(rec.times[-1])
+    ghost = Label("left_punch", t1 - 3.0, t1 - 2.0)  # a true motion where none happened
+    labels = [lab for lab in labels if lab.end < t1 - 4.0] + [ghost]
+    fig = draw(model, rec, labels, t_from=t0 + 2.0, t_to=t1 - 1.0)
+    speed, _, motions = fig.axes
+    assert motions.get_xlim() == (t0 + 2.0, t1 - 1.0)
+    title = speed.get_title()
+    assert "event F1" in title and "found" in title, title
+    ticks = [t.get_text() for t in motions.get_yticklabels()]
+    assert "1 missed" in ticks[1] or "missed)" in ticks[1], ticks
+    assert int(ticks[1].split(", ")[1].split()[0]) >= 1  # the ghost at least
+    legend = [t.get_text() for t in motions.get_legend().get_texts()]
+    assert legend[-2:] == ["false alarm", "missed"] and "left_punch" in legend
+    with pytest.raises(ConfigError, match="time window is empty"):
+        draw(model, rec, labels, t_from=5.0, t_to=5.0)
