@@ -24,7 +24,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from ..events import Frame
-from ..fleet import NONE, OWN, STANDBY, Membership
+from ..fleet import NONE, OWN, Membership
 
 if TYPE_CHECKING:
     from .base import QueueSource
@@ -175,6 +175,3 @@ class Handover:
         task = asyncio.get_running_loop().create_task(coro)
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
-
-
-__all__ += ["NONE", "OWN", "STANDBY"]
