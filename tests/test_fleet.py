@@ -249,11 +249,17 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
             if hb.state == ACTIVE:
                 members.add(hb.member)
 
+        last_event = [time.monotonic()]
+
         async def motion(msg: Any) -> None:
             got.append(json.loads(msg.data))
 
+        async def any_event(msg: Any) -> None:
+            last_event[0] = time.monotonic()
+
         await nc.subscribe("_streamrec.fleet.g", cb=beat)
         await nc.subscribe("out.*.motion", cb=motion)
+        await nc.subscribe("out.*.*", cb=any_event)
         deadline = time.monotonic() + 120
         while len(members) < 3:  # every worker up and past its window
             assert time.monotonic() < deadline, [w.poll() for w in workers]
@@ -263,7 +269,11 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
         killed_at = float(rec.times[half - 1])
         workers[0].send_signal(signal.SIGKILL)
         await publish_frames(nats_cluster[0], rec, names, half, rec.n_frames, RATE, prefix)
-        await asyncio.sleep(2.0)
+        # stop once the survivors are idle (2 s without an event): on a loaded machine
+        # they may still be working through the last frames, which a stop would drop
+        settle = time.monotonic() + 60
+        while time.monotonic() - last_event[0] < 2.0 and time.monotonic() < settle:
+            await asyncio.sleep(0.1)
         for w in workers[1:]:
             w.send_signal(signal.SIGINT)
         for w in workers[1:]:
