@@ -36,6 +36,7 @@ import contextlib
 import logging
 import os
 import secrets
+import select
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -57,6 +58,8 @@ log = logging.getLogger(__name__)
 
 PayloadFormat = Literal["auto", "json", "binary"]
 _PAYLOADS = ("auto", "json", "binary")
+#: Packets read at most each time the socket is readable (then other tasks run).
+BURST_PACKETS = 32
 
 
 class _SubscriptionRefused(Exception):
@@ -328,6 +331,7 @@ class MqttSource(QueueSource):
             timeout=self.timeout,
         )
         async with client:
+            self._read_in_bursts(client)
             granted = await client.subscribe(self.topic, qos=self.qos)
             codes = [c.value if isinstance(c, ReasonCode) else int(c) for c in granted]
             if not codes or any(code >= 0x80 for code in codes):
@@ -340,6 +344,36 @@ class MqttSource(QueueSource):
                 log.info("%s: connected as %s", self.name, self._identifier)
             async for _ in client.messages:  # the Handoff keeps it empty: this only raises
                 pass
+
+    def _read_in_bursts(self, client: aiomqtt.Client) -> None:
+        """Let ``client`` read every packet already waiting when its socket is readable
+        (up to ``BURST_PACKETS``), not one per turn of the event loop: aiomqtt 2.5 calls
+        paho's ``loop_read``, which reads one QoS 0 packet, once per readiness. A receiver
+        that falls behind then finds the frames on its queue and the pipeline takes each
+        session's together, as the OSC source gives them, instead of leaving them to the
+        broker, which drops a slow subscriber's messages. This reaches into aiomqtt
+        (``_client``, ``_disconnected``; pinned ``<3``): where they are not there, the
+        client keeps its own reader."""
+        paho: Any = getattr(client, "_client", None)
+        failed = getattr(client, "_disconnected", None)
+        sock = paho.socket() if paho is not None else None
+        if sock is None or failed is None or hasattr(sock, "pending"):  # (TLS: aiomqtt's own)
+            return
+        fd = sock.fileno()
+        loop = asyncio.get_running_loop()
+
+        def burst() -> None:
+            try:
+                for _ in range(BURST_PACKETS):
+                    paho.loop_read()
+                    if paho.socket() is not sock or not select.select([sock], [], [], 0)[0]:
+                        break
+            except Exception as exc:  # as aiomqtt's own reader: the connection broke
+                if not failed.done():
+                    failed.set_exception(exc)
+
+        loop.remove_reader(fd)
+        loop.add_reader(fd, burst)
 
     # -- the network side ----------------------------------------------------------------
 
