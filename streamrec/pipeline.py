@@ -823,7 +823,6 @@ class _Pipeline:
             groups.setdefault(frame.session, []).append(frame)
             batch_last[frame.session] = i
         items: list[_Item] = []
-        fed: list[Frame] = []
         for name, frames in groups.items():
             known = self._live.get(name)
             last = -math.inf if known is None else known.last_time
@@ -862,7 +861,6 @@ class _Pipeline:
             self._arrival = max(self._arrival, s.received)
             s.stats.frames += len(good)
             self.stats.frames += len(good)
-            fed.extend(good)
             for record in self._recorders:
                 record(name, good)
             if events:
@@ -870,13 +868,17 @@ class _Pipeline:
                 for event in events:
                     k = _origin(event, first, times)
                     items.append((name, event, good[k].received or None))
-        await self._emit(items)
-        if fed:
+            # each session's events out as soon as decided, not after the whole batch
+            if items:
+                await self._emit(items)
+                items = []
             done = time.perf_counter()
             hist = self.stats.latency
-            for frame in fed:
+            for frame in good:
                 if frame.received > 0:
                     hist.add(done - frame.received)
+        if items:  # (an eviction's flushed events, where the session's frames were refused)
+            await self._emit(items)
 
     def _restarted(self, s: _Session, session: str, n: int) -> None:
         self._reported.pop(session, None)
