@@ -34,6 +34,7 @@ from typing import Any, Self
 
 from ..errors import ConfigError, SourceError
 from ..events import Frame
+from ..frame_codec import DecodedPayload, FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES, is_new_take
 from ..sessions import shard_of
 
@@ -474,3 +475,32 @@ def _peer(peer: object) -> str:
     if isinstance(peer, tuple) and len(peer) >= 2:
         return f"{peer[0]}:{peer[1]}"
     return str(peer)
+
+
+class PayloadSource(QueueSource):
+    """A queue source whose messages carry :mod:`streamrec.frame_codec` payloads (MQTT,
+    NATS): subclasses set ``markers``, ``payload`` (``auto``, ``binary``, ``json``) and
+    ``_index`` (marker name -> column)."""
+
+    markers: tuple[str, ...]
+    payload: str
+    _index: dict[str, int]
+
+    def _decode(
+        self, data: bytes | bytearray, where: object, session: str, received: float
+    ) -> DecodedPayload | None:
+        """``data`` as a frame of ``session``; None where it is oversize or malformed
+        (counted and logged, naming ``where`` it came from). Unknown markers are counted."""
+        if self._oversize(len(data), where):
+            return None
+        try:
+            decoded = decode_payload(
+                bytes(data), self.payload, self.markers, session=session, received=received,
+                index=self._index,
+            )  # fmt: skip
+        except FrameDecodeError as exc:
+            self._malformed(str(exc), where, len(data))
+            return None
+        if decoded.unknown:
+            self._unknown_markers(decoded.unknown, session)
+        return decoded

@@ -46,11 +46,10 @@ import aiomqtt
 from paho.mqtt.reasoncodes import ReasonCode
 
 from ..errors import ConfigError, SourceError
-from ..frame_codec import FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..mqtt_security import MqttSecurity, fatal_connect_error
 from ..sessions import session_problem
-from .base import TRACKED_SESSIONS, QueueSource, SourceStats
+from .base import TRACKED_SESSIONS, PayloadSource, SourceStats
 
 __all__ = ["MqttSource", "MqttSourceStats"]
 
@@ -86,7 +85,7 @@ class MqttSourceStats(SourceStats):
         return MqttSourceStats(**self.as_dict())
 
 
-class MqttSource(QueueSource):
+class MqttSource(PayloadSource):
     """Frames received from an MQTT broker, as an async context manager and iterator.
 
     Parameters
@@ -399,18 +398,9 @@ class MqttSource(QueueSource):
             if not isinstance(data, bytes | bytearray):
                 self._malformed(f"payload of type {type(data).__name__}", topic)
                 return
-            if self._oversize(len(data), topic):
+            decoded = self._decode(data, topic, session, received)
+            if decoded is None:
                 return
-            try:
-                decoded = decode_payload(
-                    bytes(data), self.payload, self.markers, session=session,
-                    received=received, index=self._index,
-                )  # fmt: skip
-            except FrameDecodeError as exc:
-                self._malformed(str(exc), topic, len(data))
-                return
-            if decoded.unknown:
-                self._unknown_markers(decoded.unknown, session)
             frame = decoded.frame
             if self._offer(frame) and frame.frame >= 0:
                 last = self._last_number.get(session)

@@ -35,10 +35,9 @@ from typing import Any
 
 from ..errors import ConfigError, SourceError
 from ..fleet import ACTIVE, JOINING, LEAVING, NONE, OWN, Heartbeat, Membership, check_group
-from ..frame_codec import FrameDecodeError, decode_payload
 from ..limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from ..sessions import session_problem
-from .base import QueueSource
+from .base import PayloadSource
 from .handover import Handover
 
 __all__ = ["NatsSource"]
@@ -46,7 +45,7 @@ __all__ = ["NatsSource"]
 log = logging.getLogger(__name__)
 
 
-class NatsSource(QueueSource):
+class NatsSource(PayloadSource):
     """Frames published on ``subject`` (one ``*`` token: the session) at ``servers``."""
 
     def __init__(
@@ -295,7 +294,7 @@ class NatsSource(QueueSource):
     def _partition_known(self, session: str, token: str, subject: str) -> bool:
         """Note ``session``'s partition from its subject; False (malformed) if the token
         is not one of the ``partitions``."""
-        if self._part_of.get(session) is not None and str(self._part_of[session]) == token:
+        if str(self._part_of.get(session)) == token:
             return True
         assert self.partitions is not None
         if not (token.isdigit() and int(token) < self.partitions):
@@ -327,19 +326,9 @@ class NatsSource(QueueSource):
             return
         if self._handover is None and self.partitions is None and self._foreign(session):
             return
-        data = msg.data
-        if self._oversize(len(data), subject):
+        frame = self._decode(msg.data, subject, session, received)
+        if frame is None:
             return
-        try:
-            frame = decode_payload(
-                bytes(data), self.payload, self.markers, session=session, received=received,
-                index=self._index,
-            )  # fmt: skip
-        except FrameDecodeError as exc:
-            self._malformed(str(exc), subject, len(data))
-            return
-        if frame.unknown:
-            self._unknown_markers(frame.unknown, session)
         if role == OWN:
             self._offer(frame.frame)
         else:  # standby, or replaying: kept, in order behind the replay
