@@ -41,7 +41,15 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_pipeline import N_TAKES, _lat, _streams, proc_cpu, self_cpu
+from bench_pipeline import (
+    N_TAKES,
+    _lat,
+    _streams,
+    proc_cpu,
+    run_sender,
+    self_cpu,
+    start_sender,
+)
 
 from streamrec.events import Frame
 from streamrec.formats import write_recording
@@ -210,22 +218,16 @@ async def fleet(
         )
         await asyncio.wait_for(ready, 300)
     await asyncio.sleep(0.5)  # every subscription on every node
-    sender = await asyncio.create_subprocess_exec(
-        sys.executable, __file__, "--sender", servers[0], str(folder), str(args.sessions),
-        str(args.hz), str(args.seconds), "mocap" if assign == "hash" else "pmocap",
-        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+    sender = await start_sender(
+        __file__, servers[0], str(folder), str(args.sessions), str(args.hz),
+        str(args.seconds), "mocap" if assign == "hash" else "pmocap",
     )  # fmt: skip
-    assert sender.stdin is not None and sender.stdout is not None
-    assert (await sender.stdout.readline()).strip() == b"ready"
     done = asyncio.Event()
     hop = asyncio.create_task(probe(servers[0], servers[-1], done))
     wall0 = time.perf_counter()
     cpu0 = worker_cpu() if k > 1 else {0: self_cpu()}
     node0 = [proc_cpu(pid) or 0.0 for pid in nodes]
-    sender.stdin.write(b"go\n")
-    await sender.stdin.drain()
-    out, _ = await sender.communicate()
-    report = json.loads(out.decode().strip().splitlines()[-1])
+    report = await run_sender(sender)
     done.set()
     hops = np.array(await hop) * 1e3
     await asyncio.sleep(3.0)  # drain

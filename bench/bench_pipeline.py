@@ -141,6 +141,26 @@ def sender_main(
     print(json.dumps({"sent": sent, "cpu": ru.ru_utime + ru.ru_stime, "wall": wall}), flush=True)
 
 
+async def start_sender(script: str, *args: str) -> asyncio.subprocess.Process:
+    """``script --sender ARGS`` in another process, once it says it is ready."""
+    sender = await asyncio.create_subprocess_exec(
+        sys.executable, script, "--sender", *args,
+        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    assert sender.stdin is not None and sender.stdout is not None
+    assert (await sender.stdout.readline()).strip() == b"ready"
+    return sender
+
+
+async def run_sender(sender: asyncio.subprocess.Process) -> dict[str, Any]:
+    """Tell a ready sender to go; its report (``sent``, ``cpu``, ``wall``) once it ends."""
+    assert sender.stdin is not None
+    sender.stdin.write(b"go\n")
+    await sender.stdin.drain()
+    out, _ = await sender.communicate()
+    return dict(json.loads(out.decode().strip().splitlines()[-1]))
+
+
 # -- a broker -----------------------------------------------------------------------------
 
 
@@ -220,18 +240,11 @@ async def load_workers(
         on_ready=ready.set_result,
     ))  # fmt: skip
     port = await asyncio.wait_for(ready, 300)
-    sender = await asyncio.create_subprocess_exec(
-        sys.executable, __file__, "--sender", "osc", f"127.0.0.1:{port}", str(folder),
-        str(sessions), str(hz), str(seconds),
-        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-    )  # fmt: skip
-    assert sender.stdin is not None and sender.stdout is not None
-    assert (await sender.stdout.readline()).strip() == b"ready"
+    sender = await start_sender(
+        __file__, "osc", f"127.0.0.1:{port}", str(folder), str(sessions), str(hz), str(seconds)
+    )
     wall0 = time.perf_counter()
-    sender.stdin.write(b"go\n")
-    await sender.stdin.drain()
-    out, _ = await sender.communicate()
-    report = json.loads(out.decode().strip().splitlines()[-1])
+    report = await run_sender(sender)
     await asyncio.sleep(3.0)  # drain (the workers' queues are not visible from here)
     drops = udp_drops(port)
     wall = time.perf_counter() - wall0
@@ -313,13 +326,9 @@ async def load(
             else:
                 target = f"127.0.0.1:{port}"
                 await source.wait_connected(5.0)
-            sender = await asyncio.create_subprocess_exec(
-                sys.executable, __file__, "--sender", transport, target, str(folder),
-                str(sessions), str(hz), str(seconds),
-                stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-            )  # fmt: skip
-            assert sender.stdin is not None and sender.stdout is not None
-            assert (await sender.stdout.readline()).strip() == b"ready"
+            sender = await start_sender(
+                __file__, transport, target, str(folder), str(sessions), str(hz), str(seconds)
+            )
             stop = asyncio.Event()
             sink = SessionJsonlSink(os.devnull)
             cpu0, wall0 = self_cpu(), time.perf_counter()
@@ -327,10 +336,7 @@ async def load(
             pipeline = asyncio.create_task(
                 run_pipeline(model, source, [sink, *extra], status=statuses.append, stop=stop)
             )
-            sender.stdin.write(b"go\n")
-            await sender.stdin.drain()
-            out, _ = await sender.communicate()
-            report = json.loads(out.decode().strip().splitlines()[-1])
+            report = await run_sender(sender)
             # drain: wait until nothing more arrives and the source's queue is empty
             deadline = time.monotonic() + 30.0
             last = -1
