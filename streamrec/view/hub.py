@@ -27,7 +27,10 @@ import numpy as np
 from ..events import Cancel, Candidate, Detection, Frame, Symbol
 from ..sinks.base import event_json
 
-__all__ = ["Page", "ViewHub"]
+__all__ = ["END", "Page", "ViewHub"]
+
+#: The last message a page gets: the stream ended.
+END = json.dumps({"type": "end"})
 
 #: Canonical point pairs drawn as bones (those both present in the model's points).
 BONES = (
@@ -135,14 +138,16 @@ class ViewHub:
 
     async def aclose(self) -> None:
         for page in list(self.pages):
-            _offer(page, json.dumps({"type": "end"}))
+            _offer(page, END)
 
     # -- the pages' side ------------------------------------------------------------------
 
     def connect(self) -> Page:
-        """A new page, its queue already holding :meth:`snapshot`."""
-        page = Page(asyncio.Queue(self.page_queue + 64 * (len(self.sessions) + 2)))
-        for msg in self.snapshot():
+        """A new page, its queue already holding :meth:`snapshot` (with room for it, and
+        ``page_queue`` messages beyond)."""
+        snapshot = self.snapshot()
+        page = Page(asyncio.Queue(self.page_queue + len(snapshot)))
+        for msg in snapshot:
             page.queue.put_nowait(msg)
         self.pages.add(page)
         return page

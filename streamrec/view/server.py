@@ -20,7 +20,7 @@ from typing import Any
 
 from ..errors import ConfigError, SourceError
 from ..sessions import session_problem
-from .hub import ViewHub
+from .hub import END, ViewHub
 
 __all__ = ["ViewServer", "parse_view_address"]
 
@@ -147,7 +147,7 @@ class ViewServer:
                     break
                 msg = get.result()
                 await ws.send_str(msg)
-                if '"type": "end"' in msg:
+                if msg == END:
                     break
         except (ConnectionError, RuntimeError):
             pass  # the page went away
