@@ -694,7 +694,10 @@ class _Pipeline:
 
     def _evict(self, name: str, items: list[_Item]) -> None:
         s = self._live.pop(name)
-        items.extend((name, e, None) for e in s.recognizer.flush() if not self._suppressed(name, e))
+        flushed = s.recognizer.flush()
+        kept = [e for e in flushed if not self._suppressed(name, e)]
+        self.stats.suppressed += len(flushed) - len(kept)  # (as _emit would count them)
+        items.extend((name, e, None) for e in kept)
         self._reported.pop(name, None)
         self.stats.evicted += 1
         self._log(
