@@ -34,6 +34,9 @@ MAX_COORDINATE_M = 1000.0
 #: Nesting of OSC bundles in one datagram, and messages in one bundle.
 MAX_BUNDLE_DEPTH = 4
 MAX_BUNDLE_ELEMENTS = 4096
+#: Blocks of at most this many frames are checked and stepped on Python floats (a live
+#: pipeline's few frames at a time), where numpy's per-call cost exceeds the work.
+SMALL_BLOCK = 16
 
 
 #: A clock going back by more than this many seconds is a restarted take (a replay started

@@ -28,10 +28,7 @@ import numpy as np
 
 from .body_states import TIME_EPS
 from .errors import ConfigError, InputError
-
-#: Blocks of at most this many frames take the frame-by-frame path (numpy's per-call cost
-#: exceeds the work there).
-SMALL_BLOCK = 16
+from .limits import SMALL_BLOCK
 
 
 @dataclass(frozen=True)

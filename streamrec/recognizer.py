@@ -31,7 +31,7 @@ from .errors import ConfigError, InputError
 from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
-from .limits import MAX_GAP_S, back_gap_for, is_new_take
+from .limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
 from .model import METHODS, Model
 from .pose import PoseStates, PoseStep
 from .segmenter import Segmenter
@@ -288,7 +288,7 @@ class Recognizer:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return []
-        if t.size <= 16:  # live frames, a few at a time: the same checks on Python floats
+        if t.size <= SMALL_BLOCK:  # live frames, a few at a time: the same checks on floats
             xs = t.tolist()
             for x in xs:
                 if not math.isfinite(x):

@@ -20,6 +20,7 @@ from .errors import ConfigError, InputError
 from .events import Breakpoint, Segment
 from .kernels import breakpoints as kb
 from .kernels.segment_ops import any_infinite
+from .limits import SMALL_BLOCK
 from .recording import Recording
 
 
@@ -194,7 +195,7 @@ class Segmenter:
         if t.size == 0:
             return
         first = float(t[0])
-        if t.size <= 16:  # (live frames: Python floats cost less than numpy's calls)
+        if t.size <= SMALL_BLOCK:  # (live frames: Python floats cost less than numpy's calls)
             xs = t.tolist()
             finite = all(math.isfinite(x) for x in xs)
             rising = all(b > a for a, b in pairwise(xs))
