@@ -103,8 +103,7 @@ class ViewHub:
             s.symbols[event.part] = obj
         elif isinstance(event, Detection | Candidate | Cancel):
             s.events.append(obj)
-            end = float(getattr(event, "end", getattr(event, "start", 0.0)))
-            s.newest = max(s.newest, end)
+            s.newest = max(s.newest, _end(obj))
             while s.events and _end(s.events[0]) < s.newest - self.history_s:
                 s.events.popleft()
         self._broadcast(json.dumps(obj, allow_nan=False))
