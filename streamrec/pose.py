@@ -9,9 +9,14 @@ time) collects the frames with ``tau_k - step_s < time <= tau_k`` (step 0: the f
 the origin). Its pose is, per part, the mean of the part's valid (not NaN) positions in
 those frames, which also averages out sensor jitter faster than the step; a part with no
 valid position keeps its last pose (zeros before its first). The vector is the poses of
-every part, then their velocities over ``velocity_steps`` steps times
-``velocity_weight`` seconds (so ``0.5`` compares a 1 m/s difference like a 0.5 m one):
-``D = 6 * n_parts`` values. A step is decided by the first frame after it (its time
+every part, then their velocities over ``velocity_steps`` steps: ``D = 6 * n_parts``
+values. With ``velocity_scale = 0`` a velocity ``v`` counts as ``velocity_weight * v``
+(seconds: ``0.5`` compares a 1 m/s difference like a 0.5 m one). With ``velocity_scale =
+s > 0`` it counts as ``velocity_weight * v / (|v| + s)`` per part: the *direction* a part
+moves in, full length ``velocity_weight`` once it moves much faster than ``s`` m/s, and
+fading to zero as it stops. That is the same for a slow and a fast performance of one
+motion (tempo is DTW's job), where the plain velocity makes a slow jumping jack look like
+an arm raise. A step is decided by the first frame after it (its time
 exceeds ``tau_k``) or at :meth:`PoseStates.flush`, so feeding frames one by one gives
 exactly what one block gives.
 """
@@ -34,12 +39,15 @@ from .limits import SMALL_BLOCK
 @dataclass(frozen=True)
 class PoseOptions:
     """The pose grid: ``step_s`` seconds per step, velocities over ``velocity_steps``
-    steps weighted by ``velocity_weight`` seconds; ``center`` takes positions relative to
+    steps weighted by ``velocity_weight`` (seconds, or metres of direction where
+    ``velocity_scale`` > 0: module docstring); ``center`` takes positions relative to
     the mean of the parts (where no root marker puts them in the body frame)."""
 
     step_s: float = 0.1
     velocity_weight: float = 0.5
     velocity_steps: int = 2
+    #: m/s: 0 for plain velocities; > 0 for directions that fade out below about this speed
+    velocity_scale: float = 0.0
     #: positions relative to the mean of the parts (for marker sets with no known root)
     center: bool = False
 
@@ -49,6 +57,10 @@ class PoseOptions:
         if not (math.isfinite(self.velocity_weight) and self.velocity_weight >= 0):
             raise ConfigError(
                 f"pose velocity_weight must be a number >= 0, got {self.velocity_weight!r}"
+            )
+        if not (math.isfinite(self.velocity_scale) and self.velocity_scale >= 0):
+            raise ConfigError(
+                f"pose velocity_scale must be a number of m/s >= 0, got {self.velocity_scale!r}"
             )
         if not (isinstance(self.velocity_steps, int) and self.velocity_steps >= 1):
             raise ConfigError(
@@ -65,6 +77,7 @@ class PoseOptions:
             velocity_weight=float(d["velocity_weight"]),
             velocity_steps=int(d["velocity_steps"]),
             center=bool(d.get("center", False)),
+            velocity_scale=float(d.get("velocity_scale", 0.0)),
         )
 
 
@@ -192,7 +205,24 @@ class PoseStates:
         else:
             vel = np.zeros_like(pose)
         self._history.append(pose)
+        if o.velocity_scale > 0:
+            speed = np.sqrt((vel * vel).sum(axis=1, keepdims=True))
+            vel = vel / (speed + o.velocity_scale)
         return np.concatenate([pose.ravel(), (o.velocity_weight * vel).ravel()])
+
+
+def part_speeds(poses: np.ndarray, n_parts: int, options: PoseOptions) -> np.ndarray:
+    """Per step, the speed of the fastest part (m/s) from pose vectors ``(K, 6 * n_parts)``
+    (the velocities undone: ``|u| = w |v| / (|v| + s)`` gives ``|v| = s |u| / (w - |u|)``)."""
+    w, s = options.velocity_weight, options.velocity_scale
+    if w <= 0 or len(poses) == 0:
+        return np.full(len(poses), np.inf)
+    v = poses[:, 3 * n_parts :].reshape(len(poses), n_parts, 3)
+    u = np.sqrt((v * v).sum(axis=2)).max(axis=1)  # (np.linalg.norm's own sums)
+    if s <= 0:
+        return u / w
+    with np.errstate(divide="ignore"):
+        return s * u / np.maximum(w - u, 0.0)
 
 
 def pose_sequence(

@@ -33,12 +33,12 @@ from .features import BodyFrame
 from .fusion import Fusion
 from .limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
 from .model import METHODS, Model
-from .pose import PoseStates, PoseStep
+from .pose import PoseStates, PoseStep, part_speeds
 from .segmenter import Segmenter
 from .snapping import BoundarySnapper, SpanGuard
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
-from .train_pose import part_speeds, pose_options, project
+from .train_pose import pose_options, project
 
 Event = Symbol | Detection | Candidate | Cancel
 
@@ -237,7 +237,7 @@ class Recognizer:
             min_excursion=float(o.get("min_excursion", 0.0)),
         )
         self._still_speed = float(o.get("still_speed", 0.0))
-        self._velocity_weight = grid.velocity_weight
+        self._grid = grid
         window = float(o.get("snap_s", 0.0))
         longest = max(len(r.states) for r in m.pose_references) * grid.step_s
         keep = 4 * longest + float(o["horizon_s"]) + max(0.0, -float(o.get("start_offset_s", 0.0)))
@@ -515,7 +515,7 @@ class Recognizer:
     def _pose_step(self, st: PoseStep, decided_at: float) -> list[Event]:
         assert self._body is not None
         # the rule that trimmed the references and measured their share of moving steps
-        speed = part_speeds(st.pose[None], len(self.model.pose_parts), self._velocity_weight)
+        speed = part_speeds(st.pose[None], len(self.model.pose_parts), self._grid)
         moving = bool(speed[0] >= self._still_speed)
         assert self.model.pose_projection is not None
         x = project(st.pose, *self.model.pose_projection)

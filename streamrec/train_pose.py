@@ -19,7 +19,7 @@ import numpy as np
 from .body_spotter import BodyReference, PoseCdp
 from .errors import ConfigError
 from .features import BodyFrame, BodyFrameOptions
-from .pose import PoseOptions, pose_sequence
+from .pose import PoseOptions, part_speeds, pose_sequence
 from .recording import Label, Recording
 from .train_body import body_references, parse_option
 
@@ -29,6 +29,7 @@ POSE_DEFAULTS: dict[str, Any] = {
     "step_s": 0.1,
     "velocity_weight": 0.5,
     "velocity_steps": 2,
+    "velocity_scale": 0.0,
     "horizon_s": 0.3,
     "overlap": 0.3,
     "hold": True,
@@ -101,6 +102,7 @@ def pose_options(section: Mapping[str, Any]) -> PoseOptions:
         velocity_weight=float(section["velocity_weight"]),
         velocity_steps=int(section["velocity_steps"]),
         center=bool(section.get("center", False)),
+        velocity_scale=float(section.get("velocity_scale", 0.0)),
     )
 
 
@@ -115,14 +117,6 @@ def recording_poses(
     bf = BodyFrame(recording.markers, parts, fps, body_frame)
     feats = bf.update_block(recording.positions, recording.times)
     return pose_sequence(feats, recording.times, options)
-
-
-def part_speeds(poses: np.ndarray, n_parts: int, velocity_weight: float) -> np.ndarray:
-    """Per step, the speed of the fastest part (m/s) from pose vectors ``(K, 6 * n_parts)``."""
-    if velocity_weight <= 0 or len(poses) == 0:
-        return np.full(len(poses), np.inf)
-    v = poses[:, 3 * n_parts :].reshape(len(poses), n_parts, 3) / velocity_weight
-    return np.sqrt((v * v).sum(axis=2)).max(axis=1)  # (np.linalg.norm's own sums)
 
 
 def _trim(lab: Label, moving: np.ndarray, origin: float, step_s: float) -> Label:
@@ -178,7 +172,7 @@ def pose_references(
             progress("pose states", n, len(takes))
         x = recording_poses(rec, parts, body_frame, fps, options)
         poses.append(x)
-        speed = part_speeds(x, len(parts), options.velocity_weight)
+        speed = part_speeds(x, len(parts), options)
         moving = speed >= float(calibration.get("still_speed", 0.0))
         moving_steps.append(moving)
         origin = float(rec.times[0])

@@ -14,7 +14,7 @@ from streamrec import ConfigError, InputError
 from streamrec.body_spotter import BodyReference, BodySpotter, PoseCdp
 from streamrec.events import Detection
 from streamrec.kernels.body_cdp import least_gated, pose_local_distances
-from streamrec.pose import PoseOptions, PoseStates, pose_sequence
+from streamrec.pose import PoseOptions, PoseStates, part_speeds, pose_sequence
 from streamrec.snapping import SpanGuard
 
 
@@ -113,6 +113,30 @@ def test_pose_vector_is_the_mean_position_and_its_velocity() -> None:
     assert x[3, 0] == pytest.approx(0.3 - 0.0375)
     assert x[5, 3] == pytest.approx(0.5 * 1.0)  # velocity 1 m/s times the weight
     assert np.all(x[:, [1, 2, 4, 5]] == 0)
+
+
+@pytest.mark.parametrize("speed", [0.2, 1.0, 3.0])
+def test_directional_velocity_is_the_same_for_slow_and_fast_and_gives_back_the_speed(
+    speed: float,
+) -> None:
+    # one part moving along x at `speed` m/s; velocity_scale s: w v / (|v| + s)
+    times = np.arange(0, 1.0001, 0.025)
+    pos = np.zeros((len(times), 2, 3))
+    pos[:, 0, 0] = speed * times
+    plain = PoseOptions(velocity_weight=0.5)
+    soft = PoseOptions(velocity_weight=0.75, velocity_scale=0.6)
+    x = pose_sequence(pos, times, soft)
+    assert x[5, 6] == pytest.approx(0.75 * speed / (speed + 0.6))
+    assert np.all(x[5, 7:] == 0)  # the resting part has no direction
+    assert np.all(x[:, :6] == pose_sequence(pos, times, plain)[:, :6])  # positions unchanged
+    for opts in (plain, soft):
+        assert part_speeds(pose_sequence(pos, times, opts), 2, opts)[5] == pytest.approx(speed)
+    with pytest.raises(ConfigError, match="velocity_scale"):
+        PoseOptions(velocity_scale=-1.0)
+    # models saved before the option read as plain velocities
+    assert (
+        PoseOptions.from_dict({"step_s": 0.1, "velocity_weight": 0.5, "velocity_steps": 2}) == plain
+    )
 
 
 def test_pose_states_hold_a_lost_part_and_refuse_bad_input() -> None:
