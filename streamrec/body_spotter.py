@@ -52,6 +52,7 @@ from .kernels.body_cdp import (
     body_cdp_step,
     cdp_columns_step,
     least_gated,
+    least_moving,
     least_ratio,
     partial_starts,
     pose_local_distances,
@@ -256,6 +257,11 @@ class BodyCdp(_ColumnsCdp):
         return self.scores, self.starts
 
 
+#: :meth:`PoseCdp.shared`'s templates, by the ids of their reference arrays (oldest first)
+_SHARED: dict[tuple[int, ...], tuple[PoseCdp, list[np.ndarray]]] = {}
+_SHARED_MAX = 8
+
+
 class PoseCdp(_ColumnsCdp):
     """CDP over pose vectors (:mod:`streamrec.pose`): the local distance is the RMS
     difference of two vectors (:func:`~streamrec.kernels.body_cdp.pose_local_distances`)."""
@@ -274,6 +280,7 @@ class PoseCdp(_ColumnsCdp):
         if not np.all(np.isfinite(self.poses)):
             raise ConfigError("pose references must be finite")
         self.n_states = self.poses.shape[0]
+        self._poses_t = np.ascontiguousarray(self.poses.T)  # (D, U) for the distances
         self.dims = self.poses.shape[1]
         self.cell = np.full((len(seqs), int(self.lengths.max())), -1, dtype=np.int64)
         ends = np.cumsum(self.lengths)
@@ -281,6 +288,23 @@ class PoseCdp(_ColumnsCdp):
             self.cell[r, :n] = np.arange(end - n, end)
         self._check_lengths()
         self.reset()
+
+    @classmethod
+    def shared(cls, sequences: Sequence[np.ndarray]) -> PoseCdp:
+        """A fresh CDP over ``sequences`` whose reference arrays (read only) are those of
+        every other CDP made here over the same arrays: the recognizers of many sessions
+        of one model read one copy of its poses (one copy in the CPU caches, not one per
+        session), and each keeps only its own CDP state."""
+        key = tuple(id(s) for s in sequences)
+        hit = _SHARED.get(key)
+        if hit is None:
+            hit = (cls(sequences), list(sequences))  # the arrays kept: their ids stay theirs
+            _SHARED[key] = hit
+            while len(_SHARED) > _SHARED_MAX:
+                _SHARED.pop(next(iter(_SHARED)))
+        cdp = copy.copy(hit[0])
+        cdp.reset()
+        return cdp
 
     def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Consume one pose vector ``(D,)``; ``(scores (R,), starts (R,))`` (reused buffers)."""
@@ -295,7 +319,7 @@ class PoseCdp(_ColumnsCdp):
         """:meth:`step` for a contiguous finite float64 ``(D,)`` vector."""
         if self.t == 0:
             self._du_prev[:] = np.inf  # no x_{t-1}: branch (a) impossible
-        pose_local_distances(self.poses, pose, self._du)
+        pose_local_distances(self._poses_t, pose, self._du)
         cdp_columns_step(
             self.cell, self.lengths, self._S, self._path, self._du, self._du_prev,
             self._meta, self.t, self.scores, self.starts,
@@ -508,14 +532,16 @@ class BodySpotter:
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
         if self._keep:
             self._remember(x)
+        gated = self.rank != "ratio"  # the best raw score among those under threshold
         if self.min_moving > 0:  # matches of mostly still steps are rest, not motion
-            scores = np.where(self._moving_enough(starts, k), scores, np.inf)
-        if self.rank == "ratio":
-            r, q = least_ratio(scores, self._inv_thr)
-            found = q < 1.0
-        else:  # the best raw score among the references below their thresholds
+            r, q = least_moving(
+                scores, self._inv_thr, starts, self._moving, self._need_moving, k, gated
+            )
+        elif gated:
             r, q = least_gated(scores, self._inv_thr)
-            found = q < np.inf
+        else:
+            r, q = least_ratio(scores, self._inv_thr)
+        found = q < np.inf if gated else q < 1.0
         if found and self.min_excursion > 0:
             found = self._moves_enough(r, int(starts[r]), k, k)
         if found:

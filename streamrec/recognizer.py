@@ -31,14 +31,15 @@ from .errors import ConfigError, InputError
 from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
+from .kernels.pose import fastest_speed, project_into
 from .limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
 from .model import METHODS, Model
-from .pose import PoseStates, PoseStep, part_speeds
+from .pose import PoseStates, PoseStep
 from .segmenter import Segmenter
 from .snapping import BoundarySnapper, SpanGuard
 from .spotter import Reference, Spotter
 from .symbolizer import Symbolizer
-from .train_pose import pose_options, project
+from .train_pose import pose_options, projection_scale
 
 Event = Symbol | Detection | Candidate | Cancel
 
@@ -217,7 +218,7 @@ class Recognizer:
         self._pose = PoseStates(len(m.pose_parts), grid)
         self._body = BodySpotter(
             m.pose_references,
-            cdp=PoseCdp([r.states for r in m.pose_references]),
+            cdp=PoseCdp.shared([r.states for r in m.pose_references]),
             step_s=grid.step_s,
             horizon=max(0, round(float(o["horizon_s"]) / grid.step_s)),
             overlap=float(o["overlap"]),
@@ -238,6 +239,10 @@ class Recognizer:
         )
         self._still_speed = float(o.get("still_speed", 0.0))
         self._grid = grid
+        self._n_pose_parts = len(m.pose_parts)
+        assert m.pose_projection is not None
+        mean, basis = m.pose_projection
+        self._projection = (mean, basis, projection_scale(basis))
         window = float(o.get("snap_s", 0.0))
         longest = max(len(r.states) for r in m.pose_references) * grid.step_s
         keep = 4 * longest + float(o["horizon_s"]) + max(0.0, -float(o.get("start_offset_s", 0.0)))
@@ -515,10 +520,12 @@ class Recognizer:
     def _pose_step(self, st: PoseStep, decided_at: float) -> list[Event]:
         assert self._body is not None
         # the rule that trimmed the references and measured their share of moving steps
-        speed = part_speeds(st.pose[None], len(self.model.pose_parts), self._grid)
-        moving = bool(speed[0] >= self._still_speed)
-        assert self.model.pose_projection is not None
-        x = project(st.pose, *self.model.pose_projection)
+        g = self._grid
+        speed = fastest_speed(st.pose, self._n_pose_parts, g.velocity_weight, g.velocity_scale)
+        moving = bool(speed >= self._still_speed)
+        mean, basis, scale = self._projection
+        x = np.empty(basis.shape[1])
+        project_into(st.pose, mean, basis, scale, x)
         return self._sound(self._body.step(x, decided_at, checked=False, moving=moving))
 
     def _pose_flush(self, segments: Sequence[Segment], last: int) -> list[Event]:

@@ -147,8 +147,12 @@ def fit_projection(
 def project(poses: np.ndarray, mean: np.ndarray, basis: np.ndarray) -> np.ndarray:
     """Poses ``(K, D)`` or ``(D,)`` on the axes: ``(x - mean) @ basis``, scaled by
     ``sqrt(d / D)`` so RMS differences keep about the scale of the unprojected ones."""
-    scale = np.sqrt(basis.shape[1] / basis.shape[0])
-    return np.ascontiguousarray((poses - mean) @ basis * scale)
+    return np.ascontiguousarray((poses - mean) @ basis * projection_scale(basis))
+
+
+def projection_scale(basis: np.ndarray) -> float:
+    """``sqrt(d / D)`` of a ``(D, d)`` basis (:func:`project`)."""
+    return float(np.sqrt(basis.shape[1] / basis.shape[0]))
 
 
 def pose_references(

@@ -13,7 +13,7 @@ from naive_body_cdp import cdp_table
 from streamrec import ConfigError, InputError
 from streamrec.body_spotter import BodyReference, BodySpotter, PoseCdp
 from streamrec.events import Detection
-from streamrec.kernels.body_cdp import least_gated, pose_local_distances
+from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio, pose_local_distances
 from streamrec.pose import PoseOptions, PoseStates, part_speeds, pose_sequence
 from streamrec.snapping import SpanGuard
 
@@ -28,7 +28,7 @@ def test_pose_local_distances_match_numpy(n_states: int, dims: int) -> None:
     ufeat = rng.normal(size=(n_states, dims))
     x = rng.normal(size=dims)
     du = np.empty(n_states)
-    pose_local_distances(ufeat, x, du)
+    pose_local_distances(np.ascontiguousarray(ufeat.T), x, du)
     assert du == pytest.approx([rms(x, u) for u in ufeat], abs=1e-12)
 
 
@@ -75,6 +75,42 @@ def test_least_gated_matches_a_loop(seed: int) -> None:
     want = min(ok) if ok else (np.inf, 0)
     r, s = least_gated(scores, inv)
     assert (s, r) == (want[0], want[1]) or (s == want[0] == np.inf)
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("gated", [True, False])
+def test_least_moving_is_the_least_after_masking_the_still_matches(seed: int, gated: bool) -> None:
+    # the spotter's numpy rule: matches of too few moving steps count as inf
+    rng = np.random.default_rng(seed)
+    n, k = 12, 30
+    scores = rng.choice([0.1, 0.2, 0.3, np.inf], size=n)
+    inv = 1 / rng.choice([0.15, 0.25, 0.35], size=n)
+    starts = rng.integers(-1, k + 1, size=n)
+    moving = np.concatenate([[0], np.cumsum(rng.random(k + 1) < 0.6)]).astype(np.int64)
+    need = rng.uniform(0.0, 1.0, size=n)
+    enough = (starts >= 0) & (
+        moving[k + 1] - moving[np.maximum(starts, 0)] >= need * (k - starts + 1)
+    )
+    masked = np.where(enough, scores, np.inf)
+    want = least_gated(masked, inv) if gated else least_ratio(masked, inv)
+    got = least_moving(scores, inv, starts, moving, need, k, gated)
+    assert got[1] == want[1] and (got[0] == want[0] or got[1] == np.inf)
+
+
+def test_shared_pose_cdps_read_one_copy_of_the_references_and_keep_their_own_state() -> None:
+    rng = np.random.default_rng(3)
+    refs = [rng.normal(size=(int(rng.integers(2, 6)), 4)) for _ in range(4)]
+    a, b = PoseCdp.shared(refs), PoseCdp.shared(refs)
+    assert a.poses is b.poses and a._S is not b._S
+    alone = PoseCdp(refs)
+    x = rng.normal(size=(12, 4))
+    for k in range(len(x)):
+        want = [v.copy() for v in alone.step(x[k])]
+        got = [v.copy() for v in a.step(x[k])]
+        b.step(x[-1 - k])  # another session in between
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+    assert PoseCdp.shared([r.copy() for r in refs]).poses is not a.poses  # other arrays
 
 
 def stream(seed: int, n: int = 200, parts: int = 3) -> tuple[np.ndarray, np.ndarray]:

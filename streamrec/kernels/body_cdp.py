@@ -86,19 +86,23 @@ def body_local_distances(
 
 
 @jit_noalloc_fast
-def pose_local_distances(ufeat: np.ndarray, x: np.ndarray, du: np.ndarray) -> None:
-    """``du[u] = sqrt(mean_k (x_k - ufeat[u, k])^2)``: the root-mean-square difference
-    between pose feature vector ``x`` ``(D,)`` and each distinct reference pose ``(U, D)``
-    (the pose method's formula 11)."""
-    n_states, n_dims = ufeat.shape
+def pose_local_distances(ufeat_t: np.ndarray, x: np.ndarray, du: np.ndarray) -> None:
+    """``du[u] = sqrt(mean_k (x_k - ufeat_t[k, u])^2)``: the root-mean-square difference
+    between pose feature vector ``x`` ``(D,)`` and each distinct reference pose, stored
+    transposed ``(D, U)`` so the inner loop runs over the poses (SIMD across ``u``; the
+    pose method's formula 11)."""
+    n_dims, n_states = ufeat_t.shape
     inv = 1.0 / max(n_dims, 1)
     for u in range(n_states):
-        row = ufeat[u]
-        acc = 0.0
-        for k in range(n_dims):
-            e = x[k] - row[k]
-            acc += e * e
-        du[u] = np.sqrt(acc * inv)
+        du[u] = 0.0
+    for k in range(n_dims):
+        row = ufeat_t[k]
+        xk = x[k]
+        for u in range(n_states):
+            e = xk - row[u]
+            du[u] += e * e
+    for u in range(n_states):
+        du[u] = np.sqrt(du[u] * inv)
 
 
 @jit_noalloc
@@ -240,6 +244,40 @@ def least_gated(scores: np.ndarray, inv_threshold: np.ndarray) -> tuple[int, flo
         if a < best and a * inv_threshold[r] < 1.0:
             best = a
             best_r = r
+    return best_r, best
+
+
+@jit_noalloc
+def least_moving(
+    scores: np.ndarray,
+    inv_threshold: np.ndarray,
+    starts: np.ndarray,
+    moving: np.ndarray,
+    need: np.ndarray,
+    k: int,
+    gated: bool,
+) -> tuple[int, float]:
+    """:func:`least_gated` (``gated``) or :func:`least_ratio` over the references whose
+    match from ``starts[r]`` (``-1``: none) to step ``k`` moves enough: ``moving[k + 1] -
+    moving[starts[r]] >= need[r] * (k - starts[r] + 1)`` (``moving``: moving steps before
+    each step). The others count as ``inf``; ``(0, inf)`` if none is left."""
+    best = np.inf
+    best_r = 0
+    total = moving[k + 1]
+    for r in range(scores.shape[0]):
+        b = starts[r]
+        if b < 0 or not (total - moving[b] >= need[r] * (k - b + 1)):
+            continue
+        a = scores[r]
+        if gated:
+            if a < best and a * inv_threshold[r] < 1.0:
+                best = a
+                best_r = r
+        else:
+            q = a * inv_threshold[r]
+            if q < best:
+                best = q
+                best_r = r
     return best_r, best
 
 
