@@ -280,7 +280,7 @@ def pages_main(url: str, n: int) -> None:
             async for msg in ws:
                 if msg.type != aiohttp.WSMsgType.TEXT:
                     break
-                got += 1
+                got += len(json.loads(msg.data))  # a frame: an array of messages
         return got
 
     async def main() -> list[int]:

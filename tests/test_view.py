@@ -112,6 +112,17 @@ def test_view_addresses_and_a_warning_beyond_loopback(caplog: pytest.LogCaptureF
     assert "reachable beyond this machine" in caplog.text
 
 
+async def received(ws: Any, n: int) -> list[dict[str, Any]]:
+    """The next ``n`` messages of the view's socket (each frame: a JSON array of them)."""
+    out: list[dict[str, Any]] = []
+    while len(out) < n:
+        frame = json.loads((await ws.receive(timeout=5)).data)
+        assert isinstance(frame, list) and frame, frame
+        out.extend(frame)
+    assert len(out) == n, out
+    return out
+
+
 def test_the_socket_is_read_only_and_a_reconnect_catches_up() -> None:
     import aiohttp
 
@@ -125,17 +136,17 @@ def test_the_socket_is_read_only_and_a_reconnect_catches_up() -> None:
                 async with http.ws_connect(f"ws://127.0.0.1:{server.port}/ws") as ws:
                     await ws.send_str('{"type": "motion", "label": "forged", "start": 0}')
                     await ws.send_str("garbage")
-                    first = [json.loads((await ws.receive()).data)["type"] for _ in range(2)]
+                    first = [m["type"] for m in await received(ws, 2)]
                 await hub.send(Candidate("kick", 3.0, 0.1, 0.5, 3.4), "p1")
                 async with http.ws_connect(f"ws://127.0.0.1:{server.port}/ws") as ws:
-                    again = [json.loads((await ws.receive()).data) for _ in range(3)]
+                    again = await received(ws, 3)
                     await ws.send_str('{"watch": "p1"}')  # the one thing a page may say
                     for _ in range(50):
                         if hub.pages and next(iter(hub.pages)).watch == "p1":
                             break
                         await asyncio.sleep(0.02)
                     hub.write_frames("p1", [Frame("p1", 5.0, np.ones((1, 3)))])
-                    pose = json.loads((await ws.receive(timeout=5)).data)
+                    (pose,) = await received(ws, 1)
             assert pose["type"] == "pose" and pose["p"] == [[1.0, 1.0, 1.0]]
             return first, [m.get("label", m["type"]) for m in again]
         finally:

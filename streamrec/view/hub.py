@@ -57,7 +57,8 @@ class Page:
 class _Session:
     events: deque[dict[str, Any]] = field(default_factory=deque)
     symbols: dict[str, dict[str, Any]] = field(default_factory=dict)
-    pose: str | None = None  # the last pose message, as sent
+    last: Frame | None = None  # the last accepted frame (its pose made into JSON on demand)
+    pose: str | None = None  # the pose message of ``last`` once made
     sent_at: float = -math.inf  # perf_counter of the last pose sent
     frames: int = 0
     newest: float = -math.inf  # the newest stream time seen
@@ -112,17 +113,19 @@ class ViewHub:
         """The accepted frames of ``session``: its pose, at most ``max_fps`` a second."""
         s = self._session(session)
         s.frames += len(frames)
-        last = frames[-1]
-        s.newest = max(s.newest, last.time)
+        s.last = frames[-1]
+        s.pose = None
+        s.newest = max(s.newest, s.last.time)
+        watching = [page for page in self.pages if page.watch == session]
+        if not watching:  # (JSON only for a page that shows it, or for a snapshot)
+            return
         now = time.perf_counter()
         if now - s.sent_at < self.min_interval:
             return
         s.sent_at = now
-        pos = last.positions if self.mapper is None else self.mapper(last.positions[None])[0]
-        p = [[None if math.isnan(v) else round(v, 4) for v in row] for row in pos.tolist()]
-        s.pose = json.dumps({"type": "pose", "session": session, "t": round(last.time, 4), "p": p})
-        for page in self.pages:
-            if page.watch == session and not _offer(page, s.pose):
+        pose = self._pose(session, s)
+        for page in watching:
+            if not _offer(page, pose):
                 self.dropped += 1
 
     def observe(self, status: Any) -> None:
@@ -155,7 +158,7 @@ class ViewHub:
         """``page`` shows ``session`` now: its poses go there (the last one at once)."""
         page.watch = session
         s = self.sessions.get(session)
-        if s is not None and s.pose is not None and not _offer(page, s.pose):
+        if s is not None and s.last is not None and not _offer(page, self._pose(session, s)):
             self.dropped += 1
 
     def disconnect(self, page: Page) -> None:
@@ -167,9 +170,9 @@ class ViewHub:
         out = [self._hello]
         if self._health is not None:
             out.append(self._health)
-        for s in self.sessions.values():
-            if s.pose is not None:
-                out.append(s.pose)
+        for name, s in self.sessions.items():
+            if s.last is not None:
+                out.append(self._pose(name, s))
             out.extend(json.dumps(obj) for obj in s.symbols.values())
             out.extend(json.dumps(obj) for obj in s.events)
         return out
@@ -183,6 +186,18 @@ class ViewHub:
                 self.sessions.pop(next(iter(self.sessions)))
             s = self.sessions[name] = _Session()
         return s
+
+    def _pose(self, name: str, s: _Session) -> str:
+        """The pose message of session ``name``'s last frame (made once per frame)."""
+        if s.pose is None:
+            assert s.last is not None
+            pos = s.last.positions
+            if self.mapper is not None:
+                pos = self.mapper(pos[None])[0]
+            p = [[None if math.isnan(v) else round(v, 4) for v in row] for row in pos.tolist()]
+            s.pose = json.dumps({"type": "pose", "session": name, "t": round(s.last.time, 4),
+                                 "p": p})  # fmt: skip
+        return s.pose
 
     def _broadcast(self, msg: str) -> None:
         for page in self.pages:

@@ -3,9 +3,10 @@
 An aiohttp application on the pipeline's own event loop: ``/`` the page, ``/view.js``
 and ``/view.css`` its script and style (shipped in the package, nothing fetched at run
 time, no build step), ``/ws`` a WebSocket that sends the hub's snapshot, then everything
-new. The page is read-only: it may say which session it shows (``{"watch": SESSION}``,
-whose poses then come to it), and anything else it sends is ignored. Loopback by
-default; another address is served only when given, with a warning in the log.
+new; each text frame is a JSON array of the messages queued since the last one. The page
+is read-only: it may say which session it shows (``{"watch": SESSION}``, whose poses then
+come to it), and anything else it sends is ignored. Loopback by default; another address
+is served only when given, with a warning in the log.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 
 from ..errors import ConfigError, SourceError
 from ..sessions import session_problem
-from .hub import END, ViewHub
+from .hub import END, Page, ViewHub
 
 __all__ = ["ViewServer", "parse_view_address"]
 
@@ -49,6 +50,18 @@ def _watched(text: str) -> str | None:
         return None
     name = obj.get("watch") if isinstance(obj, dict) else None
     return name if isinstance(name, str) and session_problem(name) is None else None
+
+
+def _waiting(page: Page, first: str, most: int = 512) -> list[str]:
+    """``first`` and the messages queued behind it (up to ``most``, up to END): one
+    WebSocket frame, one write, however many messages came in since the last one."""
+    out = [first]
+    while out[-1] != END and len(out) < most:
+        try:
+            out.append(page.queue.get_nowait())
+        except asyncio.QueueEmpty:
+            break
+    return out
 
 
 def _loopback(host: str) -> bool:
@@ -145,9 +158,9 @@ class ViewServer:
                 if get not in done:
                     get.cancel()
                     break
-                msg = get.result()
-                await ws.send_str(msg)
-                if msg == END:
+                batch = _waiting(page, get.result())
+                await ws.send_str("[" + ",".join(batch) + "]")
+                if batch[-1] == END:
                     break
         except (ConnectionError, RuntimeError):
             pass  # the page went away

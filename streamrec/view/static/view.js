@@ -61,7 +61,7 @@ function connect() {
     link.textContent = "live"; link.className = "up"; delay = 250;
     if (view.current !== null) choose(view.current);
   };
-  ws.onmessage = (e) => take(JSON.parse(e.data));
+  ws.onmessage = (e) => JSON.parse(e.data).forEach(take); // a frame: an array of messages
   ws.onclose = () => {
     link.textContent = "reconnecting"; link.className = "down";
     setTimeout(connect, delay); delay = Math.min(delay * 2, 5000);
