@@ -24,6 +24,9 @@ without it the script says so and exits 0. Every model is trained with default
    spotter on the same stream in the same run; then the same on a synthetic 24-marker
    120 Hz session (a model of three synthetic performers, a fourth one's session), since
    the baseline's cost grows with the frame rate and ours with the 0.1 s steps.
+6. **Robustness** (``bench/robustness.py``): (1)'s clip accuracy, ours and the baseline's,
+   with the test clips jittered, joints lost, the left hand never seen, the body 0.8x and
+   1.25x, the tempo 0.7x and 1.4x, and resampled to 30 Hz.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from dtw_baseline import DtwBaseline  # noqa: E402
+from robustness import robustness  # noqa: E402
 
 from streamrec.evaluation import run_recognizer  # noqa: E402
 from streamrec.events import Detection  # noqa: E402
@@ -131,7 +135,7 @@ def quantiles(xs: Sequence[float]) -> str:
 
 def evaluate_msr(
     clips: Sequence[Clip], methods: Sequence[str], per_action: int | None, out: dict[str, Any]
-) -> None:
+) -> tuple[Model, DtwBaseline]:
     train_clips = [c for c in clips if c[1] in TRAIN_SUBJECTS]
     test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
     if per_action is not None:
@@ -203,6 +207,7 @@ def evaluate_msr(
               f"{c['before_end']} before the motion's true end (p50 / p90)")  # fmt: skip
     if per_action is None:
         speed(model, base, streams[0][0], methods, out)
+    return model, base
 
 
 def candidate_figures(
@@ -336,7 +341,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     methods = [m for m in args.methods.split(",") if m]
     out: dict[str, Any] = {"msr_action3d": {}}
     clips = load_msr(args.data)
-    evaluate_msr(clips, methods, None, out["msr_action3d"])
+    model, base = evaluate_msr(clips, methods, None, out["msr_action3d"])
+    test = [(a, rec) for a, s, _, rec in clips if s not in TRAIN_SUBJECTS]
+    robustness(model, base, test, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
     speed_synthetic(methods, out)
     if not args.quick:
