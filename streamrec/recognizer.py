@@ -32,6 +32,7 @@ from .events import Cancel, Candidate, Detection, Segment, Symbol
 from .features import BodyFrame
 from .fusion import Fusion
 from .kernels.pose import fastest_speed, project_into
+from .kernels.segment_ops import any_infinite
 from .limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
 from .model import METHODS, Model
 from .pose import PoseStates, PoseStep
@@ -293,6 +294,12 @@ class Recognizer:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return []
+        if any_infinite(pos.reshape(-1)):  # (NaN is a missing marker; inf is no position)
+            f, m = (int(i[0]) for i in np.nonzero(np.isinf(pos).any(axis=2)))
+            raise InputError(
+                f"frame {f} of the block has an infinite coordinate (marker "
+                f"{self.model.markers[m]!r}); a missing marker is NaN"
+            )
         if t.size <= SMALL_BLOCK:  # live frames, a few at a time: the same checks on floats
             xs = t.tolist()
             for x in xs:

@@ -152,8 +152,15 @@ def test_copies_continue_identically() -> None:
     x, refs = random_case(rng, max_len=30)
     state = CdpState(refs)
     state.run(x[:10])
-    for clone in (copy.deepcopy(state), pickle.loads(pickle.dumps(state))):
-        np.testing.assert_array_equal(clone.run(x[10:])[0], copy.deepcopy(state).run(x[10:])[0])
+    clones = [copy.deepcopy(state), pickle.loads(pickle.dumps(state))]
+    want_scores, want_starts = (a.copy() for a in state.run(x[10:]))  # the original goes on
+    for clone in clones:
+        scores, starts = clone.run(x[10:])
+        np.testing.assert_array_equal(scores, want_scores)
+        np.testing.assert_array_equal(starts, want_starts)
+    # and they are what one uninterrupted run gives
+    whole = CdpState(refs).run(x)[0][10:]
+    np.testing.assert_array_equal(whole, want_scores)
 
 
 def test_step_allocates_nothing_and_reuses_buffers() -> None:

@@ -164,6 +164,37 @@ def test_bad_frames(model) -> None:
     assert r.update_block(np.zeros((0, 24, 3)), np.zeros(0)) == []
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_a_refused_frame_leaves_the_recognizer_as_it_was(model, held_out, method) -> None:
+    """Bad input raises an InputError naming the fault and changes no state: the frames
+    after it give what they give to a recognizer that never saw it."""
+    rec, _ = held_out
+    rec = rec.frames(0, 2400)
+    half = 1200
+    clean = Recognizer(model, method=method)
+    want = clean.update_block(rec.positions[:half], rec.times[:half])
+    want += clean.update_block(rec.positions[half:], rec.times[half:]) + clean.flush()
+    r = Recognizer(model, method=method)
+    got = r.update_block(rec.positions[:half], rec.times[:half])
+    turned = rec.positions[half] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0, 0, 1]])
+    bad = [
+        (turned * 2.0, rec.times[half - 10], "does not increase"),  # back, another pose
+        (np.full((24, 3), np.inf), rec.times[half], "infinite coordinate"),
+        (np.zeros((23, 3)), rec.times[half], r"expected \(24, 3\)"),
+    ]
+    for pos, t, why in bad:
+        with pytest.raises(InputError, match=why):
+            r.update(pos, float(t))
+    with pytest.raises(InputError):  # a block with one bad frame inside is refused whole
+        block = rec.positions[half : half + 5].copy()
+        block[3] = turned * 2.0
+        times = rec.times[half : half + 5].copy()
+        times[3] = rec.times[half - 10]
+        r.update_block(block, times)
+    got += r.update_block(rec.positions[half:], rec.times[half:]) + r.flush()
+    assert [key(e) for e in got] == [key(e) for e in want]
+
+
 def test_sequential_mode_runs(model, held_out) -> None:
     rec, _ = held_out
     events = recognize(model, rec.positions, rec.times, mode="sequential")

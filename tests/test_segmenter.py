@@ -305,6 +305,7 @@ def real_recordings(shared_data):
 
     gp = sorted((shared_data / "gesture_phase_segmentation_uci").glob("*_raw.csv"))[:2]
     ms = sorted((shared_data / "msrc12_subset").glob("*.csv"))[:2]
+    assert len(gp) == 2 and len(ms) == 2, f"real recordings missing under {shared_data}"
     return [read_gesture_phase(p)[0] for p in gp] + [read_msrc12(p) for p in ms]
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -108,14 +107,11 @@ def test_frame_rate_parameter() -> None:
     assert all(lab.end <= rec.times[-1] for lab in labels)
 
 
-def test_session_length_and_speed() -> None:
+def test_session_length() -> None:  # (its speed: bench/, not a timed test)
     names = sorted(EXERCISES)[:12]
-    t0 = time.perf_counter()
     rec, labels = synthesize_session(4, exercises=names, reps=(3, 3))
-    elapsed = time.perf_counter() - t0
     assert 90.0 <= rec.duration <= 180.0
     assert len(labels) == 36
-    assert elapsed < 2.0  # about 0.2 s on a laptop; loose for slow CI machines
 
 
 # --- labels --------------------------------------------------------------------------------
