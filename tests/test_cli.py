@@ -207,6 +207,7 @@ def test_help_imports_no_numpy() -> None:
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+@pytest.mark.slow
 def test_progress_bars_show_on_a_terminal_only(tmp_path) -> None:
     """synth on a pseudo-terminal draws a tqdm bar on stderr; into a pipe, nothing."""
     import os

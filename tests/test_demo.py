@@ -8,12 +8,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from streamrec.formats import read_labels
 
 REPO = Path(__file__).resolve().parents[1]
 MOTION_LINE = re.compile(r"^  (\w+) +(\d+\.\d\d)- *(\d+\.\d\d) s  score (\d+\.\d\d)$")
 
 
+@pytest.mark.slow
 def test_demo_runs_end_to_end_and_prints_a_score(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     env = {**os.environ, "PYTHONPATH": str(REPO)}

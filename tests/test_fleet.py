@@ -176,6 +176,7 @@ def test_a_release_drops_the_session_unflushed_and_a_takeover_starts_afresh(data
     assert [key(e) for e in sink.events("p")] == [key(e) for e in decided + fresh]
 
 
+@pytest.mark.slow
 def test_workers_on_server_side_partitions_receive_only_their_own(
     data: Data,
     nats_cluster: list[NatsServer],  # noqa: F811
@@ -213,6 +214,7 @@ def start_worker(model: Path, url: str, sink: str, log: Path) -> subprocess.Pope
 
 
 @pytest.mark.parametrize("assign", ["sessions", "partitions"])
+@pytest.mark.slow
 def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_lost(
     data: Data,
     nats_cluster: list[NatsServer],  # noqa: F811

@@ -34,6 +34,7 @@ def free_udp_port() -> int:
     GODOT is None and not os.environ.get("CI"),
     reason="headless Godot 3 not installed (apt-get install godot3-server; .ci/run does)",
 )
+@pytest.mark.slow
 def test_godot_receives_the_events_recognize_gives(data: Data, tmp_path: Path) -> None:
     assert GODOT is not None, "CI must have godot3-server (.ci/run installs it)"
     port = free_udp_port()

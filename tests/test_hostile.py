@@ -176,6 +176,7 @@ def over_osc_all(pos: np.ndarray) -> np.ndarray:
     return pos.astype(np.float32).astype(np.float64)
 
 
+@pytest.mark.slow
 def test_sigint_is_honoured_after_a_time_jump(data: Data, tmp_path: Path) -> None:
     """``streamrec run`` on UDP; a frame jumps 1e6 s ahead mid-stream, then SIGINT: the
     process exits 0 within seconds (it used to block for minutes and grow to 2 GB)."""
@@ -380,6 +381,7 @@ def test_valid_session_names_pass_everywhere(name: str) -> None:
 # -- every loss reported ------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_undelivered_events_make_run_exit_3_and_the_summary_names_them(
     data: Data, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -444,6 +446,7 @@ def test_osc_sink_with_nobody_listening_counts_network_errors_and_exits_3(
     assert match and int(match.group(1)) > 0, err
 
 
+@pytest.mark.slow
 def test_a_broker_that_never_answers_ends_run_after_connect_timeout(
     data: Data, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -137,6 +137,7 @@ def test_partitions_split_the_sessions_deterministically(
     assert a.foreign == b.accepted and b.foreign == a.accepted and a.lost == b.lost == 0
 
 
+@pytest.mark.slow
 def test_no_nats_server_is_a_clear_error(data: Data) -> None:
     pytest.importorskip("nats")
     port = free_port()
@@ -150,6 +151,7 @@ def test_no_nats_server_is_a_clear_error(data: Data) -> None:
         asyncio.run(asyncio.wait_for(go(), 30))
 
 
+@pytest.mark.slow
 def test_workers_on_a_nats_source_take_a_partition_each(
     data: Data,
     nats_server: NatsServer,  # noqa: F811
@@ -190,6 +192,7 @@ async def routed(cluster: list[NatsServer]) -> None:
     assert got.is_set(), "the cluster's routes did not form"
 
 
+@pytest.mark.slow
 def test_three_workers_on_a_three_node_cluster_give_one_process_events(
     data: Data,
     nats_cluster: list[NatsServer],  # noqa: F811

@@ -729,6 +729,7 @@ def test_run_on_a_file_writes_every_event_as_json_lines(
     assert f"{data.take.n_frames} frames from 1 session(s)" in err and "lost 0" in err
 
 
+@pytest.mark.slow
 def test_sigint_flushes_pending_decisions_and_exits_0(data: Data, tmp_path: Path) -> None:
     """``streamrec run`` on a file at real-time pace, interrupted after a few seconds: its
     JSON lines are what the recognizer decides on the frames it saw, flush included."""

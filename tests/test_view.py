@@ -157,6 +157,7 @@ def test_the_socket_is_read_only_and_a_reconnect_catches_up() -> None:
     assert again == ["hello", "wave", "kick"]  # nothing forged: the page cannot write
 
 
+@pytest.mark.slow
 def test_run_with_view_shows_recognize_events_in_a_real_browser(data: Data, tmp_path: Path) -> None:
     """``streamrec run`` on a replayed file with ``--view``: headless Chromium opens the
     page, and every motion ``recognize`` gives for the file is listed there; a screenshot

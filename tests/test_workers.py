@@ -63,6 +63,7 @@ def assert_each_session_as_one(
         assert [key(e) for s, e in sink.items if s == name] == [key(e) for e in once]
 
 
+@pytest.mark.slow
 def test_two_workers_give_each_session_what_one_recognizer_gives(data: Data) -> None:
     rec = data.take.frames(0, 1200)
     names = [f"p{k}" for k in range(6)]
@@ -102,6 +103,7 @@ def test_merged_stats_add_up() -> None:
     assert m.latency.count == 2 and m.latency.max == pytest.approx(0.003)
 
 
+@pytest.mark.slow
 def test_two_workers_split_mqtt_sessions_by_their_hash(
     data: Data,
     mosquitto: MosquittoBroker,  # noqa: F811
@@ -141,6 +143,7 @@ def test_workers_need_an_osc_source_and_no_record_sink(data: Data, capsys) -> No
     assert "--workers must be at least 1" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_killing_the_parent_ends_its_workers(data: Data, tmp_path) -> None:
     """``run --workers 2`` killed with SIGKILL: its workers see the parent gone and end
     (they would otherwise go on, a fleet member nobody reads, holding the port)."""
