@@ -10,6 +10,7 @@ from .errors import (
     InputError,
     ModelError,
     RecordingError,
+    SinkError,
     SourceError,
     StreamrecError,
 )
@@ -39,6 +40,7 @@ __all__ = [
     "ModelError",
     "Recording",
     "RecordingError",
+    "SinkError",
     "SourceError",
     "StreamrecError",
     "__version__",

@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 from .kernels import dtw as _k
 
 __all__ = ["DtwOptions", "SegmentIndex", "dtw", "lower_bound", "prepare"]
@@ -66,14 +66,14 @@ def _as_segment(segment: object, what: str) -> np.ndarray:
     try:
         arr = np.asarray(segment, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what} must be an (n, 3) array of numbers: {exc}") from None
+        raise InputError(f"{what} must be an (n, 3) array of numbers: {exc}") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{what} must have shape (n, 3) (frames, xyz), got shape {arr.shape}")
+        raise InputError(f"{what} must have shape (n, 3) (frames, xyz), got shape {arr.shape}")
     if arr.shape[0] < 1:
-        raise ValueError(f"{what} must have at least 1 frame, got 0")
+        raise InputError(f"{what} must have at least 1 frame, got 0")
     if not np.isfinite(arr).all():
         bad = int(np.count_nonzero(~np.isfinite(arr).all(axis=1)))
-        raise ValueError(
+        raise InputError(
             f"{what} must be finite: {bad} of {arr.shape[0]} frames hold NaN or inf "
             "(fill or drop occluded frames first)"
         )
@@ -105,12 +105,12 @@ def prepare(
     if origin is not None:
         org = np.asarray(origin, dtype=np.float64)
         if org.shape not in ((3,), out.shape):
-            raise ValueError(
+            raise InputError(
                 f"origin must have shape (3,) or {out.shape} (one root position per frame), "
                 f"got shape {org.shape}"
             )
         if not np.isfinite(org).all():
-            raise ValueError("origin must be finite, got NaN or inf")
+            raise InputError("origin must be finite, got NaN or inf")
         out -= org
     scale_f = float(scale)
     if not (np.isfinite(scale_f) and scale_f > 0.0):
@@ -231,7 +231,7 @@ class SegmentIndex:
         if exact_search not in ("pruned", "brute"):
             raise ConfigError(f"exact_search must be 'pruned' or 'brute', got {exact_search!r}")
         if self._count == 0:
-            raise ValueError("SegmentIndex is empty: add() at least one segment before nearest()")
+            raise InputError("SegmentIndex is empty: add() at least one segment before nearest()")
         if origin is None and scale == 1.0 and not self._options.translate:
             q = _as_segment(query, "query")  # nothing to apply: searched as it is, not copied
         else:

@@ -23,5 +23,9 @@ class SourceError(StreamrecError):
     """A live source failed (transport error, broker down): raised ``from`` the cause."""
 
 
+class SinkError(StreamrecError):
+    """A live sink failed (cannot connect, cannot send): raised ``from`` the cause."""
+
+
 class InputError(StreamrecError, ValueError):
     """Frames fed to a stage that break its contract (wrong shape, time going backwards)."""

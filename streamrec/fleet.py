@@ -23,7 +23,7 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from .errors import ConfigError
+from .errors import ConfigError, InputError
 
 __all__ = ["GROUP_RULE", "Heartbeat", "Membership", "check_group", "group_problem", "ranked"]
 
@@ -69,15 +69,18 @@ class Heartbeat:
 
     @classmethod
     def decode(cls, data: bytes) -> Heartbeat:
-        """The heartbeat in ``data``; ValueError naming what is wrong otherwise."""
-        obj = json.loads(data)
+        """The heartbeat in ``data``; InputError naming what is wrong otherwise."""
+        try:
+            obj = json.loads(data)
+        except ValueError as exc:  # (bad JSON, bad UTF-8)
+            raise InputError(f"a heartbeat is not JSON: {exc}") from None
         if not isinstance(obj, dict):
-            raise ValueError("a heartbeat is a JSON object")
+            raise InputError("a heartbeat is a JSON object")
         member, state = obj.get("member"), obj.get("state")
         if not isinstance(member, str) or not member or len(member) > 200:
-            raise ValueError(f"heartbeat member {member!r} is not a name")
+            raise InputError(f"heartbeat member {member!r} is not a name")
         if state not in (JOINING, ACTIVE, LEAVING):
-            raise ValueError(f"heartbeat state {state!r} is not joining, active or leaving")
+            raise InputError(f"heartbeat state {state!r} is not joining, active or leaving")
         return cls(member, state)
 
 

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from streamrec import InputError
 from streamrec.kernels import cdp as k
 from streamrec.kernels.cdp import CdpState, pack_references
 
@@ -205,7 +206,7 @@ def test_bad_references(refs: list, match: str) -> None:
 
 def test_bad_symbols() -> None:
     state = CdpState([[1]])
-    with pytest.raises(TypeError, match="symbol must be an int"):
+    with pytest.raises(InputError, match="symbol must be an int"):
         state.step(1.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="symbols must be integers"):
         state.run([0.5])  # type: ignore[list-item]

@@ -472,7 +472,7 @@ def test_a_broker_that_never_answers_ends_run_after_connect_timeout(
 def test_an_mqtt_sink_that_never_connects_fails_after_connect_timeout() -> None:
     from mqtt_broker import free_port
 
-    from streamrec.errors import SourceError
+    from streamrec.errors import SinkError
     from streamrec.events import Detection
     from streamrec.sinks.mqtt import MqttSink
 
@@ -483,10 +483,10 @@ def test_an_mqtt_sink_that_never_connects_fails_after_connect_timeout() -> None:
         async with sink:
             await sink.send(Detection("squat", "body", 0.0, 1.0, 0.1, 1.2))
             await asyncio.sleep(1.5)
-            with pytest.raises(SourceError, match=r"connect_timeout=0\.5 s"):
+            with pytest.raises(SinkError, match=r"connect_timeout=0\.5 s"):
                 await sink.send(Detection("squat", "body", 2.0, 3.0, 0.1, 3.2))
 
-    with pytest.raises(SourceError):  # closing reports the failure too
+    with pytest.raises(SinkError):  # closing reports the failure too
         asyncio.run(main())
     assert sink.stats.unsent == 1 and sink.stats.failed == 0
 

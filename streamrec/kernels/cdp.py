@@ -42,6 +42,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from ..errors import ConfigError, InputError
 from .config import jit
 
 
@@ -152,14 +153,14 @@ def pack_references(
     for k, ref in enumerate(references):
         arr = np.asarray(ref)
         if arr.ndim != 1:
-            raise ValueError(f"reference {k} must be a 1-D symbol string, got shape {arr.shape}")
+            raise ConfigError(f"reference {k} must be a 1-D symbol string, got shape {arr.shape}")
         if arr.size == 0:
-            raise ValueError(f"reference {k} is empty: a reference needs at least 1 symbol")
+            raise ConfigError(f"reference {k} is empty: a reference needs at least 1 symbol")
         if not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(f"reference {k} must hold integer symbols, got dtype {arr.dtype}")
+            raise ConfigError(f"reference {k} must hold integer symbols, got dtype {arr.dtype}")
         rows.append(arr.astype(np.int64))
     if not rows:
-        raise ValueError("at least one reference is needed, got none")
+        raise ConfigError("at least one reference is needed, got none")
     lengths = np.array([len(r) for r in rows], dtype=np.int64)
     packed = np.full((len(rows), int(lengths.max())), -1, dtype=np.int64)
     for k, row in enumerate(rows):
@@ -229,9 +230,9 @@ class CdpState:
         """Consume a whole string; returns new ``(T, R)`` arrays of scores and starts."""
         arr = np.asarray(symbols)
         if arr.ndim != 1:
-            raise ValueError(f"symbols must be a 1-D string, got shape {arr.shape}")
+            raise InputError(f"symbols must be a 1-D string, got shape {arr.shape}")
         if arr.size and not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(f"symbols must be integers, got dtype {arr.dtype}")
+            raise InputError(f"symbols must be integers, got dtype {arr.dtype}")
         arr = np.ascontiguousarray(arr, dtype=np.int64)
         r = self._refs.shape[0]
         scores = np.empty((arr.shape[0], r), dtype=np.float64)
@@ -266,5 +267,5 @@ class CdpState:
 
 def _check_symbol(symbol: object) -> int:
     if isinstance(symbol, bool | np.bool_) or not isinstance(symbol, int | np.integer):
-        raise TypeError(f"symbol must be an int, got {symbol!r} ({type(symbol).__name__})")
+        raise InputError(f"symbol must be an int, got {symbol!r} ({type(symbol).__name__})")
     return int(symbol)

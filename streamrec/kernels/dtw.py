@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ConfigError
 from .config import jit, jit_noalloc
 
 #: Lower bounds are multiplied by this before pruning, so that a bound summed in a
@@ -508,7 +509,7 @@ def nn_pruned(
     k = offsets.shape[0] - 1
     m = query.shape[0]
     if tail.shape[0] < m or groups.shape[1] != 7 or keys.shape[0] < k or order.shape[0] < k:
-        raise ValueError("nn_pruned: scratch buffers too small (see nn_workspace)")
+        raise ConfigError("nn_pruned: scratch buffers too small (see nn_workspace)")
     if k == 0:
         stats[0] = 0
         stats[1] = 0

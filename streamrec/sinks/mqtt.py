@@ -41,7 +41,7 @@ from typing import Any
 
 import aiomqtt
 
-from ..errors import ConfigError, InputError, SourceError, StreamrecError
+from ..errors import ConfigError, InputError, SinkError, StreamrecError
 from ..mqtt_security import MqttSecurity, fatal_connect_error
 from ..sessions import session_problem
 from ..sources.base import RateLimitedLog
@@ -124,7 +124,7 @@ class MqttSink(Sink):
     security:
         Login and TLS (:class:`~streamrec.mqtt_security.MqttSecurity`); a broker that
         refuses them fails the sink (later sends raise
-        :class:`~streamrec.errors.SourceError`).
+        :class:`~streamrec.errors.SinkError`).
     connect_timeout:
         Seconds to keep trying a broker that never answered before the sink fails the
         same way (its queued events count as unsent); None: for ever.
@@ -233,7 +233,7 @@ class MqttSink(Sink):
         Returns at once: publication happens in the background, in order, and
         ``stats.sent`` counts events once the broker acknowledged them. An event that is
         not one (:class:`~streamrec.errors.InputError`) counts as ``failed``; a
-        :class:`~streamrec.errors.SourceError` means the connection task failed for a
+        :class:`~streamrec.errors.SinkError` means the connection task failed for a
         reason other than the broker being away.
         """
         if self.closed:
@@ -321,7 +321,7 @@ class MqttSink(Sink):
 
     def _raise_failure(self) -> None:
         if self._failure is not None:
-            raise SourceError(
+            raise SinkError(
                 f"MQTT sink {self._identifier} to {self.host}:{self.port} failed: {self._failure}"
             ) from self._failure
 
@@ -364,7 +364,7 @@ class MqttSink(Sink):
                     self._stats.connect_failures += 1
                     if (why := fatal_connect_error(exc)) is not None:
                         log.error("MQTT sink to %s:%d: %s", self.host, self.port, why)
-                        self._failure = SourceError(why)
+                        self._failure = SinkError(why)
                         self._failure.__cause__ = exc
                     elif self._connected.is_set():
                         self._connected.clear()
@@ -389,7 +389,7 @@ class MqttSink(Sink):
                             f"no broker answered within connect_timeout={self.connect_timeout:g} s"
                         )
                         log.error("MQTT sink to %s:%d: %s", self.host, self.port, why)
-                        self._failure = SourceError(why)
+                        self._failure = SinkError(why)
                         self._failure.__cause__ = exc
                     else:
                         log.warning(

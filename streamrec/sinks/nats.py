@@ -15,7 +15,7 @@ import logging
 from collections.abc import Sequence
 from typing import Any
 
-from ..errors import ConfigError, InputError, SourceError, StreamrecError
+from ..errors import ConfigError, InputError, SinkError, StreamrecError
 from .base import Event, Sink, event_json
 
 __all__ = ["NatsSink"]
@@ -67,9 +67,7 @@ class NatsSink(Sink):
         try:
             import nats
         except ImportError as exc:
-            raise SourceError(
-                "a nats:// sink needs nats-py: pip install 'streamrec[nats]'"
-            ) from exc
+            raise SinkError("a nats:// sink needs nats-py: pip install 'streamrec[nats]'") from exc
         try:
             self._nc = await asyncio.wait_for(
                 nats.connect(servers=self.servers, connect_timeout=min(5.0, self.connect_timeout),
@@ -77,7 +75,7 @@ class NatsSink(Sink):
                 self.connect_timeout,
             )  # fmt: skip
         except Exception as exc:
-            raise SourceError(
+            raise SinkError(
                 f"NATS sink {','.join(self.servers)}: no server answered within "
                 f"{self.connect_timeout:g} s: {type(exc).__name__}: {exc}"
             ) from exc

@@ -36,7 +36,7 @@ from typing import Any
 
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from ..errors import ConfigError, InputError, SourceError
+from ..errors import ConfigError, InputError, SinkError
 from ..events import Cancel, Candidate, Detection, Symbol
 from ..osc_codec import check_session
 from ..sources.base import RateLimitedLog
@@ -87,14 +87,14 @@ class UdpSender:
                 lambda: _SenderProtocol(self), remote_addr=(self.host, self.port)
             )
         except OSError as exc:
-            raise SourceError(
+            raise SinkError(
                 f"cannot open UDP to {self.host}:{self.port}: {exc.strerror or exc}"
             ) from exc
         self._transport, self._protocol = transport, protocol
 
     async def send(self, data: bytes) -> None:
         if self._transport is None or self._protocol is None:
-            raise SourceError(f"UDP sender to {self.host}:{self.port} is not open")
+            raise SinkError(f"UDP sender to {self.host}:{self.port} is not open")
         if not self._protocol._writable.is_set():
             await self._protocol._writable.wait()
         self._transport.sendto(data)
