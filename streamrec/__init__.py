@@ -1,7 +1,19 @@
-"""streamrec: live recognition of human motion from motion-capture streams."""
+"""streamrec: live recognition of human motion from motion-capture streams.
+
+The public API, importable from here (each loaded on first use, so ``streamrec --help``
+stays quick)::
+
+    from streamrec import Model, train, Recognizer, recognize      # the recognizer
+    from streamrec import make_source, make_sink, run_pipeline     # the live pipeline
+    from streamrec import Frame, Detection, Candidate, Cancel      # what flows through it
+
+The README's "Embedding streamrec" shows an embedded recognizer and an ``async for`` loop
+over a live source.
+"""
 
 from __future__ import annotations
 
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
@@ -16,16 +28,36 @@ from .errors import (
 )
 
 if TYPE_CHECKING:
+    from .events import Cancel, Candidate, Detection, Frame, Segment, Symbol
+    from .model import Model
+    from .pipeline import PipelineStats, run_pipeline
+    from .recognizer import Recognizer, recognize
     from .recording import Label, Recording
+    from .train import TrainOptions, train
+    from .urls import make_sink, make_source
+
+#: name -> the module that defines it (imported on first use: numpy and numba load then)
+_LAZY = {
+    "Cancel": "events", "Candidate": "events", "Detection": "events", "Frame": "events",
+    "Segment": "events", "Symbol": "events", "Label": "recording", "Recording": "recording",
+    "Model": "model", "Recognizer": "recognizer", "recognize": "recognizer",
+    "TrainOptions": "train", "train": "train", "PipelineStats": "pipeline",
+    "run_pipeline": "pipeline", "make_sink": "urls", "make_source": "urls",
+}  # fmt: skip
 
 
 def __getattr__(name: str) -> Any:
-    """``Label`` and ``Recording`` on first use: ``streamrec --help`` needs no numpy."""
-    if name in ("Label", "Recording"):
-        from . import recording
+    """The public names above on first use: ``import streamrec`` itself needs no numpy."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'streamrec' has no attribute {name!r}")
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value  # (the next lookup is a plain one)
+    return value
 
-        return getattr(recording, name)
-    raise AttributeError(f"module 'streamrec' has no attribute {name!r}")
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
 
 
 try:
@@ -34,14 +66,29 @@ except PackageNotFoundError:  # running from a source tree that was never instal
     __version__ = "0+unknown"
 
 __all__ = [
+    "Cancel",
+    "Candidate",
     "ConfigError",
+    "Detection",
+    "Frame",
     "InputError",
     "Label",
+    "Model",
     "ModelError",
+    "PipelineStats",
+    "Recognizer",
     "Recording",
     "RecordingError",
+    "Segment",
     "SinkError",
     "SourceError",
     "StreamrecError",
+    "Symbol",
+    "TrainOptions",
     "__version__",
+    "make_sink",
+    "make_source",
+    "recognize",
+    "run_pipeline",
+    "train",
 ]
