@@ -54,12 +54,9 @@ def merge_stats(parts: Sequence[PipelineStats]) -> PipelineStats:
     """One process's worth of counters from the workers': sums, maxima, merged latencies."""
     out = PipelineStats()
     for st in parts:
-        for f in dataclasses.fields(PipelineStats):
-            v = getattr(st, f.name)
-            if f.name in ("frames", "rejected", "shed", "restarts", "takes_ended", "evicted",
-                          "taken_over", "released", "suppressed", "events", "segments",
-                          "motions", "sink_failures"):  # fmt: skip
-                setattr(out, f.name, getattr(out, f.name) + v)
+        for f in dataclasses.fields(PipelineStats):  # every int counter is a sum
+            if f.type in ("int", int) and f.name != "max_batch":
+                setattr(out, f.name, getattr(out, f.name) + getattr(st, f.name))
         out.busy += st.busy
         out.elapsed = max(out.elapsed, st.elapsed)
         out.max_batch = max(out.max_batch, st.max_batch)

@@ -4,6 +4,7 @@ events one stream to the sinks; real UDP sockets and real processes."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import socket
 from collections.abc import Awaitable, Callable
 
@@ -101,6 +102,12 @@ def test_merged_stats_add_up() -> None:
     assert (m.frames, m.motions, m.shed, m.source.received) == (15, 2, 3, 18)
     assert sorted(m.sessions) == ["x", "y"] and m.sessions["y"].shed == 3
     assert m.latency.count == 2 and m.latency.max == pytest.approx(0.003)
+    # every int counter adds up (a new one needs no line in merge_stats), max_batch is a max
+    ints = [f.name for f in dataclasses.fields(PipelineStats) if f.type in ("int", int)]
+    one = [PipelineStats(**{n: k + 1 for k, n in enumerate(ints)}) for _ in range(3)]
+    merged = merge_stats(one)
+    for k, n in enumerate(ints):
+        assert getattr(merged, n) == (k + 1) * (1 if n == "max_batch" else 3), n
 
 
 @pytest.mark.slow
