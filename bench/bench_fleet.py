@@ -57,7 +57,7 @@ from streamrec.frame_codec import encode_binary_frame
 from streamrec.model import Model
 from streamrec.pipeline import PipelineStats, run_pipeline
 from streamrec.synth import session_seed, synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 from streamrec.urls import SessionJsonlSink, make_source
 
 PROBE_BYTES = 306  # a 24-marker binary frame

@@ -42,7 +42,7 @@ from streamrec.model import Model  # noqa: E402
 from streamrec.recognizer import Recognizer, recognize  # noqa: E402
 from streamrec.recording import Recording  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
-from streamrec.train import part_segments, train  # noqa: E402
+from streamrec.training import part_segments, train  # noqa: E402
 
 TARGET_FPS = 120_000
 TARGET_UPDATE_US = 20.0

@@ -37,8 +37,8 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 from streamrec.errors import ConfigError  # noqa: E402
 from streamrec.evaluation import evaluate_recordings, format_report  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
-from streamrec.train import TrainOptions, train  # noqa: E402
 from streamrec.train_body import BODY_DEFAULTS, parse_body_option  # noqa: E402
+from streamrec.training import TrainOptions, train  # noqa: E402
 
 #: Recognizer options of each variant.
 VARIANTS: dict[str, dict[str, str]] = {

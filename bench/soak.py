@@ -49,7 +49,7 @@ from streamrec.sinks.mqtt import MqttSink
 from streamrec.sources import OscSource
 from streamrec.sources.mqtt import MqttSource
 from streamrec.synth import synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch", "arm_circle"]
 

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from .pipeline import PipelineStats, run_pipeline
     from .recognizer import Recognizer, recognize
     from .recording import Label, Recording
-    from .train import TrainOptions, train
+    from .training import TrainOptions, train
     from .urls import make_sink, make_source
 
 #: name -> the module that defines it (imported on first use: numpy and numba load then)
@@ -41,7 +41,7 @@ _LAZY = {
     "Cancel": "events", "Candidate": "events", "Detection": "events", "Frame": "events",
     "Segment": "events", "Symbol": "events", "Label": "recording", "Recording": "recording",
     "Model": "model", "Recognizer": "recognizer", "recognize": "recognizer",
-    "TrainOptions": "train", "train": "train", "PipelineStats": "pipeline",
+    "TrainOptions": "training", "train": "training", "PipelineStats": "pipeline",
     "run_pipeline": "pipeline", "make_sink": "urls", "make_source": "urls",
 }  # fmt: skip
 

@@ -123,9 +123,9 @@ def cmd_skeletons(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from .skeleton import detect_skeleton, load_skeleton
-    from .train import TrainOptions, train
     from .train_body import parse_body_option
     from .train_pose import motion_summary, parse_pose_option
+    from .training import TrainOptions, train
 
     csv_units = None
     if args.skeleton not in ("auto", "none"):

@@ -38,7 +38,7 @@ from .recording import Label, Recording
 from .sinks.base import Event
 from .sources.osc import OscSource
 from .synth import EXERCISES, session_seed, synthesize_session
-from .train import train
+from .training import train
 from .urls import SessionJsonlSink
 
 __all__ = ["DemoResult", "PrintSink", "run_demo"]

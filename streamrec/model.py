@@ -61,7 +61,7 @@ class Model:
     body: dict[str, Any] = field(default_factory=dict)
     body_references: list[BodyReference] = field(default_factory=list)
     body_tables: np.ndarray | None = None
-    #: the pose method: options (:data:`streamrec.train.POSE_DEFAULTS`, with ``parts``
+    #: the pose method: options (:data:`streamrec.train_pose.POSE_DEFAULTS`, with ``parts``
     #: and the learned offsets) and references of pose vectors ``(N, 6 * len(parts))``
     pose: dict[str, Any] = field(default_factory=dict)
     pose_references: list[BodyReference] = field(default_factory=list)

@@ -20,7 +20,7 @@ from streamrec.events import Detection, Symbol
 from streamrec.model import Model
 from streamrec.recording import Recording
 from streamrec.synth import synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 

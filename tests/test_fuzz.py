@@ -27,7 +27,7 @@ from streamrec.model import Model
 from streamrec.osc_codec import NotAFrame, OscDecodeError, make_codec
 from streamrec.recognizer import Recognizer
 from streamrec.synth import synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 
 MARKERS = ("a", "b", "c")
 FUZZ = settings(

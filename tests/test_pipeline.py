@@ -42,7 +42,7 @@ from streamrec.recording import Recording
 from streamrec.sinks.base import event_json
 from streamrec.sources import OscSource, SourceStats
 from streamrec.synth import synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 from streamrec.urls import (
     SessionJsonlSink,
     SessionOscSink,

@@ -13,7 +13,7 @@ from streamrec.model import Model
 from streamrec.plot import MISSING_MATPLOTLIB, default_part, plot_recording
 from streamrec.recording import Recording
 from streamrec.synth import synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 
 EXERCISES = ["squat", "left_punch"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -241,7 +241,7 @@ def test_spotter_ranks_by_score_gated_by_threshold_and_skips_still_matches() -> 
 @pytest.fixture(scope="module")
 def small_model():
     from streamrec.synth import synthesize_session
-    from streamrec.train import train
+    from streamrec.training import train
 
     takes = [synthesize_session(s, exercises=["squat", "left_punch"], reps=(2, 3)) for s in (0, 1)]
     return train(takes)

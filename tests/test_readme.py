@@ -36,3 +36,22 @@ def test_the_embedding_examples_run(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert len(out) == 2 * len(found)
     assert [line.split()[1] for line in out[len(found) :]] == [e.label for e in found]
     assert (tmp_path / "take.npz").is_file()
+
+
+def test_every_public_name_is_what_it_says_after_every_module_is_imported() -> None:
+    """``streamrec.NAME`` stays the function or class even where a submodule of that name
+    was imported first (an import sets the package's attribute to the module)."""
+    import importlib
+    import pkgutil
+    import types
+
+    import streamrec
+
+    for info in pkgutil.walk_packages(streamrec.__path__, "streamrec."):
+        if ".view" in info.name or info.name.endswith("__main__"):
+            continue  # (aiohttp is optional; __main__ runs the command)
+        importlib.import_module(info.name)
+    for name in streamrec.__all__:
+        value = getattr(streamrec, name)
+        assert not isinstance(value, types.ModuleType), f"streamrec.{name} is a module"
+    assert callable(streamrec.train) and streamrec.train.__module__ == "streamrec.training"

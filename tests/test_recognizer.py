@@ -16,7 +16,7 @@ from streamrec.model import Model
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.symbolizer import Codebook, SymbolizerOptions
 from streamrec.synth import synthesize_session
-from streamrec.train import TrainOptions, train
+from streamrec.training import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch", "arm_circle"]
 UNTRAINED = ["toe_touch", "torso_twist", "march", "overhead_clap"]

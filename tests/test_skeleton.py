@@ -25,7 +25,7 @@ from streamrec.skeleton import (
     preset_names,
 )
 from streamrec.synth import synthesize_session
-from streamrec.train import train
+from streamrec.training import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 
