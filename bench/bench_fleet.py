@@ -56,9 +56,10 @@ from streamrec.formats import write_recording
 from streamrec.frame_codec import encode_binary_frame
 from streamrec.model import Model
 from streamrec.pipeline import PipelineStats, run_pipeline
+from streamrec.sinks.jsonl import SessionJsonlSink
 from streamrec.synth import session_seed, synthesize_session
 from streamrec.training import train
-from streamrec.urls import SessionJsonlSink, make_source
+from streamrec.urls import make_source
 
 PROBE_BYTES = 306  # a 24-marker binary frame
 

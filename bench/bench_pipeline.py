@@ -52,9 +52,10 @@ from streamrec.model import Model
 from streamrec.osc_codec import FlatCodec
 from streamrec.pipeline import PipelineStats, PipelineStatus, run_pipeline
 from streamrec.recognizer import Recognizer
+from streamrec.sinks.jsonl import SessionJsonlSink
 from streamrec.synth import session_seed, synthesize_session
 from streamrec.training import train
-from streamrec.urls import SessionJsonlSink, make_source
+from streamrec.urls import make_source
 
 N_TAKES = 5  # distinct held-back recordings the performers play (from different offsets)
 

@@ -36,10 +36,10 @@ from .osc_codec import DEFAULT_SESSION
 from .pipeline import PipelineStats, run_pipeline
 from .recording import Label, Recording
 from .sinks.base import Event
+from .sinks.jsonl import SessionJsonlSink
 from .sources.osc import OscSource
 from .synth import EXERCISES, session_seed, synthesize_session
 from .training import train
-from .urls import SessionJsonlSink
 
 __all__ = ["DemoResult", "PrintSink", "run_demo"]
 

@@ -67,20 +67,10 @@ from .mqtt_security import PASSWORD_ENV, MqttSecurity
 from .osc_codec import DEFAULT_SESSION, LAYOUTS, check_address, check_session
 from .recording import UNIT_SCALE
 from .sessions import SESSION_RULE
-from .sinks.base import Event, Sink, SinkStats, event_json
-from .sinks.jsonl import JsonlSink
-from .sinks.osc import (
-    DEFAULT_EVENTS,
-    EVENT_KINDS,
-    UdpSender,
-    check_osc_events,
-    left_out,
-    osc_message,
-)
+from .sinks.jsonl import SessionJsonlSink
+from .sinks.osc import DEFAULT_EVENTS, EVENT_KINDS, SessionOscSink
 
 __all__ = [
-    "SessionJsonlSink",
-    "SessionOscSink",
     "SinkUrl",
     "SourceUrl",
     "make_sink",
@@ -696,88 +686,3 @@ def make_sink(
         )
     except StreamrecError as exc:
         raise type(exc)(f"sink {spec.url!r}: {exc}") from exc
-
-
-# -- sinks that know the session ----------------------------------------------------------
-
-
-class SessionJsonlSink(JsonlSink):
-    """:class:`~streamrec.sinks.JsonlSink` whose lines carry the event's ``"session"``."""
-
-    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
-        obj = event_json(event, self.symbol_names)
-        obj["session"] = session
-        await super().send(obj)
-
-
-class SessionOscSink(Sink):
-    """OSC events to ``host:port`` at ``[prefix][/SESSION]/streamrec/...`` (the layouts of
-    :mod:`streamrec.sinks.osc`; no session part for the session ``default``)."""
-
-    def __init__(
-        self,
-        host: str = "127.0.0.1",
-        port: int = 9001,
-        prefix: str = "",
-        *,
-        symbol_names: dict[int, str] | None = None,
-        layout: str = "compact",
-        events: tuple[str, ...] | frozenset[str] = DEFAULT_EVENTS,
-        label_ids: Mapping[str, int] | None = None,
-    ) -> None:
-        super().__init__()
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
-        if prefix:
-            check_address(prefix, "prefix")
-        self.events = check_osc_events(events, layout)
-        self.layout = layout
-        self.label_ids = dict(label_ids or {})
-        self.host = host
-        self.port = port
-        self.prefix = prefix
-        self.symbol_names = symbol_names
-        self._sender = UdpSender(host, port)
-        self._prefixes: dict[str, str] = {}
-
-    def __repr__(self) -> str:
-        return f"SessionOscSink({self.host!r}, {self.port}, prefix={self.prefix!r})"
-
-    @property
-    def errors(self) -> int:
-        """Errors the network reported (e.g. nobody listening)."""
-        return self._sender.errors
-
-    @property
-    def stats(self) -> SinkStats:
-        self._stats.network_errors = self._sender.errors
-        return self._stats
-
-    def _prefix(self, session: str) -> str:
-        prefix = self._prefixes.get(session)
-        if prefix is None:
-            tail = "" if session == DEFAULT_SESSION else "/" + check_session(session)
-            prefix = self._prefixes[session] = self.prefix + tail
-        return prefix
-
-    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
-        if self.closed:
-            raise StreamrecError("SessionOscSink: closed; send() after aclose()")
-        if left_out(event, self.events):
-            self._stats.skipped += 1
-            return
-        await self.open()
-        try:
-            data = osc_message(event, self._prefix(session), self.symbol_names, self.layout,
-                               self.label_ids)  # fmt: skip
-            await self._sender.send(data)
-        except Exception:
-            self._stats.failed += 1
-            raise
-        self._stats.sent += 1
-
-    async def _open(self) -> None:
-        await self._sender.open()
-
-    async def _close(self) -> None:
-        await self._sender.close()

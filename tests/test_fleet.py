@@ -176,6 +176,46 @@ def test_a_release_drops_the_session_unflushed_and_a_takeover_starts_afresh(data
     assert [key(e) for e in sink.events("p")] == [key(e) for e in decided + fresh]
 
 
+def test_frames_a_takeover_replays_while_the_source_shuts_down_are_all_recognized() -> None:
+    """A worker asked to stop while it takes a session over (both workers of a fleet
+    stopped at once: one hands its sessions to the other) still queues the kept frames,
+    and the iteration waits for them: none is dropped as "after close", none stranded."""
+    import numpy as np
+
+    from streamrec.sources.base import QueueSource
+
+    kept = [Frame("s", 0.1 * i, np.zeros((1, 3))) for i in range(1, 51)]
+
+    class Replaying(QueueSource):
+        async def _open(self) -> None:
+            pass
+
+        async def _shutdown(self) -> None:  # the fleet's leave: a takeover comes in late
+            await asyncio.sleep(0.05)
+            for frame in kept:
+                self._offer(frame, replay=True)
+                await asyncio.sleep(0)
+
+    async def go() -> tuple[list[Frame], SourceStats]:
+        source = Replaying()
+        await source.start()
+        got: list[Frame] = []
+
+        async def consume() -> None:
+            async for frame in source:
+                got.append(frame)
+
+        reader = asyncio.create_task(consume())
+        await asyncio.sleep(0.01)  # the reader waits on the empty queue
+        await source.close()
+        await asyncio.wait_for(reader, 5)
+        return got, source.stats
+
+    got, stats = asyncio.run(go())
+    assert [f.time for f in got] == [f.time for f in kept]
+    assert stats.dropped == 0
+
+
 @pytest.mark.slow
 def test_workers_on_server_side_partitions_receive_only_their_own(
     data: Data,
@@ -259,9 +299,16 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
         async def any_event(msg: Any) -> None:
             last_event[0] = time.monotonic()
 
+        seen = [0]
+
+        async def frame(msg: Any) -> None:
+            seen[0] += 1
+
         await nc.subscribe("_streamrec.fleet.g", cb=beat)
         await nc.subscribe("out.*.motion", cb=motion)
         await nc.subscribe("out.*.*", cb=any_event)
+        # the frames as the cluster delivers them (the workers' subjects, on another node)
+        await nc.subscribe("test.*.frame" if assign == "sessions" else "part.*.*.frame", cb=frame)
         deadline = time.monotonic() + 120
         while len(members) < 3:  # every worker up and past its window
             assert time.monotonic() < deadline, [w.poll() for w in workers]
@@ -271,9 +318,12 @@ def test_killing_a_worker_moves_its_sessions_and_no_motion_after_the_move_is_los
         killed_at = float(rec.times[half - 1])
         workers[0].send_signal(signal.SIGKILL)
         await publish_frames(nats_cluster[0], rec, names, half, rec.n_frames, RATE, prefix)
-        # stop once the survivors are idle (2 s without an event): on a loaded machine
-        # they may still be working through the last frames, which a stop would drop
+        # stop once the cluster has delivered every frame and the survivors are idle (2 s
+        # without an event): on a loaded machine frames may still be on their way through
+        # the routes, or being worked through, and a stop would drop them
         settle = time.monotonic() + 60
+        while seen[0] < len(names) * rec.n_frames and time.monotonic() < settle:
+            await asyncio.sleep(0.1)
         while time.monotonic() - last_event[0] < 2.0 and time.monotonic() < settle:
             await asyncio.sleep(0.1)
         for w in workers[1:]:

@@ -347,7 +347,8 @@ def test_every_source_and_sink_refuses_the_same_session_names(name: str) -> None
     from streamrec.osc_codec import OscDecodeError, make_codec
     from streamrec.sessions import check_session, session_problem
     from streamrec.sinks.mqtt import MqttSink
-    from streamrec.urls import SessionOscSink, parse_source
+    from streamrec.sinks.osc import SessionOscSink
+    from streamrec.urls import parse_source
 
     assert session_problem(name) is not None
     with pytest.raises(ConfigError, match="breaks the rule"):

@@ -40,17 +40,12 @@ from streamrec.pipeline import (
 from streamrec.recognizer import Recognizer
 from streamrec.recording import Recording
 from streamrec.sinks.base import event_json
+from streamrec.sinks.jsonl import SessionJsonlSink
+from streamrec.sinks.osc import SessionOscSink
 from streamrec.sources import OscSource, SourceStats
 from streamrec.synth import synthesize_session
 from streamrec.training import train
-from streamrec.urls import (
-    SessionJsonlSink,
-    SessionOscSink,
-    make_sink,
-    make_source,
-    parse_sink,
-    parse_source,
-)
+from streamrec.urls import make_sink, make_source, parse_sink, parse_source
 
 REPO = Path(__file__).resolve().parents[1]
 EXERCISES = ["jumping_jack", "squat", "arm_circle"]

@@ -1,8 +1,12 @@
-"""Sinks: where recognized events go. Each has ``async send(event)`` and ``aclose()``.
+"""Sinks: where recognized events go. Each has ``async send(event[, session])`` and
+``aclose()``; ``streamrec.make_sink(URL)`` builds the session-aware ones.
 
-* :class:`JsonlSink` — JSON lines to a file or stdout;
-* :class:`OscSink` — OSC messages over UDP (at most four arguments each);
-* ``MqttSink`` (:mod:`streamrec.sinks.mqtt`) — MQTT topics, reconnecting.
+* :class:`JsonlSink` / :class:`SessionJsonlSink` — JSON lines to a file or stdout (the
+  latter with each event's ``"session"``);
+* :class:`OscSink` / :class:`SessionOscSink` — OSC messages over UDP (at most four
+  arguments each; the latter at ``[prefix][/SESSION]/streamrec/...``);
+* ``MqttSink`` (:mod:`streamrec.sinks.mqtt`) — MQTT topics, reconnecting;
+* ``NatsSink`` (:mod:`streamrec.sinks.nats`), ``RecordSink`` (:mod:`streamrec.sinks.record`).
 """
 
 from __future__ import annotations
@@ -10,10 +14,19 @@ from __future__ import annotations
 from typing import Any
 
 from .base import Event, Sink, SinkStats, event_json
-from .jsonl import JsonlSink
-from .osc import OscSink
+from .jsonl import JsonlSink, SessionJsonlSink
+from .osc import OscSink, SessionOscSink
 
-__all__ = ["Event", "JsonlSink", "OscSink", "Sink", "SinkStats", "event_json"]
+__all__ = [
+    "Event",
+    "JsonlSink",
+    "OscSink",
+    "SessionJsonlSink",
+    "SessionOscSink",
+    "Sink",
+    "SinkStats",
+    "event_json",
+]
 
 
 def __getattr__(name: str) -> Any:

@@ -9,9 +9,10 @@ from pathlib import Path
 from typing import TextIO
 
 from ..errors import StreamrecError
+from ..osc_codec import DEFAULT_SESSION
 from .base import Event, Sink, event_json
 
-__all__ = ["JsonlSink"]
+__all__ = ["JsonlSink", "SessionJsonlSink"]
 
 
 class JsonlSink(Sink):
@@ -61,3 +62,12 @@ class JsonlSink(Sink):
             fh.flush()
         else:
             fh.close()
+
+
+class SessionJsonlSink(JsonlSink):
+    """:class:`~streamrec.sinks.JsonlSink` whose lines carry the event's ``"session"``."""
+
+    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
+        obj = event_json(event, self.symbol_names)
+        obj["session"] = session
+        await super().send(obj)

@@ -36,13 +36,20 @@ from typing import Any
 
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from ..errors import ConfigError, InputError, SinkError
+from ..errors import ConfigError, InputError, SinkError, StreamrecError
 from ..events import Cancel, Candidate, Detection, Symbol
-from ..osc_codec import check_session
+from ..osc_codec import DEFAULT_SESSION, check_address, check_session
 from ..sources.base import RateLimitedLog
 from .base import Event, Sink, SinkStats, event_json
 
-__all__ = ["DEFAULT_EVENTS", "OscSink", "UdpSender", "event_message", "full_message"]
+__all__ = [
+    "DEFAULT_EVENTS",
+    "OscSink",
+    "SessionOscSink",
+    "UdpSender",
+    "event_message",
+    "full_message",
+]
 
 log = logging.getLogger(__name__)
 
@@ -303,6 +310,79 @@ class OscSink(Sink):
     async def _send(self, event: Event) -> None:
         await self._sender.send(osc_message(event, self._prefix, self.symbol_names,
                                             self.layout, self.label_ids))  # fmt: skip
+
+    async def _close(self) -> None:
+        await self._sender.close()
+
+
+class SessionOscSink(Sink):
+    """OSC events to ``host:port`` at ``[prefix][/SESSION]/streamrec/...`` (the layouts of
+    :mod:`streamrec.sinks.osc`; no session part for the session ``default``)."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 9001,
+        prefix: str = "",
+        *,
+        symbol_names: dict[int, str] | None = None,
+        layout: str = "compact",
+        events: tuple[str, ...] | frozenset[str] = DEFAULT_EVENTS,
+        label_ids: Mapping[str, int] | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(port, int) or not 0 < port < 65536:
+            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        if prefix:
+            check_address(prefix, "prefix")
+        self.events = check_osc_events(events, layout)
+        self.layout = layout
+        self.label_ids = dict(label_ids or {})
+        self.host = host
+        self.port = port
+        self.prefix = prefix
+        self.symbol_names = symbol_names
+        self._sender = UdpSender(host, port)
+        self._prefixes: dict[str, str] = {}
+
+    def __repr__(self) -> str:
+        return f"SessionOscSink({self.host!r}, {self.port}, prefix={self.prefix!r})"
+
+    @property
+    def errors(self) -> int:
+        """Errors the network reported (e.g. nobody listening)."""
+        return self._sender.errors
+
+    @property
+    def stats(self) -> SinkStats:
+        self._stats.network_errors = self._sender.errors
+        return self._stats
+
+    def _prefix(self, session: str) -> str:
+        prefix = self._prefixes.get(session)
+        if prefix is None:
+            tail = "" if session == DEFAULT_SESSION else "/" + check_session(session)
+            prefix = self._prefixes[session] = self.prefix + tail
+        return prefix
+
+    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
+        if self.closed:
+            raise StreamrecError("SessionOscSink: closed; send() after aclose()")
+        if left_out(event, self.events):
+            self._stats.skipped += 1
+            return
+        await self.open()
+        try:
+            data = osc_message(event, self._prefix(session), self.symbol_names, self.layout,
+                               self.label_ids)  # fmt: skip
+            await self._sender.send(data)
+        except Exception:
+            self._stats.failed += 1
+            raise
+        self._stats.sent += 1
+
+    async def _open(self) -> None:
+        await self._sender.open()
 
     async def _close(self) -> None:
         await self._sender.close()

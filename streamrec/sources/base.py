@@ -172,6 +172,7 @@ class QueueSource:
         self._last_time: dict[str, float] = {}
         self._held: dict[str, Frame] = {}  # a frame per session whose time jumped
         self._state = _NEW
+        self._shut = False  # close() has shut the transport down (nothing more will come)
         self._error: SourceError | None = None
         #: ``(i, n)``: take only the sessions of shard ``i`` of ``n`` (:func:`_foreign`);
         #: set by ``run --workers`` and ``nats://...?partition=``
@@ -216,6 +217,7 @@ class QueueSource:
             await self._open()
         except BaseException:
             self._state = _CLOSED
+            self._shut = True
             raise
 
     async def close(self) -> None:
@@ -224,8 +226,11 @@ class QueueSource:
             return
         was_open = self._state == _OPEN
         self._state = _CLOSED
-        if was_open:
-            await self._shutdown()
+        try:
+            if was_open:
+                await self._shutdown()
+        finally:
+            self._shut = True
         if self._queue is not None:
             held, self._held = self._held, {}
             for frame in held.values():  # the stream ends: nothing said they were wrong
@@ -256,8 +261,8 @@ class QueueSource:
             raise SourceError(
                 f"{self.name}: not started; use `async with source:` or `await source.start()`"
             )
-        if self._state == _CLOSED and queue.empty():
-            self._end()
+        if self._state == _CLOSED and self._shut and queue.empty():
+            self._end()  # (while it shuts down, a takeover may still replay frames)
         item = await queue.get()
         if item is None:
             self._end()
@@ -271,8 +276,10 @@ class QueueSource:
 
     # -- called from the network side ---------------------------------------------------
 
-    def _offer(self, frame: Frame) -> bool:
-        """Queue ``frame`` unless its time does not increase or the queue is full.
+    def _offer(self, frame: Frame, *, replay: bool = False) -> bool:
+        """Queue ``frame`` unless its time does not increase or the queue is full
+        (``replay``: a frame this source kept and now replays, queued while it closes too,
+        so a takeover under way at a stop still reaches the recognizer).
 
         A time more than ``max_gap`` after the last one, or ``back_gap`` before it (a
         restarted take, or a corrupt time), is held until the
@@ -281,15 +288,15 @@ class QueueSource:
         from the old clock, the held frame was a lone outlier (a corrupt time) and is
         dropped (``outlier``). Returns False if ``frame`` was dropped."""
         session = frame.session
-        if self._state != _OPEN:
+        if self._state != _OPEN and not replay:
             return self._put(frame, None)  # counted as dropped after close
         last = self._last_time.get(session)
         held = self._held.pop(session, None)
         if held is not None:
             old_clock = last is not None and 0 < frame.time - last <= self.max_gap
             if not old_clock and 0 < frame.time - held.time <= self.max_gap:  # a new take
-                if not self._put(held, last):
-                    return self._put(frame, last)
+                if not self._put(held, last, closing=replay):
+                    return self._put(frame, last, closing=replay)
                 last = held.time
             elif frame.time == held.time:  # the jumped frame again: still undecided
                 self._held[session] = held
@@ -326,7 +333,7 @@ class QueueSource:
                     last,
                 )
             return False
-        return self._put(frame, last)
+        return self._put(frame, last, closing=replay)
 
     def _put(self, frame: Frame, last: float | None, *, closing: bool = False) -> bool:
         if (self._state != _OPEN and not closing) or self._queue is None:

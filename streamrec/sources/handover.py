@@ -57,6 +57,7 @@ class Handover:
         self._kept: dict[str, deque[Frame]] = {}
         self.reported: dict[str, float] = {}
         self._tasks: set[asyncio.Task[None]] = set()
+        self._stopping = False
 
     def role(self, session: str) -> str:
         """This worker's role for ``session`` (``own``, ``standby``, ``replaying``,
@@ -116,7 +117,15 @@ class Handover:
             self._release(session)
         return len(mine)
 
+    async def finish(self, timeout: float) -> None:
+        """Let the moves under way end (a takeover's replay of at most ``window`` seconds
+        of frames), at most ``timeout`` seconds: a worker that stops while it takes a
+        session over recognizes the kept frames before it flushes."""
+        if self._tasks:
+            await asyncio.wait(list(self._tasks), timeout=timeout)
+
     async def aclose(self) -> None:
+        self._stopping = True
         for task in list(self._tasks):
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -141,9 +150,9 @@ class Handover:
         await self._put(Frame.takeover(session, until))
         kept = self._kept.get(session, deque())
         n = 0
-        while kept and self._roles.get(session) == REPLAYING and not src.closed:
+        while kept and self._roles.get(session) == REPLAYING and not self._stopping:
             await self._room()
-            src._offer(replace(kept.popleft(), received=0.0))
+            src._offer(replace(kept.popleft(), received=0.0), replay=True)
             n += 1
         if self._roles.get(session) == REPLAYING:
             self._roles[session] = OWN

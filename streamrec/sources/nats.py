@@ -283,6 +283,7 @@ class NatsSource(PayloadSource):
             if released:
                 log.info("%s: left group %r: %d sessions handed to the others", self.name,
                          self.group, released)  # fmt: skip
+            await self._handover.finish(timeout=self.window + 2.0)
             await self._handover.aclose()
         nc, self._nc = self._nc, None
         if nc is not None:
