@@ -250,7 +250,29 @@ _DICT_LAYOUTS: dict[str, tuple[tuple[str, ...], str]] = {
 }
 
 
-class OscSink(Sink):
+class _UdpSink(Sink):
+    """What the OSC sinks share: a :class:`UdpSender` to ``host:port`` and its errors."""
+
+    _sender: UdpSender
+
+    @property
+    def errors(self) -> int:
+        """Errors the network reported (e.g. nobody listening)."""
+        return self._sender.errors
+
+    @property
+    def stats(self) -> SinkStats:
+        self._stats.network_errors = self._sender.errors
+        return self._stats
+
+    async def _open(self) -> None:
+        await self._sender.open()
+
+    async def _close(self) -> None:
+        await self._sender.close()
+
+
+class OscSink(_UdpSink):
     """Send events as OSC messages to ``host:port`` (UDP).
 
     ``session_prefix`` (e.g. the performer's session) is put in front of every address:
@@ -288,19 +310,6 @@ class OscSink(Sink):
     def __repr__(self) -> str:
         return f"OscSink({self.host!r}, {self.port}, session_prefix={self.session_prefix!r})"
 
-    @property
-    def errors(self) -> int:
-        """Errors the network reported (e.g. nobody listening)."""
-        return self._sender.errors
-
-    @property
-    def stats(self) -> SinkStats:
-        self._stats.network_errors = self._sender.errors
-        return self._stats
-
-    async def _open(self) -> None:
-        await self._sender.open()
-
     async def send(self, event: Event) -> None:
         if left_out(event, self.events):
             self._stats.skipped += 1
@@ -311,11 +320,8 @@ class OscSink(Sink):
         await self._sender.send(osc_message(event, self._prefix, self.symbol_names,
                                             self.layout, self.label_ids))  # fmt: skip
 
-    async def _close(self) -> None:
-        await self._sender.close()
 
-
-class SessionOscSink(Sink):
+class SessionOscSink(_UdpSink):
     """OSC events to ``host:port`` at ``[prefix][/SESSION]/streamrec/...`` (the layouts of
     :mod:`streamrec.sinks.osc`; no session part for the session ``default``)."""
 
@@ -348,16 +354,6 @@ class SessionOscSink(Sink):
     def __repr__(self) -> str:
         return f"SessionOscSink({self.host!r}, {self.port}, prefix={self.prefix!r})"
 
-    @property
-    def errors(self) -> int:
-        """Errors the network reported (e.g. nobody listening)."""
-        return self._sender.errors
-
-    @property
-    def stats(self) -> SinkStats:
-        self._stats.network_errors = self._sender.errors
-        return self._stats
-
     def _prefix(self, session: str) -> str:
         prefix = self._prefixes.get(session)
         if prefix is None:
@@ -380,9 +376,3 @@ class SessionOscSink(Sink):
             self._stats.failed += 1
             raise
         self._stats.sent += 1
-
-    async def _open(self) -> None:
-        await self._sender.open()
-
-    async def _close(self) -> None:
-        await self._sender.close()
