@@ -130,7 +130,7 @@ class RateLimitedLog:
         self.logger.log(level, msg, *args)
 
 
-_NEW, _OPEN, _CLOSED = "new", "open", "closed"
+_NEW, _OPEN, _CLOSING, _CLOSED = "new", "open", "closing", "closed"
 #: Sessions whose last frame time a source remembers (for its order checks).
 TRACKED_SESSIONS = 8192
 
@@ -172,7 +172,6 @@ class QueueSource:
         self._last_time: dict[str, float] = {}
         self._held: dict[str, Frame] = {}  # a frame per session whose time jumped
         self._state = _NEW
-        self._shut = False  # close() has shut the transport down (nothing more will come)
         self._error: SourceError | None = None
         #: ``(i, n)``: take only the sessions of shard ``i`` of ``n`` (:func:`_foreign`);
         #: set by ``run --workers`` and ``nats://...?partition=``
@@ -200,7 +199,7 @@ class QueueSource:
 
     @property
     def closed(self) -> bool:
-        return self._state == _CLOSED
+        return self._state in (_CLOSING, _CLOSED)
 
     @property
     def pending(self) -> int:
@@ -217,20 +216,19 @@ class QueueSource:
             await self._open()
         except BaseException:
             self._state = _CLOSED
-            self._shut = True
             raise
 
     async def close(self) -> None:
         """End the stream: stop receiving; iteration yields what is queued, then stops."""
-        if self._state == _CLOSED:
+        if self.closed:
             return
         was_open = self._state == _OPEN
-        self._state = _CLOSED
+        self._state = _CLOSING  # (a takeover under way may still replay frames: _offer)
         try:
             if was_open:
                 await self._shutdown()
         finally:
-            self._shut = True
+            self._state = _CLOSED
         if self._queue is not None:
             held, self._held = self._held, {}
             for frame in held.values():  # the stream ends: nothing said they were wrong
@@ -261,8 +259,8 @@ class QueueSource:
             raise SourceError(
                 f"{self.name}: not started; use `async with source:` or `await source.start()`"
             )
-        if self._state == _CLOSED and self._shut and queue.empty():
-            self._end()  # (while it shuts down, a takeover may still replay frames)
+        if self._state == _CLOSED and queue.empty():
+            self._end()  # (while it is closing, a takeover may still replay frames)
         item = await queue.get()
         if item is None:
             self._end()
@@ -469,7 +467,7 @@ class QueueSource:
 
     def _fail(self, exc: BaseException, what: str) -> None:
         """A transport failure: end the stream; the consumer gets a SourceError."""
-        if self._state == _CLOSED:
+        if self.closed:
             return
         error = SourceError(f"{self.name}: {what}: {exc}")
         error.__cause__ = exc

@@ -57,7 +57,6 @@ class Handover:
         self._kept: dict[str, deque[Frame]] = {}
         self.reported: dict[str, float] = {}
         self._tasks: set[asyncio.Task[None]] = set()
-        self._stopping = False
 
     def role(self, session: str) -> str:
         """This worker's role for ``session`` (``own``, ``standby``, ``replaying``,
@@ -125,7 +124,6 @@ class Handover:
             await asyncio.wait(list(self._tasks), timeout=timeout)
 
     async def aclose(self) -> None:
-        self._stopping = True
         for task in list(self._tasks):
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -150,7 +148,7 @@ class Handover:
         await self._put(Frame.takeover(session, until))
         kept = self._kept.get(session, deque())
         n = 0
-        while kept and self._roles.get(session) == REPLAYING and not self._stopping:
+        while kept and self._roles.get(session) == REPLAYING:
             await self._room()
             src._offer(replace(kept.popleft(), received=0.0), replay=True)
             n += 1
