@@ -251,9 +251,28 @@ _DICT_LAYOUTS: dict[str, tuple[tuple[str, ...], str]] = {
 
 
 class _UdpSink(Sink):
-    """What the OSC sinks share: a :class:`UdpSender` to ``host:port`` and its errors."""
+    """What the OSC sinks share: the checked options, a :class:`UdpSender` to
+    ``host:port`` and its errors."""
 
-    _sender: UdpSender
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        symbol_names: dict[int, str] | None,
+        layout: str,
+        events: tuple[str, ...] | frozenset[str],
+        label_ids: Mapping[str, int] | None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(port, int) or not 0 < port < 65536:
+            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        self.events = check_osc_events(events, layout)
+        self.layout = layout
+        self.label_ids = dict(label_ids or {})
+        self.host = host
+        self.port = port
+        self.symbol_names = symbol_names
+        self._sender = UdpSender(host, port)
 
     @property
     def errors(self) -> int:
@@ -292,20 +311,11 @@ class OscSink(_UdpSink):
         events: tuple[str, ...] | frozenset[str] = DEFAULT_EVENTS,
         label_ids: Mapping[str, int] | None = None,
     ) -> None:
-        super().__init__()
-        self.events = check_osc_events(events, layout)
-        self.layout = layout
-        self.label_ids = dict(label_ids or {})
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        super().__init__(host, port, symbol_names, layout, events, label_ids)
         if session_prefix is not None:
             check_session(session_prefix)
-        self.host = host
-        self.port = port
         self.session_prefix = session_prefix
-        self.symbol_names = symbol_names
         self._prefix = f"/{session_prefix}" if session_prefix else ""
-        self._sender = UdpSender(host, port)
 
     def __repr__(self) -> str:
         return f"OscSink({self.host!r}, {self.port}, session_prefix={self.session_prefix!r})"
@@ -336,19 +346,10 @@ class SessionOscSink(_UdpSink):
         events: tuple[str, ...] | frozenset[str] = DEFAULT_EVENTS,
         label_ids: Mapping[str, int] | None = None,
     ) -> None:
-        super().__init__()
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+        super().__init__(host, port, symbol_names, layout, events, label_ids)
         if prefix:
             check_address(prefix, "prefix")
-        self.events = check_osc_events(events, layout)
-        self.layout = layout
-        self.label_ids = dict(label_ids or {})
-        self.host = host
-        self.port = port
         self.prefix = prefix
-        self.symbol_names = symbol_names
-        self._sender = UdpSender(host, port)
         self._prefixes: dict[str, str] = {}
 
     def __repr__(self) -> str:
