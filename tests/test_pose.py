@@ -113,6 +113,33 @@ def test_shared_pose_cdps_read_one_copy_of_the_references_and_keep_their_own_sta
     assert PoseCdp.shared([r.copy() for r in refs]).poses is not a.poses  # other arrays
 
 
+@pytest.mark.parametrize("scale", [0.0, 0.6])
+def test_one_pose_kernels_equal_the_numpy_of_many(scale: float) -> None:
+    """kernels/pose.py against the array functions training uses: the fastest part's
+    speed (part_speeds) and the projection (project)."""
+    from streamrec.kernels.pose import fastest_speed, project_into
+    from streamrec.train_pose import project, projection_scale
+
+    rng = np.random.default_rng(7)
+    n = 5
+    opts = PoseOptions(velocity_weight=0.75, velocity_scale=scale)
+    poses = pose_sequence(np.cumsum(rng.normal(scale=0.02, size=(80, n, 3)), axis=0),
+                          np.arange(80) / 60.0, opts)  # fmt: skip
+    want = part_speeds(poses, n, opts)
+    got = [fastest_speed(x, n, opts.velocity_weight, opts.velocity_scale) for x in poses]
+    np.testing.assert_array_equal(got, want)
+    assert (
+        fastest_speed(poses[5], n, 0.0, scale)
+        == np.inf
+        == part_speeds(poses[5:6], n, PoseOptions(velocity_weight=0.0))[0]
+    )
+    mean, basis = rng.normal(size=6 * n), rng.normal(size=(6 * n, 4))
+    out = np.empty(4)
+    for x in poses[:10]:
+        project_into(x, mean, basis, projection_scale(basis), out)
+        np.testing.assert_allclose(out, project(x, mean, basis), rtol=1e-12, atol=1e-12)
+
+
 def stream(seed: int, n: int = 200, parts: int = 3) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     times = np.cumsum(rng.uniform(0.01, 0.07, size=n))
