@@ -588,13 +588,13 @@ def test_queue_overflow_is_counted_not_blocking_and_logged(
 
 def test_a_wake_reads_a_few_datagrams_while_the_pipeline_keeps_up_and_many_when_behind() -> None:
     """Keeping up (nothing queued when a datagram comes), a wake reads it and at most
-    DRAIN_KEEPING_UP more, so the first frames of a burst go on before the rest are
+    READ_KEEPING_UP more, so the first frames of a burst go on before the rest are
     decoded; behind (frames still queued), up to DRAIN_DATAGRAMS, so none waits in the
     kernel's buffer. Nothing is lost either way."""
-    from streamrec.sources.osc import DRAIN_KEEPING_UP
+    from streamrec.sources.base import READ_KEEPING_UP
 
     codec = FlatCodec(1)
-    n = 6 * DRAIN_KEEPING_UP
+    n = 6 * READ_KEEPING_UP
 
     async def main() -> tuple[list[int], list[Frame], OscSource]:
         async with OscSource(["a"], port=0) as source:
@@ -612,7 +612,7 @@ def test_a_wake_reads_a_few_datagrams_while_the_pipeline_keeps_up_and_many_when_
         return seen, got, source
 
     seen, got, source = run(main)
-    assert seen == [DRAIN_KEEPING_UP + 1, n]  # one short wake, then the rest at once
+    assert seen == [READ_KEEPING_UP + 1, n]  # one short wake, then the rest at once
     assert [f.time for f in got] == [float(i) for i in range(n)]
     assert source.stats.accepted == n
 

@@ -57,13 +57,9 @@ log = logging.getLogger(__name__)
 
 PayloadFormat = Literal["auto", "json", "binary"]
 _PAYLOADS = ("auto", "json", "binary")
-#: Packets read at most each time the socket is readable (then other tasks run):
-#: ``BURST_PACKETS`` while the pipeline is behind (frames still queued), so it takes each
-#: session's frames together; ``BURST_KEEPING_UP`` while it keeps up, so the first frames
-#: of a burst are not held back while paho parses the rest (receipt-to-event p99 at 50 x
-#: 120 Hz: 32 for every wake, 5.6-7.6 ms; 8, 1.8 ms).
+#: Packets read at most each time the socket is readable, while the pipeline is behind
+#: (then other tasks run; :meth:`~streamrec.sources.base.QueueSource._read_budget`).
 BURST_PACKETS = 32
-BURST_KEEPING_UP = 8
 
 
 class _SubscriptionRefused(Exception):
@@ -368,7 +364,7 @@ class MqttSource(PayloadSource):
 
         def burst() -> None:
             try:
-                for _ in range(BURST_PACKETS if self.pending > 0 else BURST_KEEPING_UP):
+                for _ in range(self._read_budget(BURST_PACKETS)):
                     paho.loop_read()
                     if paho.socket() is not sock or not select.select([sock], [], [], 0)[0]:
                         break

@@ -57,13 +57,9 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-#: Datagrams read after one the event loop delivered, at most (then other tasks run):
-#: ``DRAIN_DATAGRAMS`` while the pipeline is behind (frames were still queued), so it
-#: takes each session's frames together; ``DRAIN_KEEPING_UP`` while it keeps up, so the
-#: first frames of a burst are not held back while the rest are decoded (receipt-to-event
-#: p99 at 50 x 120 Hz: 256 for every wake, 3.4-5.0 ms; 8, 1.8 ms).
+#: Datagrams read after one the event loop delivered, at most, while the pipeline is
+#: behind (then other tasks run; :meth:`~streamrec.sources.base.QueueSource._read_budget`).
 DRAIN_DATAGRAMS = 256
-DRAIN_KEEPING_UP = 8
 RECV_BYTES = 65536  # (the largest UDP payload, and a byte more)
 
 
@@ -72,9 +68,9 @@ class _Protocol(asyncio.DatagramProtocol):
         self._source = source
 
     def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
-        behind = self._source.pending > 0
+        budget = self._source._read_budget(DRAIN_DATAGRAMS)  # (before this one is queued)
         self._source._datagram(data, addr)
-        self._source._drain(DRAIN_DATAGRAMS if behind else DRAIN_KEEPING_UP)
+        self._source._drain(budget)
 
     def error_received(self, exc: Exception) -> None:
         self._source._transport_error(exc)
