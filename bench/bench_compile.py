@@ -25,7 +25,7 @@ from typing import Any
 def workload() -> float:
     from streamrec.recognizer import recognize
     from streamrec.synth import synthesize_session
-    from streamrec.training import train
+    from streamrec.training.trainer import train
 
     t0 = time.perf_counter()
     ex = ["squat", "jumping_jack"]

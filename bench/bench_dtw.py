@@ -23,9 +23,9 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 from dtaidistance import dtw_cc, dtw_ndim  # noqa: E402
 from dtaidistance.dtw import DTWSettings  # noqa: E402
 
-from streamrec.distance import DtwOptions, SegmentIndex  # noqa: E402
 from streamrec.kernels import dtw as k  # noqa: E402
 from streamrec.kernels.config import jit  # noqa: E402
+from streamrec.stages.distance import DtwOptions, SegmentIndex  # noqa: E402
 
 
 @jit

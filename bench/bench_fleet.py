@@ -53,13 +53,13 @@ from bench_pipeline import (
 
 from streamrec.events import Frame
 from streamrec.formats import write_recording
-from streamrec.frame_codec import encode_binary_frame
+from streamrec.live.codecs.frames import encode_binary_frame
+from streamrec.live.pipeline import PipelineStats, run_pipeline
+from streamrec.live.sinks.jsonl import SessionJsonlSink
+from streamrec.live.urls import make_source
 from streamrec.model import Model
-from streamrec.pipeline import PipelineStats, run_pipeline
-from streamrec.sinks.jsonl import SessionJsonlSink
 from streamrec.synth import session_seed, synthesize_session
-from streamrec.training import train
-from streamrec.urls import make_source
+from streamrec.training.trainer import train
 
 PROBE_BYTES = 306  # a 24-marker binary frame
 
@@ -198,7 +198,7 @@ async def fleet(
     folder: Path,
     args: Any,
 ) -> dict[str, Any]:
-    from streamrec.workers import run_workers
+    from streamrec.live.workers import run_workers
 
     subject = (
         "mocap.*.frame?payload=binary"

@@ -8,7 +8,7 @@
    seen (every frame but the first of a stream) and the first one (python-osc, checked).
 2. Sustained load: ``--senders`` concurrent senders (one UDP socket and one session each,
    in a separate process) at ``--hz`` each, 24-marker ``flat`` frames, for ``--seconds``
-   into one :class:`~streamrec.sources.OscSource`. Each frame's time is the sender's
+   into one :class:`~streamrec.live.sources.OscSource`. Each frame's time is the sender's
    ``time.perf_counter()`` (CLOCK_MONOTONIC, shared by processes on Linux), so receipt
    latency = ``Frame.received - Frame.time`` (send -> datagram callback) and delivery
    latency = consumer's ``perf_counter()`` - ``Frame.time`` (-> out of the queue).
@@ -32,8 +32,8 @@ import numpy as np
 from pythonosc import osc_packet
 from pythonosc.osc_message import OscMessage
 
-from streamrec.osc_codec import FlatCodec, MarkersCodec, QtmCodec
-from streamrec.sources import OscSource
+from streamrec.live.codecs.osc import FlatCodec, MarkersCodec, QtmCodec
+from streamrec.live.sources import OscSource
 
 
 def per_call_us(fn: object, number: int) -> float:

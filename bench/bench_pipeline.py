@@ -12,11 +12,11 @@
    ``--seconds``, from a sender in another process. Each performer plays a held-back
    synthetic session (24 markers; real motion, so the recognizer does real work) from
    its own offset. The receiving side is what ``streamrec run`` runs: one source, one
-   :func:`~streamrec.pipeline.run_pipeline` with a recognizer per session, events as JSON
+   :func:`~streamrec.live.pipeline.run_pipeline` with a recognizer per session, events as JSON
    lines to ``/dev/null``.
 
    * ``osc``: ``flat`` frames, one datagram each, the session as address prefix
-     (``/p07/streamrec/frame``), into an :class:`~streamrec.sources.OscSource`;
+     (``/p07/streamrec/frame``), into an :class:`~streamrec.live.sources.OscSource`;
    * ``mqtt``: binary payloads (``frame_codec``) on ``mocap/p07/frame`` (QoS 0) through a
      Mosquitto started here on a free port, into an ``MqttSource``.
 
@@ -47,15 +47,15 @@ import numpy as np
 
 from streamrec.events import Frame
 from streamrec.formats import read_recording, write_recording
-from streamrec.frame_codec import encode_binary_frame
+from streamrec.live.codecs.frames import encode_binary_frame
+from streamrec.live.codecs.osc import FlatCodec
+from streamrec.live.pipeline import PipelineStats, PipelineStatus, run_pipeline
+from streamrec.live.sinks.jsonl import SessionJsonlSink
+from streamrec.live.urls import make_source
 from streamrec.model import Model
-from streamrec.osc_codec import FlatCodec
-from streamrec.pipeline import PipelineStats, PipelineStatus, run_pipeline
 from streamrec.recognizer import Recognizer
-from streamrec.sinks.jsonl import SessionJsonlSink
 from streamrec.synth import session_seed, synthesize_session
-from streamrec.training import train
-from streamrec.urls import make_source
+from streamrec.training.trainer import train
 
 N_TAKES = 5  # distinct held-back recordings the performers play (from different offsets)
 
@@ -228,8 +228,8 @@ async def load_workers(
     workers: int, model: Model, folder: Path, sessions: int, hz: float, seconds: float
 ) -> dict[str, Any]:
     """The OSC load into ``streamrec run --workers N``'s engine (run_workers)."""
-    from streamrec.pipeline import udp_drops
-    from streamrec.workers import run_workers
+    from streamrec.live.pipeline import udp_drops
+    from streamrec.live.workers import run_workers
 
     path = folder / "model.npz"
     model.save(path)
@@ -310,7 +310,7 @@ async def load(
     pages: Any = None
     extra: list[Any] = []
     if view_pages:
-        from streamrec.view import start_view
+        from streamrec.live.view import start_view
 
         server = await start_view(model, "127.0.0.1", 0)
         extra.append(server.hub)

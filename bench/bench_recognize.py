@@ -36,13 +36,13 @@ import numpy as np
 
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
-from streamrec import symbolizer  # noqa: E402
-from streamrec.distance import SegmentIndex  # noqa: E402
 from streamrec.model import Model  # noqa: E402
 from streamrec.recognizer import Recognizer, recognize  # noqa: E402
 from streamrec.recording import Recording  # noqa: E402
+from streamrec.stages import symbolizer  # noqa: E402
+from streamrec.stages.distance import SegmentIndex  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
-from streamrec.training import part_segments, train  # noqa: E402
+from streamrec.training.trainer import part_segments, train  # noqa: E402
 
 TARGET_FPS = 120_000
 TARGET_UPDATE_US = 20.0

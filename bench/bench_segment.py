@@ -33,7 +33,7 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 from streamrec.events import Segment  # noqa: E402
 from streamrec.kernels import breakpoints as kb  # noqa: E402
 from streamrec.recording import Recording  # noqa: E402
-from streamrec.segmenter import Segmenter, SegmenterOptions  # noqa: E402
+from streamrec.stages.segmenter import Segmenter, SegmenterOptions  # noqa: E402
 
 MSRC12_DIR = Path("/work/shared/data/msrc12_subset")
 TARGET_FPS = 200_000

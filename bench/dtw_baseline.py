@@ -24,8 +24,8 @@ import numba
 import numpy as np
 
 from streamrec.events import Detection
-from streamrec.features import BodyFrameOptions
 from streamrec.recording import Label, Recording
+from streamrec.stages.body_frame import BodyFrameOptions
 
 
 @numba.njit(cache=True)

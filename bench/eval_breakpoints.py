@@ -40,11 +40,11 @@ import numpy as np
 
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
-from streamrec.features import BodyFrame, BodyFrameOptions  # noqa: E402
 from streamrec.formats.datasets import read_gesture_phase  # noqa: E402
 from streamrec.kernels import breakpoints as kb  # noqa: E402
 from streamrec.recording import Recording  # noqa: E402
-from streamrec.segmenter import Segmenter, SegmenterOptions  # noqa: E402
+from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions  # noqa: E402
+from streamrec.stages.segmenter import Segmenter, SegmenterOptions  # noqa: E402
 
 DATA_DIR = Path("/work/shared/data/gesture_phase_segmentation_uci")
 PARTS = ("left_hand", "right_hand", "left_wrist", "right_wrist")

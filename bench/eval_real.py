@@ -4,7 +4,7 @@ plain DTW template baseline (``bench/dtw_baseline.py``) on the same splits.
 Run ``python bench/eval_real.py [--data DIR] [--json OUT] [--methods pose,body,parts]
 [--quick]``. ``DIR`` defaults to ``$STREAMREC_SHARED_DATA`` or ``/work/shared/data``;
 without it the script says so and exits 0. Every model is trained with default
-:class:`streamrec.training.TrainOptions`; nothing is tuned per file, subject or motion.
+:class:`streamrec.training.trainer.TrainOptions`; nothing is tuned per file, subject or motion.
 
 1. **MSR Action3D, cross-subject** (the literature's protocol): train on subjects 1 3 5 7
    9, test on 2 4 6 8 10, all 20 actions, the 557 clips of the CVPR 2012 list. A clip's
@@ -49,7 +49,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dtw_baseline import DtwBaseline  # noqa: E402
 from robustness import robustness  # noqa: E402
 
-from streamrec.evaluation import run_recognizer  # noqa: E402
+from streamrec.evaluation.metrics import action_point_scores, event_scores, match_events  # noqa: E402
+from streamrec.evaluation.report import run_recognizer  # noqa: E402
 from streamrec.events import Detection  # noqa: E402
 from streamrec.formats.datasets import (  # noqa: E402
     MSR_ACTION3D_ACTIONS,
@@ -57,10 +58,9 @@ from streamrec.formats.datasets import (  # noqa: E402
     read_msr_action3d,
     read_msrc12_take,
 )
-from streamrec.metrics import action_point_scores, event_scores, match_events  # noqa: E402
 from streamrec.model import Model  # noqa: E402
 from streamrec.recording import Label, Recording  # noqa: E402
-from streamrec.training import TrainOptions, train  # noqa: E402
+from streamrec.training.trainer import TrainOptions, train  # noqa: E402
 
 DEFAULT_DATA = Path(os.environ.get("STREAMREC_SHARED_DATA", "/work/shared/data"))
 TRAIN_SUBJECTS = {1, 3, 5, 7, 9}

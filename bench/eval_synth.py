@@ -3,9 +3,9 @@
 Run ``python bench/eval_synth.py``. It trains a model with default options on
 ``streamrec.synth.synthesize_session(seed)`` for the training seeds (default 0-5: six
 performers, every exercise, 2-4 repetitions per bout, distractors and sensor noise on) and
-evaluates it with :func:`streamrec.evaluation.evaluate_recordings` on the test seeds
+evaluates it with :func:`streamrec.evaluation.report.evaluate_recordings` on the test seeds
 (default 100-103: four performers never seen in training), then prints
-:func:`streamrec.evaluation.format_report`.
+:func:`streamrec.evaluation.report.format_report`.
 
 Options: ``--train N`` / ``--test M`` numbers of sessions (seeds ``--train-seed`` ..
 ``+N-1``, default 0, and ``--test-seed`` .. ``+M-1``, default 100); ``--variant``
@@ -18,7 +18,7 @@ writes the result(s) (with ``--compare``: ``{"body": ..., "parts": ..., ...}``).
 trains on seeds ``train-seed + 10 i ..`` and tests on ``test-seed + 100 i ..``) and
 prints one summary row per split and variant plus the mean, so that a figure can be told
 from the luck of one split. ``--body KEY=VALUE`` (repeatable) overrides an option of the
-whole-body spotter's training (``streamrec.train_body.BODY_DEFAULTS``), e.g.
+whole-body spotter's training (``streamrec.training.body.BODY_DEFAULTS``), e.g.
 ``--body snap_s=0`` for detections left on the step grid.
 """
 
@@ -35,10 +35,10 @@ from typing import Any
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
 from streamrec.errors import ConfigError  # noqa: E402
-from streamrec.evaluation import evaluate_recordings, format_report  # noqa: E402
+from streamrec.evaluation.report import evaluate_recordings, format_report  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
-from streamrec.train_body import BODY_DEFAULTS, parse_body_option  # noqa: E402
-from streamrec.training import TrainOptions, train  # noqa: E402
+from streamrec.training.body import BODY_DEFAULTS, parse_body_option  # noqa: E402
+from streamrec.training.trainer import TrainOptions, train  # noqa: E402
 
 #: Recognizer options of each variant.
 VARIANTS: dict[str, dict[str, str]] = {

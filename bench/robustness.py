@@ -127,7 +127,7 @@ def robustness(
 def main(argv: Sequence[str] | None = None) -> int:
     from eval_real import DEFAULT_DATA, TRAIN_SUBJECTS, clip_take, load_msr
 
-    from streamrec.training import TrainOptions, train
+    from streamrec.training.trainer import TrainOptions, train
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)

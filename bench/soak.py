@@ -40,16 +40,16 @@ import aiomqtt
 from bench_pipeline import start_mosquitto
 
 from streamrec.events import Detection, Frame
-from streamrec.frame_codec import encode_binary_frame
+from streamrec.live.codecs.frames import encode_binary_frame
+from streamrec.live.codecs.osc import FlatCodec
+from streamrec.live.pipeline import PipelineStats, run_pipeline
+from streamrec.live.sinks.mqtt import MqttSink
+from streamrec.live.sources import OscSource
+from streamrec.live.sources.mqtt import MqttSource
 from streamrec.model import Model
-from streamrec.osc_codec import FlatCodec
-from streamrec.pipeline import PipelineStats, run_pipeline
 from streamrec.recognizer import Recognizer
-from streamrec.sinks.mqtt import MqttSink
-from streamrec.sources import OscSource
-from streamrec.sources.mqtt import MqttSource
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch", "arm_circle"]
 

@@ -17,7 +17,7 @@ from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
-from .errors import (
+from streamrec.errors import (
     ConfigError,
     InputError,
     ModelError,
@@ -28,21 +28,22 @@ from .errors import (
 )
 
 if TYPE_CHECKING:
-    from .events import Cancel, Candidate, Detection, Frame, Segment, Symbol
-    from .model import Model
-    from .pipeline import PipelineStats, run_pipeline
-    from .recognizer import Recognizer, recognize
-    from .recording import Label, Recording
-    from .training import TrainOptions, train
-    from .urls import make_sink, make_source
+    from streamrec.events import Cancel, Candidate, Detection, Frame, Segment, Symbol
+    from streamrec.live.pipeline import PipelineStats, run_pipeline
+    from streamrec.live.urls import make_sink, make_source
+    from streamrec.model import Model
+    from streamrec.recognizer import Recognizer, recognize
+    from streamrec.recording import Label, Recording
+    from streamrec.training.trainer import TrainOptions, train
 
 #: name -> the module that defines it (imported on first use: numpy and numba load then)
 _LAZY = {
     "Cancel": "events", "Candidate": "events", "Detection": "events", "Frame": "events",
     "Segment": "events", "Symbol": "events", "Label": "recording", "Recording": "recording",
     "Model": "model", "Recognizer": "recognizer", "recognize": "recognizer",
-    "TrainOptions": "training", "train": "training", "PipelineStats": "pipeline",
-    "run_pipeline": "pipeline", "make_sink": "urls", "make_source": "urls",
+    "TrainOptions": "training.trainer", "train": "training.trainer",
+    "PipelineStats": "live.pipeline", "run_pipeline": "live.pipeline", "make_sink": "live.urls",
+    "make_source": "live.urls",
 }  # fmt: skip
 
 

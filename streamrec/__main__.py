@@ -1,5 +1,5 @@
 """``python -m streamrec``: the command line, as the ``streamrec`` script."""
 
-from .cli import main
+from streamrec.cli import main
 
 raise SystemExit(main())

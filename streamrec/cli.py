@@ -10,10 +10,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from . import __version__
-from .errors import ConfigError, StreamrecError
-from .limits import MAX_GAP_S, MAX_SESSIONS
-from .progress import bar, compile_notice, stages
+from streamrec import __version__
+from streamrec.errors import ConfigError, StreamrecError
+from streamrec.limits import MAX_GAP_S, MAX_SESSIONS
+from streamrec.progress import bar, compile_notice, stages
 
 #: ``streamrec.model.METHODS``, repeated here so that ``--help`` needs no numba import.
 METHODS = ("pose", "body", "parts")
@@ -24,7 +24,7 @@ METHOD_HELP = (
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
-    from .synth import write_sessions
+    from streamrec.synth import write_sessions
 
     paths = write_sessions(
         Path(args.out_dir),
@@ -40,8 +40,8 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_segment(args: argparse.Namespace) -> int:
-    from .formats import read_recording
-    from .segmenter import Segmenter, SegmenterOptions
+    from streamrec.formats import read_recording
+    from streamrec.stages.segmenter import Segmenter, SegmenterOptions
 
     rec = read_recording(args.recording, units=args.units)
     parts = args.parts.split(",") if args.parts else None
@@ -63,7 +63,7 @@ def cmd_segment(args: argparse.Namespace) -> int:
 def _takes(paths: Sequence[str], units: str | None, csv_units: str | None = None):
     """Recordings and their labels (``csv_units``: the default of CSV files); a warning
     for every label outside its recording."""
-    from .formats import read_recording, read_sidecar_labels
+    from streamrec.formats import read_recording, read_sidecar_labels
 
     takes = []
     for p in paths:
@@ -100,7 +100,7 @@ def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
 
 
 def cmd_labels(args: argparse.Namespace) -> int:
-    from .model import Model
+    from streamrec.model import Model
 
     model = Model.load(args.model)
     for label, i in sorted(model.label_ids.items(), key=lambda kv: kv[1]):
@@ -109,7 +109,7 @@ def cmd_labels(args: argparse.Namespace) -> int:
 
 
 def cmd_skeletons(args: argparse.Namespace) -> int:
-    from .skeleton import load_skeleton, preset_names
+    from streamrec.skeleton import load_skeleton, preset_names
 
     for name in preset_names():
         sk = load_skeleton(name)
@@ -122,10 +122,10 @@ def cmd_skeletons(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .skeleton import detect_skeleton, load_skeleton
-    from .train_body import parse_body_option
-    from .train_pose import motion_summary, parse_pose_option
-    from .training import TrainOptions, train
+    from streamrec.skeleton import detect_skeleton, load_skeleton
+    from streamrec.training.body import parse_body_option
+    from streamrec.training.pose import motion_summary, parse_pose_option
+    from streamrec.training.trainer import TrainOptions, train
 
     csv_units = None
     if args.skeleton not in ("auto", "none"):
@@ -187,10 +187,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_recognize(args: argparse.Namespace) -> int:
-    from .events import Symbol
-    from .formats import read_recording
-    from .model import Model
-    from .recognizer import Recognizer
+    from streamrec.events import Symbol
+    from streamrec.formats import read_recording
+    from streamrec.model import Model
+    from streamrec.recognizer import Recognizer
 
     model = Model.load(args.model)
     rec = read_recording(args.recording, units=args.units)
@@ -216,8 +216,8 @@ def cmd_recognize(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .evaluation import evaluate_recordings, format_report
-    from .model import Model
+    from streamrec.evaluation.report import evaluate_recordings, format_report
+    from streamrec.model import Model
 
     model = Model.load(args.model)
     takes = _takes(args.recordings, args.units)
@@ -245,9 +245,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from .formats import read_recording, read_sidecar_labels
-    from .model import Model
-    from .plot import plot_recording
+    from streamrec.evaluation.plot import plot_recording
+    from streamrec.formats import read_recording, read_sidecar_labels
+    from streamrec.model import Model
 
     model = Model.load(args.model)
     rec = read_recording(args.recording, units=args.units)
@@ -283,11 +283,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     import shutil
     import signal
 
-    from .limits import back_gap_for
-    from .model import Model
-    from .pipeline import PipelineStats, PipelineStatus, run_pipeline
-    from .urls import make_sink, make_source, parse_sink, parse_source
-    from .view.server import parse_view_address
+    from streamrec.limits import back_gap_for
+    from streamrec.live.pipeline import PipelineStats, PipelineStatus, run_pipeline
+    from streamrec.live.urls import make_sink, make_source, parse_sink, parse_source
+    from streamrec.live.view.server import parse_view_address
+    from streamrec.model import Model
 
     if not args.idle_flush >= 0:
         raise ConfigError(f"--idle-flush must be >= 0 seconds, got {args.idle_flush}")
@@ -350,7 +350,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         ]
         server = None
         if view_at is not None:
-            from .view import start_view
+            from streamrec.live.view import start_view
 
             server = await start_view(model, *view_at)
             sinks.append(server.hub)
@@ -363,7 +363,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             max_lag=args.max_lag or None,
         )
         if args.workers > 1:
-            from .workers import run_workers
+            from streamrec.live.workers import run_workers
 
             def ready(port: int) -> None:
                 print(f"streamrec run: {args.workers} workers reading {source_url.scheme} "
@@ -415,8 +415,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
-    from .view.server import parse_view_address
+    from streamrec.demo import run_demo
+    from streamrec.live.view.server import parse_view_address
 
     exercises = args.exercises.split(",") if args.exercises else None
     compile_notice("demo")

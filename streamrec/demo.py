@@ -3,10 +3,10 @@
 1. synthesize ``sessions`` training sessions and one more, held back (another performer);
 2. train a model on the training sessions;
 3. start the live pipeline on a loopback OSC port (``flat`` layout);
-4. replay the held-back session into it with :mod:`streamrec.replay` in a subprocess, as
+4. replay the held-back session into it with :mod:`streamrec.live.playback` in a subprocess, as
    a capture system would stream it, ``rate`` times real time;
 5. print the motions as they are recognized, then the event precision / recall / F1
-   against the held-back session's labels (:func:`streamrec.metrics.event_scores`).
+   against the held-back session's labels (:func:`streamrec.evaluation.metrics.event_scores`).
 
 Everything goes to ``out`` (the sessions and their labels, ``model.npz``,
 ``events.jsonl``), a temporary directory by default.
@@ -27,19 +27,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from .errors import ConfigError, SourceError
-from .events import Detection
-from .formats import write_labels, write_recording
-from .metrics import event_scores
-from .model import Model
-from .osc_codec import DEFAULT_SESSION
-from .pipeline import PipelineStats, run_pipeline
-from .recording import Label, Recording
-from .sinks.base import Event
-from .sinks.jsonl import SessionJsonlSink
-from .sources.osc import OscSource
-from .synth import EXERCISES, session_seed, synthesize_session
-from .training import train
+from streamrec.errors import ConfigError, SourceError
+from streamrec.evaluation.metrics import event_scores
+from streamrec.events import Detection
+from streamrec.formats import write_labels, write_recording
+from streamrec.live.codecs.osc import DEFAULT_SESSION
+from streamrec.live.pipeline import PipelineStats, run_pipeline
+from streamrec.live.sinks.base import Event
+from streamrec.live.sinks.jsonl import SessionJsonlSink
+from streamrec.live.sources.osc import OscSource
+from streamrec.model import Model
+from streamrec.recording import Label, Recording
+from streamrec.synth import EXERCISES, session_seed, synthesize_session
+from streamrec.training.trainer import train
 
 __all__ = ["DemoResult", "PrintSink", "run_demo"]
 
@@ -135,7 +135,7 @@ async def _replay(
     proc = await asyncio.create_subprocess_exec(
         sys.executable,
         "-m",
-        "streamrec.replay",
+        "streamrec.live.playback",
         str(path),
         "--to",
         f"osc://127.0.0.1:{port}?layout=flat",
@@ -201,7 +201,7 @@ async def _live(
     server = None
     try:
         if view is not None:
-            from .view import start_view
+            from streamrec.live.view import start_view
 
             server = await start_view(model, *view)
             sinks.append(server.hub)

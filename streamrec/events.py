@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .kernels import breakpoints as _bp
+from streamrec.kernels import breakpoints as _bp
 
 _KIND_NAMES = (
     (_bp.SOFT, "soft"),
@@ -224,7 +224,7 @@ class Frame:
     A frame with a non-empty ``handover`` carries no positions either: a worker of a
     fleet takes the session over (``takeover``: a new recognizer, whose motions that end
     by ``time``, already reported by the worker before, are not sent again) or hands it
-    to another (``release``: its recognizer is dropped unflushed; :mod:`streamrec.fleet`).
+    to another (``release``: its recognizer is dropped unflushed; :mod:`streamrec.live.fleet`).
     """
 
     session: str

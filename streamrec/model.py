@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 
-from .body_spotter import BodyReference
-from .distance import DtwOptions
-from .errors import ModelError
-from .features import BodyFrameOptions
-from .segmenter import SegmenterOptions
-from .skeleton import SkeletonMap
-from .symbolizer import Codebook, SymbolizerOptions
+from streamrec.errors import ModelError
+from streamrec.skeleton import SkeletonMap
+from streamrec.spotting.body.spotter import BodyReference
+from streamrec.stages.body_frame import BodyFrameOptions
+from streamrec.stages.distance import DtwOptions
+from streamrec.stages.segmenter import SegmenterOptions
+from streamrec.stages.symbolizer import Codebook, SymbolizerOptions
 
 FORMAT = "streamrec-model"
 VERSION = 2
@@ -61,7 +61,7 @@ class Model:
     body: dict[str, Any] = field(default_factory=dict)
     body_references: list[BodyReference] = field(default_factory=list)
     body_tables: np.ndarray | None = None
-    #: the pose method: options (:data:`streamrec.train_pose.POSE_DEFAULTS`, with ``parts``
+    #: the pose method: options (:data:`streamrec.training.pose.POSE_DEFAULTS`, with ``parts``
     #: and the learned offsets) and references of pose vectors ``(N, 6 * len(parts))``
     pose: dict[str, Any] = field(default_factory=dict)
     pose_references: list[BodyReference] = field(default_factory=list)

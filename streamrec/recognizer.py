@@ -1,12 +1,13 @@
 """The whole recognizer, incremental: frames in, symbols and motion events out.
 
-source -> :class:`~streamrec.features.BodyFrame` -> :class:`~streamrec.segmenter.Segmenter`
--> :class:`~streamrec.symbolizer.Symbolizer` -> then, by ``method``:
+source -> :class:`~streamrec.stages.body_frame.BodyFrame`
+-> :class:`~streamrec.stages.segmenter.Segmenter`
+-> :class:`~streamrec.stages.symbolizer.Symbolizer` -> then, by ``method``:
 
-- ``"body"`` (default): :class:`~streamrec.body_states.BodyStates` ->
-  :class:`~streamrec.body_spotter.BodySpotter` -> events;
-- ``"parts"`` (the paper's): one :class:`~streamrec.spotter.Spotter` per body part and
-  motion -> :class:`~streamrec.fusion.Fusion` -> events.
+- ``"body"`` (default): :class:`~streamrec.stages.body_states.BodyStates` ->
+  :class:`~streamrec.spotting.body.spotter.BodySpotter` -> events;
+- ``"parts"`` (the paper's): one :class:`~streamrec.spotting.parts.spotter.Spotter` per
+  body part and motion -> :class:`~streamrec.spotting.parts.fusion.Fusion` -> events.
 
 ``update(frame, time)`` returns the events decided at that frame; ``update_block`` does
 the same for many frames in one call and returns exactly what feeding them one by one
@@ -25,22 +26,22 @@ from typing import Any
 
 import numpy as np
 
-from .body_spotter import BodySpotter, PoseCdp
-from .body_states import TIME_EPS, BodyStates
-from .errors import ConfigError, InputError
-from .events import Cancel, Candidate, Detection, Segment, Symbol
-from .features import BodyFrame
-from .fusion import Fusion
-from .kernels.pose import fastest_speed, project_into
-from .kernels.segment_ops import any_infinite
-from .limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
-from .model import METHODS, Model
-from .pose import PoseStates, PoseStep
-from .segmenter import Segmenter
-from .snapping import BoundarySnapper, SpanGuard
-from .spotter import Reference, Spotter
-from .symbolizer import Symbolizer
-from .train_pose import pose_options, projection_scale
+from streamrec.errors import ConfigError, InputError
+from streamrec.events import Cancel, Candidate, Detection, Segment, Symbol
+from streamrec.kernels.pose import fastest_speed, project_into
+from streamrec.kernels.segment_ops import any_infinite
+from streamrec.limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
+from streamrec.model import METHODS, Model
+from streamrec.spotting.body.spotter import BodySpotter, PoseCdp
+from streamrec.spotting.parts.fusion import Fusion
+from streamrec.spotting.parts.spotter import Reference, Spotter
+from streamrec.stages.body_frame import BodyFrame
+from streamrec.stages.body_states import TIME_EPS, BodyStates
+from streamrec.stages.pose import PoseStates, PoseStep
+from streamrec.stages.segmenter import Segmenter
+from streamrec.stages.snapping import BoundarySnapper, SpanGuard
+from streamrec.stages.symbolizer import Symbolizer
+from streamrec.training.pose import pose_options, projection_scale
 
 Event = Symbol | Detection | Candidate | Cancel
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import RecordingError
+from streamrec.errors import RecordingError
 
 #: Units a recording may have been read from, and their factor to metres.
 UNIT_SCALE: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
+from streamrec.errors import ConfigError
 
 __all__ = [
     "CANONICAL",

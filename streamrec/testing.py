@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .recording import Recording
+from streamrec.recording import Recording
 
 
 def random_motion(

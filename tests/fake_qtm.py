@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from pythonosc.osc_message import OscMessage
 
-from streamrec.osc_codec import QtmCodec, encode_message
+from streamrec.live.codecs.osc import QtmCodec, encode_message
 
 
 class FakeQtm(asyncio.DatagramProtocol):

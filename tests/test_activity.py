@@ -11,9 +11,9 @@ import pytest
 from naive_body_cdp import cdp_table
 
 from streamrec import ConfigError
-from streamrec.activity import Activity, ActivityTracker
-from streamrec.body_spotter import BodyReference, BodySpotter, PoseCdp
 from streamrec.events import Detection
+from streamrec.spotting.body.activity import Activity, ActivityTracker
+from streamrec.spotting.body.spotter import BodyReference, BodySpotter, PoseCdp
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> float:
@@ -144,7 +144,7 @@ def test_anchoring_needs_pose_references_and_sane_options() -> None:
 
 
 def test_excursion_is_the_mean_distance_to_the_nearer_end_pose() -> None:
-    from streamrec.body_spotter import excursion
+    from streamrec.spotting.body.spotter import excursion
 
     x = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [1.0, 0.0]])
     # to first / last: 0, 2, 4, 1 / 1, 1, 3, 0 -> nearer: 0, 1, 3, 0
@@ -187,7 +187,7 @@ def test_any_match_under_is_partial_starts_or_a_full_match(seed: int) -> None:
 
 
 def test_excursion_kernel_equals_numpy() -> None:
-    from streamrec.body_spotter import excursion
+    from streamrec.spotting.body.spotter import excursion
 
     rng = np.random.default_rng(5)
     for n in (1, 2, 7):

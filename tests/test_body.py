@@ -8,14 +8,14 @@ import naive_body_cdp
 import numpy as np
 import pytest
 
-from streamrec.body_spotter import BodyCdp, BodyReference, BodySpotter, pack_states
-from streamrec.body_spotter import _Candidate as Candidate
-from streamrec.body_spotter import _covers_better as covers_better
-from streamrec.body_states import BodyStates, body_states
 from streamrec.errors import ConfigError
 from streamrec.events import Symbol
 from streamrec.kernels import breakpoints as kb
 from streamrec.kernels.body_cdp import least_ratio
+from streamrec.spotting.body.spotter import BodyCdp, BodyReference, BodySpotter, pack_states
+from streamrec.spotting.body.spotter import _Candidate as Candidate
+from streamrec.spotting.body.spotter import _covers_better as covers_better
+from streamrec.stages.body_states import BodyStates, body_states
 
 
 def random_tables(rng: np.random.Generator, parts: int, k: int) -> tuple[np.ndarray, int]:

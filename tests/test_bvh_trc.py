@@ -13,7 +13,7 @@ from streamrec.formats import read_recording
 from streamrec.recognizer import recognize
 from streamrec.skeleton import detect_skeleton
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 BVH = """HIERARCHY
 ROOT Hips

@@ -141,7 +141,7 @@ def test_recognize_errors(trained, tmp_path, capsys) -> None:
 
 
 def test_evaluate_prints_a_table_and_writes_the_documented_json(trained, tmp_path, capsys) -> None:
-    from streamrec.evaluation import RESULT_KEYS
+    from streamrec.evaluation.report import RESULT_KEYS
 
     model, paths = trained
     out = tmp_path / "scores.json"

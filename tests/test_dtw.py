@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from streamrec.distance import DtwOptions, SegmentIndex, dtw, lower_bound, prepare
 from streamrec.errors import ConfigError
 from streamrec.kernels import dtw as k
+from streamrec.stages.distance import DtwOptions, SegmentIndex, dtw, lower_bound, prepare
 
 SIZES = [(1, 1), (1, 2), (2, 1), (1, 7), (7, 1), (2, 2), (3, 5), (5, 3), (8, 8), (6, 13), (17, 9)]
 BANDS = [None, 0, 1, 2, 5, 100]

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from streamrec import ConfigError, Label
-from streamrec.evaluation import (
+from streamrec.evaluation.report import (
     RESULT_KEYS,
     RecordingEvents,
     evaluate_events,
@@ -20,7 +20,7 @@ from streamrec.events import Detection, Symbol
 from streamrec.model import Model
 from streamrec.recording import Recording
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 

@@ -7,7 +7,7 @@ import pytest
 from naive_bodyframe import naive_body_frame
 
 from streamrec.errors import ConfigError
-from streamrec.features import BodyFrame, BodyFrameOptions
+from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.synth import MARKERS, Performer, synthesize_session
 from streamrec.synth.noise import NoiseOptions
 

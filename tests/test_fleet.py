@@ -26,11 +26,11 @@ from test_workers import assert_each_session_as_one, run_fleet
 
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Frame, Symbol
-from streamrec.fleet import ACTIVE, LEAVING, NONE, OWN, STANDBY, Heartbeat, Membership, ranked
-from streamrec.pipeline import run_pipeline
+from streamrec.live.fleet import ACTIVE, LEAVING, NONE, OWN, STANDBY, Heartbeat, Membership, ranked
+from streamrec.live.pipeline import run_pipeline
+from streamrec.live.sources.base import SourceStats
+from streamrec.live.urls import make_source
 from streamrec.recognizer import Recognizer
-from streamrec.sources.base import SourceStats
-from streamrec.urls import make_source
 
 REPO = Path(__file__).resolve().parents[1]
 RATE = 0.5  # times real time: 30 x 120 Hz and 3 workers share 2 cores with the cluster
@@ -182,7 +182,7 @@ def test_frames_a_takeover_replays_while_the_source_shuts_down_are_all_recognize
     and the iteration waits for them: none is dropped as "after close", none stranded."""
     import numpy as np
 
-    from streamrec.sources.base import QueueSource
+    from streamrec.live.sources.base import QueueSource
 
     kept = [Frame("s", 0.1 * i, np.zeros((1, 3))) for i in range(1, 51)]
 

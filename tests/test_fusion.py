@@ -11,7 +11,7 @@ import pytest
 
 from streamrec import ConfigError, InputError
 from streamrec.events import Detection
-from streamrec.fusion import BODY, Fusion, fuse, overlap, weighted_median
+from streamrec.spotting.parts.fusion import BODY, Fusion, fuse, overlap, weighted_median
 
 PARTS = ("L", "R", "H")
 

@@ -16,18 +16,18 @@ from hypothesis import strategies as st
 from streamrec.cli import main as cli_main
 from streamrec.errors import ModelError, StreamrecError
 from streamrec.events import Frame
-from streamrec.frame_codec import (
+from streamrec.live.codecs.frames import (
     FrameDecodeError,
     decode_binary_frame,
     decode_json_frame,
     encode_binary_frame,
     encode_json_frame,
 )
+from streamrec.live.codecs.osc import NotAFrame, OscDecodeError, make_codec
 from streamrec.model import Model
-from streamrec.osc_codec import NotAFrame, OscDecodeError, make_codec
 from streamrec.recognizer import Recognizer
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 MARKERS = ("a", "b", "c")
 FUZZ = settings(

@@ -30,9 +30,9 @@ from test_pipeline import (
 )
 
 from streamrec.events import Frame
-from streamrec.osc_codec import FlatCodec
-from streamrec.pipeline import PipelineStats, run_pipeline
-from streamrec.sources import OscSource
+from streamrec.live.codecs.osc import FlatCodec
+from streamrec.live.pipeline import PipelineStats, run_pipeline
+from streamrec.live.sources import OscSource
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +100,7 @@ def test_a_qtm_take_end_flushes_the_session_and_the_next_take_starts_afresh(
     """QTM says a take ended (a playback or capture started, or no data): the session's
     recognizer is flushed there, and the next take, its clock back at 0, is a new stream
     without waiting for the clock check. Played twice: its events twice, nothing lost."""
-    from streamrec.osc_codec import QtmCodec, encode_message
+    from streamrec.live.codecs.osc import QtmCodec, encode_message
 
     rec = data.take.frames(0, 500)
     codec = QtmCodec(data.model.markers)
@@ -118,7 +118,7 @@ def test_a_qtm_take_end_flushes_the_session_and_the_next_take_starts_afresh(
 
 
 def test_other_qtm_events_end_no_take() -> None:
-    from streamrec.osc_codec import qtm_take_end
+    from streamrec.live.codecs.osc import qtm_take_end
 
     assert qtm_take_end("/qtm/event", ["Capture Stopped"]) == "QTM event Capture Stopped"
     assert qtm_take_end("/qtm/event", ["capture_started"]) == "QTM event Capture Started"
@@ -297,7 +297,7 @@ def test_oversize_payloads_are_refused_before_parsing(data: Data) -> None:
 
 def test_osc_bundles_nested_too_deep_or_too_long_are_malformed() -> None:
     from streamrec.limits import MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS
-    from streamrec.osc_codec import OscDecodeError, encode_bundle, encode_message, make_codec
+    from streamrec.live.codecs.osc import OscDecodeError, encode_bundle, encode_message, make_codec
 
     codec = make_codec("markers", ("a", "b"))
     msg = encode_message("/streamrec/marker/a", "fff", [1.0, 2.0, 3.0])
@@ -318,8 +318,8 @@ def test_osc_bundles_nested_too_deep_or_too_long_are_malformed() -> None:
 
 
 def test_bundle_limits_are_options_of_the_source() -> None:
-    from streamrec.osc_codec import encode_bundle, encode_message
-    from streamrec.urls import make_source
+    from streamrec.live.codecs.osc import encode_bundle, encode_message
+    from streamrec.live.urls import make_source
 
     msg = encode_message("/streamrec/marker/a", "fff", [1.0, 2.0, 3.0])
     nested = encode_bundle([encode_bundle([msg], 1.0)], 1.0)
@@ -344,11 +344,11 @@ def test_bundle_limits_are_options_of_the_source() -> None:
 @pytest.mark.parametrize("name", ["a b", "*", "[x]", "a,b", "a+b", "a#b", "", "x" * 65, "é"])
 def test_every_source_and_sink_refuses_the_same_session_names(name: str) -> None:
     from streamrec.errors import ConfigError, InputError
-    from streamrec.osc_codec import OscDecodeError, make_codec
-    from streamrec.sessions import check_session, session_problem
-    from streamrec.sinks.mqtt import MqttSink
-    from streamrec.sinks.osc import SessionOscSink
-    from streamrec.urls import parse_source
+    from streamrec.live.codecs.osc import OscDecodeError, make_codec
+    from streamrec.live.sessions import check_session, session_problem
+    from streamrec.live.sinks.mqtt import MqttSink
+    from streamrec.live.sinks.osc import SessionOscSink
+    from streamrec.live.urls import parse_source
 
     assert session_problem(name) is not None
     with pytest.raises(ConfigError, match="breaks the rule"):
@@ -368,9 +368,9 @@ def test_every_source_and_sink_refuses_the_same_session_names(name: str) -> None
 
 @pytest.mark.parametrize("name", ["default", "p07", "alice.smith", "take-2_b", "X" * 64])
 def test_valid_session_names_pass_everywhere(name: str) -> None:
-    from streamrec.osc_codec import make_codec
-    from streamrec.sessions import check_session
-    from streamrec.sinks.mqtt import MqttSink
+    from streamrec.live.codecs.osc import make_codec
+    from streamrec.live.sessions import check_session
+    from streamrec.live.sinks.mqtt import MqttSink
 
     assert check_session(name) == name
     codec = make_codec("flat", ("a",))
@@ -407,8 +407,8 @@ def test_undelivered_events_make_run_exit_3_and_the_summary_names_them(
 
 
 def test_summary_names_every_loss_cause(data: Data) -> None:
-    from streamrec.pipeline import PipelineStats, SinkReport
-    from streamrec.sources.mqtt import MqttSourceStats
+    from streamrec.live.pipeline import PipelineStats, SinkReport
+    from streamrec.live.sources.mqtt import MqttSourceStats
 
     stats = PipelineStats(
         rejected=2,
@@ -464,7 +464,7 @@ def test_a_broker_that_never_answers_ends_run_after_connect_timeout(
     assert code == 2 and time.monotonic() - t0 < 15, err
     assert "no broker answered within connect_timeout=1 s" in err
     from streamrec.errors import ConfigError
-    from streamrec.urls import parse_source
+    from streamrec.live.urls import parse_source
 
     with pytest.raises(ConfigError, match="connect_timeout='0' is not a number of seconds"):
         parse_source("mqtt://h/t/+/f?connect_timeout=0")
@@ -475,7 +475,7 @@ def test_an_mqtt_sink_that_never_connects_fails_after_connect_timeout() -> None:
 
     from streamrec.errors import SinkError
     from streamrec.events import Detection
-    from streamrec.sinks.mqtt import MqttSink
+    from streamrec.live.sinks.mqtt import MqttSink
 
     sink = MqttSink("127.0.0.1", free_port(), connect_timeout=0.5, reconnect_interval=0.1,
                     max_reconnect_interval=0.2, close_timeout=0.5)  # fmt: skip
@@ -497,7 +497,7 @@ def test_an_mqtt_sink_that_never_connects_fails_after_connect_timeout() -> None:
 
 def test_a_layout_with_double_marker_arguments_is_never_read_as_float32() -> None:
     """All-zero doubles read the same as float32 words; the next frame must not."""
-    from streamrec.osc_codec import encode_bundle, encode_message, make_codec
+    from streamrec.live.codecs.osc import encode_bundle, encode_message, make_codec
 
     codec = make_codec("markers", ("a",))
     for vals in ([0.0, 0.0, 0.0], [1.5, 2.5, 3.5]):
@@ -508,7 +508,7 @@ def test_a_layout_with_double_marker_arguments_is_never_read_as_float32() -> Non
 
 def test_a_corrupt_time_a_little_in_the_past_is_an_outlier_not_a_take() -> None:
     """10.0, 10.01, then 9.0 (beyond back_gap), then 10.02: 9.0 is the outlier."""
-    from streamrec.sources.base import QueueSource
+    from streamrec.live.sources.base import QueueSource
 
     class Fed(QueueSource):
         async def _open(self) -> None:
@@ -560,7 +560,7 @@ def test_record_sink_writes_one_file_per_take_of_a_restarted_clock(
     from test_pipeline import ListSource, frames_of
 
     from streamrec.formats import read_recording
-    from streamrec.sinks.record import RecordSink
+    from streamrec.live.sinks.record import RecordSink
 
     rec = data.take.frames(0, 300)
     stream = frames_of(rec, "p1") + frames_of(rec, "p1") + frames_of(rec, "p2")
@@ -595,7 +595,7 @@ def test_frames_that_waited_longer_than_max_lag_are_shed_and_counted(data: Data)
     recognized as if the shed ones never came."""
     from test_pipeline import frames_of
 
-    from streamrec.sources.base import SourceStats
+    from streamrec.live.sources.base import SourceStats
 
     rec = data.take.frames(0, 1200)
     frames = frames_of(rec)

@@ -14,10 +14,10 @@ from test_pipeline import Data, ListSink, make_data, run
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Detection
-from streamrec.pipeline import PipelineStats, run_pipeline
+from streamrec.live.pipeline import PipelineStats, run_pipeline
+from streamrec.live.sources.lsl import channel_markers
+from streamrec.live.urls import make_source, parse_source
 from streamrec.recognizer import Recognizer
-from streamrec.sources.lsl import channel_markers
-from streamrec.urls import make_source, parse_source
 
 pylsl = pytest.importorskip("pylsl", reason="pylsl is not installed (pip install pylsl)")
 

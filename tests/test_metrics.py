@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from streamrec import ConfigError, InputError, Label
-from streamrec.events import Detection, Segment, Symbol
-from streamrec.metrics import (
+from streamrec.evaluation.metrics import (
     NONE,
     action_point_scores,
     clustering_table,
@@ -21,6 +20,7 @@ from streamrec.metrics import (
     prf,
     segment_accuracy,
 )
+from streamrec.events import Detection, Segment, Symbol
 
 
 def det(

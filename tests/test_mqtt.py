@@ -23,9 +23,9 @@ from mqtt_broker import INSTALL_HINT, MosquittoBroker, free_port, mosquitto  # n
 
 from streamrec.errors import ConfigError, InputError, StreamrecError
 from streamrec.events import Detection, Frame, Symbol
-from streamrec.frame_codec import encode_binary_frame, encode_json_frame
-from streamrec.sinks.mqtt import MqttSink
-from streamrec.sources.mqtt import MqttSource
+from streamrec.live.codecs.frames import encode_binary_frame, encode_json_frame
+from streamrec.live.sinks.mqtt import MqttSink
+from streamrec.live.sources.mqtt import MqttSource
 
 T = TypeVar("T")
 
@@ -293,7 +293,7 @@ def test_sink_last_will_and_queued_events_when_connection_is_cut(
     """Cut the sink's TCP connection under it: the broker publishes the will (offline);
     events sent while it cannot reconnect are published once it can."""
     prefix = unique("t")
-    caplog.set_level(logging.INFO, "streamrec.sinks.mqtt")
+    caplog.set_level(logging.INFO, "streamrec.live.sinks.mqtt")
 
     async def main() -> None:
         async with (
@@ -345,7 +345,7 @@ def test_sink_queue_overflow_is_counted_and_logged(
                 assert (sink.pending, sink.stats.dropped) == (min(i + 1, 3), max(0, i - 2))
         return sink
 
-    with caplog.at_level(logging.WARNING, "streamrec.sinks.mqtt"):
+    with caplog.at_level(logging.WARNING, "streamrec.live.sinks.mqtt"):
         sink = run(main())
     assert (sink.stats.dropped, sink.stats.unsent, sink.stats.sent) == (2, 3, 0)
     assert any("queue full" in r.message for r in caplog.records)
@@ -354,7 +354,7 @@ def test_sink_queue_overflow_is_counted_and_logged(
 
 SINK_CHILD = """
 import asyncio, sys
-from streamrec.sinks.mqtt import MqttSink
+from streamrec.live.sinks.mqtt import MqttSink
 
 async def main():
     async with MqttSink(sys.argv[1], int(sys.argv[2]), topic_prefix=sys.argv[3]) as sink:
@@ -592,7 +592,7 @@ def test_source_counts_malformed_unknown_duplicate_out_of_order_and_goes_on(
             frames = await take(source, 2)
         return source, frames
 
-    with caplog.at_level(logging.WARNING, "streamrec.sources.mqtt"):
+    with caplog.at_level(logging.WARNING, "streamrec.live.sources.mqtt"):
         source, frames = run(main())
     assert_same_frame(frames[0], good, "s")
     assert_same_frame(frames[1], later, "s")
@@ -635,7 +635,7 @@ def test_source_reconnects_after_broker_restart(
     broker: MosquittoBroker, caplog: pytest.LogCaptureFixture
 ) -> None:
     prefix = unique("m")
-    caplog.set_level(logging.INFO, "streamrec.sources.mqtt")
+    caplog.set_level(logging.INFO, "streamrec.live.sources.mqtt")
 
     async def main() -> tuple[MqttSource, list[Frame]]:
         source = MqttSource(MARKERS, broker.host, broker.port, topic=f"{prefix}/+/frame", **FAST)
@@ -679,7 +679,7 @@ def test_source_waits_for_a_broker_that_is_down_at_start(
                 frames = await take(source, 1)
         return source, frames
 
-    with caplog.at_level(logging.WARNING, "streamrec.sources.mqtt"):
+    with caplog.at_level(logging.WARNING, "streamrec.live.sources.mqtt"):
         source, frames = run(main())
     assert [f.time for f in frames] == [1.0]
     assert source.stats.reconnects == 0  # the first connection is not a reconnection
@@ -706,7 +706,7 @@ def test_source_queue_overflow_is_counted_and_logged(
             frames = [frame async for frame in source]  # the queued ones, then the end
         return source, frames
 
-    with caplog.at_level(logging.WARNING, "streamrec.sources.mqtt"):
+    with caplog.at_level(logging.WARNING, "streamrec.live.sources.mqtt"):
         source, frames = run(main())
     assert [f.frame for f in frames] == [0, 1, 2, 3, 4]
     assert (source.stats.accepted, source.stats.dropped) == (5, 15)

@@ -18,9 +18,9 @@ from mqtt_broker import SecureBroker, secure_broker  # noqa: F401
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Detection, Frame
-from streamrec.frame_codec import encode_json_frame
-from streamrec.mqtt_security import PASSWORD_ENV
-from streamrec.urls import make_sink, make_source, parse_sink, parse_source
+from streamrec.live.codecs.frames import encode_json_frame
+from streamrec.live.mqtt_security import PASSWORD_ENV
+from streamrec.live.urls import make_sink, make_source, parse_sink, parse_source
 
 MARKERS = ("a", "b")
 FAST = {"reconnect_interval": 0.05, "max_reconnect_interval": 0.2}

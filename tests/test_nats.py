@@ -15,10 +15,10 @@ from test_workers import assert_each_session_as_one, run_fleet
 
 from streamrec.errors import SourceError
 from streamrec.events import Frame
-from streamrec.frame_codec import encode_binary_frame
-from streamrec.pipeline import PipelineStats, run_pipeline
-from streamrec.sessions import shard_of
-from streamrec.urls import make_sink, make_source
+from streamrec.live.codecs.frames import encode_binary_frame
+from streamrec.live.pipeline import PipelineStats, run_pipeline
+from streamrec.live.sessions import shard_of
+from streamrec.live.urls import make_sink, make_source
 
 NAMES = ["n0", "n1", "n2", "n3", "n4"]
 

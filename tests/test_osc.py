@@ -24,7 +24,7 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
-from streamrec.osc_codec import (
+from streamrec.live.codecs.osc import (
     FlatCodec,
     MarkersCodec,
     NotAFrame,
@@ -35,7 +35,7 @@ from streamrec.osc_codec import (
     make_codec,
     osc_string,
 )
-from streamrec.sources import OscSource
+from streamrec.live.sources import OscSource
 
 LIBLO_HINT = "liblo's OSC tools are missing: apt-get install -y liblo-tools"
 MARKERS = tuple(f"M{i:02d}" for i in range(24))
@@ -467,7 +467,7 @@ def test_session_prefix_sets_the_frame_session() -> None:
 def test_malformed_datagrams_are_counted_logged_and_later_frames_arrive(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    caplog.set_level(logging.WARNING, logger="streamrec.sources.osc")
+    caplog.set_level(logging.WARNING, logger="streamrec.live.sources.osc")
     codec = FlatCodec(len(MARKERS))
     pos = np.ones((len(MARKERS), 3))
     good = codec.encode(1.0, pos)
@@ -503,7 +503,7 @@ def test_malformed_datagrams_are_counted_logged_and_later_frames_arrive(
 def test_each_malformed_reason_is_logged_when_spaced_out(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    caplog.set_level(logging.WARNING, logger="streamrec.sources.osc")
+    caplog.set_level(logging.WARNING, logger="streamrec.live.sources.osc")
     source = OscSource(["a"])
     source._log.interval = 0.0
     cases = {
@@ -565,7 +565,7 @@ def test_duplicate_and_out_of_order_frames_are_counted_and_dropped() -> None:
 def test_queue_overflow_is_counted_not_blocking_and_logged(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    caplog.set_level(logging.WARNING, logger="streamrec.sources.osc")
+    caplog.set_level(logging.WARNING, logger="streamrec.live.sources.osc")
     codec = FlatCodec(1)
 
     async def main() -> tuple[list[Frame], OscSource]:
@@ -591,7 +591,7 @@ def test_a_wake_reads_a_few_datagrams_while_the_pipeline_keeps_up_and_many_when_
     READ_KEEPING_UP more, so the first frames of a burst go on before the rest are
     decoded; behind (frames still queued), up to DRAIN_DATAGRAMS, so none waits in the
     kernel's buffer. Nothing is lost either way."""
-    from streamrec.sources.base import READ_KEEPING_UP
+    from streamrec.live.sources.base import READ_KEEPING_UP
 
     codec = FlatCodec(1)
     n = 6 * READ_KEEPING_UP

@@ -28,24 +28,24 @@ from streamrec.cli import main as cli_main
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Frame, Symbol
 from streamrec.formats import write_recording
-from streamrec.model import Model
-from streamrec.osc_codec import FlatCodec
-from streamrec.pipeline import (
+from streamrec.live.codecs.osc import FlatCodec
+from streamrec.live.pipeline import (
     LatencyHistogram,
     PipelineStats,
     PipelineStatus,
     run_pipeline,
     udp_drops,
 )
+from streamrec.live.sinks.base import event_json
+from streamrec.live.sinks.jsonl import SessionJsonlSink
+from streamrec.live.sinks.osc import SessionOscSink
+from streamrec.live.sources import OscSource, SourceStats
+from streamrec.live.urls import make_sink, make_source, parse_sink, parse_source
+from streamrec.model import Model
 from streamrec.recognizer import Recognizer
 from streamrec.recording import Recording
-from streamrec.sinks.base import event_json
-from streamrec.sinks.jsonl import SessionJsonlSink
-from streamrec.sinks.osc import SessionOscSink
-from streamrec.sources import OscSource, SourceStats
 from streamrec.synth import synthesize_session
-from streamrec.training import train
-from streamrec.urls import make_sink, make_source, parse_sink, parse_source
+from streamrec.training.trainer import train
 
 REPO = Path(__file__).resolve().parents[1]
 EXERCISES = ["jumping_jack", "squat", "arm_circle"]
@@ -765,7 +765,7 @@ def test_record_sink_writes_the_frames_of_each_session_and_a_label_template(
     data: Data, tmp_path: Path
 ) -> None:
     from streamrec.formats import read_labels, read_recording, sidecar_path
-    from streamrec.sinks.record import RecordSink
+    from streamrec.live.sinks.record import RecordSink
 
     rec, other = data.take, data.other
     stream = [f for pair in zip(frames_of(rec), frames_of(other, "p2"), strict=False)

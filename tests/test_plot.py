@@ -9,11 +9,11 @@ from typing import Any
 import pytest
 
 from streamrec import ConfigError, Label
+from streamrec.evaluation.plot import MISSING_MATPLOTLIB, default_part, plot_recording
 from streamrec.model import Model
-from streamrec.plot import MISSING_MATPLOTLIB, default_part, plot_recording
 from streamrec.recording import Recording
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 EXERCISES = ["squat", "left_punch"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -75,7 +75,7 @@ def test_a_window_a_legend_misses_false_alarms_and_the_f1(model: Model, take) ->
     two kinds of error; a true motion nothing found is counted missed, a detection with
     no true motion a false alarm; the title gives the event F1."""
     pytest.importorskip("matplotlib")
-    from streamrec.plot import draw
+    from streamrec.evaluation.plot import draw
 
     rec, labels = take
     t0, t1 = float(rec.times[0]), float(rec.times[-1])

@@ -11,11 +11,11 @@ from hypothesis import strategies as st
 from naive_body_cdp import cdp_table
 
 from streamrec import ConfigError, InputError
-from streamrec.body_spotter import BodyReference, BodySpotter, PoseCdp
 from streamrec.events import Detection
 from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio, pose_local_distances
-from streamrec.pose import PoseOptions, PoseStates, part_speeds, pose_sequence
-from streamrec.snapping import SpanGuard
+from streamrec.spotting.body.spotter import BodyReference, BodySpotter, PoseCdp
+from streamrec.stages.pose import PoseOptions, PoseStates, part_speeds, pose_sequence
+from streamrec.stages.snapping import SpanGuard
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> float:
@@ -118,7 +118,7 @@ def test_one_pose_kernels_equal_the_numpy_of_many(scale: float) -> None:
     """kernels/pose.py against the array functions training uses: the fastest part's
     speed (part_speeds) and the projection (project)."""
     from streamrec.kernels.pose import fastest_speed, project_into
-    from streamrec.train_pose import project, projection_scale
+    from streamrec.training.pose import project, projection_scale
 
     rng = np.random.default_rng(7)
     n = 5
@@ -268,7 +268,7 @@ def test_spotter_ranks_by_score_gated_by_threshold_and_skips_still_matches() -> 
 @pytest.fixture(scope="module")
 def small_model():
     from streamrec.synth import synthesize_session
-    from streamrec.training import train
+    from streamrec.training.trainer import train
 
     takes = [synthesize_session(s, exercises=["squat", "left_punch"], reps=(2, 3)) for s in (0, 1)]
     return train(takes)

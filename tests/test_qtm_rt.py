@@ -15,7 +15,7 @@ from streamrec.events import Frame
 
 pytest.importorskip("qtm_rt", reason="qtm-rt is not installed (pip install 'streamrec[qtm]')")
 
-from streamrec.sources.qtm import QtmSource, label_index
+from streamrec.live.sources.qtm import QtmSource, label_index
 
 
 def run(coro, timeout: float = 30.0):
@@ -119,7 +119,7 @@ def test_a_lost_connection_ends_the_stream_with_an_error() -> None:
 
 @pytest.mark.skipif(os.name != "posix", reason="loopback TCP")
 def test_the_url_makes_a_qtm_source() -> None:
-    from streamrec.urls import make_source, parse_source
+    from streamrec.live.urls import make_source, parse_source
 
     spec = parse_source("qtm://127.0.0.1:4000?session=p1&connect_timeout=3")
     src = make_source(spec, ("a", "b"))
@@ -133,7 +133,7 @@ def test_a_pipeline_on_a_qtm_source_gives_what_recognize_gives(tmp_path_factory)
     the recognizer on the same frames (as QTM carries them: mm float32, µs clock)."""
     from test_pipeline import ListSink, batch, key, make_data
 
-    from streamrec.pipeline import run_pipeline
+    from streamrec.live.pipeline import run_pipeline
 
     data = make_data(tmp_path_factory)
     rec = data.take.frames(0, 600)

@@ -54,4 +54,4 @@ def test_every_public_name_is_what_it_says_after_every_module_is_imported() -> N
     for name in streamrec.__all__:
         value = getattr(streamrec, name)
         assert not isinstance(value, types.ModuleType), f"streamrec.{name} is a module"
-    assert callable(streamrec.train) and streamrec.train.__module__ == "streamrec.training"
+    assert callable(streamrec.train) and streamrec.train.__module__ == "streamrec.training.trainer"

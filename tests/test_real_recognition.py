@@ -14,7 +14,7 @@ from streamrec.events import Detection
 from streamrec.formats.datasets import MSR_ACTION3D_ACTIONS, msr_action3d_info, read_msr_action3d
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.recording import Label, Recording
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 ACTIONS = (1, 2, 5, 6, 13, 14)  # high arm wave, horizontal wave, forward punch, high
 # throw, bend, forward kick: one- and two-arm, torso and leg motions

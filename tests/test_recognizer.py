@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from streamrec import ConfigError, InputError, ModelError
+from streamrec.evaluation.metrics import event_scores
 from streamrec.events import Detection, Symbol
-from streamrec.metrics import event_scores
 from streamrec.model import Model
 from streamrec.recognizer import Recognizer, recognize
-from streamrec.symbolizer import Codebook, SymbolizerOptions
+from streamrec.stages.symbolizer import Codebook, SymbolizerOptions
 from streamrec.synth import synthesize_session
-from streamrec.training import TrainOptions, train
+from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch", "arm_circle"]
 UNTRAINED = ["toe_touch", "torso_twist", "march", "overhead_clap"]
@@ -83,7 +83,7 @@ def test_mostly_silent_on_motions_it_was_never_taught(model, method) -> None:
 def test_body_states_while_streaming_equal_those_of_the_final_segments(model, held_out) -> None:
     """Resting parts are taken as resting before their rest segment is decided; that
     guess must be what the decided segments say."""
-    from streamrec.body_states import body_states
+    from streamrec.stages.body_states import body_states
 
     rec, _ = held_out
     r = Recognizer(model, method="body")

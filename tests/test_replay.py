@@ -24,7 +24,7 @@ from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Frame
 from streamrec.formats import write_recording
-from streamrec.frame_codec import (
+from streamrec.live.codecs.frames import (
     FrameDecodeError,
     binary_frame_size,
     decode_binary_frame,
@@ -32,8 +32,8 @@ from streamrec.frame_codec import (
     encode_binary_frame,
     encode_json_frame,
 )
+from streamrec.live.sources import OscSource, ReplaySource
 from streamrec.recording import Recording
-from streamrec.sources import OscSource, ReplaySource
 from streamrec.testing import random_motion
 
 REPO = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from streamrec.kernels.segment_ops import any_infinite, max_extent, resample_into
-from streamrec.symbolizer import resample
+from streamrec.stages.symbolizer import resample
 
 
 def numpy_resample(positions: np.ndarray, points: int) -> np.ndarray:

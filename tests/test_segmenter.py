@@ -12,7 +12,7 @@ from naive_segment import naive_breakpoints, naive_segments
 from streamrec import InputError, Recording
 from streamrec.errors import ConfigError
 from streamrec.kernels import breakpoints as kb
-from streamrec.segmenter import Segmenter, SegmenterOptions, fill_gaps, segment_recording
+from streamrec.stages.segmenter import Segmenter, SegmenterOptions, fill_gaps, segment_recording
 from streamrec.testing import random_motion
 
 OPTION_SETS = {

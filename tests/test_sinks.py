@@ -22,7 +22,7 @@ from pythonosc.osc_message import OscMessage
 
 from streamrec.errors import ConfigError, InputError, StreamrecError
 from streamrec.events import Detection, Segment, Symbol
-from streamrec.sinks import JsonlSink, OscSink, event_json
+from streamrec.live.sinks import JsonlSink, OscSink, event_json
 
 LIBLO_HINT = "liblo's OSC tools are missing: apt-get install -y liblo-tools"
 T = TypeVar("T")
@@ -179,7 +179,7 @@ def test_osc_full_layout_carries_decision_times_label_ids_and_float64_times() ->
 
 
 def test_osc_sink_sends_only_the_kinds_asked_for() -> None:
-    from streamrec.urls import make_sink
+    from streamrec.live.urls import make_sink
 
     async def send(port: int) -> None:
         sink = make_sink(f"osc://127.0.0.1:{port}")  # default: no segments
@@ -196,14 +196,14 @@ def test_osc_sink_sends_only_the_kinds_asked_for() -> None:
     first, second = (OscMessage(d) for d in receive(2, send))
     assert first.address == "/p1/streamrec/motion" and second.address == "/p1/streamrec/segment"
     with pytest.raises(ConfigError, match="events='segments' is not a comma-separated list"):
-        from streamrec.urls import parse_sink
+        from streamrec.live.urls import parse_sink
 
         parse_sink("osc://127.0.0.1:9001?events=segments")
 
 
 def test_candidate_and_cancel_events_over_osc_and_jsonl(tmp_path) -> None:
     from streamrec.events import Cancel, Candidate
-    from streamrec.sinks.jsonl import JsonlSink
+    from streamrec.live.sinks.jsonl import JsonlSink
 
     events = [Candidate("wave", 1.25, 0.125, 0.5, 2.0), Cancel("wave", 1.25, 2.5)]
 

@@ -25,7 +25,7 @@ from streamrec.skeleton import (
     preset_names,
 )
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 

@@ -6,7 +6,7 @@ import pytest
 
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Symbol
-from streamrec.snapping import BoundarySnapper
+from streamrec.stages.snapping import BoundarySnapper
 
 
 def sym(start: float, end: float, *, rest: bool = False, part: str = "wrist") -> Symbol:

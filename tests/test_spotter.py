@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Detection, Symbol
 from streamrec.kernels.cdp import CdpState
-from streamrec.spotter import Reference, Spotter, calibrate_threshold, spot
+from streamrec.spotting.parts.spotter import Reference, Spotter, calibrate_threshold, spot
 
 FPS = 100.0
 PER = 10  # frames per segment

@@ -10,7 +10,7 @@ from streamrec import ConfigError, InputError
 from streamrec.events import Detection, Symbol
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.synth import synthesize_session
-from streamrec.training import train
+from streamrec.training.trainer import train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 METHODS = ["pose", "body", "parts"]

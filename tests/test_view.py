@@ -20,7 +20,7 @@ from test_pipeline import Data, batch, make_data
 
 from streamrec.errors import ConfigError
 from streamrec.events import Candidate, Detection, Frame, Symbol
-from streamrec.view import ViewHub, ViewServer, parse_view_address
+from streamrec.live.view import ViewHub, ViewServer, parse_view_address
 
 pytest.importorskip("aiohttp", reason="aiohttp is not installed (pip install 'streamrec[view]')")
 REPO = Path(__file__).resolve().parents[1]

@@ -14,9 +14,9 @@ from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
 from test_pipeline import Data, ListSink, batch, key, make_data, over_osc
 
 from streamrec.cli import main
-from streamrec.osc_codec import FlatCodec
-from streamrec.pipeline import PipelineStats, SessionStats
-from streamrec.workers import merge_stats, run_workers
+from streamrec.live.codecs.osc import FlatCodec
+from streamrec.live.pipeline import PipelineStats, SessionStats
+from streamrec.live.workers import merge_stats, run_workers
 
 
 @pytest.fixture(scope="module")
@@ -118,8 +118,8 @@ def test_two_workers_split_mqtt_sessions_by_their_hash(
     import aiomqtt
 
     from streamrec.events import Frame
-    from streamrec.frame_codec import encode_binary_frame
-    from streamrec.sessions import shard_of
+    from streamrec.live.codecs.frames import encode_binary_frame
+    from streamrec.live.sessions import shard_of
 
     rec = data.take.frames(0, 900)
     names = [f"m{k}" for k in range(6)]

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Recording
-from .bvh import read_bvh
-from .c3d import read_c3d
-from .csv import read_csv, write_csv
-from .labels import read_labels, read_sidecar_labels, sidecar_path, write_labels
-from .npz import read_npz, write_npz
-from .trc import read_trc
+from streamrec.errors import RecordingError
+from streamrec.formats.bvh import read_bvh
+from streamrec.formats.c3d import read_c3d
+from streamrec.formats.csv import read_csv, write_csv
+from streamrec.formats.labels import read_labels, read_sidecar_labels, sidecar_path, write_labels
+from streamrec.formats.npz import read_npz, write_npz
+from streamrec.formats.trc import read_trc
+from streamrec.recording import Recording
 
 READ_SUFFIXES = (".c3d", ".csv", ".npz", ".bvh", ".trc")
 WRITE_SUFFIXES = (".csv", ".npz")

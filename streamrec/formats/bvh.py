@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Recording, unit_scale
-from ..rotations import axis_rotations
-from .csv import require_file
+from streamrec.errors import RecordingError
+from streamrec.formats.csv import require_file
+from streamrec.recording import Recording, unit_scale
+from streamrec.rotations import axis_rotations
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
 

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Recording, unit_scale
-from .csv import require_file
+from streamrec.errors import RecordingError
+from streamrec.formats.csv import require_file
+from streamrec.recording import Recording, unit_scale
 
 #: Second byte of every C3D file (the first is the parameter section's block number).
 _C3D_MAGIC = 0x50

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Recording, unit_scale
+from streamrec.errors import RecordingError
+from streamrec.recording import Recording, unit_scale
 
 _AXES = ("x", "y", "z")
 _MISSING = frozenset({"", "nan", "NaN", "NAN"})

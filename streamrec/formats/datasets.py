@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Recording
-from .csv import read_text, require_file
+from streamrec.errors import RecordingError
+from streamrec.formats.csv import read_text, require_file
+from streamrec.recording import Recording
 
 logger = logging.getLogger(__name__)
 

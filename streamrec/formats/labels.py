@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Label
-from .csv import read_text, require_file
+from streamrec.errors import RecordingError
+from streamrec.formats.csv import read_text, require_file
+from streamrec.recording import Label
 
 HEADER = ("label", "start", "end")
 SIDECAR_SUFFIX = ".labels.csv"

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import UNIT_SCALE, Recording
-from .csv import require_file
+from streamrec.errors import RecordingError
+from streamrec.formats.csv import require_file
+from streamrec.recording import UNIT_SCALE, Recording
 
 FORMAT_TAG = "streamrec-recording"
 FORMAT_VERSION = 1

@@ -21,9 +21,9 @@ import os
 
 import numpy as np
 
-from ..errors import RecordingError
-from ..recording import Recording, unit_scale
-from .csv import require_file
+from streamrec.errors import RecordingError
+from streamrec.formats.csv import require_file
+from streamrec.recording import Recording, unit_scale
 
 
 def read_trc(path: str | os.PathLike[str], *, units: str | None = None) -> Recording:

@@ -1,7 +1,7 @@
 """Continuous DP over *body states*: the paper's formulas 7-10 with a graded local distance.
 
 The input is a sequence of body states ``x_t``: one symbol per body part, sampled on a
-fixed time grid (:mod:`streamrec.body_states`). A reference is a sequence of such states.
+fixed time grid (:mod:`streamrec.stages.body_states`). A reference is a sequence of such states.
 The recurrences, the start bookkeeping and the tie rule are those of
 :mod:`streamrec.kernels.cdp` (branches (a), (b), (c), formula 8 for ``A``); only formula 11
 changes. For input state ``x`` and reference state ``r`` over parts ``p = 1..P``::
@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import jit_noalloc, jit_noalloc_fast
+from streamrec.kernels.config import jit_noalloc, jit_noalloc_fast
 
 #: ``L`` stays below this (3 per matched state); starts take the bits above it.
 LENGTH_BITS = 20

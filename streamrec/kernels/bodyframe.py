@@ -10,7 +10,7 @@ The plain reference is ``tests/naive_bodyframe.py``.
 
 import numpy as np
 
-from .config import jit_noalloc
+from streamrec.kernels.config import jit_noalloc
 
 # columns of the `cols` parameter
 C_ROOT = 0

@@ -11,7 +11,7 @@ axes. Frames go in one at a time or in blocks; kept breakpoints come out as rows
 
 import numpy as np
 
-from .config import jit_noalloc, jit_noalloc_inline, jit_noalloc_shared
+from streamrec.kernels.config import jit_noalloc, jit_noalloc_inline, jit_noalloc_shared
 
 # Breakpoint kinds (bit flags; a hard boundary may carry several).
 SOFT = 1

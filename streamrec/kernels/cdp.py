@@ -42,8 +42,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
-from .config import jit
+from streamrec.errors import ConfigError, InputError
+from streamrec.kernels.config import jit
 
 
 @jit

@@ -1,8 +1,8 @@
 """Dynamic time warping of 3-D trajectories (paper formulas 1-4), lower bounds and 1-NN search.
 
-All kernels take ``(n, 3)`` float64 C-contiguous arrays (checked by :mod:`streamrec.distance`,
-not here) and work with 0-based indices ``i = 0..M-1`` over ``a`` and ``j = 0..N-1`` over
-``b``. The paper's DTW (formulas 1-4; the paper is 1-based) is::
+All kernels take ``(n, 3)`` float64 C-contiguous arrays (checked by
+:mod:`streamrec.stages.distance`, not here) and work with 0-based indices ``i = 0..M-1``
+over ``a`` and ``j = 0..N-1`` over ``b``. The paper's DTW (formulas 1-4; the paper is 1-based) is::
 
     d(i, j)   = || a_i - b_j ||_2                                   (formula 4)
     δ(0, 0)   = d(0, 0)
@@ -37,8 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
-from .config import jit, jit_noalloc
+from streamrec.errors import ConfigError
+from streamrec.kernels.config import jit, jit_noalloc
 
 #: Lower bounds are multiplied by this before pruning, so that a bound summed in a
 #: different order than the DTW recursion can never prune an exact tie by rounding.

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import jit_noalloc
+from streamrec.kernels.config import jit_noalloc
 
 
 @jit_noalloc
 def fastest_speed(pose: np.ndarray, n_parts: int, weight: float, scale: float) -> float:
-    """:func:`streamrec.pose.part_speeds` of one pose vector ``(6 * n_parts,)``: the speed
+    """:func:`streamrec.stages.pose.part_speeds` of one pose vector ``(6 * n_parts,)``: the speed
     (m/s) of its fastest part, its velocities undone (``scale`` > 0: directions)."""
     if weight <= 0:
         return np.inf
@@ -33,7 +33,7 @@ def fastest_speed(pose: np.ndarray, n_parts: int, weight: float, scale: float) -
 def project_into(
     pose: np.ndarray, mean: np.ndarray, basis: np.ndarray, scale: float, out: np.ndarray
 ) -> None:
-    """``out = (pose - mean) @ basis * scale`` (:func:`streamrec.train_pose.project` of
+    """``out = (pose - mean) @ basis * scale`` (:func:`streamrec.training.pose.project` of
     one vector; the sums in another order, so equal to about 1e-15)."""
     n_in, n_out = basis.shape
     for j in range(n_out):

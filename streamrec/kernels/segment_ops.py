@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import jit_noalloc
+from streamrec.kernels.config import jit_noalloc
 
 
 @jit_noalloc

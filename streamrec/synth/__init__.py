@@ -9,11 +9,18 @@ frames). Labels come from what was generated, never from the signal.
 
 from __future__ import annotations
 
-from .body import DOFS, MARKERS, NOMINAL_BONES, RIGID_PAIRS, Performer, sample_performer
-from .exercises import DISTRACTORS, EXERCISES, shared_strokes
-from .motion import Beat, Exercise, Move, Span, Stroke
-from .noise import NoiseOptions
-from .session import (
+from streamrec.synth.body import (
+    DOFS,
+    MARKERS,
+    NOMINAL_BONES,
+    RIGID_PAIRS,
+    Performer,
+    sample_performer,
+)
+from streamrec.synth.exercises import DISTRACTORS, EXERCISES, shared_strokes
+from streamrec.synth.motion import Beat, Exercise, Move, Span, Stroke
+from streamrec.synth.noise import NoiseOptions
+from streamrec.synth.session import (
     SynthSession,
     Take,
     render_exercise,

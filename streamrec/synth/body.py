@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..rotations import axis_rotations as _rot
+from streamrec.errors import ConfigError
+from streamrec.rotations import axis_rotations as _rot
 
 #: The 24 markers (the paper's count), in column order.
 MARKERS: tuple[str, ...] = (

@@ -15,7 +15,7 @@ Angles are degrees of the nominal performer at amplitude 1 (see :mod:`.body` for
 
 from __future__ import annotations
 
-from .motion import Beat, Exercise, Move, Stroke, moves, stroke
+from streamrec.synth.motion import Beat, Exercise, Move, Stroke, moves, stroke
 
 # --- a small vocabulary --------------------------------------------------------------------
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
-from .body import (
+from streamrec.errors import ConfigError
+from streamrec.synth.body import (
     BOOKKEEPING_DOFS,
     DOF_INDEX,
     DOFS,

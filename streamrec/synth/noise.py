@@ -6,8 +6,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import ConfigError
-from .body import MARKER_INDEX, MARKERS
+from streamrec.errors import ConfigError
+from streamrec.synth.body import MARKER_INDEX, MARKERS
 
 #: How often each marker is occluded relative to the average (hands vanish behind the body,
 #: feet behind each other; the head top is seen by every camera).

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..recording import Label, Recording
-from .body import (
+from streamrec.errors import ConfigError
+from streamrec.recording import Label, Recording
+from streamrec.synth.body import (
     DOF_INDEX,
     DOFS,
     MARKERS,
@@ -19,9 +19,9 @@ from .body import (
     forward_kinematics,
     sample_performer,
 )
-from .exercises import DISTRACTORS, EXERCISES
-from .motion import Exercise, Span, Timeline
-from .noise import NoiseOptions, apply_noise
+from streamrec.synth.exercises import DISTRACTORS, EXERCISES
+from streamrec.synth.motion import Exercise, Span, Timeline
+from streamrec.synth.noise import NoiseOptions, apply_noise
 
 #: Postural sway, RMS degrees per DOF at ``Performer.sway == 1`` (slow, 0.05-0.4 Hz).
 SWAY_DEG: dict[str, float] = {
@@ -282,7 +282,7 @@ def write_sessions(
     Session ``i`` uses :func:`session_seed` ``(seed, i)``; the same ``seed`` gives the same
     files. Returns the recording paths. ``progress(done, total)`` is called after each one.
     """
-    from ..formats import write_labels, write_recording
+    from streamrec.formats import write_labels, write_recording
 
     if fmt not in ("csv", "npz"):
         raise ConfigError(f"fmt must be 'csv' or 'npz', got {fmt!r}")

@@ -7,18 +7,18 @@ Run from the repository root::
 URLs:
 
 * ``osc://HOST:PORT?layout=flat|markers|qtm`` (``&address=/streamrec/frame`` for
-  ``flat`` and ``markers``): one OSC datagram per frame, see :mod:`streamrec.osc_codec`;
+  ``flat`` and ``markers``): one OSC datagram per frame, see :mod:`streamrec.live.codecs.osc`;
   ``qtm`` sends what Qualisys Track Manager sends (millimetres, microsecond timestamps).
 * ``mqtt://HOST[:PORT]/TOPIC?payload=json|binary&qos=0|1|2``: one message per frame on
-  ``TOPIC`` (default ``mocap/SESSION/frame``), payloads of :mod:`streamrec.frame_codec`.
+  ``TOPIC`` (default ``mocap/SESSION/frame``), payloads of :mod:`streamrec.live.codecs.frames`.
 
 Frames carry the recording's own times (and frame indices); ``--rate`` scales the pace
 (``2`` = twice real time, ``0`` = as fast as possible). A progress bar goes to stderr on a
 terminal. Exit status: 0 done, 1 network failure, 2 bad options or recording, 130 on Ctrl-C.
 See ``tools/replay/README.md``.
 
-The code lives in :mod:`streamrec.replay` (so an installed package has it too, as
-``python -m streamrec.replay``); this file only names the command ``python tools/replay``.
+The code lives in :mod:`streamrec.live.playback` (so an installed package has it too, as
+``python -m streamrec.live.playback``); this file only names the command ``python tools/replay``.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ try:
 except ImportError:  # a source tree that was never installed: use it from the repo root
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from streamrec import replay as _replay
-from streamrec.replay import (  # noqa: F401  (the names this module always had)
+from streamrec.live import playback as _replay
+from streamrec.live.playback import (  # noqa: F401  (the names this module always had)
     MqttPublisher,
     OscPublisher,
     Progress,

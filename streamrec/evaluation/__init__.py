@@ -1,0 +1,1 @@
+"""Scoring a model on labelled recordings: the paper's measures, event scores, reports and plots."""

@@ -1,0 +1,1 @@
+"""Wire formats: OSC packets and JSON / binary frame payloads <-> frames and events."""

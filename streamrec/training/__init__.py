@@ -1,0 +1,1 @@
+"""Labelled recordings -> a :class:`~streamrec.model.Model` (codebooks, references, thresholds)."""

@@ -1,0 +1,246 @@
+"""Training of the pose method: every labelled span as a sequence of pose vectors.
+
+The references are the pose vectors (:mod:`streamrec.stages.pose`) of the steps inside each
+labelled span, in the body frame of the model. Thresholds and span offsets are
+calibrated exactly as the body method's (:func:`streamrec.training.body.body_references`):
+from the scores each reference gets on the other performances of its own motion (other
+recordings first), on the other motions and on unlabelled time, so a capture stage's few
+examples in one take calibrate themselves without anybody else's data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from streamrec.errors import ConfigError
+from streamrec.recording import Label, Recording
+from streamrec.spotting.body.spotter import BodyReference, PoseCdp
+from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
+from streamrec.stages.pose import PoseOptions, part_speeds, pose_sequence
+from streamrec.training.body import body_references, parse_option
+
+#: Defaults of the model's ``pose`` section: the grid (:class:`~streamrec.stages.pose.PoseOptions`),
+#: the decisions (as the body spotter's), and ``parts`` (``None``: every marker).
+POSE_DEFAULTS: dict[str, Any] = {
+    "step_s": 0.1,
+    "velocity_weight": 0.5,
+    "velocity_steps": 2,
+    "velocity_scale": 0.0,
+    "horizon_s": 0.3,
+    "overlap": 0.3,
+    "hold": True,
+    "cover": True,
+    "snap_s": 0.0,
+    "rank": "score",
+    "unexplained_factor": 2.5,
+    "still_speed": 0.5,
+    "min_moving": 0.8,
+    "moving_share": 1.0,
+    "hold_margin": 1.0,
+    "hold_progress": 0.5,
+    "variance": 0.9,
+    "position": 0.5,
+    "alone_position": 1.0,
+    "other_inside": True,
+    "idle": False,
+    "max_components": 32,
+    "anchor_gap_s": 0.2,
+    "anchor_factor": 1.5,
+    "min_excursion": 0.5,
+    "parts": None,
+}
+
+
+#: The pose options that calibrate thresholds (they override the body section's).
+POSE_CALIBRATION = (
+    "still_speed",
+    "variance",
+    "max_components",
+    "position",
+    "alone_position",
+    "other_inside",
+    "idle",
+    "anchor_gap_s",
+)
+
+
+def check_pose_options(pose: Mapping[str, Any]) -> None:
+    """A clear :class:`ConfigError` for a bad option of the pose section."""
+    unknown = sorted(set(pose) - set(POSE_DEFAULTS))
+    if unknown:
+        raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
+    for key in ("hold", "cover", "other_inside", "idle"):
+        if not isinstance(pose[key], bool | np.bool_):
+            raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
+    if pose["rank"] not in ("score", "ratio"):
+        raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
+    ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
+              "unexplained_factor": (0, None), "still_speed": (0, None),
+              "min_moving": (0, 1), "moving_share": (0, 1), "hold_margin": (0, None),
+              "hold_progress": (0, 1),
+              "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
+              "alone_position": (0, 1), "anchor_gap_s": (0, None),
+              "anchor_factor": (0, None), "min_excursion": (0, None)}  # fmt: skip
+    for key, (lo, hi) in ranges.items():
+        v = pose[key]
+        if not (
+            isinstance(v, int | float) and math.isfinite(v) and v >= lo and (hi is None or v <= hi)
+        ):
+            within = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+            raise ConfigError(f"pose option {key} must be a number {within}, got {v!r}")
+    pose_options(pose)  # the grid options check themselves
+
+
+def pose_options(section: Mapping[str, Any]) -> PoseOptions:
+    """The grid options of a model's ``pose`` section."""
+    return PoseOptions(
+        step_s=float(section["step_s"]),
+        velocity_weight=float(section["velocity_weight"]),
+        velocity_steps=int(section["velocity_steps"]),
+        center=bool(section.get("center", False)),
+        velocity_scale=float(section.get("velocity_scale", 0.0)),
+    )
+
+
+def recording_poses(
+    recording: Recording,
+    parts: Sequence[str],
+    body_frame: BodyFrameOptions,
+    fps: float,
+    options: PoseOptions,
+) -> np.ndarray:
+    """Pose vectors of one recording, steps from its first frame."""
+    bf = BodyFrame(recording.markers, parts, fps, body_frame)
+    feats = bf.update_block(recording.positions, recording.times)
+    return pose_sequence(feats, recording.times, options)
+
+
+def _trim(lab: Label, moving: np.ndarray, origin: float, step_s: float) -> Label:
+    """``lab`` without the still steps at its ends (the rest a labelled span often holds,
+    which would match any other rest); kept whole where that leaves under 3 steps."""
+    a = max(0, int(np.ceil((lab.start - origin) / step_s - 1e-9)))
+    b = min(len(moving) - 1, int(np.floor((lab.end - origin) / step_s + 1e-9)))
+    idx = a + np.flatnonzero(moving[a : b + 1])
+    if idx.size == 0 or idx[-1] - idx[0] < 2:
+        return lab
+    return Label(lab.label, origin + idx[0] * step_s, origin + idx[-1] * step_s)
+
+
+def fit_projection(
+    poses: Sequence[np.ndarray], variance: float, max_components: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Principal axes of the training poses: ``(mean (D,), basis (D, d))`` with the fewest
+    ``d <= max_components`` axes that keep ``variance`` of the variance. Comparing poses
+    on them is cheaper, and drops the directions sensor noise lives in."""
+    x = np.concatenate([p for p in poses if len(p)])
+    mean = x.mean(axis=0)
+    _, sv, vt = np.linalg.svd(x - mean, full_matrices=False)
+    kept = np.cumsum(sv**2) / max(float(np.sum(sv**2)), 1e-300)
+    d = min(int(np.searchsorted(kept, variance - 1e-12) + 1), max_components, vt.shape[0])
+    return mean, np.ascontiguousarray(vt[:d].T)
+
+
+def project(poses: np.ndarray, mean: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """Poses ``(K, D)`` or ``(D,)`` on the axes: ``(x - mean) @ basis``, scaled by
+    ``sqrt(d / D)`` so RMS differences keep about the scale of the unprojected ones."""
+    return np.ascontiguousarray((poses - mean) @ basis * projection_scale(basis))
+
+
+def projection_scale(basis: np.ndarray) -> float:
+    """``sqrt(d / D)`` of a ``(D, d)`` basis (:func:`project`)."""
+    return float(np.sqrt(basis.shape[1] / basis.shape[0]))
+
+
+def pose_references(
+    takes: Sequence[tuple[Recording, Sequence[Label]]],
+    parts: Sequence[str],
+    body_frame: BodyFrameOptions,
+    fps: float,
+    options: PoseOptions,
+    calibration: Mapping[str, Any],
+    progress: Callable[[str, int, int], None] | None = None,
+) -> tuple[list[BodyReference], int, tuple[float, float], tuple[np.ndarray, np.ndarray]]:
+    """Calibrated pose references of every labelled span, how many spans were left out,
+    the median span offsets ``(start, end)`` in seconds, and the projection ``(mean,
+    basis)`` the references' poses are on (:func:`fit_projection` of every training
+    step, with the ``variance`` and ``max_components`` of ``calibration``)."""
+    poses = []
+    trimmed = []
+    moving_steps = []
+    for n, (rec, labels) in enumerate(takes):
+        if progress:
+            progress("pose states", n, len(takes))
+        x = recording_poses(rec, parts, body_frame, fps, options)
+        poses.append(x)
+        speed = part_speeds(x, len(parts), options)
+        moving = speed >= float(calibration.get("still_speed", 0.0))
+        moving_steps.append(moving)
+        origin = float(rec.times[0])
+        trimmed.append([_trim(lab, moving, origin, options.step_s) for lab in labels])
+    projection = fit_projection(
+        poses, float(calibration["variance"]), int(calibration["max_components"])
+    )
+    poses = [project(x, *projection) for x in poses]
+    refs, dropped, offsets = body_references(
+        poses,
+        [float(rec.times[0]) for rec, _ in takes],
+        trimmed,
+        [rec.name for rec, _ in takes],
+        PoseCdp,
+        {
+            **calibration,
+            "step_s": options.step_s,
+            "drop": False,
+            "anchor_gap": round(float(calibration.get("anchor_gap_s", 0.0)) / options.step_s),
+        },
+        progress,
+        stage="calibrate pose",
+        offset_labels=[list(labels) for _, labels in takes],
+        moving=moving_steps,
+    )
+    return refs, dropped, offsets, projection
+
+
+def motion_summary(
+    takes: Sequence[tuple[Recording, Sequence[Label]]], references: Sequence[BodyReference]
+) -> list[str]:
+    """One line per motion: its examples, its references and what few examples mean."""
+    examples: dict[str, int] = {}
+    takes_of: dict[str, set[int]] = {}
+    for n, (_, labels) in enumerate(takes):
+        for lab in labels:
+            examples[lab.label] = examples.get(lab.label, 0) + 1
+            takes_of.setdefault(lab.label, set()).add(n)
+    lines = []
+    for label in sorted(examples):
+        mine = [r.threshold for r in references if r.label == label]
+        line = f"  {label:<20} {examples[label]:>3} examples in {len(takes_of[label])} takes"
+        if mine:
+            line += f", {len(mine)} references, thresholds {min(mine):.3f}-{max(mine):.3f}"
+        else:
+            line += ", no reference: it will not be recognized"
+        if examples[label] == 1:
+            line += " (one example: its threshold comes from the other motions alone)"
+        elif len(takes_of[label]) == 1 and len(takes) > 1:
+            line += " (one take: own scores from the same performer, thresholds may be tight)"
+        elif examples[label] < 3:
+            line += " (fewer than 3 examples: 3-5 make thresholds that carry to other people)"
+        lines.append(line)
+    if references:
+        whole = sum(r.whole for r in references)
+        lines.append(
+            f"  {whole} of {len(references)} examples had rest before and after them: where a "
+            f"performer rests between motions, each movement is matched whole"
+            + ("" if whole else " (none here: spotting by sub-spans alone)")
+        )
+    return lines
+
+
+def parse_pose_option(pair: str) -> tuple[str, Any]:
+    """``"KEY=VALUE"`` as an option of the pose section
+    (:func:`~streamrec.training.body.parse_option`)."""
+    return parse_option(pair, POSE_DEFAULTS, "pose")

@@ -1,0 +1,461 @@
+"""Labelled recordings -> model: primitive motions, reference patterns, thresholds.
+
+ALGORITHM.md sections 3-5. Every labelled span of a training recording is a reference:
+per body part, the symbols of the segments whose midpoint lies in the span. Each
+reference's rejection threshold is calibrated on the training data itself: between the
+scores it gets on the *other* performances of its own motion and the scores it gets on
+everything else (other motions and unlabelled time).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from streamrec.errors import ConfigError
+from streamrec.events import Segment, Symbol
+from streamrec.kernels.cdp import CdpState
+from streamrec.model import Model, ReferencePattern
+from streamrec.recording import Label, Recording
+from streamrec.skeleton import SkeletonMap, detect_skeleton, load_skeleton
+from streamrec.spotting.body.spotter import BodyCdp
+from streamrec.spotting.parts.spotter import calibrate_threshold
+from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
+from streamrec.stages.segmenter import Segmenter, SegmenterOptions
+from streamrec.stages.symbolizer import Codebook, SymbolizerOptions, is_still
+from streamrec.training.body import (
+    BODY_DEFAULTS,
+    body_references,
+    check_body_options,
+    recording_states,
+    symbol_distances,
+)
+from streamrec.training.pose import (
+    POSE_CALIBRATION,
+    POSE_DEFAULTS,
+    check_pose_options,
+    pose_options,
+    pose_references,
+)
+
+#: Body parts used when none are given, in order of preference (the paper's wrists,
+#: elbows, knees and feet; then the Kinect v1 joint names).
+DEFAULT_PARTS = (
+    ("l_wrist", "r_wrist", "l_elbow", "r_elbow", "l_knee", "r_knee", "l_ankle", "r_ankle"),
+    (
+        "WristLeft",
+        "WristRight",
+        "ElbowLeft",
+        "ElbowRight",
+        "KneeLeft",
+        "KneeRight",
+        "AnkleLeft",
+        "AnkleRight",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """How a model is trained. ``parts=None`` picks :data:`DEFAULT_PARTS` when the markers
+    have them, else every marker; ``body_frame=None`` detects a known skeleton."""
+
+    parts: tuple[str, ...] | None = None
+    #: The marker set (:mod:`streamrec.skeleton`): ``"auto"`` detects a preset from the
+    #: markers (not when ``parts`` or ``body_frame`` name markers themselves), ``"none"``
+    #: takes the markers as they are, else a preset name or a TOML file.
+    skeleton: str = "auto"
+    body_frame: BodyFrameOptions | None = None
+    segmenter: SegmenterOptions = field(default_factory=SegmenterOptions)
+    symbolizer: SymbolizerOptions = field(default_factory=SymbolizerOptions)
+    spotter: dict[str, Any] = field(
+        default_factory=lambda: {
+            "mode": "spotting",
+            "horizon": 2,
+            "timeout_s": 0.6,
+            "skip_still": False,
+        }
+    )
+    fusion: dict[str, Any] = field(
+        default_factory=lambda: {
+            "min_parts": 1,
+            "window_s": 1.5,
+            "part_fraction": 0.5,
+            "active_share": 0.5,
+        }
+    )
+    threshold: dict[str, float] = field(
+        default_factory=lambda: {
+            "own_quantile": 0.5,
+            "other_quantile": 0.05,
+            "position": 0.0,
+            "min_other": 0.1,
+        }
+    )
+    #: The whole-body spotter (:mod:`streamrec.training.body`); ``method`` is what the
+    #: recognizer uses by default: ``"body"`` or the paper's per-part ``"parts"``.
+    body: dict[str, Any] = field(default_factory=lambda: {"method": "pose", **BODY_DEFAULTS})
+    #: The pose method (:mod:`streamrec.training.pose`).
+    pose: dict[str, Any] = field(default_factory=lambda: dict(POSE_DEFAULTS))
+
+
+def choose_skeleton(markers: Sequence[str], opts: TrainOptions) -> SkeletonMap | None:
+    """The marker set's map to canonical points (see :attr:`TrainOptions.skeleton`)."""
+    if opts.skeleton == "none":
+        return None
+    if opts.skeleton == "auto":
+        if opts.parts is not None or opts.body_frame is not None:
+            return None  # the caller named markers themselves
+        found, _ = detect_skeleton(tuple(markers))
+        return None if found is None else found.bind(tuple(markers))
+    return load_skeleton(opts.skeleton).bind(tuple(markers))
+
+
+def to_points(rec: Recording, skeleton: SkeletonMap | None) -> Recording:
+    """``rec`` as frames of the skeleton's canonical points."""
+    if skeleton is None or skeleton.identity:
+        return rec
+    pos = skeleton.apply(rec.positions)
+    return Recording(pos, rec.times, skeleton.outputs, rec.fps, "m", rec.name)
+
+
+def choose_parts(markers: Sequence[str], parts: Sequence[str] | None) -> tuple[str, ...]:
+    if parts:
+        missing = [p for p in parts if p not in markers]
+        if missing:
+            raise ConfigError(f"body parts {missing} are not among the markers {list(markers)}")
+        return tuple(parts)
+    for preset in DEFAULT_PARTS:
+        if set(preset) <= set(markers):
+            return preset
+    return tuple(markers)
+
+
+def part_segments(
+    recording: Recording,
+    parts: Sequence[str],
+    body_frame: BodyFrameOptions,
+    segmenter: SegmenterOptions,
+    fps: float,
+) -> list[Segment]:
+    """Segments of ``parts`` in body coordinates, in the order they are confirmed."""
+    bf = BodyFrame(recording.markers, parts, fps, body_frame)
+    feats = bf.update_block(recording.positions, recording.times)
+    seg = Segmenter(parts, fps, segmenter)
+    return seg.update_block(feats, recording.times) + seg.flush()
+
+
+def symbols_by_part(symbols: Sequence[Symbol], parts: Sequence[str]) -> dict[str, list[Symbol]]:
+    out: dict[str, list[Symbol]] = {p: [] for p in parts}
+    for s in symbols:
+        out[s.part].append(s)
+    return out
+
+
+def _inside(symbols: Sequence[Symbol], label: Label) -> list[int]:
+    """Indices of the symbols whose segment midpoint lies in the label's span."""
+    return [i for i, s in enumerate(symbols) if label.start <= 0.5 * (s.start + s.end) <= label.end]
+
+
+def train(
+    takes: Sequence[tuple[Recording, Sequence[Label]]],
+    options: TrainOptions | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Model:
+    """Train a model on labelled recordings (``(recording, labels)`` pairs)."""
+    opts = options if options is not None else TrainOptions()
+    if not takes:
+        raise ConfigError("training needs at least one labelled recording")
+    check_body_options({**BODY_DEFAULTS, **opts.body})
+    check_pose_options({**POSE_DEFAULTS, **opts.pose})
+    if opts.body.get("method", "pose") not in ("pose", "body", "parts"):
+        raise ConfigError(
+            f"training method must be pose, body or parts, got {opts.body.get('method')!r}"
+        )
+    first = takes[0][0]
+    fps = first.fps
+    skeleton = choose_skeleton(first.markers, opts)
+    inputs = first.markers if skeleton is None else skeleton.inputs
+    recs = []
+    for rec, labels in takes:
+        missing = [m for m in inputs if m not in rec.markers]
+        if missing:
+            raise ConfigError(f"recording {rec.name!r} lacks markers {missing} of {first.name!r}")
+        if not labels:
+            raise ConfigError(f"recording {rec.name!r} has no labels to train on")
+        rec = rec.select(inputs) if rec.markers != inputs else rec
+        recs.append((to_points(rec, skeleton), list(labels)))
+    markers = recs[0][0].markers
+    parts = choose_parts(markers, opts.parts)
+    body_frame = opts.body_frame
+    if body_frame is None:
+        body_frame = BodyFrameOptions.detect(markers)
+        if skeleton is not None:  # the points' vertical is the marker set's
+            body_frame = replace(body_frame, up=skeleton.up_axis)
+
+    # 1. segments, 2. primitive motions (clusters learned in time order)
+    books = {p: Codebook(p, opts.symbolizer) for p in parts}
+    streams: list[dict[str, list[Symbol]]] = []
+    body_streams: list[list[Symbol]] = []
+    for n, (rec, _) in enumerate(recs):
+        if progress:
+            progress("segment+cluster", n, len(recs))
+        segs = part_segments(rec, parts, body_frame, opts.segmenter, fps)
+        segs.sort(key=lambda s: (s.start, s.part))
+        syms = []
+        for s in segs:
+            symbol = books[s.part].learn(s.positions)
+            syms.append(
+                Symbol(
+                    s.part,
+                    symbol,
+                    s.start_frame,
+                    s.end_frame,
+                    s.start,
+                    s.end,
+                    0.0,
+                    is_still(s, opts.symbolizer.still_m),
+                    s.decided_at,
+                    s.end_kind,
+                )
+            )
+        body_streams.append(syms)
+        if opts.spotter.get("skip_still", False):
+            syms = [s for s in syms if not s.rest]
+        streams.append(symbols_by_part(syms, parts))
+    if progress:
+        progress("segment+cluster", len(recs), len(recs))
+
+    # 3. reference patterns: every labelled span, per part where the part moved
+    raw: list[tuple[str, str, tuple[int, ...], int, Label]] = []
+    for n, (_, labels) in enumerate(recs):
+        for lab in labels:
+            for p in parts:
+                idx = _inside(streams[n][p], lab)
+                if idx and not all(streams[n][p][i].rest for i in idx):
+                    symbols = tuple(streams[n][p][i].symbol for i in idx)
+                    raw.append((lab.label, p, symbols, n, lab))
+    if not raw:
+        raise ConfigError("no labelled span holds any movement of the chosen body parts")
+
+    # 4. thresholds from the scores each reference gets on the training streams
+    scored = []
+    for p in parts:
+        mine = [r for r in raw if r[1] == p]
+        if not mine:
+            continue
+        if progress:
+            progress(f"calibrate {p}", 0, 1)
+        own, idle, others = _calibration_scores(
+            mine, [s[p] for s in streams], [lab for _, lab in recs]
+        )
+        for k, ref in enumerate(mine):
+            scored.append((ref, own[k], idle[k], others[k]))
+    references, dropped = _calibrated(scored, opts.threshold, [rec.name for rec, _ in recs])
+    references, need, active = _active_parts(references, recs, parts, opts.fusion)
+
+    # 5. the whole-body spotter: references as body states, calibrated the same way
+    body = {**BODY_DEFAULTS, **opts.body}
+    tables, rest = symbol_distances(books, parts, opts.symbolizer.dtw, float(body["scale"]))
+    states = [
+        recording_states(syms, parts, rest, float(body["step_s"]), rec.times)
+        for syms, (rec, _) in zip(body_streams, recs, strict=True)
+    ]
+    body_refs, body_dropped, (start_offset, end_offset) = body_references(
+        states,
+        [float(rec.times[0]) for rec, _ in recs],
+        [labels for _, labels in recs],
+        [rec.name for rec, _ in recs],
+        lambda seqs: BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64)),
+        body,
+        progress,
+    )
+    body["start_offset_s"], body["end_offset_s"] = start_offset, end_offset
+
+    # 6. the pose method: references of body-frame poses, calibrated the same way
+    pose = {**POSE_DEFAULTS, **opts.pose}
+    check_pose_options(pose)
+    pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
+    # no root marker (an unknown marker set): positions relative to the parts' mean
+    pose["center"] = body_frame.root is None
+    pose_refs, pose_dropped, (p_start, p_end), (p_mean, p_basis) = pose_references(
+        recs,
+        pose["parts"],
+        body_frame,
+        fps,
+        pose_options(pose),
+        {**body, **{k: pose[k] for k in POSE_CALIBRATION}},
+        progress,
+    )
+    pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end
+    if pose_refs:  # a step left unexplained costs about what a passable match costs
+        median = float(np.median([r.threshold for r in pose_refs]))
+        pose["unexplained"] = float(pose["unexplained_factor"]) * median
+    training = {
+        "recordings": [rec.name for rec, _ in recs],
+        "n_labels": sum(len(labels) for _, labels in recs),
+        "references_dropped": dropped,
+        "body_references_dropped": body_dropped,
+        "pose_references_dropped": pose_dropped,
+        "table1": {
+            p: {
+                "segments": sum(len(s[p]) for s in streams),
+                "clusters": books[p].n_clusters,
+                "references": sum(1 for r in references if r.part == p),
+            }
+            for p in parts
+        },
+    }
+    spotter = dict(opts.spotter)
+    if skeleton is not None:
+        training["skeleton"] = skeleton.name
+    kinds = sorted({lab.label for _, labels in recs for lab in labels})
+    training["label_ids"] = {label: i for i, label in enumerate(kinds)}
+    return Model(
+        markers=tuple(inputs),
+        parts=parts,
+        fps=fps,
+        body_frame=body_frame,
+        segmenter=opts.segmenter,
+        symbolizer=opts.symbolizer,
+        codebooks=books,
+        references=references,
+        spotter=spotter,
+        fusion={**opts.fusion, "min_parts_by_label": need, "active_parts": active},
+        training=training,
+        body=body,
+        body_references=body_refs,
+        body_tables=tables,
+        pose=pose,
+        pose_references=pose_refs,
+        pose_projection=(p_mean, p_basis),
+        skeleton=None if skeleton is None else skeleton.to_dict(),
+    )
+
+
+def _calibrated(
+    scored: Sequence[
+        tuple[tuple[str, str, tuple[int, ...], int, Label], list[float], list[float], list[float]]
+    ],
+    opts: dict[str, float],
+    names: Sequence[str],
+) -> tuple[list[ReferencePattern], int]:
+    """Thresholds for the references, and how many were left out.
+
+    A reference that matches other motions or idle time about as well as its own motion
+    (the ``other_quantile`` of those scores is below ``min_other`` or not above the
+    ``own_quantile`` of its own) cannot reject anything and is left out. Where that would
+    leave a motion with no reference at all (its strokes are all shared with other
+    motions), its references are judged against idle time only, and the fusion tells the
+    motions apart by the other parts.
+    """
+
+    def separable(own: list[float], other: list[float]) -> bool:
+        hi = float(np.quantile(other, opts["other_quantile"])) if other else 1.0
+        lo = float(np.quantile(own, opts["own_quantile"])) if own else 0.0
+        return hi >= opts["min_other"] and hi > lo
+
+    keep = [separable(own, idle + others) for _, own, idle, others in scored]
+    kept_labels = {ref[0] for (ref, *_), k in zip(scored, keep, strict=True) if k}
+    for i, (ref, own, idle, _) in enumerate(scored):
+        if ref[0] not in kept_labels:
+            keep[i] = separable(own, idle)
+    references = []
+    for (ref, own, idle, others), k in zip(scored, keep, strict=True):
+        if not k:
+            continue
+        label, part, symbols, n, lab = ref
+        threshold = calibrate_threshold(
+            own or [0.0],
+            idle + others,
+            own_quantile=opts["own_quantile"],
+            other_quantile=opts["other_quantile"],
+            position=opts["position"],
+        )
+        source = f"{names[n]}@{lab.start:.3f}-{lab.end:.3f}"
+        references.append(ReferencePattern(label, part, symbols, threshold, source))
+    return references, len(scored) - len(references)
+
+
+def _calibration_scores(
+    refs: Sequence[tuple[str, str, tuple[int, ...], int, Label]],
+    streams: Sequence[Sequence[Symbol]],
+    labels: Sequence[Sequence[Label]],
+) -> tuple[list[list[float]], list[list[float]], list[list[float]]]:
+    """Per reference: its best score on each *other* span of its own label, on each
+    unlabelled stretch between spans (matches that start inside it), and on each span of
+    another label."""
+    cdp = CdpState([r[2] for r in refs])
+    own: list[list[float]] = [[] for _ in refs]
+    idle_scores: list[list[float]] = [[] for _ in refs]
+    other: list[list[float]] = [[] for _ in refs]
+    for n, stream in enumerate(streams):
+        if not stream:
+            continue
+        cdp.reset()
+        scores, starts = cdp.run(np.array([s.symbol for s in stream], np.int64))
+        mids = np.array([0.5 * (s.start + s.end) for s in stream])
+        region = np.full(len(stream), -1, np.int64)  # which label span each symbol is in
+        for j, lab in enumerate(labels[n]):
+            region[(mids >= lab.start) & (mids <= lab.end)] = j
+        # unlabelled stretches: runs of symbols outside every span, each a region of its own
+        idle = np.flatnonzero(region < 0)
+        gap_ids = np.cumsum(np.diff(idle, prepend=-2) != 1) - 1
+        regions: list[tuple[str | None, Label | None, np.ndarray]] = [
+            (lab.label, lab, np.flatnonzero(region == j)) for j, lab in enumerate(labels[n])
+        ]
+        regions += [(None, None, idle[gap_ids == g]) for g in np.unique(gap_ids)]
+        for name, span, where in regions:
+            if where.size == 0:
+                continue
+            sc = scores[where]
+            if name is None:
+                # only matches lying inside the stretch: one that starts in the labelled
+                # span before it and ends just after it is that span's motion
+                sc = np.where(starts[where] >= where[0], sc, np.inf)
+            best = sc.min(axis=0)
+            best = np.where(np.isfinite(best), best, 1.0)
+            for k, (label, _, _, src, src_lab) in enumerate(refs):
+                if name == label:
+                    if not (src == n and span == src_lab):
+                        own[k].append(float(best[k]))
+                elif name is None:
+                    idle_scores[k].append(float(best[k]))
+                else:
+                    other[k].append(float(best[k]))
+    return own, idle_scores, other
+
+
+def _active_parts(
+    references: list[ReferencePattern],
+    recs: Sequence[tuple[Recording, Sequence[Label]]],
+    parts: Sequence[str],
+    fusion: dict[str, Any],
+) -> tuple[list[ReferencePattern], dict[str, int], dict[str, list[str]]]:
+    """Keep references only where the part takes part in the motion: it has references
+    for at least ``active_share`` of the motion's training spans. A body event then needs
+    the votes of ``part_fraction`` of those parts (at least one)."""
+    spans: dict[str, int] = {}
+    for _, labels in recs:
+        for lab in labels:
+            spans[lab.label] = spans.get(lab.label, 0) + 1
+    count: dict[tuple[str, str], int] = {}
+    for r in references:
+        count[(r.label, r.part)] = count.get((r.label, r.part), 0) + 1
+    share = float(fusion.get("active_share", 0.5))
+    active = {key for key, n in count.items() if n >= share * spans[key[0]]}
+    kept = [r for r in references if (r.label, r.part) in active]
+    need: dict[str, int] = {}
+    moving: dict[str, list[str]] = {}
+    for label in sorted(spans):
+        moving[label] = [p for p in parts if (label, p) in active]
+        if moving[label]:
+            n = len(moving[label])
+            need[label] = max(1, math.ceil(float(fusion.get("part_fraction", 0.5)) * n - 1e-9))
+        else:
+            del moving[label]
+    return kept, need, moving
