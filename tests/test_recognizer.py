@@ -88,14 +88,14 @@ def test_body_states_while_streaming_equal_those_of_the_final_segments(model, he
     rec, _ = held_out
     r = Recognizer(model, method="body")
     rows: list[np.ndarray] = []
-    advance = r._states.advance  # type: ignore[union-attr]
+    advance = r._method._states.advance  # type: ignore[attr-defined]
 
     def spy(rest_known: float) -> list[np.ndarray]:
         out = advance(rest_known)
         rows.extend(out)
         return out
 
-    r._states.advance = spy  # type: ignore[union-attr,method-assign]
+    r._method._states.advance = spy  # type: ignore[attr-defined]
     events = r.update_block(rec.positions, rec.times) + r.flush()
     symbols = [e for e in events if isinstance(e, Symbol)]
     rest = {p: model.body_rest for p in model.parts}

@@ -127,6 +127,11 @@ class BodyFrame:
             )
         if times.shape != (positions.shape[0],):  # the kernel reads one time per frame
             raise InputError(f"{positions.shape[0]} frames but times has shape {times.shape}")
+        return self.update_trusted(positions, times)
+
+    def update_trusted(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """:meth:`update_block` of frames already checked (by the recognizer's entry): float64
+        ``(n, n_markers, 3)`` positions and ``(n,)`` times."""
         out = np.empty((positions.shape[0], len(self.parts), 3), np.float64)
         kbf.body_frame(
             positions,

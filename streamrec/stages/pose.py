@@ -128,17 +128,28 @@ class PoseStates:
             )
         if n == 0:
             return []
+        if n <= SMALL_BLOCK:  # (live frames, a few at a time: Python floats, no array work)
+            xs = times.tolist()
+            falls = xs[0] < self._last_time or any(b < a for a, b in pairwise(xs))
+        else:
+            falls = bool(times[0] < self._last_time or np.any(np.diff(times) < 0))
+        if falls:
+            raise InputError("pose input times must not decrease")
+        return self.update_trusted(positions, times)
+
+    def update_trusted(self, positions: np.ndarray, times: np.ndarray) -> list[PoseStep]:
+        """:meth:`update_block` of frames already checked (by the recognizer's entry):
+        ``(n, n_parts, 3)`` positions at times that do not decrease from the last ones."""
+        n = times.shape[0]
+        if n == 0:
+            return []
         if self._origin is None:
             self._origin = float(times[0])
-        if n <= SMALL_BLOCK:  # (live frames, a few at a time: the same steps, no array work)
-            if n > 1 and any(b < a for a, b in pairwise(times.tolist())):
-                raise InputError("pose input times must not decrease")
+        if n <= SMALL_BLOCK:  # (the same steps, no array work)
             steps: list[PoseStep] = []
             for i in range(n):
                 steps += self._update_one(positions[i : i + 1], float(times[i]), i)
             return steps
-        if times[0] < self._last_time or np.any(np.diff(times) < 0):
-            raise InputError("pose input times must not decrease")
         self._last_time = float(times[-1])
         step = self.options.step_s
         bins = np.ceil((times - self._origin) / step - TIME_EPS).astype(np.int64)
@@ -156,10 +167,8 @@ class PoseStates:
         return out
 
     def _update_one(self, positions: np.ndarray, time: float, index: int = 0) -> list[PoseStep]:
-        """:meth:`update_block` of one frame (the same float operations, in Python), the
+        """:meth:`update_trusted` of one frame (the same float operations, in Python), the
         block's frame ``index``."""
-        if time < self._last_time:
-            raise InputError("pose input times must not decrease")
         self._last_time = time
         assert self._origin is not None
         k = max(0, math.ceil((time - self._origin) / self.options.step_s - TIME_EPS))

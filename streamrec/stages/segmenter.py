@@ -159,6 +159,12 @@ class Segmenter:
         pos = np.asarray(positions, dtype=np.float64)
         t = np.array(times, dtype=np.float64)  # a writable copy: one kernel signature
         self._check_block(pos, t)
+        return self.update_trusted(pos, t)
+
+    def update_trusted(self, pos: np.ndarray, t: np.ndarray) -> list[Segment]:
+        """:meth:`update_block` of frames already checked (by the recognizer's entry): float64
+        ``(n, n_markers, 3)`` positions, finite, at writable float64 times that increase
+        from the last frame's."""
         if t.size == 0:
             return []
         parts = np.ascontiguousarray(pos if self._all_cols else pos[:, self._cols, :])

@@ -1,0 +1,230 @@
+"""The whole-body methods: a :class:`BodySpotter` over the body's states on a fixed time
+grid, then snapping and sound spans (:class:`~streamrec.spotting.base.SoundEvents`).
+
+- :class:`PoseMethod` (``"pose"``, the default): the states are pose vectors of the
+  frames themselves (:class:`~streamrec.stages.pose.PoseStates`), projected on the
+  model's principal axes; symbols only feed the snapper.
+- :class:`BodyMethod` (``"body"``): the states are the parts' primitive-motion symbols
+  (:class:`~streamrec.stages.body_states.BodyStates`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from streamrec.events import Symbol
+from streamrec.kernels.pose import fastest_speed, project_into
+from streamrec.model import Model
+from streamrec.spotting.base import Event, FrameTimes, SoundEvents, SpottingMethod
+from streamrec.spotting.body.spotter import BodySpotter, PoseCdp
+from streamrec.stages.body_frame import BodyFrame
+from streamrec.stages.body_states import TIME_EPS, BodyStates
+from streamrec.stages.pose import PoseStates, PoseStep
+from streamrec.stages.snapping import BoundarySnapper
+from streamrec.training.pose import pose_options, projection_scale
+
+
+def _decision_options(o: dict[str, Any], step: float) -> dict[str, Any]:
+    """The body spotter's decision options from a model's ``pose`` or ``body`` section."""
+    return {
+        "step_s": step,
+        "horizon": max(0, round(float(o["horizon_s"]) / step)),
+        "overlap": float(o["overlap"]),
+        "start_offset_s": float(o.get("start_offset_s", 0.0)),
+        "end_offset_s": float(o.get("end_offset_s", 0.0)),
+        "hold": bool(o.get("hold", False)),
+        "cover": bool(o.get("cover", False)),
+    }
+
+
+class PoseMethod(SpottingMethod):
+    """CDP over the body-frame pose (module docstring); ``candidates``: early events."""
+
+    def __init__(self, model: Model, times: FrameTimes, *, candidates: bool) -> None:
+        self.model = model
+        self._times = times
+        o = model.pose
+        self._grid = grid = pose_options(o)
+        self._spotter_options = {
+            **_decision_options(o, grid.step_s),
+            "rank": str(o.get("rank", "ratio")),
+            "unexplained": float(o.get("unexplained", 1.0)),
+            "min_moving": float(o.get("min_moving", 0.0)),
+            "hold_progress": float(o.get("hold_progress", 0.0)),
+            "hold_margin": float(o.get("hold_margin", np.inf)),
+            "candidates": candidates,
+            "moving_share": float(o.get("moving_share", 1.0)),
+            "anchor_gap": max(0, round(float(o.get("anchor_gap_s", 0.0)) / grid.step_s)),
+            "anchor_factor": float(o.get("anchor_factor", 1.5)),
+            "min_excursion": float(o.get("min_excursion", 0.0)),
+        }
+        self._still_speed = float(o.get("still_speed", 0.0))
+        self._n_parts = len(model.pose_parts)
+        assert model.pose_projection is not None
+        mean, basis = model.pose_projection
+        self._projection = (mean, basis, projection_scale(basis))
+        self._snap_window = float(o.get("snap_s", 0.0))
+        longest = max(len(r.states) for r in model.pose_references) * grid.step_s
+        lead = max(0.0, -float(o.get("start_offset_s", 0.0)))
+        self._snap_keep = 4 * longest + float(o["horizon_s"]) + lead
+        self.reset()
+
+    def reset(self) -> None:
+        m = self.model
+        self._body_frame = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
+        self._pose = PoseStates(self._n_parts, self._grid)
+        self._body = BodySpotter(
+            m.pose_references,
+            cdp=PoseCdp.shared([r.states for r in m.pose_references]),
+            **self._spotter_options,
+        )
+        w = self._snap_window
+        self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
+
+    def start(self, time: float) -> None:
+        self._body.reset(time)
+        self._sound.start(time)
+
+    def update(
+        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
+    ) -> list[Event]:
+        """Symbols and pose steps of the block, each at the frame that decided it."""
+        steps = self._pose.update_trusted(self._body_frame.update_trusted(positions, times), times)
+        first = self._times.t0
+        events: list[Event] = []
+        k = 0
+        for st in steps:
+            f = first + st.frame
+            k = self._symbols_until(f, symbols, k, events)
+            events.extend(self._step(st, self._times.time_of(f)))
+        self._symbols_until(1 << 62, symbols, k, events)
+        return events
+
+    def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
+        events: list[Event] = []
+        self._symbols_until(1 << 62, symbols, 0, events)
+        end = self._times.time_of(last)
+        for st in self._pose.flush():
+            events.extend(self._step(st, end))
+        events.extend(self._sound(self._body.flush(end)))
+        return events
+
+    def _symbols_until(self, f: int, symbols: Sequence[Symbol], k: int, out: list[Event]) -> int:
+        while k < len(symbols) and symbols[k].decided_at <= f:
+            out.append(symbols[k])
+            self._sound.add(symbols[k])
+            k += 1
+        return k
+
+    def _step(self, st: PoseStep, decided_at: float) -> list[Event]:
+        # the rule that trimmed the references and measured their share of moving steps
+        g = self._grid
+        speed = fastest_speed(st.pose, self._n_parts, g.velocity_weight, g.velocity_scale)
+        moving = bool(speed >= self._still_speed)
+        mean, basis, scale = self._projection
+        x = np.empty(basis.shape[1])
+        project_into(st.pose, mean, basis, scale, x)
+        return self._sound(self._body.step(x, decided_at, checked=False, moving=moving))
+
+
+class BodyMethod(SpottingMethod):
+    """CDP over the parts' symbols on the body's time grid. A resting part's state is
+    known ``lookahead`` frames late (the segmenter's confirmation delay)."""
+
+    def __init__(
+        self, model: Model, times: FrameTimes, *, lookahead: int, candidates: bool
+    ) -> None:
+        self.model = model
+        self._times = times
+        self._lookahead = int(lookahead)
+        b = model.body
+        self._step_s = step = float(b["step_s"])
+        self._spotter_options = {**_decision_options(b, step), "candidates": candidates}
+        # breakpoints kept: back to the earliest start a detection can be given when it
+        # is confirmed. A span is at most twice its reference (CDP's slope limit); it is
+        # confirmed a horizon after its end, with hold at most 2 * longest later still;
+        # states lag the stream by the lookahead; offsets and the window move its start
+        self._snap_window = window = float(b.get("snap_s", 0.0))
+        longest = max(len(r.states) for r in model.body_references) * step
+        lag = self._lookahead / model.fps + max(0.0, -float(b.get("start_offset_s", 0.0)))
+        self._snap_keep = 4 * longest + float(b["horizon_s"]) + lag + 2 * window + step
+        self.reset()
+
+    def reset(self) -> None:
+        m = self.model
+        self._states = BodyStates(m.parts, {p: m.body_rest for p in m.parts}, self._step_s)
+        self._body = BodySpotter(
+            m.body_references,
+            m.body_tables,
+            np.full(len(m.parts), m.body_rest, np.int64),
+            **self._spotter_options,
+        )
+        self._sound = SoundEvents(BoundarySnapper(self._snap_window, self._snap_keep))
+
+    def start(self, time: float) -> None:
+        self._states.start(time)
+        self._body.reset(time)
+        self._sound.start(time)
+
+    def update(
+        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
+    ) -> list[Event]:
+        """Visit the block's frames where a symbol arrives or a step falls due."""
+        lo = self._times.t0
+        hi = lo + times.size
+        events: list[Event] = []
+        k = 0
+        f = lo
+        while True:
+            nxt = self._next_due()
+            if k < len(symbols):
+                nxt = min(nxt, symbols[k].decided_at)
+            if nxt >= hi:
+                return events
+            f = max(f, nxt)
+            k = self._step(f, symbols, k, events)
+            f += 1
+
+    def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
+        events: list[Event] = []
+        k = 0
+        while k < len(symbols):
+            k = self._step(max(last, symbols[k].decided_at), symbols, k, events)
+        end = self._times.time_of(last)
+        for x in self._states.advance(end):
+            events.extend(self._sound(self._body.step(x, end, checked=False)))
+        events.extend(self._sound(self._body.flush(end)))
+        return events
+
+    def _step(self, f: int, symbols: Sequence[Symbol], k: int, events: list[Event]) -> int:
+        """Frame ``f``: the symbols decided at ``f``, then the steps known."""
+        time = self._times.time_of(f)
+        while k < len(symbols) and symbols[k].decided_at <= f:
+            events.append(symbols[k])
+            self._states.add(symbols[k])
+            self._sound.add(symbols[k])
+            k += 1
+        for x in self._states.advance(self._times.time_back(f, self._lookahead)):
+            events.extend(self._sound(self._body.step(x, time, checked=False)))
+        return k
+
+    def _next_due(self) -> int:
+        """First frame of the block at which the next step becomes known by the passing of
+        time alone (resting parts), or never."""
+        tau = self._states.next_step_time()
+        if tau is None or self._states.waiting_for_segments():
+            return 1 << 62
+        target = tau - TIME_EPS
+        ft = self._times
+        times = ft.times
+        if times.size and times[-1] < target:
+            return 1 << 62  # not within this block
+        prev = ft.prev
+        if times.size and (times[0] >= target) and prev.size and prev[-1] >= target:
+            i = int(np.searchsorted(prev, target, side="left"))
+            return ft.t0 - prev.size + i + self._lookahead
+        i = int(np.searchsorted(times, target, side="left"))
+        return ft.t0 + i + self._lookahead

@@ -1,0 +1,142 @@
+"""The paper's method: one CDP :class:`Spotter` per body part and motion on the symbol
+strings, their detections fused into whole-body events (:class:`Fusion`).
+
+The spotters and the fusion are visited only at the frames where something can happen:
+a symbol arrives, a spotter's time-out falls due, or a fusion window closes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from streamrec.errors import ConfigError
+from streamrec.events import Detection, Symbol
+from streamrec.model import Model
+from streamrec.spotting.base import Event, FrameTimes, SpottingMethod
+from streamrec.spotting.parts.fusion import Fusion
+from streamrec.spotting.parts.spotter import Reference, Spotter
+
+FUSION_OPTIONS = (
+    "min_parts",
+    "window_s",
+    "weights",
+    "min_overlap",
+    "late_s",
+    "min_parts_by_label",
+    "active_parts",
+    "intrusion_weight",
+)
+
+
+class PartsMethod(SpottingMethod):
+    """Per-part spotting (``mode``: ``"spotting"`` or the paper's ``"sequential"``) and
+    fusion; with ``parts_events``, each part's own detections too."""
+
+    def __init__(self, model: Model, times: FrameTimes, *, mode: str, parts_events: bool) -> None:
+        self._times = times
+        self.parts_events = parts_events
+        sp = model.spotter
+        # the paper feeds every symbol to CDP; by default still ones are left out
+        self._skip_still = bool(sp.get("skip_still", False))
+        self._spot_opts: dict[str, Any] = {
+            "mode": mode,
+            "horizon": int(sp.get("horizon", 2)),
+            "timeout_frames": max(1, round(float(sp.get("timeout_s", 0.6)) * model.fps)),
+            "fps": model.fps,
+        }
+        # one spotter per part and motion, so that a stroke shared by two motions votes
+        # for both and the fusion can tell them apart by the other parts
+        by_key: dict[tuple[str, str], list[Reference]] = {}
+        for r in model.references:
+            by_key.setdefault((r.part, r.label), []).append(
+                Reference(r.label, r.symbols, r.threshold)
+            )
+        if not by_key:
+            raise ConfigError("model has no reference patterns")
+        self._refs = by_key
+        self._parts = [p for p in model.parts if any(k[0] == p for k in by_key)]
+        # the model's fusion settings that Fusion takes (training-only keys are left out)
+        self._fusion_opts = {k: v for k, v in model.fusion.items() if k in FUSION_OPTIONS}
+        self.reset()
+
+    def reset(self) -> None:
+        self._spotters = {
+            key: Spotter(key[0], refs, **self._spot_opts) for key, refs in self._refs.items()
+        }
+        self._by_part: dict[str, list[Spotter]] = {}
+        for (part, _), spotter in self._spotters.items():
+            self._by_part.setdefault(part, []).append(spotter)
+        self._fusion = Fusion(self._parts, **self._fusion_opts)
+        self._spot_due: float = math.inf  # earliest spotter time-out (frame)
+
+    def update(
+        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
+    ) -> list[Event]:
+        """Run spotters and fusion over the block's frames, given its symbols (each
+        decided at its ``decided_at`` frame, in order)."""
+        lo = self._times.t0
+        hi = lo + times.size
+        events: list[Event] = []
+        k = 0
+        f = lo
+        while True:
+            nxt = self._next_due()
+            if k < len(symbols):
+                nxt = min(nxt, symbols[k].decided_at)
+            if nxt >= hi:
+                return events
+            f = max(f, nxt)
+            k = self._step(f, symbols, k, events)
+            f += 1
+
+    def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
+        events: list[Event] = []
+        k = 0
+        while k < len(symbols):
+            k = self._step(max(last, symbols[k].decided_at), symbols, k, events)
+        for spotter in self._spotters.values():
+            events.extend(self._detections(spotter.flush()))
+        events.extend(self._fusion.flush())
+        return events
+
+    def _step(self, f: int, symbols: Sequence[Symbol], k: int, events: list[Event]) -> int:
+        """Frame ``f``: time-outs due, then the symbols decided at ``f``, then fusion."""
+        time = self._times.time_of(f)
+        for spotter in self._spotters.values():
+            d = spotter.next_deadline
+            if d is not None and d <= f:
+                events.extend(self._detections(spotter.tick(f, time)))
+        while k < len(symbols) and symbols[k].decided_at <= f:
+            symbol = symbols[k]
+            events.append(symbol)
+            for spotter in self._by_part.get(symbol.part, ()):
+                events.extend(self._detections(spotter.tick(f, time)))
+                if not (self._skip_still and symbol.rest):
+                    events.extend(self._detections(spotter.update(symbol)))
+            k += 1
+        events.extend(self._fusion.tick(time))
+        # spotters change only here: keep their earliest time-out for _next_due
+        deadlines = [sp.next_deadline for sp in self._spotters.values()]
+        self._spot_due = min((d for d in deadlines if d is not None), default=math.inf)
+        return k
+
+    def _next_due(self) -> int:
+        due = self._spot_due
+        close = self._fusion.next_close
+        if close is not None:
+            # the first frame whose time is past the close time
+            i = int(np.searchsorted(self._times.times, close, side="right"))
+            due = min(due, self._times.t0 + i)
+        return int(due) if due != math.inf else 1 << 62
+
+    def _detections(self, found: Sequence[Detection]) -> list[Event]:
+        out: list[Event] = []
+        for d in found:
+            out.extend(self._fusion.update(d))
+            if self.parts_events:
+                out.append(d)
+        return out
