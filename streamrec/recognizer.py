@@ -254,7 +254,7 @@ class Recognizer:
         symbols: list[Symbol] = []
         if self.symbols:
             segments = self._seg.update_trusted(self._bf.update_trusted(pos, t), t)
-            symbols = [self._sym.update(s) for s in segments]
+            symbols = [self._sym.symbol(s) for s in segments]
         if t.size == 0:  # nothing fed: no segment, no event, no state moved
             return []
         first = self._frame
@@ -269,7 +269,7 @@ class Recognizer:
         if self._flushed:
             return []
         segments = self._seg.flush() if self.symbols else []
-        symbols = [self._sym.update(s) for s in segments]
+        symbols = [self._sym.symbol(s) for s in segments]
         self._flushed = True
         return self._shifted(self._method.flush(symbols, self._frame - 1))
 

@@ -97,7 +97,7 @@ def spot(refs: list[BodyReference], x: np.ndarray, moving: list[bool], **kw) -> 
                      rank="score", **kw)  # fmt: skip
     out = []
     for k, (xk, mk) in enumerate(zip(x, moving, strict=True)):
-        out += sp.step(xk, 0.1 * k, moving=mk)
+        out += sp.update(xk, 0.1 * k, moving=mk)
     out += sp.flush(0.1 * len(x))
     return [e for e in out if isinstance(e, Detection)]
 

@@ -184,7 +184,7 @@ def spotter(refs, horizon=2, thresholds=None, hold=False, cover=False):
 def feed(sp, xs):
     out = []
     for k, x in enumerate(xs):
-        out += sp.step(np.array([x]), decided_at=k * 0.1)
+        out += sp.update(np.array([x]), decided_at=k * 0.1)
     return out + sp.flush(decided_at=len(xs) * 0.1)
 
 

@@ -60,9 +60,9 @@ def test_pose_cdp_refuses_bad_input() -> None:
     with pytest.raises(ConfigError, match="finite"):
         PoseCdp([np.full((2, 3), np.nan)])
     cdp = PoseCdp([np.zeros((2, 3))])
-    with pytest.raises(ConfigError, match="shape"):
+    with pytest.raises(InputError, match="shape"):
         cdp.step(np.zeros(4))
-    with pytest.raises(ConfigError, match="NaN"):
+    with pytest.raises(InputError, match="NaN"):
         cdp.step(np.array([0.0, np.nan, 0.0]))
 
 
@@ -256,7 +256,7 @@ def test_spotter_ranks_by_score_gated_by_threshold_and_skips_still_matches() -> 
                          rank="score", min_moving=0.7)  # fmt: skip
         out = []
         for k, x in enumerate([*ref_a, *np.full((4, 6), 5.0)]):
-            out += sp.step(x, 0.1 * k, moving=moving)
+            out += sp.update(x, 0.1 * k, moving=moving)
         return out + sp.flush(1.0)
 
     found = run(True)

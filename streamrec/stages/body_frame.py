@@ -129,6 +129,10 @@ class BodyFrame:
             raise InputError(f"{positions.shape[0]} frames but times has shape {times.shape}")
         return self.update_trusted(positions, times)
 
+    def flush(self) -> np.ndarray:
+        """End of stream: nothing is pending (each frame's output is decided at once)."""
+        return np.empty((0, len(self.parts), 3), np.float64)
+
     def update_trusted(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
         """:meth:`update_block` of frames already checked (by the recognizer's entry): float64
         ``(n, n_markers, 3)`` positions and ``(n,)`` times."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from streamrec.errors import ConfigError
+from streamrec.errors import ConfigError, InputError
 from streamrec.events import Segment, Symbol
 from streamrec.kernels.segment_ops import max_extent, resample_into
 from streamrec.stages.distance import DtwOptions, SegmentIndex
@@ -165,7 +165,8 @@ class Codebook:
 
 
 class Symbolizer:
-    """Stage: segments in, symbols out (one per segment), by the part's codebook."""
+    """Stage: segments in, symbols out (one per segment), by the part's codebook. It keeps
+    no state between segments: :meth:`reset` and :meth:`flush` have nothing to do."""
 
     def __init__(self, codebooks: Mapping[str, Codebook], still_m: float = 0.0) -> None:
         self.codebooks = dict(codebooks)
@@ -174,8 +175,21 @@ class Symbolizer:
     def reset(self) -> None:  # stateless between segments
         pass
 
-    def update(self, segment: Segment) -> Symbol:
-        book = self.codebooks[segment.part]
+    def update(self, segment: Segment) -> list[Symbol]:
+        """The symbol of ``segment`` (a list of one: the stage contract)."""
+        return [self.symbol(segment)]
+
+    def flush(self) -> list[Symbol]:
+        return []
+
+    def symbol(self, segment: Segment) -> Symbol:
+        """The symbol of ``segment``, by its part's codebook."""
+        book = self.codebooks.get(segment.part)
+        if book is None:
+            raise InputError(
+                f"segment of part {segment.part!r}, which has no codebook "
+                f"(parts: {sorted(self.codebooks)})"
+            )
         symbol, dist = book.symbolize(segment.positions)
         return Symbol(
             segment.part,

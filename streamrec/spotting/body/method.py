@@ -40,6 +40,28 @@ def _decision_options(o: dict[str, Any], step: float) -> dict[str, Any]:
     }
 
 
+def pose_spotter(model: Model, *, candidates: bool = False) -> BodySpotter:
+    """The pose method's spotter of ``model``'s pose references (whose poses every spotter
+    of the model shares: :meth:`PoseCdp.shared`), with the model's decision options."""
+    o = model.pose
+    step = pose_options(o).step_s
+    return BodySpotter(
+        model.pose_references,
+        cdp=PoseCdp.shared([r.states for r in model.pose_references]),
+        **_decision_options(o, step),
+        rank=str(o.get("rank", "ratio")),
+        unexplained=float(o.get("unexplained", 1.0)),
+        min_moving=float(o.get("min_moving", 0.0)),
+        hold_progress=float(o.get("hold_progress", 0.0)),
+        hold_margin=float(o.get("hold_margin", np.inf)),
+        candidates=candidates,
+        moving_share=float(o.get("moving_share", 1.0)),
+        anchor_gap=max(0, round(float(o.get("anchor_gap_s", 0.0)) / step)),
+        anchor_factor=float(o.get("anchor_factor", 1.5)),
+        min_excursion=float(o.get("min_excursion", 0.0)),
+    )
+
+
 class PoseMethod(SpottingMethod):
     """CDP over the body-frame pose (module docstring); ``candidates``: early events."""
 
@@ -48,19 +70,7 @@ class PoseMethod(SpottingMethod):
         self._times = times
         o = model.pose
         self._grid = grid = pose_options(o)
-        self._spotter_options = {
-            **_decision_options(o, grid.step_s),
-            "rank": str(o.get("rank", "ratio")),
-            "unexplained": float(o.get("unexplained", 1.0)),
-            "min_moving": float(o.get("min_moving", 0.0)),
-            "hold_progress": float(o.get("hold_progress", 0.0)),
-            "hold_margin": float(o.get("hold_margin", np.inf)),
-            "candidates": candidates,
-            "moving_share": float(o.get("moving_share", 1.0)),
-            "anchor_gap": max(0, round(float(o.get("anchor_gap_s", 0.0)) / grid.step_s)),
-            "anchor_factor": float(o.get("anchor_factor", 1.5)),
-            "min_excursion": float(o.get("min_excursion", 0.0)),
-        }
+        self._candidates = candidates
         self._still_speed = float(o.get("still_speed", 0.0))
         self._n_parts = len(model.pose_parts)
         assert model.pose_projection is not None
@@ -76,11 +86,7 @@ class PoseMethod(SpottingMethod):
         m = self.model
         self._body_frame = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
         self._pose = PoseStates(self._n_parts, self._grid)
-        self._body = BodySpotter(
-            m.pose_references,
-            cdp=PoseCdp.shared([r.states for r in m.pose_references]),
-            **self._spotter_options,
-        )
+        self._body = pose_spotter(m, candidates=self._candidates)
         w = self._snap_window
         self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
 
@@ -127,7 +133,7 @@ class PoseMethod(SpottingMethod):
         mean, basis, scale = self._projection
         x = np.empty(basis.shape[1])
         project_into(st.pose, mean, basis, scale, x)
-        return self._sound(self._body.step(x, decided_at, checked=False, moving=moving))
+        return self._sound(self._body.update(x, decided_at, checked=False, moving=moving))
 
 
 class BodyMethod(SpottingMethod):
@@ -195,7 +201,7 @@ class BodyMethod(SpottingMethod):
             k = self._step(max(last, symbols[k].decided_at), symbols, k, events)
         end = self._times.time_of(last)
         for x in self._states.advance(end):
-            events.extend(self._sound(self._body.step(x, end, checked=False)))
+            events.extend(self._sound(self._body.update(x, end, checked=False)))
         events.extend(self._sound(self._body.flush(end)))
         return events
 
@@ -208,7 +214,7 @@ class BodyMethod(SpottingMethod):
             self._sound.add(symbols[k])
             k += 1
         for x in self._states.advance(self._times.time_back(f, self._lookahead)):
-            events.extend(self._sound(self._body.step(x, time, checked=False)))
+            events.extend(self._sound(self._body.update(x, time, checked=False)))
         return k
 
     def _next_due(self) -> int:

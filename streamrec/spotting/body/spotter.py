@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from streamrec.errors import ConfigError
+from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection
 from streamrec.kernels.body_cdp import (
     LENGTH_SPAN,
@@ -239,11 +239,11 @@ class BodyCdp(_ColumnsCdp):
         """Consume one state ``(P,)``; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
         state = np.ascontiguousarray(x, dtype=np.int64)
         if state.shape != (self.ustates.shape[1],):
-            raise ConfigError(
+            raise InputError(
                 f"body state has shape {state.shape}, expected ({self.ustates.shape[1]},)"
             )
         if state.min() < 0 or state.max() >= self.distances.shape[1]:
-            raise ConfigError(f"body state {state.tolist()} holds a symbol outside the tables")
+            raise InputError(f"body state {state.tolist()} holds a symbol outside the tables")
         return self.step_trusted(state)
 
     def step_trusted(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,9 +310,9 @@ class PoseCdp(_ColumnsCdp):
         """Consume one pose vector ``(D,)``; ``(scores (R,), starts (R,))`` (reused buffers)."""
         pose = np.ascontiguousarray(x, dtype=np.float64)
         if pose.shape != (self.dims,):
-            raise ConfigError(f"pose has shape {pose.shape}, expected ({self.dims},)")
+            raise InputError(f"pose has shape {pose.shape}, expected ({self.dims},)")
         if not np.all(np.isfinite(pose)):
-            raise ConfigError("pose holds NaN or infinite values")
+            raise InputError("pose holds NaN or infinite values")
         return self.step_trusted(pose)
 
     def step_trusted(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -517,7 +517,7 @@ class BodySpotter:
                 return True
         return False
 
-    def step(
+    def update(
         self, x: np.ndarray, decided_at: float, *, checked: bool = True, moving: bool = True
     ) -> list[Detection | Candidate | Cancel]:
         """Consume the next body state; the events confirmed at this step. ``checked=False``

@@ -1,0 +1,309 @@
+"""One contract, checked over every stage (as river's estimator checks are).
+
+A stage takes items with ``update`` (or a block of them at once), ends the stream with
+``flush`` and starts afresh with ``reset``. For each stage below, on a real stream of its
+own input (made by the stages before it from a synthetic session):
+
+- streaming equals one call (where the stage takes blocks);
+- reset equals new;
+- copies (deepcopy, pickle) continue identically, and so does the original;
+- bad input raises a ``StreamrecError`` naming the fault and leaves the state as it was;
+- a second flush returns nothing.
+
+A :class:`Case` says how to drive one stage: its name, how to make it, its input items,
+one item's update, the optional one-call block, flush, and bad items with the words their
+error must hold.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import pickle
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+
+from streamrec import StreamrecError
+from streamrec.events import Detection, Symbol
+from streamrec.kernels.pose import fastest_speed, project_into
+from streamrec.model import Model
+from streamrec.recognizer import Recognizer, recognize
+from streamrec.spotting.body.method import pose_spotter
+from streamrec.spotting.parts.fusion import Fusion
+from streamrec.spotting.parts.method import FUSION_OPTIONS
+from streamrec.spotting.parts.spotter import Reference, Spotter
+from streamrec.stages.body_frame import BodyFrame
+from streamrec.stages.pose import PoseStates
+from streamrec.stages.segmenter import Segmenter
+from streamrec.stages.symbolizer import Symbolizer
+from streamrec.synth import synthesize_session
+from streamrec.training.pose import pose_options, projection_scale
+from streamrec.training.trainer import train
+
+EXERCISES = ["jumping_jack", "squat", "left_punch"]
+
+
+@dataclass
+class Case:
+    name: str
+    make: Callable[[], Any]
+    items: Sequence[tuple[Any, ...]]
+    update: Callable[..., Sequence[Any]]  # (stage, *item) -> outputs
+    flush: Callable[[Any], Sequence[Any]]
+    bad: Sequence[tuple[tuple[Any, ...], str]]  # (item, words of its error)
+    block: Callable[[Any], Sequence[Any]] | None = None  # every item in one call
+    #: what of an output must agree (default: all of it)
+    key: Callable[[Any], Any] = lambda x: x
+
+
+def canon(x: Any) -> Any:
+    """A comparable form of a stage's output (arrays by their bytes, floats exactly)."""
+    if isinstance(x, np.ndarray):
+        return ("array", x.shape, x.dtype.str, x.tobytes())
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__, *(canon(getattr(x, f.name)) for f in dataclasses.fields(x)))
+    if isinstance(x, list | tuple):
+        return tuple(canon(v) for v in x)
+    if isinstance(x, float):
+        return float(x).hex()
+    return x
+
+
+def run(case: Case, stage: Any, items: Sequence[tuple[Any, ...]]) -> list[Any]:
+    out: list[Any] = []
+    for item in items:
+        out.extend(case.update(stage, *item))
+    return out
+
+
+def outputs(case: Case, out: Sequence[Any]) -> Any:
+    return canon([case.key(x) for x in out])
+
+
+# --- the stream every case is made from ------------------------------------------------
+@pytest.fixture(scope="module")
+def model() -> Model:
+    return train([synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in range(2)])
+
+
+@pytest.fixture(scope="module")
+def cases(model: Model) -> dict[str, Case]:
+    rec, _ = synthesize_session(60, exercises=EXERCISES, reps=(2, 2))
+    rec = rec.select(model.markers).frames(0, 1800)
+    pos, t = rec.positions, rec.times
+    m = model
+    n = len(t)
+    h = n // 2
+    frames = [(pos[i : i + 1], t[i : i + 1]) for i in range(n)]
+    out: dict[str, Case] = {}
+
+    out["BodyFrame"] = Case(
+        "BodyFrame",
+        lambda: BodyFrame(m.canonical, m.parts, m.fps, m.body_frame),
+        frames,
+        lambda s, p, tt: list(s.update_block(p, tt)),
+        lambda s: list(s.flush()),
+        [
+            ((np.zeros((1, 5, 3)), t[h : h + 1]), "expected"),
+            ((pos[h : h + 2], t[h : h + 1]), "times has shape"),
+        ],
+        block=lambda s: list(s.update_block(pos, t)),
+    )
+
+    feats = BodyFrame(m.canonical, m.parts, m.fps, m.body_frame).update_block(pos, t)
+    feat_items = [(feats[i : i + 1], t[i : i + 1]) for i in range(n)]
+    inf = feats[h : h + 1].copy()
+    inf[0, 0, 0] = np.inf
+    out["Segmenter"] = Case(
+        "Segmenter",
+        lambda: Segmenter(m.parts, m.fps, m.segmenter),
+        feat_items,
+        lambda s, p, tt: s.update_block(p, tt),
+        lambda s: s.flush(),
+        [
+            ((feats[h - 10 : h - 9], t[h - 10 : h - 9]), "increase"),
+            ((inf, t[h : h + 1]), "infinity"),
+            ((feats[h : h + 1, :2], t[h : h + 1]), "expected"),
+        ],
+        block=lambda s: s.update_block(feats, t),
+    )
+
+    seg = Segmenter(m.parts, m.fps, m.segmenter)
+    segments = seg.update_block(feats, t) + seg.flush()
+    assert len(segments) > 20
+    out["Symbolizer"] = Case(
+        "Symbolizer",
+        lambda: Symbolizer(m.codebooks, m.symbolizer.still_m),
+        [(s,) for s in segments],
+        lambda s, x: s.update(x),
+        lambda s: s.flush(),
+        [((dataclasses.replace(segments[0], part="tail"),), "no codebook")],
+    )
+
+    pose_bf = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
+    body_pos = pose_bf.update_block(pos, t)
+    grid = pose_options(m.pose)
+    out["PoseStates"] = Case(
+        "PoseStates",
+        lambda: PoseStates(len(m.pose_parts), grid),
+        [(body_pos[i : i + 1], t[i : i + 1]) for i in range(n)],
+        lambda s, p, tt: s.update_block(p, tt),
+        lambda s: s.flush(),
+        [
+            ((body_pos[h - 10 : h - 9], t[h - 10 : h - 9]), "decrease"),
+            ((body_pos[h : h + 1, :3], t[h : h + 1]), "shape"),
+        ],
+        block=lambda s: s.update_block(body_pos, t),
+        key=lambda st: (st.index, st.pose),  # (st.frame: the frame of the block fed)
+    )
+
+    states = PoseStates(len(m.pose_parts), grid)
+    steps = states.update_block(body_pos, t) + states.flush()
+    assert m.pose_projection is not None
+    mean, basis = m.pose_projection
+    scale = projection_scale(basis)
+    still = float(m.pose["still_speed"])
+    spot_items = []
+    for k, st in enumerate(steps):
+        x = np.empty(basis.shape[1])
+        project_into(st.pose, mean, basis, scale, x)
+        speed = fastest_speed(st.pose, len(m.pose_parts), grid.velocity_weight, 0.0)
+        spot_items.append((x, 0.1 * k, bool(speed >= still)))
+    dims = basis.shape[1]
+    out["BodySpotter"] = Case(
+        "BodySpotter",
+        lambda: pose_spotter(m, candidates=True),
+        spot_items,
+        lambda s, x, d, mv: s.update(x, d, moving=mv),
+        lambda s: s.flush(0.1 * len(spot_items)),
+        [
+            ((np.zeros(dims + 1), 0.1 * h, True), "shape"),
+            ((np.full(dims, np.nan), 0.1 * h, True), "NaN"),
+        ],
+    )
+
+    symbols = [Symbolizer(m.codebooks, m.symbolizer.still_m).symbol(s) for s in segments]
+    part, label = m.references[0].part, m.references[0].label
+    refs = [Reference(r.label, r.symbols, r.threshold) for r in m.references
+            if r.part == part and r.label == label]  # fmt: skip
+    timeout = max(1, round(0.6 * m.fps))
+    out["Spotter"] = Case(
+        "Spotter",
+        lambda: Spotter(part, refs, mode="spotting", horizon=2, timeout_frames=timeout, fps=m.fps),
+        [(s,) for s in symbols if s.part == part],
+        lambda s, x: s.update(x),
+        lambda s: s.flush(),
+        [(("a symbol",), "expected a Symbol")],
+    )
+
+    votes = [e for e in recognize(m, pos, t, method="parts", parts_events=True)
+             if isinstance(e, Detection) and e.part != "body"]  # fmt: skip
+    assert len(votes) > 5
+    opts = {k: v for k, v in m.fusion.items() if k in FUSION_OPTIONS}
+    out["Fusion"] = Case(
+        "Fusion",
+        lambda: Fusion(list(m.parts), **opts),
+        [(d,) for d in votes],
+        lambda s, d: s.update(d) + s.tick(d.decided_at),
+        lambda s: s.flush(),
+        [
+            ((dataclasses.replace(votes[0], part="tail"),), "fusion takes the parts"),
+            ((dataclasses.replace(votes[0], score=np.nan),), "not finite"),
+        ],
+    )
+
+    turned = pos[h] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0, 0, 1]])
+    bad_frames = [
+        ((turned, float(t[h - 10])), "does not increase"),
+        ((np.full_like(pos[h], np.inf), float(t[h])), "infinite"),
+        ((pos[h, :5], float(t[h])), "expected"),
+    ]
+    for method in ("pose", "body", "parts"):
+        out[f"Recognizer[{method}]"] = Case(
+            f"Recognizer[{method}]",
+            lambda method=method: Recognizer(m, method=method, candidates=method != "parts"),
+            [(pos[i], float(t[i])) for i in range(n)],
+            lambda s, p, tt: s.update(p, tt),
+            lambda s: s.flush(),
+            bad_frames,
+            block=lambda s: s.update_block(pos, t),
+        )
+    return out
+
+
+NAMES = ["BodyFrame", "Segmenter", "Symbolizer", "PoseStates", "BodySpotter", "Spotter",
+         "Fusion", "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]"]  # fmt: skip
+
+
+@pytest.fixture(params=NAMES)
+def case(request: pytest.FixtureRequest, cases: dict[str, Case]) -> Case:
+    return cases[request.param]
+
+
+@pytest.fixture
+def want(case: Case) -> list[Any]:
+    """The stage's outputs on its whole stream, item by item, then flush."""
+    s = case.make()
+    return outputs(case, run(case, s, case.items) + list(case.flush(s)))
+
+
+def test_a_stream_has_outputs(case: Case, want: list[Any]) -> None:
+    assert len(case.items) > 10
+    assert len(want) > 0  # (so that the checks below compare something)
+
+
+def test_streaming_equals_one_call(case: Case, want: list[Any]) -> None:
+    if case.block is None:
+        pytest.skip(f"{case.name} takes one item at a time")
+    s = case.make()
+    assert outputs(case, list(case.block(s)) + list(case.flush(s))) == want
+
+
+def test_reset_equals_new(case: Case, want: list[Any]) -> None:
+    s = case.make()
+    run(case, s, case.items[: len(case.items) // 3])
+    s.reset()
+    assert outputs(case, run(case, s, case.items) + list(case.flush(s))) == want
+
+
+@pytest.mark.parametrize("clone", [copy.deepcopy, lambda s: pickle.loads(pickle.dumps(s))])
+def test_copies_continue_identically(case: Case, want: list[Any], clone: Callable) -> None:
+    h = len(case.items) // 2
+    s = case.make()
+    head = run(case, s, case.items[:h])
+    twin = clone(s)
+    tail = run(case, s, case.items[h:]) + list(case.flush(s))
+    twin_tail = run(case, twin, case.items[h:]) + list(case.flush(twin))
+    assert outputs(case, head + tail) == want  # the original went on as if never copied
+    assert outputs(case, twin_tail) == outputs(case, tail)
+
+
+def test_bad_input_names_the_fault_and_changes_nothing(case: Case, want: list[Any]) -> None:
+    h = len(case.items) // 2
+    s = case.make()
+    got = run(case, s, case.items[:h])
+    for item, words in case.bad:
+        with pytest.raises(StreamrecError, match=words):
+            case.update(s, *item)
+    got += run(case, s, case.items[h:]) + list(case.flush(s))
+    assert outputs(case, got) == want
+
+
+def test_a_second_flush_returns_nothing(case: Case) -> None:
+    s = case.make()
+    run(case, s, case.items)
+    case.flush(s)
+    assert list(case.flush(s)) == []
+
+
+def test_every_symbol_and_detection_type_is_seen(cases: dict[str, Case]) -> None:
+    """The recognizer cases emit symbols and detections (the checks compare both)."""
+    c = cases["Recognizer[pose]"]
+    s = c.make()
+    events = run(c, s, c.items) + list(c.flush(s))
+    assert any(isinstance(e, Symbol) for e in events)
+    assert any(isinstance(e, Detection) for e in events)
