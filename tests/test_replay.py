@@ -10,7 +10,6 @@ import json
 import math
 import subprocess
 import sys
-import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from types import ModuleType
@@ -20,6 +19,7 @@ import aiomqtt
 import numpy as np
 import pytest
 from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
+from virtual_clock import run_virtual
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Frame
@@ -68,13 +68,14 @@ async def collect(source: ReplaySource | OscSource, n: int | None = None) -> lis
 
 def test_replay_yields_every_frame_with_the_recordings_times(take24: Recording) -> None:
     async def main() -> tuple[list[Frame], float]:
-        t0 = time.perf_counter()
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
         async with ReplaySource(take24, rate=None, session="p1") as source:
             frames = await collect(source)
-        return frames, time.perf_counter() - t0
+        return frames, loop.time() - t0
 
-    frames, elapsed = run(main)
-    assert len(frames) == take24.n_frames and elapsed < 0.5
+    frames, waited = run_virtual(main)
+    assert len(frames) == take24.n_frames and waited == 0.0  # rate None: no waiting
     np.testing.assert_array_equal([f.time for f in frames], take24.times)
     np.testing.assert_array_equal(np.stack([f.positions for f in frames]), take24.positions)
     assert [f.frame for f in frames] == list(range(take24.n_frames))
@@ -85,16 +86,18 @@ def test_replay_paces_at_rate_times_real_time() -> None:
     rec = random_motion(1, n_frames=61, n_parts=1)  # 0.5 s at 120 Hz
 
     async def main() -> tuple[float, list[float]]:
-        t0 = time.perf_counter()
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
         source = ReplaySource(rec, rate=2.0)
         lags = []
         async for frame in source:
-            lags.append(frame.received - t0 - frame.time / 2.0)
-        return time.perf_counter() - t0, lags
+            lags.append(loop.time() - t0 - frame.time / 2.0)
+        return loop.time() - t0, lags
 
-    elapsed, lags = run(main)
-    assert 0.24 <= elapsed < 0.45
-    assert min(lags) > -0.002  # never early
+    elapsed, lags = run_virtual(main)  # (virtual time: the schedule itself, exactly)
+    np.testing.assert_allclose(elapsed, rec.duration / 2.0, rtol=0, atol=1e-6)
+    assert min(lags) >= -1e-6  # never early
+    assert max(lags) <= 1e-6  # nor late: each frame at its due time
 
 
 def test_replay_loop_shifts_times_by_duration_plus_one_frame() -> None:
@@ -126,15 +129,16 @@ def test_replay_close_stops_a_waiting_iteration_and_reads_paths(tmp_path: Path) 
         async def consume() -> None:
             frames.extend(await collect(source))
 
+        loop = asyncio.get_running_loop()
         task = asyncio.create_task(consume())
         await asyncio.sleep(0.1)
-        t0 = time.perf_counter()
+        t0 = loop.time()
         await source.close()
         await task
-        return frames, time.perf_counter() - t0
+        return frames, loop.time() - t0
 
-    frames, elapsed = run(main)
-    assert len(frames) == 1 and elapsed < 0.1
+    frames, waited = run_virtual(main)
+    assert len(frames) == 1 and waited == 0.0  # woken at once, not at the next due time
     np.testing.assert_array_equal(frames[0].positions, rec.positions[0][[2, 0]])
 
 
@@ -302,29 +306,25 @@ def test_replay_tool_session_rate_and_loop(tmp_path: Path) -> None:
     path = tmp_path / "short.npz"
     write_recording(path, rec)
 
-    async def main() -> tuple[list[Frame], float]:
+    async def main() -> list[Frame]:
         async with OscSource(rec.markers, port=0) as source:
             url = f"osc://127.0.0.1:{source.port}"
             proc = await asyncio.create_subprocess_exec(
                 sys.executable, "tools/replay", str(path), "--to", url, "--rate", "5",
                 "--loop", "--session", "dancer", cwd=REPO, stderr=asyncio.subprocess.DEVNULL,
             )  # fmt: skip
-            first = await collect(source, 1)
-            t0 = time.perf_counter()
-            frames = first + await collect(source, 74)
-            elapsed = time.perf_counter() - t0
+            frames = await collect(source, 75)
             proc.terminate()
             await proc.wait()
-        return frames, elapsed
+        return frames
 
-    frames, elapsed = run(main)
+    frames = run(main)
     assert {f.session for f in frames} == {"dancer"}
     times = np.array([f.time for f in frames])
     period = rec.duration + 1 / rec.fps
     np.testing.assert_allclose(times[30:60], rec.times + period, atol=1e-12)
     assert np.all(np.diff(times) > 0)
-    # 74 frame steps of 1/120 s at 5x real time: about 0.12 s
-    assert 0.1 <= elapsed < 0.6
+    # (its pacing is ReplaySource's: test_replay_paces_at_rate_times_real_time)
 
 
 def test_replay_tool_over_mqtt_json_and_binary(

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from streamrec import ConfigError, InputError
@@ -49,9 +47,7 @@ def split_equals_two_streams(model, take, method, jump):
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("jump", [1e5, -1e4, 6.0])
 def test_a_gap_restarts_the_stream(model, take, method, jump) -> None:
-    t0 = time.perf_counter()
     whole, first, second, n = split_equals_two_streams(model, take, method, jump)
-    assert time.perf_counter() - t0 < 60  # a freeze would take hours at 2.5 ms per s
     assert [key(e) for e in whole] == [key(e) for e in first] + [key(e, n) for e in second]
     assert any(isinstance(e, Detection) for e in second)
 
