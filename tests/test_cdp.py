@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from streamrec import InputError
+from streamrec.kernels import body_cdp as bc
 from streamrec.kernels import cdp as k
 from streamrec.kernels.cdp import CdpState, pack_references
 
@@ -179,14 +180,21 @@ def test_empty_input() -> None:
 def test_kernel_functions_directly() -> None:
     refs, lengths = pack_references([[0, 1], [2, 2, 2]])
     assert refs.tolist() == [[0, 1, -1], [2, 2, 2]] and lengths.tolist() == [2, 3]
+    vocab = np.array([0, 1, 2])
+    du = np.empty(3)
+    k.symbol_distances(vocab, 1, du)
+    assert du.tolist() == [1.0, 0.0, 1.0]
+    k.symbol_distances(vocab, 7, du)  # a symbol no reference holds
+    assert du.tolist() == [1.0, 1.0, 1.0]
     S = np.empty((2, 2, 4))
-    L = np.empty((2, 2, 4), dtype=np.int64)
-    start = np.empty((2, 2, 4), dtype=np.int64)
-    meta = np.empty(2, dtype=np.int64)
-    k.cdp_reset(S, L, start, meta)
+    path = np.empty((2, 2, 4), dtype=np.int64)
+    meta = np.empty(1, dtype=np.int64)
+    bc.body_cdp_reset(S, path, meta)
     scores = np.empty((3, 2))
     starts = np.empty((3, 2), dtype=np.int64)
-    k.cdp_block(refs, lengths, S, L, start, meta, np.array([0, 1, 2]), 0, scores, starts)
+    du_prev = np.empty(3)
+    k.symbol_cdp_block(vocab, refs, lengths, S, path, du, du_prev, meta, np.array([0, 1, 2]), 0,
+                       scores, starts)  # fmt: skip
     assert scores[1, 0] == 0.0 and starts[1, 0] == 0
 
 

@@ -28,12 +28,13 @@ if the path leaves column 0 from cell ``(t0, 0)``, the first symbol it reads is
 chosen branches, one value per cell. A reference ending at input index ``t`` with start
 ``s`` spans input symbols ``s..t`` inclusive.
 
-State (preallocated, updated in place, nothing allocated per step): for ``R`` references
-of length up to ``Nmax``, ``S`` float64, ``L`` int64 and ``start`` int64 arrays of shape
-``(2, R, Nmax + 1)`` hold the last two input columns (cells ``m = 0..N_r``; the parity of
-the step count says which slot is which), and ``meta`` int64 ``(2,)`` holds the previous
-input symbol and the number of steps since reset. References are packed into an
-``(R, Nmax)`` int64 array with their lengths.
+The recurrence itself is :func:`~streamrec.kernels.body_cdp.cdp_columns_step`, the one
+every CDP here runs: this module gives it formula 11's 0/1 distances. The distinct symbols
+of the references are stored once (``vocab``, sorted) and each reference cell holds its
+symbol's index there; a step sets ``du[u] = 0`` for the input symbol's index (if any
+reference holds it) and ``1`` for every other. State: ``S`` float64 and the packed
+``path`` int64 (``(2, R, Nmax + 1)``, start and ``L`` in one integer:
+:mod:`streamrec.kernels.body_cdp`), ``du``, ``du_prev`` and ``meta`` (steps done).
 """
 
 from __future__ import annotations
@@ -43,106 +44,71 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from streamrec.errors import ConfigError, InputError
-from streamrec.kernels.config import jit
+from streamrec.kernels.body_cdp import (
+    body_cdp_reset,
+    cdp_columns_step,
+    path_length,
+    path_start,
+)
+from streamrec.kernels.config import jit_noalloc
 
 
-@jit
-def cdp_reset(S: np.ndarray, L: np.ndarray, start: np.ndarray, meta: np.ndarray) -> None:
-    """Initial conditions: column 0 is ``S = 0, L = 0``; every other cell ``S = +inf``."""
-    S[:, :, :] = np.inf
-    S[:, :, 0] = 0.0
-    L[:, :, :] = 0
-    start[:, :, :] = -1
-    meta[0] = 0
-    meta[1] = 0
+@jit_noalloc
+def symbol_distances(vocab: np.ndarray, symbol: int, du: np.ndarray) -> None:
+    """Formula 11 against every distinct reference symbol: ``du[u] = 0`` where
+    ``vocab[u] == symbol``, else ``1`` (``vocab`` sorted, distinct)."""
+    for u in range(du.shape[0]):
+        du[u] = 1.0
+    at = np.searchsorted(vocab, symbol)
+    if at < vocab.shape[0] and vocab[at] == symbol:
+        du[at] = 0.0
 
 
-@jit
-def cdp_step(
-    refs: np.ndarray,
+@jit_noalloc
+def symbol_cdp_step(
+    vocab: np.ndarray,
+    cell: np.ndarray,
     lengths: np.ndarray,
     S: np.ndarray,
-    L: np.ndarray,
-    start: np.ndarray,
+    path: np.ndarray,
+    du: np.ndarray,
+    du_prev: np.ndarray,
     meta: np.ndarray,
     symbol: int,
     t: int,
     scores: np.ndarray,
     starts: np.ndarray,
 ) -> None:
-    """Consume input symbol ``x_t`` (0-based stream index ``t``): one column of formulas 7-11.
-
-    Writes ``scores[r] = A_r(t) = S(t, N_r) / L(t, N_r)`` (formula 8; ``+inf`` if no path)
-    and ``starts[r]`` (0-based index of the first matched symbol; ``-1`` if no path).
-    """
-    steps = meta[1]
-    has_prev = steps > 0
-    prev = meta[0]
-    cur = steps & 1  # holds column t-2, overwritten with column t
-    oth = 1 - cur  # holds column t-1
-    inf = np.inf
-    for r in range(refs.shape[0]):
-        n = lengths[r]
-        for m in range(n, 0, -1):
-            rm = refs[r, m - 1]
-            d_t = 0.0 if symbol == rm else 1.0
-            best = inf
-            best_l = 0
-            best_s = -1
-            # (a) from (t-2, m-1): reads x_{t-1} and x_t against r_m.
-            if has_prev:
-                s_a = S[cur, r, m - 1]
-                if s_a < inf:
-                    d_prev = 0.0 if prev == rm else 1.0
-                    best = s_a + 2.0 * d_prev + d_t
-                    best_l = L[cur, r, m - 1] + 3
-                    best_s = t - 1 if m == 1 else start[cur, r, m - 1]
-            # (b) from (t-1, m-1): reads x_t against r_m, weight 2.
-            s_b = S[oth, r, m - 1] + 2.0 * d_t
-            if s_b < best:
-                best = s_b
-                best_l = L[oth, r, m - 1] + 2
-                best_s = t if m == 1 else start[oth, r, m - 1]
-            # (c) from (t-1, m-2): reads x_t against r_{m-1} and r_m.
-            if m >= 2:
-                d_skip = 0.0 if symbol == refs[r, m - 2] else 1.0
-                s_c = S[oth, r, m - 2] + 2.0 * d_skip + d_t
-                if s_c < best:
-                    best = s_c
-                    best_l = L[oth, r, m - 2] + 3
-                    best_s = t if m == 2 else start[oth, r, m - 2]
-            S[cur, r, m] = best
-            L[cur, r, m] = best_l
-            start[cur, r, m] = best_s
-        end_s = S[cur, r, n]
-        if end_s < inf:
-            scores[r] = end_s / L[cur, r, n]
-            starts[r] = start[cur, r, n]
-        else:
-            scores[r] = inf
-            starts[r] = -1
-    meta[0] = symbol
-    meta[1] = steps + 1
+    """Consume input symbol ``x_t`` (0-based stream index ``t``): one column of formulas
+    7-11. Writes ``scores[r] = A_r(t)`` (``+inf`` if no path) and ``starts[r]`` (the first
+    matched symbol's index; ``-1`` if no path)."""
+    if meta[0] == 0:  # no x_{t-1}: branch (a) impossible
+        for u in range(du_prev.shape[0]):
+            du_prev[u] = np.inf
+    symbol_distances(vocab, symbol, du)
+    cdp_columns_step(cell, lengths, S, path, du, du_prev, meta, t, scores, starts)
 
 
-@jit
-def cdp_block(
-    refs: np.ndarray,
+@jit_noalloc
+def symbol_cdp_block(
+    vocab: np.ndarray,
+    cell: np.ndarray,
     lengths: np.ndarray,
     S: np.ndarray,
-    L: np.ndarray,
-    start: np.ndarray,
+    path: np.ndarray,
+    du: np.ndarray,
+    du_prev: np.ndarray,
     meta: np.ndarray,
     symbols: np.ndarray,
     t0: int,
     scores: np.ndarray,
     starts: np.ndarray,
 ) -> None:
-    """:func:`cdp_step` on ``symbols[k]`` at stream index ``t0 + k`` for every ``k``, continuing
-    from the given state; row ``k`` of ``scores`` / ``starts`` (``(T, R)``) gets step ``k``'s
-    output. Identical to calling the step repeatedly (it does exactly that)."""
+    """:func:`symbol_cdp_step` on ``symbols[k]`` at stream index ``t0 + k`` for every
+    ``k``; row ``k`` of ``scores`` / ``starts`` (``(T, R)``) gets step ``k``'s output."""
     for k in range(symbols.shape[0]):
-        cdp_step(refs, lengths, S, L, start, meta, symbols[k], t0 + k, scores[k], starts[k])
+        symbol_cdp_step(vocab, cell, lengths, S, path, du, du_prev, meta, symbols[k], t0 + k,
+                        scores[k], starts[k])  # fmt: skip
 
 
 def pack_references(
@@ -181,6 +147,10 @@ class CdpState:
 
     def __init__(self, references: Iterable[Sequence[int] | np.ndarray]) -> None:
         self._refs, self._lengths = pack_references(references)
+        valid = self._refs >= 0
+        self._vocab = np.unique(self._refs[valid])
+        self._cell = np.full(self._refs.shape, -1, dtype=np.int64)
+        self._cell[valid] = np.searchsorted(self._vocab, self._refs[valid])
         self.reset()
 
     def reset(self, t0: int = 0) -> None:
@@ -188,17 +158,18 @@ class CdpState:
         self._t0 = int(t0)
         r, nmax = self._refs.shape
         self._S = np.empty((2, r, nmax + 1), dtype=np.float64)
-        self._L = np.empty((2, r, nmax + 1), dtype=np.int64)
-        self._start = np.empty((2, r, nmax + 1), dtype=np.int64)
-        self._meta = np.zeros(2, dtype=np.int64)
+        self._path = np.empty((2, r, nmax + 1), dtype=np.int64)
+        self._du = np.ones(self._vocab.size)
+        self._du_prev = np.full(self._vocab.size, np.inf)
+        self._meta = np.zeros(1, dtype=np.int64)
         self._scores = np.full(r, np.inf)
         self._starts = np.full(r, -1, dtype=np.int64)
-        cdp_reset(self._S, self._L, self._start, self._meta)
+        body_cdp_reset(self._S, self._path, self._meta)
 
     @property
     def t(self) -> int:
         """Stream index the next symbol will get (``t0`` + symbols since the last reset)."""
-        return self._t0 + int(self._meta[1])
+        return self._t0 + int(self._meta[0])
 
     @property
     def references(self) -> np.ndarray:
@@ -212,18 +183,10 @@ class CdpState:
     def step(self, symbol: int) -> tuple[np.ndarray, np.ndarray]:
         """Consume one symbol; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
         sym = _check_symbol(symbol)
-        cdp_step(
-            self._refs,
-            self._lengths,
-            self._S,
-            self._L,
-            self._start,
-            self._meta,
-            sym,
-            self.t,
-            self._scores,
-            self._starts,
-        )
+        symbol_cdp_step(
+            self._vocab, self._cell, self._lengths, self._S, self._path, self._du,
+            self._du_prev, self._meta, sym, self.t, self._scores, self._starts,
+        )  # fmt: skip
         return self._scores, self._starts
 
     def run(self, symbols: Sequence[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,32 +200,26 @@ class CdpState:
         r = self._refs.shape[0]
         scores = np.empty((arr.shape[0], r), dtype=np.float64)
         starts = np.empty((arr.shape[0], r), dtype=np.int64)
-        cdp_block(
-            self._refs,
-            self._lengths,
-            self._S,
-            self._L,
-            self._start,
-            self._meta,
-            arr,
-            self.t,
-            scores,
-            starts,
-        )
+        symbol_cdp_block(
+            self._vocab, self._cell, self._lengths, self._S, self._path, self._du,
+            self._du_prev, self._meta, arr, self.t, scores, starts,
+        )  # fmt: skip
         if arr.shape[0]:
             self._scores[:] = scores[-1]
             self._starts[:] = starts[-1]
         return scores, starts
 
     def end_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``S(t, N_r)``, ``L(t, N_r)`` and start of every reference after the last symbol."""
-        cur = (int(self._meta[1]) - 1) & 1
+        """``S(t, N_r)``, ``L(t, N_r)`` and start of every reference after the last symbol
+        (``inf``, 0 and -1 where no path reaches the end)."""
+        cur = (int(self._meta[0]) - 1) & 1
         rows = np.arange(self._refs.shape[0])
-        return (
-            self._S[cur, rows, self._lengths].copy(),
-            self._L[cur, rows, self._lengths].copy(),
-            self._start[cur, rows, self._lengths].copy(),
-        )
+        s = self._S[cur, rows, self._lengths].copy()
+        packed = self._path[cur, rows, self._lengths]
+        reached = np.isfinite(s)
+        length = np.where(reached, [path_length(int(p)) for p in packed], 0)
+        start = np.where(reached, [path_start(int(p)) for p in packed], -1)
+        return s, length.astype(np.int64), start.astype(np.int64)
 
 
 def _check_symbol(symbol: object) -> int:
