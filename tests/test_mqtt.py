@@ -328,7 +328,7 @@ def test_sink_last_will_and_queued_events_when_connection_is_cut(
             assert (sink.pending, sink.stats.sent) == (0, 1)
 
     run(main())
-    assert any("lost broker" in r.message for r in caplog.records)
+    assert any("connection lost" in r.message for r in caplog.records)
     assert any("reconnected" in r.message for r in caplog.records)
 
 

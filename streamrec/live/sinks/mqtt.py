@@ -43,7 +43,8 @@ from typing import Any
 import aiomqtt
 
 from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
-from streamrec.live.mqtt_security import MqttSecurity, fatal_connect_error
+from streamrec.live.mqtt_connection import GaveUp, Reconnect
+from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sinks.base import Event, Sink, SinkStats, event_json
 from streamrec.live.sources.base import RateLimitedLog
@@ -348,70 +349,30 @@ class MqttSink(Sink):
         return _compact(obj)
 
     async def _run(self) -> None:
-        delay = self.reconnect_interval
-        ever_connected = False
-        attempt = 0
-        started = time.monotonic()
+        name = f"MQTT sink to {self.host}:{self.port}"
+        reconnect = Reconnect(name, self.reconnect_interval, self.max_reconnect_interval,
+                              self.connect_timeout, self._connected, log)  # fmt: skip
         try:
             # Closing with an empty queue ends the task; while disconnected that is fine
             # too: the broker published our will (offline) when the connection dropped.
-            while not (self.closed and not self._queue):
-                attempt += 1
-                try:
-                    await self._connection(ever_connected)
-                    return  # closed cleanly
-                except* aiomqtt.MqttError as group:
-                    exc = group.exceptions[0]
-                    self._stats.connect_failures += 1
-                    if (why := fatal_connect_error(exc)) is not None:
-                        log.error("MQTT sink to %s:%d: %s", self.host, self.port, why)
-                        self._failure = SinkError(why)
-                        self._failure.__cause__ = exc
-                    elif self._connected.is_set():
-                        self._connected.clear()
-                        ever_connected = True
-                        delay = self.reconnect_interval
-                        attempt = 0
-                        log.warning(
-                            "MQTT sink lost broker %s:%d (%s); %d event(s) queued; "
-                            "reconnecting in %.2g s",
-                            self.host,
-                            self.port,
-                            exc,
-                            len(self._queue),
-                            delay,
-                        )
-                    elif (
-                        not ever_connected
-                        and self.connect_timeout
-                        and time.monotonic() - started > self.connect_timeout
-                    ):
-                        why = (
-                            f"no broker answered within connect_timeout={self.connect_timeout:g} s"
-                        )
-                        log.error("MQTT sink to %s:%d: %s", self.host, self.port, why)
-                        self._failure = SinkError(why)
-                        self._failure.__cause__ = exc
-                    else:
-                        log.warning(
-                            "MQTT sink cannot connect to %s:%d (attempt %d: %s); %d event(s) "
-                            "queued; retrying in %.2g s",
-                            self.host,
-                            self.port,
-                            attempt,
-                            exc,
-                            len(self._queue),
-                            delay,
-                        )
-                if self._failure is not None:
-                    return
-                await asyncio.sleep(delay)
-                delay = min(delay * 2, self.max_reconnect_interval)
+            await reconnect.run(
+                self._connection,
+                failed=self._failed_connection,
+                pending=lambda: f"; {len(self._queue)} event(s) queued",
+                keep_going=lambda: not (self.closed and not self._queue),
+            )
+        except GaveUp as exc:
+            log.error("%s: %s", name, exc.why)
+            self._failure = SinkError(exc.why)
+            self._failure.__cause__ = exc.__cause__
         except Exception as exc:  # not the broker being away: a bug or a bad setting
             log.exception("MQTT sink %s failed", self._identifier)
             self._failure = exc
         finally:
             self._connected.clear()
+
+    def _failed_connection(self) -> None:
+        self._stats.connect_failures += 1
 
     async def _connection(self, reconnecting: bool) -> None:
         """One connection: publish online, then the queue; on close publish offline."""

@@ -10,8 +10,9 @@ How it sits on aiomqtt 2.5 (``aiomqtt/client.py``):
 
 * aiomqtt does not reconnect (it sets paho's ``reconnect_on_failure=False``); when the
   connection drops, ``client.messages`` raises ``MqttError``. A background task therefore
-  runs the documented loop: connect, subscribe, iterate; on ``MqttError`` wait (0.5 s,
-  doubling up to 10 s) and connect again with a *fresh* ``Client``. Reusing one
+  runs the documented loop (:class:`~streamrec.live.mqtt_connection.Reconnect`, the sink's
+  too): connect, subscribe, iterate; on ``MqttError`` wait (0.5 s, doubling up to 10 s)
+  and connect again with a *fresh* ``Client``. Reusing one
   ``Client`` is allowed by aiomqtt, but after an unexpected disconnection its
   ``_connected`` future stays done, so the next ``async with`` returns before the broker
   has answered CONNECT; a new client per connection has no such state.
@@ -47,7 +48,8 @@ from paho.mqtt.reasoncodes import ReasonCode
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
-from streamrec.live.mqtt_security import MqttSecurity, fatal_connect_error
+from streamrec.live.mqtt_connection import GaveUp, Reconnect
+from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import TRACKED_SESSIONS, PayloadSource, SourceStats
 
@@ -260,57 +262,21 @@ class MqttSource(PayloadSource):
     # -- the connection task ------------------------------------------------------------
 
     async def _run(self) -> None:
-        delay = self.reconnect_interval
-        attempt = 0
-        ever_connected = False
-        started = time.monotonic()
-        while True:
-            attempt += 1
-            try:
-                await self._connection(reconnecting=ever_connected)
-            except aiomqtt.MqttError as exc:
-                self._stats.connect_failures += 1
-                if (why := fatal_connect_error(exc)) is not None:
-                    self._connected.clear()
-                    self._fail(exc, why)
-                    return
-                if self._connected.is_set():
-                    self._connected.clear()
-                    ever_connected = True
-                    delay = self.reconnect_interval
-                    attempt = 0
-                    log.warning(
-                        "%s: connection lost (%s); reconnecting in %.2g s", self.name, exc, delay
-                    )
-                else:
-                    waited = time.monotonic() - started
-                    if (
-                        not ever_connected
-                        and self.connect_timeout
-                        and waited > self.connect_timeout
-                    ):
-                        self._fail(
-                            exc,
-                            f"no broker answered within connect_timeout={self.connect_timeout:g} s",
-                        )
-                        return
-                    log.warning(
-                        "%s: cannot connect (attempt %d: %s); retrying in %.2g s",
-                        self.name,
-                        attempt,
-                        exc,
-                        delay,
-                    )
-            except _SubscriptionRefused as exc:
-                self._connected.clear()
-                self._fail(exc, "the broker refused the subscription")
-                return
-            except Exception as exc:  # a bug or an impossible setting: end the stream
-                self._connected.clear()
-                self._fail(exc, "the MQTT connection task failed")
-                return
-            await asyncio.sleep(delay)
-            delay = min(delay * 2, self.max_reconnect_interval)
+        reconnect = Reconnect(self.name, self.reconnect_interval, self.max_reconnect_interval,
+                              self.connect_timeout, self._connected, log)  # fmt: skip
+        try:
+            await reconnect.run(self._connection, failed=self._failed_connection)
+        except GaveUp as exc:
+            self._fail(exc.__cause__ or exc, exc.why)
+        except _SubscriptionRefused as exc:
+            self._connected.clear()
+            self._fail(exc, "the broker refused the subscription")
+        except Exception as exc:  # a bug or an impossible setting: end the stream
+            self._connected.clear()
+            self._fail(exc, "the MQTT connection task failed")
+
+    def _failed_connection(self) -> None:
+        self._stats.connect_failures += 1
 
     async def _connection(self, reconnecting: bool) -> None:
         source = self
@@ -344,6 +310,7 @@ class MqttSource(PayloadSource):
                 log.info("%s: connected as %s", self.name, self._identifier)
             async for _ in client.messages:  # the Handoff keeps it empty: this only raises
                 pass
+            raise aiomqtt.MqttError("the message stream ended")  # (aiomqtt raises first)
 
     def _read_in_bursts(self, client: aiomqtt.Client) -> None:
         """Let ``client`` read every packet already waiting when its socket is readable
