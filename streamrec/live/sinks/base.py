@@ -9,11 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 
 from streamrec.errors import InputError, StreamrecError
 from streamrec.events import Detection, Symbol
+from streamrec.live.lifecycle import Lifecycle
 
 __all__ = ["Event", "Sink", "SinkStats", "event_json"]
 
@@ -67,7 +67,7 @@ def event_json(event: object, names: dict[int, str] | None = None) -> dict[str, 
     )
 
 
-class Sink:
+class Sink(Lifecycle):
     """Base class: subclasses implement :meth:`_open`, :meth:`_send` and :meth:`_close`.
 
     ``send`` opens the sink on first use if ``async with`` / :meth:`open` was not used;
@@ -115,16 +115,12 @@ class Sink:
         if self._opened:
             await self._close()
 
-    async def __aenter__(self) -> Self:
+    async def start(self) -> None:
+        """:meth:`open` (the name every source and sink shares: :class:`Lifecycle`)."""
         await self.open()
-        return self
 
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    async def close(self) -> None:
+        """:meth:`aclose`."""
         await self.aclose()
 
     async def _open(self) -> None:

@@ -29,13 +29,13 @@ import contextlib
 import logging
 import time
 from dataclasses import asdict, dataclass, replace
-from types import TracebackType
 from typing import Any, Self
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
 from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES, is_new_take
 from streamrec.live.codecs.frames import DecodedPayload, FrameDecodeError, decode_payload
+from streamrec.live.lifecycle import Lifecycle
 from streamrec.live.sessions import shard_of
 
 __all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
@@ -138,7 +138,7 @@ READ_KEEPING_UP = 8
 TRACKED_SESSIONS = 8192
 
 
-class QueueSource:
+class QueueSource(Lifecycle):
     """Base class of network sources: bounded queue, order checks, stats, end of stream.
 
     Subclasses implement :meth:`_open` (start the transport, may raise
@@ -248,18 +248,6 @@ class QueueSource:
             with contextlib.suppress(asyncio.QueueFull):
                 self._queue.put_nowait(None)
         self._logger.info("%s closed: %s", self.name, self._stats)
-
-    async def __aenter__(self) -> Self:
-        await self.start()
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.close()
 
     def __aiter__(self) -> Self:
         return self

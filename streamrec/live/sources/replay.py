@@ -15,13 +15,13 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from types import TracebackType
 from typing import Self
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
 from streamrec.formats import read_recording
 from streamrec.live.codecs.osc import DEFAULT_SESSION
+from streamrec.live.lifecycle import Lifecycle
 from streamrec.live.sources.base import SourceStats
 from streamrec.recording import Recording
 
@@ -30,7 +30,7 @@ __all__ = ["ReplaySource"]
 log = logging.getLogger(__name__)
 
 
-class ReplaySource:
+class ReplaySource(Lifecycle):
     """Replay ``recording`` (a :class:`Recording` or a path :func:`read_recording` reads).
 
     Frames carry the recording's own times and frame indices, session ``session``; frame
@@ -103,18 +103,6 @@ class ReplaySource:
         self._closed = True
         if self._waiter is not None and not self._waiter.done():
             self._waiter.set_result(None)
-
-    async def __aenter__(self) -> Self:
-        await self.start()
-        return self
-
-    async def __aexit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        await self.close()
 
     def __aiter__(self) -> Self:
         return self
