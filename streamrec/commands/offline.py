@@ -1,0 +1,252 @@
+"""The ``streamrec`` subcommands on recordings and models on disk: ``synth``, ``segment``,
+``labels``, ``skeletons``, ``train``, ``recognize``, ``evaluate`` and ``plot``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from streamrec.errors import ConfigError, StreamrecError
+from streamrec.progress import bar, compile_notice, stages
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from streamrec.synth import write_sessions
+
+    paths = write_sessions(
+        Path(args.out_dir),
+        args.sessions,
+        args.seed,
+        fmt=args.format,
+        fps=args.fps,
+        progress=bar("synth"),
+    )
+    for path in paths:
+        print(path)
+    return 0
+
+
+def cmd_segment(args: argparse.Namespace) -> int:
+    from streamrec.formats import read_recording
+    from streamrec.stages.segmenter import Segmenter, SegmenterOptions
+
+    rec = read_recording(args.recording, units=args.units)
+    parts = args.parts.split(",") if args.parts else None
+    options = SegmenterOptions(v_min=args.v_min) if args.v_min is not None else None
+    seg = Segmenter(rec.markers, rec.fps, options, parts)
+    segments = seg.update_block(rec.positions, rec.times) + seg.flush()
+    segments.sort(key=lambda s: (s.start, s.part))
+    out = sys.stdout
+    for s in segments:
+        out.write(json.dumps(s.to_json()) + "\n")
+    print(
+        f"{len(segments)} segments of {len(seg.parts)} parts in {rec.n_frames} frames "
+        f"({rec.duration:.1f} s at {rec.fps:g} Hz)",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _takes(paths: Sequence[str], units: str | None, csv_units: str | None = None):
+    """Recordings and their labels (``csv_units``: the default of CSV files); a warning
+    for every label outside its recording."""
+    from streamrec.formats import read_recording, read_sidecar_labels
+
+    takes = []
+    for p in paths:
+        u = units or (csv_units if p.lower().endswith(".csv") else None)
+        rec, labels = read_recording(p, units=u), read_sidecar_labels(p)
+        t0, t1 = float(rec.times[0]), float(rec.times[-1])
+        outside = [lab for lab in labels if lab.end < t0 or lab.start > t1]
+        beyond = [lab for lab in labels if lab not in outside and (lab.start < t0 or lab.end > t1)]
+        for what, found in (("lie outside", outside), ("reach beyond", beyond)):
+            if found:
+                shown = ", ".join(f"{x.label} {x.start:g}-{x.end:g} s" for x in found[:3])
+                print(
+                    f"warning: {p}: {len(found)} label(s) {what} the recording's "
+                    f"{t0:g}-{t1:g} s ({shown}{', ...' if len(found) > 3 else ''})",
+                    file=sys.stderr,
+                )
+        takes.append((rec, labels))
+    return takes
+
+
+def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
+    """Warn about the model's markers that are missing in every frame of ``rec``."""
+    import numpy as np
+
+    positions = rec.positions  # type: ignore[attr-defined]
+    names = list(rec.markers)  # type: ignore[attr-defined]
+    empty = [m for m in markers if m in names and np.isnan(positions[:, names.index(m)]).all()]
+    if empty:
+        print(
+            f"warning: {path}: the model's markers {', '.join(empty)} are missing in every "
+            "frame; recognition works without them, but worse",
+            file=sys.stderr,
+        )
+
+
+def cmd_labels(args: argparse.Namespace) -> int:
+    from streamrec.model import Model
+
+    model = Model.load(args.model)
+    for label, i in sorted(model.label_ids.items(), key=lambda kv: kv[1]):
+        print(f"{i}\t{label}")
+    return 0
+
+
+def cmd_skeletons(args: argparse.Namespace) -> int:
+    from streamrec.skeleton import load_skeleton, preset_names
+
+    for name in preset_names():
+        sk = load_skeleton(name)
+        markers = len({m for names in sk.points.values() for m in names})
+        print(f"{name:20s} {len(sk.points):2d} points from {markers:2d} marker names, up "
+              f"{sk.up:2s} {sk.units or '':2s}  {sk.description}")  # fmt: skip
+    print("\n(train --skeleton NAME|FILE; a file is TOML like streamrec/skeletons/*.toml, "
+          "docs/SKELETONS.md)")  # fmt: skip
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from streamrec.skeleton import detect_skeleton, load_skeleton
+    from streamrec.training.body import parse_body_option
+    from streamrec.training.pose import motion_summary, parse_pose_option
+    from streamrec.training.trainer import TrainOptions, train
+
+    csv_units = None
+    if args.skeleton not in ("auto", "none"):
+        chosen = load_skeleton(args.skeleton)  # a bad name or file fails before reading
+        csv_units = chosen.units
+    takes = _takes(args.recordings, args.units, csv_units)
+    parts = tuple(args.parts.split(",")) if args.parts else None
+    skeleton = args.skeleton
+    if skeleton == "auto" and parts is None:  # detected here, once, to say which
+        found, why = detect_skeleton(takes[0][0].markers)
+        print(("" if found else "warning: ") + why, file=sys.stderr)
+        skeleton = found.name if found else "none"
+    compile_notice("train")
+    show = stages("train")
+
+    def progress(stage: str, done: int, total: int) -> None:
+        if show is not None:
+            show(stage, done, total)
+
+    body = dict(TrainOptions().body)
+    for pair in args.body:
+        key, value = parse_body_option(pair)
+        body[key] = value
+    if args.method:
+        body["method"] = args.method
+    pose = dict(TrainOptions().pose)
+    for pair in args.pose:
+        key, value = parse_pose_option(pair)
+        pose[key] = value
+    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton)
+    model = train(takes, options, progress)
+    model.save(args.output)
+    kinds = sorted({lab.label for _, labels in takes for lab in labels})
+    refs = {"pose": model.pose_references, "body": model.body_references}
+    known = {r.label for r in refs.get(model.method, model.references)}
+    lost = sorted(set(kinds) - known)
+    t1 = model.training["table1"]
+    print(
+        f"trained on {len(takes)} recordings, {model.training['n_labels']} labelled motions "
+        f"({len(kinds)} kinds); {len(model.references)} reference patterns over "
+        f"{len(model.parts)} parts; default method {model.method}; wrote {args.output}",
+        file=sys.stderr,
+    )
+    for line in motion_summary(takes, model.pose_references):
+        print(line, file=sys.stderr)
+    if lost:
+        print(
+            f"warning: no reference of the {model.method} method could tell these motions from "
+            f"the rest of the training data, so they will not be recognized: {', '.join(lost)}",
+            file=sys.stderr,
+        )
+    for part, row in t1.items():
+        print(
+            f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}  "
+            f"references {row['references']:>5}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def cmd_recognize(args: argparse.Namespace) -> int:
+    from streamrec.events import Symbol
+    from streamrec.formats import read_recording
+    from streamrec.model import Model
+    from streamrec.recognizer import Recognizer
+
+    model = Model.load(args.model)
+    rec = read_recording(args.recording, units=args.units)
+    compile_notice("recognize")
+    missing = [m for m in model.markers if m not in rec.markers]
+    if missing:
+        raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
+    _missing_markers(args.recording, rec, model.markers)
+    rec = rec.select(model.markers)
+    r = Recognizer(
+        model,
+        mode=args.mode,
+        method=args.method,
+        symbols=not args.motions_only,
+        candidates=args.candidates,
+    )
+    out = sys.stdout
+    for event in r.update_block(rec.positions, rec.times) + r.flush():
+        if args.motions_only and isinstance(event, Symbol):
+            continue
+        out.write(json.dumps(event.to_json()) + "\n")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from streamrec.evaluation.report import evaluate_recordings, format_report
+    from streamrec.model import Model
+
+    model = Model.load(args.model)
+    takes = _takes(args.recordings, args.units)
+    known = set(model.labels)
+    unknown: dict[str, int] = {}
+    for _, labels in takes:
+        for lab in labels:
+            if lab.label not in known:
+                unknown[lab.label] = unknown.get(lab.label, 0) + 1
+    if unknown:
+        shown = ", ".join(f"{k} ({n})" for k, n in sorted(unknown.items()))
+        print(
+            f"warning: the model knows no motion of these labels; they count as misses: {shown}",
+            file=sys.stderr,
+        )
+    compile_notice("evaluate")
+    result = evaluate_recordings(
+        model, takes, mode=args.mode, method=args.method, progress=bar("evaluate")
+    )
+    print(format_report(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from streamrec.evaluation.plot import plot_recording
+    from streamrec.formats import read_recording, read_sidecar_labels
+    from streamrec.model import Model
+
+    model = Model.load(args.model)
+    rec = read_recording(args.recording, units=args.units)
+    try:
+        labels = read_sidecar_labels(args.recording)
+    except StreamrecError:
+        labels = []
+    plot_recording(
+        model, rec, labels, args.output, part=args.part, t_from=args.t_from, t_to=args.t_to
+    )
+    print(f"wrote {args.output}", file=sys.stderr)
+    return 0

@@ -1,0 +1,210 @@
+"""The options of source and sink URLs: each scheme's option table (their checks) and
+defaults, and :func:`_options`, which checks a URL's query against them.
+
+:func:`~streamrec.live.url_parsing.parse_source` and
+:func:`~streamrec.live.url_parsing.parse_sink` use them; the URLs themselves are described in
+:mod:`streamrec.live.urls`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from urllib.parse import parse_qs
+
+from streamrec.errors import ConfigError
+from streamrec.limits import MAX_PAYLOAD_BYTES
+from streamrec.live.codecs.osc import DEFAULT_SESSION, LAYOUTS, check_address, check_session
+from streamrec.live.fleet import group_problem
+from streamrec.live.sessions import SESSION_RULE
+from streamrec.live.sinks.osc import DEFAULT_EVENTS, EVENT_KINDS
+from streamrec.recording import UNIT_SCALE
+
+_FLAG = ("0", "1")
+
+#: QTM's OSC port: its base port (22222) + 3.
+QTM_OSC_PORT = 22225
+
+
+def _qtm_address(value: str) -> tuple[str, int] | None:
+    host, sep, port = value.rpartition(":")
+    if not sep:
+        host, port = value, str(QTM_OSC_PORT)
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return None
+    return host, int(port)
+
+
+def _positive_int(value: str) -> str | None:
+    return None if value.isdigit() and int(value) > 0 else "a positive integer"
+
+
+def _rate(value: str) -> str | None:
+    if value == "fast":
+        return None
+    try:
+        r = float(value)
+    except ValueError:
+        return "a number >= 0 or 'fast'"
+    return None if math.isfinite(r) and r >= 0 else "a number >= 0 or 'fast'"
+
+
+def _session(value: str) -> str | None:
+    try:
+        check_session(value)
+    except ConfigError:
+        return f"a session name ({SESSION_RULE})"
+    return None
+
+
+def _address(value: str) -> str | None:
+    try:
+        check_address(value)
+    except ConfigError:
+        return "a literal OSC address like /streamrec/frame"
+    return None
+
+
+def _osc_prefix(value: str) -> str | None:
+    return None if value == "" else _address(value)
+
+
+def _osc_events(value: str) -> str | None:
+    kinds = value.split(",")
+    if not value or not set(kinds) <= set(EVENT_KINDS):
+        return f"a comma-separated list of {', '.join(EVENT_KINDS)}"
+    return None
+
+
+def _mqtt_prefix(value: str) -> str | None:
+    levels = value.split("/")
+    if not value or any(not lvl or any(c in lvl for c in "+#\0") for lvl in levels):
+        return "MQTT topic levels without '+', '#' or empty levels"
+    return None
+
+
+Check = tuple[str, ...] | Callable[[str], str | None] | None
+
+
+def _seconds(value: str) -> str | None:
+    try:
+        x = float(value)
+    except ValueError:
+        return "a number of seconds > 0"
+    return None if math.isfinite(x) and x > 0 else "a number of seconds > 0"
+
+
+_SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
+    "osc": {
+        "layout": LAYOUTS,
+        "address": _address,
+        "queue": _positive_int,
+        "max_payload": _positive_int,
+        "qtm": lambda v: None if _qtm_address(v) else "QTMHOST[:PORT] (QTM's OSC port, 22225)",
+        "max_bundle_depth": _positive_int,
+        "max_bundle_elements": _positive_int,
+    },
+    "mqtt": {
+        "payload": ("auto", "json", "binary"),
+        "qos": ("0", "1", "2"),
+        "queue": _positive_int,
+        "max_payload": _positive_int,
+    },
+    "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
+    "qtm": {"session": _session, "connect_timeout": _seconds, "queue": _positive_int},
+    "nats": {
+        "payload": ("auto", "json", "binary"),
+        "partition": lambda v: None if _partition(v) else "K/N with 0 <= K < N",
+        "group": group_problem,
+        "partitions": _positive_int,
+        "heartbeat": _seconds,
+        "timeout": _seconds,
+        "window": _seconds,
+        "events": lambda v: None if _subject_prefix(v) else "a subject prefix, e.g. streamrec",
+        "connect_timeout": _seconds,
+        "queue": _positive_int,
+        "max_payload": _positive_int,
+    },
+    "lsl": {
+        "type": None,
+        "session": _session,
+        "units": tuple(UNIT_SCALE),
+        "timeout": _seconds,
+        "queue": _positive_int,
+    },
+}
+
+
+_LOGIN: dict[str, Check] = {"password_env": None, "connect_timeout": _seconds}
+_TLS: dict[str, Check] = {"ca": None, "cert": None, "key": None}
+_SOURCE_OPTIONS["mqtt"].update(_LOGIN | _TLS)  # (TLS ones refused with a hint: mqtts://)
+_SOURCE_OPTIONS["mqtts"] = _SOURCE_OPTIONS["mqtt"]
+_SOURCE_DEFAULTS = {
+    "osc": {
+        "layout": "flat",
+        "address": "/streamrec/frame",
+        "queue": "4096",
+        "max_payload": str(MAX_PAYLOAD_BYTES),
+    },
+    "mqtt": {"payload": "auto", "qos": "0", "queue": "4096", "max_payload": str(MAX_PAYLOAD_BYTES)},
+    "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
+}
+_SINK_OPTIONS: dict[str, dict[str, Check]] = {
+    "osc": {"prefix": _osc_prefix, "events": _osc_events, "layout": ("compact", "full")},
+    "mqtt": {"prefix": _mqtt_prefix},
+    "jsonl": {"append": _FLAG},
+    "record": {},
+}
+_SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
+_SINK_OPTIONS["mqtts"] = _SINK_OPTIONS["mqtt"]
+_SINK_DEFAULTS = {
+    "osc": {"prefix": "", "events": ",".join(DEFAULT_EVENTS), "layout": "compact"},
+    "mqtt": {"prefix": "streamrec"},
+    "jsonl": {"append": "0"},
+    "record": {},
+}
+_SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
+_SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
+_SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
+_SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
+                            "max_payload": str(MAX_PAYLOAD_BYTES)}  # fmt: skip
+_SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds}
+_SINK_DEFAULTS["nats"] = {"prefix": "streamrec"}
+_SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
+
+
+def _subject_prefix(value: str) -> bool:
+    return bool(value) and all(t and t not in ("*", ">") for t in value.split("."))
+
+
+def _partition(value: str) -> tuple[int, int] | None:
+    """``(K, N)`` of ``"K/N"`` with ``0 <= K < N``, else None."""
+    k, _, n = value.partition("/")
+    if not (k.isdigit() and n.isdigit()) or not 0 <= int(k) < int(n):
+        return None
+    return int(k), int(n)
+
+
+def _options(
+    role: str, url: str, scheme: str, query: str, table: dict[str, Check], defaults: dict[str, str]
+) -> dict[str, str]:
+    options = dict(defaults)
+    # '+' is a character here (MQTT topics), not a form-encoded space
+    for key, values in parse_qs(query.replace("+", "%2B"), keep_blank_values=True).items():
+        if key not in table:
+            known = ", ".join(table) or "none"
+            raise ConfigError(
+                f"{role} URL {url!r}: unknown option {key!r} for {scheme}: (known: {known})"
+            )
+        if len(values) != 1:
+            raise ConfigError(f"{role} URL {url!r}: option {key!r} given {len(values)} times")
+        value, check = values[0], table[key]
+        if isinstance(check, tuple):
+            if value not in check:
+                raise ConfigError(
+                    f"{role} URL {url!r}: {key}={value!r} is not one of {', '.join(check)}"
+                )
+        elif check is not None and (expected := check(value)) is not None:
+            raise ConfigError(f"{role} URL {url!r}: {key}={value!r} is not {expected}")
+        options[key] = value
+    return options

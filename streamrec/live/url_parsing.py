@@ -1,0 +1,282 @@
+"""Parsing ``--source`` and ``--sink`` URLs: :func:`parse_source` and :func:`parse_sink`
+check a URL (its scheme, host, port, path and options) into a :class:`SourceUrl` or
+:class:`SinkUrl`; the URLs are described in :mod:`streamrec.live.urls`.
+
+A bad URL raises :class:`~streamrec.errors.ConfigError` naming the URL and the part of it
+that is wrong.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+from streamrec.errors import ConfigError
+from streamrec.live.mqtt_security import PASSWORD_ENV, MqttSecurity
+from streamrec.live.url_options import (
+    _SINK_DEFAULTS,
+    _SINK_OPTIONS,
+    _SOURCE_DEFAULTS,
+    _SOURCE_OPTIONS,
+    _options,
+)
+
+# the logger of streamrec.live.urls, where these parsers were written first: its name stays
+log = logging.getLogger("streamrec.live.urls")
+
+
+@dataclass(frozen=True)
+class SourceUrl:
+    """A parsed ``--source`` URL: ``scheme`` ``osc``/``mqtt``/``file``; ``path`` is the file
+    or the MQTT topic filter; ``options`` the checked query, defaults filled in."""
+
+    url: str
+    scheme: str
+    host: str = ""
+    port: int = 0
+    path: str = ""
+    options: Mapping[str, str] = field(default_factory=dict)
+    security: MqttSecurity | None = None
+
+
+@dataclass(frozen=True)
+class SinkUrl:
+    """A parsed ``--sink`` URL: ``scheme`` ``jsonl``/``osc``/``mqtt``; ``path`` is the JSONL
+    file (``-`` for stdout)."""
+
+    url: str
+    scheme: str
+    host: str = ""
+    port: int = 0
+    path: str = ""
+    options: Mapping[str, str] = field(default_factory=dict)
+    security: MqttSecurity | None = None
+
+
+_MQTT = ("mqtt", "mqtts")
+_MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
+
+_SOURCE_FORMS = (
+    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME, "
+    "qtm://HOST, nats://HOST/mocap.*.frame or file:PATH?rate=1"
+)
+_SINK_FORMS = (
+    "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT, mqtt://HOST:PORT or nats://HOST"
+)
+
+
+def _host_port(role: str, url: str, default_port: int | None, allow_zero: bool) -> tuple[str, int]:
+    parts = urlsplit(url)
+    scheme = parts.scheme.lower()
+    if not parts.hostname:
+        raise ConfigError(f"{role} URL {url!r}: no host (e.g. {scheme}://127.0.0.1:9000)")
+    lowest = 0 if allow_zero else 1
+    try:
+        port = parts.port
+    except ValueError:
+        port_text = parts.netloc.rpartition(":")[2]
+        raise ConfigError(
+            f"{role} URL {url!r}: port {port_text!r} is not a number in {lowest}..65535"
+        ) from None
+    if port is None:
+        if default_port is None:
+            raise ConfigError(f"{role} URL {url!r}: needs a port ({scheme}://HOST:PORT)")
+        port = default_port
+    if port < lowest:
+        raise ConfigError(f"{role} URL {url!r}: port {port} is not a number in {lowest}..65535")
+    return parts.hostname, port
+
+
+def _file_path(role: str, url: str, scheme: str) -> tuple[str, str]:
+    """``PATH`` and the query of ``scheme:PATH[?query]`` (``scheme:///abs`` too)."""
+    rest = url[len(scheme) + 1 :]
+    path, _, query = rest.partition("?")
+    if path.startswith("//"):
+        host, _, tail = path[2:].partition("/")
+        if host not in ("", "localhost"):
+            relative = f"{host}/{tail}" if tail else host
+            raise ConfigError(
+                f"{role} URL {url!r}: {host!r} would be a host; write {scheme}:{relative} for a "
+                f"relative path or {scheme}:///ABSOLUTE/PATH"
+            )
+        path = "/" + tail
+    if not path:
+        example = "take.csv" if scheme == "file" else "events.jsonl"
+        raise ConfigError(f"{role} URL {url!r}: no file (e.g. {scheme}:{example})")
+    return path, query
+
+
+def parse_source(url: str) -> SourceUrl:
+    """Check a ``--source`` URL; :class:`ConfigError` says which part is wrong."""
+    role = "source"
+    scheme = url.partition(":")[0].lower() if ":" in url else ""
+    if scheme == "file":
+        path, query = _file_path(role, url, "file")
+        options = _options(
+            role, url, scheme, query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
+        )
+        return SourceUrl(url, scheme, path=path, options=options)
+    if scheme == "lsl":
+        rest = url[len("lsl:") :].removeprefix("//")
+        name, _, query = rest.partition("?")
+        options = _options(
+            role, url, scheme, query, _SOURCE_OPTIONS["lsl"], _SOURCE_DEFAULTS["lsl"]
+        )
+        if not unquote(name) and "type" not in options:
+            raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
+        return SourceUrl(url, scheme, path=unquote(name), options=options)
+    if scheme == "nats":
+        servers, subject, query = _nats_parts(role, url)
+        options = _options(
+            role, url, scheme, query, _SOURCE_OPTIONS["nats"], _SOURCE_DEFAULTS["nats"]
+        )
+        return SourceUrl(url, scheme, servers[0], 0, subject or "mocap.*.frame", options)
+    if scheme == "qtm":
+        parts = urlsplit(url)
+        options = _options(
+            role, url, scheme, parts.query, _SOURCE_OPTIONS["qtm"], _SOURCE_DEFAULTS["qtm"]
+        )
+        if parts.path not in ("", "/"):
+            raise ConfigError(f"{role} URL {url!r}: a QTM URL has no path {parts.path!r}")
+        host, port = _host_port(role, url, 22223, allow_zero=False)
+        return SourceUrl(url, scheme, host, port, options=options)
+    if scheme not in ("osc", *_MQTT):
+        raise ConfigError(
+            f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
+        )
+    user = password = None
+    if scheme in _MQTT:
+        url, user, password = _mqtt_login(role, url)
+    # '#' is MQTT's multi-level wildcard here, not the start of a URL fragment
+    parts = urlsplit(url.replace("#", "%23") if scheme in _MQTT else url)
+    options = _options(
+        role, url, scheme, parts.query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
+    )
+    if scheme == "osc":
+        host, port = _host_port(role, url, None, allow_zero=True)
+        if parts.path not in ("", "/"):
+            raise ConfigError(
+                f"{role} URL {url!r}: an OSC URL has no path {parts.path!r}; use "
+                "?address=/streamrec/frame for the frame address"
+            )
+        if options["layout"] == "qtm" and "address=" in parts.query:
+            raise ConfigError(f"{role} URL {url!r}: the qtm layout has fixed /qtm/... addresses")
+        if "qtm" in options and options["layout"] != "qtm":
+            raise ConfigError(f"{role} URL {url!r}: qtm= (the QTM handshake) needs layout=qtm")
+        return SourceUrl(url, scheme, host, port, options=options)
+    host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
+    topic = unquote(parts.path[1:] if parts.path.startswith("/") else parts.path)
+    topic = topic or "mocap/+/frame"
+    problem = _topic_filter_problem(topic)
+    if problem:
+        raise ConfigError(f"{role} URL {url!r}: topic filter {topic!r}: {problem}")
+    security = _security(role, url, scheme, user, password, options)
+    return SourceUrl(url, scheme, host, port, topic, options, security)
+
+
+def _nats_parts(role: str, url: str) -> tuple[list[str], str, str]:
+    """``(servers as nats://HOST:PORT, subject, query)`` of ``nats://H[:P][,H2[:P2]]/S?Q``."""
+    rest = url[len("nats://") :] if url.lower().startswith("nats://") else ""
+    netloc, _, tail = rest.partition("/")
+    if "?" in netloc:
+        netloc, _, q = netloc.partition("?")
+        tail = "?" + q
+    subject, _, query = tail.partition("?")
+    servers = []
+    for item in netloc.split(","):
+        host, _, port = item.rpartition(":") if ":" in item else (item, "", "4222")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ConfigError(
+                f"{role} URL {url!r}: servers are HOST[:PORT] separated by commas, got {item!r}"
+            )
+        servers.append(f"nats://{host}:{port}")
+    return servers, unquote(subject), query
+
+
+def _mqtt_login(role: str, url: str) -> tuple[str, str | None, str | None]:
+    """``(url with its password hidden, user, password)`` of ``mqtt://USER[:PASS]@HOST``."""
+    parts = urlsplit(url.replace("#", "%23"))
+    if "@" not in parts.netloc:
+        return url, None, None
+    userinfo, _, hostport = parts.netloc.rpartition("@")
+    user, sep, password = userinfo.partition(":")
+    if not user:
+        raise ConfigError(f"{role} URL: no user name before '@' (mqtt://USER@HOST)")
+    shown = f"{user}:***@{hostport}" if sep else f"{user}@{hostport}"
+    shown_url = url.replace(parts.netloc, shown, 1)
+    if sep:
+        log.warning(
+            "%s URL %s: a password in a URL is visible to every user of this machine (ps); "
+            "set %s (or ?password_env=NAME) instead",
+            role,
+            shown_url,
+            PASSWORD_ENV,
+        )
+    return shown_url, unquote(user), unquote(password) if sep else None
+
+
+def _security(
+    role: str, url: str, scheme: str, user: str | None, password: str | None,
+    options: dict[str, str],
+) -> MqttSecurity:  # fmt: skip
+    """The login and TLS settings; their options leave ``options``."""
+    env = options.pop("password_env", None)
+    tls = {k: options.pop(k) for k in ("ca", "cert", "key") if k in options}
+    try:
+        return MqttSecurity.from_env(user, password, env, tls=scheme == "mqtts", **tls)
+    except ConfigError as exc:
+        raise ConfigError(f"{role} URL {url!r}: {exc}") from None
+
+
+def _topic_filter_problem(topic: str) -> str | None:
+    levels = topic.split("/")
+    for i, level in enumerate(levels):
+        if "#" in level and (level != "#" or i != len(levels) - 1):
+            return "'#' must be a whole level, the last one"
+        if "+" in level and level != "+":
+            return "'+' must be a whole level"
+        if "\0" in level:
+            return "NUL in a topic"
+    return None
+
+
+def parse_sink(url: str) -> SinkUrl:
+    """Check a ``--sink`` URL; :class:`ConfigError` says which part is wrong."""
+    role = "sink"
+    scheme = url.partition(":")[0].lower() if ":" in url else ""
+    if scheme in ("jsonl", "record"):
+        path, query = _file_path(role, url, scheme)
+        options = _options(role, url, scheme, query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme])
+        if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
+            raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
+        return SinkUrl(url, scheme, path=path, options=options)
+    if scheme == "nats":
+        servers, subject, query = _nats_parts(role, url)
+        if subject:
+            raise ConfigError(f"{role} URL {url!r}: a nats sink URL has no path; use ?prefix=...")
+        options = _options(role, url, scheme, query, _SINK_OPTIONS["nats"], _SINK_DEFAULTS["nats"])
+        return SinkUrl(url, scheme, servers[0], 0, options=options)
+    if scheme not in ("osc", *_MQTT):
+        raise ConfigError(
+            f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"
+        )
+    user = password = None
+    if scheme in _MQTT:
+        url, user, password = _mqtt_login(role, url)
+    parts = urlsplit(url)
+    options = _options(
+        role, url, scheme, parts.query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme]
+    )
+    if parts.path not in ("", "/"):
+        raise ConfigError(
+            f"{role} URL {url!r}: a {scheme} sink URL has no path {parts.path!r}; use ?prefix=..."
+        )
+    if scheme == "osc":
+        host, port = _host_port(role, url, None, allow_zero=False)
+        return SinkUrl(url, scheme, host, port, options=options)
+    host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
+    security = _security(role, url, scheme, user, password, options)
+    return SinkUrl(url, scheme, host, port, options=options, security=security)
