@@ -13,7 +13,8 @@ from naive_body_cdp import cdp_table
 from streamrec import ConfigError
 from streamrec.events import Detection
 from streamrec.spotting.body.activity import Activity, ActivityTracker
-from streamrec.spotting.body.spotter import BodyReference, BodySpotter, PoseCdp
+from streamrec.spotting.body.cdp import PoseCdp
+from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> float:

@@ -12,9 +12,10 @@ from streamrec.errors import ConfigError
 from streamrec.events import Symbol
 from streamrec.kernels import breakpoints as kb
 from streamrec.kernels.body_cdp import least_ratio
-from streamrec.spotting.body.spotter import BodyCdp, BodyReference, BodySpotter, pack_states
-from streamrec.spotting.body.spotter import _Candidate as Candidate
-from streamrec.spotting.body.spotter import _covers_better as covers_better
+from streamrec.spotting.body.cdp import BodyCdp, pack_states
+from streamrec.spotting.body.matches import Match as Candidate
+from streamrec.spotting.body.matches import covers_better
+from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.body_states import BodyStates, body_states
 
 

@@ -13,7 +13,8 @@ from naive_body_cdp import cdp_table
 from streamrec import ConfigError, InputError
 from streamrec.events import Detection
 from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio, pose_local_distances
-from streamrec.spotting.body.spotter import BodyReference, BodySpotter, PoseCdp
+from streamrec.spotting.body.cdp import PoseCdp
+from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.pose import PoseOptions, PoseStates, part_speeds, pose_sequence
 from streamrec.stages.snapping import SpanGuard
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from streamrec.errors import ConfigError
 from streamrec.recording import Label, Recording
-from streamrec.spotting.body.spotter import BodyReference, PoseCdp
+from streamrec.spotting.body.cdp import PoseCdp
+from streamrec.spotting.body.spotter import BodyReference
 from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.pose import PoseOptions, part_speeds, pose_sequence
 from streamrec.training.body import body_references, parse_option

@@ -22,7 +22,7 @@ from streamrec.kernels.cdp import CdpState
 from streamrec.model import Model, ReferencePattern
 from streamrec.recording import Label, Recording
 from streamrec.skeleton import SkeletonMap, detect_skeleton, load_skeleton
-from streamrec.spotting.body.spotter import BodyCdp
+from streamrec.spotting.body.cdp import BodyCdp
 from streamrec.spotting.parts.spotter import calibrate_threshold
 from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.segmenter import Segmenter, SegmenterOptions

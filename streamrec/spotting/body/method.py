@@ -19,7 +19,8 @@ from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
 from streamrec.spotting.base import Event, FrameTimes, SoundEvents, SpottingMethod
-from streamrec.spotting.body.spotter import BodySpotter, PoseCdp
+from streamrec.spotting.body.cdp import PoseCdp
+from streamrec.spotting.body.spotter import BodySpotter
 from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import TIME_EPS, BodyStates
 from streamrec.stages.pose import PoseStates, PoseStep

@@ -1,0 +1,267 @@
+"""Frame-synchronous CDP of a stream of body states against many references at once
+(:mod:`streamrec.kernels.body_cdp`): :class:`BodyCdp` over symbol states (the local
+distance from the symbol tables), :class:`PoseCdp` over pose vectors (RMS differences);
+both keep their buffers, step count and partial matches in :class:`_ColumnsCdp`."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+import numpy as np
+
+from streamrec.errors import ConfigError, InputError
+from streamrec.kernels.body_cdp import (
+    LENGTH_SPAN,
+    anchored_dtw,
+    body_cdp_reset,
+    body_cdp_step,
+    cdp_columns_step,
+    partial_starts,
+    pose_local_distances,
+)
+
+__all__ = ["BodyCdp", "PoseCdp", "pack_states"]
+
+
+def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct states ``(U, P)`` (sorted), cell index ``(R, Nmax)`` (-1 past the end) and
+    lengths."""
+    if not states:
+        raise ConfigError("at least one body reference is needed, got none")
+    lengths = np.array([len(s) for s in states], dtype=np.int64)
+    if lengths.min() < 1:
+        raise ConfigError("a body reference needs at least one state")
+    rows = np.concatenate([np.asarray(s, dtype=np.int64) for s in states])
+    # distinct rows by a lexicographic sort (np.unique(axis=0) is ~20x slower here)
+    order = np.lexsort(rows.T[::-1])
+    ranked = rows[order]
+    new = np.ones(len(rows), dtype=bool)
+    new[1:] = np.any(ranked[1:] != ranked[:-1], axis=1)
+    inverse = np.empty(len(rows), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    cell = np.full((len(states), int(lengths.max())), -1, dtype=np.int64)
+    ends = np.cumsum(lengths)
+    for r, (end, n) in enumerate(zip(ends.tolist(), lengths.tolist(), strict=True)):
+        cell[r, :n] = inverse[end - n : end]
+    return np.ascontiguousarray(ranked[new]), cell, lengths
+
+
+class _ColumnsCdp:
+    """Frame-synchronous CDP of a state stream against many references: the buffers,
+    the step count and the partial matches, whatever the states are."""
+
+    cell: np.ndarray
+    lengths: np.ndarray
+    n_states: int
+
+    def _check_lengths(self) -> None:
+        if 3 * int(self.lengths.max()) + 3 >= LENGTH_SPAN:
+            raise ConfigError(
+                f"a body reference of {int(self.lengths.max())} states is too long "
+                f"(at most {(LENGTH_SPAN - 4) // 3})"
+            )
+
+    def reset(self) -> None:
+        r, nmax = self.cell.shape
+        self._S = np.empty((2, r, nmax + 1))
+        self._path = np.empty((2, r, nmax + 1), dtype=np.int64)
+        self._du = np.zeros(self.n_states)
+        self._du_prev = np.zeros(self.n_states)
+        self._meta = np.zeros(1, dtype=np.int64)
+        self.scores = np.full(r, np.inf)
+        self.starts = np.full(r, -1, dtype=np.int64)
+        body_cdp_reset(self._S, self._path, self._meta)
+
+    @property
+    def t(self) -> int:
+        """Index the next state will get."""
+        return int(self._meta[0])
+
+    def partial_starts(self, inv_threshold: np.ndarray, min_progress: float = 0.0) -> np.ndarray:
+        """Per reference, the earliest start of a partial match below its threshold at the
+        last step, at least ``min_progress`` through the reference (``-1``: none); see
+        :func:`~streamrec.kernels.body_cdp.partial_starts`. :attr:`partial_scores` then
+        holds their least ``S / L``."""
+        out = np.full(self.cell.shape[0], -1, dtype=np.int64)
+        self.partial_scores = np.full(self.cell.shape[0], np.inf)
+        self.partial_progress = np.zeros(self.cell.shape[0])
+        if self.t > 0:
+            partial_starts(self._S, self._path, self._meta, self.lengths, inv_threshold, out,
+                           min_progress, self.partial_scores, self.partial_progress)  # fmt: skip
+        return out
+
+    def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    def step_trusted(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    def run(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume ``(T, ...)`` states; new ``(T, R)`` arrays of scores and starts."""
+        scores = np.empty((len(states), self.cell.shape[0]))
+        starts = np.empty((len(states), self.cell.shape[0]), dtype=np.int64)
+        for k in range(len(states)):
+            s, b = self.step(states[k])
+            scores[k] = s
+            starts[k] = b
+        return scores, starts
+
+
+class BodyCdp(_ColumnsCdp):
+    """CDP over body states of symbols, local distance from the symbol tables."""
+
+    def __init__(
+        self, states: Sequence[np.ndarray], distances: np.ndarray, rest: np.ndarray
+    ) -> None:
+        self.ustates, self.cell, self.lengths = pack_states(states)
+        self.n_states = self.ustates.shape[0]
+        self.distances = np.ascontiguousarray(distances, dtype=np.float64)
+        self.rest = np.ascontiguousarray(rest, dtype=np.int64)
+        self._ustates_t = np.ascontiguousarray(self.ustates.T)
+        self._check_lengths()
+        n_parts = self.ustates.shape[1]
+        if self.rest.shape != (n_parts,):
+            raise ConfigError(
+                f"rest must hold one rest symbol per part ({n_parts}), got shape {self.rest.shape}"
+            )
+        if self.distances.ndim != 3 or self.distances.shape[0] != n_parts:
+            raise ConfigError(
+                f"distance tables must be (parts, K, K) with {n_parts} parts, "
+                f"got {self.distances.shape}"
+            )
+        if self.ustates.max() >= self.distances.shape[1] or self.ustates.min() < 0:
+            raise ConfigError("a reference state holds a symbol outside the distance tables")
+        self.reset()
+
+    def reset(self) -> None:
+        super().reset()
+        self._active = np.zeros(self.n_states, dtype=np.int64)
+        self._x_prev = np.zeros(self.ustates.shape[1], dtype=np.int64)
+
+    def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume one state ``(P,)``; returns ``(scores (R,), starts (R,))`` (reused buffers)."""
+        state = np.ascontiguousarray(x, dtype=np.int64)
+        if state.shape != (self.ustates.shape[1],):
+            raise InputError(
+                f"body state has shape {state.shape}, expected ({self.ustates.shape[1]},)"
+            )
+        if state.min() < 0 or state.max() >= self.distances.shape[1]:
+            raise InputError(f"body state {state.tolist()} holds a symbol outside the tables")
+        return self.step_trusted(state)
+
+    def step_trusted(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` for a state known to be valid: a contiguous int64 ``(P,)`` array of
+        symbols inside the tables (as :class:`~streamrec.stages.body_states.BodyStates` makes)."""
+        body_cdp_step(
+            self.cell, self.lengths, self._ustates_t, self.distances, self.rest,
+            self._S, self._path, self._du, self._du_prev, self._active, self._meta,
+            state, self._x_prev, self.t, self.scores, self.starts,
+        )  # fmt: skip
+        return self.scores, self.starts
+
+
+#: :meth:`PoseCdp.shared`'s templates, by the ids of their reference arrays (oldest first)
+_SHARED: dict[tuple[int, ...], tuple[PoseCdp, list[np.ndarray]]] = {}
+_SHARED_MAX = 8
+
+
+class PoseCdp(_ColumnsCdp):
+    """CDP over pose vectors (:mod:`streamrec.stages.pose`): the local distance is the RMS
+    difference of two vectors (:func:`~streamrec.kernels.body_cdp.pose_local_distances`)."""
+
+    def __init__(self, sequences: Sequence[np.ndarray]) -> None:
+        if not sequences:
+            raise ConfigError("at least one pose reference is needed, got none")
+        seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
+        dims = {s.shape[1] if s.ndim == 2 else -1 for s in seqs}
+        if len(dims) != 1 or -1 in dims:
+            raise ConfigError(f"pose references must be (N, D) arrays of one D, got {dims}")
+        self.lengths = np.array([len(s) for s in seqs], dtype=np.int64)
+        if self.lengths.min() < 1:
+            raise ConfigError("a pose reference needs at least one state")
+        self.poses = np.ascontiguousarray(np.concatenate(seqs))
+        if not np.all(np.isfinite(self.poses)):
+            raise ConfigError("pose references must be finite")
+        self.n_states = self.poses.shape[0]
+        self._poses_t = np.ascontiguousarray(self.poses.T)  # (D, U) for the distances
+        self.dims = self.poses.shape[1]
+        self.cell = np.full((len(seqs), int(self.lengths.max())), -1, dtype=np.int64)
+        ends = np.cumsum(self.lengths)
+        for r, (end, n) in enumerate(zip(ends.tolist(), self.lengths.tolist(), strict=True)):
+            self.cell[r, :n] = np.arange(end - n, end)
+        self._check_lengths()
+        self.reset()
+
+    @classmethod
+    def shared(cls, sequences: Sequence[np.ndarray]) -> PoseCdp:
+        """A fresh CDP over ``sequences`` whose reference arrays (read only) are those of
+        every other CDP made here over the same arrays: the recognizers of many sessions
+        of one model read one copy of its poses (one copy in the CPU caches, not one per
+        session), and each keeps only its own CDP state."""
+        key = tuple(id(s) for s in sequences)
+        hit = _SHARED.get(key)
+        if hit is None:
+            hit = (cls(sequences), list(sequences))  # the arrays kept: their ids stay theirs
+            _SHARED[key] = hit
+            while len(_SHARED) > _SHARED_MAX:
+                _SHARED.pop(next(iter(_SHARED)))
+        cdp = copy.copy(hit[0])
+        cdp.reset()
+        return cdp
+
+    def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Consume one pose vector ``(D,)``; ``(scores (R,), starts (R,))`` (reused buffers)."""
+        pose = np.ascontiguousarray(x, dtype=np.float64)
+        if pose.shape != (self.dims,):
+            raise InputError(f"pose has shape {pose.shape}, expected ({self.dims},)")
+        if not np.all(np.isfinite(pose)):
+            raise InputError("pose holds NaN or infinite values")
+        return self.step_trusted(pose)
+
+    def step_trusted(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` for a contiguous finite float64 ``(D,)`` vector."""
+        if self.t == 0:
+            self._du_prev[:] = np.inf  # no x_{t-1}: branch (a) impossible
+        pose_local_distances(self._poses_t, pose, self._du)
+        cdp_columns_step(
+            self.cell, self.lengths, self._S, self._path, self._du, self._du_prev,
+            self._meta, self.t, self.scores, self.starts,
+        )  # fmt: skip
+        return self.scores, self.starts
+
+    def follower(self) -> PoseCdp:
+        """A CDP over the same references whose matches all start at its first step after
+        :meth:`reset`, fed with :meth:`follow` the local distances this one has just
+        computed (no second distance computation)."""
+        f = copy.copy(self)
+        f.reset()
+        return f
+
+    def follow(self, leader: PoseCdp) -> tuple[np.ndarray, np.ndarray]:
+        """One step on the distances of ``leader``'s last step; matches start only at this
+        CDP's first step."""
+        if self.t == 0:
+            self._du_prev[:] = np.inf
+        cdp_columns_step(
+            self.cell, self.lengths, self._S, self._path, leader._du, self._du_prev,
+            self._meta, self.t, self.scores, self.starts,
+        )  # fmt: skip
+        # no later start: column 0 of step 0 and then of step 1 unreachable (branch (a)
+        # of step 1 still leaves from the origin)
+        if self.t <= 2:
+            self._S[self.t - 1, :, 0] = np.inf
+        return self.scores, self.starts
+
+    def anchored(self, window: np.ndarray, among: np.ndarray | None = None) -> np.ndarray:
+        """Every reference's whole-span score on ``window`` ``(T, D)`` (both ends anchored;
+        :func:`~streamrec.kernels.body_cdp.anchored_dtw`); with ``among``, only those
+        references' (the others ``inf``)."""
+        w = np.ascontiguousarray(window, dtype=np.float64)
+        r = self.cell.shape[0]
+        use = np.ones(r, dtype=bool) if among is None else np.asarray(among, dtype=bool)
+        out = np.empty(r)
+        du = np.full((max(len(w), 1), self.n_states), -1.0)
+        row = np.empty((2, self.cell.shape[1] + 1))
+        anchored_dtw(self.poses, self.cell, self.lengths, w, use, du, row, out)
+        return out
