@@ -43,11 +43,11 @@ from typing import Any
 import aiomqtt
 
 from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
+from streamrec.live.logs import RateLimitedLog
 from streamrec.live.mqtt_connection import GaveUp, Reconnect
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sinks.base import Event, Sink, SinkStats, event_json
-from streamrec.live.sources.base import RateLimitedLog
 
 __all__ = ["MqttSink", "MqttSinkStats"]
 

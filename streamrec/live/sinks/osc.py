@@ -39,8 +39,8 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
 from streamrec.events import Cancel, Candidate, Detection, Symbol
 from streamrec.live.codecs.osc import DEFAULT_SESSION, check_address, check_session
+from streamrec.live.logs import RateLimitedLog
 from streamrec.live.sinks.base import Event, Sink, SinkStats, event_json
-from streamrec.live.sources.base import RateLimitedLog
 
 __all__ = [
     "DEFAULT_EVENTS",

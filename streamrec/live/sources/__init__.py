@@ -12,9 +12,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from streamrec.live.sources.base import QueueSource, RateLimitedLog, SourceStats
+from streamrec.live.logs import RateLimitedLog
+from streamrec.live.sources.base import QueueSource
 from streamrec.live.sources.osc import OscSource
 from streamrec.live.sources.replay import ReplaySource
+from streamrec.live.sources.stats import SourceStats
 
 __all__ = ["OscSource", "QueueSource", "RateLimitedLog", "ReplaySource", "SourceStats"]
 

@@ -27,107 +27,17 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import time
-from dataclasses import asdict, dataclass, replace
 from typing import Any, Self
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
 from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES, is_new_take
-from streamrec.live.codecs.frames import DecodedPayload, FrameDecodeError, decode_payload
 from streamrec.live.lifecycle import Lifecycle
+from streamrec.live.logs import RateLimitedLog
 from streamrec.live.sessions import shard_of
+from streamrec.live.sources.stats import SourceStats
 
-__all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]
-
-
-@dataclass
-class SourceStats:
-    """Counters of a source; ``received`` = every packet, the others say where it went.
-
-    ``accepted``: frames put on the queue. ``malformed``: packets that are not a frame of
-    the expected layout (wrong address, argument count or types, NaN time, garbage, a
-    session name that breaks :mod:`streamrec.live.sessions`' rule). ``oversize``: payloads
-    longer than the source's ``max_payload``, refused before parsing. ``outlier``: a
-    lone frame whose time jumped beyond ``max_gap`` while the session's next frame went on
-    from the old clock (a corrupt time, not a new take).
-    ``dropped``: frames lost because the queue was full (the consumer is too slow).
-    ``duplicate`` / ``out_of_order``: frames whose time equals / precedes the last
-    accepted frame of their session. ``ignored``: well-formed packets that carry no frame
-    (QTM command responses and events). ``unknown_marker``: marker entries with a name
-    the model does not have (counted per entry, the frame itself is kept).
-    ``foreign``: frames of sessions another worker of ``streamrec run --workers`` reads
-    (skipped before decoding; no loss).
-    In a fleet (:mod:`streamrec.live.fleet`): ``standby``: frames of sessions another worker
-    reads, kept a while in case this one takes them over; ``replayed``: kept frames put on
-    the queue at a takeover (counted in ``accepted`` too); ``taken_over`` / ``released``:
-    sessions this worker took from a worker that went / handed to one that came.
-    ``takes_ended``: takes the sender said it ended (QTM's ``no_data`` and start / stop
-    events; the packets are counted as ``ignored`` too): each is queued as a
-    :meth:`~streamrec.events.Frame.take_end` marker.
-
-    For a packet-per-frame source, ``received == accepted + malformed + oversize +
-    dropped + duplicate + out_of_order + outlier + ignored + foreign + standby - replayed``
-    (+1 while a jumped frame waits for the next).
-    """
-
-    received: int = 0
-    accepted: int = 0
-    malformed: int = 0
-    dropped: int = 0
-    unknown_marker: int = 0
-    duplicate: int = 0
-    out_of_order: int = 0
-    ignored: int = 0
-    oversize: int = 0
-    outlier: int = 0
-    takes_ended: int = 0
-    foreign: int = 0
-    standby: int = 0
-    replayed: int = 0
-    taken_over: int = 0
-    released: int = 0
-
-    @property
-    def lost(self) -> int:
-        """Frames that arrived but will not be delivered."""
-        return (
-            self.malformed + self.oversize + self.dropped + self.duplicate + self.out_of_order
-            + self.outlier
-        )  # fmt: skip
-
-    def as_dict(self) -> dict[str, int]:
-        return asdict(self)
-
-    def copy(self) -> SourceStats:
-        return replace(self)
-
-
-class RateLimitedLog:
-    """Log at most one message per ``key`` every ``interval`` seconds.
-
-    The next message that gets through says how many were suppressed in between, so the
-    log shows that a problem goes on without repeating it thousands of times a second.
-    """
-
-    def __init__(self, logger: logging.Logger, interval: float = 2.0) -> None:
-        self.logger = logger
-        self.interval = interval
-        self._last: dict[str, float] = {}
-        self._suppressed: dict[str, int] = {}
-
-    def __call__(self, key: str, level: int, msg: str, *args: Any) -> None:
-        now = time.monotonic()
-        last = self._last.get(key)
-        if last is not None and now - last < self.interval:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return
-        self._last[key] = now
-        n = self._suppressed.pop(key, 0)
-        if n:
-            msg += " (%d more like this in the last %.0f s)"
-            args = (*args, n, now - last if last is not None else 0.0)
-        self.logger.log(level, msg, *args)
+__all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]  # (the last two re-exported)
 
 
 _NEW, _OPEN, _CLOSING, _CLOSED = "new", "open", "closing", "closed"
@@ -479,32 +389,3 @@ def _peer(peer: object) -> str:
     if isinstance(peer, tuple) and len(peer) >= 2:
         return f"{peer[0]}:{peer[1]}"
     return str(peer)
-
-
-class PayloadSource(QueueSource):
-    """A queue source whose messages carry :mod:`streamrec.live.codecs.frames` payloads (MQTT,
-    NATS): subclasses set ``markers``, ``payload`` (``auto``, ``binary``, ``json``) and
-    ``_index`` (marker name -> column)."""
-
-    markers: tuple[str, ...]
-    payload: str
-    _index: dict[str, int]
-
-    def _decode(
-        self, data: bytes | bytearray, where: object, session: str, received: float
-    ) -> DecodedPayload | None:
-        """``data`` as a frame of ``session``; None where it is oversize or malformed
-        (counted and logged, naming ``where`` it came from). Unknown markers are counted."""
-        if self._oversize(len(data), where):
-            return None
-        try:
-            decoded = decode_payload(
-                bytes(data), self.payload, self.markers, session=session, received=received,
-                index=self._index,
-            )  # fmt: skip
-        except FrameDecodeError as exc:
-            self._malformed(str(exc), where, len(data))
-            return None
-        if decoded.unknown:
-            self._unknown_markers(decoded.unknown, session)
-        return decoded

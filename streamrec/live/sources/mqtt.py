@@ -51,7 +51,9 @@ from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from streamrec.live.mqtt_connection import GaveUp, Reconnect
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
-from streamrec.live.sources.base import TRACKED_SESSIONS, PayloadSource, SourceStats
+from streamrec.live.sources.base import TRACKED_SESSIONS
+from streamrec.live.sources.payload import PayloadSource
+from streamrec.live.sources.stats import SourceStats
 
 __all__ = ["MqttSource", "MqttSourceStats"]
 

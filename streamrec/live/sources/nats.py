@@ -46,8 +46,8 @@ from streamrec.live.fleet import (
     check_group,
 )
 from streamrec.live.sessions import session_problem
-from streamrec.live.sources.base import PayloadSource
 from streamrec.live.sources.handover import Handover
+from streamrec.live.sources.payload import PayloadSource
 
 __all__ = ["NatsSource"]
 

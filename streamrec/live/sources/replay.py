@@ -22,7 +22,7 @@ from streamrec.events import Frame
 from streamrec.formats import read_recording
 from streamrec.live.codecs.osc import DEFAULT_SESSION
 from streamrec.live.lifecycle import Lifecycle
-from streamrec.live.sources.base import SourceStats
+from streamrec.live.sources.stats import SourceStats
 from streamrec.recording import Recording
 
 __all__ = ["ReplaySource"]
