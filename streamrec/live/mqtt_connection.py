@@ -20,9 +20,37 @@ from dataclasses import dataclass
 
 import aiomqtt
 
+from streamrec.errors import ConfigError
 from streamrec.live.mqtt_security import fatal_connect_error
 
-__all__ = ["GaveUp", "Reconnect"]
+__all__ = ["GaveUp", "Reconnect", "check_connection_options"]
+
+
+def check_connection_options(
+    *,
+    port: object,
+    client_id: str | None,
+    reconnect_interval: float,
+    max_reconnect_interval: float,
+    keepalive: int,
+    timeout: float,
+    connect_timeout: float | None,
+) -> None:
+    """The connection options the source and the sink share, or :class:`ConfigError`
+    naming the one that is wrong."""
+    if not isinstance(port, int) or not 0 < port < 65536:
+        raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
+    if client_id is not None and not client_id:
+        raise ConfigError("client_id must be None or a non-empty string")
+    if not 0 < reconnect_interval <= max_reconnect_interval:
+        raise ConfigError(
+            "need 0 < reconnect_interval <= max_reconnect_interval, got "
+            f"{reconnect_interval!r} and {max_reconnect_interval!r}"
+        )
+    if keepalive < 1 or timeout <= 0:
+        raise ConfigError(f"need keepalive >= 1 and timeout > 0, got {keepalive!r}, {timeout!r}")
+    if connect_timeout is not None and not connect_timeout > 0:
+        raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
 
 
 class GaveUp(Exception):

@@ -30,24 +30,28 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import math
 import os
 import secrets
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import aiomqtt
 
 from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
 from streamrec.live.logs import RateLimitedLog
-from streamrec.live.mqtt_connection import GaveUp, Reconnect
+from streamrec.live.mqtt_connection import GaveUp, Reconnect, check_connection_options
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
-from streamrec.live.sinks.base import Event, Sink, SinkStats, event_json
+from streamrec.live.sinks.base import Event, Sink, event_json
+from streamrec.live.sinks.mqtt_messages import (
+    MqttSinkStats,
+    check_topic_level,
+    compact_json,
+    package_version,
+)
 
 __all__ = ["MqttSink", "MqttSinkStats"]
 
@@ -55,41 +59,6 @@ log = logging.getLogger(__name__)
 
 #: Events refused because the queue was full are logged at most once per this many seconds.
 _LOG_EVERY = 5.0
-
-
-@dataclass
-class MqttSinkStats(SinkStats):
-    """What an :class:`MqttSink` did with the events it was given.
-
-    ``sent``: published and acknowledged by the broker (PUBACK); ``failed``: events
-    ``send`` could not encode; ``dropped``: refused by ``send`` because the queue was full;
-    ``unsent``: accepted but still queued when the sink closed (the broker stayed away);
-    ``reconnects``: successful connections after the first; ``connect_failures``:
-    connection attempts that failed and connections that dropped.
-    """
-
-    reconnects: int = 0
-    connect_failures: int = 0
-
-
-def _version() -> str:
-    from streamrec import __version__  # at call time: the package root may import the sinks
-
-    return __version__
-
-
-def check_topic_level(name: object, what: str = "session") -> str:
-    """``name`` if it is usable as one MQTT topic level, else :class:`InputError`."""
-    if not isinstance(name, str) or not name or any(c in name for c in "/+#\0"):
-        raise InputError(
-            f"{what} must be a non-empty MQTT topic level without '/', '+', '#' or NUL, "
-            f"got {name!r}"
-        )
-    return name
-
-
-def _compact(obj: dict[str, Any]) -> str:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False)
 
 
 class MqttSink(Sink):
@@ -162,25 +131,16 @@ class MqttSink(Sink):
         self.timeout = timeout
         self.close_timeout = close_timeout
         self.security = security or MqttSecurity()
-        if connect_timeout is not None and not connect_timeout > 0:
-            raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
+        check_connection_options(
+            port=port, client_id=client_id, reconnect_interval=reconnect_interval,
+            max_reconnect_interval=max_reconnect_interval, keepalive=keepalive,
+            timeout=timeout, connect_timeout=connect_timeout,
+        )  # fmt: skip
         self.connect_timeout = connect_timeout
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be a positive integer, got {queue_size!r}")
-        if not 0 < reconnect_interval <= max_reconnect_interval:
-            raise ConfigError(
-                "need 0 < reconnect_interval <= max_reconnect_interval, got "
-                f"{reconnect_interval!r} and {max_reconnect_interval!r}"
-            )
-        if keepalive < 1 or timeout <= 0 or close_timeout < 0:
-            raise ConfigError(
-                f"need keepalive >= 1, timeout > 0, close_timeout >= 0; got {keepalive!r}, "
-                f"{timeout!r}, {close_timeout!r}"
-            )
-        if client_id is not None and not client_id:
-            raise ConfigError("client_id must be None or a non-empty string")
+        if close_timeout < 0:
+            raise ConfigError(f"close_timeout must be >= 0 s, got {close_timeout!r}")
         for level in topic_prefix.split("/"):
             try:
                 check_topic_level(level, "topic_prefix level")
@@ -244,7 +204,7 @@ class MqttSink(Sink):
         try:
             obj = event_json(event, self.symbol_names)
             topic = self.topic(str(obj.get("type")), session)
-            payload = _compact(obj)
+            payload = compact_json(obj)
         except (InputError, TypeError, ValueError) as exc:
             self._stats.failed += 1
             if isinstance(exc, InputError):
@@ -341,12 +301,12 @@ class MqttSink(Sink):
             "started": self._started,
             "pid": os.getpid(),
             "client_id": self._identifier,
-            "version": _version(),
+            "version": package_version(),
             "events": self._stats.as_dict(),
         }
         if self._losses:
             obj["losses"] = self._losses
-        return _compact(obj)
+        return compact_json(obj)
 
     async def _run(self) -> None:
         name = f"MQTT sink to {self.host}:{self.port}"

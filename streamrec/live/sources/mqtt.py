@@ -48,7 +48,7 @@ from paho.mqtt.reasoncodes import ReasonCode
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
-from streamrec.live.mqtt_connection import GaveUp, Reconnect
+from streamrec.live.mqtt_connection import GaveUp, Reconnect, check_connection_options
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import TRACKED_SESSIONS
@@ -161,8 +161,11 @@ class MqttSource(PayloadSource):
             queue_size, logger=log, max_gap=max_gap, back_gap=back_gap, max_payload=max_payload
         )
         self.security = security or MqttSecurity()
-        if connect_timeout is not None and not connect_timeout > 0:
-            raise ConfigError(f"connect_timeout must be None or > 0 s, got {connect_timeout!r}")
+        check_connection_options(
+            port=port, client_id=client_id, reconnect_interval=reconnect_interval,
+            max_reconnect_interval=max_reconnect_interval, keepalive=keepalive,
+            timeout=timeout, connect_timeout=connect_timeout,
+        )  # fmt: skip
         self.connect_timeout = connect_timeout
         self.markers = tuple(markers)
         self.host = host
@@ -181,25 +184,12 @@ class MqttSource(PayloadSource):
             raise ConfigError(f"markers must be distinct, got {markers!r}")
         if payload not in _PAYLOADS:
             raise ConfigError(f"payload must be one of {_PAYLOADS}, got {payload!r}")
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
         try:
             aiomqtt.Wildcard(topic)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"topic must be an MQTT topic filter, got {topic!r}: {exc}") from None
-        if not 0 < reconnect_interval <= max_reconnect_interval:
-            raise ConfigError(
-                "need 0 < reconnect_interval <= max_reconnect_interval, got "
-                f"{reconnect_interval!r} and {max_reconnect_interval!r}"
-            )
         if qos not in (0, 1, 2):
             raise ConfigError(f"qos must be 0, 1 or 2, got {qos!r}")
-        if keepalive < 1 or timeout <= 0:
-            raise ConfigError(
-                f"need keepalive >= 1 and timeout > 0, got {keepalive!r}, {timeout!r}"
-            )
-        if client_id is not None and not client_id:
-            raise ConfigError("client_id must be None or a non-empty string")
         levels = topic.split("/")
         self._session_level = levels.index("+") if "+" in levels else None
         self._index = {m: i for i, m in enumerate(self.markers)}
