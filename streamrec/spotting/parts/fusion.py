@@ -65,11 +65,13 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from streamrec.errors import ConfigError, InputError
+from streamrec.errors import InputError
 from streamrec.events import Detection
+from streamrec.spotting.parts.fusion_options import BODY, check_fusion_options
+from streamrec.spotting.parts.spans import overlap, weighted_median
 
-#: ``part`` of the events :class:`Fusion` emits.
-BODY = "body"
+__all__ = ["BODY", "Fusion", "fuse", "overlap", "weighted_median"]
+
 
 _STAT_KEYS = (
     "detections",
@@ -81,35 +83,6 @@ _STAT_KEYS = (
     "winning_votes",
     "outvoted_votes",
 )
-
-
-def overlap(a_start: float, a_end: float, b_start: float, b_end: float) -> float:
-    """Intersection of ``[a_start, a_end]`` and ``[b_start, b_end]`` over the shorter length.
-
-    A zero-length span gives 1 if it lies inside the other span (ends included), else 0.
-    """
-    la, lb = a_end - a_start, b_end - b_start
-    if la <= 0 or lb <= 0:
-        if la <= 0:
-            return 1.0 if b_start <= a_start <= b_end else 0.0
-        return 1.0 if a_start <= b_start <= a_end else 0.0
-    inter = min(a_end, b_end) - max(a_start, b_start)
-    return max(0.0, inter) / min(la, lb)
-
-
-def weighted_median(values: Sequence[float], weights: Sequence[float]) -> float:
-    """Weighted median as defined in the module docstring (weights >= 0, not all 0)."""
-    order = sorted(range(len(values)), key=lambda i: (values[i], i))
-    total = math.fsum(weights)
-    half = total / 2.0
-    cum = 0.0
-    for k, i in enumerate(order):
-        cum += weights[i]
-        if math.isclose(cum, half, rel_tol=1e-12, abs_tol=0.0) and k + 1 < len(order):
-            return (values[i] + values[order[k + 1]]) / 2.0
-        if cum > half:
-            return values[i]
-    return values[order[-1]]
 
 
 @dataclass
@@ -161,65 +134,18 @@ class Fusion:
         self.weights = dict(weights) if weights is not None else None
         self.min_overlap = min_overlap
         self.late_s = late_s
-        if not self.parts:
-            raise ConfigError("fusion needs at least one body part")
-        if len(set(self.parts)) != len(self.parts):
-            dupes = sorted({p for p in self.parts if self.parts.count(p) > 1})
-            raise ConfigError(f"fusion parts must be distinct; repeated: {dupes}")
-        if BODY in self.parts:
-            raise ConfigError(f"{BODY!r} is the part of fused events, not an input part")
-        self._need = self._required_parts(min_parts, len(self.parts))
-        for label, act in self.active_parts.items():
-            unknown = sorted(set(act) - set(self.parts))
-            if unknown or not act:
-                raise ConfigError(
-                    f"fusion active_parts[{label!r}] must be a non-empty subset of the parts, "
-                    f"got {list(act)}"
-                )
-        if not _is_number(intrusion_weight) or not intrusion_weight >= 0:
-            raise ConfigError(f"fusion intrusion_weight must be >= 0, got {intrusion_weight!r}")
-        n_parts = len(self.parts)
-        for label, need in self.min_parts_by_label.items():
-            if isinstance(need, bool) or not isinstance(need, int) or not 1 <= need <= n_parts:
-                raise ConfigError(
-                    f"fusion min_parts_by_label[{label!r}] must be an int between 1 and "
-                    f"{len(self.parts)}, got {need!r}"
-                )
-        for name, value in (("window_s", window_s), ("late_s", late_s)):
-            if not _is_number(value) or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"fusion {name} must be a finite number >= 0, got {value!r}")
-        if not _is_number(min_overlap) or not 0 < min_overlap <= 1:
-            raise ConfigError(f"fusion min_overlap must be in (0, 1], got {min_overlap!r}")
-        self._w = {p: 1.0 for p in self.parts}
-        if self.weights is not None:
-            unknown = sorted(set(self.weights) - set(self.parts))
-            if unknown:
-                raise ConfigError(
-                    f"fusion weights name parts {unknown} that are not among {list(self.parts)}"
-                )
-            for p, w in self.weights.items():
-                if not _is_number(w) or not math.isfinite(w) or w <= 0:
-                    raise ConfigError(
-                        f"fusion weight of part {p!r} must be a finite number > 0, got {w!r}"
-                    )
-                self._w[p] = float(w)
+        self._need, self._w = check_fusion_options(
+            self.parts,
+            min_parts=min_parts,
+            window_s=window_s,
+            weights=self.weights,
+            min_overlap=min_overlap,
+            late_s=late_s,
+            min_parts_by_label=self.min_parts_by_label,
+            active_parts=self.active_parts,
+            intrusion_weight=intrusion_weight,
+        )
         self.reset()
-
-    @staticmethod
-    def _required_parts(min_parts: int | float, n: int) -> int:
-        if isinstance(min_parts, bool) or not _is_number(min_parts):
-            raise ConfigError(f"fusion min_parts must be an int or a fraction, got {min_parts!r}")
-        if isinstance(min_parts, int):
-            if not 1 <= min_parts <= n:
-                raise ConfigError(
-                    f"fusion min_parts must be between 1 and the {n} parts, got {min_parts}"
-                )
-            return min_parts
-        if not (math.isfinite(min_parts) and 0 < min_parts <= 1):
-            raise ConfigError(
-                f"fusion min_parts as a fraction of the parts must be in (0, 1], got {min_parts}"
-            )
-        return max(1, math.ceil(min_parts * n - 1e-9))
 
     def reset(self) -> None:
         """Forget everything: the next detection starts a new stream."""
@@ -463,7 +389,3 @@ def fuse(
         out.extend(fusion.update(d))
     out.extend(fusion.flush())
     return out
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
