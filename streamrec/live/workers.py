@@ -35,7 +35,7 @@ from typing import Any
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.live.pipeline import PipelineStats, SessionStats
-from streamrec.live.sources.base import SourceStats
+from streamrec.live.sources.stats import SourceStats
 
 __all__ = ["free_udp_port", "merge_stats", "run_workers"]
 

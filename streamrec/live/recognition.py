@@ -1,0 +1,346 @@
+"""The pipeline's work on each session's frames: checked, fed to the session's recognizer
+(created on its first frame, evicted beyond ``max_sessions``), its events to the sink queues."""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import is_dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from streamrec.errors import InputError
+from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
+from streamrec.limits import MAX_COORDINATE_M, is_new_take
+from streamrec.live.logs import RateLimitedLog
+from streamrec.live.stats import PipelineStats, SessionStats
+from streamrec.model import Model
+from streamrec.recognizer import Event, Recognizer
+
+# (the pipeline's logger: its messages come from streamrec.live.pipeline, as before)
+log = logging.getLogger("streamrec.live.pipeline")
+
+
+class _Session:
+    __slots__ = ("last_time", "received", "recognizer", "stats")
+
+    def __init__(self, recognizer: Recognizer, stats: SessionStats) -> None:
+        self.recognizer = recognizer
+        self.stats = stats
+        self.last_time = -math.inf
+        self.received = time.perf_counter()  # receipt of its last frame
+
+
+_Item = tuple[str, Event, float | None]  # session, event, receipt of its frame (None: flush)
+
+
+class _Recognition:
+    """The per-session part of :class:`~streamrec.live.pipeline._Pipeline`, which sets
+    these attributes."""
+
+    model: Model
+    recognizer_options: dict[str, Any]
+    stats: PipelineStats
+    max_sessions: int
+    max_lag: float | None
+    max_gap: float
+    back_gap: float
+    _n_markers: int
+    _live: dict[str, _Session]
+    _reported: dict[str, float]
+    _queues: list[asyncio.Queue[_Item | None]]
+    _recorders: list[Callable[[str, Sequence[Frame]], object]]
+    _log: RateLimitedLog
+    _arrival: float
+    _run: str
+
+    # -- work -------------------------------------------------------------------------
+
+    def _session(
+        self, name: str, items: list[_Item], batch_last: dict[str, int] | None = None
+    ) -> _Session:
+        """The live session ``name``, now the most recently active; a new one (with a new
+        recognizer) evicts the least recently active beyond ``max_sessions``, its pending
+        decisions flushed into ``items`` first. Within a batch, recency is the batch's
+        order: a session with frames in it (``batch_last``: its last frame's index) goes
+        only after every other, the one whose last frame came first first."""
+        s = self._live.pop(name, None)
+        if s is None:
+            if len(self._live) >= self.max_sessions:
+                self._evict(self._least_recent(batch_last or {}), items)
+            stats = self.stats.sessions.get(name)
+            if stats is None:
+                stats = self._new_stats(name)
+            stats.recognizers += 1
+            recognizer = Recognizer(self.model, **self.recognizer_options)
+            s = _Session(recognizer, stats)
+            log.info("session %r: new recognizer", name)
+        self._live[name] = s
+        return s
+
+    def _least_recent(self, batch_last: dict[str, int]) -> str:
+        for other in self._live:
+            if other not in batch_last:
+                return other
+        return min(self._live, key=lambda other: batch_last[other])
+
+    def _new_stats(self, name: str) -> SessionStats:
+        book = self.stats.sessions
+        if len(book) >= 4 * self.max_sessions:  # forget the oldest ended session's counters
+            old = next((n for n in book if n not in self._live), None)
+            if old is not None:
+                del book[old]
+        stats = book[name] = SessionStats()
+        return stats
+
+    def _evict(self, name: str, items: list[_Item]) -> None:
+        s = self._live.pop(name)
+        flushed = s.recognizer.flush()
+        kept = [e for e in flushed if not self._suppressed(name, e)]
+        self.stats.suppressed += len(flushed) - len(kept)  # (as _emit would count them)
+        items.extend((name, e, None) for e in kept)
+        self._reported.pop(name, None)
+        self.stats.evicted += 1
+        self._log(
+            "evicted",
+            logging.WARNING,
+            "%d sessions live, the most allowed (max_sessions): flushed and evicted the "
+            "least recently active, %r (%d evicted so far)",
+            self.max_sessions,
+            name,
+            self.stats.evicted,
+        )
+
+    def _check(self, last_time: float, frame: Frame) -> str | None:
+        """Why ``frame`` cannot go to the session's recognizer (whose last frame was at
+        ``last_time``), or None. Checked here so that a bad frame never reaches (and
+        half-updates) the recognizer's state, nor makes a session."""
+        pos = frame.positions
+        if not isinstance(pos, np.ndarray) or pos.shape != (self._n_markers, 3):
+            shape = getattr(pos, "shape", type(pos).__name__)
+            return f"positions of shape {shape}, expected ({self._n_markers}, 3)"
+        if not math.isfinite(frame.time):
+            return f"time {frame.time!r} is not finite"
+        late = frame.time <= last_time
+        if late and not is_new_take(last_time, frame.time, self.max_gap, self.back_gap):
+            return f"time {frame.time:.6f} s does not increase (last {last_time:.6f} s)"
+        if (np.abs(pos) > MAX_COORDINATE_M).any():  # (NaN compares False: missing is fine)
+            return f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
+        return None
+
+    def _reject(self, s: _Session | None, session: str, frames: Sequence[Frame], why: str) -> None:
+        if s is not None:
+            s.stats.rejected += len(frames)
+        self.stats.rejected += len(frames)
+        self._log(
+            "rejected",
+            logging.WARNING,
+            "session %r: skipped %d frame(s) the recognizer cannot take: %s (%d so far)",
+            session,
+            len(frames),
+            why,
+            self.stats.rejected,
+        )
+
+    async def _process_with_take_ends(self, batch: list[Frame]) -> None:
+        """:meth:`_process` the frames between the markers, in order; at the marker of an
+        ended take, its session's recognizer is flushed (its events out now); at a
+        handover marker, :meth:`_handover`."""
+        if self.max_lag is not None:
+            batch = self._shed(batch)
+        start = 0
+        for i, frame in enumerate(batch):
+            if frame.is_marker:
+                if i > start:
+                    await self._process(batch[start:i])
+                start = i + 1
+                if frame.handover:
+                    self._handover(frame)
+                    continue
+                self.stats.takes_ended += 1
+                if frame.session in self._live:
+                    log.info("session %r: %s: flushing its recognizer", frame.session,
+                             frame.end_of_take)  # fmt: skip
+                    await self._flush_session(frame.session)
+        if start < len(batch):
+            await self._process(batch[start:] if start else batch)
+
+    def _handover(self, marker: Frame) -> None:
+        """A fleet's move of ``marker.session``: its recognizer (if any) is dropped
+        unflushed, another worker goes on from its frames (``release``), or this one does
+        from the replayed ones that follow (``takeover``: events of motions ending by
+        ``marker.time``, reported already, are suppressed)."""
+        name = marker.session
+        self._live.pop(name, None)
+        if marker.handover == "release":
+            self.stats.released += 1
+            self._reported.pop(name, None)
+            log.info("session %r: handed to another worker of the fleet", name)
+            return
+        self.stats.taken_over += 1
+        if math.isfinite(marker.time):
+            self._reported[name] = marker.time
+        log.info("session %r: taken over in the fleet (a new recognizer)", name)
+
+    def _suppressed(self, name: str, event: object) -> bool:
+        """Whether ``event`` of taken-over session ``name`` was reported already: a motion
+        ending by the time its last worker had reported, or a candidate / cancel of a
+        motion that began before it."""
+        until = self._reported.get(name)
+        if until is None:
+            return False
+        if isinstance(event, Detection):
+            return event.end <= until + 1e-6
+        if isinstance(event, Candidate | Cancel):
+            return event.start < until
+        return False
+
+    def _shed(self, batch: list[Frame]) -> list[Frame]:
+        """``batch`` without the frames that waited longer than ``max_lag`` (counted per
+        session as ``shed``, logged); take-end markers are always kept."""
+        assert self.max_lag is not None
+        oldest = time.perf_counter() - self.max_lag
+        kept = [f for f in batch if f.is_marker or not 0 < f.received < oldest]
+        if len(kept) == len(batch):
+            return batch
+        for f in batch:
+            if not f.is_marker and 0 < f.received < oldest:
+                self.stats.shed += 1
+                ss = self.stats.sessions.get(f.session)
+                if ss is not None:
+                    ss.shed += 1
+        self._log(
+            "shed",
+            logging.WARNING,
+            "behind by more than max_lag %.3f s: shed %d frames (%d so far)",
+            self.max_lag,
+            len(batch) - len(kept),
+            self.stats.shed,
+        )
+        return kept
+
+    async def _process(self, batch: list[Frame]) -> None:
+        self.stats.max_batch = max(self.stats.max_batch, len(batch))
+        groups: dict[str, list[Frame]] = {}
+        batch_last: dict[str, int] = {}
+        for i, frame in enumerate(batch):
+            groups.setdefault(frame.session, []).append(frame)
+            batch_last[frame.session] = i
+        items: list[_Item] = []
+        for name, frames in groups.items():
+            known = self._live.get(name)
+            last = -math.inf if known is None else known.last_time
+            good: list[Frame] = []
+            for frame in frames:
+                why = self._check(last, frame)
+                if why is None:
+                    good.append(frame)
+                    last = frame.time
+                else:
+                    self._reject(known, name, (frame,), why)
+            if not good:  # (frames that cannot be taken make no session, evict none)
+                continue
+            s = self._session(name, items, batch_last)
+            s.last_time = last
+            rec = s.recognizer
+            first = rec.n_frames
+            restarts = rec.restarts
+            t0 = time.perf_counter()
+            try:
+                if len(good) == 1:
+                    events = rec.update(good[0].positions, good[0].time)
+                else:
+                    events = rec.update_block(
+                        np.stack([f.positions for f in good]),
+                        np.array([f.time for f in good], dtype=np.float64),
+                    )
+            except InputError as exc:
+                self._reject(s, name, good, str(exc))
+                continue
+            finally:
+                self.stats.busy += time.perf_counter() - t0
+            if rec.restarts != restarts:
+                self._restarted(s, name, rec.restarts - restarts)
+            s.received = good[-1].received or time.perf_counter()
+            self._arrival = max(self._arrival, s.received)
+            s.stats.frames += len(good)
+            self.stats.frames += len(good)
+            for record in self._recorders:
+                record(name, good)
+            if events:
+                times = [f.time for f in good]
+                for event in events:
+                    k = _origin(event, first, times)
+                    items.append((name, event, good[k].received or None))
+            # each session's events out as soon as decided, not after the whole batch
+            if items:
+                await self._emit(items)
+                items = []
+            done = time.perf_counter()
+            hist = self.stats.latency
+            for frame in good:
+                if frame.received > 0:
+                    hist.add(done - frame.received)
+        if items:  # (an eviction's flushed events, where the session's frames were refused)
+            await self._emit(items)
+
+    def _restarted(self, s: _Session, session: str, n: int) -> None:
+        self._reported.pop(session, None)
+        s.stats.restarts += n
+        self.stats.restarts += n
+        self._log(
+            "restart",
+            logging.INFO,
+            "session %r: its clock jumped more than %.3g s: a new stream (%d so far)",
+            session,
+            self.max_gap,
+            self.stats.restarts,
+        )
+
+    async def _flush_session(self, name: str) -> None:
+        s = self._live.pop(name)
+        events = s.recognizer.flush()
+        await self._emit([(name, e, None) for e in events])
+        self._reported.pop(name, None)  # (its next take starts its clock afresh)
+
+    async def _emit(self, items: list[_Item]) -> None:
+        st = self.stats
+        for name, event, received in items:
+            if self._reported and self._suppressed(name, event):
+                st.suppressed += 1
+                continue
+            st.events += 1
+            if is_dataclass(event) and hasattr(event, "id"):
+                event = replace(event, id=f"{self._run}-{st.events}")
+            item = (name, event, received)
+            # (an evicted session's counters may be forgotten already: a throwaway then)
+            ss = st.sessions.get(name) or SessionStats()
+            if isinstance(event, Detection):
+                st.motions += 1
+                ss.motions += 1
+                ss.last_motion = event
+                st.last_motion = (name, event)
+            elif isinstance(event, Symbol):
+                st.segments += 1
+                ss.segments += 1
+            for queue in self._queues:
+                try:
+                    queue.put_nowait(item)
+                except asyncio.QueueFull:  # a slow sink: wait for it (back-pressure)
+                    await queue.put(item)
+
+
+def _origin(event: Event, first: int, times: list[float]) -> int:
+    """Index within the block of the frame at which ``event`` was decided."""
+    if isinstance(event, Symbol):
+        i = event.decided_at - first
+    elif isinstance(event, Detection):
+        i = bisect.bisect_left(times, event.decided_at)
+    else:  # pragma: no cover - the recognizer emits nothing else
+        i = len(times) - 1
+    return min(max(i, 0), len(times) - 1)
