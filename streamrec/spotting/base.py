@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -67,6 +67,31 @@ class FrameTimes:
             return float(self.times[i])
         j = self.prev.size + i
         return float(self.prev[j]) if j >= 0 else -math.inf
+
+
+def visit_due(
+    lo: int,
+    hi: int,
+    symbols: Sequence[Symbol],
+    next_due: Callable[[], int],
+    step: Callable[[int, Sequence[Symbol], int, list[Event]], int],
+) -> list[Event]:
+    """Run ``step(frame, symbols, k, events)`` over frames ``lo..hi-1`` only where
+    something happens: a symbol is decided (its ``decided_at``, in order) or the method's
+    ``next_due()`` frame comes; ``step`` consumes the symbols decided by its frame and
+    returns the index of the next one."""
+    events: list[Event] = []
+    k = 0
+    f = lo
+    while True:
+        nxt = next_due()
+        if k < len(symbols):
+            nxt = min(nxt, symbols[k].decided_at)
+        if nxt >= hi:
+            return events
+        f = max(f, nxt)
+        k = step(f, symbols, k, events)
+        f += 1
 
 
 class SoundEvents:

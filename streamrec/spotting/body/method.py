@@ -18,7 +18,7 @@ import numpy as np
 from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
-from streamrec.spotting.base import Event, FrameTimes, SoundEvents, SpottingMethod
+from streamrec.spotting.base import Event, FrameTimes, SoundEvents, SpottingMethod, visit_due
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodySpotter
 from streamrec.stages.body_frame import BodyFrame
@@ -182,18 +182,7 @@ class BodyMethod(SpottingMethod):
         """Visit the block's frames where a symbol arrives or a step falls due."""
         lo = self._times.t0
         hi = lo + times.size
-        events: list[Event] = []
-        k = 0
-        f = lo
-        while True:
-            nxt = self._next_due()
-            if k < len(symbols):
-                nxt = min(nxt, symbols[k].decided_at)
-            if nxt >= hi:
-                return events
-            f = max(f, nxt)
-            k = self._step(f, symbols, k, events)
-            f += 1
+        return visit_due(lo, hi, symbols, self._next_due, self._step)
 
     def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
         events: list[Event] = []

@@ -16,7 +16,7 @@ import numpy as np
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Symbol
 from streamrec.model import Model
-from streamrec.spotting.base import Event, FrameTimes, SpottingMethod
+from streamrec.spotting.base import Event, FrameTimes, SpottingMethod, visit_due
 from streamrec.spotting.parts.fusion import Fusion
 from streamrec.spotting.parts.spotter import Reference, Spotter
 
@@ -80,18 +80,7 @@ class PartsMethod(SpottingMethod):
         decided at its ``decided_at`` frame, in order)."""
         lo = self._times.t0
         hi = lo + times.size
-        events: list[Event] = []
-        k = 0
-        f = lo
-        while True:
-            nxt = self._next_due()
-            if k < len(symbols):
-                nxt = min(nxt, symbols[k].decided_at)
-            if nxt >= hi:
-                return events
-            f = max(f, nxt)
-            k = self._step(f, symbols, k, events)
-            f += 1
+        return visit_due(lo, hi, symbols, self._next_due, self._step)
 
     def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
         events: list[Event] = []
