@@ -236,21 +236,21 @@ class Model:
             if meta.get("body_references"):
                 states, offsets = files["body_states"], files["body_offsets"]
                 if len(offsets) != len(meta["body_references"]) + 1 or tables is None:
-                    raise ValueError("body reference arrays do not match the metadata")
+                    raise ModelError("body reference arrays do not match the metadata")
                 _check_offsets("body", offsets, len(states))
                 for i, r in enumerate(meta["body_references"]):
                     seq = np.ascontiguousarray(states[offsets[i] : offsets[i + 1]], np.int64)
                     if seq.ndim != 2 or seq.shape[0] == 0 or seq.shape[1] != len(parts):
-                        raise ValueError(f"body reference {i} has states of shape {seq.shape}")
+                        raise ModelError(f"body reference {i} has states of shape {seq.shape}")
                     if seq.min() < 0 or seq.max() >= tables.shape[1]:
-                        raise ValueError(f"body reference {i} holds symbols outside the tables")
+                        raise ModelError(f"body reference {i} holds symbols outside the tables")
                     body_refs.append(
                         BodyReference(r["label"], seq, float(r["threshold"]), r.get("source", ""))
                     )
                 rest = tables.shape[1] - 1  # every codebook symbol must have a table row
                 for part, book in codebooks.items():
                     if book.n_clusters > rest:
-                        raise ValueError(
+                        raise ModelError(
                             f"codebook {part!r} has {book.n_clusters} symbols but the body "
                             f"tables only {rest}"
                         )
@@ -260,13 +260,13 @@ class Model:
             if meta.get("pose_references"):
                 poses, offsets = files["pose_states"], files["pose_offsets"]
                 if len(offsets) != len(meta["pose_references"]) + 1:
-                    raise ValueError("pose reference arrays do not match the metadata")
+                    raise ModelError("pose reference arrays do not match the metadata")
                 _check_offsets("pose", offsets, len(poses))
                 mean = np.asarray(files["pose_mean"], np.float64)
                 basis = np.asarray(files["pose_basis"], np.float64)
                 full = 6 * len(pose.get("parts", ()))
                 if mean.shape != (full,) or basis.ndim != 2 or basis.shape[0] != full:
-                    raise ValueError(
+                    raise ModelError(
                         f"pose projection has shapes {mean.shape}, {basis.shape} for {full} values"
                     )
                 projection = (mean, basis)
@@ -274,14 +274,14 @@ class Model:
                 for i, r in enumerate(meta["pose_references"]):
                     seq = np.ascontiguousarray(poses[offsets[i] : offsets[i + 1]], np.float64)
                     if seq.ndim != 2 or seq.shape[0] == 0 or seq.shape[1] != dims:
-                        raise ValueError(
+                        raise ModelError(
                             f"pose reference {i} has shape {seq.shape}, want (N, {dims})"
                         )
                     if not np.all(np.isfinite(seq)):
-                        raise ValueError(f"pose reference {i} holds NaN or infinite values")
+                        raise ModelError(f"pose reference {i} holds NaN or infinite values")
                     share = float(r.get("moving", 1.0))
                     if not 0.0 <= share <= 1.0:
-                        raise ValueError(f"pose reference {i} has a moving share of {share}")
+                        raise ModelError(f"pose reference {i} has a moving share of {share}")
                     pose_refs.append(
                         BodyReference(
                             r["label"],
@@ -330,7 +330,7 @@ def _check_offsets(kind: str, offsets: np.ndarray, n: int) -> None:
         or offsets[-1] != n
         or np.any(np.diff(offsets) < 1)
     ):
-        raise ValueError(f"{kind} reference offsets do not index its {n} states")
+        raise ModelError(f"{kind} reference offsets do not index its {n} states")
 
 
 def check_model(m: Model) -> None:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from streamrec.errors import ConfigError, InputError
+from streamrec.errors import ConfigError, InputError, ModelError
 from streamrec.events import Segment, Symbol
 from streamrec.kernels.segment_ops import max_extent, resample_into
 from streamrec.stages.distance import DtwOptions, SegmentIndex
@@ -144,19 +144,19 @@ class Codebook:
         data, offsets = arrays["data"], arrays["offsets"]
         cluster, sizes = arrays["cluster"], arrays["sizes"]
         if cluster.ndim != 1 or sizes.ndim != 1 or offsets.shape != (len(cluster) + 1,):
-            raise ValueError(
+            raise ModelError(
                 f"codebook {part!r}: {len(cluster)} members but {offsets.shape[0]} offsets"
             )
         if data.ndim != 2 or data.shape[1] != 3 or not np.all(np.isfinite(data)):
-            raise ValueError(f"codebook {part!r}: member data of shape {data.shape}, want (N, 3)")
+            raise ModelError(f"codebook {part!r}: member data of shape {data.shape}, want (N, 3)")
         if len(offsets) and (offsets[0] != 0 or offsets[-1] != len(data)):
-            raise ValueError(f"codebook {part!r}: offsets do not span its {len(data)} points")
+            raise ModelError(f"codebook {part!r}: offsets do not span its {len(data)} points")
         if np.any(np.diff(offsets) < 1):
-            raise ValueError(f"codebook {part!r}: a member with no points (offsets not increasing)")
+            raise ModelError(f"codebook {part!r}: a member with no points (offsets not increasing)")
         if len(cluster) and (cluster.min() < 0 or cluster.max() >= len(sizes)):
-            raise ValueError(f"codebook {part!r}: member symbols outside 0..{len(sizes) - 1}")
+            raise ModelError(f"codebook {part!r}: member symbols outside 0..{len(sizes) - 1}")
         if np.any(sizes < 0):
-            raise ValueError(f"codebook {part!r}: negative cluster sizes")
+            raise ModelError(f"codebook {part!r}: negative cluster sizes")
         for i, symbol in enumerate(arrays["cluster"].tolist()):
             book._index.add(np.ascontiguousarray(data[offsets[i] : offsets[i + 1]]))
             book._cluster.append(int(symbol))
