@@ -84,6 +84,7 @@ MAX_BATCH = 256
 
 
 def _takes_session(sink: object) -> bool:
+    """Whether ``sink.send`` takes the session (every streamrec sink; a user's may not)."""
     try:
         params = inspect.signature(sink.send).parameters  # type: ignore[attr-defined]
     except (TypeError, ValueError):
@@ -244,9 +245,9 @@ class _Pipeline(_Recognition, _Reporting):
                 session, event, received = item
                 try:
                     if with_session:
-                        await sink.send(event, session=session)  # type: ignore[call-arg]
-                    else:
-                        await sink.send(event)
+                        await sink.send(event, session)
+                    else:  # (a user's sink whose send takes the event alone)
+                        await sink.send(event)  # type: ignore[call-arg]
                 except Exception as exc:  # a sink failing must not stop recognition
                     self.stats.sink_failures += 1
                     self._failed[i] += 1

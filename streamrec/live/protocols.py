@@ -24,8 +24,10 @@ class FrameSource(Protocol):
 
 
 class EventSink(Protocol):
-    """What :func:`run_pipeline` needs of a sink: ``send(event[, session])`` and ``aclose()``."""
+    """What :func:`run_pipeline` needs of a sink: ``send(event, session)`` and ``aclose()``
+    (every sink of :mod:`streamrec.live.sinks`). A sink of your own whose ``send`` takes
+    the event alone is given the event alone."""
 
-    def send(self, event: Any, /) -> Awaitable[None]: ...
+    def send(self, event: Any, session: str, /) -> Awaitable[None]: ...
 
     async def aclose(self) -> None: ...

@@ -94,14 +94,15 @@ class Sink(Lifecycle):
             await self._open()
             self._opened = True
 
-    async def send(self, event: Event) -> None:
-        """Write / send one event."""
+    async def send(self, event: Event, session: str = "default") -> None:
+        """Write / send one event of ``session`` (the one interface of every sink; a sink
+        that has no use for the session ignores it)."""
         if self._closed:
             raise StreamrecError(f"{type(self).__name__}: closed; send() after aclose()")
         if not self._opened:
             await self.open()
         try:
-            await self._send(event)
+            await self._send(event, session)
         except Exception:
             self._stats.failed += 1
             raise
@@ -126,7 +127,7 @@ class Sink(Lifecycle):
     async def _open(self) -> None:
         """Acquire the file / socket."""
 
-    async def _send(self, event: Event) -> None:
+    async def _send(self, event: Event, session: str) -> None:
         raise NotImplementedError
 
     async def _close(self) -> None:

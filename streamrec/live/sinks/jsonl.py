@@ -6,10 +6,9 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from streamrec.errors import StreamrecError
-from streamrec.live.codecs.osc import DEFAULT_SESSION
 from streamrec.live.sinks.base import Event, Sink, event_json
 
 __all__ = ["JsonlSink", "SessionJsonlSink"]
@@ -49,10 +48,13 @@ class JsonlSink(Sink):
         except OSError as exc:
             raise StreamrecError(f"{self.path}: cannot write: {exc.strerror or exc}") from exc
 
-    async def _send(self, event: Event) -> None:
+    async def _send(self, event: Event, session: str) -> None:
         assert self._fh is not None
-        self._fh.write(json.dumps(event_json(event, self.symbol_names)) + "\n")
+        self._fh.write(json.dumps(self._line(event, session)) + "\n")
         self._fh.flush()
+
+    def _line(self, event: Event, session: str) -> dict[str, Any]:
+        return event_json(event, self.symbol_names)
 
     async def _close(self) -> None:
         fh, self._fh = self._fh, None
@@ -67,7 +69,7 @@ class JsonlSink(Sink):
 class SessionJsonlSink(JsonlSink):
     """:class:`~streamrec.live.sinks.JsonlSink` whose lines carry the event's ``"session"``."""
 
-    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
+    def _line(self, event: Event, session: str) -> dict[str, Any]:
         obj = event_json(event, self.symbol_names)
         obj["session"] = session
-        await super().send(obj)
+        return obj

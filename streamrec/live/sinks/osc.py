@@ -36,7 +36,7 @@ from typing import Any
 
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
+from streamrec.errors import ConfigError, InputError, SinkError
 from streamrec.events import Cancel, Candidate, Detection, Symbol
 from streamrec.live.codecs.osc import DEFAULT_SESSION, check_address, check_session
 from streamrec.live.logs import RateLimitedLog
@@ -284,6 +284,12 @@ class _UdpSink(Sink):
         self._stats.network_errors = self._sender.errors
         return self._stats
 
+    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
+        if not self.closed and left_out(event, self.events):
+            self._stats.skipped += 1
+            return
+        await super().send(event, session)
+
     async def _open(self) -> None:
         await self._sender.open()
 
@@ -320,13 +326,7 @@ class OscSink(_UdpSink):
     def __repr__(self) -> str:
         return f"OscSink({self.host!r}, {self.port}, session_prefix={self.session_prefix!r})"
 
-    async def send(self, event: Event) -> None:
-        if left_out(event, self.events):
-            self._stats.skipped += 1
-            return
-        await super().send(event)
-
-    async def _send(self, event: Event) -> None:
+    async def _send(self, event: Event, session: str) -> None:
         await self._sender.send(osc_message(event, self._prefix, self.symbol_names,
                                             self.layout, self.label_ids))  # fmt: skip
 
@@ -362,18 +362,7 @@ class SessionOscSink(_UdpSink):
             prefix = self._prefixes[session] = self.prefix + tail
         return prefix
 
-    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
-        if self.closed:
-            raise StreamrecError("SessionOscSink: closed; send() after aclose()")
-        if left_out(event, self.events):
-            self._stats.skipped += 1
-            return
-        await self.open()
-        try:
-            data = osc_message(event, self._prefix(session), self.symbol_names, self.layout,
-                               self.label_ids)  # fmt: skip
-            await self._sender.send(data)
-        except Exception:
-            self._stats.failed += 1
-            raise
-        self._stats.sent += 1
+    async def _send(self, event: Event, session: str) -> None:
+        data = osc_message(event, self._prefix(session), self.symbol_names, self.layout,
+                           self.label_ids)  # fmt: skip
+        await self._sender.send(data)
