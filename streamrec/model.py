@@ -7,14 +7,22 @@ A corrupt, foreign or newer file gives a :class:`ModelError` that says which.
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
-from streamrec.errors import ModelError
+from streamrec.errors import ConfigError, ModelError
+from streamrec.model_options import (
+    BodyMethodOptions,
+    FusionOptions,
+    PoseMethodOptions,
+    SpotterOptions,
+    section,
+)
 from streamrec.skeleton import SkeletonMap
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.stages.body_frame import BodyFrameOptions
@@ -23,11 +31,28 @@ from streamrec.stages.segmenter import SegmenterOptions
 from streamrec.stages.symbolizer import Codebook, SymbolizerOptions
 
 FORMAT = "streamrec-model"
-VERSION = 2
+VERSION = 3
+#: Versions :meth:`Model.load` reads: 2 had untyped sections, and the recognizer filled
+#: the keys a section lacked with the values in :data:`_V2_MISSING`.
+READS = (2, 3)
+#: What the recognizer of version-2 files assumed for a key missing from a section.
+_V2_MISSING: dict[str, dict[str, Any]] = {
+    "pose": {"hold": False, "cover": False, "snap_s": 0.0, "rank": "ratio", "unexplained": 1.0,
+             "min_moving": 0.0, "hold_progress": 0.0, "hold_margin": math.inf,
+             "moving_share": 1.0, "anchor_gap_s": 0.0, "anchor_factor": 1.5,
+             "min_excursion": 0.0, "still_speed": 0.0, "velocity_scale": 0.0, "center": False,
+             "start_offset_s": 0.0, "end_offset_s": 0.0},
+    "body": {"method": "body", "hold": False, "cover": False, "snap_s": 0.0,
+             "start_offset_s": 0.0, "end_offset_s": 0.0},
+    "spotter": {"mode": "spotting", "horizon": 2, "timeout_s": 0.6, "skip_still": False},
+    "fusion": {"window_s": 0.5},  # (Fusion's own default)
+}  # fmt: skip
 
 #: Recognition methods: CDP over body-frame poses, the whole-body spotter over symbol
 #: states, or the paper's per-part spotting + votes.
 METHODS = ("pose", "body", "parts")
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -53,17 +78,17 @@ class Model:
     symbolizer: SymbolizerOptions
     codebooks: dict[str, Codebook]
     references: list[ReferencePattern]
-    spotter: dict[str, Any] = field(default_factory=dict)
-    fusion: dict[str, Any] = field(default_factory=dict)
+    spotter: SpotterOptions = field(default_factory=SpotterOptions)
+    fusion: FusionOptions = field(default_factory=FusionOptions)
     training: dict[str, Any] = field(default_factory=dict)
     #: the whole-body spotter: options (``method`` is the default recognition method),
     #: references and symbol distance tables ``(P, K + 1, K + 1)``, rest symbol ``K``
-    body: dict[str, Any] = field(default_factory=dict)
+    body: BodyMethodOptions = field(default_factory=BodyMethodOptions)
     body_references: list[BodyReference] = field(default_factory=list)
     body_tables: np.ndarray | None = None
     #: the pose method: options (:data:`streamrec.training.pose.POSE_DEFAULTS`, with ``parts``
     #: and the learned offsets) and references of pose vectors ``(N, 6 * len(parts))``
-    pose: dict[str, Any] = field(default_factory=dict)
+    pose: PoseMethodOptions = field(default_factory=PoseMethodOptions)
     pose_references: list[BodyReference] = field(default_factory=list)
     #: the axes pose references are on: ``mean (D,)``, ``basis (D, d)``
     pose_projection: tuple[np.ndarray, np.ndarray] | None = None
@@ -101,14 +126,14 @@ class Model:
     def method(self) -> str:
         """The default recognition method (``body["method"]``), where the model has its
         references; else ``"body"`` or ``"parts"``."""
-        wanted = str(self.body.get("method", "body"))
+        wanted = self.body.method
         if wanted == "pose" and self.pose_references:
             return "pose"
         return "body" if wanted != "parts" and self.body_references else "parts"
 
     @property
     def pose_parts(self) -> tuple[str, ...]:
-        return tuple(self.pose.get("parts", ()))
+        return tuple(self.pose.parts or ())
 
     @property
     def body_rest(self) -> int:
@@ -133,15 +158,15 @@ class Model:
                 "dtw": asdict(self.symbolizer.dtw),
             },
             "references": [{**asdict(r), "symbols": list(r.symbols)} for r in self.references],
-            "spotter": self.spotter,
-            "fusion": self.fusion,
+            "spotter": self.spotter.to_dict(),
+            "fusion": self.fusion.to_dict(),
             "training": self.training,
-            "body": self.body,
+            "body": self.body.to_dict(),
             "body_references": [
                 {"label": r.label, "threshold": r.threshold, "source": r.source}
                 for r in self.body_references
             ],
-            "pose": self.pose,
+            "pose": self.pose.to_dict(),
             "skeleton": self.skeleton,
             "pose_references": [
                 {
@@ -200,10 +225,11 @@ class Model:
             raise ModelError(f"{path}: model metadata is not valid JSON: {exc}") from exc
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise ModelError(f"{path}: not a streamrec model (format {meta.get('format')!r})")
-        if meta.get("version") != VERSION:
+        version = meta.get("version")
+        if version not in READS:
             raise ModelError(
-                f"{path}: model format version {meta.get('version')} is not supported "
-                f"(this streamrec reads version {VERSION})"
+                f"{path}: model format version {version} is not supported "
+                f"(this streamrec reads versions {', '.join(map(str, READS))})"
             )
         try:
             sym = meta["symbolizer"]
@@ -254,7 +280,12 @@ class Model:
                             f"codebook {part!r} has {book.n_clusters} symbols but the body "
                             f"tables only {rest}"
                         )
-            pose = dict(meta.get("pose", {}))
+            missing = _V2_MISSING if version == 2 else {}
+
+            def read(cls: type[T], key: str) -> T:
+                return section(cls, meta.get(key, {}), key, **missing.get(key, {}))
+
+            pose = read(PoseMethodOptions, "pose")
             pose_refs = []
             projection = None
             if meta.get("pose_references"):
@@ -264,7 +295,7 @@ class Model:
                 _check_offsets("pose", offsets, len(poses))
                 mean = np.asarray(files["pose_mean"], np.float64)
                 basis = np.asarray(files["pose_basis"], np.float64)
-                full = 6 * len(pose.get("parts", ()))
+                full = 6 * len(pose.parts or ())
                 if mean.shape != (full,) or basis.ndim != 2 or basis.shape[0] != full:
                     raise ModelError(
                         f"pose projection has shapes {mean.shape}, {basis.shape} for {full} values"
@@ -301,10 +332,10 @@ class Model:
                 symbolizer=symbolizer,
                 codebooks=codebooks,
                 references=refs,
-                spotter=dict(meta.get("spotter", {})),
-                fusion=dict(meta.get("fusion", {})),
+                spotter=read(SpotterOptions, "spotter"),
+                fusion=read(FusionOptions, "fusion"),
                 training=dict(meta.get("training", {})),
-                body=dict(meta.get("body", {})),
+                body=read(BodyMethodOptions, "body"),
                 body_references=body_refs,
                 body_tables=None if tables is None else np.asarray(tables, np.float64),
                 pose=pose,
@@ -313,7 +344,7 @@ class Model:
                 skeleton=meta.get("skeleton"),
             )
             check_model(model)
-        except ModelError as exc:
+        except (ModelError, ConfigError) as exc:
             raise ModelError(f"{path}: model file is inconsistent: {exc}") from None
         except (KeyError, IndexError) as exc:
             raise ModelError(f"{path}: model file is incomplete: no {exc}") from exc

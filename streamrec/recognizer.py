@@ -81,7 +81,7 @@ class Recognizer:
         if not (isinstance(back_gap, int | float) and back_gap > 0) or math.isnan(back_gap):
             raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
         self.back_gap = float(back_gap)
-        self.mode = mode or model.spotter.get("mode", "spotting")
+        self.mode = mode or model.spotter.mode
         if method is None:
             method = "parts" if mode == "sequential" else model.method
         if method not in METHODS:
@@ -99,7 +99,7 @@ class Recognizer:
             raise ConfigError("early candidates come from the pose and body methods, not parts")
         self.candidates = bool(candidates)
         # the pose method needs segments only for their symbol events and for snapping
-        self.symbols = bool(symbols) or method != "pose" or float(model.pose.get("snap_s", 0)) > 0
+        self.symbols = bool(symbols) or method != "pose" or model.pose.snap_s > 0
         # frames a resting part lags behind: the segmenter's confirmation delay
         lookahead = model.segmenter.min_latency_frames(model.fps)
         self._times = FrameTimes(lookahead + 1)

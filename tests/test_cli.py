@@ -119,7 +119,7 @@ def test_train_takes_body_options(trained, tmp_path, capsys) -> None:
     args = ["train", str(paths[0]), "-o", str(plain), "--body", "snap_s=0", "--body", "hold=off"]
     assert main(args) == 0
     body = Model.load(plain).body
-    assert body["snap_s"] == 0.0 and body["hold"] is False and body["cover"] is True
+    assert body.snap_s == 0.0 and body.hold is False and body.cover is True
     for bad, message in [
         ("hold=maybe", "hold must be true or false"),
         ("window=2.5", "window takes a whole number"),
@@ -175,7 +175,7 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "horizon_s=0.5"]) == 0
     from streamrec.model import Model
 
-    assert Model.load(out).pose["horizon_s"] == 0.5
+    assert Model.load(out).pose.horizon_s == 0.5
     err = capsys.readouterr().err
     assert "squat" in err and "examples in 1 takes" in err
     whole = sum(r.whole for r in Model.load(out).pose_references)

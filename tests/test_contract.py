@@ -34,7 +34,6 @@ from streamrec.model import Model
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.spotting.body.method import pose_spotter
 from streamrec.spotting.parts.fusion import Fusion
-from streamrec.spotting.parts.method import FUSION_OPTIONS
 from streamrec.spotting.parts.spotter import Reference, Spotter
 from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.pose import PoseStates
@@ -166,7 +165,7 @@ def cases(model: Model) -> dict[str, Case]:
     assert m.pose_projection is not None
     mean, basis = m.pose_projection
     scale = projection_scale(basis)
-    still = float(m.pose["still_speed"])
+    still = m.pose.still_speed
     spot_items = []
     for k, st in enumerate(steps):
         x = np.empty(basis.shape[1])
@@ -203,7 +202,7 @@ def cases(model: Model) -> dict[str, Case]:
     votes = [e for e in recognize(m, pos, t, method="parts", parts_events=True)
              if isinstance(e, Detection) and e.part != "body"]  # fmt: skip
     assert len(votes) > 5
-    opts = {k: v for k, v in m.fusion.items() if k in FUSION_OPTIONS}
+    opts = m.fusion.fusion_kwargs()
     out["Fusion"] = Case(
         "Fusion",
         lambda: Fusion(list(m.parts), **opts),

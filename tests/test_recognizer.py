@@ -100,7 +100,7 @@ def test_body_states_while_streaming_equal_those_of_the_final_segments(model, he
     symbols = [e for e in events if isinstance(e, Symbol)]
     rest = {p: model.body_rest for p in model.parts}
     offline = body_states(
-        symbols, model.parts, rest, model.body["step_s"], rec.times[0], rec.times[-1]
+        symbols, model.parts, rest, model.body.step_s, rec.times[0], rec.times[-1]
     )
     np.testing.assert_array_equal(np.stack(rows), offline)
 
@@ -263,6 +263,76 @@ def test_bad_model_files(model, tmp_path) -> None:
         Model.load(broken)
 
 
+def _rewritten(path, tmp_path, name, change) -> object:
+    """``path``'s model with its JSON metadata changed by ``change(meta)``."""
+    with np.load(path) as z:
+        files = {k: z[k] for k in z.files}
+    meta = json.loads(str(files["meta"]))
+    change(meta)
+    out = tmp_path / name
+    np.savez(out, **{**files, "meta": np.array(json.dumps(meta))})
+    return out
+
+
+def test_a_version_2_file_reads_as_its_recognizer_read_it(model, held_out, tmp_path) -> None:
+    """Version 2 had untyped sections, and the recognizer filled a missing key itself
+    (hold off, no excursion check, ...); its reader fills them the same way, and a file
+    with every key gives the same model as version 3."""
+    path = tmp_path / "m.npz"
+    model.save(path)
+
+    def as_v2(meta: dict) -> None:
+        meta["version"] = 2
+
+    def old_v2(meta: dict) -> None:
+        meta["version"] = 2
+        for key in ("hold", "min_excursion", "rank"):
+            del meta["pose"][key]
+        del meta["body"]["method"]
+
+    full = Model.load(_rewritten(path, tmp_path, "v2.npz", as_v2))
+    assert (full.pose, full.body, full.spotter, full.fusion) == (
+        model.pose,
+        model.body,
+        model.spotter,
+        model.fusion,
+    )
+    old = Model.load(_rewritten(path, tmp_path, "old.npz", old_v2))
+    assert (old.pose.hold, old.pose.min_excursion, old.pose.rank) == (False, 0.0, "ratio")
+    assert old.body.method == "body" and old.method == "body"
+    assert model.pose.hold is True and model.method == "pose"  # (what version 3 writes)
+    rec, _ = held_out
+    rec = rec.frames(0, 3000)
+    a = recognize(model, rec.positions, rec.times)
+    b = recognize(full, rec.positions, rec.times)
+    assert [key(e) for e in a] == [key(e) for e in b]
+
+
+def test_model_sections_are_typed_and_checked(model, tmp_path) -> None:
+    from streamrec.model_options import BodyMethodOptions, PoseMethodOptions, SpotterOptions
+
+    assert isinstance(model.pose, PoseMethodOptions) and model.pose.parts
+    with pytest.raises(ConfigError, match="hold must be true or false"):
+        PoseMethodOptions(hold="yes")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="overlap must be a number"):
+        BodyMethodOptions(overlap=-1.0)
+    with pytest.raises(ConfigError, match="mode must be spotting or sequential"):
+        SpotterOptions(mode="greedy")
+    path = tmp_path / "m.npz"
+    model.save(path)
+
+    def unknown(meta: dict) -> None:
+        meta["pose"]["hold_forever"] = True
+
+    def bad_value(meta: dict) -> None:
+        meta["body"]["step_s"] = -0.1
+
+    with pytest.raises(ModelError, match=r"unknown options \['hold_forever'\]"):
+        Model.load(_rewritten(path, tmp_path, "unknown.npz", unknown))
+    with pytest.raises(ModelError, match="body option step_s must be a number > 0"):
+        Model.load(_rewritten(path, tmp_path, "bad.npz", bad_value))
+
+
 def test_training_errors() -> None:
     from streamrec.errors import ConfigError
 
@@ -324,7 +394,7 @@ def test_an_unknown_marker_set_is_taken_relative_to_its_centre(held_out) -> None
 
     takes = [renamed(synthesize_session(s, exercises=EXERCISES, reps=(2, 3))) for s in range(3)]
     model = train(takes)
-    assert model.body_frame.root is None and model.pose["center"] is True
+    assert model.body_frame.root is None and model.pose.center is True
     rec, labels = renamed(held_out)
     moved = rec.positions + np.array([1.5, -0.8, 0.0])  # elsewhere in the room
     found = [e for e in recognize(model, moved, rec.times) if isinstance(e, Detection)]

@@ -28,6 +28,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -36,6 +37,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError
 from streamrec.events import Symbol
+from streamrec.model_options import BodyMethodOptions
 from streamrec.recording import Label
 from streamrec.spotting.body.activity import Activity, ActivityTracker
 from streamrec.spotting.body.spotter import BodyReference
@@ -46,18 +48,9 @@ from streamrec.stages.symbolizer import Codebook
 
 #: Defaults of the model's ``body`` section.
 BODY_DEFAULTS: dict[str, Any] = {
-    "step_s": 0.1,
-    "scale": 0.1,
-    "horizon_s": 0.7,
-    "overlap": 0.3,
-    "window": 3,
-    "idle_chunk": 30,
-    "own_quantile": 0.5,
-    "other_quantile": 0.05,
-    "position": 0.5,
-    "snap_s": 0.4,
-    "hold": True,
-    "cover": True,
+    f.name: f.default
+    for f in dataclasses.fields(BodyMethodOptions)
+    if f.name not in ("method", "start_offset_s", "end_offset_s")
 }
 
 

@@ -10,6 +10,7 @@ examples in one take calibrate themselves without anybody else's data.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from streamrec.errors import ConfigError
+from streamrec.model_options import PoseMethodOptions
 from streamrec.recording import Label, Recording
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference
@@ -24,35 +26,13 @@ from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.pose import PoseOptions, part_speeds, pose_sequence
 from streamrec.training.body import body_references, parse_option
 
-#: Defaults of the model's ``pose`` section: the grid (:class:`~streamrec.stages.pose.PoseOptions`),
-#: the decisions (as the body spotter's), and ``parts`` (``None``: every marker).
+#: What training learns into the ``pose`` section (not options one sets).
+POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained")
+#: Defaults of the pose options (those of :class:`~streamrec.model_options.PoseMethodOptions`,
+#: the one set): the grid (:class:`~streamrec.stages.pose.PoseOptions`), the decisions (as
+#: the body spotter's), the calibration, and ``parts`` (``None``: every marker).
 POSE_DEFAULTS: dict[str, Any] = {
-    "step_s": 0.1,
-    "velocity_weight": 0.5,
-    "velocity_steps": 2,
-    "velocity_scale": 0.0,
-    "horizon_s": 0.3,
-    "overlap": 0.3,
-    "hold": True,
-    "cover": True,
-    "snap_s": 0.0,
-    "rank": "score",
-    "unexplained_factor": 2.5,
-    "still_speed": 0.5,
-    "min_moving": 0.8,
-    "moving_share": 1.0,
-    "hold_margin": 1.0,
-    "hold_progress": 0.5,
-    "variance": 0.9,
-    "position": 0.5,
-    "alone_position": 1.0,
-    "other_inside": True,
-    "idle": False,
-    "max_components": 32,
-    "anchor_gap_s": 0.2,
-    "anchor_factor": 1.5,
-    "min_excursion": 0.5,
-    "parts": None,
+    f.name: f.default for f in dataclasses.fields(PoseMethodOptions) if f.name not in POSE_LEARNED
 }
 
 
@@ -96,14 +76,15 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     pose_options(pose)  # the grid options check themselves
 
 
-def pose_options(section: Mapping[str, Any]) -> PoseOptions:
-    """The grid options of a model's ``pose`` section."""
+def pose_options(section: Mapping[str, Any] | PoseMethodOptions) -> PoseOptions:
+    """The grid options of a model's ``pose`` section (or of pose options being trained)."""
+    o = section.to_dict() if isinstance(section, PoseMethodOptions) else section
     return PoseOptions(
-        step_s=float(section["step_s"]),
-        velocity_weight=float(section["velocity_weight"]),
-        velocity_steps=int(section["velocity_steps"]),
-        center=bool(section.get("center", False)),
-        velocity_scale=float(section.get("velocity_scale", 0.0)),
+        step_s=float(o["step_s"]),
+        velocity_weight=float(o["velocity_weight"]),
+        velocity_steps=int(o["velocity_steps"]),
+        center=bool(o.get("center", False)),
+        velocity_scale=float(o.get("velocity_scale", 0.0)),
     )
 
 

@@ -18,6 +18,13 @@ import numpy as np
 from streamrec.errors import ConfigError
 from streamrec.events import Segment, Symbol
 from streamrec.model import Model
+from streamrec.model_options import (
+    BodyMethodOptions,
+    FusionOptions,
+    PoseMethodOptions,
+    SpotterOptions,
+    section,
+)
 from streamrec.recording import Label, Recording
 from streamrec.skeleton import SkeletonMap, detect_skeleton, load_skeleton
 from streamrec.spotting.body.cdp import BodyCdp
@@ -70,14 +77,7 @@ class TrainOptions:
     body_frame: BodyFrameOptions | None = None
     segmenter: SegmenterOptions = field(default_factory=SegmenterOptions)
     symbolizer: SymbolizerOptions = field(default_factory=SymbolizerOptions)
-    spotter: dict[str, Any] = field(
-        default_factory=lambda: {
-            "mode": "spotting",
-            "horizon": 2,
-            "timeout_s": 0.6,
-            "skip_still": False,
-        }
-    )
+    spotter: dict[str, Any] = field(default_factory=lambda: SpotterOptions().to_dict())
     fusion: dict[str, Any] = field(
         default_factory=lambda: {
             "min_parts": 1,
@@ -317,13 +317,17 @@ def train(
         symbolizer=opts.symbolizer,
         codebooks=books,
         references=references,
-        spotter=spotter,
-        fusion={**opts.fusion, "min_parts_by_label": need, "active_parts": active},
+        spotter=section(SpotterOptions, spotter, "spotter"),
+        fusion=section(
+            FusionOptions,
+            {**opts.fusion, "min_parts_by_label": need, "active_parts": active},
+            "fusion",
+        ),
         training=training,
-        body=body,
+        body=section(BodyMethodOptions, body, "body"),
         body_references=body_refs,
         body_tables=tables,
-        pose=pose,
+        pose=section(PoseMethodOptions, pose, "pose"),
         pose_references=pose_refs,
         pose_projection=(p_mean, p_basis),
         skeleton=None if skeleton is None else skeleton.to_dict(),

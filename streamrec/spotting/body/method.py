@@ -18,6 +18,7 @@ import numpy as np
 from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
+from streamrec.model_options import BodyMethodOptions, PoseMethodOptions
 from streamrec.spotting.base import Event, FrameTimes, SoundEvents, SpottingMethod, visit_due
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodySpotter
@@ -28,16 +29,16 @@ from streamrec.stages.snapping import BoundarySnapper
 from streamrec.training.pose import pose_options, projection_scale
 
 
-def _decision_options(o: dict[str, Any], step: float) -> dict[str, Any]:
+def _decision_options(o: PoseMethodOptions | BodyMethodOptions, step: float) -> dict[str, Any]:
     """The body spotter's decision options from a model's ``pose`` or ``body`` section."""
     return {
         "step_s": step,
-        "horizon": max(0, round(float(o["horizon_s"]) / step)),
-        "overlap": float(o["overlap"]),
-        "start_offset_s": float(o.get("start_offset_s", 0.0)),
-        "end_offset_s": float(o.get("end_offset_s", 0.0)),
-        "hold": bool(o.get("hold", False)),
-        "cover": bool(o.get("cover", False)),
+        "horizon": max(0, round(o.horizon_s / step)),
+        "overlap": o.overlap,
+        "start_offset_s": o.start_offset_s,
+        "end_offset_s": o.end_offset_s,
+        "hold": o.hold,
+        "cover": o.cover,
     }
 
 
@@ -50,16 +51,16 @@ def pose_spotter(model: Model, *, candidates: bool = False) -> BodySpotter:
         model.pose_references,
         cdp=PoseCdp.shared([r.states for r in model.pose_references]),
         **_decision_options(o, step),
-        rank=str(o.get("rank", "ratio")),
-        unexplained=float(o.get("unexplained", 1.0)),
-        min_moving=float(o.get("min_moving", 0.0)),
-        hold_progress=float(o.get("hold_progress", 0.0)),
-        hold_margin=float(o.get("hold_margin", np.inf)),
+        rank=o.rank,
+        unexplained=o.unexplained,
+        min_moving=o.min_moving,
+        hold_progress=o.hold_progress,
+        hold_margin=o.hold_margin,
         candidates=candidates,
-        moving_share=float(o.get("moving_share", 1.0)),
-        anchor_gap=max(0, round(float(o.get("anchor_gap_s", 0.0)) / step)),
-        anchor_factor=float(o.get("anchor_factor", 1.5)),
-        min_excursion=float(o.get("min_excursion", 0.0)),
+        moving_share=o.moving_share,
+        anchor_gap=max(0, round(o.anchor_gap_s / step)),
+        anchor_factor=o.anchor_factor,
+        min_excursion=o.min_excursion,
     )
 
 
@@ -72,15 +73,15 @@ class PoseMethod(SpottingMethod):
         o = model.pose
         self._grid = grid = pose_options(o)
         self._candidates = candidates
-        self._still_speed = float(o.get("still_speed", 0.0))
+        self._still_speed = o.still_speed
         self._n_parts = len(model.pose_parts)
         assert model.pose_projection is not None
         mean, basis = model.pose_projection
         self._projection = (mean, basis, projection_scale(basis))
-        self._snap_window = float(o.get("snap_s", 0.0))
+        self._snap_window = o.snap_s
         longest = max(len(r.states) for r in model.pose_references) * grid.step_s
-        lead = max(0.0, -float(o.get("start_offset_s", 0.0)))
-        self._snap_keep = 4 * longest + float(o["horizon_s"]) + lead
+        lead = max(0.0, -o.start_offset_s)
+        self._snap_keep = 4 * longest + o.horizon_s + lead
         self.reset()
 
     def reset(self) -> None:
@@ -148,16 +149,16 @@ class BodyMethod(SpottingMethod):
         self._times = times
         self._lookahead = int(lookahead)
         b = model.body
-        self._step_s = step = float(b["step_s"])
+        self._step_s = step = b.step_s
         self._spotter_options = {**_decision_options(b, step), "candidates": candidates}
         # breakpoints kept: back to the earliest start a detection can be given when it
         # is confirmed. A span is at most twice its reference (CDP's slope limit); it is
         # confirmed a horizon after its end, with hold at most 2 * longest later still;
         # states lag the stream by the lookahead; offsets and the window move its start
-        self._snap_window = window = float(b.get("snap_s", 0.0))
+        self._snap_window = window = b.snap_s
         longest = max(len(r.states) for r in model.body_references) * step
-        lag = self._lookahead / model.fps + max(0.0, -float(b.get("start_offset_s", 0.0)))
-        self._snap_keep = 4 * longest + float(b["horizon_s"]) + lag + 2 * window + step
+        lag = self._lookahead / model.fps + max(0.0, -b.start_offset_s)
+        self._snap_keep = 4 * longest + b.horizon_s + lag + 2 * window + step
         self.reset()
 
     def reset(self) -> None:

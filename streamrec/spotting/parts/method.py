@@ -20,17 +20,6 @@ from streamrec.spotting.base import Event, FrameTimes, SpottingMethod, visit_due
 from streamrec.spotting.parts.fusion import Fusion
 from streamrec.spotting.parts.spotter import Reference, Spotter
 
-FUSION_OPTIONS = (
-    "min_parts",
-    "window_s",
-    "weights",
-    "min_overlap",
-    "late_s",
-    "min_parts_by_label",
-    "active_parts",
-    "intrusion_weight",
-)
-
 
 class PartsMethod(SpottingMethod):
     """Per-part spotting (``mode``: ``"spotting"`` or the paper's ``"sequential"``) and
@@ -41,11 +30,11 @@ class PartsMethod(SpottingMethod):
         self.parts_events = parts_events
         sp = model.spotter
         # the paper feeds every symbol to CDP; by default still ones are left out
-        self._skip_still = bool(sp.get("skip_still", False))
+        self._skip_still = sp.skip_still
         self._spot_opts: dict[str, Any] = {
             "mode": mode,
-            "horizon": int(sp.get("horizon", 2)),
-            "timeout_frames": max(1, round(float(sp.get("timeout_s", 0.6)) * model.fps)),
+            "horizon": sp.horizon,
+            "timeout_frames": max(1, round(sp.timeout_s * model.fps)),
             "fps": model.fps,
         }
         # one spotter per part and motion, so that a stroke shared by two motions votes
@@ -59,8 +48,7 @@ class PartsMethod(SpottingMethod):
             raise ConfigError("model has no reference patterns")
         self._refs = by_key
         self._parts = [p for p in model.parts if any(k[0] == p for k in by_key)]
-        # the model's fusion settings that Fusion takes (training-only keys are left out)
-        self._fusion_opts = {k: v for k, v in model.fusion.items() if k in FUSION_OPTIONS}
+        self._fusion_opts = model.fusion.fusion_kwargs()
         self.reset()
 
     def reset(self) -> None:

@@ -1,0 +1,193 @@
+"""The model's method sections, typed: what training chose and learned, what the
+recognizer reads. One set of defaults: these dataclasses' (training starts from them,
+the recognizer has no fallbacks of its own).
+
+- :class:`PoseMethodOptions`: the pose method (grid, decision rules, calibration,
+  and what training learned: ``parts``, ``center``, the span offsets, ``unexplained``);
+- :class:`BodyMethodOptions`: the body method, and ``method``, the model's default;
+- :class:`SpotterOptions`: the paper's per-part spotters;
+- :class:`FusionOptions`: their fusion (with what training learned per label).
+
+:func:`section` reads one from a model file's JSON (names the unknown key or the value
+that does not fit its type); :meth:`to_dict` writes it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from streamrec.errors import ConfigError
+
+__all__ = [
+    "BodyMethodOptions",
+    "FusionOptions",
+    "PoseMethodOptions",
+    "SpotterOptions",
+    "section",
+]
+
+T = TypeVar("T")
+
+
+class _Section:
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)  # type: ignore[call-overload]
+        for k, v in out.items():  # JSON: tuples as lists
+            if isinstance(v, tuple):
+                out[k] = list(v)
+        return out
+
+    def replace(self: T, **changes: Any) -> T:
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+
+@dataclass(frozen=True)
+class PoseMethodOptions(_Section):
+    """The pose method (docs/RECOGNITION.md). ``parts=None`` before training chose them."""
+
+    step_s: float = 0.1
+    velocity_weight: float = 0.5
+    velocity_steps: int = 2
+    velocity_scale: float = 0.0
+    horizon_s: float = 0.3
+    overlap: float = 0.3
+    hold: bool = True
+    cover: bool = True
+    snap_s: float = 0.0
+    rank: str = "score"
+    unexplained_factor: float = 2.5
+    still_speed: float = 0.5
+    min_moving: float = 0.8
+    moving_share: float = 1.0
+    hold_margin: float = 1.0
+    hold_progress: float = 0.5
+    variance: float = 0.9
+    position: float = 0.5
+    alone_position: float = 1.0
+    other_inside: bool = True
+    idle: bool = False
+    max_components: int = 32
+    anchor_gap_s: float = 0.2
+    anchor_factor: float = 1.5
+    min_excursion: float = 0.5
+    parts: tuple[str, ...] | None = None
+    # learned in training
+    center: bool = False
+    start_offset_s: float = 0.0
+    end_offset_s: float = 0.0
+    unexplained: float = 1.0
+
+    def __post_init__(self) -> None:
+        from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
+
+        check_pose_options({k: getattr(self, k) for k in POSE_DEFAULTS})
+        _finite(self, "start_offset_s", "end_offset_s")
+        _positive(self, "unexplained")
+
+
+@dataclass(frozen=True)
+class BodyMethodOptions(_Section):
+    """The body method (:mod:`streamrec.training.body`); ``method`` is the recognition
+    method the model uses by default (``pose``, ``body`` or ``parts``)."""
+
+    method: str = "pose"
+    step_s: float = 0.1
+    scale: float = 0.1
+    horizon_s: float = 0.7
+    overlap: float = 0.3
+    window: int = 3
+    idle_chunk: int = 30
+    own_quantile: float = 0.5
+    other_quantile: float = 0.05
+    position: float = 0.5
+    snap_s: float = 0.4
+    hold: bool = True
+    cover: bool = True
+    # learned in training
+    start_offset_s: float = 0.0
+    end_offset_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        from streamrec.training.body import check_body_options
+
+        if self.method not in ("pose", "body", "parts"):
+            raise ConfigError(f"method must be pose, body or parts, got {self.method!r}")
+        check_body_options(
+            {k: getattr(self, k) for k in self.to_dict() if not k.endswith("offset_s")}
+        )
+        _finite(self, "start_offset_s", "end_offset_s")
+
+
+@dataclass(frozen=True)
+class SpotterOptions(_Section):
+    """The paper's per-part spotters (:class:`~streamrec.spotting.parts.spotter.Spotter`)."""
+
+    mode: str = "spotting"
+    horizon: int = 2
+    timeout_s: float = 0.6
+    skip_still: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("spotting", "sequential"):
+            raise ConfigError(f"spotter mode must be spotting or sequential, got {self.mode!r}")
+        if self.horizon < 0:
+            raise ConfigError(f"spotter horizon must be >= 0 symbols, got {self.horizon!r}")
+        _positive(self, "timeout_s")
+
+
+@dataclass(frozen=True)
+class FusionOptions(_Section):
+    """The fusion of per-part detections (:class:`~streamrec.spotting.parts.fusion.Fusion`;
+    ``part_fraction`` and ``active_share`` are training's, the per-label tables learned)."""
+
+    min_parts: int | float = 1
+    window_s: float = 1.5
+    part_fraction: float = 0.5
+    active_share: float = 0.5
+    weights: dict[str, float] | None = None
+    min_overlap: float = 0.5
+    late_s: float = 10.0
+    intrusion_weight: float = 1.0
+    min_parts_by_label: dict[str, int] = field(default_factory=dict)
+    active_parts: dict[str, list[str]] = field(default_factory=dict)
+
+    def fusion_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of :class:`~streamrec.spotting.parts.fusion.Fusion`."""
+        out = self.to_dict()
+        del out["part_fraction"], out["active_share"]
+        return out
+
+
+def _finite(obj: object, *names: str) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, int | float) and math.isfinite(v)):
+            raise ConfigError(f"{name} must be a finite number, got {v!r}")
+
+
+def _positive(obj: object, *names: str) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ConfigError(f"{name} must be a number > 0, got {v!r}")
+
+
+def section(cls: type[T], data: Mapping[str, Any], what: str, **missing: Any) -> T:
+    """``cls`` from a model file's ``what`` section: every key must be one of its fields
+    (else :class:`ConfigError` naming it); ``missing`` gives the values of keys an older
+    file may lack (else the field's default)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"model section {what!r} must be a JSON object, got {data!r}")
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"model section {what!r} has unknown options {unknown}")
+    values = {**{k: v for k, v in missing.items() if k in names}, **data}
+    for k, v in values.items():
+        if isinstance(v, list) and k in ("parts",):
+            values[k] = tuple(v)
+    return cls(**values)
