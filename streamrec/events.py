@@ -9,6 +9,7 @@ the second by it. Events of the offline recognizer have none (``""``, left out o
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -234,6 +235,8 @@ class Frame:
     received: float = 0.0
     end_of_take: str = ""
     handover: str = ""
+    #: on a takeover marker: per label, the end of the last motion the fleet reported
+    reported: tuple[tuple[str, float], ...] = ()
 
     @property
     def is_marker(self) -> bool:
@@ -241,10 +244,14 @@ class Frame:
         return bool(self.end_of_take or self.handover)
 
     @classmethod
-    def takeover(cls, session: str, reported_until: float) -> Frame:
+    def takeover(
+        cls, session: str, reported_until: float, reported: Mapping[str, float] | None = None
+    ) -> Frame:
         """The marker before a taken-over session's replayed frames: its motions ending
-        by ``reported_until`` seconds were reported already (``-inf``: none were)."""
-        return cls(session, reported_until, np.zeros((0, 3)), handover="takeover")
+        by ``reported_until`` seconds were reported already (``-inf``: none were); per
+        label, ``reported`` gives the end of the last one."""
+        ends = tuple(sorted((reported or {}).items()))
+        return cls(session, reported_until, np.zeros((0, 3)), handover="takeover", reported=ends)
 
     @classmethod
     def release(cls, session: str) -> Frame:

@@ -162,6 +162,27 @@ def test_a_takeover_suppresses_the_motions_reported_before_it(data: Data) -> Non
     ]
 
 
+def test_a_takeover_starts_no_motion_before_the_last_reported_one_of_its_label_ended(
+    data: Data,
+) -> None:
+    """The gone worker's recognizer and the new one may place one motion's boundaries a
+    little apart (they began at different frames): a replayed motion of a label that
+    would start before the end the fleet reported for that label starts at it instead,
+    so two motions of one label never overlap across the move; one left with nothing
+    is not sent."""
+    rec = data.take
+    motions = [e for e in batch(data.model, rec.positions, rec.times) if isinstance(e, Detection)]
+    first = motions[0]
+    later = next(m for m in motions if m.end > first.end + 0.5)
+    reported = {first.label: first.end, later.label: later.start + 0.25}
+    _, sink = pipe(data, [Frame.takeover("p", first.end, reported), *frames(rec, 0, rec.n_frames)])
+    got = [e for e in sink.events("p") if isinstance(e, Detection)]
+    moved = [e for e in got if e.end == later.end and e.label == later.label]
+    assert len(moved) == 1 and moved[0].start == later.start + 0.25  # (it started earlier)
+    for e in got:  # nothing of a label starts before its reported end
+        assert e.start >= reported.get(e.label, -math.inf) - 1e-9, e
+
+
 def test_a_release_drops_the_session_unflushed_and_a_takeover_starts_afresh(data: Data) -> None:
     rec = data.take
     k = rec.n_frames // 2

@@ -126,7 +126,8 @@ class _Pipeline(_Recognition, _Reporting):
         self.stats = PipelineStats()
         self._n_markers = len(model.markers)
         self._live: dict[str, _Session] = {}
-        self._reported: dict[str, float] = {}  # taken-over sessions: reported until (s)
+        # taken-over sessions: reported until (s), and per label the last reported end
+        self._reported: dict[str, tuple[float, dict[str, float]]] = {}
         self._queues: list[asyncio.Queue[_Item | None]] = [
             asyncio.Queue(SINK_QUEUE) for _ in self.sinks
         ]

@@ -52,7 +52,7 @@ class _Recognition:
     back_gap: float
     _n_markers: int
     _live: dict[str, _Session]
-    _reported: dict[str, float]
+    _reported: dict[str, tuple[float, dict[str, float]]]
     _queues: list[asyncio.Queue[_Item | None]]
     _recorders: list[Callable[[str, Sequence[Frame]], object]]
     _log: RateLimitedLog
@@ -101,7 +101,7 @@ class _Recognition:
     def _evict(self, name: str, items: list[_Item]) -> None:
         s = self._live.pop(name)
         flushed = s.recognizer.flush()
-        kept = [e for e in flushed if not self._suppressed(name, e)]
+        kept = [k for e in flushed if (k := self._unreported(name, e)) is not None]
         self.stats.suppressed += len(flushed) - len(kept)  # (as _emit would count them)
         items.extend((name, e, None) for e in kept)
         self._reported.pop(name, None)
@@ -184,21 +184,29 @@ class _Recognition:
             return
         self.stats.taken_over += 1
         if math.isfinite(marker.time):
-            self._reported[name] = marker.time
+            self._reported[name] = (marker.time, dict(marker.reported))
         log.info("session %r: taken over in the fleet (a new recognizer)", name)
 
-    def _suppressed(self, name: str, event: object) -> bool:
-        """Whether ``event`` of taken-over session ``name`` was reported already: a motion
-        ending by the time its last worker had reported, or a candidate / cancel of a
-        motion that began before it."""
-        until = self._reported.get(name)
-        if until is None:
-            return False
+    def _unreported(self, name: str, event: Any) -> Any:
+        """``event`` of a taken-over session ``name`` as far as its last worker did not
+        report it already, or None: a motion ending by the time it had reported (or a
+        candidate / cancel of a motion that began before), or a motion that would start
+        before the end of the last one of its label it reported (so two of a label never
+        overlap across the move) starts at that end, if anything of it is left."""
+        got = self._reported.get(name)
+        if got is None:
+            return event
+        until, ends = got
         if isinstance(event, Detection):
-            return event.end <= until + 1e-6
-        if isinstance(event, Candidate | Cancel):
-            return event.start < until
-        return False
+            if event.end <= until + 1e-6:
+                return None
+            last = ends.get(event.label, -math.inf)
+            if event.start < last:
+                return replace(event, start=last) if event.end > last + 1e-6 else None
+            return event
+        if isinstance(event, Candidate | Cancel) and event.start < until:
+            return None
+        return event
 
     def _shed(self, batch: list[Frame]) -> list[Frame]:
         """``batch`` without the frames that waited longer than ``max_lag`` (counted per
@@ -311,9 +319,12 @@ class _Recognition:
     async def _emit(self, items: list[_Item]) -> None:
         st = self.stats
         for name, event, received in items:
-            if self._reported and self._suppressed(name, event):
-                st.suppressed += 1
-                continue
+            if self._reported:
+                unreported = self._unreported(name, event)
+                if unreported is None:
+                    st.suppressed += 1
+                    continue
+                event = unreported
             st.events += 1
             if is_dataclass(event) and hasattr(event, "id"):
                 event = replace(event, id=f"{self._run}-{st.events}")

@@ -56,6 +56,8 @@ class Handover:
         self._roles: dict[str, str] = {}
         self._kept: dict[str, deque[Frame]] = {}
         self.reported: dict[str, float] = {}
+        #: per session and label, the end of the last motion the fleet reported
+        self.reported_labels: dict[str, dict[str, float]] = {}
         self._tasks: set[asyncio.Task[None]] = set()
 
     def role(self, session: str) -> str:
@@ -80,13 +82,18 @@ class Handover:
             kept.popleft()
         self.source._stats.standby += 1
 
-    def heard_motion(self, session: str, end: float) -> None:
-        """The fleet reported a motion of ``session`` ending at ``end`` seconds."""
+    def heard_motion(self, session: str, end: float, label: str | None = None) -> None:
+        """The fleet reported a motion (``label``) of ``session`` ending at ``end`` s."""
         if not math.isfinite(end):
             return
         if session not in self.reported and len(self.reported) >= TRACKED_SESSIONS:
-            self.reported.pop(next(iter(self.reported)))
+            old = next(iter(self.reported))
+            self.reported.pop(old)
+            self.reported_labels.pop(old, None)
         self.reported[session] = max(end, self.reported.get(session, -math.inf))
+        if label is not None:
+            ends = self.reported_labels.setdefault(session, {})
+            ends[label] = max(end, ends.get(label, -math.inf))
 
     def reassign(self) -> None:
         """Move the sessions whose role the members' change altered (module docstring)."""
@@ -145,7 +152,7 @@ class Handover:
     async def _take(self, session: str) -> None:
         src = self.source
         until = self.reported.get(session, -math.inf)
-        await self._put(Frame.takeover(session, until))
+        await self._put(Frame.takeover(session, until, self.reported_labels.get(session)))
         kept = self._kept.get(session, deque())
         n = 0
         while kept and self._roles.get(session) == REPLAYING:

@@ -267,7 +267,10 @@ class NatsSource(PayloadSource):
         assert self._handover is not None
         try:
             obj = json.loads(msg.data)
-            self._handover.heard_motion(str(obj["session"]), float(obj["end"]))
+            label = obj.get("label")
+            self._handover.heard_motion(
+                str(obj["session"]), float(obj["end"]), label if isinstance(label, str) else None
+            )
         except (ValueError, KeyError, TypeError):
             return  # (not ours to judge: the sink's consumers see it)
 
