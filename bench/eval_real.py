@@ -147,7 +147,7 @@ def evaluate_msr(
     takes = [clip_take(a, rec) for a, _, _, rec in train_clips]
     tag = "all" if per_action is None else f"{per_action} per action"
     t0 = time.perf_counter()
-    model = train(takes, TrainOptions())
+    model = train(takes, TrainOptions(methods=tuple(methods)))
     t_train = time.perf_counter() - t0
     base = DtwBaseline().fit(takes)
     res: dict[str, Any] = {"train_clips": len(train_clips), "test_clips": len(test_clips),
@@ -277,7 +277,7 @@ def speed_synthetic(methods: Sequence[str], out: dict[str, Any]) -> None:
     from streamrec.synth import synthesize_session
 
     takes = [synthesize_session(s) for s in range(3)]
-    model = train(takes, TrainOptions())
+    model = train(takes, TrainOptions(methods=tuple(methods)))
     base = DtwBaseline().fit(takes)
     rec, labels = synthesize_session(100)
     dets = body_detections(model, rec, "pose")
@@ -306,7 +306,7 @@ def evaluate_msrc12(data: Path, methods: Sequence[str], out: dict[str, Any]) -> 
         labels = [Label(g, max(0.0, t - w), min(cut_t, t + w)) for t, g in first]
         train_takes.append((rec.frames(0, cut), labels))
         tests.append((rec.frames(cut, rec.n_frames), second))
-    model = train(train_takes, TrainOptions())
+    model = train(train_takes, TrainOptions(methods=tuple(methods)))
     base = DtwBaseline().fit(train_takes)
     n_points = sum(len(p) for _, p in tests)
     print(f"\nMSRC-12 p22: trained on the first half of {len(files)} files, "

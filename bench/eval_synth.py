@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("with --splits, --train must be at most 10 (splits are 10 seeds apart)")
     if args.test > 100 and args.splits > 1:
         ap.error("with --splits, --test must be at most 100 (splits are 100 seeds apart)")
-    options = TrainOptions(body=_body_options(args.body, ap))
+    options = TrainOptions(body=_body_options(args.body, ap), methods=("pose", "body", "parts"))
     modes = list(VARIANTS) if args.compare else [args.variant]
     split_results: list[tuple[str, str, dict[str, Any]]] = []
     payload: dict[str, Any] = {}

@@ -40,6 +40,17 @@ def _workers(text: str) -> int | str:
         raise argparse.ArgumentTypeError(f"a whole number or auto, got {text!r}") from None
 
 
+def _methods(text: str) -> tuple[str, ...]:
+    """``train --method``: one method or a comma list, the first the model's default."""
+    names = tuple(m.strip() for m in text.split(","))
+    bad = [m for m in names if m not in METHODS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"one of {', '.join(METHODS)} or a comma list of them, got {text!r}"
+        )
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="streamrec",
@@ -129,7 +140,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(repeatable; see docs/RECOGNITION.md)",
     )
     p.add_argument(
-        "--method", choices=METHODS, help="the model's default recognition method (pose)"
+        "--method",
+        type=_methods,
+        metavar="METHOD[,METHOD...]",
+        help="the methods to train (pose, body, parts; default pose): the first is the "
+        "model's default, the others can be asked for with recognize --method",
     )
     p.set_defaults(func=cmd_train)
 

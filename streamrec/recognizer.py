@@ -87,12 +87,11 @@ class Recognizer:
         if method not in METHODS:
             raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
         if method == "body" and not model.body_references:
-            raise ConfigError("the model has no body references: use method 'parts' or retrain")
+            raise ConfigError(_untrained("body", model))
         if method == "pose" and (not model.pose_references or model.pose_projection is None):
-            raise ConfigError(
-                "the model has no pose references (trained by an older streamrec): use "
-                "method 'body' or 'parts', or retrain"
-            )
+            raise ConfigError(_untrained("pose", model))
+        if method == "parts" and not model.references:
+            raise ConfigError(_untrained("parts", model))
         self.method = method
         self.parts_events = parts_events
         if candidates and method == "parts":
@@ -272,6 +271,16 @@ class Recognizer:
         symbols = [self._sym.symbol(s) for s in segments]
         self._flushed = True
         return self._shifted(self._method.flush(symbols, self._frame - 1))
+
+
+def _untrained(method: str, model: Model) -> str:
+    have = [m for m, refs in (("pose", model.pose_references), ("body", model.body_references),
+                              ("parts", model.references)) if refs]  # fmt: skip
+    return (
+        f"the model was not trained for the {method} method (it has {', '.join(have) or 'none'}); "
+        f"train it with that method among its methods (streamrec train --method "
+        f"{','.join(dict.fromkeys([model.method, method]))}, TrainOptions(methods=...))"
+    )
 
 
 def recognize(

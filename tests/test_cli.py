@@ -182,7 +182,13 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert f"  {whole} of {len(Model.load(out).pose_references)} examples had rest" in err
     assert main(["train", str(paths[0]), "-o", str(out), "--method", "body"]) == 0
     assert Model.load(out).method == "body"
+    assert main(["train", str(paths[0]), "-o", str(out), "--method", "pose,parts"]) == 0
+    both = Model.load(out)
+    assert both.method == "pose" and both.references and not both.body_references
     capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["train", str(paths[0]), "-o", str(out), "--method", "pose,paper"])
+    assert "a comma list of them, got 'pose,paper'" in capsys.readouterr().err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "horizon=1"]) == 2
     assert "pose option wants KEY=VALUE" in capsys.readouterr().err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "min_moving=3"]) == 2

@@ -41,7 +41,7 @@ from streamrec.stages.segmenter import Segmenter
 from streamrec.stages.symbolizer import Symbolizer
 from streamrec.synth import synthesize_session
 from streamrec.training.pose import pose_options, projection_scale
-from streamrec.training.trainer import train
+from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 
@@ -86,7 +86,8 @@ def outputs(case: Case, out: Sequence[Any]) -> Any:
 # --- the stream every case is made from ------------------------------------------------
 @pytest.fixture(scope="module")
 def model() -> Model:
-    return train([synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in range(2)])
+    takes = [synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in range(2)]
+    return train(takes, TrainOptions(methods=("pose", "body", "parts")))
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from streamrec.events import Detection, Symbol
 from streamrec.model import Model
 from streamrec.recording import Recording
 from streamrec.synth import synthesize_session
-from streamrec.training.trainer import train
+from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 
@@ -41,7 +41,7 @@ KEYS = {
 @pytest.fixture(scope="module")
 def model() -> Model:
     takes = [synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in (0, 1)]
-    return train(takes)
+    return train(takes, TrainOptions(methods=("pose", "parts")))
 
 
 @pytest.fixture(scope="module")

@@ -269,10 +269,10 @@ def test_spotter_ranks_by_score_gated_by_threshold_and_skips_still_matches() -> 
 @pytest.fixture(scope="module")
 def small_model():
     from streamrec.synth import synthesize_session
-    from streamrec.training.trainer import train
+    from streamrec.training.trainer import TrainOptions, train
 
     takes = [synthesize_session(s, exercises=["squat", "left_punch"], reps=(2, 3)) for s in (0, 1)]
-    return train(takes)
+    return train(takes, TrainOptions(methods=("pose", "body", "parts")))
 
 
 @settings(max_examples=12, deadline=None)

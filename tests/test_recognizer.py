@@ -25,7 +25,7 @@ UNTRAINED = ["toe_touch", "torso_twist", "march", "overhead_clap"]
 @pytest.fixture(scope="module")
 def model() -> Model:
     takes = [synthesize_session(s, exercises=EXERCISES, reps=(2, 3)) for s in range(3)]
-    return train(takes)
+    return train(takes, TrainOptions(methods=("pose", "body", "parts")))
 
 
 @pytest.fixture(scope="module")
@@ -331,6 +331,22 @@ def test_model_sections_are_typed_and_checked(model, tmp_path) -> None:
         Model.load(_rewritten(path, tmp_path, "unknown.npz", unknown))
     with pytest.raises(ModelError, match="body option step_s must be a number > 0"):
         Model.load(_rewritten(path, tmp_path, "bad.npz", bad_value))
+
+
+def test_training_builds_only_the_methods_a_model_uses() -> None:
+    takes = [synthesize_session(s, exercises=EXERCISES[:2], reps=(2, 2)) for s in range(2)]
+    plain = train(takes)  # the default method alone
+    assert plain.method == "pose" and plain.training["methods"] == ["pose"]
+    assert plain.pose_references and not plain.references and not plain.body_references
+    for method in ("body", "parts"):
+        with pytest.raises(ConfigError, match=f"not trained for the {method} method"):
+            Recognizer(plain, method=method)
+    both = train(takes, TrainOptions(methods=("parts",)))
+    assert both.training["methods"] == ["pose", "parts"] and both.references
+    assert not both.body_references
+    Recognizer(both, method="parts")
+    with pytest.raises(ConfigError, match="among"):
+        train(takes, TrainOptions(methods=("poses",)))
 
 
 def test_training_errors() -> None:

@@ -8,7 +8,7 @@ from streamrec import ConfigError, InputError
 from streamrec.events import Detection, Symbol
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.synth import synthesize_session
-from streamrec.training.trainer import train
+from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 METHODS = ["pose", "body", "parts"]
@@ -16,7 +16,8 @@ METHODS = ["pose", "body", "parts"]
 
 @pytest.fixture(scope="module")
 def model():
-    return train([synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in range(3)])
+    takes = [synthesize_session(s, exercises=EXERCISES, reps=(2, 2)) for s in range(3)]
+    return train(takes, TrainOptions(methods=("pose", "body", "parts")))
 
 
 @pytest.fixture(scope="module")

@@ -139,13 +139,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     for pair in args.body:
         key, value = parse_body_option(pair)
         body[key] = value
+    methods = None
     if args.method:
-        body["method"] = args.method
+        body["method"] = args.method[0]
+        methods = args.method[1:]
     pose = dict(TrainOptions().pose)
     for pair in args.pose:
         key, value = parse_pose_option(pair)
         pose[key] = value
-    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton)
+    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton, methods=methods)
     model = train(takes, options, progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})

@@ -17,7 +17,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError
 from streamrec.events import Segment, Symbol
-from streamrec.model import Model
+from streamrec.model import METHODS, Model, ReferencePattern
 from streamrec.model_options import (
     BodyMethodOptions,
     FusionOptions,
@@ -28,6 +28,7 @@ from streamrec.model_options import (
 from streamrec.recording import Label, Recording
 from streamrec.skeleton import SkeletonMap, detect_skeleton, load_skeleton
 from streamrec.spotting.body.cdp import BodyCdp
+from streamrec.spotting.body.spotter import BodyReference
 from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.segmenter import Segmenter, SegmenterOptions
 from streamrec.stages.symbolizer import Codebook, SymbolizerOptions, is_still
@@ -99,6 +100,10 @@ class TrainOptions:
     body: dict[str, Any] = field(default_factory=lambda: {"method": "pose", **BODY_DEFAULTS})
     #: The pose method (:mod:`streamrec.training.pose`).
     pose: dict[str, Any] = field(default_factory=lambda: dict(POSE_DEFAULTS))
+    #: The methods whose references are built (``pose``, ``body``, ``parts``): ``None``,
+    #: the default method alone (``body["method"]``); the default is always among them.
+    #: A model recognizes with a method it was trained for (``Recognizer(method=...)``).
+    methods: tuple[str, ...] | None = None
 
 
 def choose_skeleton(markers: Sequence[str], opts: TrainOptions) -> SkeletonMap | None:
@@ -165,10 +170,7 @@ def train(
         raise ConfigError("training needs at least one labelled recording")
     check_body_options({**BODY_DEFAULTS, **opts.body})
     check_pose_options({**POSE_DEFAULTS, **opts.pose})
-    if opts.body.get("method", "pose") not in ("pose", "body", "parts"):
-        raise ConfigError(
-            f"training method must be pose, body or parts, got {opts.body.get('method')!r}"
-        )
+    methods = trained_methods(opts)
     first = takes[0][0]
     fps = first.fps
     skeleton = choose_skeleton(first.markers, opts)
@@ -223,51 +225,22 @@ def train(
     if progress:
         progress("segment+cluster", len(recs), len(recs))
 
-    # 3. reference patterns: every labelled span, per part where the part moved
-    raw: list[tuple[str, str, tuple[int, ...], int, Label]] = []
-    for n, (_, labels) in enumerate(recs):
-        for lab in labels:
-            for p in parts:
-                idx = _inside(streams[n][p], lab)
-                if idx and not all(streams[n][p][i].rest for i in idx):
-                    symbols = tuple(streams[n][p][i].symbol for i in idx)
-                    raw.append((lab.label, p, symbols, n, lab))
-    if not raw:
-        raise ConfigError("no labelled span holds any movement of the chosen body parts")
-
-    # 4. thresholds from the scores each reference gets on the training streams
-    scored = []
-    for p in parts:
-        mine = [r for r in raw if r[1] == p]
-        if not mine:
-            continue
-        if progress:
-            progress(f"calibrate {p}", 0, 1)
-        own, idle, others = _calibration_scores(
-            mine, [s[p] for s in streams], [lab for _, lab in recs]
-        )
-        for k, ref in enumerate(mine):
-            scored.append((ref, own[k], idle[k], others[k]))
-    references, dropped = _calibrated(scored, opts.threshold, [rec.name for rec, _ in recs])
-    references, need, active = _active_parts(references, recs, parts, opts.fusion)
+    # 3, 4. the paper's reference patterns: every labelled span, per part where it moved
+    references: list[ReferencePattern] = []
+    dropped = 0
+    need: dict[str, int] = {}
+    active: dict[str, list[str]] = {}
+    if "parts" in methods:
+        references, dropped, need, active = _part_references(recs, parts, streams, opts, progress)
 
     # 5. the whole-body spotter: references as body states, calibrated the same way
     body = {**BODY_DEFAULTS, **opts.body}
-    tables, rest = symbol_distances(books, parts, opts.symbolizer.dtw, float(body["scale"]))
-    states = [
-        recording_states(syms, parts, rest, float(body["step_s"]), rec.times)
-        for syms, (rec, _) in zip(body_streams, recs, strict=True)
-    ]
-    body_refs, body_dropped, (start_offset, end_offset) = body_references(
-        states,
-        [float(rec.times[0]) for rec, _ in recs],
-        [labels for _, labels in recs],
-        [rec.name for rec, _ in recs],
-        lambda seqs: BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64)),
-        body,
-        progress,
-    )
-    body["start_offset_s"], body["end_offset_s"] = start_offset, end_offset
+    tables: np.ndarray | None = None
+    body_refs: list[BodyReference] = []
+    body_dropped = 0
+    if "body" in methods:
+        tables, body_refs, body_dropped = _body_references(recs, parts, books, body_streams,
+                                                          body, opts, progress)  # fmt: skip
 
     # 6. the pose method: references of body-frame poses, calibrated the same way
     pose = {**POSE_DEFAULTS, **opts.pose}
@@ -275,16 +248,20 @@ def train(
     pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
     # no root marker (an unknown marker set): positions relative to the parts' mean
     pose["center"] = body_frame.root is None
-    pose_refs, pose_dropped, (p_start, p_end), (p_mean, p_basis) = pose_references(
-        recs,
-        pose["parts"],
-        body_frame,
-        fps,
-        pose_options(pose),
-        {**body, **{k: pose[k] for k in POSE_CALIBRATION}},
-        progress,
-    )
-    pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end
+    pose_refs: list[BodyReference] = []
+    pose_dropped = 0
+    projection: tuple[np.ndarray, np.ndarray] | None = None
+    if "pose" in methods:
+        pose_refs, pose_dropped, (p_start, p_end), projection = pose_references(
+            recs,
+            pose["parts"],
+            body_frame,
+            fps,
+            pose_options(pose),
+            {**body, **{k: pose[k] for k in POSE_CALIBRATION}},
+            progress,
+        )
+        pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end
     if pose_refs:  # a step left unexplained costs about what a passable match costs
         median = float(np.median([r.threshold for r in pose_refs]))
         pose["unexplained"] = float(pose["unexplained_factor"]) * median
@@ -303,6 +280,7 @@ def train(
             for p in parts
         },
     }
+    training["methods"] = list(methods)
     spotter = dict(opts.spotter)
     if skeleton is not None:
         training["skeleton"] = skeleton.name
@@ -329,6 +307,81 @@ def train(
         body_tables=tables,
         pose=section(PoseMethodOptions, pose, "pose"),
         pose_references=pose_refs,
-        pose_projection=(p_mean, p_basis),
+        pose_projection=projection,
         skeleton=None if skeleton is None else skeleton.to_dict(),
     )
+
+
+def trained_methods(opts: TrainOptions) -> tuple[str, ...]:
+    """The methods ``opts`` trains, the default (``body["method"]``) first."""
+    default = opts.body.get("method", "pose")
+    chosen = (default,) if opts.methods is None else (default, *opts.methods)
+    bad = sorted({m for m in chosen if m not in METHODS}, key=str)
+    if bad:
+        raise ConfigError(f"training methods must be among {METHODS}, got {bad}")
+    return tuple(dict.fromkeys(chosen))
+
+
+def _part_references(
+    recs: Sequence[tuple[Recording, list[Label]]],
+    parts: Sequence[str],
+    streams: Sequence[dict[str, list[Symbol]]],
+    opts: TrainOptions,
+    progress: Callable[[str, int, int], None] | None,
+) -> tuple[list[ReferencePattern], int, dict[str, int], dict[str, list[str]]]:
+    """The paper's per-part references, their thresholds (from the scores each gets on
+    the training streams) and the parts each motion needs (steps 3 and 4)."""
+    raw: list[tuple[str, str, tuple[int, ...], int, Label]] = []
+    for n, (_, labels) in enumerate(recs):
+        for lab in labels:
+            for p in parts:
+                idx = _inside(streams[n][p], lab)
+                if idx and not all(streams[n][p][i].rest for i in idx):
+                    symbols = tuple(streams[n][p][i].symbol for i in idx)
+                    raw.append((lab.label, p, symbols, n, lab))
+    if not raw:
+        raise ConfigError("no labelled span holds any movement of the chosen body parts")
+    scored = []
+    for p in parts:
+        mine = [r for r in raw if r[1] == p]
+        if not mine:
+            continue
+        if progress:
+            progress(f"calibrate {p}", 0, 1)
+        own, idle, others = _calibration_scores(
+            mine, [s[p] for s in streams], [lab for _, lab in recs]
+        )
+        for k, ref in enumerate(mine):
+            scored.append((ref, own[k], idle[k], others[k]))
+    references, dropped = _calibrated(scored, opts.threshold, [rec.name for rec, _ in recs])
+    references, need, active = _active_parts(references, recs, parts, opts.fusion)
+    return references, dropped, need, active
+
+
+def _body_references(
+    recs: Sequence[tuple[Recording, list[Label]]],
+    parts: Sequence[str],
+    books: dict[str, Codebook],
+    body_streams: Sequence[list[Symbol]],
+    body: dict[str, Any],
+    opts: TrainOptions,
+    progress: Callable[[str, int, int], None] | None,
+) -> tuple[np.ndarray, list[BodyReference], int]:
+    """The body method's symbol distance tables and references (step 5); its span
+    offsets go into ``body``."""
+    tables, rest = symbol_distances(books, parts, opts.symbolizer.dtw, float(body["scale"]))
+    states = [
+        recording_states(syms, parts, rest, float(body["step_s"]), rec.times)
+        for syms, (rec, _) in zip(body_streams, recs, strict=True)
+    ]
+    body_refs, body_dropped, (start_offset, end_offset) = body_references(
+        states,
+        [float(rec.times[0]) for rec, _ in recs],
+        [labels for _, labels in recs],
+        [rec.name for rec, _ in recs],
+        lambda seqs: BodyCdp(seqs, tables, np.full(tables.shape[0], rest, np.int64)),
+        body,
+        progress,
+    )
+    body["start_offset_s"], body["end_offset_s"] = start_offset, end_offset
+    return tables, body_refs, body_dropped
