@@ -137,27 +137,34 @@ class Recognizer:
         """Frames fed since the last :meth:`reset` (across restarts after a time gap)."""
         return self._offset + self._frame
 
-    def update(self, positions: np.ndarray, time: float) -> list[Event]:
-        """Feed one frame ``(n_markers, 3)`` metres at ``time`` seconds."""
+    def update(self, positions: np.ndarray, time: float, *, checked: bool = False) -> list[Event]:
+        """Feed one frame ``(n_markers, 3)`` metres at ``time`` seconds (``checked``: as in
+        :meth:`update_block`)."""
         pos = np.asarray(positions, dtype=np.float64)
-        if pos.shape != (len(self.model.markers), 3):
+        if not checked and pos.shape != (len(self.model.markers), 3):
             raise InputError(
                 f"frame has shape {pos.shape}, expected ({len(self.model.markers)}, 3) for the "
                 f"model's markers"
             )
-        return self.update_block(pos[None], np.array([time], dtype=np.float64))
+        return self.update_block(pos[None], np.array([time], dtype=np.float64), checked=checked)
 
-    def update_block(self, positions: np.ndarray, times: np.ndarray) -> list[Event]:
+    def update_block(
+        self, positions: np.ndarray, times: np.ndarray, *, checked: bool = False
+    ) -> list[Event]:
         """Feed frames ``(n, n_markers, 3)`` at ``times`` ``(n,)``; events in decision order.
 
-        The times are checked before any state moves: finite, increasing, except across a
-        gap of more than ``max_gap`` (forwards or back), which restarts the stream.
+        The frames are checked before any state moves: their shape, finite coordinates
+        (NaN: a missing marker), finite times increasing except across a gap of more than
+        ``max_gap`` (forwards or back), which restarts the stream. Past this check no stage
+        checks them again. ``checked=True`` says the caller checked them already, frame by
+        frame, as here (the live pipeline does, to count and skip a bad frame and keep the
+        rest): only the restarts are found.
         """
         if self._flushed:
             raise InputError("recognizer was flushed; call reset() before a new stream")
         pos = np.ascontiguousarray(positions, dtype=np.float64)
         t = np.array(times, dtype=np.float64)
-        cuts = self._takes(pos, t)
+        cuts = self._takes(pos, t, checked)
         if not cuts:
             return self._update_stream(pos, t)
         events: list[Event] = []
@@ -168,29 +175,17 @@ class Recognizer:
             events.extend(self._update_stream(pos[lo:hi], t[lo:hi]))
         return events
 
-    def _takes(self, pos: np.ndarray, t: np.ndarray) -> list[int]:
-        """Check the block's shapes and times; the indices where a new stream starts."""
-        n_markers = len(self.model.markers)
-        if pos.ndim != 3 or pos.shape[1:] != (n_markers, 3):
-            raise InputError(f"frames have shape {pos.shape}, expected (n, {n_markers}, 3)")
-        if t.shape != (pos.shape[0],):
-            raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
+    def _takes(self, pos: np.ndarray, t: np.ndarray, checked: bool = False) -> list[int]:
+        """Check the block's shapes and times (unless ``checked``); the indices where a
+        new stream starts."""
+        if not checked:
+            self._check_frames(pos, t)
         if t.size == 0:
             return []
-        if any_infinite(pos.reshape(-1)):  # (NaN is a missing marker; inf is no position)
-            f, m = (int(i[0]) for i in np.nonzero(np.isinf(pos).any(axis=2)))
-            raise InputError(
-                f"frame {f} of the block has an infinite coordinate (marker "
-                f"{self.model.markers[m]!r}); a missing marker is NaN"
-            )
         if t.size <= SMALL_BLOCK:  # live frames, a few at a time: the same checks on floats
-            xs = t.tolist()
-            for x in xs:
-                if not math.isfinite(x):
-                    raise InputError(f"frame time {x!r} is not finite")
             cuts = []
             last = self._last_t
-            for i, x in enumerate(xs):
+            for i, x in enumerate(t.tolist()):
                 take = last is not None and is_new_take(last, x, self.max_gap, self.back_gap)
                 if last is not None and not take and x <= last:
                     raise InputError(
@@ -201,9 +196,6 @@ class Recognizer:
                 last = x
             self._last_t = last
             return cuts
-        if not np.isfinite(t).all():
-            i = int(np.flatnonzero(~np.isfinite(t))[0])
-            raise InputError(f"frame time {t[i]!r} is not finite")
         prev = np.empty_like(t)
         prev[0] = t[0] - 1.0 if self._last_t is None else self._last_t
         prev[1:] = t[:-1]
@@ -218,6 +210,29 @@ class Recognizer:
             )
         self._last_t = float(t[-1])
         return [int(i) for i in np.flatnonzero(jump)]
+
+    def _check_frames(self, pos: np.ndarray, t: np.ndarray) -> None:
+        """The block's shapes, finite coordinates and finite times, or InputError."""
+        n_markers = len(self.model.markers)
+        if pos.ndim != 3 or pos.shape[1:] != (n_markers, 3):
+            raise InputError(f"frames have shape {pos.shape}, expected (n, {n_markers}, 3)")
+        if t.shape != (pos.shape[0],):
+            raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
+        if t.size == 0:
+            return
+        if any_infinite(pos.reshape(-1)):  # (NaN is a missing marker; inf is no position)
+            f, m = (int(i[0]) for i in np.nonzero(np.isinf(pos).any(axis=2)))
+            raise InputError(
+                f"frame {f} of the block has an infinite coordinate (marker "
+                f"{self.model.markers[m]!r}); a missing marker is NaN"
+            )
+        if t.size <= SMALL_BLOCK:
+            for x in t.tolist():
+                if not math.isfinite(x):
+                    raise InputError(f"frame time {x!r} is not finite")
+        elif not np.isfinite(t).all():
+            i = int(np.flatnonzero(~np.isfinite(t))[0])
+            raise InputError(f"frame time {t[i]!r} is not finite")
 
     def _restart(self) -> list[Event]:
         """End the stream at a time gap: decide what is pending, start the stages afresh."""

@@ -195,6 +195,27 @@ def test_a_refused_frame_leaves_the_recognizer_as_it_was(model, held_out, method
     assert [key(e) for e in got] == [key(e) for e in want]
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_frames_checked_by_the_caller_give_the_same_events_and_restarts(
+    model, held_out, method
+) -> None:
+    """``checked=True`` (the pipeline checked each frame) skips the recognizer's own
+    checks only: the same events, the same restarts at a time jump."""
+    rec, _ = held_out
+    rec = rec.frames(0, 2400)
+    times = rec.times.copy()
+    times[1200:] += 100.0  # a new take
+    a, b = Recognizer(model, method=method), Recognizer(model, method=method)
+    want = a.update_block(rec.positions[:1800], times[:1800])
+    got = b.update_block(rec.positions[:1800], times[:1800], checked=True)
+    for i in range(1800, 1900):
+        want += a.update(rec.positions[i], float(times[i]))
+        got += b.update(rec.positions[i], float(times[i]), checked=True)
+    want += a.flush()
+    got += b.flush()
+    assert [key(e) for e in got] == [key(e) for e in want] and a.restarts == b.restarts == 1
+
+
 def test_sequential_mode_runs(model, held_out) -> None:
     rec, _ = held_out
     events = recognize(model, rec.positions, rec.times, mode="sequential")

@@ -260,12 +260,14 @@ class _Recognition:
             restarts = rec.restarts
             t0 = time.perf_counter()
             try:
+                # (each frame passed _check, the recognizer's checks: checked once)
                 if len(good) == 1:
-                    events = rec.update(good[0].positions, good[0].time)
+                    events = rec.update(good[0].positions, good[0].time, checked=True)
                 else:
                     events = rec.update_block(
                         np.stack([f.positions for f in good]),
                         np.array([f.time for f in good], dtype=np.float64),
+                        checked=True,
                     )
             except InputError as exc:
                 self._reject(s, name, good, str(exc))
