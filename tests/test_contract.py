@@ -36,6 +36,7 @@ from streamrec.spotting.body.method import pose_spotter
 from streamrec.spotting.parts.fusion import Fusion
 from streamrec.spotting.parts.spotter import Reference, Spotter
 from streamrec.stages.body_frame import BodyFrame
+from streamrec.stages.body_states import BodyStates
 from streamrec.stages.pose import PoseStates
 from streamrec.stages.segmenter import Segmenter
 from streamrec.stages.symbolizer import Symbolizer
@@ -70,6 +71,12 @@ def canon(x: Any) -> Any:
     if isinstance(x, float):
         return float(x).hex()
     return x
+
+
+def _started(states: BodyStates, origin: float) -> BodyStates:
+    """``states`` with its stream begun at ``origin`` (the first frame's time)."""
+    states.start(origin)  # (a no-op once begun)
+    return states
 
 
 def run(case: Case, stage: Any, items: Sequence[tuple[Any, ...]]) -> list[Any]:
@@ -144,6 +151,28 @@ def cases(model: Model) -> dict[str, Case]:
         [((dataclasses.replace(segments[0], part="tail"),), "no codebook")],
     )
 
+    symbols = [Symbolizer(m.codebooks, m.symbolizer.still_m).symbol(s) for s in segments]
+    lag = m.segmenter.min_latency_frames(m.fps)
+    by_frame: dict[int, list[Symbol]] = {}
+    for sym in symbols:
+        by_frame.setdefault(min(sym.decided_at, n - 1), []).append(sym)
+    rest = {p: m.body_rest for p in m.parts}
+    out["BodyStates"] = Case(
+        "BodyStates",
+        lambda: BodyStates(m.parts, rest, m.body.step_s),
+        [
+            (tuple(by_frame.get(f, ())), float(t[f - lag]) if f >= lag else -np.inf)
+            for f in range(n)
+        ],
+        lambda s, syms, known: _started(s, float(t[0])).update(syms, known),
+        lambda s: _started(s, float(t[0])).flush(float(t[-1])),
+        [
+            ((("a symbol",), float(t[h])), "take Symbol events"),
+            (((), float("nan")), "rest_known must be a time"),
+        ],
+        block=lambda s: _started(s, float(t[0])).update(symbols, float(t[n - 1 - lag])),
+    )
+
     pose_bf = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
     body_pos = pose_bf.update_block(pos, t)
     grid = pose_options(m.pose)
@@ -186,7 +215,6 @@ def cases(model: Model) -> dict[str, Case]:
         ],
     )
 
-    symbols = [Symbolizer(m.codebooks, m.symbolizer.still_m).symbol(s) for s in segments]
     part, label = m.references[0].part, m.references[0].label
     refs = [Reference(r.label, r.symbols, r.threshold) for r in m.references
             if r.part == part and r.label == label]  # fmt: skip
@@ -235,8 +263,10 @@ def cases(model: Model) -> dict[str, Case]:
     return out
 
 
-NAMES = ["BodyFrame", "Segmenter", "Symbolizer", "PoseStates", "BodySpotter", "Spotter",
-         "Fusion", "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]"]  # fmt: skip
+NAMES = [
+    "BodyFrame", "Segmenter", "Symbolizer", "BodyStates", "PoseStates", "BodySpotter",
+    "Spotter", "Fusion", "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]",
+]  # fmt: skip
 
 
 @pytest.fixture(params=NAMES)

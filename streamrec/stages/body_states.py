@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from streamrec.errors import ConfigError
+from streamrec.errors import ConfigError, InputError
 from streamrec.events import Symbol
 from streamrec.kernels import breakpoints as kb
 
@@ -38,8 +38,10 @@ class BodyStates:
     """Turns the symbols of ``parts`` into body states on a ``step_s`` grid.
 
     ``rest_symbols[p]`` is the state used for part ``p`` when it is at rest or lost.
-    Feed symbols with :meth:`add` in decision order, then call :meth:`advance` with the
-    time up to which a resting part is known; it returns the new steps' states.
+    :meth:`update` takes the symbols decided since the last call (in decision order) and
+    the time up to which a resting part is known; it returns the new steps' states
+    (:meth:`add` then :meth:`advance`). :meth:`flush` ``(end)`` gives the steps up to the
+    stream's last frame time.
     """
 
     def __init__(
@@ -89,6 +91,23 @@ class BodyStates:
         if self.origin is None:
             self.origin = float(time)
             self._waiting = None
+
+    def update(self, symbols: Sequence[Symbol], rest_known: float) -> list[np.ndarray]:
+        """The symbols decided since the last call, and the time up to which a resting
+        part is known: the states ``(P,)`` of the steps now known (checked first: nothing
+        changes when the input is bad)."""
+        for s in symbols:
+            if not isinstance(s, Symbol):
+                raise InputError(f"body states take Symbol events, got {type(s).__name__}")
+        if not (isinstance(rest_known, int | float) and not math.isnan(rest_known)):
+            raise InputError(f"rest_known must be a time in seconds, got {rest_known!r}")
+        for s in symbols:
+            self.add(s)
+        return self.advance(rest_known)
+
+    def flush(self, end: float) -> list[np.ndarray]:
+        """End of stream at ``end`` seconds (the last frame's time): the remaining steps."""
+        return self.update((), end)
 
     def add(self, symbol: Symbol) -> None:
         """A decided segment of one part."""
