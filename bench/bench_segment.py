@@ -11,7 +11,7 @@ b. the numba kernel alone (``kernels.breakpoints.segment_frames`` + ``segment_fl
    arrays ``update_block`` passes it), so the Python overhead is visible;
 c. frame-by-frame ``Segmenter.update``: median and p99 microseconds per frame;
 d. whether frame-by-frame feeding gives exactly the one-call segments;
-e. decision latency ``decided_at - frame`` of every breakpoint, soft and hard, against
+e. decision latency ``decided_frame - frame`` of every breakpoint, soft and hard, against
    the structural minimum ``SegmenterOptions().min_latency_frames(fps)``;
 
 and (a)/(b) again on the MSRC-12 sequences in ``/work/shared/data/msrc12_subset`` (20 Kinect
@@ -147,18 +147,18 @@ def compare(a: list[Segment], b: list[Segment]) -> tuple[bool, str]:
         return False, f"{len(a)} vs {len(b)} segments"
     for i, (x, y) in enumerate(zip(a, b, strict=True)):
         same = (
-            (x.part, x.start_frame, x.end_frame, x.decided_at, x.rest, x.start, x.end)
-            == (y.part, y.start_frame, y.end_frame, y.decided_at, y.rest, y.start, y.end)
+            (x.part, x.start_frame, x.end_frame, x.decided_frame, x.rest, x.start, x.end)
+            == (y.part, y.start_frame, y.end_frame, y.decided_frame, y.rest, y.start, y.end)
             and np.array_equal(x.positions, y.positions, equal_nan=True)
             and np.array_equal(x.times, y.times)
         )
         if not same:
             return False, (
                 f"segment {i} differs: {x.part} {x.start_frame}-{x.end_frame} "
-                f"decided {x.decided_at} vs {y.part} {y.start_frame}-{y.end_frame} "
-                f"decided {y.decided_at}"
+                f"decided {x.decided_frame} vs {y.part} {y.start_frame}-{y.end_frame} "
+                f"decided {y.decided_frame}"
             )
-    return True, f"{len(a)} segments identical (part, frames, decided_at, rest, positions, times)"
+    return True, f"{len(a)} segments identical (part, frames, decided, rest, positions, times)"
 
 
 def warm_up() -> float:
@@ -223,11 +223,11 @@ def latency_table(seg: Segmenter, rec: Recording) -> None:
     groups: dict[str, list[tuple[int, float]]] = {}
     at_flush = 0
     for bp in seg.breakpoints:
-        if bp.decided_at >= last:  # confirmed by flush at the end of the stream
+        if bp.decided_frame >= last:  # confirmed by flush at the end of the stream
             at_flush += 1
             continue
-        lat = bp.decided_at - bp.frame
-        ms = (times[bp.decided_at] - times[bp.frame]) * 1e3
+        lat = bp.decided_frame - bp.frame
+        ms = (times[bp.decided_frame] - times[bp.frame]) * 1e3
         if bp.kind & kb.SOFT:
             groups.setdefault("soft", []).append((lat, ms))
         else:
@@ -256,7 +256,7 @@ def latency_table(seg: Segmenter, rec: Recording) -> None:
             f"{np.percentile(ms, 90):>8.0f} {ms.max():>8.0f}"
         )
     print(
-        "latency = decided_at - frame in frames (ms from the frame times; a hard boundary may\n"
+        "latency = decided_frame - frame in frames (ms from the frame times; a hard boundary may\n"
         "carry several kinds, so the kinds add up to more than 'hard (all)'); '<min': how many\n"
         f"are below the structural minimum; {at_flush} breakpoints confirmed by flush() at the\n"
         "end of the stream are left out. A breakpoint can have less than the minimum when a\n"

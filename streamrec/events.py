@@ -38,14 +38,14 @@ class Breakpoint:
 
     ``kind`` holds the flags of :mod:`streamrec.kernels.breakpoints` (``SOFT`` for a
     speed-change breakpoint, the others for run, rest and forced boundaries);
-    ``decided_at`` is the stream frame at which it was confirmed.
+    ``decided_frame`` is the stream frame at which it was confirmed.
     """
 
     part: str
     frame: int
     time: float
     kind: int
-    decided_at: int
+    decided_frame: int
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -70,7 +70,7 @@ class Segment:
     positions: np.ndarray
     times: np.ndarray
     rest: bool
-    decided_at: int
+    decided_frame: int
     end_kind: int = 0
 
     @property
@@ -93,8 +93,9 @@ class Symbol:
     """A segment of ``part`` given the primitive-motion symbol ``symbol`` (cluster index).
 
     ``distance`` is the DTW distance to the nearest clustered segment; ``start_frame`` /
-    ``end_frame`` and ``start`` / ``end`` (seconds) are the segment's; ``decided_at`` is
-    the stream frame at which it was emitted; ``rest`` marks a segment inside a rest;
+    ``end_frame`` and ``start`` / ``end`` (seconds) are the segment's; ``decided_frame`` is
+    the stream frame at which it was emitted (frames are ``_frame``, seconds plain: a
+    detection's ``decided_at`` is seconds); ``rest`` marks a segment inside a rest;
     ``end_kind`` is the segment's (the flags of its closing breakpoint).
     """
 
@@ -106,7 +107,7 @@ class Symbol:
     end: float
     distance: float
     rest: bool
-    decided_at: int
+    decided_frame: int
     end_kind: int = 0
     id: str = field(default="", compare=False)
 

@@ -252,7 +252,7 @@ class Recognizer:
             if isinstance(e, Symbol):
                 e = replace(
                     e, start_frame=e.start_frame + o, end_frame=e.end_frame + o,
-                    decided_at=e.decided_at + o,
+                    decided_frame=e.decided_frame + o,
                 )  # fmt: skip
             elif isinstance(e, Detection) and e.start_frame >= 0:
                 e = replace(e, start_frame=e.start_frame + o, end_frame=e.end_frame + o)

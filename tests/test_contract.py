@@ -155,7 +155,7 @@ def cases(model: Model) -> dict[str, Case]:
     lag = m.segmenter.min_latency_frames(m.fps)
     by_frame: dict[int, list[Symbol]] = {}
     for sym in symbols:
-        by_frame.setdefault(min(sym.decided_at, n - 1), []).append(sym)
+        by_frame.setdefault(min(sym.decided_frame, n - 1), []).append(sym)
     rest = {p: m.body_rest for p in m.parts}
     out["BodyStates"] = Case(
         "BodyStates",

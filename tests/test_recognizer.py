@@ -35,7 +35,7 @@ def held_out():
 
 def key(e):
     if isinstance(e, Symbol):
-        return ("s", e.part, e.symbol, e.start_frame, e.end_frame, e.decided_at)
+        return ("s", e.part, e.symbol, e.start_frame, e.end_frame, e.decided_frame)
     return ("m", e.label, e.part, e.start, e.end, e.score, e.decided_at)
 
 

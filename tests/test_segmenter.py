@@ -31,7 +31,7 @@ def kernel_breakpoints(rec: Recording, opts: SegmenterOptions) -> list[list[tupl
 
 
 def seg_key(s):
-    return (s.part, s.start_frame, s.end_frame, s.decided_at, s.rest, s.start, s.end)
+    return (s.part, s.start_frame, s.end_frame, s.decided_frame, s.rest, s.start, s.end)
 
 
 @pytest.mark.parametrize("opts_name", sorted(OPTION_SETS))
@@ -132,7 +132,7 @@ def test_segments_hold_filled_positions_and_respect_bounds() -> None:
         assert s.positions.shape == (s.n_frames, 3)
         assert np.all(np.isfinite(s.positions))
         assert s.n_frames - 1 <= limit
-        assert s.decided_at >= s.end_frame
+        assert s.decided_frame >= s.end_frame
         col = rec.marker_index(s.part)
         raw = rec.positions[s.start_frame : s.end_frame + 1, col]
         ok = np.all(np.isfinite(raw), axis=1)
@@ -181,7 +181,7 @@ def test_latency_is_at_least_the_structural_minimum() -> None:
     seg = Segmenter(rec.markers, rec.fps, opts, keep_breakpoints=True)
     for i in range(rec.n_frames):
         seg.update(rec.positions[i], rec.times[i])
-    lat = [b.decided_at - b.frame for b in seg.breakpoints]
+    lat = [b.decided_frame - b.frame for b in seg.breakpoints]
     assert lat and min(lat) >= opts.min_latency_frames(rec.fps)
 
 

@@ -41,7 +41,7 @@ def make_symbols(
 
 
 def frame_times(symbols, extra: int = 0) -> np.ndarray:
-    return np.arange(symbols[-1].decided_at + 1 + extra) / FPS
+    return np.arange(symbols[-1].decided_frame + 1 + extra) / FPS
 
 
 def idx(det: Detection) -> tuple[str, int, int]:
@@ -98,7 +98,7 @@ def test_exact_copies_are_found_with_score_zero(seed: int, mode: str) -> None:
         assert d.part == "lw"
         assert (d.start, d.end) == (symbols[s].start, symbols[e].end)
         assert (d.start_frame, d.end_frame) == (symbols[s].start_frame, symbols[e].end_frame)
-        assert d.decided_at >= symbols[e].decided_at / FPS
+        assert d.decided_at >= symbols[e].decided_frame / FPS
 
 
 def test_stretched_copy_spans_every_repeated_primitive() -> None:
@@ -191,11 +191,11 @@ def test_timeout_confirms_the_last_motion_when_the_stream_stops() -> None:
     k = 0
     for f, t in enumerate(times):  # every frame ticked, symbols fed at their frame
         got += [(f, d) for d in spotter.tick(f, float(t))]
-        while k < len(symbols) and symbols[k].decided_at == f:
+        while k < len(symbols) and symbols[k].decided_frame == f:
             got += [(f, d) for d in spotter.update(symbols[k])]
             deadlines.append(spotter.next_deadline)
             k += 1
-    due = symbols[-1].decided_at + timeout
+    due = symbols[-1].decided_frame + timeout
     assert deadlines == [None] * 5 + [due]  # a candidate exists only after the last symbol
     assert [(f, idx(d)) for f, d in got] == [(due, ("m0", 2, 5))]
     assert got[0][1].decided_at == times[due]
@@ -216,7 +216,7 @@ def test_a_rest_longer_than_the_timeout_confirms_before_it_is_matched() -> None:
     assert [len(o) for o in out] == [0, 0, 0, 0, 0, 1, 0]
     (det,) = out[5]
     assert idx(det) == ("m0", 1, 4)
-    assert det.decided_at == pytest.approx((long[4].decided_at + 100) / FPS)
+    assert det.decided_at == pytest.approx((long[4].decided_frame + 100) / FPS)
     assert spotter.flush() == []
 
 
@@ -273,7 +273,7 @@ def run_with_ticks(spotter: Spotter, symbols, times, tick_frames) -> list[Detect
     for f in range(len(times)):
         if f in tick_frames:
             out += spotter.tick(f, float(times[f]))
-        while k < len(symbols) and symbols[k].decided_at == f:
+        while k < len(symbols) and symbols[k].decided_frame == f:
             out += spotter.update(symbols[k])
             k += 1
     return out + spotter.flush()
@@ -342,7 +342,7 @@ def test_copy_mid_stream_continues_identically(how: str) -> None:
         spotter.update(s)
     twin = copy.deepcopy(spotter) if how == "deepcopy" else pickle.loads(pickle.dumps(spotter))
     assert repr(twin) == repr(spotter)
-    rest_frames = range(symbols[half].decided_at, len(times))
+    rest_frames = range(symbols[half].decided_frame, len(times))
     outs = []
     for sp in (spotter, twin):
         out = run_with_ticks(sp, symbols[half:], times, set(rest_frames[::3]))

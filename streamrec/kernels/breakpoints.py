@@ -4,7 +4,7 @@ Implements ``docs/SEGMENTATION.md`` exactly (ALGORITHM.md section 1, paper secti
 gap filling, centred smoothing, speed-change candidates, the vibration filter, the F-M-L
 spatial filter per axis, rest / run / forced hard boundaries and the merge of the three
 axes. Frames go in one at a time or in blocks; kept breakpoints come out as rows
-``(part, frame, kind, decided_at)``. The state lives in preallocated arrays made by
+``(part, frame, kind, decided_frame)``. The state lives in preallocated arrays made by
 :func:`new_state`; nothing is allocated per frame. The plain reference is
 ``tests/naive_segment.py``.
 """

@@ -351,7 +351,7 @@ class _Recognition:
 def _origin(event: Event, first: int, times: list[float]) -> int:
     """Index within the block of the frame at which ``event`` was decided."""
     if isinstance(event, Symbol):
-        i = event.decided_at - first
+        i = event.decided_frame - first
     elif isinstance(event, Detection):
         i = bisect.bisect_left(times, event.decided_at)
     else:  # pragma: no cover - the recognizer emits nothing else

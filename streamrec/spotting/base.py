@@ -77,7 +77,7 @@ def visit_due(
     step: Callable[[int, Sequence[Symbol], int, list[Event]], int],
 ) -> list[Event]:
     """Run ``step(frame, symbols, k, events)`` over frames ``lo..hi-1`` only where
-    something happens: a symbol is decided (its ``decided_at``, in order) or the method's
+    something happens: a symbol is decided (its ``decided_frame``, in order) or the method's
     ``next_due()`` frame comes; ``step`` consumes the symbols decided by its frame and
     returns the index of the next one."""
     events: list[Event] = []
@@ -86,7 +86,7 @@ def visit_due(
     while True:
         nxt = next_due()
         if k < len(symbols):
-            nxt = min(nxt, symbols[k].decided_at)
+            nxt = min(nxt, symbols[k].decided_frame)
         if nxt >= hi:
             return events
         f = max(f, nxt)

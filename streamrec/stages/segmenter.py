@@ -290,7 +290,7 @@ class Segmenter:
             positions,
             times,
             self._in_rest[part],
-            b.decided_at,
+            b.decided_frame,
             b.kind,
         )
 

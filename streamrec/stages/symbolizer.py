@@ -200,6 +200,6 @@ class Symbolizer:
             segment.end,
             dist,
             is_still(segment, self.still_m),
-            segment.decided_at,
+            segment.decided_frame,
             segment.end_kind,
         )

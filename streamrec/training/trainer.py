@@ -214,7 +214,7 @@ def train(
                     s.end,
                     0.0,
                     is_still(s, opts.symbolizer.still_m),
-                    s.decided_at,
+                    s.decided_frame,
                     s.end_kind,
                 )
             )

@@ -121,7 +121,7 @@ class PoseMethod(SpottingMethod):
         return events
 
     def _symbols_until(self, f: int, symbols: Sequence[Symbol], k: int, out: list[Event]) -> int:
-        while k < len(symbols) and symbols[k].decided_at <= f:
+        while k < len(symbols) and symbols[k].decided_frame <= f:
             out.append(symbols[k])
             self._sound.add(symbols[k])
             k += 1
@@ -189,7 +189,7 @@ class BodyMethod(SpottingMethod):
         events: list[Event] = []
         k = 0
         while k < len(symbols):
-            k = self._step(max(last, symbols[k].decided_at), symbols, k, events)
+            k = self._step(max(last, symbols[k].decided_frame), symbols, k, events)
         end = self._times.time_of(last)
         for x in self._states.advance(end):
             events.extend(self._sound(self._body.update(x, end, checked=False)))
@@ -199,7 +199,7 @@ class BodyMethod(SpottingMethod):
     def _step(self, f: int, symbols: Sequence[Symbol], k: int, events: list[Event]) -> int:
         """Frame ``f``: the symbols decided at ``f``, then the steps known."""
         time = self._times.time_of(f)
-        while k < len(symbols) and symbols[k].decided_at <= f:
+        while k < len(symbols) and symbols[k].decided_frame <= f:
             events.append(symbols[k])
             self._states.add(symbols[k])
             self._sound.add(symbols[k])

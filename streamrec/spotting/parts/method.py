@@ -74,7 +74,7 @@ class PartsMethod(SpottingMethod):
         events: list[Event] = []
         k = 0
         while k < len(symbols):
-            k = self._step(max(last, symbols[k].decided_at), symbols, k, events)
+            k = self._step(max(last, symbols[k].decided_frame), symbols, k, events)
         for spotter in self._spotters.values():
             events.extend(self._detections(spotter.flush()))
         events.extend(self._fusion.flush())
@@ -87,7 +87,7 @@ class PartsMethod(SpottingMethod):
             d = spotter.next_deadline
             if d is not None and d <= f:
                 events.extend(self._detections(spotter.tick(f, time)))
-        while k < len(symbols) and symbols[k].decided_at <= f:
+        while k < len(symbols) and symbols[k].decided_frame <= f:
             symbol = symbols[k]
             events.append(symbol)
             for spotter in self._by_part.get(symbol.part, ()):

@@ -50,7 +50,7 @@ confirms pending candidates before the rest symbol itself is matched.
 **Times.** A detection spans the segments of its first and last symbols (``start``,
 ``start_frame`` from the first, ``end``, ``end_frame`` from the last). ``decided_at`` is
 the stream time of the decision frame: the arrival frame of the deciding symbol
-(``max(symbol.decided_at, frames seen)``), the time-out frame, or the latest frame at
+(``max(symbol.decided_frame, frames seen)``), the time-out frame, or the latest frame at
 :meth:`Spotter.flush`. Ticked frames have exact times; between ticks the time is
 interpolated, and beyond the latest known frame (last tick or symbol end) extrapolated
 with ``fps``, or without ``fps`` taken as that frame's time. Tick each frame before
@@ -182,7 +182,7 @@ class Spotter:
     def update(self, symbol: Symbol) -> list[Detection]:
         """Feed the next symbol of the part; returns the detections it confirms."""
         self._check_symbol(symbol)
-        arrival = max(int(symbol.decided_at), self._now)
+        arrival = max(int(symbol.decided_frame), self._now)
         out = self._advance(arrival, None)
         self._ring.append(symbol)
         self._n += 1
@@ -384,7 +384,7 @@ def spot(
         k = 0
         for frame in range(times.size):
             out.extend(spotter.tick(frame, float(times[frame])))
-            while k < len(symbols) and symbols[k].decided_at <= frame:
+            while k < len(symbols) and symbols[k].decided_frame <= frame:
                 out.extend(spotter.update(symbols[k]))
                 k += 1
         for sym in symbols[k:]:
