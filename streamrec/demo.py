@@ -31,9 +31,8 @@ from streamrec.errors import ConfigError, SourceError
 from streamrec.evaluation.metrics import event_scores
 from streamrec.events import Detection
 from streamrec.formats import write_labels, write_recording
-from streamrec.live.codecs.osc import DEFAULT_SESSION
 from streamrec.live.pipeline import PipelineStats, run_pipeline
-from streamrec.live.sinks.base import Event
+from streamrec.live.sinks.console import PrintSink
 from streamrec.live.sinks.jsonl import SessionJsonlSink
 from streamrec.live.sources.osc import OscSource
 from streamrec.model import Model
@@ -58,27 +57,6 @@ class DemoResult:
     scores: dict[str, object]
     frames_sent: int
     interrupted: bool = False
-
-
-class PrintSink:
-    """Prints each whole-body motion as ``label  start-end s  score x`` and keeps it."""
-
-    def __init__(self, out: TextIO) -> None:
-        self.out = out
-        self.detections: list[Detection] = []
-
-    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
-        if isinstance(event, Detection) and event.part == "body":
-            self.detections.append(event)
-            print(
-                f"  {event.label:<16} {event.start:7.2f}-{event.end:7.2f} s  "
-                f"score {event.score:.2f}",
-                file=self.out,
-                flush=True,
-            )
-
-    async def aclose(self) -> None:
-        pass
 
 
 def _say(out: TextIO, text: str) -> None:

@@ -1,6 +1,9 @@
-"""Helpers for tests and examples: seeded synthetic motion that needs no files."""
+"""Helpers for tests and examples: seeded synthetic motion that needs no files, and a
+sink that keeps what it is sent (:class:`ListSink`)."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -56,3 +59,21 @@ def random_motion(
                 pos[a : a + length, p] = np.nan
     markers = tuple(f"m{p}" for p in range(n_parts))
     return Recording(pos, times, markers, fps, name=f"random_motion_{seed}")
+
+
+class ListSink:
+    """A sink (``send(event, session)``, ``aclose()``) that keeps every ``(session,
+    event)``: for tests and for embedding, where the events are wanted as a list."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, Any]] = []
+        self.closed = False
+
+    async def send(self, event: Any, session: str = "default") -> None:
+        self.items.append((session, event))
+
+    async def aclose(self) -> None:
+        self.closed = True
+
+    def events(self, session: str | None = None) -> list[Any]:
+        return [e for s, e in self.items if session is None or s == session]

@@ -45,6 +45,7 @@ from streamrec.model import Model
 from streamrec.recognizer import Recognizer
 from streamrec.recording import Recording
 from streamrec.synth import synthesize_session
+from streamrec.testing import ListSink
 from streamrec.training.trainer import train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -123,23 +124,6 @@ def without_ids(objs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     numbers = [int(i.rpartition("-")[2]) for i in ids]
     assert len(runs) <= 1 and numbers == sorted(set(numbers)), ids
     return [{k: v for k, v in obj.items() if k != "id"} for obj in objs]
-
-
-class ListSink:
-    """Keeps every ``(session, event)``."""
-
-    def __init__(self) -> None:
-        self.items: list[tuple[str, Any]] = []
-        self.closed = False
-
-    async def send(self, event: Any, session: str = "default") -> None:
-        self.items.append((session, event))
-
-    async def aclose(self) -> None:
-        self.closed = True
-
-    def events(self, session: str | None = None) -> list[Any]:
-        return [e for s, e in self.items if session is None or s == session]
 
 
 class ListSource:
