@@ -39,6 +39,7 @@ from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import BodyStates
 from streamrec.stages.pose import PoseStates
 from streamrec.stages.segmenter import Segmenter
+from streamrec.stages.snapping import BoundarySnapper, SpanGuard
 from streamrec.stages.symbolizer import Symbolizer
 from streamrec.synth import synthesize_session
 from streamrec.training.pose import pose_options, projection_scale
@@ -100,7 +101,8 @@ def model() -> Model:
 @pytest.fixture(scope="module")
 def cases(model: Model) -> dict[str, Case]:
     rec, _ = synthesize_session(60, exercises=EXERCISES, reps=(2, 2))
-    rec = rec.select(model.markers).frames(0, 1800)
+    whole = rec.select(model.markers)
+    rec = whole.frames(0, 1800)
     pos, t = rec.positions, rec.times
     m = model
     n = len(t)
@@ -244,6 +246,35 @@ def cases(model: Model) -> dict[str, Case]:
         ],
     )
 
+    body_events = recognize(m, whole.positions, whole.times, method="body")
+    snap_items = [(e,) for e in body_events if isinstance(e, Symbol | Detection)]
+    assert any(isinstance(e, Detection) for (e,) in snap_items)
+    window = m.body.snap_s
+    out["BoundarySnapper"] = Case(
+        "BoundarySnapper",
+        lambda: BoundarySnapper(window, 20.0),
+        snap_items,
+        lambda s, e: s.update(e),
+        lambda s: s.flush(),
+        [(("a detection",), "takes symbols and detections")],
+    )
+    # each body motion, and two later copies of it that overlap it (trimmed or merged)
+    guard_items = sorted(
+        ((dataclasses.replace(d, start=d.start + f * (d.end - d.start),
+                              end=d.end + f * (d.end - d.start),
+                              decided_at=d.decided_at + f * (d.end - d.start)),)
+         for d in body_events if isinstance(d, Detection) for f in (0.0, 0.3, 0.6)),
+        key=lambda item: item[0].decided_at,
+    )  # fmt: skip
+    out["SpanGuard"] = Case(
+        "SpanGuard",
+        lambda: SpanGuard(float(whole.times[0])),
+        guard_items,
+        lambda s, d: s.update(d),
+        lambda s: s.flush(),
+        [((symbols[0],), "takes detections")],
+    )
+
     turned = pos[h] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0, 0, 1]])
     bad_frames = [
         ((turned, float(t[h - 10])), "does not increase"),
@@ -265,7 +296,8 @@ def cases(model: Model) -> dict[str, Case]:
 
 NAMES = [
     "BodyFrame", "Segmenter", "Symbolizer", "BodyStates", "PoseStates", "BodySpotter",
-    "Spotter", "Fusion", "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]",
+    "BoundarySnapper", "SpanGuard", "Spotter", "Fusion",
+    "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]",
 ]  # fmt: skip
 
 

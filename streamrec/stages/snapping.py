@@ -17,7 +17,7 @@ import dataclasses
 import math
 from collections import deque
 
-from streamrec.errors import ConfigError
+from streamrec.errors import ConfigError, InputError
 from streamrec.events import Detection, Symbol
 
 
@@ -41,6 +41,20 @@ class BoundarySnapper:
     def reset(self) -> None:
         self._starts.clear()
         self._ends.clear()
+
+    def update(self, event: Symbol | Detection) -> list[Detection]:
+        """The stage contract: a decided symbol is remembered (nothing comes out), a
+        detection comes out snapped (:meth:`snap`)."""
+        if isinstance(event, Symbol):
+            self.add(event)
+            return []
+        if isinstance(event, Detection):
+            return [self.snap(event)]
+        raise InputError(f"the snapper takes symbols and detections, got {type(event).__name__}")
+
+    def flush(self) -> list[Detection]:
+        """End of stream: nothing is pending (a detection is snapped when it comes)."""
+        return []
 
     def add(self, symbol: Symbol) -> None:
         """A decided segment; still ones (``rest``) are not motion boundaries."""
@@ -87,6 +101,17 @@ class SpanGuard:
         self.origin = float(origin)
         self._last_end: dict[str, float] = {}
         self.merged = 0
+
+    def update(self, detection: Detection) -> list[Detection]:
+        """The stage contract: ``detection`` made sound (:meth:`check`), or nothing."""
+        if not isinstance(detection, Detection):
+            raise InputError(f"the span guard takes detections, got {type(detection).__name__}")
+        kept = self.check(detection)
+        return [] if kept is None else [kept]
+
+    def flush(self) -> list[Detection]:
+        """End of stream: nothing is pending."""
+        return []
 
     def check(self, detection: Detection) -> Detection | None:
         start = max(detection.start, self.origin, self._last_end.get(detection.label, -math.inf))
