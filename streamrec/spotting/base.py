@@ -94,6 +94,20 @@ def visit_due(
         f += 1
 
 
+def visit_remaining(
+    symbols: Sequence[Symbol],
+    last: int,
+    step: Callable[[int, Sequence[Symbol], int, list[Event]], int],
+) -> list[Event]:
+    """At the end of the stream (its last frame ``last``): ``step`` over the symbols the
+    flush decided, each at its frame (``last`` at the earliest)."""
+    events: list[Event] = []
+    k = 0
+    while k < len(symbols):
+        k = step(max(last, symbols[k].decided_frame), symbols, k, events)
+    return events
+
+
 class SoundEvents:
     """Whole-body detections snapped to breakpoints (:class:`BoundarySnapper`), then made
     sound (:class:`SpanGuard`); early candidates pass, and one whose detection the guard

@@ -19,7 +19,14 @@ from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
 from streamrec.model_options import BodyMethodOptions, PoseMethodOptions
-from streamrec.spotting.base import Event, FrameTimes, SoundEvents, SpottingMethod, visit_due
+from streamrec.spotting.base import (
+    Event,
+    FrameTimes,
+    SoundEvents,
+    SpottingMethod,
+    visit_due,
+    visit_remaining,
+)
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodySpotter
 from streamrec.stages.body_frame import BodyFrame
@@ -186,10 +193,7 @@ class BodyMethod(SpottingMethod):
         return visit_due(lo, hi, symbols, self._next_due, self._step)
 
     def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
-        events: list[Event] = []
-        k = 0
-        while k < len(symbols):
-            k = self._step(max(last, symbols[k].decided_frame), symbols, k, events)
+        events = visit_remaining(symbols, last, self._step)
         end = self._times.time_of(last)
         for x in self._states.advance(end):
             events.extend(self._sound(self._body.update(x, end, checked=False)))

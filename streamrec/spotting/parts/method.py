@@ -16,7 +16,7 @@ import numpy as np
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Symbol
 from streamrec.model import Model
-from streamrec.spotting.base import Event, FrameTimes, SpottingMethod, visit_due
+from streamrec.spotting.base import Event, FrameTimes, SpottingMethod, visit_due, visit_remaining
 from streamrec.spotting.parts.fusion import Fusion
 from streamrec.spotting.parts.spotter import Reference, Spotter
 
@@ -65,16 +65,13 @@ class PartsMethod(SpottingMethod):
         self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
     ) -> list[Event]:
         """Run spotters and fusion over the block's frames, given its symbols (each
-        decided at its ``decided_at`` frame, in order)."""
+        decided at its ``decided_frame``, in order)."""
         lo = self._times.t0
         hi = lo + times.size
         return visit_due(lo, hi, symbols, self._next_due, self._step)
 
     def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
-        events: list[Event] = []
-        k = 0
-        while k < len(symbols):
-            k = self._step(max(last, symbols[k].decided_frame), symbols, k, events)
+        events = visit_remaining(symbols, last, self._step)
         for spotter in self._spotters.values():
             events.extend(self._detections(spotter.flush()))
         events.extend(self._fusion.flush())
