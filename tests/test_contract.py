@@ -318,9 +318,21 @@ def test_a_stream_has_outputs(case: Case, want: list[Any]) -> None:
     assert len(want) > 0  # (so that the checks below compare something)
 
 
-def test_streaming_equals_one_call(case: Case, want: list[Any]) -> None:
-    if case.block is None:
-        pytest.skip(f"{case.name} takes one item at a time")
+#: The stages that take a block of items in one call (the others take one at a time).
+BLOCK_NAMES = ["BodyFrame", "Segmenter", "BodyStates", "PoseStates",
+               "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]"]  # fmt: skip
+
+
+def test_the_block_stages_are_those_listed(cases: dict[str, Case]) -> None:
+    assert sorted(n for n, c in cases.items() if c.block is not None) == sorted(BLOCK_NAMES)
+
+
+@pytest.mark.parametrize("name", BLOCK_NAMES)
+def test_streaming_equals_one_call(name: str, cases: dict[str, Case]) -> None:
+    case = cases[name]
+    assert case.block is not None
+    s = case.make()
+    want = outputs(case, run(case, s, case.items) + list(case.flush(s)))
     s = case.make()
     assert outputs(case, list(case.block(s)) + list(case.flush(s))) == want
 
