@@ -7,7 +7,6 @@ A corrupt, foreign or newer file gives a :class:`ModelError` that says which.
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError, ModelError
 from streamrec.model_options import (
+    V2_MISSING,
     BodyMethodOptions,
     FusionOptions,
     PoseMethodOptions,
@@ -33,20 +33,8 @@ from streamrec.stages.symbolizer import Codebook, SymbolizerOptions
 FORMAT = "streamrec-model"
 VERSION = 3
 #: Versions :meth:`Model.load` reads: 2 had untyped sections, and the recognizer filled
-#: the keys a section lacked with the values in :data:`_V2_MISSING`.
+#: the keys a section lacked with :data:`~streamrec.model_options.V2_MISSING`.
 READS = (2, 3)
-#: What the recognizer of version-2 files assumed for a key missing from a section.
-_V2_MISSING: dict[str, dict[str, Any]] = {
-    "pose": {"hold": False, "cover": False, "snap_s": 0.0, "rank": "ratio", "unexplained": 1.0,
-             "min_moving": 0.0, "hold_progress": 0.0, "hold_margin": math.inf,
-             "moving_share": 1.0, "anchor_gap_s": 0.0, "anchor_factor": 1.5,
-             "min_excursion": 0.0, "still_speed": 0.0, "velocity_scale": 0.0, "center": False,
-             "start_offset_s": 0.0, "end_offset_s": 0.0},
-    "body": {"method": "body", "hold": False, "cover": False, "snap_s": 0.0,
-             "start_offset_s": 0.0, "end_offset_s": 0.0},
-    "spotter": {"mode": "spotting", "horizon": 2, "timeout_s": 0.6, "skip_still": False},
-    "fusion": {"window_s": 0.5},  # (Fusion's own default)
-}  # fmt: skip
 
 #: Recognition methods: CDP over body-frame poses, the whole-body spotter over symbol
 #: states, or the paper's per-part spotting + votes.
@@ -280,7 +268,7 @@ class Model:
                             f"codebook {part!r} has {book.n_clusters} symbols but the body "
                             f"tables only {rest}"
                         )
-            missing = _V2_MISSING if version == 2 else {}
+            missing = V2_MISSING if version == 2 else {}
 
             def read(cls: type[T], key: str) -> T:
                 return section(cls, meta.get(key, {}), key, **missing.get(key, {}))

@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 from streamrec.errors import ConfigError
 
 __all__ = [
+    "V2_MISSING",
     "BodyMethodOptions",
     "FusionOptions",
     "PoseMethodOptions",
@@ -191,3 +192,17 @@ def section(cls: type[T], data: Mapping[str, Any], what: str, **missing: Any) ->
         if isinstance(v, list) and k in ("parts",):
             values[k] = tuple(v)
     return cls(**values)
+
+
+#: What the recognizer of version-2 files assumed for a key missing from a section.
+V2_MISSING: dict[str, dict[str, Any]] = {
+    "pose": {"hold": False, "cover": False, "snap_s": 0.0, "rank": "ratio", "unexplained": 1.0,
+             "min_moving": 0.0, "hold_progress": 0.0, "hold_margin": math.inf,
+             "moving_share": 1.0, "anchor_gap_s": 0.0, "anchor_factor": 1.5,
+             "min_excursion": 0.0, "still_speed": 0.0, "velocity_scale": 0.0, "center": False,
+             "start_offset_s": 0.0, "end_offset_s": 0.0},
+    "body": {"method": "body", "hold": False, "cover": False, "snap_s": 0.0,
+             "start_offset_s": 0.0, "end_offset_s": 0.0},
+    "spotter": {"mode": "spotting", "horizon": 2, "timeout_s": 0.6, "skip_still": False},
+    "fusion": {"window_s": 0.5},  # (Fusion's own default)
+}  # fmt: skip
