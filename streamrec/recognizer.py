@@ -113,21 +113,25 @@ class Recognizer:
             self._method = PartsMethod(
                 model, self._times, mode=self.mode, parts_events=parts_events
             )
-        self.reset()
+        self._new_stream(method_fresh=True)  # (the method was just built: no second reset)
 
     def reset(self) -> None:
         """Start a new stream: every stage afresh, frame indices from 0."""
-        self._reset_stages()
+        self._new_stream()
+
+    def _new_stream(self, method_fresh: bool = False) -> None:
+        self._reset_stages(method_fresh)
         self._offset = 0  # frames of the streams before the current one (after a restart)
         self._last_t: float | None = None
         self.restarts = 0
 
-    def _reset_stages(self) -> None:
+    def _reset_stages(self, method_fresh: bool = False) -> None:
         m = self.model
         self._bf = BodyFrame(m.canonical, m.parts, m.fps, m.body_frame)
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
         self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
-        self._method.reset()
+        if not method_fresh:
+            self._method.reset()
         self._times.reset()
         self._frame = 0
         self._flushed = False
