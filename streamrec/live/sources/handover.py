@@ -55,9 +55,9 @@ class Handover:
         self._log = logger
         self._roles: dict[str, str] = {}
         self._kept: dict[str, deque[Frame]] = {}
-        self.reported: dict[str, float] = {}
-        #: per session and label, the end of the last motion the fleet reported
-        self.reported_labels: dict[str, dict[str, float]] = {}
+        #: per session and label, the end of the last motion the fleet reported (label
+        #: ``""``: one whose message named none)
+        self.reported: dict[str, dict[str, float]] = {}
         self._tasks: set[asyncio.Task[None]] = set()
 
     def role(self, session: str) -> str:
@@ -87,13 +87,10 @@ class Handover:
         if not math.isfinite(end):
             return
         if session not in self.reported and len(self.reported) >= TRACKED_SESSIONS:
-            old = next(iter(self.reported))
-            self.reported.pop(old)
-            self.reported_labels.pop(old, None)
-        self.reported[session] = max(end, self.reported.get(session, -math.inf))
-        if label is not None:
-            ends = self.reported_labels.setdefault(session, {})
-            ends[label] = max(end, ends.get(label, -math.inf))
+            self.reported.pop(next(iter(self.reported)))
+        ends = self.reported.setdefault(session, {})
+        key = label or ""
+        ends[key] = max(end, ends.get(key, -math.inf))
 
     def reassign(self) -> None:
         """Move the sessions whose role the members' change altered (module docstring)."""
@@ -151,8 +148,10 @@ class Handover:
 
     async def _take(self, session: str) -> None:
         src = self.source
-        until = self.reported.get(session, -math.inf)
-        await self._put(Frame.takeover(session, until, self.reported_labels.get(session)))
+        ends = self.reported.get(session, {})
+        until = max(ends.values(), default=-math.inf)
+        labelled = {label: end for label, end in ends.items() if label}
+        await self._put(Frame.takeover(session, until, labelled))
         kept = self._kept.get(session, deque())
         n = 0
         while kept and self._roles.get(session) == REPLAYING:
