@@ -42,9 +42,6 @@ class _Section:
                 out[k] = list(v)
         return out
 
-    def replace(self: T, **changes: Any) -> T:
-        return dataclasses.replace(self, **changes)  # type: ignore[type-var]
-
 
 @dataclass(frozen=True)
 class PoseMethodOptions(_Section):

@@ -53,7 +53,7 @@ def pose_spotter(model: Model, *, candidates: bool = False) -> BodySpotter:
     """The pose method's spotter of ``model``'s pose references (whose poses every spotter
     of the model shares: :meth:`PoseCdp.shared`), with the model's decision options."""
     o = model.pose
-    step = pose_options(o).step_s
+    step = o.step_s
     return BodySpotter(
         model.pose_references,
         cdp=PoseCdp.shared([r.states for r in model.pose_references]),
