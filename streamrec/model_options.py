@@ -73,6 +73,8 @@ class PoseMethodOptions(_Section):
     anchor_factor: float = 1.5
     min_excursion: float = 0.5
     parts: tuple[str, ...] | None = None
+    metric: bool = True
+    metric_shrink: float = 0.8
     # learned in training
     center: bool = False
     start_offset_s: float = 0.0

@@ -109,3 +109,23 @@ def dtw_by_enumeration(a: np.ndarray, b: np.ndarray, band: int | None = None) ->
         (sum(euclid(a[i], b[j]) for i, j in p) for p in all_paths(len(a), len(b), band)),
         default=INF,
     )
+
+
+def warping_path(a: np.ndarray, b: np.ndarray) -> list[tuple[int, int]]:
+    """The optimal unbanded path by the full matrix (Euclidean cost; ties: diagonal, then
+    ``i - 1``, then ``j - 1``), from ``(0, 0)`` to the last cell."""
+    m, n = len(a), len(b)
+    acc = [[INF] * (n + 1) for _ in range(m + 1)]
+    acc[0][0] = 0.0
+    for i in range(1, m + 1):
+        for j in range(1, n + 1):
+            c = euclid(a[i - 1], b[j - 1])
+            acc[i][j] = c + min(acc[i - 1][j - 1], acc[i - 1][j], acc[i][j - 1])
+    i, j, path = m, n, [(m - 1, n - 1)]
+    while (i, j) != (1, 1):
+        moves = [(acc[i - 1][j - 1], (i - 1, j - 1)), (acc[i - 1][j], (i - 1, j)),
+                 (acc[i][j - 1], (i, j - 1))]  # fmt: skip
+        best = min(v for v, _ in moves)
+        i, j = next(cell for v, cell in moves if v == best)
+        path.append((i - 1, j - 1))
+    return path[::-1]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from streamrec.spotting.body.spotter import BodyReference
 from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.pose import PoseOptions, part_speeds, pose_sequence
 from streamrec.training.body import body_references, parse_option
+from streamrec.training.metric import MotionMetric, motion_metric
 
 #: What training learns into the ``pose`` section (not options one sets).
 POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained")
@@ -46,6 +47,8 @@ POSE_CALIBRATION = (
     "other_inside",
     "idle",
     "anchor_gap_s",
+    "metric",
+    "metric_shrink",
 )
 
 
@@ -54,7 +57,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     unknown = sorted(set(pose) - set(POSE_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
-    for key in ("hold", "cover", "other_inside", "idle"):
+    for key in ("hold", "cover", "other_inside", "idle", "metric"):
         if not isinstance(pose[key], bool | np.bool_):
             raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
     if pose["rank"] not in ("score", "ratio"):
@@ -65,7 +68,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "hold_progress": (0, 1),
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
               "alone_position": (0, 1), "anchor_gap_s": (0, None),
-              "anchor_factor": (0, None), "min_excursion": (0, None)}  # fmt: skip
+              "anchor_factor": (0, None), "min_excursion": (0, None),
+              "metric_shrink": (0, 1)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (
@@ -137,6 +141,20 @@ def projection_scale(basis: np.ndarray) -> float:
     return float(np.sqrt(basis.shape[1] / basis.shape[0]))
 
 
+class PoseTraining(NamedTuple):
+    """What :func:`pose_references` learned."""
+
+    references: list[BodyReference]
+    #: labelled spans left out
+    dropped: int
+    #: the median span offsets ``(start, end)``, seconds
+    offsets: tuple[float, float]
+    #: ``(mean, basis)`` the references' poses are on
+    projection: tuple[np.ndarray, np.ndarray]
+    #: ``None`` where the options ask for none
+    metric: MotionMetric | None
+
+
 def pose_references(
     takes: Sequence[tuple[Recording, Sequence[Label]]],
     parts: Sequence[str],
@@ -145,11 +163,11 @@ def pose_references(
     options: PoseOptions,
     calibration: Mapping[str, Any],
     progress: Callable[[str, int, int], None] | None = None,
-) -> tuple[list[BodyReference], int, tuple[float, float], tuple[np.ndarray, np.ndarray]]:
-    """Calibrated pose references of every labelled span, how many spans were left out,
-    the median span offsets ``(start, end)`` in seconds, and the projection ``(mean,
-    basis)`` the references' poses are on (:func:`fit_projection` of every training
-    step, with the ``variance`` and ``max_components`` of ``calibration``)."""
+) -> PoseTraining:
+    """Calibrated pose references of every labelled span (:class:`PoseTraining`). The
+    projection is :func:`fit_projection` of every training step (with the ``variance``
+    and ``max_components`` of ``calibration``), then, with ``calibration["metric"]``,
+    the learned :func:`~streamrec.training.metric.motion_metric`."""
     poses = []
     trimmed = []
     moving_steps = []
@@ -167,9 +185,18 @@ def pose_references(
         poses, float(calibration["variance"]), int(calibration["max_components"])
     )
     poses = [project(x, *projection) for x in poses]
+    origins = [float(rec.times[0]) for rec, _ in takes]
+    metric = None
+    if calibration.get("metric", False):
+        metric = motion_metric(
+            poses, origins, trimmed, options.step_s, float(calibration["metric_shrink"]), progress
+        )
+    if metric is not None and metric.transform is not None:  # (folded into the projection's axes)
+        projection = (projection[0], np.ascontiguousarray(projection[1] @ metric.transform))
+        poses = [np.ascontiguousarray(x @ metric.transform) for x in poses]
     refs, dropped, offsets = body_references(
         poses,
-        [float(rec.times[0]) for rec, _ in takes],
+        origins,
         trimmed,
         [rec.name for rec, _ in takes],
         PoseCdp,
@@ -184,7 +211,7 @@ def pose_references(
         offset_labels=[list(labels) for _, labels in takes],
         moving=moving_steps,
     )
-    return refs, dropped, offsets, projection
+    return PoseTraining(refs, dropped, offsets, projection, metric)
 
 
 def motion_summary(

@@ -250,9 +250,10 @@ def train(
     pose["center"] = body_frame.root is None
     pose_refs: list[BodyReference] = []
     pose_dropped = 0
+    pose_metric = ""
     projection: tuple[np.ndarray, np.ndarray] | None = None
     if "pose" in methods:
-        pose_refs, pose_dropped, (p_start, p_end), projection = pose_references(
+        learned = pose_references(
             recs,
             pose["parts"],
             body_frame,
@@ -261,7 +262,10 @@ def train(
             {**body, **{k: pose[k] for k in POSE_CALIBRATION}},
             progress,
         )
-        pose["start_offset_s"], pose["end_offset_s"] = p_start, p_end
+        pose_refs, pose_dropped = learned.references, learned.dropped
+        projection = learned.projection
+        pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
+        pose_metric = learned.metric.summary() if learned.metric is not None else ""
     if pose_refs:  # a step left unexplained costs about what a passable match costs
         median = float(np.median([r.threshold for r in pose_refs]))
         pose["unexplained"] = float(pose["unexplained_factor"]) * median
@@ -281,6 +285,8 @@ def train(
         },
     }
     training["methods"] = list(methods)
+    if pose_metric:
+        training["pose_metric"] = pose_metric
     spotter = dict(opts.spotter)
     if skeleton is not None:
         training["skeleton"] = skeleton.name
