@@ -18,8 +18,12 @@ without it the script says so and exits 0. Every model is trained with default
    two middle action points; one model trained on every file's first half (spans
    ``point +- w``, ``w`` half the median spacing of points), spotting each second half;
    action-point F1 (a detection hits a point of its gesture inside its span).
+   The same streams are also scored with no rest (each clip runs into the next over a
+   0.3 s transition), closer to continuous performance.
 4. **Learning curve**: (1)-(2) with 1, 3 and 5 training clips per action (the first of
-   the training subjects in subject, repetition order).
+   the training subjects in subject, repetition order); then trained on one training
+   subject at a time (one performer's 2-3 examples of each motion, as on a capture
+   stage), each beside the baseline trained on the same clips.
 5. **Speed**: ``recognize`` frames/s on one continuous stream, beside the baseline's
    spotter on the same stream in the same run; then the same on a synthetic 24-marker
    120 Hz session (a model of three synthetic performers, a fourth one's session), since
@@ -65,6 +69,7 @@ from streamrec.training.trainer import TrainOptions, train  # noqa: E402
 DEFAULT_DATA = Path(os.environ.get("STREAMREC_SHARED_DATA", "/work/shared/data"))
 TRAIN_SUBJECTS = {1, 3, 5, 7, 9}
 REST_S, BLEND_S = 1.0, 0.5
+NO_REST_BLEND_S = 0.3
 Clip = tuple[int, int, int, Recording]  # action, subject, repetition, clip
 
 
@@ -83,11 +88,17 @@ def clip_take(a: int, rec: Recording) -> tuple[Recording, list[Label]]:
     return rec, [Label(MSR_ACTION3D_ACTIONS[a], float(rec.times[0]), float(rec.times[-1]))]
 
 
-def join_clips(clips: Sequence[Clip], seed: int, name: str) -> tuple[Recording, list[Label]]:
+def join_clips(
+    clips: Sequence[Clip],
+    seed: int,
+    name: str,
+    rest_s: float = REST_S,
+    blend_s: float = BLEND_S,
+) -> tuple[Recording, list[Label]]:
     """One stream of ``clips`` in a seeded order, with rests and transitions (docstring)."""
     order = np.random.default_rng(seed).permutation(len(clips))
     fps = clips[0][3].fps
-    n_rest, n_blend = round(REST_S * fps), round(BLEND_S * fps)
+    n_rest, n_blend = round(rest_s * fps), round(blend_s * fps)
     pieces: list[np.ndarray] = []
     labels: list[Label] = []
     t = 0
@@ -165,29 +176,8 @@ def evaluate_msr(
     ) / len(test_clips)
     res["clip_accuracy"] = acc
     # streams
-    streams = [
-        join_clips([c for c in test_clips if c[1] == s], seed=s, name=f"msr_s{s:02d}_stream")
-        for s in sorted({c[1] for c in test_clips})
-    ]
-    spot: dict[str, Any] = {}
-    for m in [*methods, "dtw baseline"]:
-        dets_all: list[Detection] = []
-        labs_all: list[Label] = []
-        lat: list[float] = []
-        offset = 0.0
-        for rec, labels in streams:
-            dets = base.spot(rec) if m == "dtw baseline" else body_detections(model, rec, m)
-            lat += latency(dets, labels)
-            shift = offset - float(rec.times[0])
-            dets_all += [Detection(d.label, d.part, d.start + shift, d.end + shift, d.score,
-                                   d.decided_at + shift) for d in dets]  # fmt: skip
-            labs_all += [Label(lab.label, lab.start + shift, lab.end + shift) for lab in labels]
-            offset += float(rec.times[-1] - rec.times[0]) + 10.0
-        sc = event_scores(dets_all, labs_all)
-        spot[m] = {"precision": sc["event_precision"], "recall": sc["event_recall"],
-                   "f1": sc["event_f1"], "detections": len(dets_all), "truths": len(labs_all),
-                   "latency_p50_p90": [float(x) for x in np.quantile(lat, [0.5, 0.9])]
-                   if lat else None, "latency": quantiles(lat)}  # fmt: skip
+    streams = test_streams(test_clips, REST_S, BLEND_S)
+    spot = spot_streams(model, base, streams, methods)
     res["streams"] = spot
     if "pose" in methods:
         res["candidates"] = candidate_figures(model, streams)
@@ -208,6 +198,106 @@ def evaluate_msr(
     if per_action is None:
         speed(model, base, streams[0][0], methods, out)
     return model, base
+
+
+def test_streams(
+    test_clips: Sequence[Clip], rest_s: float, blend_s: float
+) -> list[tuple[Recording, list[Label]]]:
+    """One stream per test subject (:func:`join_clips`)."""
+    return [
+        join_clips(
+            [c for c in test_clips if c[1] == s],
+            seed=s,
+            name=f"msr_s{s:02d}_stream",
+            rest_s=rest_s,
+            blend_s=blend_s,
+        )
+        for s in sorted({c[1] for c in test_clips})
+    ]
+
+
+def spot_streams(
+    model: Model,
+    base: DtwBaseline,
+    streams: Sequence[tuple[Recording, list[Label]]],
+    methods: Sequence[str],
+) -> dict[str, Any]:
+    """Event P / R / F1 and latency of each method and the baseline over ``streams``."""
+    spot: dict[str, Any] = {}
+    for m in [*methods, "dtw baseline"]:
+        dets_all: list[Detection] = []
+        labs_all: list[Label] = []
+        lat: list[float] = []
+        offset = 0.0
+        for rec, labels in streams:
+            dets = base.spot(rec) if m == "dtw baseline" else body_detections(model, rec, m)
+            lat += latency(dets, labels)
+            shift = offset - float(rec.times[0])
+            dets_all += [Detection(d.label, d.part, d.start + shift, d.end + shift, d.score,
+                                   d.decided_at + shift) for d in dets]  # fmt: skip
+            labs_all += [Label(lab.label, lab.start + shift, lab.end + shift) for lab in labels]
+            offset += float(rec.times[-1] - rec.times[0]) + 10.0
+        sc = event_scores(dets_all, labs_all)
+        spot[m] = {"precision": sc["event_precision"], "recall": sc["event_recall"],
+                   "f1": sc["event_f1"], "detections": len(dets_all), "truths": len(labs_all),
+                   "latency_p50_p90": [float(x) for x in np.quantile(lat, [0.5, 0.9])]
+                   if lat else None, "latency": quantiles(lat)}  # fmt: skip
+    return spot
+
+
+def evaluate_no_rest(
+    clips: Sequence[Clip], model: Model, base: DtwBaseline, methods: Sequence[str],
+    out: dict[str, Any],
+) -> None:  # fmt: skip
+    """(2) without the rest: each clip runs into the next over a 0.3 s transition, as
+    in continuous performance (whole-activity matching then rarely sees an activity
+    end between two motions)."""
+    test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
+    spot = spot_streams(model, base, test_streams(test_clips, 0.0, NO_REST_BLEND_S), methods)
+    out["streams_no_rest"] = spot
+    print(f"\nthe same test streams without the rest ({NO_REST_BLEND_S} s transitions only)")
+    for m in [*methods, "dtw baseline"]:
+        r = spot[m]
+        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}"
+              f"   latency {r['latency']}")  # fmt: skip
+
+
+def evaluate_one_subject(clips: Sequence[Clip], out: dict[str, Any]) -> None:
+    """(1)-(2) trained on ONE training subject's clips at a time (a capture stage's one
+    performer, 2-3 examples of each motion), tested on the same five test subjects."""
+    test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
+    streams = test_streams(test_clips, REST_S, BLEND_S)
+    rows: dict[str, Any] = {}
+    print("\nMSR Action3D, trained on one subject at a time, tested on 2 4 6 8 10")
+    print(
+        f"  {'subject':8s} {'clips':>6s} {'pose':>7s} {'baseline':>9s}   stream F1 pose / baseline"
+    )
+    for subject in sorted(TRAIN_SUBJECTS):
+        takes = [clip_take(a, rec) for a, s, _, rec in clips if s == subject]
+        model = train(takes, TrainOptions(methods=("pose",)))
+        base = DtwBaseline().fit(takes)
+        ok = 0
+        for a, _, _, rec in test_clips:
+            dets = body_detections(model, rec, "pose")
+            ok += bool(dets) and min(dets, key=lambda d: d.score).label == MSR_ACTION3D_ACTIONS[a]
+        b_ok = sum(base.classify(rec) == MSR_ACTION3D_ACTIONS[a] for a, _, _, rec in test_clips)
+        spot = spot_streams(model, base, streams, ["pose"])
+        r = {
+            "train_clips": len(takes),
+            "pose": ok / len(test_clips),
+            "dtw baseline": b_ok / len(test_clips),
+            "f1": spot["pose"]["f1"],
+            "baseline_f1": spot["dtw baseline"]["f1"],
+        }
+        rows[str(subject)] = r
+        print(f"  {subject:<8d} {len(takes):>6d} {pct(r['pose']):>7s} {pct(r['dtw baseline']):>9s}"
+              f"   {r['f1']:.2f} / {r['baseline_f1']:.2f}")  # fmt: skip
+    mean = {k: float(np.mean([r[k] for r in rows.values()]))
+            for k in ("pose", "dtw baseline", "f1", "baseline_f1")}  # fmt: skip
+    rows["mean"] = mean
+    print(f"  {'mean':8s} {'':>6s} {pct(mean['pose']):>7s} {pct(mean['dtw baseline']):>9s}"
+          f"   {mean['f1']:.2f} / {mean['baseline_f1']:.2f}")  # fmt: skip
+    out["one_subject"] = rows
 
 
 def candidate_figures(
@@ -342,6 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out: dict[str, Any] = {"msr_action3d": {}}
     clips = load_msr(args.data)
     model, base = evaluate_msr(clips, methods, None, out["msr_action3d"])
+    evaluate_no_rest(clips, model, base, methods, out["msr_action3d"])
     test = [(a, rec) for a, s, _, rec in clips if s not in TRAIN_SUBJECTS]
     robustness(model, base, test, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
@@ -349,6 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.quick:
         for n in (1, 3, 5):
             evaluate_msr(clips, ["pose"], n, out["msr_action3d"])
+        evaluate_one_subject(clips, out["msr_action3d"])
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
     return 0
