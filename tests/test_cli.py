@@ -180,6 +180,16 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert "squat" in err and "examples in 1 takes" in err
     whole = sum(r.whole for r in Model.load(out).pose_references)
     assert f"  {whole} of {len(Model.load(out).pose_references)} examples had rest" in err
+    # one take: nothing to learn a distance from, and train says so
+    assert "pose metric: not learned (0 pairs of one motion in different recordings" in err
+    assert main(["train", *map(str, paths), "-o", str(out), "--pose", "metric_shrink=0.5"]) == 0
+    err = capsys.readouterr().err
+    assert "pose metric: learned from" in err
+    assert (
+        Model.load(out).training["pose_metric"] in err and Model.load(out).pose.metric_shrink == 0.5
+    )
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "metric_shrink=2"]) == 2
+    assert "metric_shrink must be a number in [0, 1]" in capsys.readouterr().err
     assert main(["train", str(paths[0]), "-o", str(out), "--method", "body"]) == 0
     assert Model.load(out).method == "body"
     assert main(["train", str(paths[0]), "-o", str(out), "--method", "pose,parts"]) == 0
