@@ -81,9 +81,13 @@ def test_no_metric_from_one_take_or_too_few_pairs() -> None:
     to them would fit the take, so none is learned (nor from fewer pairs than axes)."""
     poses, origins, labels = _takes(1, 4, np.random.default_rng(2))
     one = motion_metric(poses, origins, labels, 0.1, shrink=0.8)
-    assert one.transform is None and one.within_pairs == 0 and "not learned" in one.summary()
+    assert one.transform is None and one.within_pairs == 0
+    assert "not learned (0 pairs of one motion in different recordings" in one.summary()
     poses, origins, labels = _takes(2, 1, np.random.default_rng(3))  # 2 pairs, 4 axes
     assert motion_metric(poses, origins, labels, 0.1, shrink=0.8).transform is None
+    still = [np.zeros_like(x) for x in _takes(6, 3, np.random.default_rng(4))[0]]
+    none = motion_metric(still, *_takes(6, 3, np.random.default_rng(4))[1:], 0.1, shrink=0.8)
+    assert none.transform is None and "do not move" in none.summary()
     with pytest.raises(ConfigError, match="metric_shrink"):
         motion_metric(poses, origins, labels, 0.1, shrink=1.5)
 

@@ -48,14 +48,12 @@ class MotionMetric:
     between_pairs: int
     #: the motions with a second performance from another recording
     across_recordings: int
+    #: why there is no transform (``""`` where there is one)
+    why_not: str = ""
 
     def summary(self) -> str:
         if self.transform is None:
-            return (
-                f"pose metric: not learned ({self.within_pairs} pairs of one motion in "
-                f"different recordings, {self.between_pairs} of different motions: too few): "
-                "plain pose distances"
-            )
+            return f"pose metric: not learned ({self.why_not}): plain pose distances"
         return (
             f"pose metric: learned from {self.within_pairs} pairs of one motion "
             f"({self.across_recordings} motions with examples in several recordings) and "
@@ -133,16 +131,19 @@ def motion_metric(
     within: list[tuple[np.ndarray, np.ndarray]] = []
     across = 0
     for seqs in spans.values():
-        takes = [n for n, _ in seqs]
-        apart = _pairs(len(seqs), MAX_PAIRS_PER_MOTION, rng, _differ(takes))
+        recordings = [n for n, _ in seqs]
+        apart = _pairs(len(seqs), MAX_PAIRS_PER_MOTION, rng, _differ(recordings))
         across += bool(apart)
         within += [(seqs[i][1], seqs[j][1]) for i, j in apart]
     flat = [(label, x) for label, seqs in spans.items() for _, x in seqs]
     others = _pairs(len(flat), MAX_PAIRS_BETWEEN, rng, _differ([label for label, _ in flat]))
     between = [(flat[i][1], flat[j][1]) for i, j in others]
     dims = poses[0].shape[1] if poses else 0
+    counts = (len(within), len(between), across)
     if len(within) < max(dims, 1) or len(between) < max(dims, 1):
-        return MotionMetric(None, len(within), len(between), across)
+        why = (f"{len(within)} pairs of one motion in different recordings, {len(between)} "
+               f"of different motions: too few for {dims} axes")  # fmt: skip
+        return MotionMetric(None, *counts, why_not=why)
     moments = []
     for name, pairs_ in (("within", within), ("between", between)):
         total, count = 0.0, 0
@@ -163,6 +164,5 @@ def motion_metric(
     y = x @ t
     after = float(((y - y.mean(axis=0)) ** 2).sum(axis=1).mean())
     if not (after > 0 and before > 0):
-        return MotionMetric(None, len(within), len(between), across)
-    return MotionMetric(np.ascontiguousarray(t * np.sqrt(before / after)), len(within),
-                        len(between), across)  # fmt: skip
+        return MotionMetric(None, *counts, why_not="the training poses do not move")
+    return MotionMetric(np.ascontiguousarray(t * np.sqrt(before / after)), *counts)
