@@ -17,6 +17,7 @@ import numpy as np
 from streamrec.errors import ConfigError, ModelError
 from streamrec.model_options import (
     V2_MISSING,
+    V3_MISSING,
     BodyMethodOptions,
     FusionOptions,
     PoseMethodOptions,
@@ -33,7 +34,8 @@ from streamrec.stages.symbolizer import Codebook, SymbolizerOptions
 FORMAT = "streamrec-model"
 VERSION = 3
 #: Versions :meth:`Model.load` reads: 2 had untyped sections, and the recognizer filled
-#: the keys a section lacked with :data:`~streamrec.model_options.V2_MISSING`.
+#: the keys a section lacked with :data:`~streamrec.model_options.V2_MISSING`; a version-3
+#: file written before a key existed gets :data:`~streamrec.model_options.V3_MISSING`.
 READS = (2, 3)
 
 #: Recognition methods: CDP over body-frame poses, the whole-body spotter over symbol
@@ -268,7 +270,7 @@ class Model:
                             f"codebook {part!r} has {book.n_clusters} symbols but the body "
                             f"tables only {rest}"
                         )
-            missing = V2_MISSING if version == 2 else {}
+            missing = V2_MISSING if version == 2 else V3_MISSING
 
             def read(cls: type[T], key: str) -> T:
                 return section(cls, meta.get(key, {}), key, **missing.get(key, {}))

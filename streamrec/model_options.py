@@ -24,6 +24,7 @@ from streamrec.errors import ConfigError
 
 __all__ = [
     "V2_MISSING",
+    "V3_MISSING",
     "BodyMethodOptions",
     "FusionOptions",
     "PoseMethodOptions",
@@ -72,6 +73,7 @@ class PoseMethodOptions(_Section):
     anchor_gap_s: float = 0.2
     anchor_factor: float = 1.5
     min_excursion: float = 0.5
+    reject: bool = True
     parts: tuple[str, ...] | None = None
     metric: bool = True
     metric_shrink: float = 0.8
@@ -199,9 +201,12 @@ V2_MISSING: dict[str, dict[str, Any]] = {
              "min_moving": 0.0, "hold_progress": 0.0, "hold_margin": math.inf,
              "moving_share": 1.0, "anchor_gap_s": 0.0, "anchor_factor": 1.5,
              "min_excursion": 0.0, "still_speed": 0.0, "velocity_scale": 0.0, "center": False,
+             "reject": False,
              "start_offset_s": 0.0, "end_offset_s": 0.0},
     "body": {"method": "body", "hold": False, "cover": False, "snap_s": 0.0,
              "start_offset_s": 0.0, "end_offset_s": 0.0},
     "spotter": {"mode": "spotting", "horizon": 2, "timeout_s": 0.6, "skip_still": False},
     "fusion": {"window_s": 0.5},  # (Fusion's own default)
 }  # fmt: skip
+#: What the recognizer of version-3 files written before a key existed assumed for it.
+V3_MISSING: dict[str, dict[str, Any]] = {"pose": {"reject": False}}

@@ -196,3 +196,26 @@ def test_excursion_kernel_equals_numpy() -> None:
         a = np.sqrt(((x - x[0]) ** 2).mean(axis=1))
         b = np.sqrt(((x - x[-1]) ** 2).mean(axis=1))
         assert excursion(x) == pytest.approx(float(np.minimum(a, b).mean()), rel=1e-12)
+
+
+def test_reject_drops_the_pieces_of_an_activity_no_reference_matches_whole() -> None:
+    """A performer starts a long motion and stops half way (an activity of 9 steps that
+    matches the first 9 of a 16-step reference): a short reference matches its first 4
+    steps exactly (and is too short to match the activity whole). Whole, no reference
+    explains the activity; with ``reject`` the piece is not taken for a motion, without
+    it, it is. A taught motion is found either way."""
+    t = np.linspace(0, 1, 16)
+    long = np.stack([np.sin(3 * t), t], axis=1)
+    half = long[:9]
+    refs = [BodyReference("long", long, 0.05, whole=True),
+            BodyReference("piece", half[:4], 0.05, whole=True)]  # fmt: skip
+    still = np.zeros((6, 2))
+    stream = np.concatenate([still + half[0], half, still + half[-1]])
+    moving = [False] * 6 + [True] * 9 + [False] * 6
+    loose = spot(refs, stream, moving, anchor_gap=2)
+    assert [d.label for d in loose] == ["piece"]
+    assert spot(refs, stream, moving, anchor_gap=2, reject=True) == []
+    whole = np.concatenate([still + long[0], long, still + long[-1]])
+    moving = [False] * 6 + [True] * 16 + [False] * 6
+    found = spot(refs, whole, moving, anchor_gap=2, reject=True)
+    assert [d.label for d in found] == ["long"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import zipfile
 
@@ -327,6 +328,21 @@ def test_a_version_2_file_reads_as_its_recognizer_read_it(model, held_out, tmp_p
     a = recognize(model, rec.positions, rec.times)
     b = recognize(full, rec.positions, rec.times)
     assert [key(e) for e in a] == [key(e) for e in b]
+
+
+def test_a_version_3_file_from_before_reject_keeps_its_behaviour(model, tmp_path) -> None:
+    """Version-3 files written before the pose section had ``reject`` recognized without
+    it; they still do, and a new file writes it (on)."""
+    path = tmp_path / "m.npz"
+    model.save(path)
+    assert model.pose.reject is True and Model.load(path).pose.reject is True
+
+    def before(meta: dict) -> None:
+        del meta["pose"]["reject"]
+
+    old = Model.load(_rewritten(path, tmp_path, "before.npz", before))
+    assert old.pose.reject is False
+    assert dataclasses.replace(old.pose, reject=True) == model.pose
 
 
 def test_model_sections_are_typed_and_checked(model, tmp_path) -> None:

@@ -57,7 +57,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     unknown = sorted(set(pose) - set(POSE_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
-    for key in ("hold", "cover", "other_inside", "idle", "metric"):
+    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject"):
         if not isinstance(pose[key], bool | np.bool_):
             raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
     if pose["rank"] not in ("score", "ratio"):

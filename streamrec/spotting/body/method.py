@@ -68,6 +68,7 @@ def pose_spotter(model: Model, *, candidates: bool = False) -> BodySpotter:
         anchor_gap=max(0, round(o.anchor_gap_s / step)),
         anchor_factor=o.anchor_factor,
         min_excursion=o.min_excursion,
+        reject=o.reject,
     )
 
 

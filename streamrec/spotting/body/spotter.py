@@ -108,6 +108,7 @@ class BodySpotter:
         anchor_gap: int = 0,
         anchor_factor: float = 1.5,
         min_excursion: float = 0.0,
+        reject: bool = False,
     ) -> None:
         if not references:
             raise ConfigError("body spotting needs at least one reference")
@@ -172,6 +173,8 @@ class BodySpotter:
         if not (np.isfinite(anchor_factor) and anchor_factor > 0):
             raise ConfigError(f"body spotter anchor_factor must be > 0, got {anchor_factor!r}")
         self.anchor_factor = float(anchor_factor)
+        #: an activity no reference explains whole drops the sub-span matches inside it
+        self.reject = bool(reject)
         self._activity: ActivityTracker | None = None
         self._whole = np.array([r.whole for r in self.references], dtype=bool)
         self._inv_anchor = self._inv_thr / self.anchor_factor

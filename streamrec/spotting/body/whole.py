@@ -1,7 +1,9 @@
 """Whole-activity matching of the body spotter (pose references only): the body's
 activities are tracked (:mod:`streamrec.spotting.body.activity`), matches that reach an
-open activity wait for it to close, and the closed activity is matched whole; and the
-excursion check, which compares how far a span moves with how far its reference does.
+open activity wait for it to close, and the closed activity is matched whole (with
+``reject``, an activity no reference matches whole drops the sub-span matches inside
+it); and the excursion check, which compares how far a span moves with how far its
+reference does.
 Functions of the :class:`~streamrec.spotting.body.spotter.BodySpotter` whose state they
 read and move."""
 
@@ -29,6 +31,7 @@ __all__ = [
     "kept_states",
     "moves_enough",
     "moving_cost",
+    "reject_inside",
     "remember",
     "track_activity",
 ]
@@ -106,6 +109,8 @@ def anchor(s: BodySpotter, a: Activity, k: int) -> None:
     r = int(np.argmin(scores))
     threshold = s.references[r].threshold
     if not scores[r] <= s.anchor_factor * threshold:
+        if s.reject:
+            reject_inside(s, a)
         return
     if s.min_excursion > 0 and not moves_enough(s, r, a.start, a.end, k):
         return
@@ -119,6 +124,17 @@ def anchor(s: BodySpotter, a: Activity, k: int) -> None:
         return
     s._pending = [p for p in s._pending if p not in rivals]
     s._pending.append(c)
+
+
+def reject_inside(s: BodySpotter, a: Activity) -> None:
+    """Drop the pending sub-span matches that lie mostly (over half their steps) inside
+    activity ``a``, which no reference matches whole: a motion the model was not taught,
+    or one too unlike every example, whose pieces would otherwise pass for motions."""
+    s._pending = [
+        p
+        for p in s._pending
+        if p.anchored or 2 * (min(p.end, a.end) - max(p.start, a.start) + 1) <= p.end - p.start + 1
+    ]
 
 
 def moving_cost(s: BodySpotter, mine: Sequence[Match], *others: Match) -> float:
