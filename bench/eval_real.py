@@ -19,7 +19,9 @@ without it the script says so and exits 0. Every model is trained with default
    ``point +- w``, ``w`` half the median spacing of points), spotting each second half;
    action-point F1 (a detection hits a point of its gesture inside its span).
    The same streams are also scored with no rest (each clip runs into the next over a
-   0.3 s transition), closer to continuous performance.
+   0.3 s transition), closer to continuous performance; and as an *open set*: a model
+   taught half the actions (every other one, then the other half) spots streams of all
+   20, where an event on an untaught motion is a false one.
 4. **Learning curve**: (1)-(2) with 1, 3 and 5 training clips per action (the first of
    the training subjects in subject, repetition order); then trained on one training
    subject at a time (one performer's 2-3 examples of each motion, as on a capture
@@ -300,6 +302,32 @@ def evaluate_one_subject(clips: Sequence[Clip], out: dict[str, Any]) -> None:
     out["one_subject"] = rows
 
 
+def evaluate_open_set(clips: Sequence[Clip], out: dict[str, Any]) -> None:
+    """(2) with half the actions taught (every other action id, then the other half): the
+    streams hold all 20, so the untaught ones test whether the model stays silent on
+    motions it does not know (their events count as false); the mean of both halves."""
+    train_clips = [c for c in clips if c[1] in TRAIN_SUBJECTS]
+    test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
+    actions = sorted({c[0] for c in clips})
+    streams = test_streams(test_clips, REST_S, BLEND_S)
+    halves = []
+    for taught_ids in (actions[0::2], actions[1::2]):
+        taught = {MSR_ACTION3D_ACTIONS[a] for a in taught_ids}
+        takes = [clip_take(a, rec) for a, _, _, rec in train_clips if a in taught_ids]
+        model = train(takes, TrainOptions(methods=("pose",)))
+        base = DtwBaseline().fit(takes)
+        kept = [(rec, [lab for lab in labels if lab.label in taught]) for rec, labels in streams]
+        halves.append(spot_streams(model, base, kept, ["pose"]))
+    rows = {
+        m: {k: float(np.mean([h[m][k] for h in halves])) for k in ("precision", "recall", "f1")}
+        for m in ("pose", "dtw baseline")
+    }
+    out["open_set"] = rows
+    print("\nopen set: half the actions taught, the test streams hold all 20 (mean of both halves)")
+    for m, r in rows.items():
+        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}")
+
+
 def candidate_figures(
     model: Model, streams: Sequence[tuple[Recording, list[Label]]]
 ) -> dict[str, Any]:
@@ -433,6 +461,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     clips = load_msr(args.data)
     model, base = evaluate_msr(clips, methods, None, out["msr_action3d"])
     evaluate_no_rest(clips, model, base, methods, out["msr_action3d"])
+    evaluate_open_set(clips, out["msr_action3d"])
     test = [(a, rec) for a, s, _, rec in clips if s not in TRAIN_SUBJECTS]
     robustness(model, base, test, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
