@@ -147,7 +147,9 @@ def recording_states(
     )
 
 
-def _steps_of(lab: Label, origin: float, step_s: float, n: int) -> tuple[int, int]:
+def label_steps(lab: Label, origin: float, step_s: float, n: int) -> tuple[int, int]:
+    """The first and last of ``n`` steps (from ``origin``, ``step_s`` apart) inside the
+    labelled span (``last < first`` where none is)."""
     a = int(np.ceil((lab.start - origin) / step_s - 1e-9))
     b = int(np.floor((lab.end - origin) / step_s + 1e-9))
     return max(0, a), min(n - 1, b)
@@ -185,7 +187,7 @@ def body_references(
     raw: list[tuple[str, int, int, int]] = []  # label, recording, first step, last step
     for n, labs in enumerate(labels):
         for lab in labs:
-            a, b = _steps_of(lab, origins[n], step_s, len(states[n]))
+            a, b = label_steps(lab, origins[n], step_s, len(states[n]))
             if b >= a:
                 raw.append((lab.label, n, a, b))
     if not raw:
@@ -208,7 +210,7 @@ def body_references(
         scores, starts = cdp.run(x)
         scores = np.where(np.isfinite(scores), scores, 1.0)
         inside = np.zeros(len(x), dtype=bool)
-        spans = [(lab.label, *_steps_of(lab, origins[n], step_s, len(x))) for lab in labels[n]]
+        spans = [(lab.label, *label_steps(lab, origins[n], step_s, len(x))) for lab in labels[n]]
         for _, a, b in spans:
             inside[a : b + 1] = True
         given = labels[n] if offset_labels is None else offset_labels[n]

@@ -33,6 +33,7 @@ import numpy as np
 from streamrec.errors import ConfigError
 from streamrec.kernels.alignment import warping_path
 from streamrec.recording import Label
+from streamrec.training.body import label_steps
 
 #: At most this many pairs of performances per motion for ``W``, and in all for ``B``.
 MAX_PAIRS_PER_MOTION = 200
@@ -71,8 +72,7 @@ def _spans(
     out: dict[str, list[tuple[int, np.ndarray]]] = {}
     for n, labs in enumerate(labels):
         for lab in labs:
-            a = max(0, int(np.ceil((lab.start - origins[n]) / step_s - 1e-9)))
-            b = min(len(poses[n]) - 1, int(np.floor((lab.end - origins[n]) / step_s + 1e-9)))
+            a, b = label_steps(lab, origins[n], step_s, len(poses[n]))
             if b - a >= 2:
                 out.setdefault(lab.label, []).append((n, poses[n][a : b + 1]))
     return out

@@ -24,7 +24,7 @@ from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.pose import PoseOptions, part_speeds, pose_sequence
-from streamrec.training.body import body_references, parse_option
+from streamrec.training.body import body_references, label_steps, parse_option
 from streamrec.training.metric import MotionMetric, motion_metric
 
 #: What training learns into the ``pose`` section (not options one sets).
@@ -108,8 +108,7 @@ def recording_poses(
 def _trim(lab: Label, moving: np.ndarray, origin: float, step_s: float) -> Label:
     """``lab`` without the still steps at its ends (the rest a labelled span often holds,
     which would match any other rest); kept whole where that leaves under 3 steps."""
-    a = max(0, int(np.ceil((lab.start - origin) / step_s - 1e-9)))
-    b = min(len(moving) - 1, int(np.floor((lab.end - origin) / step_s + 1e-9)))
+    a, b = label_steps(lab, origin, step_s, len(moving))
     idx = a + np.flatnonzero(moving[a : b + 1])
     if idx.size == 0 or idx[-1] - idx[0] < 2:
         return lab
