@@ -131,6 +131,19 @@ def body_detections(model: Model, rec: Recording, method: str) -> list[Detection
             if isinstance(e, Detection) and e.part == "body"]  # fmt: skip
 
 
+def clip_accuracy(model: Model, clips: Sequence[Clip], method: str) -> float:
+    """The share of ``clips`` whose lowest-score detection has their label (none: wrong)."""
+    ok = 0
+    for a, _, _, rec in clips:
+        dets = body_detections(model, rec, method)
+        ok += bool(dets) and min(dets, key=lambda d: d.score).label == MSR_ACTION3D_ACTIONS[a]
+    return ok / len(clips)
+
+
+def baseline_accuracy(base: DtwBaseline, clips: Sequence[Clip]) -> float:
+    return sum(base.classify(rec) == MSR_ACTION3D_ACTIONS[a] for a, _, _, rec in clips) / len(clips)
+
+
 def latency(dets: Sequence[Detection], labels: Sequence[Label]) -> list[float]:
     return [m.detection.decided_at - m.label.end for m in match_events(dets, labels)]
 
@@ -168,14 +181,8 @@ def evaluate_msr(
     # clips
     acc: dict[str, float] = {}
     for m in methods:
-        ok = 0
-        for a, _, _, rec in test_clips:
-            dets = body_detections(model, rec, m)
-            ok += bool(dets) and min(dets, key=lambda d: d.score).label == MSR_ACTION3D_ACTIONS[a]
-        acc[m] = ok / len(test_clips)
-    acc["dtw baseline"] = sum(
-        base.classify(rec) == MSR_ACTION3D_ACTIONS[a] for a, _, _, rec in test_clips
-    ) / len(test_clips)
+        acc[m] = clip_accuracy(model, test_clips, m)
+    acc["dtw baseline"] = baseline_accuracy(base, test_clips)
     res["clip_accuracy"] = acc
     # streams
     streams = test_streams(test_clips, REST_S, BLEND_S)
@@ -278,16 +285,11 @@ def evaluate_one_subject(clips: Sequence[Clip], out: dict[str, Any]) -> None:
         takes = [clip_take(a, rec) for a, s, _, rec in clips if s == subject]
         model = train(takes, TrainOptions(methods=("pose",)))
         base = DtwBaseline().fit(takes)
-        ok = 0
-        for a, _, _, rec in test_clips:
-            dets = body_detections(model, rec, "pose")
-            ok += bool(dets) and min(dets, key=lambda d: d.score).label == MSR_ACTION3D_ACTIONS[a]
-        b_ok = sum(base.classify(rec) == MSR_ACTION3D_ACTIONS[a] for a, _, _, rec in test_clips)
         spot = spot_streams(model, base, streams, ["pose"])
         r = {
             "train_clips": len(takes),
-            "pose": ok / len(test_clips),
-            "dtw baseline": b_ok / len(test_clips),
+            "pose": clip_accuracy(model, test_clips, "pose"),
+            "dtw baseline": baseline_accuracy(base, test_clips),
             "f1": spot["pose"]["f1"],
             "baseline_f1": spot["dtw baseline"]["f1"],
         }
