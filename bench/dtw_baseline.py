@@ -110,13 +110,18 @@ def features(rec: Recording) -> np.ndarray:
 
 
 class DtwBaseline:
-    """One template per motion and a rejection threshold (module docstring)."""
+    """One template per motion and a rejection threshold (module docstring); with
+    ``every_example``, every training example is a template (with its motion's threshold),
+    as many references as the pose method has: for comparing costs, not accuracy."""
 
-    def __init__(self, k: float = 2.0, horizon_s: float = 0.3) -> None:
+    def __init__(self, k: float = 2.0, horizon_s: float = 0.3, every_example: bool = False) -> None:
         self.k = k
         self.horizon_s = horizon_s
+        self.every_example = every_example
         self.templates: dict[str, np.ndarray] = {}
         self.thresholds: dict[str, float] = {}
+        #: each template's motion
+        self.label_of: dict[str, str] = {}
 
     def fit(self, takes: Sequence[tuple[Recording, Sequence[Label]]]) -> DtwBaseline:
         examples: dict[str, list[np.ndarray]] = {}
@@ -142,11 +147,18 @@ class DtwBaseline:
             fallback = float(np.median(cross)) if cross else 1.0
             self.thresholds = {k: (fallback if np.isinf(v) else v)
                                for k, v in self.thresholds.items()}  # fmt: skip
+        self.label_of = {k: k for k in self.templates}
+        if self.every_example:
+            names = {f"{label}#{i}": (label, x) for label, ex in examples.items()
+                     for i, x in enumerate(ex)}  # fmt: skip
+            self.templates = {n: x for n, (_, x) in names.items()}
+            self.thresholds = {n: self.thresholds[label] for n, (label, _) in names.items()}
+            self.label_of = {n: label for n, (label, _) in names.items()}
         return self
 
     def classify(self, rec: Recording) -> str:
         f = features(rec)
-        return min(self.templates, key=lambda k: dtw_norm(f, self.templates[k]))
+        return self.label_of[min(self.templates, key=lambda k: dtw_norm(f, self.templates[k]))]
 
     def spot(self, rec: Recording) -> list[Detection]:
         f = features(rec)
@@ -157,7 +169,7 @@ class DtwBaseline:
             for k in names
         ]  # fmt: skip
         pending: list[tuple[float, int, int, int]] = []  # cost, label index, start, end
-        emitted: list[tuple[int, int, int]] = []
+        emitted: list[tuple[int, int, str]] = []
         out: list[Detection] = []
         horizon = max(1, round(self.horizon_s * rec.fps))
         times = rec.times
@@ -172,11 +184,12 @@ class DtwBaseline:
                 if t is not None and t - c[3] < horizon:
                     keep.append(c)
                     continue
-                if any(lab == c[1] and min(c[3], e) >= max(c[2], s) for s, e, lab in emitted):
+                label = self.label_of[names[c[1]]]
+                if any(lab == label and min(c[3], e) >= max(c[2], s) for s, e, lab in emitted):
                     continue
-                emitted.append((c[2], c[3], c[1]))
+                emitted.append((c[2], c[3], label))
                 decided = times[t] if t is not None else times[-1]
-                out.append(Detection(names[c[1]], "body", float(times[c[2]]),
+                out.append(Detection(label, "body", float(times[c[2]]),
                                      float(times[c[3]]), c[0], float(decided)))  # fmt: skip
             pending = keep
 

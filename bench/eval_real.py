@@ -205,7 +205,7 @@ def evaluate_msr(
               f"{c['lead']} before its matched motion's event and "
               f"{c['before_end']} before the motion's true end (p50 / p90)")  # fmt: skip
     if per_action is None:
-        speed(model, base, streams[0][0], methods, out)
+        speed(model, base, streams[0][0], methods, out, takes)
     return model, base
 
 
@@ -372,24 +372,35 @@ def candidate_figures(
 
 
 def speed(
-    model: Model, base: DtwBaseline, rec: Recording, methods: Sequence[str], out: dict[str, Any]
-) -> None:
+    model: Model, base: DtwBaseline, rec: Recording, methods: Sequence[str], out: dict[str, Any],
+    takes: Sequence[tuple[Recording, Sequence[Label]]] | None = None,
+) -> None:  # fmt: skip
+    """``recognize`` frames/s of each method beside the baseline's spotter on ``rec`` (the
+    best of 3 runs each); with ``takes``, also the baseline with every training example a
+    template (as many references as the pose method has)."""
+    every = DtwBaseline(every_example=True).fit(takes) if takes else None
     print(f"\nrecognize speed on {rec.name} ({rec.n_frames} frames, {len(model.pose_references)} "
-          f"pose references; baseline {len(base.templates)} templates)")  # fmt: skip
+          f"pose references; baseline {len(base.templates)} templates"
+          + (f", or {len(every.templates)}" if every else "") + ")")  # fmt: skip
     res = {}
-    for m in [*methods, "dtw baseline"]:
+    runs = [*methods, "dtw baseline", *(["dtw baseline, every example"] if every else [])]
+    for m in runs:
         best = np.inf
         for _ in range(3):
             t0 = time.perf_counter()
             if m == "dtw baseline":
                 base.spot(rec)
+            elif every is not None and m == "dtw baseline, every example":
+                every.spot(rec)
             else:
                 run_recognizer(model, rec, method=m, symbols=False)
             best = min(best, time.perf_counter() - t0)
         res[m] = rec.n_frames / best
     for m, fps in res.items():
-        print(f"  {m:14s} {fps:10.0f} frames/s  {1e6 / fps:8.1f} us/frame  "
-              f"{fps / res['dtw baseline']:.2f}x the baseline")  # fmt: skip
+        ratio = f"{fps / res['dtw baseline']:.2f}x the baseline"
+        if every is not None:
+            ratio += f", {fps / res['dtw baseline, every example']:.2f}x every example's"
+        print(f"  {m:27s} {fps:10.0f} frames/s  {1e6 / fps:8.1f} us/frame  {ratio}")
     out.setdefault("speed_frames_per_s", {})[rec.name] = res
 
 
@@ -408,7 +419,7 @@ def speed_synthetic(methods: Sequence[str], out: dict[str, Any]) -> None:
           f"{pct(c['cancel_rate']).strip()} cancelled, {c['lead']} before the motion's "
           f"event, {c['before_end']} before its true end")  # fmt: skip
     out["synthetic_candidates"] = c
-    speed(model, base, rec, methods, out)
+    speed(model, base, rec, methods, out, takes)
 
 
 def evaluate_msrc12(data: Path, methods: Sequence[str], out: dict[str, Any]) -> None:
