@@ -77,6 +77,9 @@ class PoseMethodOptions(_Section):
     parts: tuple[str, ...] | None = None
     metric: bool = True
     metric_shrink: float = 0.8
+    #: sources at this rate (Hz) or faster train on :data:`~streamrec.training.pose.FINE_GRID`
+    #: where the grid options are left at their defaults
+    fine_rate_hz: float = 60.0
     # learned in training
     center: bool = False
     start_offset_s: float = 0.0

@@ -205,6 +205,24 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert "min_moving must be a number in [0, 1]" in capsys.readouterr().err
 
 
+def test_train_picks_the_pose_grid_by_the_frame_rate(tmp_path, trained, capsys) -> None:
+    from streamrec.model import Model
+
+    _, paths = trained
+    out = tmp_path / "m.npz"
+    assert main(["train", str(paths[0]), "-o", str(out)]) == 0  # 120 Hz: the fine grid
+    assert Model.load(out).pose.step_s == 0.05
+    assert "pose grid: 0.05 s steps (the fine grid of a 120 Hz source" in capsys.readouterr().err
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "step_s=0.2"]) == 0
+    assert Model.load(out).pose.step_s == 0.2
+    assert "pose grid: 0.2 s steps (as given)" in capsys.readouterr().err
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "fine_rate_hz=200"]) == 0
+    assert Model.load(out).pose.step_s == 0.1 and Model.load(out).pose.fine_rate_hz == 200
+    assert "(a 120 Hz source, under fine_rate_hz 200)" in capsys.readouterr().err
+    assert main(["train", str(paths[0]), "-o", str(out), "--pose", "fine_rate_hz=-1"]) == 2
+    assert "fine_rate_hz must be a number >= 0" in capsys.readouterr().err
+
+
 def test_help_imports_no_numpy() -> None:
     """``streamrec --help`` and the parser load no numpy (nor numba): it stays quick."""
     import subprocess

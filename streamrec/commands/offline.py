@@ -163,8 +163,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     for line in motion_summary(takes, model.pose_references):
         print(line, file=sys.stderr)
-    if "pose_metric" in model.training:
-        print(model.training["pose_metric"], file=sys.stderr)
+    for key in ("pose_grid", "pose_metric"):
+        if key in model.training:
+            print(model.training[key], file=sys.stderr)
     if lost:
         print(
             f"warning: no reference of the {model.method} method could tell these motions from "

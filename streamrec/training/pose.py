@@ -37,6 +37,30 @@ POSE_DEFAULTS: dict[str, Any] = {
 }
 
 
+#: The grid where the source runs at ``fine_rate_hz`` or faster (optical systems: 6 and
+#: more frames a step at 0.05 s, millimetre jitter), in place of the defaults, which suit
+#: 15-30 Hz skeleton trackers (at 0.05 s a 15 Hz step would often hold no frame at all).
+#: Half-length steps resolve short beats: a clap at the top of an arm raise is 2 steps
+#: at 0.1 s.
+FINE_GRID: dict[str, float] = {"step_s": 0.05}
+
+
+def rate_grid(pose: Mapping[str, Any], fps: float) -> tuple[dict[str, Any], str]:
+    """``pose`` with the grid of a ``fps`` source (:data:`FINE_GRID` at ``fine_rate_hz``
+    or above, for the grid options left at their defaults) and a line saying which."""
+    out = dict(pose)
+    rate = float(pose["fine_rate_hz"])
+    fine = {k: v for k, v in FINE_GRID.items() if pose[k] == POSE_DEFAULTS[k]}
+    if fps < rate:
+        why = f"a {fps:g} Hz source, under fine_rate_hz {rate:g}"
+    elif fine:
+        out.update(fine)
+        why = f"the fine grid of a {fps:g} Hz source: fine_rate_hz {rate:g}"
+    else:
+        why = "as given"
+    return out, f"pose grid: {out['step_s']:g} s steps ({why})"
+
+
 #: The pose options that calibrate thresholds (they override the body section's).
 POSE_CALIBRATION = (
     "still_speed",
@@ -69,7 +93,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
               "alone_position": (0, 1), "anchor_gap_s": (0, None),
               "anchor_factor": (0, None), "min_excursion": (0, None),
-              "metric_shrink": (0, 1)}  # fmt: skip
+              "metric_shrink": (0, 1), "fine_rate_hz": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (

@@ -46,6 +46,7 @@ from streamrec.training.pose import (
     check_pose_options,
     pose_options,
     pose_references,
+    rate_grid,
 )
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
@@ -243,7 +244,7 @@ def train(
                                                           body, opts, progress)  # fmt: skip
 
     # 6. the pose method: references of body-frame poses, calibrated the same way
-    pose = {**POSE_DEFAULTS, **opts.pose}
+    pose, grid = rate_grid({**POSE_DEFAULTS, **opts.pose}, fps)
     check_pose_options(pose)
     pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
     # no root marker (an unknown marker set): positions relative to the parts' mean
@@ -285,6 +286,8 @@ def train(
         },
     }
     training["methods"] = list(methods)
+    if "pose" in methods:
+        training["pose_grid"] = grid
     if pose_metric:
         training["pose_metric"] = pose_metric
     spotter = dict(opts.spotter)
