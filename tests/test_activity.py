@@ -173,8 +173,6 @@ def test_a_match_that_moves_far_less_than_its_reference_is_no_motion() -> None:
 
 @pytest.mark.parametrize("seed", range(8))
 def test_any_match_under_is_partial_starts_or_a_full_match(seed: int) -> None:
-    from streamrec.kernels.body_cdp import any_match_under
-
     rng = np.random.default_rng(seed)
     refs = [rng.normal(size=(int(rng.integers(1, 6)), 2)) for _ in range(5)]
     cdp = PoseCdp(refs)
@@ -184,7 +182,7 @@ def test_any_match_under_is_partial_starts_or_a_full_match(seed: int) -> None:
         scores, _ = cdp.step(x)
         partial = cdp.partial_starts(inv)
         expected = bool(np.any(among & ((partial >= 0) | (scores * inv < 1.0))))
-        assert any_match_under(cdp._S, cdp._path, cdp._meta, cdp.lengths, inv, among) == expected
+        assert cdp.any_under(inv, among) == expected
 
 
 def test_excursion_kernel_equals_numpy() -> None:

@@ -12,7 +12,8 @@ from naive_body_cdp import cdp_table
 
 from streamrec import ConfigError, InputError
 from streamrec.events import Detection
-from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio, pose_local_distances
+from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio
+from streamrec.kernels.pose_cdp import pose_distances_rows
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.pose import PoseOptions, PoseStates, part_speeds, pose_sequence
@@ -23,14 +24,20 @@ def rms(a: np.ndarray, b: np.ndarray) -> float:
     return math.sqrt(sum((float(u) - float(v)) ** 2 for u, v in zip(a, b, strict=True)) / len(a))
 
 
-@pytest.mark.parametrize("n_states,dims", [(1, 1), (5, 6), (40, 12)])
-def test_pose_local_distances_match_numpy(n_states: int, dims: int) -> None:
-    rng = np.random.default_rng(n_states)
-    ufeat = rng.normal(size=(n_states, dims))
+@pytest.mark.parametrize("n_refs,dims", [(1, 1), (5, 6), (40, 12)])
+def test_pose_distances_match_numpy(n_refs: int, dims: int) -> None:
+    rng = np.random.default_rng(n_refs)
+    lengths = np.sort(rng.integers(1, 9, n_refs))[::-1]  # longest first, as the CDP keeps them
+    nmax = int(lengths[0])
+    poses_m = rng.normal(size=(dims, nmax, n_refs))
+    counts = np.array([np.count_nonzero(lengths > m) for m in range(nmax)], dtype=np.int64)
     x = rng.normal(size=dims)
-    du = np.empty(n_states)
-    pose_local_distances(np.ascontiguousarray(ufeat.T), x, du)
-    assert du == pytest.approx([rms(x, u) for u in ufeat], abs=1e-12)
+    du = np.full((nmax, n_refs), -1.0)
+    pose_distances_rows(poses_m, counts, x, du)
+    for m in range(nmax):
+        got = du[m, : counts[m]]
+        assert got == pytest.approx([rms(x, poses_m[:, m, j]) for j in range(counts[m])], abs=1e-12)
+        assert np.all(du[m, counts[m] :] == -1.0)  # past a reference's end: untouched
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -51,6 +58,31 @@ def test_pose_cdp_matches_the_plain_recurrence(seed: int) -> None:
             else:
                 assert scores[t - 1, r] == pytest.approx(S[t][n] / L[t][n], rel=1e-12)
                 assert starts[t - 1, r] == sts[t][n]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_pose_partial_starts_match_the_plain_recurrence(seed: int) -> None:
+    # references of unequal lengths, in no order: the kernel keeps them longest first
+    rng = np.random.default_rng(50 + seed)
+    dims = int(rng.integers(1, 4))
+    refs = [rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(5)]
+    x = rng.normal(size=(int(rng.integers(1, 20)), dims))
+    inv = 1.0 / rng.uniform(0.5, 2.0, len(refs))
+    progress = float(rng.choice([0.0, 0.5]))
+    cdp = PoseCdp(refs)
+    got = []
+    for row in x:
+        cdp.step(row)
+        got.append((cdp.partial_starts(inv, progress).tolist(), cdp.partial_scores.copy()))
+    for r, ref in enumerate(refs):
+        S, L, sts = cdp_table(list(x), list(ref), rms)
+        n = len(ref)
+        lo = max(1, math.ceil(progress * n))
+        for t in range(1, len(x) + 1):
+            cells = [m for m in range(lo, n) if S[t][m] < math.inf and S[t][m] * inv[r] < L[t][m]]
+            assert got[t - 1][0][r] == (min(sts[t][m] for m in cells) if cells else -1)
+            best = min((S[t][m] / L[t][m] for m in cells), default=math.inf)
+            assert got[t - 1][1][r] == pytest.approx(best, rel=1e-12)
 
 
 def test_pose_cdp_refuses_bad_input() -> None:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from streamrec.kernels.config import jit_noalloc, jit_noalloc_fast
+from streamrec.kernels.config import jit_noalloc
 
 #: ``L`` stays below this (3 per matched state); starts take the bits above it.
 LENGTH_BITS = 20
@@ -83,26 +83,6 @@ def body_local_distances(
                 du[u] += row[ref[u]]
     for u in range(n_states):
         du[u] = du[u] / max(active[u], 1)
-
-
-@jit_noalloc_fast
-def pose_local_distances(ufeat_t: np.ndarray, x: np.ndarray, du: np.ndarray) -> None:
-    """``du[u] = sqrt(mean_k (x_k - ufeat_t[k, u])^2)``: the root-mean-square difference
-    between pose feature vector ``x`` ``(D,)`` and each distinct reference pose, stored
-    transposed ``(D, U)`` so the inner loop runs over the poses (SIMD across ``u``; the
-    pose method's formula 11)."""
-    n_dims, n_states = ufeat_t.shape
-    inv = 1.0 / max(n_dims, 1)
-    for u in range(n_states):
-        du[u] = 0.0
-    for k in range(n_dims):
-        row = ufeat_t[k]
-        xk = x[k]
-        for u in range(n_states):
-            e = xk - row[u]
-            du[u] += e * e
-    for u in range(n_states):
-        du[u] = np.sqrt(du[u] * inv)
 
 
 @jit_noalloc
@@ -319,66 +299,6 @@ def partial_starts(
         out_progress[r] = at / lengths[r]
 
 
-@jit_noalloc_fast
-def anchored_dtw(
-    ufeat: np.ndarray,
-    cell: np.ndarray,
-    lengths: np.ndarray,
-    window: np.ndarray,
-    among: np.ndarray,
-    du: np.ndarray,
-    row: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """Whole-span match of pose ``window`` ``(T, D)`` against every reference ``r`` with
-    ``among[r]`` (the others get ``inf``): symmetric DTW (steps (1, 1) weight 2, (1, 0)
-    and (0, 1) weight 1, no slope limit) with both ends anchored, normalised by ``T + N``,
-    so ``out[r]`` is the mean RMS distance along the best path, on the scale of the CDP's
-    scores. Scratch: ``du (T, U)``, ``row (2, Nmax + 1)``."""
-    n_t = window.shape[0]
-    n_states, n_dims = ufeat.shape
-    inv = 1.0 / max(n_dims, 1)
-    inf = np.inf
-    for r in range(cell.shape[0]):  # which states are needed: du[0, u] = 0 marks them
-        if among[r]:
-            for m in range(lengths[r]):
-                du[0, cell[r, m]] = 0.0
-    for u in range(n_states):
-        if du[0, u] != 0.0:
-            continue
-        for t in range(n_t):
-            acc = 0.0
-            for k in range(n_dims):
-                e = window[t, k] - ufeat[u, k]
-                acc += e * e
-            du[t, u] = np.sqrt(acc * inv)
-    for r in range(cell.shape[0]):
-        if not among[r] or n_t == 0:
-            out[r] = inf
-            continue
-        n = lengths[r]
-        ref = cell[r]
-        prev = row[0]
-        cur = row[1]
-        prev[0] = 0.0
-        for m in range(1, n + 1):
-            prev[m] = inf
-        for t in range(n_t):
-            cur[0] = inf
-            for m in range(1, n + 1):
-                d = du[t, ref[m - 1]]
-                best = prev[m - 1] + 2.0 * d
-                v = prev[m] + d
-                if v < best:
-                    best = v
-                v = cur[m - 1] + d
-                if v < best:
-                    best = v
-                cur[m] = best
-            prev, cur = cur, prev
-        out[r] = prev[n] / (n_t + n)
-
-
 @jit_noalloc
 def excursion(x: np.ndarray) -> float:
     """How far states ``x`` ``(n, D)`` move from rest: the mean over them of the RMS
@@ -398,26 +318,3 @@ def excursion(x: np.ndarray) -> float:
             b += v * v
         total += np.sqrt(min(a, b) * inv)
     return total / n
-
-
-@jit_noalloc
-def any_match_under(
-    S: np.ndarray,
-    path: np.ndarray,
-    meta: np.ndarray,
-    lengths: np.ndarray,
-    inv_threshold: np.ndarray,
-    among: np.ndarray,
-) -> bool:
-    """Whether a reference ``r`` with ``among[r]`` has a match at the last step, partial
-    (any cell ``1 <= m <= N_r``) or full, with ``S / L`` under its threshold
-    (``S * inv_threshold < L``): :func:`partial_starts`' test, stopping at the first."""
-    cur = (meta[0] - 1) & 1
-    for r in range(S.shape[1]):
-        if not among[r]:
-            continue
-        for m in range(1, lengths[r] + 1):
-            s = S[cur, r, m]
-            if s < np.inf and s * inv_threshold[r] < path_length(path[cur, r, m]):
-                return True
-    return False

@@ -1,7 +1,8 @@
-"""Frame-synchronous CDP of a stream of body states against many references at once
-(:mod:`streamrec.kernels.body_cdp`): :class:`BodyCdp` over symbol states (the local
-distance from the symbol tables), :class:`PoseCdp` over pose vectors (RMS differences);
-both keep their buffers, step count and partial matches in :class:`_ColumnsCdp`."""
+"""Frame-synchronous CDP of a stream of body states against many references at once:
+:class:`BodyCdp` over symbol states (:mod:`streamrec.kernels.body_cdp`, the local
+distance from the symbol tables), :class:`PoseCdp` over pose vectors
+(:mod:`streamrec.kernels.pose_cdp`, RMS differences); both keep their step count and
+partial matches in :class:`_ColumnsCdp`."""
 
 from __future__ import annotations
 
@@ -11,14 +12,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from streamrec.errors import ConfigError, InputError
-from streamrec.kernels.body_cdp import (
-    LENGTH_SPAN,
+from streamrec.kernels.body_cdp import LENGTH_SPAN, body_cdp_reset, body_cdp_step, partial_starts
+from streamrec.kernels.pose_cdp import (
     anchored_dtw,
-    body_cdp_reset,
-    body_cdp_step,
-    cdp_columns_step,
-    partial_starts,
-    pose_local_distances,
+    any_match_under,
+    pose_cdp_step,
+    pose_distances_rows,
+    pose_partial_starts,
 )
 
 __all__ = ["BodyCdp", "PoseCdp", "pack_states"]
@@ -168,7 +168,10 @@ _SHARED_MAX = 8
 
 class PoseCdp(_ColumnsCdp):
     """CDP over pose vectors (:mod:`streamrec.stages.pose`): the local distance is the RMS
-    difference of two vectors (:func:`~streamrec.kernels.body_cdp.pose_local_distances`)."""
+    difference of two vectors. Its state is stored by rows (:func:`~streamrec.kernels.
+    pose_cdp.pose_cdp_step`: one row per reference state, the references longest first,
+    so that a step runs across references in SIMD); what it returns is in the
+    references' own order."""
 
     def __init__(self, sequences: Sequence[np.ndarray]) -> None:
         if not sequences:
@@ -184,14 +187,34 @@ class PoseCdp(_ColumnsCdp):
         if not np.all(np.isfinite(self.poses)):
             raise ConfigError("pose references must be finite")
         self.n_states = self.poses.shape[0]
-        self._poses_t = np.ascontiguousarray(self.poses.T)  # (D, U) for the distances
         self.dims = self.poses.shape[1]
-        self.cell = np.full((len(seqs), int(self.lengths.max())), -1, dtype=np.int64)
+        nmax = int(self.lengths.max())
+        self.cell = np.full((len(seqs), nmax), -1, dtype=np.int64)
         ends = np.cumsum(self.lengths)
         for r, (end, n) in enumerate(zip(ends.tolist(), self.lengths.tolist(), strict=True)):
             self.cell[r, :n] = np.arange(end - n, end)
         self._check_lengths()
+        # the row layout: j-th longest reference in column j
+        self.order = np.argsort(-self.lengths, kind="stable").astype(np.int64)
+        self.rank = np.empty_like(self.order)
+        self.rank[self.order] = np.arange(len(seqs))
+        self.counts = np.array([np.count_nonzero(self.lengths > m) for m in range(nmax)],
+                               dtype=np.int64)  # fmt: skip
+        self._poses_m = np.zeros((self.dims, nmax, len(seqs)))
+        for j, r in enumerate(self.order.tolist()):
+            self._poses_m[:, : self.lengths[r], j] = seqs[r].T
         self.reset()
+
+    def reset(self) -> None:
+        r, nmax = self.cell.shape
+        self._S = np.full((2, nmax + 1, r), np.inf)
+        self._S[:, 0, :] = 0.0
+        self._path = np.full((2, nmax + 1, r), -LENGTH_SPAN, dtype=np.int64)
+        self._du = np.zeros((nmax, r))
+        self._du_prev = np.full((nmax, r), np.inf)  # no x_{t-1}: branch (a) impossible
+        self._meta = np.zeros(1, dtype=np.int64)
+        self.scores = np.full(r, np.inf)
+        self.starts = np.full(r, -1, dtype=np.int64)
 
     @classmethod
     def shared(cls, sequences: Sequence[np.ndarray]) -> PoseCdp:
@@ -221,14 +244,29 @@ class PoseCdp(_ColumnsCdp):
 
     def step_trusted(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`step` for a contiguous finite float64 ``(D,)`` vector."""
-        if self.t == 0:
-            self._du_prev[:] = np.inf  # no x_{t-1}: branch (a) impossible
-        pose_local_distances(self._poses_t, pose, self._du)
-        cdp_columns_step(
-            self.cell, self.lengths, self._S, self._path, self._du, self._du_prev,
+        pose_distances_rows(self._poses_m, self.counts, pose, self._du)
+        pose_cdp_step(
+            self.counts, self.order, self._S, self._path, self._du, self._du_prev,
             self._meta, self.t, self.scores, self.starts,
         )  # fmt: skip
         return self.scores, self.starts
+
+    def partial_starts(self, inv_threshold: np.ndarray, min_progress: float = 0.0) -> np.ndarray:
+        """:meth:`_ColumnsCdp.partial_starts` of the row layout."""
+        out = np.full(self.cell.shape[0], -1, dtype=np.int64)
+        self.partial_scores = np.full(self.cell.shape[0], np.inf)
+        self.partial_progress = np.zeros(self.cell.shape[0])
+        if self.t > 0:
+            pose_partial_starts(self._S, self._path, self._meta, self.lengths, self.rank,
+                                inv_threshold, out, min_progress, self.partial_scores,
+                                self.partial_progress)  # fmt: skip
+        return out
+
+    def any_under(self, inv_threshold: np.ndarray, among: np.ndarray) -> bool:
+        """Whether a reference of ``among`` has a match, partial or full, at the last step
+        under its threshold (:func:`~streamrec.kernels.pose_cdp.any_match_under`)."""
+        return bool(self.t > 0 and any_match_under(self._S, self._path, self._meta, self.lengths,
+                                                   self.rank, inv_threshold, among))  # fmt: skip
 
     def follower(self) -> PoseCdp:
         """A CDP over the same references whose matches all start at its first step after
@@ -241,21 +279,19 @@ class PoseCdp(_ColumnsCdp):
     def follow(self, leader: PoseCdp) -> tuple[np.ndarray, np.ndarray]:
         """One step on the distances of ``leader``'s last step; matches start only at this
         CDP's first step."""
-        if self.t == 0:
-            self._du_prev[:] = np.inf
-        cdp_columns_step(
-            self.cell, self.lengths, self._S, self._path, leader._du, self._du_prev,
+        pose_cdp_step(
+            self.counts, self.order, self._S, self._path, leader._du, self._du_prev,
             self._meta, self.t, self.scores, self.starts,
         )  # fmt: skip
-        # no later start: column 0 of step 0 and then of step 1 unreachable (branch (a)
+        # no later start: row 0 of step 0 and then of step 1 unreachable (branch (a)
         # of step 1 still leaves from the origin)
         if self.t <= 2:
-            self._S[self.t - 1, :, 0] = np.inf
+            self._S[self.t - 1, 0, :] = np.inf
         return self.scores, self.starts
 
     def anchored(self, window: np.ndarray, among: np.ndarray | None = None) -> np.ndarray:
         """Every reference's whole-span score on ``window`` ``(T, D)`` (both ends anchored;
-        :func:`~streamrec.kernels.body_cdp.anchored_dtw`); with ``among``, only those
+        :func:`~streamrec.kernels.pose_cdp.anchored_dtw`); with ``among``, only those
         references' (the others ``inf``)."""
         w = np.ascontiguousarray(window, dtype=np.float64)
         r = self.cell.shape[0]

@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from streamrec.kernels.body_cdp import any_match_under
 from streamrec.kernels.body_cdp import excursion as _excursion
 from streamrec.spotting.body.activity import Activity
 from streamrec.spotting.body.cdp import PoseCdp
@@ -91,7 +90,7 @@ def track_activity(s: BodySpotter, k: int, moving: bool) -> Activity | None:
         f = s._from_start
         f.follow(s._cdp)
         inv = s._inv_anchor
-        if not any_match_under(f._S, f._path, f._meta, f.lengths, inv, s._whole):
+        if not f.any_under(inv, s._whole):
             act.long = True
     return done
 
