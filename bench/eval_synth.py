@@ -20,6 +20,12 @@ prints one summary row per split and variant plus the mean, so that a figure can
 from the luck of one split. ``--body KEY=VALUE`` (repeatable) overrides an option of the
 whole-body spotter's training (``streamrec.training.body.BODY_DEFAULTS``), e.g.
 ``--body snap_s=0`` for detections left on the step grid.
+
+``--capture-stage`` measures what a capture stage gives instead: one performer performs
+each exercise 3 times in a take of its own (17 takes), a model of ``--variant``'s method
+is trained on those takes alone, and it spots two full sessions of another performer;
+four such pairs (performers 1000, 1010, 1020, 1030 -> 500-501, 510-511, ...), each row
+and the mean.
 """
 
 from __future__ import annotations
@@ -32,11 +38,13 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
 from streamrec.errors import ConfigError  # noqa: E402
 from streamrec.evaluation.report import evaluate_recordings, format_report  # noqa: E402
-from streamrec.synth import synthesize_session  # noqa: E402
+from streamrec.synth import EXERCISES, synthesize_session, synthesize_session_full  # noqa: E402
 from streamrec.training.body import BODY_DEFAULTS, parse_body_option  # noqa: E402
 from streamrec.training.trainer import TrainOptions, train  # noqa: E402
 
@@ -151,7 +159,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--body", action="append", default=[], metavar="KEY=VALUE",
                     help="override a body-spotter training option (repeatable)")  # fmt: skip
     ap.add_argument("--json", type=Path, help="write the result(s) as JSON to this file")
+    ap.add_argument(
+        "--capture-stage", action="store_true", help="one performer's takes -> another performer"
+    )
     args = ap.parse_args(argv)
+    if args.capture_stage:
+        result = capture_stage(args.variant)
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
+            print(f"\nwrote {args.json}")
+        return 0
     if args.train < 1 or args.test < 1 or args.splits < 1:
         ap.error("--train, --test and --splits must be at least 1")
     if args.train > 10 and args.splits > 1:
@@ -225,6 +242,31 @@ def evaluate_split(
         print("The three variants (same model, same test sessions)")
         print(summary_rows(results))
     return results
+
+
+def capture_stage(variant: str, pairs: int = 4) -> dict[str, Any]:
+    """``--capture-stage`` (module docstring): per pair, the trained performer's take
+    count and the unseen performer's event P / R / F1."""
+    options = TrainOptions(methods=(VARIANTS[variant]["method"],))
+    names = list(EXERCISES)
+    rows: dict[str, Any] = {}
+    print(f"capture stage: one performer, one take of 3 repetitions per exercise ({len(names)} "
+          f"takes) -> two sessions of another performer; variant {variant}")  # fmt: skip
+    for i in range(pairs):
+        seed = 1000 + 10 * i
+        who = synthesize_session_full(seed, exercises=names[:1]).performer
+        takes = [synthesize_session(seed + n, exercises=[e], reps=(3, 3), performer=who)
+                 for n, e in enumerate(names)]  # fmt: skip
+        model = train(takes, options)
+        tests = [synthesize_session(s) for s in (500 + 10 * i, 501 + 10 * i)]
+        r = evaluate_recordings(model, tests, **VARIANTS[variant])
+        rows[str(seed)] = r
+        print(f"  performer {seed} -> {500 + 10 * i}-{501 + 10 * i}: F1 {r['event_f1']:.3f}  "
+              f"P {r['event_precision']:.3f}  R {r['event_recall']:.3f}  latency "
+              f"{_fmt(r['latency_s'], '{:.2f}')} s")  # fmt: skip
+    mean = float(np.mean([r["event_f1"] for r in rows.values()]))
+    print(f"  mean F1 {mean:.3f}")
+    return {"pairs": rows, "mean_f1": mean}
 
 
 if __name__ == "__main__":
