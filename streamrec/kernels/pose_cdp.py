@@ -127,43 +127,6 @@ def pose_cdp_step(
     meta[0] = steps + 1
 
 
-@jit_noalloc
-def pose_partial_starts(
-    S: np.ndarray,
-    path: np.ndarray,
-    meta: np.ndarray,
-    lengths: np.ndarray,
-    rank: np.ndarray,
-    inv_threshold: np.ndarray,
-    out: np.ndarray,
-    min_progress: float,
-    out_score: np.ndarray,
-    out_progress: np.ndarray,
-) -> None:
-    """:func:`partial_starts` for :func:`pose_cdp_step`'s row layout (``rank[r]``: the
-    column of reference ``r``)."""
-    cur = (meta[0] - 1) & 1
-    for r in range(lengths.shape[0]):
-        j = rank[r]
-        first = -1
-        best = np.inf
-        at = 0
-        lo = max(1, int(np.ceil(min_progress * lengths[r])))
-        for m in range(lo, lengths[r]):
-            s = S[cur, m, j]
-            n = path_length(path[cur, m, j])
-            if s < np.inf and s * inv_threshold[r] < n:
-                b = path_start(path[cur, m, j])
-                if first < 0 or b < first:
-                    first = b
-                if s / n < best:
-                    best = s / n
-                    at = m
-        out[r] = first
-        out_score[r] = best
-        out_progress[r] = at / lengths[r]
-
-
 @jit_noalloc_fast
 def anchored_dtw(
     ufeat: np.ndarray,
@@ -237,7 +200,7 @@ def any_match_under(
     """Whether a reference ``r`` with ``among[r]`` has a match at the last step of a pose
     CDP (:func:`pose_cdp_step`'s rows; ``rank[r]`` its column), partial (any cell
     ``1 <= m <= N_r``) or full, with ``S / L`` under its threshold (``S * inv_threshold
-    < L``): :func:`pose_partial_starts`' test, stopping at the first."""
+    < L``): :func:`~streamrec.kernels.body_cdp.partial_starts`' test, stopping at the first."""
     cur = (meta[0] - 1) & 1
     for r in range(lengths.shape[0]):
         if not among[r]:

@@ -18,7 +18,6 @@ from streamrec.kernels.pose_cdp import (
     any_match_under,
     pose_cdp_step,
     pose_distances_rows,
-    pose_partial_starts,
 )
 
 __all__ = ["BodyCdp", "PoseCdp", "pack_states"]
@@ -252,14 +251,19 @@ class PoseCdp(_ColumnsCdp):
         return self.scores, self.starts
 
     def partial_starts(self, inv_threshold: np.ndarray, min_progress: float = 0.0) -> np.ndarray:
-        """:meth:`_ColumnsCdp.partial_starts` of the row layout."""
-        out = np.full(self.cell.shape[0], -1, dtype=np.int64)
-        self.partial_scores = np.full(self.cell.shape[0], np.inf)
-        self.partial_progress = np.zeros(self.cell.shape[0])
+        """:meth:`_ColumnsCdp.partial_starts` of the row layout: the same kernel over the
+        rows seen as columns, the references in their row order."""
+        o = self.order
+        r = len(o)
+        out = np.full(r, -1, dtype=np.int64)
+        self.partial_scores = np.full(r, np.inf)
+        self.partial_progress = np.zeros(r)
         if self.t > 0:
-            pose_partial_starts(self._S, self._path, self._meta, self.lengths, self.rank,
-                                inv_threshold, out, min_progress, self.partial_scores,
-                                self.partial_progress)  # fmt: skip
+            got, score, progress = out.copy(), np.full(r, np.inf), np.zeros(r)
+            partial_starts(self._S.transpose(0, 2, 1), self._path.transpose(0, 2, 1), self._meta,
+                           self.lengths[o], np.ascontiguousarray(inv_threshold[o]), got,
+                           min_progress, score, progress)  # fmt: skip
+            out[o], self.partial_scores[o], self.partial_progress[o] = got, score, progress
         return out
 
     def any_under(self, inv_threshold: np.ndarray, among: np.ndarray) -> bool:
