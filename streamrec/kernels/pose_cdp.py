@@ -82,12 +82,12 @@ def pose_cdp_step(
     scores: np.ndarray,
     starts: np.ndarray,
 ) -> None:
-    """:func:`cdp_columns_step` for pose references stored by rows: ``S`` and ``path``
-    ``(2, Nmax + 1, R)``, column ``m`` of every reference in one row, the references
-    longest first (``order[j]``: the ``j``-th longest's index), so that each row's cells
-    are contiguous and independent (SIMD across references). ``du`` / ``du_prev``
-    ``(Nmax, R)`` as :func:`pose_distances_rows` writes them; ``scores`` / ``starts`` in
-    the references' own order. The same floating-point operations per cell."""
+    """:func:`~streamrec.kernels.body_cdp.cdp_columns_step` for pose references stored
+    by rows: ``S`` and ``path`` ``(2, Nmax + 1, R)``, column ``m`` of every reference in
+    one row, the references longest first (``order[j]``: the ``j``-th longest's index), so
+    that each row's cells are contiguous and independent (SIMD across references). ``du``
+    / ``du_prev`` ``(Nmax, R)`` as :func:`pose_distances_rows` writes them; ``scores`` /
+    ``starts`` in the references' own order. The same floating-point operations per cell."""
     steps = meta[0]
     cur = steps & 1
     oth = 1 - cur

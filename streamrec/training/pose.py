@@ -37,11 +37,12 @@ POSE_DEFAULTS: dict[str, Any] = {
 }
 
 
-#: The grid where the source runs at ``fine_rate_hz`` or faster (optical systems: 6 and
+#: The grid where the source runs at ``fine_rate_hz`` or faster (optical systems: 3 and
 #: more frames a step at 0.05 s, millimetre jitter), in place of the defaults, which suit
 #: 15-30 Hz skeleton trackers (at 0.05 s a 15 Hz step would often hold no frame at all).
 #: Half-length steps resolve short beats: a clap at the top of an arm raise is 2 steps
-#: at 0.1 s.
+#: at 0.1 s. A grid option given at its default value counts as left: to keep 0.1 s
+#: steps from a fast source, give ``fine_rate_hz`` above its rate.
 FINE_GRID: dict[str, float] = {"step_s": 0.05}
 
 
