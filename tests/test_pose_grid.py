@@ -19,9 +19,17 @@ from streamrec.training.trainer import TrainOptions, train
 def test_fine_steps_only_for_fast_sources_and_never_over_a_given_step(fps, given, step) -> None:
     pose, line = rate_grid({**POSE_DEFAULTS, **given}, fps)
     assert pose["step_s"] == step and f"pose grid: {step:g} s steps" in line
-    assert {k: v for k, v in pose.items() if k != "step_s"} == {
-        k: v for k, v in {**POSE_DEFAULTS, **given}.items() if k != "step_s"
+    fine = step == FINE_GRID["step_s"]
+    gap = FINE_GRID["anchor_gap_s"] if fine else POSE_DEFAULTS["anchor_gap_s"]
+    assert pose["anchor_gap_s"] == gap and f"activities end after {gap:g} s still" in line
+    assert {k: v for k, v in pose.items() if k not in FINE_GRID} == {
+        k: v for k, v in {**POSE_DEFAULTS, **given}.items() if k not in FINE_GRID
     }
+
+
+def test_a_grid_option_given_is_kept_on_the_fine_grid() -> None:
+    pose, _ = rate_grid({**POSE_DEFAULTS, "anchor_gap_s": 0.4}, 120.0)
+    assert pose["anchor_gap_s"] == 0.4 and pose["step_s"] == FINE_GRID["step_s"]
 
 
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), "60"])

@@ -41,25 +41,30 @@ POSE_DEFAULTS: dict[str, Any] = {
 #: more frames a step at 0.05 s, millimetre jitter), in place of the defaults, which suit
 #: 15-30 Hz skeleton trackers (at 0.05 s a 15 Hz step would often hold no frame at all).
 #: Half-length steps resolve short beats: a clap at the top of an arm raise is 2 steps
-#: at 0.1 s. A grid option given at its default value counts as left: to keep 0.1 s
-#: steps from a fast source, give ``fine_rate_hz`` above its rate.
-FINE_GRID: dict[str, float] = {"step_s": 0.05}
+#: at 0.1 s. An activity there ends after 0.15 s still (3 steps; 0.2 s is 2 steps at
+#: 0.1 s): its stillness test sees velocities over 0.1 s, not 0.2 s (synthetic splits
+#: 0.899 -> 0.914). An option given at its default value counts as left: to keep the
+#: 0.1 s grid for a fast source, give ``fine_rate_hz`` above its rate.
+FINE_GRID: dict[str, float] = {"step_s": 0.05, "anchor_gap_s": 0.15}
 
 
 def rate_grid(pose: Mapping[str, Any], fps: float) -> tuple[dict[str, Any], str]:
     """``pose`` with the grid of a ``fps`` source (:data:`FINE_GRID` at ``fine_rate_hz``
-    or above, for the grid options left at their defaults) and a line saying which."""
+    or above where ``step_s`` is left at its default, for each of its options left at
+    its default) and a line saying which."""
     out = dict(pose)
     rate = float(pose["fine_rate_hz"])
-    fine = {k: v for k, v in FINE_GRID.items() if pose[k] == POSE_DEFAULTS[k]}
     if fps < rate:
         why = f"a {fps:g} Hz source, under fine_rate_hz {rate:g}"
-    elif fine:
-        out.update(fine)
-        why = f"the fine grid of a {fps:g} Hz source: fine_rate_hz {rate:g}"
+    elif pose["step_s"] != POSE_DEFAULTS["step_s"]:
+        why = "step_s as given"
     else:
-        why = "as given"
-    return out, f"pose grid: {out['step_s']:g} s steps ({why})"
+        out.update({k: v for k, v in FINE_GRID.items() if pose[k] == POSE_DEFAULTS[k]})
+        why = f"the fine grid of a {fps:g} Hz source: fine_rate_hz {rate:g}"
+    return out, (
+        f"pose grid: {out['step_s']:g} s steps, activities end after {out['anchor_gap_s']:g} s "
+        f"still ({why})"
+    )
 
 
 #: The pose options that calibrate thresholds (they override the body section's).
