@@ -31,13 +31,12 @@ def test_pose_distances_match_numpy(n_refs: int, dims: int) -> None:
     nmax = int(lengths[0])
     poses_m = rng.normal(size=(dims, nmax, n_refs))
     counts = np.array([np.count_nonzero(lengths > m) for m in range(nmax)], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     x = rng.normal(size=dims)
-    du = np.full((nmax, n_refs), -1.0)
-    pose_distances_rows(poses_m, counts, x, du)
-    for m in range(nmax):
-        got = du[m, : counts[m]]
-        assert got == pytest.approx([rms(x, poses_m[:, m, j]) for j in range(counts[m])], abs=1e-12)
-        assert np.all(du[m, counts[m] :] == -1.0)  # past a reference's end: untouched
+    du = np.full(int(lengths.sum()), -1.0)
+    pose_distances_rows(poses_m, counts, offsets, x, du)
+    want = [rms(x, poses_m[:, m, j]) for m in range(nmax) for j in range(counts[m])]
+    assert du == pytest.approx(want, abs=1e-12)  # every state once, row by row
 
 
 @pytest.mark.parametrize("seed", range(6))

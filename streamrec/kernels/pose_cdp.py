@@ -20,18 +20,18 @@ from streamrec.kernels.config import jit_noalloc, jit_noalloc_fast
 
 
 @jit_noalloc_fast
-def pose_distances_rows(poses_m: np.ndarray, counts: np.ndarray, x: np.ndarray,
-                        du: np.ndarray) -> None:  # fmt: skip
-    """The pose method's formula 11: ``du[m, j] = sqrt(mean_k (x_k - poses_m[k, m, j])^2)``,
-    the root-mean-square difference between pose ``x`` ``(D,)`` and state ``m`` of the
+def pose_distances_rows(poses_m: np.ndarray, counts: np.ndarray, offsets: np.ndarray,
+                        x: np.ndarray, du: np.ndarray) -> None:  # fmt: skip
+    """The pose method's formula 11, ``sqrt(mean_k (x_k - poses_m[k, m, j])^2)``: the
+    root-mean-square difference between pose ``x`` ``(D,)`` and state ``m`` of the
     ``j``-th longest reference, for ``j < counts[m]`` (the references at least ``m + 1``
-    long; the pose CDP's row layout, :func:`pose_cdp_step`). The inner loop runs across
-    references (SIMD)."""
+    long), into ``du[offsets[m] + j]`` (row ``m`` of the pose CDP's row layout, packed:
+    :func:`pose_cdp_step`). The inner loop runs across references (SIMD)."""
     n_dims = poses_m.shape[0]
     inv = 1.0 / max(n_dims, 1)
-    for m in range(du.shape[0]):
-        row = du[m]
+    for m in range(counts.shape[0]):
         c = counts[m]
+        row = du[offsets[m] : offsets[m] + c]
         for j in range(c):
             row[j] = 0.0
         for k in range(n_dims):
@@ -72,6 +72,7 @@ def _pose_row(c: int, s_new: np.ndarray, p_new: np.ndarray, s_a: np.ndarray, p_a
 @jit_noalloc
 def pose_cdp_step(
     counts: np.ndarray,
+    offsets: np.ndarray,
     order: np.ndarray,
     S: np.ndarray,
     path: np.ndarray,
@@ -86,22 +87,26 @@ def pose_cdp_step(
     by rows: ``S`` and ``path`` ``(2, Nmax + 1, R)``, column ``m`` of every reference in
     one row, the references longest first (``order[j]``: the ``j``-th longest's index), so
     that each row's cells are contiguous and independent (SIMD across references). ``du``
-    / ``du_prev`` ``(Nmax, R)`` as :func:`pose_distances_rows` writes them; ``scores`` /
-    ``starts`` in the references' own order. The same floating-point operations per cell."""
+    / ``du_prev`` hold row ``m``'s local distances at ``offsets[m]`` (``counts[m]`` of them,
+    as :func:`pose_distances_rows` writes them); ``scores`` / ``starts`` in the
+    references' own order. The same floating-point operations per cell."""
     steps = meta[0]
     cur = steps & 1
     oth = 1 - cur
     inf = np.inf
     n_refs = S.shape[2]
-    nmax = du.shape[0]
+    nmax = counts.shape[0]
     if steps == 0:  # paths from column 0 start at t
         for j in range(n_refs):
             path[oth, 0, j] = t * LENGTH_SPAN
     for m in range(nmax, 0, -1):  # downwards: (a) reads row m-1 of step t-2 in place
         mc = m - 2 if m >= 2 else 0
-        _pose_row(counts[m - 1], S[cur, m], path[cur, m], S[cur, m - 1], path[cur, m - 1],
+        c = counts[m - 1]
+        o = offsets[m - 1]
+        oc = offsets[mc]
+        _pose_row(c, S[cur, m], path[cur, m], S[cur, m - 1], path[cur, m - 1],
                   S[oth, m - 1], path[oth, m - 1], S[oth, mc], path[oth, mc],
-                  du[m - 1], du_prev[m - 1], du[mc], m >= 2)  # fmt: skip
+                  du[o : o + c], du_prev[o : o + c], du[oc : oc + c], m >= 2)  # fmt: skip
     p0 = path[cur, 0]  # (row 0's S stays as reset, or a follower, left it)
     nxt = (t + 1) * LENGTH_SPAN
     for j in range(n_refs):
@@ -120,10 +125,8 @@ def pose_cdp_step(
                 scores[r] = inf
                 starts[r] = -1
             j += 1
-    for m in range(nmax):
-        c = counts[m]
-        for k in range(c):
-            du_prev[m, k] = du[m, k]
+    for u in range(du.shape[0]):
+        du_prev[u] = du[u]
     meta[0] = steps + 1
 
 

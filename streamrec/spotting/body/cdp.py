@@ -199,6 +199,7 @@ class PoseCdp(_ColumnsCdp):
         self.rank[self.order] = np.arange(len(seqs))
         self.counts = np.array([np.count_nonzero(self.lengths > m) for m in range(nmax)],
                                dtype=np.int64)  # fmt: skip
+        self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(np.int64)
         self._poses_m = np.zeros((self.dims, nmax, len(seqs)))
         for j, r in enumerate(self.order.tolist()):
             self._poses_m[:, : self.lengths[r], j] = seqs[r].T
@@ -209,8 +210,8 @@ class PoseCdp(_ColumnsCdp):
         self._S = np.full((2, nmax + 1, r), np.inf)
         self._S[:, 0, :] = 0.0
         self._path = np.full((2, nmax + 1, r), -LENGTH_SPAN, dtype=np.int64)
-        self._du = np.zeros((nmax, r))
-        self._du_prev = np.full((nmax, r), np.inf)  # no x_{t-1}: branch (a) impossible
+        self._du = np.zeros(self.n_states)  # by rows, packed (pose_cdp_step)
+        self._du_prev = np.full(self.n_states, np.inf)  # no x_{t-1}: branch (a) impossible
         self._meta = np.zeros(1, dtype=np.int64)
         self.scores = np.full(r, np.inf)
         self.starts = np.full(r, -1, dtype=np.int64)
@@ -243,9 +244,9 @@ class PoseCdp(_ColumnsCdp):
 
     def step_trusted(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`step` for a contiguous finite float64 ``(D,)`` vector."""
-        pose_distances_rows(self._poses_m, self.counts, pose, self._du)
+        pose_distances_rows(self._poses_m, self.counts, self.offsets, pose, self._du)
         pose_cdp_step(
-            self.counts, self.order, self._S, self._path, self._du, self._du_prev,
+            self.counts, self.offsets, self.order, self._S, self._path, self._du, self._du_prev,
             self._meta, self.t, self.scores, self.starts,
         )  # fmt: skip
         return self.scores, self.starts
@@ -284,7 +285,7 @@ class PoseCdp(_ColumnsCdp):
         """One step on the distances of ``leader``'s last step; matches start only at this
         CDP's first step."""
         pose_cdp_step(
-            self.counts, self.order, self._S, self._path, leader._du, self._du_prev,
+            self.counts, self.offsets, self.order, self._S, self._path, leader._du, self._du_prev,
             self._meta, self.t, self.scores, self.starts,
         )  # fmt: skip
         # no later start: row 0 of step 0 and then of step 1 unreachable (branch (a)
