@@ -21,7 +21,8 @@ without it the script says so and exits 0. Every model is trained with default
    The same streams are also scored with no rest (each clip runs into the next over a
    0.3 s transition), closer to continuous performance; and as an *open set*: a model
    taught half the actions (every other one, then the other half) spots streams of all
-   20, where an event on an untaught motion is a false one.
+   20, where an event on an untaught motion is a false one; and with a *small
+   vocabulary*: 5 actions taught (every 4th), on streams of those 5 and of all 20.
 4. **Learning curve**: (1)-(2) with 1, 3 and 5 training clips per action (the first of
    the training subjects in subject, repetition order); then trained on one training
    subject at a time (one performer's 2-3 examples of each motion, as on a capture
@@ -308,26 +309,57 @@ def evaluate_open_set(clips: Sequence[Clip], out: dict[str, Any]) -> None:
     """(2) with half the actions taught (every other action id, then the other half): the
     streams hold all 20, so the untaught ones test whether the model stays silent on
     motions it does not know (their events count as false); the mean of both halves."""
+    rows = taught_subsets(clips, 2, closed=False)["open"]
+    out["open_set"] = rows
+    print("\nopen set: half the actions taught, the test streams hold all 20 (mean of both halves)")
+    for m, r in rows.items():
+        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}")
+
+
+def evaluate_small_vocabulary(clips: Sequence[Clip], out: dict[str, Any]) -> None:
+    """A few gestures, as a game or an installation teaches: 5 actions taught (every 4th
+    action id, four such groups), spotting streams of the taught actions alone (closed)
+    and the streams of all 20 (open: the performer does other things too)."""
+    rows = taught_subsets(clips, 4, closed=True)
+    out["small_vocabulary"] = rows
+    print("\nsmall vocabulary: 5 actions taught (mean of 4 groups); streams of those 5 (closed) "
+          "and of all 20 (open)")  # fmt: skip
+    for m in ("pose", "dtw baseline"):
+        c, o = rows["closed"][m], rows["open"][m]
+        print(f"  {m:14s} closed P / R / F1 {c['precision']:.2f} / {c['recall']:.2f} / "
+              f"{c['f1']:.2f}   open {o['precision']:.2f} / {o['recall']:.2f} / "
+              f"{o['f1']:.2f}")  # fmt: skip
+
+
+def taught_subsets(clips: Sequence[Clip], groups: int, closed: bool) -> dict[str, dict[str, Any]]:
+    """Models taught every ``groups``-th action (each of the ``groups`` offsets in turn):
+    the mean P / R / F1, ours and the baseline's, on the streams of all actions (``open``;
+    the untaught ones' events count as false) and, with ``closed``, on streams of the
+    taught actions alone (``closed``)."""
     train_clips = [c for c in clips if c[1] in TRAIN_SUBJECTS]
     test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
     actions = sorted({c[0] for c in clips})
     streams = test_streams(test_clips, REST_S, BLEND_S)
-    halves = []
-    for taught_ids in (actions[0::2], actions[1::2]):
+    runs: dict[str, list[dict[str, Any]]] = {"closed": [], "open": []}
+    for g in range(groups):
+        taught_ids = actions[g::groups]
         taught = {MSR_ACTION3D_ACTIONS[a] for a in taught_ids}
         takes = [clip_take(a, rec) for a, _, _, rec in train_clips if a in taught_ids]
         model = train(takes, TrainOptions(methods=("pose",)))
         base = DtwBaseline().fit(takes)
         kept = [(rec, [lab for lab in labels if lab.label in taught]) for rec, labels in streams]
-        halves.append(spot_streams(model, base, kept, ["pose"]))
-    rows = {
-        m: {k: float(np.mean([h[m][k] for h in halves])) for k in ("precision", "recall", "f1")}
-        for m in ("pose", "dtw baseline")
+        runs["open"].append(spot_streams(model, base, kept, ["pose"]))
+        if closed:
+            mine = test_streams([c for c in test_clips if c[0] in taught_ids], REST_S, BLEND_S)
+            runs["closed"].append(spot_streams(model, base, mine, ["pose"]))
+    return {
+        kind: {
+            m: {k: float(np.mean([h[m][k] for h in rs])) for k in ("precision", "recall", "f1")}
+            for m in ("pose", "dtw baseline")
+        }
+        for kind, rs in runs.items()
+        if rs
     }
-    out["open_set"] = rows
-    print("\nopen set: half the actions taught, the test streams hold all 20 (mean of both halves)")
-    for m, r in rows.items():
-        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}")
 
 
 def candidate_figures(
@@ -475,6 +507,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     model, base = evaluate_msr(clips, methods, None, out["msr_action3d"])
     evaluate_no_rest(clips, model, base, methods, out["msr_action3d"])
     evaluate_open_set(clips, out["msr_action3d"])
+    evaluate_small_vocabulary(clips, out["msr_action3d"])
     test = [(a, rec) for a, s, _, rec in clips if s not in TRAIN_SUBJECTS]
     robustness(model, base, test, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
