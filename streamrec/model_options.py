@@ -70,7 +70,7 @@ class PoseMethodOptions(_Section):
     other_inside: bool = True
     idle: bool = False
     max_components: int = 32
-    anchor_gap_s: float = 0.2
+    anchor_gap_s: float = 0.1
     anchor_factor: float = 1.5
     min_excursion: float = 0.5
     reject: bool = True

@@ -217,7 +217,7 @@ def test_train_picks_the_pose_grid_by_the_frame_rate(tmp_path, trained, capsys) 
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "step_s=0.2"]) == 0
     assert Model.load(out).pose.step_s == 0.2
     err = capsys.readouterr().err
-    assert "0.2 s steps, activities end after 0.2 s still (step_s as given)" in err
+    assert "0.2 s steps, activities end after 0.1 s still (step_s as given)" in err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "fine_rate_hz=200"]) == 0
     assert Model.load(out).pose.step_s == 0.1 and Model.load(out).pose.fine_rate_hz == 200
     assert "(a 120 Hz source, under fine_rate_hz 200)" in capsys.readouterr().err
