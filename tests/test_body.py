@@ -221,13 +221,32 @@ def test_hold_waits_for_a_longer_motion_under_way() -> None:
     broke = feed(spotter(refs, horizon=1, hold=True), [3, 0, 1, 3, 3, 3, 3, 3, 3, 3])
     assert [e.label for e in broke] == ["m0"]
     assert broke[0].decided_at > 0.3  # later than without the hold (0.3 s)
-    # a longer reference of the same label does not hold
+    # a longer reference of the same label holds only while its partial match, begun
+    # with the short one's, stays under its threshold: one step here, then it breaks off
     same = [BodyReference("m", np.array(r)[:, None], 0.3) for r in refs]
     tables = np.ones((1, 4, 4))
     tables[0, np.arange(4), np.arange(4)] = 0.0
     sp = BodySpotter(same, tables, np.array([3]), step_s=0.1, horizon=1, hold=True)
     first = feed(sp, [3, 0, 1, 3, 3, 3, 3, 3])
-    assert len(first) == 1 and first[0].decided_at == pytest.approx(0.3)
+    assert len(first) == 1 and first[0].decided_at == pytest.approx(0.4)
+    assert (first[0].start, first[0].end) == pytest.approx((0.1, 0.2))
+
+
+def test_hold_waits_for_the_rest_of_its_own_motion() -> None:
+    # one label performed two ways: a short form, and one that goes on after a pause in
+    # the middle (a squat held at the bottom). The short form matches first; while the
+    # longer form, begun with it, is still under way, the event waits and covers it all.
+    same = [BodyReference("m", np.array(r)[:, None], 0.3) for r in ([0, 1], [0, 1, 2, 2, 2])]
+    tables = np.ones((1, 4, 4))
+    tables[0, np.arange(4), np.arange(4)] = 0.0
+    stream = [3, 0, 1, 2, 2, 2, 3, 3, 3, 3]
+    sp = BodySpotter(same, tables, np.array([3]), step_s=0.1, horizon=1, hold=True)
+    (whole,) = feed(sp, stream)
+    assert (whole.start, whole.end) == pytest.approx((0.1, 0.5))
+    # without the hold the short form fires alone, and the rest clashes with it
+    sp = BodySpotter(same, tables, np.array([3]), step_s=0.1, horizon=1, hold=False)
+    (short,) = feed(sp, stream)
+    assert (short.start, short.end) == pytest.approx((0.1, 0.2))
 
 
 def test_cover_prefers_the_composite_that_explains_more_of_the_span() -> None:

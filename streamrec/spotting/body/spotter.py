@@ -357,20 +357,23 @@ class BodySpotter:
         return better(c, p)
 
     def _held(self, p: Match, k: int, partial: np.ndarray) -> bool:
-        """Whether a longer motion of another label is under way over ``p``'s span (a
-        partial match overlapping it), so that ``p`` may be the first part of it."""
+        """Whether ``p`` may be the first part of a motion still under way: a partial
+        match about as good per step of a longer motion of another label overlapping
+        its span, or of its own label that began with it (a motion held still half way,
+        as a squat at the bottom, whose first half matches alone before the hold ends)."""
         label = self.references[p.ref].label
         n = self._cdp.lengths[p.ref]
         # with raw scores, only a partial match about as good per step as p can replace it
         limit = self.hold_margin * p.q if self.rank == "score" else np.inf
         scores = self._cdp.partial_scores
         for r in np.flatnonzero(partial >= 0).tolist():
-            if (
-                scores[r] < limit
-                and self._cdp.lengths[r] > n
-                and self.references[r].label != label
-                and self._overlaps(p.start, p.end, int(partial[r]), k)
-            ):
+            if scores[r] >= limit:
+                continue
+            b = int(partial[r])
+            if self.references[r].label == label:
+                if abs(b - p.start) <= 2:
+                    return True
+            elif self._cdp.lengths[r] > n and self._overlaps(p.start, p.end, b, k):
                 return True
         return False
 
