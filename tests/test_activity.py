@@ -50,6 +50,12 @@ def test_anchored_dtw_matches_the_plain_recursion(seed: int) -> None:
     some = PoseCdp(refs).anchored(window, among)
     assert some[among] == pytest.approx(np.array(want)[among], rel=1e-9)
     assert np.isinf(some[~among]).all()
+    # the references of one range of lengths (as an activity asks): one span of rows
+    ranged = np.array([2 <= len(r) <= 5 for r in refs])
+    part = PoseCdp(refs).anchored(window, ranged)
+    assert part[ranged] == pytest.approx(np.array(want)[ranged], rel=1e-9)
+    assert np.isinf(part[~ranged]).all()
+    assert np.isinf(PoseCdp(refs).anchored(window[:0])).all()
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -130,64 +130,74 @@ def pose_cdp_step(
     meta[0] = steps + 1
 
 
-@jit_noalloc_fast
+@jit_noalloc
 def anchored_dtw(
-    ufeat: np.ndarray,
-    cell: np.ndarray,
+    poses_m: np.ndarray,
+    counts: np.ndarray,
     lengths: np.ndarray,
     window: np.ndarray,
-    among: np.ndarray,
-    du: np.ndarray,
-    row: np.ndarray,
+    lo: int,
+    hi: int,
+    S: np.ndarray,
+    d: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """Whole-span match of pose ``window`` ``(T, D)`` against every reference ``r`` with
-    ``among[r]`` (the others get ``inf``): symmetric DTW (steps (1, 1) weight 2, (1, 0)
-    and (0, 1) weight 1, no slope limit) with both ends anchored, normalised by ``T + N``,
-    so ``out[r]`` is the mean RMS distance along the best path, on the scale of the CDP's
-    scores. Scratch: ``du (T, U)``, ``row (2, Nmax + 1)``."""
+    """Whole-span match of pose ``window`` ``(T, D)`` against the ``j``-th longest
+    references for ``lo <= j < hi`` (the row layout of :func:`pose_distances_rows`;
+    ``lengths[j]`` theirs): symmetric DTW (steps (1, 1) weight 2, (1, 0) and (0, 1)
+    weight 1, no slope limit) with both ends anchored, normalised by ``T + N``, so
+    ``out[j]`` is the mean RMS distance along the best path, on the scale of the CDP's
+    scores. Row by row across references (SIMD), the local distances computed as
+    needed. Scratch: ``S (2, Nmax + 1, R)``, ``d (R,)``."""
     n_t = window.shape[0]
-    n_states, n_dims = ufeat.shape
+    n_dims = poses_m.shape[0]
     inv = 1.0 / max(n_dims, 1)
     inf = np.inf
-    for r in range(cell.shape[0]):  # which states are needed: du[0, u] = 0 marks them
-        if among[r]:
-            for m in range(lengths[r]):
-                du[0, cell[r, m]] = 0.0
-    for u in range(n_states):
-        if du[0, u] != 0.0:
-            continue
-        for t in range(n_t):
-            acc = 0.0
+    nmax = counts.shape[0]
+    for j in range(lo, hi):
+        S[0, 0, j] = 0.0
+        S[1, 0, j] = inf
+    for m in range(1, nmax + 1):
+        for j in range(lo, min(hi, counts[m - 1])):
+            S[0, m, j] = inf
+    prev = 0
+    for t in range(n_t):
+        cur = 1 - prev
+        if t == 1:
+            for j in range(lo, hi):
+                S[cur, 0, j] = inf
+        for m in range(1, nmax + 1):
+            c = min(hi, counts[m - 1])  # the references at least m long
+            if c <= lo:
+                break
+            n = c - lo  # (views from 0: numba then runs the loops in SIMD, 4-5x faster)
+            dm = d[lo:c]
+            for j in range(n):
+                dm[j] = 0.0
             for k in range(n_dims):
-                e = window[t, k] - ufeat[u, k]
-                acc += e * e
-            du[t, u] = np.sqrt(acc * inv)
-    for r in range(cell.shape[0]):
-        if not among[r] or n_t == 0:
-            out[r] = inf
-            continue
-        n = lengths[r]
-        ref = cell[r]
-        prev = row[0]
-        cur = row[1]
-        prev[0] = 0.0
-        for m in range(1, n + 1):
-            prev[m] = inf
-        for t in range(n_t):
-            cur[0] = inf
-            for m in range(1, n + 1):
-                d = du[t, ref[m - 1]]
-                best = prev[m - 1] + 2.0 * d
-                v = prev[m] + d
+                xk = window[t, k]
+                ref = poses_m[k, m - 1, lo:c]
+                for j in range(n):
+                    e = xk - ref[j]
+                    dm[j] += e * e
+            s_p = S[prev, m, lo:c]
+            s_d = S[prev, m - 1, lo:c]
+            s_h = S[cur, m - 1, lo:c]
+            s_new = S[cur, m, lo:c]
+            for j in range(n):
+                dd = np.sqrt(dm[j] * inv)
+                best = s_d[j] + 2.0 * dd
+                v = s_p[j] + dd
                 if v < best:
                     best = v
-                v = cur[m - 1] + d
+                v = s_h[j] + dd
                 if v < best:
                     best = v
-                cur[m] = best
-            prev, cur = cur, prev
-        out[r] = prev[n] / (n_t + n)
+                s_new[j] = best
+        prev = cur
+    for j in range(lo, hi):
+        n = lengths[j]
+        out[j] = S[prev, n, j] / (n_t + n) if n_t > 0 else inf
 
 
 @jit_noalloc

@@ -4,7 +4,7 @@ An activity is a run of moving steps (the fastest part at ``still_speed`` or mor
 which no more than ``gap`` still steps follow each other. It closes at the ``gap + 1``-th
 still step in a row. Where performers rest between motions (a capture stage's takes, a
 clip of a dataset), an activity is one motion, and matching it whole against every
-reference (:func:`~streamrec.kernels.body_cdp.anchored_dtw`) tells motions apart far
+reference (:func:`~streamrec.kernels.pose_cdp.anchored_dtw`) tells motions apart far
 better than CDP's best sub-span per reference, which lets a short reference win on a
 piece of a longer motion (MSR Action3D cross-subject: 81 % against 55 % of clips).
 An activity longer than ``max_steps`` (repetitions with no rest between them) is left to

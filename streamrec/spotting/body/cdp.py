@@ -200,6 +200,7 @@ class PoseCdp(_ColumnsCdp):
         self.counts = np.array([np.count_nonzero(self.lengths > m) for m in range(nmax)],
                                dtype=np.int64)  # fmt: skip
         self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(np.int64)
+        self._row_lengths = np.ascontiguousarray(self.lengths[self.order])
         self._poses_m = np.zeros((self.dims, nmax, len(seqs)))
         for j, r in enumerate(self.order.tolist()):
             self._poses_m[:, : self.lengths[r], j] = seqs[r].T
@@ -215,6 +216,9 @@ class PoseCdp(_ColumnsCdp):
         self._meta = np.zeros(1, dtype=np.int64)
         self.scores = np.full(r, np.inf)
         self.starts = np.full(r, -1, dtype=np.int64)
+        # anchored()'s scratch, made when first used: each copy (shared, follower) its own
+        self._anchor_S: np.ndarray | None = None
+        self._anchor_d = np.zeros(0)
 
     @classmethod
     def shared(cls, sequences: Sequence[np.ndarray]) -> PoseCdp:
@@ -301,8 +305,17 @@ class PoseCdp(_ColumnsCdp):
         w = np.ascontiguousarray(window, dtype=np.float64)
         r = self.cell.shape[0]
         use = np.ones(r, dtype=bool) if among is None else np.asarray(among, dtype=bool)
-        out = np.empty(r)
-        du = np.full((max(len(w), 1), self.n_states), -1.0)
-        row = np.empty((2, self.cell.shape[1] + 1))
-        anchored_dtw(self.poses, self.cell, self.lengths, w, use, du, row, out)
+        out = np.full(r, np.inf)
+        rows = np.flatnonzero(use[self.order])  # the span of rows to run: lengths in a range
+        if rows.size == 0 or len(w) == 0:
+            return out
+        lo, hi = int(rows[0]), int(rows[-1]) + 1
+        if self._anchor_S is None:
+            self._anchor_S = np.empty((2, self.cell.shape[1] + 1, r))
+            self._anchor_d = np.empty(r)
+        got = np.empty(r)
+        anchored_dtw(self._poses_m, self.counts, self._row_lengths, w, lo, hi,
+                     self._anchor_S, self._anchor_d, got)  # fmt: skip
+        out[self.order[lo:hi]] = got[lo:hi]
+        out[~use] = np.inf
         return out
