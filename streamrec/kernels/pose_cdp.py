@@ -16,7 +16,24 @@ from __future__ import annotations
 import numpy as np
 
 from streamrec.kernels.body_cdp import LENGTH_SPAN, path_length, path_start
-from streamrec.kernels.config import jit_noalloc, jit_noalloc_fast
+from streamrec.kernels.config import jit_noalloc, jit_noalloc_fast, jit_noalloc_inline
+
+
+@jit_noalloc_inline
+def _squares_row(poses_m: np.ndarray, m: int, lo: int, c: int, x: np.ndarray,
+                 out: np.ndarray) -> None:  # fmt: skip
+    """``out[j] = sum_k (x_k - poses_m[k, m, lo + j])^2`` for ``j < c - lo``: pose ``x``
+    against state ``m`` of the ``lo``-th to ``c - 1``-th longest references. The loops run
+    over views from 0, which numba turns into SIMD across references."""
+    n = c - lo
+    for j in range(n):
+        out[j] = 0.0
+    for k in range(poses_m.shape[0]):
+        xk = x[k]
+        ref = poses_m[k, m, lo:c]
+        for j in range(n):
+            e = xk - ref[j]
+            out[j] += e * e
 
 
 @jit_noalloc_fast
@@ -27,19 +44,11 @@ def pose_distances_rows(poses_m: np.ndarray, counts: np.ndarray, offsets: np.nda
     ``j``-th longest reference, for ``j < counts[m]`` (the references at least ``m + 1``
     long), into ``du[offsets[m] + j]`` (row ``m`` of the pose CDP's row layout, packed:
     :func:`pose_cdp_step`). The inner loop runs across references (SIMD)."""
-    n_dims = poses_m.shape[0]
-    inv = 1.0 / max(n_dims, 1)
+    inv = 1.0 / max(poses_m.shape[0], 1)
     for m in range(counts.shape[0]):
         c = counts[m]
         row = du[offsets[m] : offsets[m] + c]
-        for j in range(c):
-            row[j] = 0.0
-        for k in range(n_dims):
-            ref = poses_m[k, m]
-            xk = x[k]
-            for j in range(c):
-                e = xk - ref[j]
-                row[j] += e * e
+        _squares_row(poses_m, m, 0, c, x, row)
         for j in range(c):
             row[j] = np.sqrt(row[j] * inv)
 
@@ -170,16 +179,9 @@ def anchored_dtw(
             c = min(hi, counts[m - 1])  # the references at least m long
             if c <= lo:
                 break
-            n = c - lo  # (views from 0: numba then runs the loops in SIMD, 4-5x faster)
+            n = c - lo  # (views from 0 below: numba then runs the loops in SIMD)
             dm = d[lo:c]
-            for j in range(n):
-                dm[j] = 0.0
-            for k in range(n_dims):
-                xk = window[t, k]
-                ref = poses_m[k, m - 1, lo:c]
-                for j in range(n):
-                    e = xk - ref[j]
-                    dm[j] += e * e
+            _squares_row(poses_m, m - 1, lo, c, window[t], dm)
             s_p = S[prev, m, lo:c]
             s_d = S[prev, m - 1, lo:c]
             s_h = S[cur, m - 1, lo:c]
