@@ -129,6 +129,27 @@ def test_the_whole_activity_beats_a_perfect_match_of_its_first_part() -> None:
     assert spot(parts, x, moving, anchor_gap=2) == spot(parts, x, moving)
 
 
+def test_a_whole_activity_match_is_confirmed_when_its_activity_closes() -> None:
+    motion = np.stack([np.sin(np.linspace(0, 3, 8)), np.linspace(0, 1, 8)], axis=1)
+    refs = [BodyReference("whole", motion + 0.05, 0.2, whole=True)]
+    x = np.concatenate([motion, np.full((8, 2), [0.2, 1.0])])
+    moving = [True] * 8 + [False] * 8
+
+    def decided(**kw) -> list[tuple[str, float]]:
+        sp = BodySpotter(refs, cdp=PoseCdp([r.states for r in refs]), step_s=0.1,
+                         horizon=5, rank="score", **kw)  # fmt: skip
+        out = []
+        for k, (xk, mk) in enumerate(zip(x, moving, strict=True)):
+            out += sp.update(xk, 0.1 * k, moving=mk)
+        return [(e.label, e.decided_at) for e in out if isinstance(e, Detection)]
+
+    # the third still step (10) closes the activity: the pause is its horizon
+    assert decided(anchor_gap=2) == [("whole", pytest.approx(1.0))]
+    # CDP's own match (ending at step 7 or later) waits its 5-step horizon
+    ((label, at),) = decided()
+    assert label == "whole" and at >= 1.2 - 1e-9
+
+
 def test_an_activity_at_the_end_of_the_stream_is_matched_at_flush() -> None:
     motion = np.stack([np.linspace(0, 1, 8), np.linspace(1, 0, 8)], axis=1)
     refs = [BodyReference("m", motion, 0.2, whole=True)]

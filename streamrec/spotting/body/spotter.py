@@ -305,7 +305,9 @@ class BodySpotter:
         keep: list[Match] = []
         partial: np.ndarray | None = None
         for p in sorted(self._pending, key=lambda p: p.end):
-            if k is not None and k - p.end < self.horizon:
+            # a whole-activity match was judged when its activity closed: the pause that
+            # closed it is its horizon
+            if k is not None and k - p.end < (0 if p.anchored else self.horizon):
                 keep.append(p)
                 continue
             if k is not None and awaits_activity(self, p):
