@@ -165,6 +165,7 @@ class Model:
                     "source": r.source,
                     "moving": r.moving,
                     "whole": r.whole,
+                    "pause": r.pause,
                 }
                 for r in self.pose_references
             ],
@@ -303,6 +304,9 @@ class Model:
                     share = float(r.get("moving", 1.0))
                     if not 0.0 <= share <= 1.0:
                         raise ModelError(f"pose reference {i} has a moving share of {share}")
+                    pause = r.get("pause", -1)  # (models before it: not known)
+                    if not isinstance(pause, int) or pause < -1:
+                        raise ModelError(f"pose reference {i} has a pause of {pause!r} steps")
                     pose_refs.append(
                         BodyReference(
                             r["label"],
@@ -311,6 +315,7 @@ class Model:
                             r.get("source", ""),
                             share,
                             bool(r.get("whole", False)),
+                            pause,
                         )
                     )
             model = cls(

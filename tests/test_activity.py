@@ -15,6 +15,7 @@ from streamrec.events import Detection
 from streamrec.spotting.body.activity import Activity, ActivityTracker
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
+from streamrec.training.body import _longest_pause
 
 
 def rms(a: np.ndarray, b: np.ndarray) -> float:
@@ -148,6 +149,30 @@ def test_a_whole_activity_match_is_confirmed_when_its_activity_closes() -> None:
     # CDP's own match (ending at step 7 or later) waits its 5-step horizon
     ((label, at),) = decided()
     assert label == "whole" and at >= 1.2 - 1e-9
+
+
+def test_a_longer_motion_holds_a_match_no_longer_than_twice_its_pause() -> None:
+    # "b" is "a", a pause of 2 still steps, then more: after "a" the body rests, and
+    # "b" is no longer under way once the rest outlasts twice b's own pause
+    first, more, rest = (
+        np.array([[1.0, 0], [2, 0], [3, 0], [4, 0]]),
+        np.eye(2)[::-1],
+        np.zeros((1, 2)),
+    )
+    x = np.concatenate([rest, rest, rest, first] + [rest] * 14)
+    moving = [False] * 3 + [True] * 4 + [False] * 14
+
+    def decided(pause: int) -> list[tuple[str, float]]:
+        refs = [BodyReference("a", first, 0.2, whole=True),
+                BodyReference("b", np.concatenate([first, rest, rest, more]), 0.2, whole=True,
+                              pause=pause)]  # fmt: skip
+        return [(d.label, d.decided_at) for d in spot(refs, x, moving, anchor_gap=1, hold=True)]
+
+    # the last moving step is 6: still steps 7-10 are within 2 x 2, step 11 is not
+    assert decided(2) == [("a", pytest.approx(1.1))]
+    assert decided(-1) == [("a", pytest.approx(1.3))]  # not known: held as long as before
+    assert _longest_pause(np.array([0, 1, 0, 0, 1, 1, 0, 1, 0, 0, 0], dtype=bool)) == 2
+    assert _longest_pause(np.array([0, 1, 1, 0], dtype=bool)) == 0
 
 
 def test_an_activity_at_the_end_of_the_stream_is_matched_at_flush() -> None:

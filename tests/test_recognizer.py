@@ -296,6 +296,27 @@ def _rewritten(path, tmp_path, name, change) -> object:
     return out
 
 
+def test_pose_references_keep_their_longest_pause(model, tmp_path) -> None:
+    pauses = [r.pause for r in model.pose_references]
+    assert min(pauses) >= 0 and max(pauses) > 0  # (holds inside the synthetic exercises)
+    path = tmp_path / "m.npz"
+    model.save(path)
+    assert [r.pause for r in Model.load(path).pose_references] == pauses
+
+    def without(meta: dict) -> None:  # a model from before the pause was kept
+        for r in meta["pose_references"]:
+            del r["pause"]
+
+    old = Model.load(_rewritten(path, tmp_path, "old.npz", without))
+    assert {r.pause for r in old.pose_references} == {-1}  # not known: no bound
+
+    def bad(meta: dict) -> None:
+        meta["pose_references"][0]["pause"] = -2
+
+    with pytest.raises(ModelError, match="pose reference 0 has a pause of -2 steps"):
+        Model.load(_rewritten(path, tmp_path, "bad.npz", bad))
+
+
 def test_a_version_2_file_reads_as_its_recognizer_read_it(model, held_out, tmp_path) -> None:
     """Version 2 had untyped sections, and the recognizer filled a missing key itself
     (hold off, no excursion check, ...); its reader fills them the same way, and a file

@@ -271,7 +271,15 @@ def body_references(
         share = float(np.mean(moving[n][a : b + 1])) if moving is not None else 1.0
         whole = bool(activities and _is_whole(a, b, activities[n]))
         refs.append(
-            BodyReference(label, seqs[k], threshold, f"{names[n]}@{t0:.3f}-{t1:.3f}", share, whole)
+            BodyReference(
+                label,
+                seqs[k],
+                threshold,
+                f"{names[n]}@{t0:.3f}-{t1:.3f}",
+                share,
+                whole,
+                _longest_pause(moving[n][a : b + 1]) if moving is not None else -1,
+            )
         )
     pads = (0.0, 0.0)
     if offsets:
@@ -285,6 +293,14 @@ def _activities(moving: np.ndarray, gap: int) -> list[Activity]:
     tracker = ActivityTracker(gap, max(1, len(moving)), min_steps=1)
     found = [tracker.step(k, bool(f)) for k, f in enumerate(moving.tolist())]
     return [a for a in [*found, tracker.close()] if a is not None]
+
+
+def _longest_pause(moving: np.ndarray) -> int:
+    """The longest run of still steps between the first and the last moving one."""
+    idx = np.flatnonzero(moving)
+    if idx.size < 2:
+        return 0
+    return int(np.max(np.diff(idx)) - 1)
 
 
 def _is_whole(a: int, b: int, activities: Sequence[Activity]) -> bool:

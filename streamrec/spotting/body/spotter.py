@@ -48,6 +48,7 @@ from streamrec.spotting.body.candidates import closes, step_time, track_candidat
 from streamrec.spotting.body.cdp import BodyCdp, PoseCdp, _ColumnsCdp
 from streamrec.spotting.body.matches import Match, OpenCandidate, better, covers_better
 from streamrec.spotting.body.whole import (
+    PAUSE_TEMPO,
     anchor,
     awaits_activity,
     excursion,
@@ -74,6 +75,9 @@ class BodyReference:
     #: its example was a whole activity (rest before and after it): only such references
     #: make matches wait for the activity they reach (:mod:`streamrec.spotting.body.activity`)
     whole: bool = False
+    #: the longest run of still steps inside its example (-1: not known): a
+    #: whole-activity match waits for a longer motion no longer than that run
+    pause: int = -1
 
 
 class BodySpotter:
@@ -177,6 +181,7 @@ class BodySpotter:
         self.reject = bool(reject)
         self._activity: ActivityTracker | None = None
         self._whole = np.array([r.whole for r in self.references], dtype=bool)
+        self._pauses = np.array([r.pause for r in self.references], dtype=np.int64)
         self._inv_anchor = self._inv_thr / self.anchor_factor
         if anchor_gap > 0 and not isinstance(cdp, PoseCdp):
             raise ConfigError("whole-activity matching (anchor_gap) needs pose references")
@@ -207,6 +212,7 @@ class BodySpotter:
         self.origin = float(origin)
         self._moving = np.zeros(1024, dtype=np.int64)  # moving steps before step k
         self._pending: list[Match] = []
+        self._still_run = 0  # still steps in a row up to the last one
         self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
         self._just: list[Match] = []  # emitted at the last step
         self._open: OpenCandidate | None = None
@@ -245,6 +251,7 @@ class BodySpotter:
         if k + 1 >= self._moving.size:
             self._moving = np.concatenate([self._moving, np.zeros_like(self._moving)])
         self._moving[k + 1] = self._moving[k] + bool(moving)
+        self._still_run = 0 if moving else self._still_run + 1
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
         if self._keep:
             remember(self, x)
@@ -361,8 +368,10 @@ class BodySpotter:
     def _held(self, p: Match, k: int, partial: np.ndarray) -> bool:
         """Whether ``p`` may be the first part of a motion still under way: a partial
         match about as good per step of a longer motion of another label overlapping
-        its span, or of its own label that began with it (a motion held still half way,
-        as a squat at the bottom, whose first half matches alone before the hold ends)."""
+        its span (unless the body has paused longer than that motion does,
+        :meth:`_paused_past`), or of its own label that began with it (a motion held
+        still half way, as a squat at the bottom, whose first half matches alone before
+        the hold ends)."""
         label = self.references[p.ref].label
         n = self._cdp.lengths[p.ref]
         # with raw scores, only a partial match about as good per step as p can replace it
@@ -375,9 +384,20 @@ class BodySpotter:
             if self.references[r].label == label:
                 if abs(b - p.start) <= 2:
                     return True
-            elif self._cdp.lengths[r] > n and self._overlaps(p.start, p.end, b, k):
+            elif (
+                self._cdp.lengths[r] > n
+                and self._overlaps(p.start, p.end, b, k)
+                and not self._paused_past(r)
+            ):
                 return True
         return False
+
+    def _paused_past(self, r: int) -> bool:
+        """Whether the body has been still longer than reference ``r``'s example paused
+        inside, at half its tempo (:data:`~streamrec.spotting.body.whole.PAUSE_TEMPO`):
+        its motion is then no longer under way."""
+        pause = int(self._pauses[r])
+        return pause >= 0 and self._still_run > PAUSE_TEMPO * pause
 
     def _detection(self, c: Match, decided_at: float) -> Detection:
         ref = self.references[c.ref]

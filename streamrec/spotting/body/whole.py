@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from streamrec.spotting.body.spotter import BodySpotter
 
 __all__ = [
+    "PAUSE_TEMPO",
     "anchor",
     "awaits_activity",
     "excursion",
@@ -34,6 +35,11 @@ __all__ = [
     "remember",
     "track_activity",
 ]
+
+
+#: How much longer than in its example a pause inside a motion may last: a performer at
+#: half the tempo (CDP's slowest slope) pauses twice as long.
+PAUSE_TEMPO = 2
 
 
 def excursion(states: np.ndarray) -> float:
@@ -154,9 +160,11 @@ def held_anchored(s: BodySpotter, p: Match, partial: np.ndarray) -> bool:
     """Whether a whole-activity match ``p`` may be the first part of a longer motion
     (one with a pause in it): a partial match under its threshold, of a reference
     longer than ``p``'s span, began with it, at most ``hold_margin`` times ``p``'s
-    score per step (with raw scores)."""
+    score per step (with raw scores), while the body has been still no longer than
+    :data:`PAUSE_TEMPO` times the longest pause inside that reference's example."""
     longer = s._cdp.lengths > p.end - p.start + 1
     began = longer & (partial >= 0) & (partial <= p.start + 2)
     if s.rank == "score":
         began &= s._cdp.partial_scores <= s.hold_margin * p.q
+    began &= (s._pauses < 0) | (s._still_run <= PAUSE_TEMPO * s._pauses)
     return bool(np.any(began))
