@@ -75,8 +75,9 @@ class BodyReference:
     #: its example was a whole activity (rest before and after it): only such references
     #: make matches wait for the activity they reach (:mod:`streamrec.spotting.body.activity`)
     whole: bool = False
-    #: the longest run of still steps inside its example (-1: not known): a
-    #: whole-activity match waits for a longer motion no longer than that run
+    #: the longest run of still steps inside its example (-1: not known): its partial
+    #: match holds other matches until the body has been still ``PAUSE_TEMPO`` times as
+    #: long (:meth:`BodySpotter._still_under_way`)
     pause: int = -1
 
 
@@ -369,7 +370,7 @@ class BodySpotter:
         """Whether ``p`` may be the first part of a motion still under way: a partial
         match about as good per step of a longer motion of another label overlapping
         its span (unless the body has paused longer than that motion does,
-        :meth:`_paused_past`), or of its own label that began with it (a motion held
+        :meth:`_still_under_way`), or of its own label that began with it (a motion held
         still half way, as a squat at the bottom, whose first half matches alone before
         the hold ends)."""
         label = self.references[p.ref].label
@@ -377,6 +378,7 @@ class BodySpotter:
         # with raw scores, only a partial match about as good per step as p can replace it
         limit = self.hold_margin * p.q if self.rank == "score" else np.inf
         scores = self._cdp.partial_scores
+        under_way = self._still_under_way()
         for r in np.flatnonzero(partial >= 0).tolist():
             if scores[r] >= limit:
                 continue
@@ -384,20 +386,15 @@ class BodySpotter:
             if self.references[r].label == label:
                 if abs(b - p.start) <= 2:
                     return True
-            elif (
-                self._cdp.lengths[r] > n
-                and self._overlaps(p.start, p.end, b, k)
-                and not self._paused_past(r)
-            ):
+            elif self._cdp.lengths[r] > n and self._overlaps(p.start, p.end, b, k) and under_way[r]:
                 return True
         return False
 
-    def _paused_past(self, r: int) -> bool:
-        """Whether the body has been still longer than reference ``r``'s example paused
-        inside, at half its tempo (:data:`~streamrec.spotting.body.whole.PAUSE_TEMPO`):
-        its motion is then no longer under way."""
-        pause = int(self._pauses[r])
-        return pause >= 0 and self._still_run > PAUSE_TEMPO * pause
+    def _still_under_way(self) -> np.ndarray:
+        """Per reference, whether its motion may still be under way after the body's
+        current still steps: no more of them than its example paused inside, at half its
+        tempo (:data:`~streamrec.spotting.body.whole.PAUSE_TEMPO`; a pause not known: yes)."""
+        return (self._pauses < 0) | (self._still_run <= PAUSE_TEMPO * self._pauses)
 
     def _detection(self, c: Match, decided_at: float) -> Detection:
         ref = self.references[c.ref]

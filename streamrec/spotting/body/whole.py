@@ -166,5 +166,5 @@ def held_anchored(s: BodySpotter, p: Match, partial: np.ndarray) -> bool:
     began = longer & (partial >= 0) & (partial <= p.start + 2)
     if s.rank == "score":
         began &= s._cdp.partial_scores <= s.hold_margin * p.q
-    began &= (s._pauses < 0) | (s._still_run <= PAUSE_TEMPO * s._pauses)
+    began &= s._still_under_way()
     return bool(np.any(began))
