@@ -133,7 +133,7 @@ def test_shared_pose_cdps_read_one_copy_of_the_references_and_keep_their_own_sta
     rng = np.random.default_rng(3)
     refs = [rng.normal(size=(int(rng.integers(2, 6)), 4)) for _ in range(4)]
     a, b = PoseCdp.shared(refs), PoseCdp.shared(refs)
-    assert a.poses is b.poses and a._S is not b._S
+    assert a._poses_m is b._poses_m and a._S is not b._S
     alone = PoseCdp(refs)
     x = rng.normal(size=(12, 4))
     for k in range(len(x)):
@@ -142,7 +142,7 @@ def test_shared_pose_cdps_read_one_copy_of_the_references_and_keep_their_own_sta
         b.step(x[-1 - k])  # another session in between
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
-    assert PoseCdp.shared([r.copy() for r in refs]).poses is not a.poses  # other arrays
+    assert PoseCdp.shared([r.copy() for r in refs])._poses_m is not a._poses_m  # other arrays
 
 
 @pytest.mark.parametrize("scale", [0.0, 0.6])

@@ -182,11 +182,10 @@ class PoseCdp(_ColumnsCdp):
         self.lengths = np.array([len(s) for s in seqs], dtype=np.int64)
         if self.lengths.min() < 1:
             raise ConfigError("a pose reference needs at least one state")
-        self.poses = np.ascontiguousarray(np.concatenate(seqs))
-        if not np.all(np.isfinite(self.poses)):
+        if not all(np.all(np.isfinite(s)) for s in seqs):
             raise ConfigError("pose references must be finite")
-        self.n_states = self.poses.shape[0]
-        self.dims = self.poses.shape[1]
+        self.n_states = int(self.lengths.sum())
+        self.dims = int(dims.pop())
         nmax = int(self.lengths.max())
         self.cell = np.full((len(seqs), nmax), -1, dtype=np.int64)
         ends = np.cumsum(self.lengths)
