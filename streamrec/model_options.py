@@ -59,6 +59,9 @@ class PoseMethodOptions(_Section):
     snap_s: float = 0.0
     rank: str = "score"
     unexplained_factor: float = 2.5
+    #: try other factors too, keep the one that spots the training takes best
+    #: (:mod:`streamrec.training.decisions`)
+    fit_unexplained: bool = True
     still_speed: float = 0.5
     min_moving: float = 0.8
     moving_share: float = 1.0

@@ -207,7 +207,7 @@ def cases(model: Model) -> dict[str, Case]:
     dims = basis.shape[1]
     out["BodySpotter"] = Case(
         "BodySpotter",
-        lambda: pose_spotter(m, candidates=True),
+        lambda: pose_spotter(m.pose_references, m.pose, candidates=True),
         spot_items,
         lambda s, x, d, mv: s.update(x, d, moving=mv),
         lambda s: s.flush(0.1 * len(spot_items)),

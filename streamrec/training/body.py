@@ -166,10 +166,11 @@ def body_references(
     stage: str = "calibrate body",
     offset_labels: Sequence[Sequence[Label]] | None = None,
     moving: Sequence[np.ndarray] | None = None,
-) -> tuple[list[BodyReference], int, tuple[float, float]]:
+) -> tuple[list[BodyReference], int, tuple[float, float], list[int]]:
     """Calibrated references of every labelled span, how many spans were left out (no
-    step inside, or the motion is indistinguishable from the others), and the median
-    offsets ``(start, end)`` from the matched spans to the labelled ones in seconds.
+    step inside, or the motion is indistinguishable from the others), the median
+    offsets ``(start, end)`` from the matched spans to the labelled ones in seconds, and
+    the recording each reference comes from (its index).
 
     ``states`` are per recording the steps (symbol states or pose vectors) and
     ``make_cdp`` builds the CDP over the references' steps
@@ -191,7 +192,7 @@ def body_references(
             if b >= a:
                 raw.append((lab.label, n, a, b))
     if not raw:
-        return [], 0, (0.0, 0.0)
+        return [], 0, (0.0, 0.0), []
     seqs = [states[n][a : b + 1] for _, n, a, b in raw]
     cdp = make_cdp(seqs)
     own: list[list[float]] = [[] for _ in raw]
@@ -248,6 +249,7 @@ def body_references(
     if progress:
         progress(stage, len(states), len(states))
     refs: list[BodyReference] = []
+    take_of: list[int] = []
     for k, (label, n, a, b) in enumerate(raw):
         mine = own[k] or own_same[k]
         hi = float(np.quantile(other[k], options["other_quantile"])) if other[k] else 1.0
@@ -281,11 +283,12 @@ def body_references(
                 _longest_pause(moving[n][a : b + 1]) if moving is not None else -1,
             )
         )
+        take_of.append(n)
     pads = (0.0, 0.0)
     if offsets:
         med = np.median(np.array(offsets), axis=0)
         pads = (float(med[0]), float(med[1]))
-    return refs, len(raw) - len(refs), pads
+    return refs, len(raw) - len(refs), pads, take_of
 
 
 def _activities(moving: np.ndarray, gap: int) -> list[Activity]:

@@ -87,7 +87,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     unknown = sorted(set(pose) - set(POSE_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
-    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject"):
+    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject", "fit_unexplained"):
         if not isinstance(pose[key], bool | np.bool_):
             raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
     if pose["rank"] not in ("score", "ratio"):
@@ -182,6 +182,11 @@ class PoseTraining(NamedTuple):
     projection: tuple[np.ndarray, np.ndarray]
     #: ``None`` where the options ask for none
     metric: MotionMetric | None
+    #: per recording: its steps' poses on the references' axes, and whether the body moves
+    poses: list[np.ndarray]
+    moving: list[np.ndarray]
+    #: per reference: the recording (index) it comes from
+    take_of: list[int]
 
 
 def pose_references(
@@ -223,7 +228,7 @@ def pose_references(
     if metric is not None and metric.transform is not None:  # (folded into the projection's axes)
         projection = (projection[0], np.ascontiguousarray(projection[1] @ metric.transform))
         poses = [np.ascontiguousarray(x @ metric.transform) for x in poses]
-    refs, dropped, offsets = body_references(
+    refs, dropped, offsets, take_of = body_references(
         poses,
         origins,
         trimmed,
@@ -240,7 +245,7 @@ def pose_references(
         offset_labels=[list(labels) for _, labels in takes],
         moving=moving_steps,
     )
-    return PoseTraining(refs, dropped, offsets, projection, metric)
+    return PoseTraining(refs, dropped, offsets, projection, metric, poses, moving_steps, take_of)
 
 
 def motion_summary(

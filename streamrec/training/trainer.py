@@ -39,6 +39,7 @@ from streamrec.training.body import (
     recording_states,
     symbol_distances,
 )
+from streamrec.training.decisions import fit_unexplained
 from streamrec.training.parts import _active_parts, _calibrated, _calibration_scores, _inside
 from streamrec.training.pose import (
     POSE_CALIBRATION,
@@ -267,9 +268,27 @@ def train(
         projection = learned.projection
         pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
         pose_metric = learned.metric.summary() if learned.metric is not None else ""
+    pose_unexplained = ""
+    unexplained_f1: dict[str, float] = {}
     if pose_refs:  # a step left unexplained costs about what a passable match costs
         median = float(np.median([r.threshold for r in pose_refs]))
-        pose["unexplained"] = float(pose["unexplained_factor"]) * median
+        factor = float(pose["unexplained_factor"])
+        if pose["fit_unexplained"] and len(recs) > 1:
+            fit = fit_unexplained(
+                pose_refs,
+                learned.take_of,
+                learned.poses,
+                learned.moving,
+                [float(rec.times[0]) for rec, _ in recs],
+                [labels for _, labels in recs],
+                section(PoseMethodOptions, {**pose, "unexplained": factor * median}, "pose"),
+                factor,
+                progress,
+            )
+            factor = fit.factor
+            pose_unexplained = fit.summary()
+            unexplained_f1 = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
+        pose["unexplained"] = factor * median
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),
@@ -290,6 +309,9 @@ def train(
         training["pose_grid"] = grid
     if pose_metric:
         training["pose_metric"] = pose_metric
+    if pose_unexplained:
+        training["pose_unexplained"] = pose_unexplained
+        training["pose_unexplained_f1"] = unexplained_f1
     spotter = dict(opts.spotter)
     if skeleton is not None:
         training["skeleton"] = skeleton.name
@@ -383,7 +405,7 @@ def _body_references(
         recording_states(syms, parts, rest, float(body["step_s"]), rec.times)
         for syms, (rec, _) in zip(body_streams, recs, strict=True)
     ]
-    body_refs, body_dropped, (start_offset, end_offset) = body_references(
+    body_refs, body_dropped, (start_offset, end_offset), _ = body_references(
         states,
         [float(rec.times[0]) for rec, _ in recs],
         [labels for _, labels in recs],

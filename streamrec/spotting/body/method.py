@@ -28,7 +28,7 @@ from streamrec.spotting.base import (
     visit_remaining,
 )
 from streamrec.spotting.body.cdp import PoseCdp
-from streamrec.spotting.body.spotter import BodySpotter
+from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import TIME_EPS, BodyStates
 from streamrec.stages.pose import PoseStates, PoseStep
@@ -49,14 +49,21 @@ def _decision_options(o: PoseMethodOptions | BodyMethodOptions, step: float) -> 
     }
 
 
-def pose_spotter(model: Model, *, candidates: bool = False) -> BodySpotter:
-    """The pose method's spotter of ``model``'s pose references (whose poses every spotter
-    of the model shares: :meth:`PoseCdp.shared`), with the model's decision options."""
-    o = model.pose
+def pose_spotter(
+    references: Sequence[BodyReference],
+    options: PoseMethodOptions,
+    *,
+    candidates: bool = False,
+    cdp: PoseCdp | None = None,
+) -> BodySpotter:
+    """The pose method's spotter of ``references`` with the decision options of a model's
+    ``pose`` section. ``cdp`` (default: :meth:`PoseCdp.shared` over the references' poses,
+    which every spotter of one model shares) is the CDP over them."""
+    o = options
     step = o.step_s
     return BodySpotter(
-        model.pose_references,
-        cdp=PoseCdp.shared([r.states for r in model.pose_references]),
+        references,
+        cdp=cdp if cdp is not None else PoseCdp.shared([r.states for r in references]),
         **_decision_options(o, step),
         rank=o.rank,
         unexplained=o.unexplained,
@@ -96,7 +103,7 @@ class PoseMethod(SpottingMethod):
         m = self.model
         self._body_frame = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
         self._pose = PoseStates(self._n_parts, self._grid)
-        self._body = pose_spotter(m, candidates=self._candidates)
+        self._body = pose_spotter(m.pose_references, m.pose, candidates=self._candidates)
         w = self._snap_window
         self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
 

@@ -1,0 +1,91 @@
+"""The pose spotter's unexplained cost, chosen by spotting the training takes
+(:mod:`streamrec.training.decisions`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from streamrec.evaluation.matching import event_scores
+from streamrec.evaluation.runs import run_recognizer
+from streamrec.events import Detection
+from streamrec.spotting.body.spotter import BodyReference
+from streamrec.synth import synthesize_session
+from streamrec.training.decisions import FACTORS, _held_out, choose_factor
+from streamrec.training.trainer import TrainOptions, train
+
+EXERCISES = ["left_punch", "right_punch", "one_two_punch", "squat"]
+
+
+@pytest.fixture(scope="module")
+def takes():
+    return [synthesize_session(s, exercises=EXERCISES, reps=(3, 3)) for s in range(3)]
+
+
+@pytest.fixture(scope="module")
+def model(takes):
+    return train(takes, TrainOptions(methods=("pose",)))
+
+
+def _ref(label: str) -> BodyReference:
+    return BodyReference(label, np.zeros((3, 2)), 0.1)
+
+
+def test_a_take_is_spotted_with_the_other_takes_references() -> None:
+    refs = [_ref("a"), _ref("b"), _ref("a"), _ref("c")]
+    take_of = [0, 0, 1, 0]
+    # take 0: its own "a" held out (take 1 has one), its "b" and "c" kept (nobody else's)
+    assert _held_out(refs, take_of, 0) == [1, 2, 3]
+    assert _held_out(refs, take_of, 1) == [0, 1, 3]
+
+
+def test_the_best_factor_wins_and_ties_go_to_the_given_one() -> None:
+    assert choose_factor({0.7: 0.90, 1.0: 0.95, 2.5: 0.93}, 2.5) == 1.0
+    assert choose_factor({0.7: 0.95, 1.0: 0.95, 1.5: 0.95, 2.5: 0.95}, 2.5) == 2.5
+    assert choose_factor({0.7: 0.95, 1.0: 0.95, 2.5: 0.90}, 2.5) == 1.0
+    assert choose_factor({}, 2.5) == 2.5
+
+
+def test_training_keeps_the_factor_of_its_best_spotting(model) -> None:
+    f1 = {float(f): v for f, v in model.training["pose_unexplained_f1"].items()}
+    assert set(f1) == {*FACTORS, model.pose.unexplained_factor}
+    chosen = choose_factor(f1, model.pose.unexplained_factor)
+    assert f"costs {chosen:g} x" in model.training["pose_unexplained"]
+    median = float(np.median([r.threshold for r in model.pose_references]))
+    assert model.pose.unexplained == pytest.approx(chosen * median)
+
+
+def test_without_the_fit_or_with_one_take_the_given_factor_stays(takes) -> None:
+    for t, pose in ((takes, {"fit_unexplained": False}), (takes[:1], {})):
+        m = train(t, TrainOptions(methods=("pose",), pose={**pose, "unexplained_factor": 2.0}))
+        assert "pose_unexplained" not in m.training
+        median = float(np.median([r.threshold for r in m.pose_references]))
+        assert m.pose.unexplained == pytest.approx(2.0 * median)
+
+
+def test_the_fit_scores_what_the_recognizer_finds(takes, model) -> None:
+    """The fit's own spotting (pose steps straight into the spotter) gives the event F1
+    that the recognizer, fed each take's frames, gives with the other takes' references."""
+    factor = 1.0
+    expected = model.training["pose_unexplained_f1"]["1"]
+    median = float(np.median([r.threshold for r in model.pose_references]))
+    matched = detected = labelled = 0
+    for rec, labels in takes:
+        mine = [r.source.startswith(f"{rec.name}@") for r in model.pose_references]
+        held = [r for r, m in zip(model.pose_references, mine, strict=True) if not m]
+        # every motion is in every take: the take's own references are all held out
+        assert {r.label for r in held} == set(EXERCISES)
+        m = dataclasses.replace(
+            model,
+            pose_references=held,
+            pose=dataclasses.replace(model.pose, unexplained=factor * median),
+        )
+        dets = [e for e in run_recognizer(m, rec, method="pose", symbols=False)
+                if isinstance(e, Detection) and e.part == "body"]  # fmt: skip
+        sc = event_scores(dets, labels, 0.5)
+        matched += sc["n_matched"]
+        detected += sc["n_detections"]
+        labelled += sc["n_labels"]
+    assert 2 * matched / (detected + labelled) == pytest.approx(expected, abs=5e-4)
