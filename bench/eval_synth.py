@@ -26,6 +26,13 @@ each exercise 3 times in a take of its own (17 takes), a model of ``--variant``'
 is trained on those takes alone, and it spots two full sessions of another performer;
 four such pairs (performers 1000, 1010, 1020, 1030 -> 500-501, 510-511, ...), each row
 and the mean.
+
+``--small-vocabulary`` measures a capture stage with few motions, as a game or an
+installation has: one session of one performer doing K exercises (2, 4, 8 and 12, drawn
+at random) 3 times each (``--reps``) with its rests, moves between exercises and
+distractors, trains a model of ``--variant``'s method on it, and spots a session of the
+same exercises by another performer; three draws per K (seeds 0, 2, 4 -> 1, 3, 5), event
+precision / recall / F1 over them.
 """
 
 from __future__ import annotations
@@ -162,7 +169,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--capture-stage", action="store_true", help="one performer's takes -> another performer"
     )
+    ap.add_argument(
+        "--small-vocabulary", action="store_true",
+        help="one take of 2-12 motions by one performer -> another performer",
+    )  # fmt: skip
+    ap.add_argument("--reps", type=int, default=3, help="--small-vocabulary repetitions (3)")
     args = ap.parse_args(argv)
+    if args.small_vocabulary:
+        if args.reps < 1:
+            ap.error("--reps must be at least 1")
+        result = small_vocabulary(args.variant, args.reps)
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
+            print(f"\nwrote {args.json}")
+        return 0
     if args.capture_stage:
         result = capture_stage(args.variant)
         if args.json:
@@ -267,6 +287,37 @@ def capture_stage(variant: str, pairs: int = 4) -> dict[str, Any]:
     mean = float(np.mean([r["event_f1"] for r in rows.values()]))
     print(f"  mean F1 {mean:.3f}")
     return {"pairs": rows, "mean_f1": mean}
+
+
+def small_vocabulary(
+    variant: str, reps: int, sizes: tuple[int, ...] = (2, 4, 8, 12)
+) -> dict[str, Any]:
+    """``--small-vocabulary`` (module docstring): per vocabulary size, event P / R / F1
+    over three draws of exercises and performers."""
+    options = TrainOptions(methods=(VARIANTS[variant]["method"],))
+    names = list(EXERCISES)
+    rows: dict[str, Any] = {}
+    print(f"small vocabulary: one session of K exercises x {reps} repetitions by one performer "
+          f"-> a session of another; variant {variant}")  # fmt: skip
+    for k in sizes:
+        matched = detected = labelled = 0
+        for seed in (0, 2, 4):
+            chosen = [names[i] for i in np.random.default_rng(seed).permutation(len(names))[:k]]
+            take, test = (synthesize_session(s, exercises=chosen, reps=(reps, reps))
+                          for s in (seed, seed + 1))  # fmt: skip
+            r = evaluate_recordings(train([take], options), [test], **VARIANTS[variant])
+            row = r["per_recording"][0]
+            matched += row["n_matched"]
+            detected += row["n_detections"]
+            labelled += row["n_labels"]
+        p = matched / detected if detected else 1.0
+        rec = matched / labelled if labelled else 1.0
+        f1 = 2 * matched / (detected + labelled) if detected + labelled else 1.0
+        rows[str(k)] = {"precision": p, "recall": rec, "f1": f1, "motions": labelled}
+        print(f"  {k:2d} exercises: P {p:.3f}  R {rec:.3f}  F1 {f1:.3f}  ({labelled} motions)")
+    mean = float(np.mean([r["f1"] for r in rows.values()]))
+    print(f"  mean F1 {mean:.3f}")
+    return {"sizes": rows, "mean_f1": mean}
 
 
 if __name__ == "__main__":
