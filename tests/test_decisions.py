@@ -8,12 +8,14 @@ import dataclasses
 import numpy as np
 import pytest
 
+from streamrec.errors import ConfigError
 from streamrec.evaluation.matching import event_scores
 from streamrec.evaluation.runs import run_recognizer
 from streamrec.events import Detection
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.synth import synthesize_session
 from streamrec.training.decisions import FACTORS, _held_out, choose_factor
+from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
 from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["left_punch", "right_punch", "one_two_punch", "squat"]
@@ -89,3 +91,14 @@ def test_the_fit_scores_what_the_recognizer_finds(takes, model) -> None:
         detected += sc["n_detections"]
         labelled += sc["n_labels"]
     assert 2 * matched / (detected + labelled) == pytest.approx(expected, abs=5e-4)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "2"])
+def test_a_cost_factor_of_zero_or_less_is_refused_before_training(bad) -> None:
+    with pytest.raises(ConfigError, match="unexplained_factor must be a number > 0"):
+        check_pose_options({**POSE_DEFAULTS, "unexplained_factor": bad})
+
+
+def test_the_fit_option_must_be_a_switch() -> None:
+    with pytest.raises(ConfigError, match="fit_unexplained must be true or false"):
+        check_pose_options({**POSE_DEFAULTS, "fit_unexplained": "yes"})

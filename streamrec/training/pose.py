@@ -93,7 +93,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     if pose["rank"] not in ("score", "ratio"):
         raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
     ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
-              "unexplained_factor": (0, None), "still_speed": (0, None),
+              "still_speed": (0, None),
               "min_moving": (0, 1), "moving_share": (0, 1), "hold_margin": (0, None),
               "hold_progress": (0, 1),
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
@@ -107,6 +107,9 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
         ):
             within = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
             raise ConfigError(f"pose option {key} must be a number {within}, got {v!r}")
+    factor = pose["unexplained_factor"]  # (a cost: at zero, dropping any match would be free)
+    if not (isinstance(factor, int | float) and math.isfinite(factor) and factor > 0):
+        raise ConfigError(f"pose option unexplained_factor must be a number > 0, got {factor!r}")
     pose_options(pose)  # the grid options check themselves
 
 
