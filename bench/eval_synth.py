@@ -50,6 +50,7 @@ import numpy as np
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
 from streamrec.errors import ConfigError  # noqa: E402
+from streamrec.evaluation.conventions import prf  # noqa: E402
 from streamrec.evaluation.report import evaluate_recordings, format_report  # noqa: E402
 from streamrec.synth import EXERCISES, synthesize_session, synthesize_session_full  # noqa: E402
 from streamrec.training.body import BODY_DEFAULTS, parse_body_option  # noqa: E402
@@ -310,9 +311,7 @@ def small_vocabulary(
             matched += row["n_matched"]
             detected += row["n_detections"]
             labelled += row["n_labels"]
-        p = matched / detected if detected else 1.0
-        rec = matched / labelled if labelled else 1.0
-        f1 = 2 * matched / (detected + labelled) if detected + labelled else 1.0
+        p, rec, f1 = prf(matched, detected, labelled)
         rows[str(k)] = {"precision": p, "recall": rec, "f1": f1, "motions": labelled}
         print(f"  {k:2d} exercises: P {p:.3f}  R {rec:.3f}  F1 {f1:.3f}  ({labelled} motions)")
     mean = float(np.mean([r["f1"] for r in rows.values()]))

@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from streamrec.evaluation.conventions import prf
 from streamrec.evaluation.matching import event_scores
 from streamrec.events import Cancel, Candidate, Detection
 from streamrec.model_options import PoseMethodOptions
@@ -90,7 +91,7 @@ def fit_unexplained(
             counts[f] += (sc["n_matched"], sc["n_detections"], sc["n_labels"])
     if progress:
         progress("fit unexplained", len(poses), len(poses))
-    f1 = {f: _f1(*c.tolist()) for f, c in counts.items()}
+    f1 = {f: prf(*c.tolist())[2] for f, c in counts.items()}
     return UnexplainedFit(choose_factor(f1, given), f1)
 
 
@@ -124,7 +125,3 @@ def _spot(
         out.extend(spotter.update(x[k], origin + k * step_s, checked=False, moving=bool(flag)))
     out.extend(spotter.flush(origin + (len(x) - 1) * step_s))
     return [e for e in out if isinstance(e, Detection)]
-
-
-def _f1(matched: int, detected: int, labelled: int) -> float:
-    return 2.0 * matched / (detected + labelled) if detected + labelled else 1.0
