@@ -14,7 +14,13 @@ from streamrec.evaluation.runs import run_recognizer
 from streamrec.events import Detection
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.synth import synthesize_session
-from streamrec.training.decisions import FACTORS, _held_out, choose_factor
+from streamrec.training.decisions import (
+    FACTORS,
+    UnexplainedFit,
+    _held_out,
+    choose_factor,
+    spotted_takes,
+)
 from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
 from streamrec.training.trainer import TrainOptions, train
 
@@ -102,3 +108,17 @@ def test_a_cost_factor_of_zero_or_less_is_refused_before_training(bad) -> None:
 def test_the_fit_option_must_be_a_switch() -> None:
     with pytest.raises(ConfigError, match="fit_unexplained must be true or false"):
         check_pose_options({**POSE_DEFAULTS, "fit_unexplained": "yes"})
+
+
+def test_long_training_data_is_spotted_in_part_spread_evenly() -> None:
+    assert spotted_takes([10, 10, 10], 30) == [0, 1, 2]
+    assert spotted_takes([10] * 10, 50) == [0, 2, 4, 6, 8]
+    assert spotted_takes([10] * 10, 40) == [0, 3, 6, 9]
+    assert spotted_takes([1000, 1000, 1000], 10) == [0, 2]  # at least two takes
+
+
+def test_the_summary_says_when_only_some_takes_were_spotted() -> None:
+    f1 = {0.7: 0.9, 2.5: 0.95}
+    assert "spotting each training take" in UnexplainedFit(2.5, f1, (3, 3)).summary()
+    line = UnexplainedFit(2.5, f1, (4, 10)).summary()
+    assert "spotting 4 of the 10 training takes" in line and "0.7: 0.900, 2.5: 0.950" in line

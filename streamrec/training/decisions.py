@@ -38,6 +38,9 @@ from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 
 #: The factors tried besides the given ``unexplained_factor`` (default 2.5).
 FACTORS = (0.7, 1.0, 1.5)
+#: At most this many steps of training takes are spotted per factor (about 10 s in all
+#: on the machine of the README's figures): 100 minutes of takes at 0.1 s steps.
+MAX_STEPS = 60_000
 
 
 class UnexplainedFit(NamedTuple):
@@ -45,12 +48,16 @@ class UnexplainedFit(NamedTuple):
 
     factor: float
     f1: dict[float, float]
+    #: how many takes were spotted, of how many (:data:`MAX_STEPS`)
+    spotted: tuple[int, int] = (0, 0)
 
     def summary(self) -> str:
         scores = ", ".join(f"{f:g}: {v:.3f}" for f, v in sorted(self.f1.items()))
+        done, total = self.spotted
+        which = "each training take" if done == total else f"{done} of the {total} training takes"
         return (
             f"pose: movement left unexplained costs {self.factor:g} x the median threshold, "
-            f"chosen by spotting each training take with the other takes' references "
+            f"chosen by spotting {which} with the other takes' references "
             f"(event F1 by factor {scores})"
         )
 
@@ -65,19 +72,22 @@ def fit_unexplained(
     options: PoseMethodOptions,
     given: float,
     progress: Callable[[str, int, int], None] | None = None,
+    max_steps: int = MAX_STEPS,
 ) -> UnexplainedFit:
     """The factor of :data:`FACTORS` and ``given`` whose spotting of the training takes
     scores best (module docstring). ``poses`` and ``moving`` are per take its steps on
     the references' axes and whether the body moves at each; ``options`` the pose
-    section being trained (its ``unexplained`` is replaced per factor)."""
+    section being trained (its ``unexplained`` is replaced per factor). Takes beyond
+    ``max_steps`` steps in all are left out, spread evenly (:func:`spotted_takes`)."""
     factors = sorted({*FACTORS, float(given)})
     if len(poses) < 2 or not references:
         return UnexplainedFit(float(given), {})
     median = float(np.median([r.threshold for r in references]))
     counts = {f: np.zeros(3, dtype=np.int64) for f in factors}  # matched, detected, labelled
-    for n in range(len(poses)):
+    takes = spotted_takes([len(p) for p in poses], max_steps)
+    for i, n in enumerate(takes):
         if progress:
-            progress("fit unexplained", n, len(poses))
+            progress("fit unexplained", i, len(takes))
         if len(poses[n]) == 0 or not labels[n]:
             continue
         mine = _held_out(references, take_of, n)
@@ -90,9 +100,23 @@ def fit_unexplained(
             sc = event_scores(dets, labels[n], 0.5)
             counts[f] += (sc["n_matched"], sc["n_detections"], sc["n_labels"])
     if progress:
-        progress("fit unexplained", len(poses), len(poses))
+        progress("fit unexplained", len(takes), len(takes))
     f1 = {f: prf(*c.tolist())[2] for f, c in counts.items()}
-    return UnexplainedFit(choose_factor(f1, given), f1)
+    return UnexplainedFit(choose_factor(f1, given), f1, (len(takes), len(poses)))
+
+
+def spotted_takes(steps: Sequence[int], max_steps: int) -> list[int]:
+    """The takes the fit spots: all of them where their ``steps`` add up to at most
+    ``max_steps``; else as many as fit, spread evenly over the list (every k-th, at least
+    two)."""
+    n = len(steps)
+    if sum(steps) <= max_steps:
+        return list(range(n))
+    for k in range(2, n + 1):
+        chosen = list(range(0, n, k))
+        if sum(steps[i] for i in chosen) <= max_steps or len(chosen) <= 2:
+            return chosen
+    return [0]
 
 
 def choose_factor(f1: dict[float, float], given: float) -> float:
