@@ -11,7 +11,8 @@ from typing import Any
 from streamrec.errors import ConfigError
 from streamrec.progress import compile_notice
 
-#: ``streamrec run``'s exit status when a sink did not deliver every event it was given.
+#: ``streamrec run``'s exit status when something accepted was lost: a sink did not deliver
+#: every event it was given, or a worker process died with frames and motions under way.
 EXIT_UNDELIVERED = 3
 
 
@@ -112,6 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 args.workers, args.model, args.source, sinks, stop,
                 source_options={"max_gap": args.max_gap, "back_gap": back},
                 pipeline_options=pipeline_options, on_ready=ready,
+                status=show if tty else None,
             )  # fmt: skip
         source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
         try:
@@ -143,14 +145,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     if tty:
         sys.stderr.write("\r\033[K")
     print(f"streamrec run: {stats.summary()}", file=sys.stderr)
+    status = 0
     if stats.undelivered:
         print(
             f"streamrec run: {stats.undelivered} accepted event(s) were not delivered by a sink "
             f"(exit status {EXIT_UNDELIVERED})",
             file=sys.stderr,
         )
-        return EXIT_UNDELIVERED
-    return 0
+        status = EXIT_UNDELIVERED
+    if stats.worker_deaths:
+        print(
+            f"streamrec run: {stats.worker_deaths} worker(s) died, {stats.worker_lost} frame(s) "
+            f"and the motions they had under way lost with them (exit status {EXIT_UNDELIVERED})",
+            file=sys.stderr,
+        )
+        status = EXIT_UNDELIVERED
+    return status
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

@@ -35,20 +35,19 @@ were handed to the sink queues (``latency``), and per event to the moment the si
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import inspect
 import logging
 import secrets
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
 from streamrec.limits import MAX_GAP_S, MAX_SESSIONS, back_gap_for
+from streamrec.live.delivery import Delivery
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.protocols import EventSink, FrameSource
-from streamrec.live.recognition import _Item, _Recognition, _Session
+from streamrec.live.recognition import _Recognition, _Session
 from streamrec.live.reporting import _Reporting, udp_drops
 from streamrec.live.sources.osc import OscSource
 from streamrec.live.stats import (
@@ -64,6 +63,7 @@ __all__ = [
     "EventSink",
     "FrameSource",
     "LatencyHistogram",
+    "Pipeline",
     "PipelineStats",
     "PipelineStatus",
     "SessionStats",
@@ -74,8 +74,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Events waiting for one sink before the recognizer waits for it.
-SINK_QUEUE = 4096
 #: At most this many queued frames are taken in one go.
 MAX_BATCH = 256
 
@@ -83,68 +81,71 @@ MAX_BATCH = 256
 # -- the pipeline -------------------------------------------------------------------------
 
 
-def _takes_session(sink: object) -> bool:
-    """Whether ``sink.send`` takes the session (every streamrec sink; a user's may not)."""
-    try:
-        params = inspect.signature(sink.send).parameters  # type: ignore[attr-defined]
-    except (TypeError, ValueError):
-        return False
-    return "session" in params or any(
-        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()
-    )
+class Pipeline(_Recognition, _Reporting):
+    """One live run: :meth:`run` does what :func:`run_pipeline` says, whose options these
+    are (checked here). Two more, for a process that hands its events elsewhere (a
+    worker of ``run --workers``): ``delivery`` takes the events instead of ``sinks``, and
+    ``resume`` names sessions another (dead) process had, with its last figures of each:
+    their frames lost in between are counted (``worker_lost``) when they arrive here."""
 
-
-class _Pipeline(_Recognition, _Reporting):
     def __init__(
         self,
         model: Model,
         source: FrameSource,
         sinks: Sequence[EventSink],
-        status: Callable[[PipelineStatus], object] | None,
-        stop: asyncio.Event | None,
-        status_interval: float,
-        idle_flush: float | None,
-        recognizer_options: dict[str, Any],
-        max_sessions: int = MAX_SESSIONS,
+        *,
+        status: Callable[[PipelineStatus], object] | None = None,
+        stop: asyncio.Event | None = None,
+        status_interval: float = 0.5,
+        idle_flush: float | None = None,
         silence_flush: float | None = None,
+        max_gap: float = MAX_GAP_S,
+        max_sessions: int = MAX_SESSIONS,
+        recognizer_options: dict[str, Any] | None = None,
         max_lag: float | None = None,
+        on_stats: Callable[[PipelineStats], object] | None = None,
+        delivery: Delivery | None = None,
+        resume: Mapping[str, SessionStats] | None = None,
     ) -> None:
+        if not (isinstance(status_interval, int | float) and status_interval > 0):
+            raise ConfigError(
+                f"status_interval must be a positive number, got {status_interval!r}"
+            )
+        for name, value in (
+            ("idle_flush", idle_flush),
+            ("silence_flush", silence_flush),
+            ("max_lag", max_lag),
+        ):
+            if value is not None and not (isinstance(value, int | float) and value > 0):
+                raise ConfigError(f"{name} must be None or a positive number, got {value!r}")
+        if not (isinstance(max_gap, int | float) and max_gap > 0):
+            raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
+        if not (isinstance(max_sessions, int) and max_sessions > 0):
+            raise ConfigError(f"max_sessions must be a positive integer, got {max_sessions!r}")
+        options = {**(recognizer_options or {}), "max_gap": float(max_gap)}
         self.max_sessions = max_sessions
         self.max_lag = max_lag
-        self.max_gap = float(recognizer_options.get("max_gap", MAX_GAP_S))
-        self.back_gap = float(recognizer_options.get("back_gap") or back_gap_for(model.fps))
+        self.max_gap = float(max_gap)
+        self.back_gap = float(options.get("back_gap") or back_gap_for(model.fps))
         self.model = model
         self.source = source
         self.sinks = list(sinks)
         self.status = status
         self.stop = stop
-        self.status_interval = status_interval
+        self.status_interval = float(status_interval)
         self.idle_flush = idle_flush
         self.silence_flush = silence_flush
         self._arrival = time.perf_counter()  # receipt of the latest frame fed
-        self.recognizer_options = recognizer_options
+        self.recognizer_options = options
         self.stats = PipelineStats()
         self._n_markers = len(model.markers)
         self._live: dict[str, _Session] = {}
         # taken-over sessions: reported until (s), and per label the last reported end
         self._reported: dict[str, tuple[float, dict[str, float]]] = {}
-        self._queues: list[asyncio.Queue[_Item | None]] = [
-            asyncio.Queue(SINK_QUEUE) for _ in self.sinks
-        ]
-        self._with_session = [_takes_session(s) for s in self.sinks]
-        self._failed = [0] * len(self.sinks)  # sends that raised, per sink
-        # sinks that keep the frames themselves (record:PATH)
-        self._recorders: list[Callable[[str, Sequence[Frame]], object]] = [
-            w for w in (getattr(k, "write_frames", None) for k in self.sinks) if callable(w)
-        ]
-        # sinks that publish the pipeline's losses (MqttSink.report)
-        self._reporters = [
-            r for r in (getattr(k, "report", None) for k in self.sinks) if callable(r)
-        ]
-        # sinks that show the whole status every tick (the live view)
-        self._observers = [
-            o for o in (getattr(k, "observe", None) for k in self.sinks) if callable(o)
-        ]
+        #: where the events go: the sinks (or, in a worker, the pipe to the parent)
+        self._delivery = delivery if delivery is not None else Delivery(sinks, self.stats)
+        self._on_stats = on_stats
+        self._resume: dict[str, SessionStats] = dict(resume or {})
         self._lock = asyncio.Lock()  # one of recognize / idle flush touches sessions at a time
         self._log = RateLimitedLog(log)
         self._error: BaseException | None = None
@@ -155,7 +156,7 @@ class _Pipeline(_Recognition, _Reporting):
         self._udp_last: int | None = None
 
     async def run(self) -> PipelineStats:
-        await self._open_sinks()
+        await self._delivery.open()
         self._t0 = time.perf_counter()
         port = getattr(self.source, "port", None) if isinstance(self.source, OscSource) else None
         self._udp_port = port
@@ -166,8 +167,7 @@ class _Pipeline(_Recognition, _Reporting):
                 helpers = [tg.create_task(self._ticker(), name="pipeline-status")]
                 if self.stop is not None:
                     helpers.append(tg.create_task(self._watch_stop(), name="pipeline-stop"))
-                for i, sink in enumerate(self.sinks):
-                    tg.create_task(self._deliver(i, sink), name=f"pipeline-sink-{i}")
+                self._delivery.start(tg)
                 tg.create_task(self._recognize(helpers), name="pipeline-recognize")
         except BaseExceptionGroup as group:  # one failure (a status callback's, a bug): itself
             if len(group.exceptions) == 1:
@@ -177,23 +177,10 @@ class _Pipeline(_Recognition, _Reporting):
             self.stats.elapsed = time.perf_counter() - self._t0
             self.stats.source = self.source.stats.copy()
             self.stats.kernel_drops = self._kernel_drops()
-            self.stats.sinks = self._sink_reports()
+            self.stats.sinks = self._delivery.reports()
         if self._error is not None:
             raise self._error
         return self.stats
-
-    async def _open_sinks(self) -> None:
-        """Open every sink that has ``open()`` now, so a bad one fails before any frame."""
-        try:
-            for sink in self.sinks:
-                opener = getattr(sink, "open", None)
-                if callable(opener):
-                    await opener()
-        except BaseException:
-            for sink in self.sinks:
-                with contextlib.suppress(Exception):
-                    await sink.aclose()
-            raise
 
     # -- tasks ------------------------------------------------------------------------
 
@@ -223,52 +210,13 @@ class _Pipeline(_Recognition, _Reporting):
                 async with self._lock:
                     for name in list(self._live):
                         await self._flush_session(name)
-                losses = self._losses_now(self._kernel_drops())
-                for report in self._reporters:
-                    report(losses)
-                if self._observers:  # the whole run's figures, last
-                    now = time.perf_counter()
-                    fps = self.stats.frames / max(now - self._t0, 1e-9)
-                    snapshot = self._snapshot(now, fps, self._kernel_drops())
-                    for observe in self._observers:
-                        observe(snapshot)
-                for queue in self._queues:
-                    await queue.put(None)
+                now = time.perf_counter()  # the whole run's figures, last
+                fps = self.stats.frames / max(now - self._t0, 1e-9)
+                snapshot = self._snapshot(now, fps, self._kernel_drops())
+                self._delivery.report(snapshot.losses, snapshot)
+                await self._delivery.end()
             for task in helpers:
                 task.cancel()
-
-    async def _deliver(self, i: int, sink: EventSink) -> None:
-        queue = self._queues[i]
-        with_session = self._with_session[i]
-        hist = self.stats.send_latency
-        try:
-            while (item := await queue.get()) is not None:
-                session, event, received = item
-                try:
-                    if with_session:
-                        await sink.send(event, session)
-                    else:  # (a user's sink whose send takes the event alone)
-                        await sink.send(event)  # type: ignore[call-arg]
-                except Exception as exc:  # a sink failing must not stop recognition
-                    self.stats.sink_failures += 1
-                    self._failed[i] += 1
-                    self._log(
-                        f"sink{i}",
-                        logging.WARNING,
-                        "sink %r failed to send an event of session %r: %s (%d failures)",
-                        sink,
-                        session,
-                        exc,
-                        self.stats.sink_failures,
-                    )
-                    continue
-                if received is not None:
-                    hist.add(time.perf_counter() - received)
-        finally:
-            try:
-                await sink.aclose()
-            except Exception as exc:
-                log.warning("sink %r failed to close: %s", sink, exc)
 
     async def _ticker(self) -> None:
         last_frames, last_t = 0, time.perf_counter()
@@ -283,14 +231,14 @@ class _Pipeline(_Recognition, _Reporting):
                         await self._flush_session(name)
             fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
             last_frames, last_t = self.stats.frames, now
-            if self.status is not None or self._reporters or self._observers:
+            delivery = self._delivery
+            if self.status is not None or delivery.reporters or delivery.observers:
                 snapshot = self._snapshot(now, fps, kernel)
-                for report in self._reporters:
-                    report(snapshot.losses)
-                for observe in self._observers:
-                    observe(snapshot)
+                delivery.report(snapshot.losses, snapshot)
                 if self.status is not None:
                     self.status(snapshot)
+            if self._on_stats is not None:
+                self._on_stats(self._stats_now(kernel))
 
     def _idle(self, now: float) -> list[str]:
         """Sessions to flush: silent for ``idle_flush`` seconds while frames of others
@@ -333,6 +281,7 @@ async def run_pipeline(
     max_sessions: int = MAX_SESSIONS,
     recognizer_options: dict[str, Any] | None = None,
     max_lag: float | None = None,
+    on_stats: Callable[[PipelineStats], object] | None = None,
 ) -> PipelineStats:
     """Recognize the motions of ``model`` in ``source``'s frames and send every event to
     every sink, until the source ends or ``stop`` is set; see the module docstring.
@@ -349,6 +298,8 @@ async def run_pipeline(
     live at once: a new one evicts the least recently active (flushed first, counted in
     ``evicted``, logged). ``recognizer_options`` go to each
     :class:`~streamrec.recognizer.Recognizer` (``mode``, ``parts_events``).
+    ``on_stats(PipelineStats)`` is called every ``status_interval`` seconds with a copy of
+    the whole run's counters as they stand (sessions, source and sinks included).
     ``max_lag`` (seconds, default off) is the load-shedding policy: a frame that waited
     longer than that since its receipt is dropped unprocessed (``shed``, per session,
     logged), so when the process cannot keep up, latency stays bounded and the newest
@@ -356,31 +307,19 @@ async def run_pipeline(
     dropping (counted too). A source failure (:class:`~streamrec.errors.SourceError`) is
     raised after the recognizers were flushed and the sinks closed.
     """
-    if not (isinstance(status_interval, int | float) and status_interval > 0):
-        raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
-    for name, value in (
-        ("idle_flush", idle_flush),
-        ("silence_flush", silence_flush),
-        ("max_lag", max_lag),
-    ):
-        if value is not None and not (isinstance(value, int | float) and value > 0):
-            raise ConfigError(f"{name} must be None or a positive number, got {value!r}")
-    if not (isinstance(max_gap, int | float) and max_gap > 0):
-        raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
-    if not (isinstance(max_sessions, int) and max_sessions > 0):
-        raise ConfigError(f"max_sessions must be a positive integer, got {max_sessions!r}")
-    options = {**(recognizer_options or {}), "max_gap": float(max_gap)}
-    pipeline = _Pipeline(
+    pipeline = Pipeline(
         model,
         source,
         sinks,
-        status,
-        stop,
-        float(status_interval),
-        idle_flush,
-        options,
-        max_sessions,
-        silence_flush,
-        max_lag,
+        status=status,
+        stop=stop,
+        status_interval=status_interval,
+        idle_flush=idle_flush,
+        silence_flush=silence_flush,
+        max_gap=max_gap,
+        max_sessions=max_sessions,
+        recognizer_options=recognizer_options,
+        max_lag=max_lag,
+        on_stats=on_stats,
     )
     return await pipeline.run()

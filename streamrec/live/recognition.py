@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import asyncio
 import bisect
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import is_dataclass, replace
 from typing import Any
 
@@ -17,6 +16,7 @@ import numpy as np
 from streamrec.errors import InputError
 from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
 from streamrec.limits import MAX_COORDINATE_M, is_new_take
+from streamrec.live.delivery import Delivery, Item
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.stats import PipelineStats, SessionStats
 from streamrec.model import Model
@@ -36,7 +36,7 @@ class _Session:
         self.received = time.perf_counter()  # receipt of its last frame
 
 
-_Item = tuple[str, Event, float | None]  # session, event, receipt of its frame (None: flush)
+_Item = Item
 
 
 class _Recognition:
@@ -53,8 +53,8 @@ class _Recognition:
     _n_markers: int
     _live: dict[str, _Session]
     _reported: dict[str, tuple[float, dict[str, float]]]
-    _queues: list[asyncio.Queue[_Item | None]]
-    _recorders: list[Callable[[str, Sequence[Frame]], object]]
+    _delivery: Delivery
+    _resume: dict[str, SessionStats]
     _log: RateLimitedLog
     _arrival: float
     _run: str
@@ -96,7 +96,25 @@ class _Recognition:
             if old is not None:
                 del book[old]
         stats = book[name] = SessionStats()
+        self.stats.sessions_seen += 1
         return stats
+
+    def _resumed(self, name: str, first: Frame) -> None:
+        """Count the frames a dead worker lost of session ``name``, which this one goes
+        on with from ``first`` (:attr:`_resume`: what the dead one last reported of it)."""
+        before = self._resume.pop(name, None)
+        if before is None:
+            return
+        lost = before.frames_between(first.time, first.frame)
+        self.stats.worker_lost += lost
+        if lost:
+            log.warning(
+                "session %r: %d frame(s) lost with the worker that died; going on from "
+                "its frame at %.3f s",
+                name,
+                lost,
+                first.time,
+            )
 
     def _evict(self, name: str, items: list[_Item]) -> None:
         s = self._live.pop(name)
@@ -253,6 +271,8 @@ class _Recognition:
                     self._reject(known, name, (frame,), why)
             if not good:  # (frames that cannot be taken make no session, evict none)
                 continue
+            if self._resume:
+                self._resumed(name, good[0])
             s = self._session(name, items, batch_last)
             s.last_time = last
             rec = s.recognizer
@@ -278,9 +298,13 @@ class _Recognition:
                 self._restarted(s, name, rec.restarts - restarts)
             s.received = good[-1].received or time.perf_counter()
             self._arrival = max(self._arrival, s.received)
-            s.stats.frames += len(good)
+            ss = s.stats
+            if ss.frames == 0:
+                ss.first_time = good[0].time
+            ss.frames += len(good)
+            ss.last_time, ss.last_number = good[-1].time, good[-1].frame
             self.stats.frames += len(good)
-            for record in self._recorders:
+            for record in self._delivery.recorders:
                 record(name, good)
             if events:
                 times = [f.time for f in good]
@@ -320,6 +344,7 @@ class _Recognition:
 
     async def _emit(self, items: list[_Item]) -> None:
         st = self.stats
+        out: list[_Item] = []
         for name, event, received in items:
             if self._reported:
                 unreported = self._unreported(name, event)
@@ -328,7 +353,7 @@ class _Recognition:
                     continue
                 event = unreported
             st.events += 1
-            if is_dataclass(event) and hasattr(event, "id"):
+            if is_dataclass(event) and not isinstance(event, type) and hasattr(event, "id"):
                 event = replace(event, id=f"{self._run}-{st.events}")
             item = (name, event, received)
             # (an evicted session's counters may be forgotten already: a throwaway then)
@@ -341,11 +366,8 @@ class _Recognition:
             elif isinstance(event, Symbol):
                 st.segments += 1
                 ss.segments += 1
-            for queue in self._queues:
-                try:
-                    queue.put_nowait(item)
-                except asyncio.QueueFull:  # a slow sink: wait for it (back-pressure)
-                    await queue.put(item)
+            out.append(item)
+        await self._delivery.put(out)
 
 
 def _origin(event: Event, first: int, times: list[float]) -> int:

@@ -3,9 +3,12 @@ snapshot, and the kernel's drops on an OSC source's socket (:func:`udp_drops`)."
 
 from __future__ import annotations
 
-from streamrec.live.protocols import EventSink, FrameSource
+import time
+
+from streamrec.live.delivery import Delivery
+from streamrec.live.protocols import FrameSource
 from streamrec.live.recognition import _Session
-from streamrec.live.stats import PipelineStats, PipelineStatus, SinkReport, _losses
+from streamrec.live.stats import PipelineStats, PipelineStatus, _losses
 
 __all__ = ["udp_drops"]
 
@@ -15,10 +18,9 @@ class _Reporting:
     attributes."""
 
     source: FrameSource
-    sinks: list[EventSink]
     stats: PipelineStats
+    _delivery: Delivery
     _live: dict[str, _Session]
-    _failed: list[int]
     _t0: float
     _udp_port: int | None
     _udp_base: int | None
@@ -27,25 +29,19 @@ class _Reporting:
     # -- work -------------------------------------------------------------------------
 
     def _losses_now(self, kernel: int | None) -> dict[str, int]:
-        return _losses(
-            self.source.stats, kernel, self.stats.rejected, self._sink_reports(), self.stats.shed
-        )
+        st = self.stats
+        return _losses(self.source.stats, kernel, st.rejected, self._delivery.reports(), st.shed,
+                       st.worker_lost)  # fmt: skip
 
-    def _sink_reports(self) -> list[SinkReport]:
-        reports = []
-        for i, sink in enumerate(self.sinks):
-            st = getattr(sink, "stats", None)
-            reports.append(
-                SinkReport(
-                    repr(sink),
-                    sent=int(getattr(st, "sent", 0)),
-                    failed=self._failed[i],
-                    dropped=int(getattr(st, "dropped", 0)),
-                    unsent=int(getattr(st, "unsent", 0)),
-                    network_errors=int(getattr(st, "network_errors", 0)),
-                )
-            )
-        return reports
+    def _stats_now(self, kernel: int | None) -> PipelineStats:
+        """A copy of the run's counters as they stand, source and sinks included."""
+        out = self.stats.copy()
+        out.elapsed = time.perf_counter() - self._t0
+        out.source = self.source.stats.copy()
+        out.kernel_drops = kernel
+        out.sinks = self._delivery.reports()
+        out.sessions_live = len(self._live)
+        return out
 
     def _kernel_drops(self) -> int | None:
         """Kernel drops since the start; the last value read once the socket is closed."""
@@ -57,23 +53,7 @@ class _Reporting:
         return self._udp_last
 
     def _snapshot(self, now: float, fps: float, kernel: int | None) -> PipelineStatus:
-        st = self.stats
-        return PipelineStatus(
-            elapsed=now - self._t0,
-            fps=fps,
-            frames=st.frames,
-            sessions=len(self._live),
-            events=st.events,
-            motions=st.motions,
-            rejected=st.rejected,
-            sink_failures=st.sink_failures,
-            kernel_drops=kernel,
-            source=self.source.stats.copy(),
-            latency_p50=st.latency.quantile(0.5),
-            latency_p99=st.latency.quantile(0.99),
-            last_motion=st.last_motion,
-            losses=self._losses_now(kernel),
-        )
+        return PipelineStatus.of(self._stats_now(kernel), fps=fps, sessions=len(self._live))
 
 
 def udp_drops(port: int) -> int | None:

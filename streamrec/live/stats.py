@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from streamrec.errors import ConfigError
 from streamrec.events import Detection
@@ -44,6 +44,12 @@ class LatencyHistogram:
         self.count += 1
         if seconds > self.max:
             self.max = seconds
+
+    def copy(self) -> LatencyHistogram:
+        out = LatencyHistogram()
+        out._counts = list(self._counts)
+        out.count, out.max = self.count, self.max
+        return out
 
     def merge(self, other: LatencyHistogram) -> None:
         """Add ``other``'s latencies (another worker's) to these."""
@@ -90,8 +96,22 @@ class SessionStats:
     motions: int = 0
     recognizers: int = 0
     restarts: int = 0
+    first_time: float = math.nan
     last_time: float = math.nan
+    last_number: int = -1
     last_motion: Detection | None = None
+
+    def frames_between(self, time: float, number: int = -1) -> int:
+        """Frames of this session that came neither here nor anywhere counted, between its
+        last frame and one at ``time`` (sender's frame ``number``, -1 if it sends none):
+        the gap in frame numbers where both are known, else the time gap at the session's
+        mean frame interval so far (0 if it is not known yet)."""
+        if number >= 0 and self.last_number >= 0:
+            return max(0, number - self.last_number - 1)
+        if self.frames < 2 or not self.last_time > self.first_time:
+            return 0
+        interval = (self.last_time - self.first_time) / (self.frames - 1)
+        return max(0, round((time - self.last_time) / interval) - 1)
 
 
 @dataclass
@@ -126,6 +146,12 @@ class PipelineStats:
     ``taken_over`` / ``released``: sessions this worker of a fleet took from a worker that
     went / handed to one that came (:mod:`streamrec.live.fleet`); ``suppressed``: events of a
     taken-over session's replayed frames that its last worker had reported already;
+    ``sessions_seen``: sessions begun (one whose counters were forgotten counts again when
+    it comes back); ``sessions_live``: sessions with a recognizer now (in a snapshot);
+    ``worker_deaths``: worker processes of ``run --workers`` that died (each replaced by a
+    new one that goes on with their sessions from their next frame); ``worker_lost``:
+    frames lost with them: of each of their sessions, the frames after the last its
+    worker reported (every status interval) up to the first the new worker got;
     ``events`` = ``segments`` (Symbol events) + ``motions`` (Detection events) + other;
     ``source``: the source's counters (received, dropped, malformed, ...); ``sinks``:
     what became of each sink's events (:class:`SinkReport`); ``sink_failures``:
@@ -146,6 +172,10 @@ class PipelineStats:
     taken_over: int = 0
     released: int = 0
     suppressed: int = 0
+    sessions_seen: int = 0
+    sessions_live: int = 0
+    worker_deaths: int = 0
+    worker_lost: int = 0
     events: int = 0
     segments: int = 0
     motions: int = 0
@@ -161,10 +191,23 @@ class PipelineStats:
     send_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     last_motion: tuple[str, Detection] | None = None
 
+    def copy(self) -> PipelineStats:
+        """A snapshot: the counters, each session's, the source's and the latencies, all
+        copied (what a worker sends its parent)."""
+        out = replace(self)
+        out.sessions = {name: replace(ss) for name, ss in self.sessions.items()}
+        out.source = self.source.copy()
+        out.sinks = [replace(r) for r in self.sinks]
+        out.latency = self.latency.copy()
+        out.send_latency = self.send_latency.copy()
+        return out
+
     @property
     def lost(self) -> int:
-        """Frames lost on the way in: the source's losses plus the kernel's drops."""
-        return self.source.lost + (self.kernel_drops or 0) + self.shed
+        """Frames lost on the way in: the sum of :meth:`losses`' frame causes (the source's,
+        the kernel's drops, broker gaps, frames shed, frames of a dead worker)."""
+        losses = self.losses()
+        return sum(losses[k] for k in _FRAME_CAUSES)
 
     @property
     def undelivered(self) -> int:
@@ -173,7 +216,9 @@ class PipelineStats:
 
     def losses(self) -> dict[str, int]:
         """Every loss by cause: frames on the way in, then events on the way out."""
-        return _losses(self.source, self.kernel_drops, self.rejected, self.sinks, self.shed)
+        return _losses(
+            self.source, self.kernel_drops, self.rejected, self.sinks, self.shed, self.worker_lost
+        )
 
     @property
     def latency_p50(self) -> float | None:
@@ -193,7 +238,7 @@ class PipelineStats:
         src = self.source
         losses = self.losses()
         return (
-            f"{self.frames} frames from {len(self.sessions)} session(s) in {self.elapsed:.1f} s, "
+            f"{self.frames} frames from {self.sessions_seen} session(s) in {self.elapsed:.1f} s, "
             f"{self.motions} motions, {self.segments} segments; received {src.received}, "
             f"lost {self.lost} ({_causes(losses, _FRAME_CAUSES)}), rejected "
             f"{self.rejected}; events undelivered {self.undelivered} "
@@ -204,7 +249,7 @@ class PipelineStats:
 
 #: Loss causes, as :meth:`PipelineStats.losses` names them.
 _FRAME_CAUSES = ("malformed", "oversize", "queue_full", "out_of_order", "duplicate", "outlier",
-                 "kernel", "broker_gaps", "shed")  # fmt: skip
+                 "kernel", "broker_gaps", "shed", "worker_died")  # fmt: skip
 _EVENT_CAUSES = ("sink_failed", "sink_dropped", "unacknowledged", "network_errors")
 
 
@@ -214,6 +259,7 @@ def _losses(
     rejected: int,
     sinks: Sequence[SinkReport],
     shed: int = 0,
+    worker_lost: int = 0,
 ) -> dict[str, int]:
     return {
         "malformed": src.malformed,
@@ -225,6 +271,7 @@ def _losses(
         "kernel": kernel or 0,
         "broker_gaps": int(getattr(src, "skipped", 0)),
         "shed": shed,
+        "worker_died": worker_lost,
         "rejected": rejected,
         "sink_failed": sum(r.failed for r in sinks),
         "sink_dropped": sum(r.dropped for r in sinks),
@@ -258,13 +305,35 @@ class PipelineStatus:
     last_motion: tuple[str, Detection] | None
     losses: dict[str, int] = field(default_factory=dict)
 
+    @classmethod
+    def of(cls, stats: PipelineStats, *, fps: float, sessions: int) -> PipelineStatus:
+        """The status of a run whose counters are ``stats`` (source and sinks filled in),
+        ``fps`` frames per second lately, ``sessions`` live."""
+        return cls(
+            elapsed=stats.elapsed,
+            fps=fps,
+            frames=stats.frames,
+            sessions=sessions,
+            events=stats.events,
+            motions=stats.motions,
+            rejected=stats.rejected,
+            sink_failures=stats.sink_failures,
+            kernel_drops=stats.kernel_drops,
+            source=stats.source,
+            latency_p50=stats.latency.quantile(0.5),
+            latency_p99=stats.latency.quantile(0.99),
+            last_motion=stats.last_motion,
+            losses=stats.losses(),
+        )
+
     def line(self) -> str:
         """``12.0 s  6000 frames/s  sessions 50  lost 0  ...  last: p07 squat 3.10-4.20 s``,
         most important first (a terminal may cut it)."""
         src = self.source
+        lost = sum(self.losses.get(k, 0) for k in _FRAME_CAUSES)
         text = (
             f"{self.elapsed:6.1f} s {self.fps:6.0f} frames/s  sessions {self.sessions}  "
-            f"lost {src.lost + (self.kernel_drops or 0)}  rejected {self.rejected}  "
+            f"lost {lost}  rejected {self.rejected}  "
             f"motions {self.motions}  "
             f"p99 {_ms(self.latency_p99)}"
         )

@@ -349,10 +349,10 @@ class MqttSource(PayloadSource):
             session = "default"
             if self._session_level is not None:
                 session = topic.split("/")[self._session_level]
-                if session not in self._last_time and (why := session_problem(session)):
-                    self._malformed(why, topic)
-                    return
-            if self._foreign(session):
+            if self._foreign(session):  # (before its name is judged: by one worker alone)
+                return
+            if session not in self._last_time and (why := session_problem(session)):
+                self._malformed(why, topic)
                 return
             data = message.payload
             if not isinstance(data, bytes | bytearray):

@@ -323,9 +323,13 @@ class NatsSource(PayloadSource):
         self._stats.received += 1
         subject = msg.subject
         session = "default"
+        tokens = subject.split(".")
         if self._level is not None:
-            tokens = subject.split(".")
             session = tokens[self._level]
+        # (a worker's shard before the name is judged: one worker alone counts a bad one)
+        if self._handover is None and self.partitions is None and self._foreign(session):
+            return
+        if self._level is not None:
             if session not in self._last_time and (why := session_problem(session)):
                 self._malformed(why, subject)
                 return
@@ -336,8 +340,6 @@ class NatsSource(PayloadSource):
         role = OWN if self._handover is None else self._handover.role(session)
         if role == NONE:
             self._stats.foreign += 1
-            return
-        if self._handover is None and self.partitions is None and self._foreign(session):
             return
         frame = self._decode(msg.data, subject, session, received)
         if frame is None:

@@ -57,6 +57,19 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def warn_if_exposed(name: str, host: str, port: int) -> None:
+    """Warn that a socket on ``host`` takes frames from beyond this machine."""
+    if not is_loopback(host):
+        log.warning(
+            "%s: listening beyond this machine: any host that reaches %s:%d can send "
+            "frames (and create sessions); bind 127.0.0.1 unless the sender is elsewhere "
+            "on a network you trust (docs/LIVE.md)",
+            name,
+            host,
+            port,
+        )
+
+
 #: Datagrams read after one the event loop delivered, at most, while the pipeline is
 #: behind (then other tasks run; :meth:`~streamrec.live.sources.base.QueueSource._read_budget`).
 DRAIN_DATAGRAMS = 256
@@ -124,12 +137,9 @@ class OscSource(QueueSource):
         qtm_resend: float = 2.0,
         max_bundle_depth: int = MAX_BUNDLE_DEPTH,
         max_bundle_elements: int = MAX_BUNDLE_ELEMENTS,
-        reuse_port: bool = False,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
-        #: SO_REUSEPORT: several processes listen on one port, the kernel keeps each
-        #: sender (its address and port) on one of them (``streamrec run --workers``)
-        self.reuse_port = bool(reuse_port)
+        self._given: socket.socket | None = None  # (use_socket)
         if qtm is not None and layout != "qtm":
             raise ConfigError("qtm= (the QTM handshake) needs layout='qtm'")
         if qtm is not None and not (isinstance(qtm[1], int) and 0 < qtm[1] < 65536):
@@ -192,31 +202,33 @@ class OscSource(QueueSource):
             ) from exc
         self._transport = transport
         self._sock = sock
-        with contextlib.suppress(OSError):  # a platform without the option
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer)
         self._bound_port = int(sock.getsockname()[1])
         log.info("%s listening (%d markers)", self.name, len(self.markers))
-        if not is_loopback(self.host):
-            log.warning(
-                "%s: listening beyond this machine: any host that reaches %s:%d can send "
-                "frames (and create sessions); bind 127.0.0.1 unless the sender is elsewhere "
-                "on a network you trust (docs/LIVE.md)",
-                self.name,
-                self.host,
-                self.port,
-            )
+        if self._given is None:  # (whoever bound a given socket warned already)
+            with contextlib.suppress(OSError):  # a platform without the option
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer)
+            warn_if_exposed(self.name, self.host, self.port)
 
         if self.qtm is not None:
             self._qtm_task = asyncio.create_task(self._qtm_handshake(), name="qtm-handshake")
 
+    def use_socket(self, sock: socket.socket) -> None:
+        """Read ``sock``, a UDP socket bound already (on this source's port), instead of
+        binding one at start: ``run --workers`` binds one per worker on a shared port and
+        keeps it open, so that a dead worker's senders wait for the next."""
+        if self._state != "new":
+            raise SourceError(f"{self.name}: use_socket() before the source starts")
+        self._given = sock
+
     async def _bind(self, loop: asyncio.AbstractEventLoop) -> socket.socket:
-        """The UDP socket on ``host:port`` (``SO_REUSEPORT`` for ``reuse_port``)."""
+        """The UDP socket on ``host:port`` (or the one :meth:`use_socket` gave)."""
+        if self._given is not None:
+            self._given.setblocking(False)
+            return self._given
         infos = await loop.getaddrinfo(self.host, self._requested_port, type=socket.SOCK_DGRAM)
         family, kind, proto, _, addr = infos[0]
         sock = socket.socket(family, kind, proto)
         try:
-            if self.reuse_port:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
             sock.bind(addr)
             sock.setblocking(False)
         except OSError:
