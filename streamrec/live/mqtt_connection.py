@@ -14,16 +14,76 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
+import ssl
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
+from typing import Any
 
 import aiomqtt
 
 from streamrec.errors import ConfigError
-from streamrec.live.mqtt_security import fatal_connect_error
+from streamrec.live.mqtt_security import MqttSecurity, fatal_connect_error
 
-__all__ = ["GaveUp", "Reconnect", "check_connection_options"]
+__all__ = ["GaveUp", "Reconnect", "check_connection_options", "diagnose_port", "new_client"]
+
+#: Seconds :func:`diagnose_port` gives a broker's port to show what it speaks.
+PROBE_TIMEOUT = 1.0
+
+
+def new_client(host: str, port: int, security: MqttSecurity, **options: Any) -> aiomqtt.Client:
+    """An ``aiomqtt.Client`` for ``host:port`` with ``security``'s login and TLS that gives
+    up a connection attempt as soon as the socket closes before the broker's CONNACK.
+
+    (aiomqtt 2 ignores a disconnection before CONNACK and waits its whole ``timeout``:
+    what a TLS port answering a plain client, or a broker refusing a TLS client without a
+    certificate, looks like. paho's error line, such as ``tlsv13 alert certificate
+    required``, becomes the attempt's error.)"""
+    client = aiomqtt.Client(host, port, **security.client_options(), **options)
+    paho = client._client
+    on_disconnect = paho.on_disconnect
+    errors: list[str] = []
+
+    def on_log(_client: Any, _userdata: Any, level: int, text: str) -> None:
+        if level == aiomqtt.client.mqtt.MQTT_LOG_ERR:
+            errors.append(text)
+
+    def lost_before_connack(*args: Any) -> None:
+        if on_disconnect is not None:
+            on_disconnect(*args)
+        pending = client._connected
+        if not pending.done():
+            why = errors[-1] if errors else "closed"
+            pending.set_exception(
+                aiomqtt.MqttError(f"the connection closed before the broker answered ({why})")
+            )
+
+    paho.on_log = on_log
+    paho.on_disconnect = lost_before_connack
+    return client
+
+
+def diagnose_port(host: str, port: int, tls: bool) -> str | None:
+    """What a port that closed on us speaks, if it is not what we spoke: with ``tls``
+    false, whether it completes a TLS handshake; with ``tls``, whether it answers a plain
+    MQTT CONNECT. The mismatch in words (naming the scheme to use), or None."""
+    try:
+        with socket.create_connection((host, port), timeout=PROBE_TIMEOUT) as raw:
+            raw.settimeout(PROBE_TIMEOUT)
+            if not tls:
+                probe = ssl.create_default_context()
+                probe.check_hostname = False
+                probe.verify_mode = ssl.CERT_NONE
+                with probe.wrap_socket(raw, server_hostname=host):
+                    return f"{host}:{port} speaks TLS, not plain MQTT: use mqtts://"
+            # CONNECT, MQTT 3.1.1, clean session, keepalive 5 s, client id "probe"
+            raw.sendall(b"\x10\x11\x00\x04MQTT\x04\x02\x00\x05\x00\x05probe")
+            if raw.recv(1)[:1] == b"\x20":  # CONNACK
+                return f"{host}:{port} speaks plain MQTT, not TLS: use mqtt://"
+    except (OSError, ssl.SSLError):
+        return None
+    return None
 
 
 def check_connection_options(
@@ -84,6 +144,8 @@ class Reconnect:
     connect_timeout: float | None
     connected: asyncio.Event
     log: logging.Logger
+    #: the broker's address and whether we speak TLS to it, to name a TLS mismatch
+    address: tuple[str, int, bool] | None = None
 
     async def run(
         self,
@@ -111,7 +173,10 @@ class Reconnect:
                 if exc is None:
                     raise
                 failed()
-                if (why := fatal_connect_error(exc)) is not None:
+                why = fatal_connect_error(exc)
+                if why is None and not ever_connected and self.address is not None:
+                    why = await asyncio.to_thread(diagnose_port, *self.address)
+                if why is not None:
                     self.connected.clear()
                     raise GaveUp(why) from exc
                 if self.connected.is_set():

@@ -95,5 +95,7 @@ def fatal_connect_error(exc: BaseException) -> str | None:
         seen.add(id(e))
         if isinstance(e, ssl.SSLCertVerificationError) or "CERTIFICATE_VERIFY_FAILED" in str(e):
             return f"the broker's TLS certificate does not verify ({e})"
+        if "CERTIFICATE_REQUIRED" in str(e) or "certificate required" in str(e):
+            return f"the broker wants a client certificate: give one with ?cert=FILE&key=FILE ({e})"
         e = e.__cause__ or e.__context__
     return None

@@ -108,9 +108,7 @@ class Pipeline(_Recognition, _Reporting):
         resume: Mapping[str, SessionStats] | None = None,
     ) -> None:
         if not (isinstance(status_interval, int | float) and status_interval > 0):
-            raise ConfigError(
-                f"status_interval must be a positive number, got {status_interval!r}"
-            )
+            raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
         for name, value in (
             ("idle_flush", idle_flush),
             ("silence_flush", silence_flush),

@@ -42,7 +42,12 @@ import aiomqtt
 
 from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
 from streamrec.live.logs import RateLimitedLog
-from streamrec.live.mqtt_connection import GaveUp, Reconnect, check_connection_options
+from streamrec.live.mqtt_connection import (
+    GaveUp,
+    Reconnect,
+    check_connection_options,
+    new_client,
+)
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sinks.base import Event, Sink, event_json
@@ -311,7 +316,8 @@ class MqttSink(Sink):
     async def _run(self) -> None:
         name = f"MQTT sink to {self.host}:{self.port}"
         reconnect = Reconnect(name, self.reconnect_interval, self.max_reconnect_interval,
-                              self.connect_timeout, self._connected, log)  # fmt: skip
+                              self.connect_timeout, self._connected, log,
+                              (self.host, self.port, self.security.tls))  # fmt: skip
         try:
             # Closing with an empty queue ends the task; while disconnected that is fine
             # too: the broker published our will (offline) when the connection dropped.
@@ -338,12 +344,12 @@ class MqttSink(Sink):
         """One connection: publish online, then the queue; on close publish offline."""
         self._seq += 1
         will = aiomqtt.Will(self.status_topic, self._status("offline"), qos=1, retain=True)
-        client = aiomqtt.Client(
+        client = new_client(
             self.host,
             self.port,
+            self.security,
             identifier=self._identifier,
             will=will,
-            **self.security.client_options(),
             keepalive=self.keepalive,
             timeout=self.timeout,
         )

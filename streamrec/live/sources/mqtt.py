@@ -48,7 +48,12 @@ from paho.mqtt.reasoncodes import ReasonCode
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
-from streamrec.live.mqtt_connection import GaveUp, Reconnect, check_connection_options
+from streamrec.live.mqtt_connection import (
+    GaveUp,
+    Reconnect,
+    check_connection_options,
+    new_client,
+)
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import TRACKED_SESSIONS
@@ -255,7 +260,8 @@ class MqttSource(PayloadSource):
 
     async def _run(self) -> None:
         reconnect = Reconnect(self.name, self.reconnect_interval, self.max_reconnect_interval,
-                              self.connect_timeout, self._connected, log)  # fmt: skip
+                              self.connect_timeout, self._connected, log,
+                              (self.host, self.port, self.security.tls))  # fmt: skip
         try:
             await reconnect.run(self._connection, failed=self._failed_connection)
         except GaveUp as exc:
@@ -279,12 +285,12 @@ class MqttSource(PayloadSource):
             def put_nowait(self, item: aiomqtt.Message) -> None:
                 source._message(item)
 
-        client = aiomqtt.Client(
+        client = new_client(
             self.host,
             self.port,
+            self.security,
             identifier=self._identifier,
             queue_type=Handoff,
-            **self.security.client_options(),
             keepalive=self.keepalive,
             timeout=self.timeout,
         )
