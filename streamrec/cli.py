@@ -210,8 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
         "mqtt://HOST:PORT/mocap/+/frame?payload=auto|json|binary, file:PATH?rate=1&loop=1. "
         "Sinks: jsonl:- (default), jsonl:PATH, osc://HOST:PORT?prefix=/ADDR, "
         "mqtt://HOST:PORT?prefix=streamrec. The summary at the end names every loss by "
-        "cause. Exit status: 0; 2 on a bad option or a failure; 3 when a sink did not "
-        "deliver every event it was given; 130 when aborted (a second signal). "
+        "cause. Exit status: 0; 2 on a bad option or a failure; 3 when something accepted "
+        "was lost (a sink did not deliver every event it was given, or a worker process "
+        "died); 130 when aborted (a second signal). "
         "See docs/LIVE.md.",
     )
     p.add_argument("model", metavar="MODEL")
@@ -291,6 +292,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also emit early candidate events, each followed by its motion or a cancel "
         "(docs/RECOGNITION.md)",
+    )
+    p.add_argument(
+        "--stats",
+        metavar="PATH",
+        help="at the end, write the run's figures to PATH as JSON: every counter of the "
+        "summary, the losses by cause, each sink's and each session's",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log sessions and connections")
     p.set_defaults(func=cmd_run)

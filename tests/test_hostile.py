@@ -269,6 +269,8 @@ def test_a_flood_of_sessions_keeps_max_sessions_live_and_flushes_the_evicted(dat
     assert stats.source.lost == 0 and stats.frames == len(frames)
     assert stats.evicted == n_flood + 1 - 8
     assert len(stats.sessions) <= 4 * 8
+    assert stats.sessions_seen == n_flood + 1  # (counters kept of a few, every one counted)
+    assert f"from {n_flood + 1} session(s)" in stats.summary()
     assert stats.sessions["alice"].recognizers == 1
     assert_same(sink.events("alice"), batch(data.model, over_osc(rec), rec.times))
 

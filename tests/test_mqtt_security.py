@@ -165,6 +165,31 @@ def test_a_certificate_that_does_not_verify_ends_the_source(secure_broker: Secur
         run(read_all(f"mqtts://alice@127.0.0.1:{b.tls_port}/{topic()}/+/frame"))
 
 
+@pytest.mark.parametrize(
+    ("scheme", "port", "message"),
+    [
+        ("mqtt", "tls_port", "speaks TLS, not plain MQTT: use mqtts://"),
+        ("mqtts", "login_port", "speaks plain MQTT, not TLS: use mqtt://"),
+        ("mqtts", "mtls_port", "the broker wants a client certificate"),
+    ],
+)
+def test_a_tls_mismatch_is_named_at_once(
+    secure_broker: SecureBroker, scheme: str, port: str, message: str
+) -> None:
+    """A plain client at a TLS port, a TLS client at a plain one, a TLS client without the
+    certificate the broker wants: each named within a second or two, not after the
+    connect_timeout of a broker that never answers."""
+    import time
+
+    b = secure_broker
+    ca = f"?ca={b.ca}" if scheme == "mqtts" else ""
+    url = f"{scheme}://127.0.0.1:{getattr(b, port)}/{topic()}/+/frame{ca}"
+    t0 = time.monotonic()
+    with pytest.raises(SourceError, match=message):
+        run(read_all(url))
+    assert time.monotonic() - t0 < 3.0
+
+
 def test_security_options_are_checked(tmp_path) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ConfigError, match="TLS options: use mqtts://"):
         parse_source(f"mqtt://h/t/+/f?ca={tmp_path}")

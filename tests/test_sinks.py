@@ -322,3 +322,20 @@ def test_osc_sink_events_arrive_in_oscdump() -> None:
         '/live/streamrec/motion sfff "wave" 1.250000 2.500000 0.125000',
         '/live/streamrec/segment ssff "right_hand" "right_hand:3" 1.250000 1.500000',
     ]
+
+
+def test_osc_sink_counts_the_errors_of_its_last_datagrams_at_close() -> None:
+    """Events sent just before the end to a closed UDP port: the port-unreachable answers
+    come back after the last send, and close waits for them (they are undelivered)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # (closed again: nobody listens there)
+
+    async def main() -> Any:
+        sink = OscSink("127.0.0.1", port)
+        async with sink:
+            await sink.send(Detection("squat", "body", 1.0, 2.0, 0.1, decided_at=2.3))
+        return sink.stats
+
+    stats = asyncio.run(main())
+    assert stats.sent == 1 and stats.network_errors == 1 and stats.undelivered == 1

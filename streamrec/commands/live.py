@@ -25,6 +25,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from streamrec.limits import back_gap_for
     from streamrec.live.pipeline import PipelineStats, PipelineStatus, run_pipeline
+    from streamrec.live.sources.base import until_reading
     from streamrec.live.urls import make_sink, make_source, parse_sink, parse_source
     from streamrec.live.view.server import parse_view_address
     from streamrec.model import Model
@@ -118,8 +119,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
         try:
             async with source:
-                name = getattr(source, "name", None) or source_url.url
-                print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
+                if await until_reading(source, stop):  # (a broker: once subscribed)
+                    name = getattr(source, "name", None) or source_url.url
+                    print(f"streamrec run: reading {name}", file=sys.stderr, flush=True)
                 return await run_pipeline(
                     model,
                     source,
@@ -145,6 +147,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if tty:
         sys.stderr.write("\r\033[K")
     print(f"streamrec run: {stats.summary()}", file=sys.stderr)
+    if args.stats:
+        import json
+
+        with open(args.stats, "w", encoding="utf-8") as fh:
+            json.dump(stats.to_json(), fh, indent=1)
     status = 0
     if stats.undelivered:
         print(

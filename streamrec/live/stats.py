@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
 
 from streamrec.errors import ConfigError
 from streamrec.events import Detection
@@ -233,6 +234,27 @@ class PipelineStats:
         """Mean seconds a recognizer spent per frame."""
         return self.busy / self.frames if self.frames else None
 
+    def to_json(self) -> dict[str, Any]:
+        """Every figure as JSON: the counters, ``lost`` and ``undelivered`` with every
+        loss by cause, the source's, each sink's and each session's counters, latencies."""
+        nested = ("sessions", "source", "sinks", "latency", "send_latency", "last_motion")
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in nested}
+        out.update(
+            lost=self.lost,
+            undelivered=self.undelivered,
+            losses=self.losses(),
+            frame_cost=self.frame_cost,
+            source=self.source.as_dict(),
+            sinks=[asdict(r) for r in self.sinks],
+            latency=self.latency.summary(),
+            send_latency=self.send_latency.summary(),
+            sessions={
+                name: {f.name: getattr(ss, f.name) for f in fields(ss) if f.name != "last_motion"}
+                for name, ss in self.sessions.items()
+            },
+        )
+        return _finite(out)
+
     def summary(self) -> str:
         """One line: frames, sessions, events, every loss by cause, latency."""
         src = self.source
@@ -278,6 +300,17 @@ def _losses(
         "unacknowledged": sum(r.unsent for r in sinks),
         "network_errors": sum(r.network_errors for r in sinks),
     }
+
+
+def _finite(obj: Any) -> Any:
+    """``obj`` with NaN and infinite floats as None (JSON has neither)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj
 
 
 def _causes(losses: dict[str, int], keys: Sequence[str]) -> str:

@@ -180,6 +180,7 @@ def _worker(spec: _WorkerSpec, conn: Any, stop: Any) -> None:
 
 async def _serve(spec: _WorkerSpec, conn: Any, stop: Any) -> PipelineStats:
     from streamrec.live.pipeline import Pipeline
+    from streamrec.live.sources.base import until_reading
     from streamrec.live.urls import make_source
     from streamrec.model import Model
 
@@ -198,11 +199,9 @@ async def _serve(spec: _WorkerSpec, conn: Any, stop: Any) -> PipelineStats:
         halt.set()
 
     async with src:
-        connected = getattr(src, "wait_connected", None)
-        if connected is not None:  # subscribed before the parent says it listens
-            await connected(30.0)
-        conn.send((_READY, None))
         watcher = asyncio.create_task(watch())
+        if await until_reading(src, halt):  # (a broker: subscribed before "ready")
+            conn.send((_READY, None))
         try:
             pipeline = Pipeline(
                 model,

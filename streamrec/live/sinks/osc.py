@@ -31,6 +31,8 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
+import socket
 from collections.abc import Mapping
 from typing import Any
 
@@ -70,6 +72,10 @@ class _SenderProtocol(asyncio.DatagramProtocol):
         self._sender._error(exc)
 
 
+#: Seconds a UDP sender waits at close for the errors of its last datagrams.
+CLOSE_LINGER = 0.05
+
+
 class UdpSender:
     """A connected UDP socket on an asyncio datagram transport, with back-pressure.
 
@@ -83,6 +89,7 @@ class UdpSender:
         self.host = host
         self.port = port
         self.errors = 0
+        self._sent = False
         self._transport: asyncio.DatagramTransport | None = None
         self._protocol: _SenderProtocol | None = None
         self._log = RateLimitedLog(log)
@@ -105,11 +112,22 @@ class UdpSender:
         if not self._protocol._writable.is_set():
             await self._protocol._writable.wait()
         self._transport.sendto(data)
+        self._sent = True
 
     async def close(self) -> None:
-        transport, self._transport = self._transport, None
-        if transport is not None:
-            transport.close()
+        """Close, once the errors of the last datagrams had :data:`CLOSE_LINGER` seconds
+        to come back (a closed port's ICMP answer, counted in ``errors``)."""
+        transport = self._transport
+        if transport is None:
+            return
+        if self._sent:
+            await asyncio.sleep(CLOSE_LINGER)
+            sock = transport.get_extra_info("socket")
+            code = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR) if sock else 0
+            if code:  # (one the event loop had not read yet)
+                self._error(OSError(code, os.strerror(code)))
+        self._transport = None
+        transport.close()
 
     def _error(self, exc: Exception) -> None:
         self.errors += 1

@@ -37,7 +37,7 @@ from streamrec.live.logs import RateLimitedLog
 from streamrec.live.sessions import shard_of
 from streamrec.live.sources.stats import SourceStats
 
-__all__ = ["QueueSource", "RateLimitedLog", "SourceStats"]  # (the last two re-exported)
+__all__ = ["QueueSource", "RateLimitedLog", "SourceStats", "until_reading"]
 
 
 _NEW, _OPEN, _CLOSING, _CLOSED = "new", "open", "closing", "closed"
@@ -383,6 +383,29 @@ class QueueSource(Lifecycle):
         self._error = error
         self._logger.error("%s: %s: %s", self.name, what, exc)
         self._closing_task = asyncio.get_running_loop().create_task(self.close())
+
+
+async def until_reading(source: object, stop: asyncio.Event | None = None) -> bool:
+    """Wait until a started ``source`` reads: a broker's source once subscribed (its
+    ``wait_connected``; its own ``connect_timeout`` bounds the wait), any other at once.
+    False if ``stop`` was set first; the source's error if it gave up."""
+    connected = getattr(source, "wait_connected", None)
+    if connected is None:
+        return True
+    waiting = asyncio.ensure_future(connected())
+    stopped = asyncio.ensure_future(stop.wait()) if stop is not None else None
+    try:
+        await asyncio.wait({waiting} | ({stopped} if stopped else set()),
+                           return_when=asyncio.FIRST_COMPLETED)  # fmt: skip
+    finally:
+        if stopped is not None:
+            stopped.cancel()
+        if not waiting.done():
+            waiting.cancel()
+    if waiting.done() and not waiting.cancelled():
+        waiting.result()  # (raises the source's error)
+        return True
+    return False
 
 
 def _peer(peer: object) -> str:
