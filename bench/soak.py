@@ -16,6 +16,11 @@ flood of sessions; prints what held and what was lost, by cause.
 3. **Flood**: two waves of ``--flood`` sessions of one frame each over OSC into one
    pipeline (default ``max_sessions``): RSS before, after each wave, peak and after;
    sessions evicted. Flat memory: the second wave adds nothing.
+4. **Workers** (``bench/soak_workers.py``): ``streamrec run`` itself, with one worker and
+   with two side by side, through broker gaps, bad messages, sinks nobody reads, a broker
+   killed, Ctrl-C to the group, a worker killed, a flood of sessions and an exposed port.
+
+``--sections flood,osc,mqtt,workers`` picks some (default: all).
 """
 
 from __future__ import annotations
@@ -322,18 +327,27 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=10.0, help="times real time (default 10)")
     ap.add_argument("--flood", type=int, default=5000)
     ap.add_argument("--json", metavar="OUT")
+    ap.add_argument("--sections", default="flood,osc,mqtt,workers")
     args = ap.parse_args()
+    sections = set(args.sections.split(","))
     print("training a model on 3 synthetic performers ...", flush=True)
     model = train([synthesize_session(s, exercises=EXERCISES, reps=(2, 3)) for s in range(3)])
     take, _ = synthesize_session(50, exercises=EXERCISES, reps=(2, 3))
     Recognizer(model).update_block(take.positions[:200], take.times[:200])  # compile first
     out: dict[str, Any] = {}
-    out["flood"] = asyncio.run(flood(model, args.flood))
-    show("flood", out["flood"])
-    out["osc"] = asyncio.run(osc_soak(model, take, args.fuzz_every, args.rate))
-    show("OSC", out["osc"])
-    out["mqtt"] = asyncio.run(mqtt_soak(model, take, args.fuzz_every, args.rate))
-    show("MQTT", out["mqtt"])
+    if "flood" in sections:
+        out["flood"] = asyncio.run(flood(model, args.flood))
+        show("flood", out["flood"])
+    if "osc" in sections:
+        out["osc"] = asyncio.run(osc_soak(model, take, args.fuzz_every, args.rate))
+        show("OSC", out["osc"])
+    if "mqtt" in sections:
+        out["mqtt"] = asyncio.run(mqtt_soak(model, take, args.fuzz_every, args.rate))
+        show("MQTT", out["mqtt"])
+    if "workers" in sections:
+        from soak_workers import soak_workers
+
+        out["workers"] = soak_workers()
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2, default=float) + "\n")
 

@@ -775,3 +775,24 @@ def test_bundles_of_a_kept_layout_decode_as_the_checking_decoder_does(layout: st
     assert len(data) in fast._cache._layouts  # type: ignore[union-attr]
     got = fast.decode(data)  # metres in, metres out (QTM's mm on the wire)
     np.testing.assert_allclose(got.positions[0], [3.0, 4.0, 5.0], rtol=1e-6)
+
+
+def test_datagrams_waiting_in_the_socket_at_close_are_part_of_the_stream() -> None:
+    """Frames the kernel holds for the source when it is stopped are read, not left in a
+    closed socket where nobody counts them."""
+    codec = FlatCodec(len(MARKERS))
+    rng = np.random.default_rng(5)
+
+    async def main() -> tuple[int, OscSource]:
+        source = OscSource(MARKERS, port=0)
+        async with source:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.connect(("127.0.0.1", source.port))
+                for i in range(300):  # (the event loop gets no turn before close)
+                    sock.send(codec.encode(0.01 * (i + 1), positions(rng)))
+            await source.close()
+            got = [f async for f in source]
+        return len(got), source
+
+    n, source = asyncio.run(main())
+    assert n == 300 and source.stats.received == 300 and source.stats.lost == 0

@@ -281,8 +281,8 @@ class _Supervisor:
         self.sockets: list[socket.socket] = []  # OSC: owned here, closed at the end
         self.ready = 0
         self.gave_up = False
-        self._udp_base = udp_drops(port) if spec.source.scheme == "osc" else None
-        self._udp_last: int | None = 0 if self._udp_base is not None else None
+        self._udp_base: int | None = None  # (read once the sockets are bound)
+        self._udp_last: int | None = None
         self._t0 = time.perf_counter()
 
     # -- processes --------------------------------------------------------------------
@@ -425,6 +425,8 @@ class _Supervisor:
         if url.scheme != "osc":
             return [None] * self.n
         self.sockets = _shared_sockets(url.host, self.port, self.n)
+        self._udp_base = udp_drops(self.port)
+        self._udp_last = 0 if self._udp_base is not None else None
         return list(self.sockets)
 
     # -- figures ----------------------------------------------------------------------

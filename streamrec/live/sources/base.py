@@ -103,6 +103,10 @@ class QueueSource(Lifecycle):
     async def _shutdown(self) -> None:
         """Stop the transport (called once, by :meth:`close`)."""
 
+    def _before_close(self) -> None:
+        """Take what the transport holds already, while frames are still accepted (a
+        socket's buffer: what arrived before the stop is part of the stream)."""
+
     # -- public API -------------------------------------------------------------------
 
     @property
@@ -144,6 +148,8 @@ class QueueSource(Lifecycle):
         if self.closed:
             return
         was_open = self._state == _OPEN
+        if was_open:
+            self._before_close()
         self._state = _CLOSING  # (a takeover under way may still replay frames: _offer)
         try:
             if was_open:

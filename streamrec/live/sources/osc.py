@@ -74,6 +74,8 @@ def warn_if_exposed(name: str, host: str, port: int) -> None:
 #: behind (then other tasks run; :meth:`~streamrec.live.sources.base.QueueSource._read_budget`).
 DRAIN_DATAGRAMS = 256
 RECV_BYTES = 65536  # (the largest UDP payload, and a byte more)
+#: Seconds at most a closing source reads what its socket holds.
+CLOSE_DRAIN_S = 0.5
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -253,6 +255,17 @@ class OscSource(QueueSource):
                 self._transport_error(exc)
                 return
             self._datagram(data, addr)
+
+    def _before_close(self) -> None:
+        """The datagrams in the socket's buffer at the stop: decoded and queued (or
+        counted, if the queue is full), not left unread in a closed socket (for at most
+        :data:`CLOSE_DRAIN_S`, against a sender that never pauses)."""
+        deadline = time.perf_counter() + CLOSE_DRAIN_S
+        while self._sock is not None and time.perf_counter() < deadline:
+            before = self._stats.received
+            self._drain(DRAIN_DATAGRAMS)
+            if self._stats.received - before < DRAIN_DATAGRAMS:
+                return
 
     async def _shutdown(self) -> None:
         task, self._qtm_task = self._qtm_task, None
