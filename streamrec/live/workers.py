@@ -327,6 +327,7 @@ class _Supervisor:
                 finally:
                     ticker.cancel()
                     stopper.cancel()
+                    self.delivery.report(self.merged().losses())  # (the whole run's, last)
                     await self.delivery.end()
         except BaseExceptionGroup as group:  # one failure: itself
             if len(group.exceptions) == 1:
