@@ -83,17 +83,44 @@ class PoseMethodOptions(_Section):
     #: sources at this rate (Hz) or faster train on :data:`~streamrec.training.pose.FINE_GRID`
     #: where the grid options are left at their defaults
     fine_rate_hz: float = 60.0
+    #: ``segments``: the segment decoder (:mod:`streamrec.spotting.body.decoder`);
+    #: ``spotter``: CDP's best sub-span matches and whole activities (the body spotter)
+    decoder: str = "segments"
+    #: the segment decoder's costs, in units of the references' median threshold: a moving
+    #: step no reference explains (``filler``), a still one (``rest_filler``), a segment
+    #: (``segment_cost``), a reference state held or skipped one step more
+    filler: float = 3.0
+    rest_filler: float = 0.05
+    segment_cost: float = 5.0
+    hold_cost: float = 0.2
+    skip_cost: float = 0.2
+    #: a segment lasts 1 / stretch to stretch times its reference
+    stretch: float = 2.0
+    #: each reference's distances count (median threshold / its threshold) ** this: 0,
+    #: every reference alike; 1, each on the scale of its own threshold
+    threshold_weight: float = 0.0
+    #: a segment is confirmed once it stood first in the best hypothesis this long (its
+    #: ends within ``tolerance_s``), and ended this long ago
+    confirm_s: float = 0.3
+    tolerance_s: float = 0.2
+    #: try other filler and segment costs too, keep those that decode the training takes
+    #: best (:mod:`streamrec.training.decisions`)
+    fit_filler: bool = True
     # learned in training
     center: bool = False
     start_offset_s: float = 0.0
     end_offset_s: float = 0.0
     unexplained: float = 1.0
+    #: the median offsets of the decoder's segments against the labels (seconds)
+    segment_start_offset_s: float = 0.0
+    segment_end_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
 
         check_pose_options({k: getattr(self, k) for k in POSE_DEFAULTS})
-        _finite(self, "start_offset_s", "end_offset_s")
+        _finite(self, "start_offset_s", "end_offset_s", "segment_start_offset_s",
+                "segment_end_offset_s")  # fmt: skip
         _positive(self, "unexplained")
 
 
@@ -207,7 +234,7 @@ V2_MISSING: dict[str, dict[str, Any]] = {
              "min_moving": 0.0, "hold_progress": 0.0, "hold_margin": math.inf,
              "moving_share": 1.0, "anchor_gap_s": 0.0, "anchor_factor": 1.5,
              "min_excursion": 0.0, "still_speed": 0.0, "velocity_scale": 0.0, "center": False,
-             "reject": False,
+             "reject": False, "decoder": "spotter",
              "start_offset_s": 0.0, "end_offset_s": 0.0},
     "body": {"method": "body", "hold": False, "cover": False, "snap_s": 0.0,
              "start_offset_s": 0.0, "end_offset_s": 0.0},
@@ -215,4 +242,4 @@ V2_MISSING: dict[str, dict[str, Any]] = {
     "fusion": {"window_s": 0.5},  # (Fusion's own default)
 }  # fmt: skip
 #: What the recognizer of version-3 files written before a key existed assumed for it.
-V3_MISSING: dict[str, dict[str, Any]] = {"pose": {"reject": False}}
+V3_MISSING: dict[str, dict[str, Any]] = {"pose": {"reject": False, "decoder": "spotter"}}

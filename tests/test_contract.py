@@ -32,7 +32,7 @@ from streamrec.events import Detection, Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
 from streamrec.recognizer import Recognizer, recognize
-from streamrec.spotting.body.method import pose_spotter
+from streamrec.spotting.body.method import pose_spotter, segment_decoder
 from streamrec.spotting.parts.fusion import Fusion
 from streamrec.spotting.parts.spotter import Reference, Spotter
 from streamrec.stages.body_frame import BodyFrame
@@ -217,6 +217,18 @@ def cases(model: Model) -> dict[str, Case]:
         ],
     )
 
+    out["SegmentDecoder"] = Case(
+        "SegmentDecoder",
+        lambda: segment_decoder(m.pose_references, m.pose, candidates=True),
+        spot_items,
+        lambda s, x, d, mv: s.update(x, d, moving=mv),
+        lambda s: s.flush(0.1 * len(spot_items)),
+        [
+            ((np.zeros(dims + 1), 0.1 * h, True), "shape"),
+            ((np.full(dims, np.nan), 0.1 * h, True), "NaN"),
+        ],
+    )
+
     part, label = m.references[0].part, m.references[0].label
     refs = [Reference(r.label, r.symbols, r.threshold) for r in m.references
             if r.part == part and r.label == label]  # fmt: skip
@@ -296,7 +308,7 @@ def cases(model: Model) -> dict[str, Case]:
 
 NAMES = [
     "BodyFrame", "Segmenter", "Symbolizer", "BodyStates", "PoseStates", "BodySpotter",
-    "BoundarySnapper", "SpanGuard", "Spotter", "Fusion",
+    "SegmentDecoder", "BoundarySnapper", "SpanGuard", "Spotter", "Fusion",
     "Recognizer[pose]", "Recognizer[body]", "Recognizer[parts]",
 ]  # fmt: skip
 

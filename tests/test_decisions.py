@@ -34,7 +34,8 @@ def takes():
 
 @pytest.fixture(scope="module")
 def model(takes):
-    return train(takes, TrainOptions(methods=("pose",)))
+    """A model of the spotter (``decoder=spotter``), whose unexplained cost is fitted."""
+    return train(takes, TrainOptions(methods=("pose",), pose={"decoder": "spotter"}))
 
 
 def _ref(label: str) -> BodyReference:
@@ -67,7 +68,8 @@ def test_training_keeps_the_factor_of_its_best_spotting(model) -> None:
 
 def test_without_the_fit_or_with_one_take_the_given_factor_stays(takes) -> None:
     for t, pose in ((takes, {"fit_unexplained": False}), (takes[:1], {})):
-        m = train(t, TrainOptions(methods=("pose",), pose={**pose, "unexplained_factor": 2.0}))
+        options = {**pose, "unexplained_factor": 2.0, "decoder": "spotter"}
+        m = train(t, TrainOptions(methods=("pose",), pose=options))
         assert "pose_unexplained" not in m.training
         median = float(np.median([r.threshold for r in m.pose_references]))
         assert m.pose.unexplained == pytest.approx(2.0 * median)

@@ -334,7 +334,7 @@ def free_tcp_port() -> int:
 
 #: What must be equal with one worker and with two, on the same input.
 SAME = ("frames", "sessions_seen", "motions", "segments", "events", "rejected", "restarts",
-        "lost", "undelivered", "worker_deaths", "worker_lost")  # fmt: skip
+        "lost", "worker_deaths", "worker_lost")  # fmt: skip
 
 
 @pytest.mark.slow
@@ -370,7 +370,7 @@ def test_fault_cases_give_the_same_figures_with_one_worker_and_with_two(
         topic = f"faults-{workers}"
         source = f"mqtt://{mosquitto.host}:{mosquitto.port}/{topic}/+/frame?payload=binary"
         sinks = [f"jsonl:{tmp_path}/events-{workers}.jsonl", f"mqtt://127.0.0.1:{free_tcp_port()}",
-                 f"osc://127.0.0.1:{free_udp_port('127.0.0.1')}"]  # fmt: skip
+                 f"osc://127.0.0.1:{free_udp_port('127.0.0.1')}?events=motion,segment"]  # fmt: skip
         run = Run([str(data.model_path), "--source", source, "--workers", str(workers),
                    *(arg for sink in sinks for arg in ("--sink", sink))], tmp_path)  # fmt: skip
         run.wait_for("reading")
@@ -395,6 +395,8 @@ def test_fault_cases_give_the_same_figures_with_one_worker_and_with_two(
     for k, v in one["losses"].items():
         if k != "network_errors":  # (ICMP answers to a burst can merge: at least one each)
             assert two["losses"][k] == v, k
+    for st in (one, two):
+        assert st["undelivered"] == st["events"] + st["losses"]["network_errors"]
     assert one["source"]["received"] == two["source"]["received"]
 
 

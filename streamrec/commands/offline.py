@@ -163,7 +163,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     for line in motion_summary(takes, model.pose_references):
         print(line, file=sys.stderr)
-    for key in ("pose_grid", "pose_metric", "pose_unexplained"):
+    for key in ("pose_grid", "pose_metric", "pose_unexplained", "pose_filler"):
         if key in model.training:
             print(model.training[key], file=sys.stderr)
     if lost:

@@ -8,6 +8,8 @@ and, where the units are known, positions in metres. Any problem with a file rai
 * MSRC-12 Kinect gestures: :func:`read_msrc12`, :func:`read_msrc12_tags`,
   :func:`read_msrc12_take`.
 * MSR Action3D skeletons: :func:`read_msr_action3d`, :func:`msr_action3d_info`.
+* Kinder-Gator (Kinect v1, free-form motions, one trial a file): :func:`read_kindergator`,
+  :func:`kindergator_info`.
 """
 
 from __future__ import annotations
@@ -344,3 +346,89 @@ def read_msr_action3d(path: str | os.PathLike[str]) -> Recording:
     positions[np.all(positions == 0, axis=2)] = np.nan
     times = np.arange(positions.shape[0], dtype=np.float64) / MSR_ACTION3D_FPS
     return _recording(p, positions, times, MSR_ACTION3D_JOINTS, MSR_ACTION3D_FPS)
+
+
+# --- Kinder-Gator -----------------------------------------------------------------------------
+
+#: The trial files' nominal rate (Kinect v1; their timestamps are about 32 ms apart).
+KINDERGATOR_FPS = 30.0
+_KINDERGATOR_NAME = re.compile(r"POSE-p(\d+)_(\d+)-(.+?)-?-(\d+)$")
+#: Each intense form ("... as fast / high / far as you can") and the motion it is a form of:
+#: they differ mostly in effort, not in shape (the dataset's SOURCE.txt).
+KINDERGATOR_INTENSE: dict[str, str] = {
+    "Walk-in-place-as-fast-as-you-can": "Walk-in-place",
+    "Run-in-place-as-fast-as-you-can": "Run-in-place",
+    "Jump-as-high-as-you-can": "Jump",
+    "Kick-a-ball-as-far-as-you-can": "Kick-a-ball",
+    "Kick-a-ball-as-far-as-you-can-with-the-other-leg": "Kick-a-ball-with-the-other-leg",
+    "Throw-a-ball-as-far-as-you-can": "Throw-a-ball",
+    "Throw-a-ball-as-far-as-you-can-with-the-other-arm": "Throw-a-ball-with-your-other-arm",
+}
+
+
+def kindergator_info(
+    path: str | os.PathLike[str], *, merge_intense: bool = True
+) -> tuple[str, int, int]:
+    """``(motion, participant, order)`` from a trial's file name
+    ``POSE-p<ID>_<NN>-<Motion-name>-<unix-ms>.csv``: the motion as a label (``raise your
+    hand``; with ``merge_intense``, an intense form is labelled as its base motion:
+    :data:`KINDERGATOR_INTENSE`), the participant, the order in which they performed it."""
+    p = Path(path)
+    match = _KINDERGATOR_NAME.fullmatch(p.name.removesuffix(".csv"))
+    if match is None:
+        raise RecordingError(
+            f"{p}: file name is not of the form POSE-p<ID>_<NN>-<Motion-name>-<unix-ms>.csv"
+        )
+    participant, order, motion, _ = match.groups()
+    motion = motion.rstrip("-")
+    if merge_intense:
+        motion = KINDERGATOR_INTENSE.get(motion, motion)
+    return motion.replace("-", " ").lower(), int(participant), int(order)
+
+
+def read_kindergator(path: str | os.PathLike[str]) -> Recording:
+    """One Kinder-Gator trial: the 20 Kinect v1 joints (:data:`KINECT_V1_JOINTS`) in metres,
+    times in seconds from the first row's timestamp (milliseconds in the file). The
+    columns after the joints (user id, action name) are ignored."""
+    p = require_file(path)
+    text = read_text(p)
+    rows = list(csv.reader(io.StringIO(text)))
+    expected = ["Timestamp"] + [f"{j}{a}" for j in KINECT_V1_JOINTS for a in "XYZ"]
+    if not rows or rows[0][: len(expected)] != expected:
+        raise RecordingError(
+            f"{p}: not a Kinder-Gator trial: the header must begin Timestamp,HipCenterX,..."
+        )
+    body = [r for r in rows[1:] if r]
+    if not body:
+        raise RecordingError(f"{p}: no frames")
+    try:
+        data = np.array([[float(v) for v in r[: len(expected)]] for r in body], dtype=np.float64)
+    except ValueError as exc:
+        raise RecordingError(f"{p}: a value is not a number: {exc}") from exc
+    if data.shape[1] != len(expected):
+        raise RecordingError(f"{p}: a row has fewer than {len(expected)} values")
+    stamps = _spread_repeats(data[:, 0])
+    if np.any(np.diff(stamps) <= 0):
+        raise RecordingError(f"{p}: timestamps go back")
+    times = (stamps - stamps[0]) / 1000.0
+    positions = data[:, 1:].reshape(-1, len(KINECT_V1_JOINTS), 3)
+    return _recording(p, positions, times, KINECT_V1_JOINTS, KINDERGATOR_FPS)
+
+
+def _spread_repeats(stamps: np.ndarray) -> np.ndarray:
+    """Timestamps where a run of repeated ones (40 of the 579 trials have a few: rows with
+    their own positions, stamped alike) is spread evenly up to the next stamp (the last
+    run: at the median step)."""
+    out = stamps.astype(np.float64).copy()
+    steps = np.diff(out)
+    step = float(np.median(steps[steps > 0])) if np.any(steps > 0) else 1.0
+    i = 0
+    while i < len(out):
+        j = i
+        while j + 1 < len(out) and out[j + 1] == out[i]:
+            j += 1
+        if j > i:
+            nxt = out[j + 1] if j + 1 < len(out) else out[i] + (j - i + 1) * step
+            out[i : j + 1] = out[i] + (nxt - out[i]) * np.arange(j - i + 1) / (j - i + 1)
+        i = j + 1
+    return out

@@ -1,5 +1,20 @@
-"""Training of the pose spotter's decisions: the cost of leaving movement unexplained,
-chosen by spotting the training takes themselves.
+"""Training of the pose method's decisions, chosen by recognizing the training takes
+themselves with the other takes' references: the segment decoder's filler and segment
+costs and span offsets (:func:`fit_filler`), and the spotter's cost of leaving movement
+unexplained (:func:`fit_unexplained`).
+
+**The decoder's costs.** A moving step no reference explains costs ``filler`` (times the
+median threshold), a segment ``segment_cost``. Where every movement of the training
+takes is a labelled motion (a dataset's clips), the filler should cost much (a motion is
+explained whole, never left to the filler); where performers move between motions (into
+a start pose, walking to their spot) it should cost little, or that movement is reported
+as some motion. The unlabelled moving time of the training takes is what tells: each
+take is decoded with the other takes' references for every pair of :data:`FILLERS` x
+:data:`SEGMENT_COSTS` (and the given one), each pair's span offsets (the median start
+and end differences of its matched segments against the labels) applied, and the pair
+of the best event F1 is kept, the one nearest the given among equals.
+
+**The spotter's unexplained cost** (``decoder=spotter``):
 
 A step of movement that no match covers costs ``unexplained`` (``unexplained_factor``
 times the median threshold) when the spotter weighs matches against each other: a
@@ -28,16 +43,21 @@ from typing import NamedTuple
 import numpy as np
 
 from streamrec.evaluation.conventions import prf
-from streamrec.evaluation.matching import event_scores
+from streamrec.evaluation.matching import event_scores, match_events
 from streamrec.events import Cancel, Candidate, Detection
 from streamrec.model_options import PoseMethodOptions
 from streamrec.recording import Label
 from streamrec.spotting.body.cdp import PoseCdp
+from streamrec.spotting.body.decoder import SegmentDecoder
 from streamrec.spotting.body.method import pose_spotter
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 
 #: The factors tried besides the given ``unexplained_factor`` (default 2.5).
 FACTORS = (0.7, 1.0, 1.5)
+#: The decoder's filler and segment costs tried besides the given ones (x the median
+#: threshold).
+FILLERS = (1.5, 2.0, 3.0, 4.0)
+SEGMENT_COSTS = (3.0, 5.0, 8.0)
 #: At most this many steps of training takes are spotted per factor (about 10 s in all
 #: on the machine of the README's figures): 100 minutes of takes at 0.1 s steps.
 MAX_STEPS = 60_000
@@ -105,6 +125,112 @@ def fit_unexplained(
     return UnexplainedFit(choose_factor(f1, given), f1, (len(takes), len(poses)))
 
 
+class FillerFit(NamedTuple):
+    """What :func:`fit_filler` found: the chosen costs, the span offsets (seconds) that go
+    with them, and the event F1 of each pair of costs tried."""
+
+    filler: float
+    segment_cost: float
+    offsets: tuple[float, float]
+    f1: dict[tuple[float, float], float]
+    spotted: tuple[int, int] = (0, 0)
+
+    def summary(self) -> str:
+        done, total = self.spotted
+        which = "each training take" if done == total else f"{done} of the {total} training takes"
+        best = self.f1.get((self.filler, self.segment_cost))
+        return (
+            f"pose: the decoder's filler costs {self.filler:g} and a segment "
+            f"{self.segment_cost:g} x the median threshold, spans shifted "
+            f"{self.offsets[0]:+.2f} / {self.offsets[1]:+.2f} s, chosen by decoding {which} "
+            f"with the other takes' references (event F1 "
+            + (f"{best:.3f}" if best is not None else "-")
+            + f" of {len(self.f1)} pairs tried)"
+        )
+
+
+def fit_filler(
+    references: Sequence[BodyReference],
+    take_of: Sequence[int],
+    poses: Sequence[np.ndarray],
+    moving: Sequence[np.ndarray],
+    origins: Sequence[float],
+    labels: Sequence[Sequence[Label]],
+    options: PoseMethodOptions,
+    progress: Callable[[str, int, int], None] | None = None,
+    max_steps: int = MAX_STEPS,
+) -> FillerFit:
+    """The decoder's filler and segment costs (and their span offsets) that decode the
+    training takes best (module docstring); the arguments as :func:`fit_unexplained`'s.
+    A motion no other take has is decoded with the take's own references (with one take,
+    all of them: its labelled spans are then found, and what it tells is how much of its
+    unlabelled movement the references would take). With no take labelled, the given
+    costs stay (with no offsets)."""
+    from streamrec.spotting.body.method import segment_decoder
+
+    given = (float(options.filler), float(options.segment_cost))
+    pairs = sorted({*((f, c) for f in FILLERS for c in SEGMENT_COSTS), given})
+    if not references:
+        return FillerFit(*given, (0.0, 0.0), {})
+    found: dict[tuple[float, float], list[tuple[list[Detection], Sequence[Label]]]] = {
+        p: [] for p in pairs
+    }
+    takes = spotted_takes([len(p) for p in poses], max_steps)
+    plain = dataclasses.replace(options, segment_start_offset_s=0.0, segment_end_offset_s=0.0)
+    for i, n in enumerate(takes):
+        if progress:
+            progress("fit filler", i, len(takes))
+        if len(poses[n]) == 0 or not labels[n]:
+            continue
+        mine = _held_out(references, take_of, n)
+        subset = [references[r] for r in mine]
+        cdp = PoseCdp([r.states for r in subset])
+        for f, c in pairs:
+            o = dataclasses.replace(plain, filler=f, segment_cost=c)
+            decoder = segment_decoder(subset, o, cdp=cdp)
+            found[(f, c)].append((_spot(decoder, poses[n], moving[n], origins[n], o.step_s),
+                                  labels[n]))  # fmt: skip
+    if progress:
+        progress("fit filler", len(takes), len(takes))
+    f1: dict[tuple[float, float], float] = {}
+    offsets: dict[tuple[float, float], tuple[float, float]] = {}
+    for pair, runs in found.items():
+        offsets[pair] = _span_offsets(runs)
+        counts = np.zeros(3, dtype=np.int64)
+        for dets, labs in runs:
+            sc = event_scores(_shifted(dets, offsets[pair]), labs, 0.5)
+            counts += (sc["n_matched"], sc["n_detections"], sc["n_labels"])
+        f1[pair] = prf(*counts.tolist())[2]
+    if not any(runs for runs in found.values()):
+        return FillerFit(*given, (0.0, 0.0), {})
+    best = max(f1.values())
+    chosen = min((p for p, v in f1.items() if v == best), key=lambda p: _apart(p, given))
+    return FillerFit(chosen[0], chosen[1], offsets[chosen], f1, (len(takes), len(poses)))
+
+
+def _apart(p: tuple[float, float], q: tuple[float, float]) -> float:
+    """How far two pairs of costs are apart, by ratio."""
+    return sum(abs(math.log(max(a, 1e-9) / max(b, 1e-9))) for a, b in zip(p, q, strict=True))
+
+
+def _span_offsets(runs: Sequence[tuple[list[Detection], Sequence[Label]]]) -> tuple[float, float]:
+    """The median start and end differences (label minus detection) of the detections
+    matched to labels of their motion (IoU >= 0.3)."""
+    starts, ends = [], []
+    for dets, labs in runs:
+        for m in match_events(dets, labs, 0.3):
+            starts.append(m.label.start - m.detection.start)
+            ends.append(m.label.end - m.detection.end)
+    if not starts:
+        return (0.0, 0.0)
+    return (float(np.median(starts)), float(np.median(ends)))
+
+
+def _shifted(dets: Sequence[Detection], offsets: tuple[float, float]) -> list[Detection]:
+    return [dataclasses.replace(d, start=d.start + offsets[0], end=d.end + offsets[1])
+            for d in dets]  # fmt: skip
+
+
 def spotted_takes(steps: Sequence[int], max_steps: int) -> list[int]:
     """The takes the fit spots: all of them where their ``steps`` add up to at most
     ``max_steps``; else as many as fit, spread evenly over the list (every k-th, at least
@@ -139,7 +265,11 @@ def _held_out(references: Sequence[BodyReference], take_of: Sequence[int], n: in
 
 
 def _spot(
-    spotter: BodySpotter, poses: np.ndarray, moving: np.ndarray, origin: float, step_s: float
+    spotter: BodySpotter | SegmentDecoder,
+    poses: np.ndarray,
+    moving: np.ndarray,
+    origin: float,
+    step_s: float,
 ) -> list[Detection]:
     """The motion events of one take's steps, fed one by one as a live stream feeds them."""
     spotter.reset(origin)

@@ -28,7 +28,8 @@ from streamrec.training.body import body_references, label_steps, parse_option
 from streamrec.training.metric import MotionMetric, motion_metric
 
 #: What training learns into the ``pose`` section (not options one sets).
-POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained")
+POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained",
+                "segment_start_offset_s", "segment_end_offset_s")  # fmt: skip
 #: Defaults of the pose options (those of :class:`~streamrec.model_options.PoseMethodOptions`,
 #: the one set): the grid (:class:`~streamrec.stages.pose.PoseOptions`), the decisions (as
 #: the body spotter's), the calibration, and ``parts`` (``None``: every marker).
@@ -45,7 +46,8 @@ POSE_DEFAULTS: dict[str, Any] = {
 #: 0.1 s): its stillness test sees velocities over 0.1 s, not 0.2 s (synthetic splits
 #: 0.899 -> 0.914). An option given at its default value counts as left: to keep the
 #: 0.1 s grid for a fast source, give ``fine_rate_hz`` above its rate.
-FINE_GRID: dict[str, float] = {"step_s": 0.05, "anchor_gap_s": 0.15}
+FINE_GRID: dict[str, float] = {"step_s": 0.05, "anchor_gap_s": 0.15, "confirm_s": 0.15,
+                                "tolerance_s": 0.1}  # fmt: skip
 
 
 def rate_grid(pose: Mapping[str, Any], fps: float) -> tuple[dict[str, Any], str]:
@@ -87,7 +89,12 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
     unknown = sorted(set(pose) - set(POSE_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
-    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject", "fit_unexplained"):
+    if pose["decoder"] not in ("segments", "spotter"):
+        raise ConfigError(
+            f"pose option decoder must be 'segments' or 'spotter', got {pose['decoder']!r}"
+        )
+    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject", "fit_unexplained",
+                "fit_filler"):  # fmt: skip
         if not isinstance(pose[key], bool | np.bool_):
             raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
     if pose["rank"] not in ("score", "ratio"):
@@ -99,7 +106,11 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
               "alone_position": (0, 1), "anchor_gap_s": (0, None),
               "anchor_factor": (0, None), "min_excursion": (0, None),
-              "metric_shrink": (0, 1), "fine_rate_hz": (0, None)}  # fmt: skip
+              "metric_shrink": (0, 1), "fine_rate_hz": (0, None),
+              "filler": (0, None), "rest_filler": (0, None), "segment_cost": (0, None),
+              "hold_cost": (0, None), "skip_cost": (0, None), "stretch": (1, None),
+              "confirm_s": (0, None), "tolerance_s": (0, None),
+              "threshold_weight": (0, 2)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (

@@ -39,7 +39,7 @@ from streamrec.training.body import (
     recording_states,
     symbol_distances,
 )
-from streamrec.training.decisions import fit_unexplained
+from streamrec.training.decisions import fit_filler, fit_unexplained
 from streamrec.training.parts import _active_parts, _calibrated, _calibration_scores, _inside
 from streamrec.training.pose import (
     POSE_CALIBRATION,
@@ -268,12 +268,13 @@ def train(
         projection = learned.projection
         pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
         pose_metric = learned.metric.summary() if learned.metric is not None else ""
-    pose_unexplained = ""
+    pose_unexplained = pose_filler = ""
     unexplained_f1: dict[str, float] = {}
+    filler_f1: dict[str, float] = {}
     if pose_refs:  # a step left unexplained costs about what a passable match costs
         median = float(np.median([r.threshold for r in pose_refs]))
         factor = float(pose["unexplained_factor"])
-        if pose["fit_unexplained"] and len(recs) > 1:
+        if pose["decoder"] == "spotter" and pose["fit_unexplained"] and len(recs) > 1:
             fit = fit_unexplained(
                 pose_refs,
                 learned.take_of,
@@ -289,6 +290,21 @@ def train(
             pose_unexplained = fit.summary()
             unexplained_f1 = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
         pose["unexplained"] = factor * median
+        if pose["decoder"] == "segments" and pose["fit_filler"]:
+            filled = fit_filler(
+                pose_refs,
+                learned.take_of,
+                learned.poses,
+                learned.moving,
+                [float(rec.times[0]) for rec, _ in recs],
+                [labels for _, labels in recs],
+                section(PoseMethodOptions, pose, "pose"),
+                progress,
+            )
+            pose["filler"], pose["segment_cost"] = filled.filler, filled.segment_cost
+            pose["segment_start_offset_s"], pose["segment_end_offset_s"] = filled.offsets
+            pose_filler = filled.summary()
+            filler_f1 = {f"{f:g},{c:g}": v for (f, c), v in sorted(filled.f1.items())}
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),
@@ -312,6 +328,9 @@ def train(
     if pose_unexplained:
         training["pose_unexplained"] = pose_unexplained
         training["pose_unexplained_f1"] = unexplained_f1
+    if pose_filler:
+        training["pose_filler"] = pose_filler
+        training["pose_filler_f1"] = filler_f1
     spotter = dict(opts.spotter)
     if skeleton is not None:
         training["skeleton"] = skeleton.name

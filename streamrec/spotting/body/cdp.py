@@ -236,6 +236,17 @@ class PoseCdp(_ColumnsCdp):
         cdp.reset()
         return cdp
 
+    @property
+    def row_lengths(self) -> np.ndarray:
+        """The references' lengths in the row layout's column order (longest first)."""
+        return self._row_lengths
+
+    def distances(self, x: np.ndarray, out: np.ndarray) -> None:
+        """The local distances of pose ``x`` ``(D,)`` (contiguous, finite) to every
+        reference state, into ``out`` ``(n_states,)`` in the row layout
+        (:func:`~streamrec.kernels.pose_cdp.pose_distances_rows`); no CDP state moves."""
+        pose_distances_rows(self._poses_m, self.counts, self.offsets, x, out)
+
     def step(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Consume one pose vector ``(D,)``; ``(scores (R,), starts (R,))`` (reused buffers)."""
         pose = np.ascontiguousarray(x, dtype=np.float64)

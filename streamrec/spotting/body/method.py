@@ -28,6 +28,7 @@ from streamrec.spotting.base import (
     visit_remaining,
 )
 from streamrec.spotting.body.cdp import PoseCdp
+from streamrec.spotting.body.decoder import SegmentDecoder
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import TIME_EPS, BodyStates
@@ -79,6 +80,38 @@ def pose_spotter(
     )
 
 
+def segment_decoder(
+    references: Sequence[BodyReference],
+    options: PoseMethodOptions,
+    *,
+    candidates: bool = False,
+    cdp: PoseCdp | None = None,
+) -> SegmentDecoder:
+    """The pose method's segment decoder of ``references`` with the costs of a model's
+    ``pose`` section (in units of the references' median threshold) and its grid."""
+    o = options
+    step = o.step_s
+    thresholds = np.array([r.threshold for r in references])
+    unit = float(np.median(thresholds))
+    return SegmentDecoder(
+        references,
+        cdp if cdp is not None else PoseCdp.shared([r.states for r in references]),
+        step_s=step,
+        filler=o.filler * unit,
+        rest=o.rest_filler * unit,
+        segment=o.segment_cost * unit,
+        hold=o.hold_cost * unit,
+        skip=o.skip_cost * unit,
+        stretch=o.stretch,
+        confirm=max(0, round(o.confirm_s / step)),
+        tolerance=max(0, round(o.tolerance_s / step)),
+        start_offset_s=o.segment_start_offset_s,
+        end_offset_s=o.segment_end_offset_s,
+        candidates=candidates,
+        weights=(unit / thresholds) ** o.threshold_weight,
+    )
+
+
 class PoseMethod(SpottingMethod):
     """CDP over the body-frame pose (module docstring); ``candidates``: early events."""
 
@@ -103,7 +136,8 @@ class PoseMethod(SpottingMethod):
         m = self.model
         self._body_frame = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
         self._pose = PoseStates(self._n_parts, self._grid)
-        self._body = pose_spotter(m.pose_references, m.pose, candidates=self._candidates)
+        make = segment_decoder if m.pose.decoder == "segments" else pose_spotter
+        self._body = make(m.pose_references, m.pose, candidates=self._candidates)
         w = self._snap_window
         self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
 

@@ -1,0 +1,140 @@
+"""The segment decoder's kernel: one step of a one-pass dynamic programme over every
+reference at once, with a filler (connected-word recognition, as speech recognizers
+spot keywords among other speech; :class:`~streamrec.spotting.body.decoder.SegmentDecoder`).
+
+The stream is explained as a sequence of *segments* (a reference matched whole, both
+ends fixed) and *filler* steps (movement no reference explains, and rest). ``B[t]`` is
+the least cost of explaining steps ``0..t-1``. Cell ``(m, r)`` holds the least cost of
+explaining the steps so far with a path that ends inside reference ``r`` at its state
+``m``: a best path to some ``B[s]``, then states ``0..m`` of ``r`` over steps
+``s..t`` (``start = s``). With ``d(t, m)`` the local distance (the RMS pose difference,
+:func:`~streamrec.kernels.pose_cdp.pose_distances_rows`, times the reference's weight) the
+recurrence of one input
+step is, per reference (input-synchronous: every step costs its distance once)::
+
+    G_t(m) = d(t, m) + min( G_{t-1}(m) + hold,         the state held one more step
+                                                       (not the last: a segment ends there)
+                            G_{t-1}(m-1),              one state on
+                            G_{t-1}(m-2) + skip )      a state skipped
+    G_{t-1}(-1) = B[t],  G_{t-1}(-2) = inf            (a segment starts at t: from B)
+
+a path longer than ``stretch`` times the reference is dropped, and the reference's last
+state exits to ``B`` if the path is at least ``1 / stretch`` times its length::
+
+    B[t+1] = min( B[t] + fill_t,  min_r G_t(N_r - 1) + segment )
+
+The state is stored by rows, as the pose CDP's (:mod:`streamrec.kernels.pose_cdp`): ``G``
+and ``S`` ``(Nmax, R)``, row ``m`` holding state ``m`` of the ``j``-th longest reference
+in column ``j`` (``counts[m]`` of them), so a row runs across references in SIMD.
+Checked against the plain recurrence of ``tests/naive_onepass``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from streamrec.kernels.config import jit_noalloc
+
+
+@jit_noalloc
+def onepass_step(
+    du: np.ndarray,
+    counts: np.ndarray,
+    offsets: np.ndarray,
+    rank: np.ndarray,
+    lengths: np.ndarray,
+    weights: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    b_prev: float,
+    t: int,
+    fill: float,
+    segment: float,
+    hold: float,
+    skip: float,
+    stretch: float,
+    exits: np.ndarray,
+    exit_starts: np.ndarray,
+    out: np.ndarray,
+) -> None:  # (out[5] is the least cell's column: order[out[5]] its reference)
+    """Step ``t`` (module docstring). ``du`` holds the local distances of row ``m`` at
+    ``offsets[m]`` (as :func:`~streamrec.kernels.pose_cdp.pose_distances_rows` writes
+    them); ``lengths[j]`` is the ``j``-th longest reference's length and ``weights[j]``
+    what its local distances are multiplied by, ``rank[r]`` the column of reference
+    ``r``. Writes, per reference in its own order (ties go to the
+    filler, then to the first reference), the cost of a segment of it ending
+    here (``exits``, ``inf``: none) and its start (``exit_starts``), and ``out`` =
+    ``(B[t+1], reference of the best exit (-1: the filler), its start, the least cell
+    cost, that cell's start, its reference, its state)`` (no finite cell: ``inf``,
+    ``t + 1``, -1, -1)."""
+    inf = np.inf
+    nmax = counts.shape[0]
+    n_refs = G.shape[1]
+    for m in range(nmax - 1, -1, -1):  # downwards: rows m-1, m-2 still hold step t-1
+        c = counts[m]
+        o = offsets[m]
+        g = G[m]
+        s = S[m]
+        for j in range(c):
+            # (the last state is never held: a segment ends when its path reaches it)
+            best = g[j] + hold if m < lengths[j] - 1 else inf
+            start = s[j]
+            if m >= 1:
+                v = G[m - 1, j]
+                if v < best:
+                    best = v
+                    start = S[m - 1, j]
+            elif b_prev < best:
+                best = b_prev
+                start = t
+            if m >= 2:
+                v = G[m - 2, j] + skip
+                if v < best:
+                    best = v
+                    start = S[m - 2, j]
+            elif m == 1:
+                v = b_prev + skip
+                if v < best:
+                    best = v
+                    start = t
+            if best < inf and t - start + 1 > stretch * lengths[j]:
+                best = inf
+            g[j] = best + du[o + j] * weights[j]
+            s[j] = start
+    b_new = b_prev + fill
+    best_ref = -1
+    best_start = t
+    for r in range(n_refs):
+        j = rank[r]
+        n = lengths[j]
+        cost = G[n - 1, j]
+        start = S[n - 1, j]
+        if cost < inf and t - start + 1 >= n / stretch:
+            cost += segment
+        else:
+            cost = inf
+        exits[r] = cost
+        exit_starts[r] = start
+        if cost < b_new:
+            b_new = cost
+            best_ref = r
+            best_start = start
+    least = inf
+    least_start = t + 1
+    least_col = -1
+    least_row = -1
+    for m in range(nmax):
+        c = counts[m]
+        for j in range(c):
+            if G[m, j] < least:
+                least = G[m, j]
+                least_start = S[m, j]
+                least_col = j
+                least_row = m
+    out[0] = b_new
+    out[1] = best_ref
+    out[2] = best_start
+    out[3] = least
+    out[4] = least_start
+    out[5] = least_col
+    out[6] = least_row
