@@ -123,7 +123,10 @@ def load_kindergator(data: Path) -> list[Trial]:
     return out
 
 
-def person_streams(trials: Sequence[Trial], cut: bool = True) -> list[tuple[Recording, list[Label]]]:
+Take = tuple[Recording, list[Label]]
+
+
+def person_streams(trials: Sequence[Trial], cut: bool = True) -> list[Take]:
     """Per person, their trials joined in the order performed (:func:`chain`)."""
     out = []
     for person in sorted({t[1] for t in trials}):
