@@ -19,10 +19,16 @@ without it the script says so and exits 0. Every model is trained with default
    ``point +- w``, ``w`` half the median spacing of points), spotting each second half;
    action-point F1 (a detection hits a point of its gesture inside its span).
    The same streams are also scored with no rest (each clip runs into the next over a
-   0.3 s transition), closer to continuous performance; and as an *open set*: a model
+   0.3 s transition), closer to continuous performance; with *no pause* at all (each clip
+   cut to its moving part, straight into the next over 0.1 s: ``bench/natural.py``); as
+   an *open set with no pause* (each taught clip followed by an untaught one); as an
+   *open set*: a model
    taught half the actions (every other one, then the other half) spots streams of all
    20, where an event on an untaught motion is a false one; and with a *small
    vocabulary*: 5 actions taught (every 4th), on streams of those 5 and of all 20.
+   **Kinder-Gator** (``kindergator_adults``, 10 adults, 58 free-form motions, 51 labels):
+   cross-person, 5 -> 5 both ways, trial accuracy and stream F1 on each person's trials
+   joined in performed order.
 4. **Learning curve**: (1)-(2) with 1, 3 and 5 training clips per action (the first of
    the training subjects in subject, repetition order); then trained on one training
    subject at a time (one performer's 2-3 examples of each motion, as on a capture
@@ -54,6 +60,7 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from dtw_baseline import DtwBaseline  # noqa: E402
+from natural import chain, load_kindergator, person_streams, trial_take  # noqa: E402
 from robustness import robustness  # noqa: E402
 
 from streamrec.evaluation.metrics import action_point_scores, event_scores, match_events  # noqa: E402
@@ -73,6 +80,7 @@ DEFAULT_DATA = Path(os.environ.get("STREAMREC_SHARED_DATA", "/work/shared/data")
 TRAIN_SUBJECTS = {1, 3, 5, 7, 9}
 REST_S, BLEND_S = 1.0, 0.5
 NO_REST_BLEND_S = 0.3
+UNTAUGHT = "(untaught)"  # the label of an untaught clip in a joined stream: not a truth
 Clip = tuple[int, int, int, Recording]  # action, subject, repetition, clip
 
 
@@ -270,6 +278,117 @@ def evaluate_no_rest(
         r = spot[m]
         print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}"
               f"   latency {r['latency']}")  # fmt: skip
+
+
+def chained_streams(test_clips: Sequence[Clip]) -> list[tuple[Recording, list[Label]]]:
+    """Per test subject, their clips in a seeded order, each cut to its moving part and
+    joined to the next by a 0.1 s blend (:func:`natural.chain`): nobody ever still."""
+    out = []
+    for s in sorted({c[1] for c in test_clips}):
+        mine = [c for c in test_clips if c[1] == s]
+        order = np.random.default_rng(s).permutation(len(mine))
+        out.append(chain([(MSR_ACTION3D_ACTIONS[mine[i][0]], mine[i][3]) for i in order],
+                         f"msr_s{s:02d}_chain"))  # fmt: skip
+    return out
+
+
+def evaluate_no_pause(
+    clips: Sequence[Clip], model: Model, base: DtwBaseline, methods: Sequence[str],
+    out: dict[str, Any],
+) -> None:  # fmt: skip
+    """(2) with no pause at all: every clip cut to its moving part (the first to the last
+    frame at which the fastest joint moves at 0.4 m/s or more relative to the hip centre,
+    positions averaged over 0.2 s), each straight into the next over a 0.1 s blend."""
+    test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
+    spot = spot_streams(model, base, chained_streams(test_clips), methods)
+    out["streams_no_pause"] = spot
+    print("\nthe test clips chained with no pause (each cut to its moving part, 0.1 s blends)")
+    for m in [*methods, "dtw baseline"]:
+        r = spot[m]
+        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}"
+              f"   latency {r['latency']}")  # fmt: skip
+
+
+def evaluate_open_chain(clips: Sequence[Clip], out: dict[str, Any]) -> None:
+    """Untaught movement with no pause: a model taught half the actions (every other id,
+    then the other half); per test subject a stream where each taught clip is followed
+    by an untaught one, all cut and chained (:func:`chained_streams`' way). An event on
+    an untaught clip is a false one; the mean of both halves."""
+    train_clips = [c for c in clips if c[1] in TRAIN_SUBJECTS]
+    test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
+    actions = sorted({c[0] for c in clips})
+    runs = []
+    for g in range(2):
+        taught = set(actions[g::2])
+        takes = [clip_take(a, rec) for a, _, _, rec in train_clips if a in taught]
+        model = train(takes, TrainOptions(methods=("pose",)))
+        base = DtwBaseline().fit(takes)
+        streams = []
+        for s in sorted({c[1] for c in test_clips}):
+            rng = np.random.default_rng(100 + s)
+            tc = [c for c in test_clips if c[1] == s and c[0] in taught]
+            uc = [c for c in test_clips if c[1] == s and c[0] not in taught]
+            tc = [tc[i] for i in rng.permutation(len(tc))]
+            uc = [uc[i] for i in rng.permutation(len(uc))]
+            seq: list[tuple[str, Recording]] = []
+            for i, c in enumerate(tc):
+                seq.append((MSR_ACTION3D_ACTIONS[c[0]], c[3]))
+                if i < len(uc):
+                    seq.append((UNTAUGHT, uc[i][3]))
+            rec, labels = chain(seq, f"msr_s{s:02d}_open_chain")
+            streams.append((rec, [lab for lab in labels if lab.label != UNTAUGHT]))
+        runs.append(spot_streams(model, base, streams, ["pose"]))
+    rows = {m: {k: float(np.mean([r[m][k] for r in runs])) for k in ("precision", "recall", "f1")}
+            for m in ("pose", "dtw baseline")}  # fmt: skip
+    out["open_set_no_pause"] = rows
+    print("\nopen set with no pause: half the actions taught, each taught clip followed by an "
+          "untaught one (mean of both halves)")  # fmt: skip
+    for m, r in rows.items():
+        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}")
+
+
+def evaluate_kindergator(data: Path, out: dict[str, Any]) -> None:
+    """Kinder-Gator: 10 adults, 58 free-form motions (51 labels: an intense form such as
+    "walk in place as fast as you can" shares its base motion's label), one trial each.
+    Trained on five people's trials (each labelled over its moving part), tested on the
+    other five, both ways: a trial's prediction is its lowest-score detection (none:
+    wrong); streams: each tested person's trials cut to their moving parts and joined in
+    the order performed (0.1 s blends)."""
+    trials = load_kindergator(data)
+    people = sorted({t[1] for t in trials})
+    rows: dict[str, Any] = {}
+    print("\nKinder-Gator adults, 5 people -> the other 5 (both ways), 51 motions")
+    print(f"  {'split':10s} {'clips pose':>11s} {'baseline':>9s}   stream P / R / F1 pose"
+          f"   baseline   latency p50 / p90")  # fmt: skip
+    for i, half in enumerate((people[:5], people[5:])):
+        train_trials = [t for t in trials if t[1] in half]
+        test_trials = [t for t in trials if t[1] not in half]
+        takes = [trial_take(t) for t in train_trials]
+        model = train(takes, TrainOptions(methods=("pose",)))
+        base = DtwBaseline().fit(takes)
+        ok = ok_base = 0
+        for label, _, _, rec in test_trials:
+            dets = body_detections(model, rec, "pose")
+            ok += bool(dets) and min(dets, key=lambda d: d.score).label == label
+            ok_base += base.classify(rec) == label
+        spot = spot_streams(model, base, person_streams(test_trials), ["pose"])
+        r = {"clips": ok / len(test_trials), "clips_baseline": ok_base / len(test_trials),
+             "streams": spot}  # fmt: skip
+        rows[f"{'-'.join(map(str, half))}"] = r
+        p, b = spot["pose"], spot["dtw baseline"]
+        print(f"  {i:<10d} {pct(r['clips']):>11s} {pct(r['clips_baseline']):>9s}   "
+              f"{p['precision']:.2f} / {p['recall']:.2f} / {p['f1']:.2f}        {b['f1']:.2f}"
+              f"   {p['latency']}")  # fmt: skip
+    mean = {k: float(np.mean([r[k] for r in rows.values()])) for k in ("clips", "clips_baseline")}
+    for k in ("precision", "recall", "f1"):
+        mean[k] = float(np.mean([r["streams"]["pose"][k] for r in rows.values()]))
+        mean[f"baseline_{k}"] = float(np.mean([r["streams"]["dtw baseline"][k]
+                                                for r in rows.values()]))  # fmt: skip
+    rows["mean"] = mean
+    print(f"  {'mean':10s} {pct(mean['clips']):>11s} {pct(mean['clips_baseline']):>9s}   "
+          f"{mean['precision']:.2f} / {mean['recall']:.2f} / {mean['f1']:.2f}        "
+          f"{mean['baseline_f1']:.2f}")  # fmt: skip
+    out["kindergator"] = rows
 
 
 def evaluate_one_subject(clips: Sequence[Clip], out: dict[str, Any]) -> None:
@@ -506,11 +625,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     clips = load_msr(args.data)
     model, base = evaluate_msr(clips, methods, None, out["msr_action3d"])
     evaluate_no_rest(clips, model, base, methods, out["msr_action3d"])
+    evaluate_no_pause(clips, model, base, methods, out["msr_action3d"])
     evaluate_open_set(clips, out["msr_action3d"])
+    evaluate_open_chain(clips, out["msr_action3d"])
     evaluate_small_vocabulary(clips, out["msr_action3d"])
     test = [(a, rec) for a, s, _, rec in clips if s not in TRAIN_SUBJECTS]
     robustness(model, base, test, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
+    if (args.data / "kindergator_adults").is_dir():
+        evaluate_kindergator(args.data, out)
     speed_synthetic(methods, out)
     if not args.quick:
         for n in (1, 3, 5):

@@ -106,6 +106,9 @@ class PoseMethodOptions(_Section):
     #: try other filler and segment costs too, keep those that decode the training takes
     #: best (:mod:`streamrec.training.decisions`)
     fit_filler: bool = True
+    #: in that fit, what an event counts where a take is decoded as an untaught motion
+    #: (the references of its labels left out): 0, nothing; 1, a false event
+    untaught_weight: float = 0.0
     # learned in training
     center: bool = False
     start_offset_s: float = 0.0
@@ -114,6 +117,8 @@ class PoseMethodOptions(_Section):
     #: the median offsets of the decoder's segments against the labels (seconds)
     segment_start_offset_s: float = 0.0
     segment_end_offset_s: float = 0.0
+    #: labels whose pieces back to back are one event (a run of repetitions)
+    runs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
@@ -223,7 +228,7 @@ def section(cls: type[T], data: Mapping[str, Any], what: str, **missing: Any) ->
         raise ConfigError(f"model section {what!r} has unknown options {unknown}")
     values = {**{k: v for k, v in missing.items() if k in names}, **data}
     for k, v in values.items():
-        if isinstance(v, list) and k in ("parts",):
+        if isinstance(v, list) and k in ("parts", "runs"):
             values[k] = tuple(v)
     return cls(**values)
 

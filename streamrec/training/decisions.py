@@ -134,6 +134,9 @@ class FillerFit(NamedTuple):
     offsets: tuple[float, float]
     f1: dict[tuple[float, float], float]
     spotted: tuple[int, int] = (0, 0)
+    #: labels whose pieces back to back are one event: those whose training takes were
+    #: decoded better so (a run of repetitions labelled as one motion)
+    runs: tuple[str, ...] = ()
 
     def summary(self) -> str:
         done, total = self.spotted
@@ -146,6 +149,7 @@ class FillerFit(NamedTuple):
             f"with the other takes' references (event F1 "
             + (f"{best:.3f}" if best is not None else "-")
             + f" of {len(self.f1)} pairs tried)"
+            + (f"; one event per run of {', '.join(self.runs)}" if self.runs else "")
         )
 
 
@@ -164,8 +168,11 @@ def fit_filler(
     training takes best (module docstring); the arguments as :func:`fit_unexplained`'s.
     A motion no other take has is decoded with the take's own references (with one take,
     all of them: its labelled spans are then found, and what it tells is how much of its
-    unlabelled movement the references would take). With no take labelled, the given
-    costs stay (with no offsets)."""
+    unlabelled movement the references would take). Every other take is also decoded as
+    an untaught motion, with the references of the other motions alone (where any are
+    left): every event there counts as a false one, so that a model of isolated clips
+    learns to leave what it was not taught to the filler. With no take labelled, the
+    given costs stay (with no offsets)."""
     from streamrec.spotting.body.method import segment_decoder
 
     given = (float(options.filler), float(options.segment_cost))
@@ -175,37 +182,89 @@ def fit_filler(
     found: dict[tuple[float, float], list[tuple[list[Detection], Sequence[Label]]]] = {
         p: [] for p in pairs
     }
+    untaught: dict[tuple[float, float], float] = dict.fromkeys(pairs, 0.0)
+    weight = float(options.untaught_weight)
     takes = spotted_takes([len(p) for p in poses], max_steps)
     plain = dataclasses.replace(options, segment_start_offset_s=0.0, segment_end_offset_s=0.0)
+
+    def decode(n: int, subset: list[BodyReference]) -> dict[tuple[float, float], list[Detection]]:
+        cdp = PoseCdp([r.states for r in subset])
+        out = {}
+        for f, c in pairs:
+            o = dataclasses.replace(plain, filler=f, segment_cost=c)
+            decoder = segment_decoder(subset, o, cdp=cdp)
+            out[(f, c)] = _spot(decoder, poses[n], moving[n], origins[n], o.step_s)
+        return out
+
     for i, n in enumerate(takes):
         if progress:
             progress("fit filler", i, len(takes))
         if len(poses[n]) == 0 or not labels[n]:
             continue
-        mine = _held_out(references, take_of, n)
-        subset = [references[r] for r in mine]
-        cdp = PoseCdp([r.states for r in subset])
-        for f, c in pairs:
-            o = dataclasses.replace(plain, filler=f, segment_cost=c)
-            decoder = segment_decoder(subset, o, cdp=cdp)
-            found[(f, c)].append((_spot(decoder, poses[n], moving[n], origins[n], o.step_s),
-                                  labels[n]))  # fmt: skip
+        for pair, dets in decode(
+            n, [references[r] for r in _held_out(references, take_of, n)]
+        ).items():
+            found[pair].append((dets, labels[n]))
+        if i % 2 and weight > 0:  # every other take also as untaught: its labels' references out
+            own = {lab.label for lab in labels[n]}
+            others = [r for r, t in zip(references, take_of, strict=True)
+                      if t != n and r.label not in own]  # fmt: skip
+            if others:
+                for pair, dets in decode(n, others).items():
+                    untaught[pair] += weight * len(dets)  # (every event there is a false one)
     if progress:
         progress("fit filler", len(takes), len(takes))
     f1: dict[tuple[float, float], float] = {}
     offsets: dict[tuple[float, float], tuple[float, float]] = {}
     for pair, runs in found.items():
         offsets[pair] = _span_offsets(runs)
-        counts = np.zeros(3, dtype=np.int64)
+        counts = np.array([0.0, untaught[pair], 0.0])
         for dets, labs in runs:
             sc = event_scores(_shifted(dets, offsets[pair]), labs, 0.5)
             counts += (sc["n_matched"], sc["n_detections"], sc["n_labels"])
-        f1[pair] = prf(*counts.tolist())[2]
+        matched, detected, labelled = counts.tolist()
+        f1[pair] = 2 * matched / (detected + labelled) if detected + labelled else 1.0
     if not any(runs for runs in found.values()):
         return FillerFit(*given, (0.0, 0.0), {})
     best = max(f1.values())
     chosen = min((p for p, v in f1.items() if v == best), key=lambda p: _apart(p, given))
-    return FillerFit(chosen[0], chosen[1], offsets[chosen], f1, (len(takes), len(poses)))
+    gap = options.tolerance_s + options.step_s + 1e-9
+    joined = _run_labels([(_shifted(d, offsets[chosen]), labs) for d, labs in found[chosen]], gap)
+    return FillerFit(chosen[0], chosen[1], offsets[chosen], f1, (len(takes), len(poses)), joined)
+
+
+def _run_labels(
+    runs: Sequence[tuple[list[Detection], Sequence[Label]]], gap: float
+) -> tuple[str, ...]:
+    """The labels whose detections score better joined where one follows another of the
+    label within ``gap`` seconds (per label: matched, detections and labels of it)."""
+    labels = sorted({lab.label for _, labs in runs for lab in labs})
+    out = []
+    for name in labels:
+        plain = np.zeros(3, dtype=np.int64)
+        joined = np.zeros(3, dtype=np.int64)
+        for dets, labs in runs:
+            mine = [d for d in dets if d.label == name]
+            truth = [lab for lab in labs if lab.label == name]
+            for counts, ds in ((plain, mine), (joined, join_runs(mine, gap))):
+                sc = event_scores(ds, truth, 0.5)
+                counts += (sc["n_matched"], sc["n_detections"], sc["n_labels"])
+        if prf(*joined.tolist())[2] > prf(*plain.tolist())[2]:
+            out.append(name)
+    return tuple(out)
+
+
+def join_runs(dets: Sequence[Detection], gap: float) -> list[Detection]:
+    """Detections (of one label, in order) joined where one begins within ``gap`` seconds
+    of the previous one's end."""
+    out: list[Detection] = []
+    for d in dets:
+        if out and d.start - out[-1].end <= gap:
+            last = out[-1]
+            out[-1] = dataclasses.replace(last, end=d.end, decided_at=d.decided_at)
+        else:
+            out.append(d)
+    return out
 
 
 def _apart(p: tuple[float, float], q: tuple[float, float]) -> float:

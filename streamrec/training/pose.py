@@ -29,7 +29,7 @@ from streamrec.training.metric import MotionMetric, motion_metric
 
 #: What training learns into the ``pose`` section (not options one sets).
 POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained",
-                "segment_start_offset_s", "segment_end_offset_s")  # fmt: skip
+                "segment_start_offset_s", "segment_end_offset_s", "runs")  # fmt: skip
 #: Defaults of the pose options (those of :class:`~streamrec.model_options.PoseMethodOptions`,
 #: the one set): the grid (:class:`~streamrec.stages.pose.PoseOptions`), the decisions (as
 #: the body spotter's), the calibration, and ``parts`` (``None``: every marker).
@@ -110,7 +110,7 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "filler": (0, None), "rest_filler": (0, None), "segment_cost": (0, None),
               "hold_cost": (0, None), "skip_cost": (0, None), "stretch": (1, None),
               "confirm_s": (0, None), "tolerance_s": (0, None),
-              "threshold_weight": (0, 2)}  # fmt: skip
+              "threshold_weight": (0, 2), "untaught_weight": (0, 10)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         v = pose[key]
         if not (

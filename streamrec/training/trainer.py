@@ -303,6 +303,7 @@ def train(
             )
             pose["filler"], pose["segment_cost"] = filled.filler, filled.segment_cost
             pose["segment_start_offset_s"], pose["segment_end_offset_s"] = filled.offsets
+            pose["runs"] = list(filled.runs)
             pose_filler = filled.summary()
             filler_f1 = {f"{f:g},{c:g}": v for (f, c), v in sorted(filled.f1.items())}
     training = {

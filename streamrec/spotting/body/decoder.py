@@ -22,6 +22,7 @@ the steps since, so every later hypothesis agrees with it.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,6 +38,19 @@ __all__ = ["SegmentDecoder"]
 Segment = tuple[int, int, int]
 
 
+@dataclass(frozen=True)
+class _Piece:
+    """A decided segment (or a run of them): label, first and last step, path cost."""
+
+    label: str
+    start: int
+    end: int
+    cost: float
+
+    def joined(self, other: _Piece) -> _Piece:
+        return _Piece(self.label, self.start, other.end, self.cost + other.cost)
+
+
 class SegmentDecoder:
     """Decodes a stream of pose vectors into motion events (module docstring).
 
@@ -46,7 +60,10 @@ class SegmentDecoder:
     seconds, the offsets are added to each span. ``candidates``: early events (a partial
     match at least ``candidate_progress`` of its reference, cheaper than the filler).
     ``max_steps``: steps kept back at most while nothing is decided. ``weights``: each
-    reference's local distances are multiplied by its weight (default 1).
+    reference's local distances are multiplied by its weight (default 1). ``runs``: the
+    labels whose motion is a run of repetitions (training learns which): pieces of one
+    back to back (within ``tolerance`` steps) are one event, out once the best hypothesis
+    no longer goes on with it.
     """
 
     def __init__(
@@ -69,6 +86,7 @@ class SegmentDecoder:
         candidate_progress: float = 0.5,
         max_steps: int = 0,
         weights: Sequence[float] | None = None,
+        runs: Sequence[str] = (),
     ) -> None:
         if not references:
             raise ConfigError("segment decoding needs at least one reference")
@@ -109,6 +127,8 @@ class SegmentDecoder:
         self.end_offset_s = float(end_offset_s)
         self.candidates = bool(candidates)
         self.candidate_progress = float(candidate_progress)
+        #: labels whose motion is a run of repetitions: its pieces back to back are one event
+        self.runs = frozenset(runs)
         longest = int(cdp.lengths.max())
         self.max_steps = max(int(max_steps), int(np.ceil(2 * stretch * longest)) + 4 * confirm)
         self._rows = len(cdp.counts)
@@ -139,6 +159,7 @@ class SegmentDecoder:
         self._first: Segment | None = None
         self._since = 0
         self._open: tuple[str, int, int] | None = None  # candidate: label, start, alive
+        self._held: _Piece | None = None  # a run under way (runs)
 
     def update(
         self, x: np.ndarray, decided_at: float, *, checked: bool = True, moving: bool = True
@@ -167,10 +188,12 @@ class SegmentDecoder:
             if kept > self.max_steps:
                 self._forget(t + 1 - self.max_steps // 2)
         elif self._stable(first, t) or kept > 2 * self.max_steps:  # (decided, or kept too long)
-            det = self._commit(first, decided_at)
-            out.append(det)
-            if self.candidates:
-                out.extend(self._after_detection(det, first, decided_at))
+            piece = self._piece(first)
+            self._restart(first[2] + 1)
+            out.extend(self._decide(piece, decided_at))
+        if self._held is not None and not self._continues():
+            out.extend(self._emit(self._held, decided_at))
+            self._held = None
         if self.candidates:
             out.extend(self._track_candidate(t, decided_at))
         return out
@@ -179,10 +202,10 @@ class SegmentDecoder:
         """End of stream: every segment of the best complete path is decided."""
         out: list[Detection | Candidate | Cancel] = []
         for seg in self._path(self._t):
-            det = self._detection(seg, decided_at)
-            out.append(det)
-            if self.candidates:
-                out.extend(self._after_detection(det, seg, decided_at))
+            out.extend(self._decide(self._piece(seg), decided_at))
+        if self._held is not None:
+            out.extend(self._emit(self._held, decided_at))
+            self._held = None
         if self._open is not None:
             label, start, _ = self._open
             out.append(Cancel(label, self._time(start) + self.start_offset_s, decided_at))
@@ -268,23 +291,59 @@ class SegmentDecoder:
         self._first = first
         return t - first[2] >= self.confirm and t - self._since >= self.confirm
 
-    def _commit(self, seg: Segment, decided_at: float) -> Detection:
-        det = self._detection(seg, decided_at)
-        self._restart(seg[2] + 1)
-        return det
-
-    def _detection(self, seg: Segment, decided_at: float) -> Detection:
+    def _piece(self, seg: Segment) -> _Piece:
+        """A decided segment, its cost taken before the programme restarts."""
         r, s, e = seg
         c = self._c
         cost = self._B[e + 1 - c] - self._B[s - c] - self.segment
-        return Detection(
-            self._labels[r],
+        return _Piece(self._labels[r], s, e, float(cost))
+
+    def _decide(self, piece: _Piece, decided_at: float) -> list[Detection | Cancel]:
+        """A decided piece out as an event, or, of a label whose motion is a run of
+        repetitions (``runs``), joined with the pieces of its label that follow it at
+        once into one event (out once the run has ended)."""
+        out: list[Detection | Cancel] = []
+        held = self._held
+        if held is not None:
+            if piece.label == held.label and piece.start - held.end <= self.tolerance + 1:
+                self._held = held.joined(piece)
+                return out
+            out.extend(self._emit(held, decided_at))
+            self._held = None
+        if piece.label in self.runs:
+            self._held = piece
+            return out
+        out.extend(self._emit(piece, decided_at))
+        return out
+
+    def _continues(self) -> bool:
+        """Whether the best hypothesis may go on with the held run: its segment under way,
+        or its first segment, is of the run's label and begins where the run ended."""
+        held = self._held
+        assert held is not None
+        o = self._out
+        near = held.end + 1 + self.tolerance
+        under_way = o[3] + self.segment < self._B[-1]
+        if under_way and o[5] >= 0:
+            r = int(self._cdp.order[int(o[5])])
+            if self._labels[r] == held.label and int(o[4]) <= near:
+                return True
+        segs = self._path(int(o[4]) if under_way else self._t)
+        return bool(segs) and self._labels[segs[0][0]] == held.label and segs[0][1] <= near
+
+    def _emit(self, piece: _Piece, decided_at: float) -> list[Detection | Cancel]:
+        det = Detection(
+            piece.label,
             "body",
-            self._time(s) + self.start_offset_s,
-            self._time(e) + self.end_offset_s,
-            float(cost / (e - s + 1)),
+            self._time(piece.start) + self.start_offset_s,
+            self._time(piece.end) + self.end_offset_s,
+            piece.cost / (piece.end - piece.start + 1),
             decided_at,
         )
+        out: list[Detection | Cancel] = [det]
+        if self.candidates:
+            out.extend(self._after_detection(det, piece.end, decided_at))
+        return out
 
     def _time(self, step: int) -> float:
         return self.origin + step * self.step_s
@@ -323,13 +382,13 @@ class SegmentDecoder:
                                  progress, decided_at))  # fmt: skip
         return out
 
-    def _after_detection(self, det: Detection, seg: Segment, decided_at: float) -> list[Cancel]:
-        """A detection ends the open candidate it overlaps: silently if of its label, with
-        a cancel if of another."""
+    def _after_detection(self, det: Detection, end: int, decided_at: float) -> list[Cancel]:
+        """A detection (ending at step ``end``) ends the open candidate it overlaps:
+        silently if of its label, with a cancel if of another."""
         if self._open is None:
             return []
         label, start, _ = self._open
-        if seg[2] < start:
+        if end < start:
             return []
         self._open = None
         if label == det.label:

@@ -109,6 +109,7 @@ def segment_decoder(
         end_offset_s=o.segment_end_offset_s,
         candidates=candidates,
         weights=(unit / thresholds) ** o.threshold_weight,
+        runs=o.runs,
     )
 
 
