@@ -58,6 +58,9 @@ FACTORS = (0.7, 1.0, 1.5)
 #: threshold).
 FILLERS = (1.5, 2.0, 3.0, 4.0)
 SEGMENT_COSTS = (3.0, 5.0, 8.0)
+#: A label is a run of repetitions where at least this share of its spans decode as
+#: pieces of it back to back (:func:`_run_labels`).
+RUN_SHARE = 0.25
 #: At most this many steps of training takes are spotted per factor (about 10 s in all
 #: on the machine of the README's figures): 100 minutes of takes at 0.1 s steps.
 MAX_STEPS = 60_000
@@ -236,20 +239,29 @@ def fit_filler(
 def _run_labels(
     runs: Sequence[tuple[list[Detection], Sequence[Label]]], gap: float
 ) -> tuple[str, ...]:
-    """The labels whose detections score better joined where one follows another of the
-    label within ``gap`` seconds (per label: matched, detections and labels of it)."""
+    """The labels of runs of repetitions: those whose labelled spans the decoder cut into
+    pieces of their label back to back (within ``gap`` seconds) again and again (at least
+    :data:`RUN_SHARE` of their spans, and two), and whose detections score better joined
+    so (per label: matched, detections and labels of it). A chance split of one or two
+    spans does not make a run of a motion that a performer may well do twice in a row."""
     labels = sorted({lab.label for _, labs in runs for lab in labs})
     out = []
     for name in labels:
         plain = np.zeros(3, dtype=np.int64)
         joined = np.zeros(3, dtype=np.int64)
+        cut = spans = 0
         for dets, labs in runs:
             mine = [d for d in dets if d.label == name]
             truth = [lab for lab in labs if lab.label == name]
+            spans += len(truth)
+            for lab in truth:  # a span holding two pieces or more of its label
+                inside = [d for d in mine if lab.start <= 0.5 * (d.start + d.end) <= lab.end]
+                cut += len(inside) >= 2
             for counts, ds in ((plain, mine), (joined, join_runs(mine, gap))):
                 sc = event_scores(ds, truth, 0.5)
                 counts += (sc["n_matched"], sc["n_detections"], sc["n_labels"])
-        if prf(*joined.tolist())[2] > prf(*plain.tolist())[2]:
+        often = cut >= max(2, RUN_SHARE * spans)
+        if often and prf(*joined.tolist())[2] > prf(*plain.tolist())[2]:
             out.append(name)
     return tuple(out)
 

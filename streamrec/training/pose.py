@@ -46,8 +46,7 @@ POSE_DEFAULTS: dict[str, Any] = {
 #: 0.1 s): its stillness test sees velocities over 0.1 s, not 0.2 s (synthetic splits
 #: 0.899 -> 0.914). An option given at its default value counts as left: to keep the
 #: 0.1 s grid for a fast source, give ``fine_rate_hz`` above its rate.
-FINE_GRID: dict[str, float] = {"step_s": 0.05, "anchor_gap_s": 0.15, "confirm_s": 0.15,
-                                "tolerance_s": 0.1}  # fmt: skip
+FINE_GRID: dict[str, float] = {"step_s": 0.05, "anchor_gap_s": 0.15, "tolerance_s": 0.1}
 
 
 def rate_grid(pose: Mapping[str, Any], fps: float) -> tuple[dict[str, Any], str]:

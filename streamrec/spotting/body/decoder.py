@@ -14,9 +14,12 @@ be explained), with or without a pause between motions.
 Decisions, step by step: the best hypothesis (the least-cost cell, or the best complete
 path if that is less) traced back gives the segments that explain the stream so far.
 Its first undecided segment is *confirmed* once it has stood there, its label the same
-and its ends within ``tolerance`` steps, for ``confirm`` steps, and ended ``confirm``
-steps ago. Confirmed is final: the programme restarts at the segment's end and replays
-the steps since, so every later hypothesis agrees with it.
+and its ends within ``tolerance`` steps of where they were the step before, for
+``confirm`` steps (its end may still move on meanwhile, as alignments that stretch it
+into the next motion come and go: waiting for it to settle waited for the next motion's
+evidence, a second in a stream with no pause). Confirmed is final: the programme
+restarts at the segment's end and replays the steps since, so every later hypothesis
+agrees with it.
 """
 
 from __future__ import annotations
@@ -289,7 +292,7 @@ class SegmentDecoder:
         if not same:
             self._since = t
         self._first = first
-        return t - first[2] >= self.confirm and t - self._since >= self.confirm
+        return t - self._since >= self.confirm
 
     def _piece(self, seg: Segment) -> _Piece:
         """A decided segment, its cost taken before the programme restarts."""
