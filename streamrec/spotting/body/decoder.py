@@ -153,7 +153,8 @@ class SegmentDecoder:
         self._t = 0  # steps consumed
         self._c = 0  # the commit node: steps before it are decided
         # per node j >= c (index j - c): B, the best path's last segment's reference (-1:
-        # a filler step) and where it began; per step k >= c: its pose and filler cost
+        # filler) and where it began (for filler: where the run of filler began); per step
+        # k >= c: its pose and filler cost
         self._B: list[float] = [0.0]
         self._ref: list[int] = [-1]
         self._par: list[int] = [0]
@@ -231,7 +232,10 @@ class SegmentDecoder:
         self._B.append(float(o[0]))
         r = int(o[1])
         self._ref.append(r)
-        self._par.append(max(int(o[2]), self._c) if r >= 0 else t)
+        if r >= 0:
+            self._par.append(max(int(o[2]), self._c))
+        else:  # a filler step: back to where the filler began (a path walks runs at once)
+            self._par.append(self._par[k] if self._ref[k] < 0 else t)
 
     def _restart(self, c: int) -> None:
         """Decided up to node ``c``: the programme starts afresh there and replays the
@@ -270,6 +274,19 @@ class SegmentDecoder:
             j = p
         return segs[::-1]
 
+    def _first_of(self, node: int) -> Segment | None:
+        """The first segment of the best path to ``node`` after the commit node."""
+        first: Segment | None = None
+        c = self._c
+        ref, par = self._ref, self._par
+        j = node
+        while j > c:
+            p = par[j - c]
+            if ref[j - c] >= 0:
+                first = (ref[j - c], p, j - 1)
+            j = p
+        return first
+
     def _best_first(self) -> Segment | None:
         """The first segment of the best hypothesis's path: of the least-cost cell (a
         segment under way) where that is cheaper than the best complete path."""
@@ -277,8 +294,7 @@ class SegmentDecoder:
         node = self._t
         if o[3] + self.segment < self._B[-1]:
             node = int(o[4])
-        segs = self._path(node)
-        return segs[0] if segs else None
+        return self._first_of(node)
 
     def _stable(self, first: Segment, t: int) -> bool:
         prev = self._first
@@ -331,8 +347,8 @@ class SegmentDecoder:
             r = int(self._cdp.order[int(o[5])])
             if self._labels[r] == held.label and int(o[4]) <= near:
                 return True
-        segs = self._path(int(o[4]) if under_way else self._t)
-        return bool(segs) and self._labels[segs[0][0]] == held.label and segs[0][1] <= near
+        first = self._first_of(int(o[4]) if under_way else self._t)
+        return first is not None and self._labels[first[0]] == held.label and first[1] <= near
 
     def _emit(self, piece: _Piece, decided_at: float) -> list[Detection | Cancel]:
         det = Detection(
