@@ -9,7 +9,7 @@ from naive_onepass import best_segments, onepass_table
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection
-from streamrec.kernels.onepass import onepass_step
+from streamrec.kernels.onepass import decode_step, onepass_step
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.decoder import SegmentDecoder
 from streamrec.spotting.body.spotter import BodyReference
@@ -64,6 +64,28 @@ def test_onepass_kernel_matches_the_plain_table(seed: int) -> None:
             if c0 < np.inf:
                 assert c == pytest.approx(c0, rel=1e-9, abs=1e-9) and s == s0
     assert best_segments(choice) == best_segments(choice0)
+
+
+def test_the_fused_step_is_the_distances_then_the_step() -> None:
+    rng = np.random.default_rng(7)
+    refs = [rng.normal(size=(int(rng.integers(1, 9)), 4)) for _ in range(5)]
+    cdp = PoseCdp(refs)
+    shape = (len(cdp.counts), len(refs))
+    state = [np.full(shape, np.inf), np.zeros(shape, dtype=np.int64)]
+    fused = [np.full(shape, np.inf), np.zeros(shape, dtype=np.int64)]
+    du, du2 = np.zeros(cdp.n_states), np.zeros(cdp.n_states)
+    w = rng.uniform(0.5, 2.0, size=len(refs))
+    out, out2 = np.zeros(7), np.zeros(7)
+    b = b2 = 0.0
+    for t in range(40):
+        x = np.ascontiguousarray(rng.normal(size=4))
+        cdp.distances(x, du)
+        onepass_step(du, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, w, *state, b, t,
+                     0.7, 1.0, 0.1, 0.1, 2.0, np.zeros(5), np.zeros(5, np.int64), out)  # fmt: skip
+        decode_step(cdp.row_poses, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, w,
+                    *fused, x, du2, b2, t, 0.7, 1.0, 0.1, 0.1, 2.0, out2)  # fmt: skip
+        assert np.array_equal(out, out2) and np.array_equal(state[0], fused[0])
+        b, b2 = out[0], out2[0]
 
 
 # -- the decoder ------------------------------------------------------------------------

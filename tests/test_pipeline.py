@@ -786,3 +786,20 @@ def test_run_records_a_live_take_that_trains_later(data: Data, tmp_path: Path) -
     assert cli_main(["train", str(out), "-o", str(tmp_path / "m.npz")]) == 0
     with pytest.raises(ConfigError, match=r"must end in \.npz or \.csv"):
         parse_sink("record:take.txt")
+
+
+def test_no_segments_are_made_where_no_sink_wants_them(data: Data, tmp_path: Path) -> None:
+    """A pipeline whose sinks want motions only runs its recognizers without the symbol
+    chain: the same motions as with it, no segment made."""
+    from streamrec.live.sinks import JsonlSink
+
+    async def go(events: Any) -> tuple[PipelineStats, list[str]]:
+        path = tmp_path / f"events-{events}.jsonl"
+        sink = JsonlSink(path, events=events)
+        stats = await run_pipeline(data.model, ListSource(frames_of(data.take)), [sink])
+        return stats, path.read_text().splitlines()
+
+    some, lines = run(lambda: go(("motion",)))
+    every, _ = run(lambda: go(None))
+    assert some.segments == 0 and every.segments > 0
+    assert some.motions == every.motions > 0 and len(lines) == some.motions

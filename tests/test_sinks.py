@@ -339,3 +339,36 @@ def test_osc_sink_counts_the_errors_of_its_last_datagrams_at_close() -> None:
 
     stats = asyncio.run(main())
     assert stats.sent == 1 and stats.network_errors == 1 and stats.undelivered == 1
+
+
+@pytest.mark.parametrize("url", ["jsonl:{p}?events=motion", "jsonl:{p}?events=motion,cancel"])
+def test_every_sink_sends_the_kinds_asked_for(tmp_path: Path, url: str) -> None:
+    """``events=`` on a JSON lines sink (as on OSC, MQTT and NATS ones): the other kinds
+    are left out and counted; a dict event of another type always goes."""
+    from streamrec.live.urls import make_sink
+
+    path = tmp_path / "events.jsonl"
+    events: list[Any] = [DETECTION, SYMBOL, SEGMENT, STATUS]
+
+    async def main() -> Any:
+        sink = make_sink(url.format(p=path))
+        assert sink.wants("motion") and not sink.wants("segment")
+        async with sink:
+            for event in events:
+                await sink.send(event)
+        return sink.stats
+
+    stats = run(main)
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert [line["type"] for line in lines] == ["motion", STATUS["type"]]
+    assert stats.sent == 2 and stats.skipped == 2  # (the symbol and the segment)
+
+
+def test_bad_event_kinds_name_the_option() -> None:
+    from streamrec.live.urls import parse_sink
+
+    for url in ("jsonl:-?events=motions", "mqtt://127.0.0.1?events=", "nats://h/?events=x"):
+        with pytest.raises(ConfigError, match="events"):
+            parse_sink(url)
+    with pytest.raises(ConfigError, match="events must be some of"):
+        JsonlSink("-", events=("motion", "gesture"))

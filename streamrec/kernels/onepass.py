@@ -33,43 +33,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from streamrec.kernels.config import jit_noalloc
+from streamrec.kernels.config import jit_noalloc, jit_noalloc_inline
+from streamrec.kernels.pose_cdp import pose_distances_rows
 
 
-@jit_noalloc
-def onepass_step(
-    du: np.ndarray,
-    counts: np.ndarray,
-    offsets: np.ndarray,
-    rank: np.ndarray,
-    lengths: np.ndarray,
-    weights: np.ndarray,
-    G: np.ndarray,
-    S: np.ndarray,
-    b_prev: float,
-    t: int,
-    fill: float,
-    segment: float,
-    hold: float,
-    skip: float,
-    stretch: float,
-    exits: np.ndarray,
-    exit_starts: np.ndarray,
-    out: np.ndarray,
-) -> None:  # (out[5] is the least cell's column: order[out[5]] its reference)
-    """Step ``t`` (module docstring). ``du`` holds the local distances of row ``m`` at
-    ``offsets[m]`` (as :func:`~streamrec.kernels.pose_cdp.pose_distances_rows` writes
-    them); ``lengths[j]`` is the ``j``-th longest reference's length and ``weights[j]``
-    what its local distances are multiplied by, ``rank[r]`` the column of reference
-    ``r``. Writes, per reference in its own order (ties go to the
-    filler, then to the first reference), the cost of a segment of it ending
-    here (``exits``, ``inf``: none) and its start (``exit_starts``), and ``out`` =
-    ``(B[t+1], reference of the best exit (-1: the filler), its start, the least cell
-    cost, that cell's start, its reference, its state)`` (no finite cell: ``inf``,
-    ``t + 1``, -1, -1)."""
+@jit_noalloc_inline
+def _rows(du: np.ndarray, counts: np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
+          weights: np.ndarray, G: np.ndarray, S: np.ndarray, b_prev: float, t: int,
+          hold: float, skip: float, stretch: float) -> None:  # fmt: skip
+    """The cells' recurrence of step ``t``, in place (row by row, downwards)."""
     inf = np.inf
     nmax = counts.shape[0]
-    n_refs = G.shape[1]
     for m in range(nmax - 1, -1, -1):  # downwards: rows m-1, m-2 still hold step t-1
         c = counts[m]
         o = offsets[m]
@@ -101,40 +75,127 @@ def onepass_step(
                 best = inf
             g[j] = best + du[o + j] * weights[j]
             s[j] = start
-    b_new = b_prev + fill
-    best_ref = -1
-    best_start = t
-    for r in range(n_refs):
-        j = rank[r]
-        n = lengths[j]
-        cost = G[n - 1, j]
-        start = S[n - 1, j]
-        if cost < inf and t - start + 1 >= n / stretch:
-            cost += segment
-        else:
-            cost = inf
-        exits[r] = cost
-        exit_starts[r] = start
-        if cost < b_new:
-            b_new = cost
-            best_ref = r
-            best_start = start
-    least = inf
+
+
+@jit_noalloc_inline
+def _exit(G: np.ndarray, S: np.ndarray, lengths: np.ndarray, j: int, t: int, segment: float,
+          stretch: float) -> float:  # fmt: skip
+    """The cost of a segment of the ``j``-th longest reference ending at ``t`` (``inf``:
+    none: not at its last state, or shorter than ``1 / stretch`` of it)."""
+    n = lengths[j]
+    cost = G[n - 1, j]
+    if cost < np.inf and t - S[n - 1, j] + 1 >= n / stretch:
+        return cost + segment
+    return np.inf
+
+
+@jit_noalloc_inline
+def _least(G: np.ndarray, S: np.ndarray, counts: np.ndarray, t: int, out: np.ndarray) -> None:
+    """``out[3:7]``: the least cell's cost, start, column and row (``inf``, ``t + 1``, -1,
+    -1 where no cell is finite)."""
+    least = np.inf
     least_start = t + 1
     least_col = -1
     least_row = -1
-    for m in range(nmax):
-        c = counts[m]
-        for j in range(c):
+    for m in range(counts.shape[0]):
+        for j in range(counts[m]):
             if G[m, j] < least:
                 least = G[m, j]
                 least_start = S[m, j]
                 least_col = j
                 least_row = m
-    out[0] = b_new
-    out[1] = best_ref
-    out[2] = best_start
     out[3] = least
     out[4] = least_start
     out[5] = least_col
     out[6] = least_row
+
+
+@jit_noalloc
+def onepass_step(
+    du: np.ndarray,
+    counts: np.ndarray,
+    offsets: np.ndarray,
+    rank: np.ndarray,
+    lengths: np.ndarray,
+    weights: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    b_prev: float,
+    t: int,
+    fill: float,
+    segment: float,
+    hold: float,
+    skip: float,
+    stretch: float,
+    exits: np.ndarray,
+    exit_starts: np.ndarray,
+    out: np.ndarray,
+) -> None:  # (out[5] is the least cell's column: order[out[5]] its reference)
+    """Step ``t`` (module docstring). ``du`` holds the local distances of row ``m`` at
+    ``offsets[m]`` (as :func:`~streamrec.kernels.pose_cdp.pose_distances_rows` writes
+    them); ``lengths[j]`` is the ``j``-th longest reference's length and ``weights[j]``
+    what its local distances are multiplied by, ``rank[r]`` the column of reference
+    ``r``. Writes, per reference in its own order (ties go to the filler, then to the
+    first reference), the cost of a segment of it ending here (``exits``, ``inf``: none)
+    and its start (``exit_starts``), and ``out`` = ``(B[t+1], reference of the best exit
+    (-1: the filler), its start, the least cell cost, that cell's start, its column, its
+    row)`` (no finite cell: ``inf``, ``t + 1``, -1, -1)."""
+    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch)
+    b_new = b_prev + fill
+    best_ref = -1
+    best_start = t
+    for r in range(rank.shape[0]):
+        j = rank[r]
+        cost = _exit(G, S, lengths, j, t, segment, stretch)
+        exits[r] = cost
+        exit_starts[r] = S[lengths[j] - 1, j]
+        if cost < b_new:
+            b_new = cost
+            best_ref = r
+            best_start = exit_starts[r]
+    _least(G, S, counts, t, out)
+    out[0] = b_new
+    out[1] = best_ref
+    out[2] = best_start
+
+
+@jit_noalloc
+def decode_step(
+    poses_m: np.ndarray,
+    counts: np.ndarray,
+    offsets: np.ndarray,
+    rank: np.ndarray,
+    lengths: np.ndarray,
+    weights: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    x: np.ndarray,
+    du: np.ndarray,
+    b_prev: float,
+    t: int,
+    fill: float,
+    segment: float,
+    hold: float,
+    skip: float,
+    stretch: float,
+    out: np.ndarray,
+) -> None:
+    """:func:`onepass_step` of pose ``x`` in one call, as the decoder runs it: the local
+    distances to the references' states (``poses_m``, the pose CDP's row layout) into
+    ``du``, then the step, without the per-reference exits (the same ``out``)."""
+    pose_distances_rows(poses_m, counts, offsets, x, du)
+    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch)
+    b_new = b_prev + fill
+    best_ref = -1
+    best_start = t
+    for r in range(rank.shape[0]):
+        j = rank[r]
+        cost = _exit(G, S, lengths, j, t, segment, stretch)
+        if cost < b_new:
+            b_new = cost
+            best_ref = r
+            best_start = S[lengths[j] - 1, j]
+    _least(G, S, counts, t, out)
+    out[0] = b_new
+    out[1] = best_ref
+    out[2] = best_start

@@ -116,6 +116,14 @@ class Delivery:
             for observe in self.observers:
                 observe(status)
 
+    def wants(self, kind: str) -> bool:
+        """Whether some sink sends events of ``kind`` (a sink that does not say: yes)."""
+        for sink in self.sinks:
+            wants = getattr(sink, "wants", None)
+            if not callable(wants) or wants(kind):
+                return True
+        return False
+
     def reports(self) -> list[SinkReport]:
         """What became of each sink's events: the sends that raised, and what the sink
         counts itself (``stats``: sent, dropped, unacknowledged, network errors)."""

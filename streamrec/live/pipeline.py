@@ -142,6 +142,8 @@ class Pipeline(_Recognition, _Reporting):
         self._reported: dict[str, tuple[float, dict[str, float]]] = {}
         #: where the events go: the sinks (or, in a worker, the pipe to the parent)
         self._delivery = delivery if delivery is not None else Delivery(sinks, self.stats)
+        if "symbols" not in options:  # (segments only where some sink wants them)
+            options["symbols"] = self._delivery.wants("segment")
         self._on_stats = on_stats
         self._resume: dict[str, SessionStats] = dict(resume or {})
         self._lock = asyncio.Lock()  # one of recognize / idle flush touches sessions at a time

@@ -17,7 +17,8 @@ from streamrec.limits import MAX_PAYLOAD_BYTES
 from streamrec.live.codecs.osc import DEFAULT_SESSION, LAYOUTS, check_address, check_session
 from streamrec.live.fleet import group_problem
 from streamrec.live.sessions import SESSION_RULE
-from streamrec.live.sinks.osc import DEFAULT_EVENTS, EVENT_KINDS
+from streamrec.live.sinks.base import EVENT_KINDS
+from streamrec.live.sinks.osc import DEFAULT_EVENTS
 from streamrec.recording import UNIT_SCALE
 
 _FLAG = ("0", "1")
@@ -69,7 +70,7 @@ def _osc_prefix(value: str) -> str | None:
     return None if value == "" else _address(value)
 
 
-def _osc_events(value: str) -> str | None:
+def _events(value: str) -> str | None:
     kinds = value.split(",")
     if not value or not set(kinds) <= set(EVENT_KINDS):
         return f"a comma-separated list of {', '.join(EVENT_KINDS)}"
@@ -150,9 +151,9 @@ _SOURCE_DEFAULTS = {
     "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
 }
 _SINK_OPTIONS: dict[str, dict[str, Check]] = {
-    "osc": {"prefix": _osc_prefix, "events": _osc_events, "layout": ("compact", "full")},
-    "mqtt": {"prefix": _mqtt_prefix},
-    "jsonl": {"append": _FLAG},
+    "osc": {"prefix": _osc_prefix, "events": _events, "layout": ("compact", "full")},
+    "mqtt": {"prefix": _mqtt_prefix, "events": _events},
+    "jsonl": {"append": _FLAG, "events": _events},
     "record": {},
 }
 _SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
@@ -168,7 +169,7 @@ _SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
 _SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
 _SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
                             "max_payload": str(MAX_PAYLOAD_BYTES)}  # fmt: skip
-_SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds}
+_SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds, "events": _events}
 _SINK_DEFAULTS["nats"] = {"prefix": "streamrec"}
 _SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
 

@@ -29,6 +29,9 @@ Sinks (events out)::
     jsonl:-              JSON lines on stdout           jsonl:PATH[?append=1]
     osc://HOST:PORT[?prefix=/ADDRESS][&events=motion,candidate,cancel,segment][&layout=compact|full]
     mqtt://HOST[:PORT][?prefix=streamrec]
+    (every sink also [?events=KIND,...]: the kinds it sends, of motion, segment, candidate,
+    cancel; default every kind, for osc motion,candidate,cancel. Segments are made only
+    where some sink wants them: without, the recognizers skip the symbol chain)
     record:PATH.npz|PATH.csv   the frames as received (streamrec.live.sinks.record), not events
     mqtts://[USER@]HOST[:8883][?ca=FILE][&cert=FILE&key=FILE][&prefix=...]
 
@@ -210,8 +213,11 @@ def make_sink(
         if markers is None or fps is None:
             raise ConfigError(f"sink URL {spec.url!r}: a record sink needs the model's markers")
         return RecordSink(spec.path, markers, fps)
+    events = tuple(o["events"].split(",")) if "events" in o else None
     if spec.scheme == "jsonl":
-        return SessionJsonlSink(spec.path, append=o["append"] == "1", symbol_names=symbol_names)
+        return SessionJsonlSink(
+            spec.path, append=o["append"] == "1", symbol_names=symbol_names, events=events
+        )
     if spec.scheme == "osc":
         return SessionOscSink(
             spec.host,
@@ -231,6 +237,7 @@ def make_sink(
             o["prefix"],
             symbol_names=symbol_names,
             connect_timeout=float(o.get("connect_timeout", 30.0)),
+            events=events,
         )
     from streamrec.live.sinks.mqtt import MqttSink
 
@@ -242,6 +249,7 @@ def make_sink(
             symbol_names=symbol_names,
             security=spec.security,
             connect_timeout=float(o.get("connect_timeout", 30.0)),
+            events=events,
         )
     except StreamrecError as exc:
         raise type(exc)(f"sink {spec.url!r}: {exc}") from exc

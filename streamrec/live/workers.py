@@ -530,13 +530,18 @@ async def run_workers(
     if not (isinstance(status_interval, int | float) and status_interval > 0):
         raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
     port = spec.port or (free_udp_port(spec.host) if spec.scheme == "osc" else 0)
+    pipeline_options = dict(pipeline_options or {})
+    recognizing = dict(pipeline_options.get("recognizer_options") or {})
+    # (the workers' recognizers make segments only where some sink of this process wants them)
+    recognizing.setdefault("symbols", Delivery(sinks, PipelineStats()).wants("segment"))
+    pipeline_options["recognizer_options"] = recognizing
     worker = _WorkerSpec(
         index=0,
         workers=n,
         model=model_path,
         source=dataclasses.replace(spec, port=port),
         source_options=source_options or {},
-        pipeline_options=pipeline_options or {},
+        pipeline_options=pipeline_options,
         status_interval=float(status_interval),
         log_level=logging.getLogger().getEffectiveLevel(),
     )

@@ -7,15 +7,15 @@ already the JSON object (it must have a ``"type"``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from streamrec.errors import InputError, StreamrecError
-from streamrec.events import Detection, Symbol
+from streamrec.errors import ConfigError, InputError, StreamrecError
+from streamrec.events import Cancel, Candidate, Detection, Symbol
 from streamrec.live.lifecycle import Lifecycle
 
-__all__ = ["Event", "Sink", "SinkStats", "event_json"]
+__all__ = ["EVENT_KINDS", "Event", "Sink", "SinkStats", "check_events", "event_json", "kind_of"]
 
 Event = Detection | Symbol | Mapping[str, Any]
 
@@ -48,6 +48,34 @@ class SinkStats:
         return asdict(self)
 
 
+#: The kinds of event a recognizer emits, as ``events=`` names them.
+EVENT_KINDS = ("motion", "segment", "candidate", "cancel")
+
+
+def check_events(events: object, what: str = "sink") -> frozenset[str] | None:
+    """The event kinds a sink is told to send (``None``: every kind), checked."""
+    if events is None:
+        return None
+    kinds = frozenset(events) if isinstance(events, Collection) and not isinstance(
+        events, str) else None  # fmt: skip
+    if not kinds or not kinds <= set(EVENT_KINDS):
+        raise ConfigError(f"{what} events must be some of {EVENT_KINDS}, got {events!r}")
+    return kinds
+
+
+def kind_of(event: object) -> str:
+    """``"motion"``, ``"segment"``, ``"candidate"``, ``"cancel"`` or a dict event's type."""
+    if isinstance(event, Detection):
+        return "motion"
+    if isinstance(event, Symbol):
+        return "segment"
+    if isinstance(event, Candidate):
+        return "candidate"
+    if isinstance(event, Cancel):
+        return "cancel"
+    return str(event_json(event)["type"])
+
+
 def event_json(event: object, names: dict[int, str] | None = None) -> dict[str, Any]:
     """The JSON object of ``event`` (``names`` maps symbol indices to names for Symbols)."""
     if isinstance(event, Symbol):
@@ -72,12 +100,34 @@ class Sink(Lifecycle):
 
     ``send`` opens the sink on first use if ``async with`` / :meth:`open` was not used;
     sending after :meth:`aclose` raises :class:`~streamrec.errors.StreamrecError`.
+    ``events``: the kinds of event to send (:data:`EVENT_KINDS`; ``None``: every kind);
+    an event of another kind is left out and counted in ``stats.skipped`` (a dict event
+    of a kind not among them always goes).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, events: Collection[str] | None = None) -> None:
         self._stats = SinkStats()
         self._opened = False
         self._closed = False
+        self.events = check_events(events, type(self).__name__)
+
+    def wants(self, kind: str) -> bool:
+        """Whether events of ``kind`` are sent (the pipeline makes no segments that no
+        sink wants)."""
+        return self.events is None or kind in self.events
+
+    def _left_out(self, event: object) -> bool:
+        """Whether ``event`` is of a kind this sink is not to send (then counted)."""
+        if self.events is None:
+            return False
+        try:
+            kind = kind_of(event)
+        except InputError:  # (not an event: sending it fails, and is counted there)
+            return False
+        if kind in self.events or kind not in EVENT_KINDS:
+            return False
+        self._stats.skipped += 1
+        return True
 
     @property
     def stats(self) -> SinkStats:
@@ -99,6 +149,8 @@ class Sink(Lifecycle):
         that has no use for the session ignores it)."""
         if self._closed:
             raise StreamrecError(f"{type(self).__name__}: closed; send() after aclose()")
+        if self._left_out(event):
+            return
         if not self._opened:
             await self.open()
         try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -19,7 +20,8 @@ class JsonlSink(Sink):
 
     Each line is flushed as it is written, so a reader (``tail -f``, a pipe) sees events
     as they are decided. The file is truncated on open unless ``append``; stdout is
-    flushed but not closed. ``symbol_names`` names the symbols of Symbol events.
+    flushed but not closed. ``symbol_names`` names the symbols of Symbol events;
+    ``events`` the kinds to write (default: every kind).
     """
 
     def __init__(
@@ -28,8 +30,9 @@ class JsonlSink(Sink):
         *,
         append: bool = False,
         symbol_names: dict[int, str] | None = None,
+        events: Collection[str] | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(events)
         self.path = path
         self.append = append
         self.symbol_names = symbol_names

@@ -36,6 +36,7 @@ import os
 import secrets
 import time
 from collections import deque
+from collections.abc import Collection
 from typing import Any
 
 import aiomqtt
@@ -122,8 +123,9 @@ class MqttSink(Sink):
         close_timeout: float = 5.0,
         security: MqttSecurity | None = None,
         connect_timeout: float | None = 30.0,
+        events: Collection[str] | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(events)
         self.host = host
         self.port = port
         self.client_id = client_id
@@ -206,6 +208,8 @@ class MqttSink(Sink):
         if self.closed:
             raise StreamrecError("MqttSink: closed; send() after aclose()")
         self._raise_failure()
+        if self._left_out(event):
+            return
         try:
             obj = event_json(event, self.symbol_names)
             topic = self.topic(str(obj.get("type")), session)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import Any
 
 from streamrec.errors import ConfigError, InputError, SinkError, StreamrecError
@@ -33,8 +33,9 @@ class NatsSink(Sink):
         *,
         symbol_names: dict[int, str] | None = None,
         connect_timeout: float = 30.0,
+        events: Collection[str] | None = None,
     ) -> None:
-        super().__init__()
+        super().__init__(events)
         if not prefix or any(not t or t in ("*", ">") for t in prefix.split(".")):
             raise ConfigError(f"NATS subject prefix {prefix!r}: dot-separated, no wildcards")
         self.servers = list(servers)
@@ -49,6 +50,8 @@ class NatsSink(Sink):
     async def send(self, event: Event, session: str = "default") -> None:
         if self.closed:
             raise StreamrecError("NatsSink: closed; send() after aclose()")
+        if self._left_out(event):
+            return
         try:
             obj = {**event_json(event, self.symbol_names), "session": session}
             payload = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()

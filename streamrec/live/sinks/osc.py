@@ -42,7 +42,7 @@ from streamrec.errors import ConfigError, InputError, SinkError
 from streamrec.events import Cancel, Candidate, Detection, Symbol
 from streamrec.live.codecs.osc import DEFAULT_SESSION, check_address, check_session
 from streamrec.live.logs import RateLimitedLog
-from streamrec.live.sinks.base import Event, Sink, SinkStats, event_json
+from streamrec.live.sinks.base import Event, Sink, SinkStats, check_events, event_json
 
 __all__ = [
     "DEFAULT_EVENTS",
@@ -153,7 +153,6 @@ def _build(address: str, args: list[tuple[Any, str]]) -> bytes:
 
 #: The kinds of event an OSC sink sends by default.
 DEFAULT_EVENTS = ("motion", "candidate", "cancel")
-EVENT_KINDS = ("motion", "segment", "candidate", "cancel")
 LAYOUTS = ("compact", "full")
 
 
@@ -161,9 +160,9 @@ def check_osc_events(events: object, layout: object) -> frozenset[str]:
     """The event kinds to send, checked (with the layout)."""
     if layout not in LAYOUTS:
         raise ConfigError(f"OSC sink layout must be one of {LAYOUTS}, got {layout!r}")
-    kinds = frozenset(events) if isinstance(events, list | tuple | set | frozenset) else None
-    if not kinds or not kinds <= set(EVENT_KINDS):
-        raise ConfigError(f"OSC sink events must be some of {EVENT_KINDS}, got {events!r}")
+    kinds = check_events(events, "OSC sink")
+    if kinds is None:
+        raise ConfigError("OSC sink events must be some of the event kinds, got None")
     return kinds
 
 
@@ -204,26 +203,6 @@ def osc_message(
     if layout == "full":
         return full_message(event, prefix, names, ids)
     return event_message(event, prefix, names)
-
-
-def left_out(event: Event, events: frozenset[str]) -> bool:
-    """Whether an OSC sink told to send ``events`` leaves ``event`` out (a kind it knows
-    and was not asked for; other dict events always go, as ``/streamrec/event``)."""
-    kind = kind_of(event)
-    return kind not in events and kind in EVENT_KINDS
-
-
-def kind_of(event: Event) -> str:
-    if isinstance(event, Detection):
-        return "motion"
-    if isinstance(event, Symbol):
-        return "segment"
-    if isinstance(event, Candidate):
-        return "candidate"
-    if isinstance(event, Cancel):
-        return "cancel"
-    obj = event_json(event)
-    return str(obj["type"])
 
 
 def event_message(event: Event, prefix: str = "", names: dict[int, str] | None = None) -> bytes:
@@ -281,10 +260,9 @@ class _UdpSink(Sink):
         events: tuple[str, ...] | frozenset[str],
         label_ids: Mapping[str, int] | None,
     ) -> None:
-        super().__init__()
+        super().__init__(check_osc_events(events, layout))
         if not isinstance(port, int) or not 0 < port < 65536:
             raise ConfigError(f"port must be an integer in 1..65535, got {port!r}")
-        self.events = check_osc_events(events, layout)
         self.layout = layout
         self.label_ids = dict(label_ids or {})
         self.host = host
@@ -301,12 +279,6 @@ class _UdpSink(Sink):
     def stats(self) -> SinkStats:
         self._stats.network_errors = self._sender.errors
         return self._stats
-
-    async def send(self, event: Event, session: str = DEFAULT_SESSION) -> None:
-        if not self.closed and left_out(event, self.events):
-            self._stats.skipped += 1
-            return
-        await super().send(event, session)
 
     async def _open(self) -> None:
         await self._sender.open()

@@ -237,6 +237,11 @@ class PoseCdp(_ColumnsCdp):
         return cdp
 
     @property
+    def row_poses(self) -> np.ndarray:
+        """The references' states in the row layout, ``(D, Nmax, R)`` (read only)."""
+        return self._poses_m
+
+    @property
     def row_lengths(self) -> np.ndarray:
         """The references' lengths in the row layout's column order (longest first)."""
         return self._row_lengths

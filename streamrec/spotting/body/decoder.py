@@ -31,7 +31,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection
-from streamrec.kernels.onepass import onepass_step
+from streamrec.kernels.onepass import decode_step
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference
 
@@ -147,8 +147,6 @@ class SegmentDecoder:
         self._G = np.full((self._rows, n_refs), np.inf)
         self._S = np.zeros((self._rows, n_refs), dtype=np.int64)
         self._du = np.zeros(cdp.n_states)
-        self._exits = np.full(n_refs, np.inf)
-        self._exit_starts = np.zeros(n_refs, dtype=np.int64)
         self._out = np.zeros(7)
         self._t = 0  # steps consumed
         self._c = 0  # the commit node: steps before it are decided
@@ -223,12 +221,11 @@ class SegmentDecoder:
         """Step ``t`` of the programme (its pose and filler cost are kept already)."""
         cdp = self._cdp
         k = t - self._c
-        cdp.distances(self._xs[k], self._du)
         o = self._out
-        onepass_step(self._du, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths,
-                     self._weights, self._G, self._S, self._B[k], t, self._fill[k],
-                     self.segment, self.hold, self.skip, self.stretch, self._exits,
-                     self._exit_starts, o)  # fmt: skip
+        decode_step(cdp.row_poses, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths,
+                    self._weights, self._G, self._S, self._xs[k], self._du, self._B[k], t,
+                    self._fill[k], self.segment, self.hold, self.skip, self.stretch,
+                    o)  # fmt: skip
         self._B.append(float(o[0]))
         r = int(o[1])
         self._ref.append(r)
