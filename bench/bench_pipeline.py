@@ -224,6 +224,10 @@ def self_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+#: The kinds of event the loads' sinks send (``--events``; None: every kind).
+EVENTS: tuple[str, ...] | None = None
+
+
 async def load_workers(
     workers: int, model: Model, folder: Path, sessions: int, hz: float, seconds: float
 ) -> dict[str, Any]:
@@ -235,7 +239,7 @@ async def load_workers(
     model.save(path)
     stop = asyncio.Event()
     ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-    sink = SessionJsonlSink(os.devnull)
+    sink = SessionJsonlSink(os.devnull, events=EVENTS)
     task = asyncio.create_task(run_workers(
         workers, str(path), "osc://127.0.0.1:0?layout=flat", [sink], stop,
         on_ready=ready.set_result,
@@ -331,7 +335,7 @@ async def load(
                 __file__, transport, target, str(folder), str(sessions), str(hz), str(seconds)
             )
             stop = asyncio.Event()
-            sink = SessionJsonlSink(os.devnull)
+            sink = SessionJsonlSink(os.devnull, events=EVENTS)
             cpu0, wall0 = self_cpu(), time.perf_counter()
             broker_cpu0 = proc_cpu(broker.pid) if broker else None
             pipeline = asyncio.create_task(
@@ -410,9 +414,10 @@ def offline_cost(
     """µs per ``Recognizer.update`` call on the very frames the load sends, in its order
     (one recognizer per performer, frames round-robin), without any pipeline."""
     streams = _streams(folder, sessions, hz, seconds)
-    warm = Recognizer(model)
+    symbols = EVENTS is None or "segment" in EVENTS  # (as the pipeline runs them)
+    warm = Recognizer(model, symbols=symbols)
     warm.update_block(streams[0][2][:50], np.asarray(streams[0][1][:50]))  # (numba)
-    recognizers = [Recognizer(model) for _ in streams]
+    recognizers = [Recognizer(model, symbols=symbols) for _ in streams]
     n = len(streams[0][1])
     cost = np.empty((n, len(streams)))
     for k in range(n):
@@ -497,7 +502,15 @@ def main() -> None:
         default=0,
         help="also the OSC load into N worker processes (run --workers N)",
     )
+    parser.add_argument(
+        "--events",
+        metavar="KINDS",
+        help="the kinds of event the sinks send (e.g. motion,candidate,cancel; default every "
+        "kind): without segment, the recognizers skip the symbol chain, as run does",
+    )
     args = parser.parse_args()
+    global EVENTS
+    EVENTS = tuple(args.events.split(",")) if args.events else None
     exercises = args.exercises.split(",") if args.exercises else None
     results: dict[str, Any] = {"cpus": os.cpu_count()}
     with tempfile.TemporaryDirectory(prefix="bench-pipeline-") as tmp:

@@ -136,8 +136,9 @@ class _Recognition:
 
     def _check(self, last_time: float, frame: Frame) -> str | None:
         """Why ``frame`` cannot go to the session's recognizer (whose last frame was at
-        ``last_time``), or None. Checked here so that a bad frame never reaches (and
-        half-updates) the recognizer's state, nor makes a session."""
+        ``last_time``), or None; all but the coordinates (:meth:`_checked`). Checked here
+        so that a bad frame never reaches (and half-updates) the recognizer's state, nor
+        makes a session."""
         pos = frame.positions
         if not isinstance(pos, np.ndarray) or pos.shape != (self._n_markers, 3):
             shape = getattr(pos, "shape", type(pos).__name__)
@@ -147,9 +148,36 @@ class _Recognition:
         late = frame.time <= last_time
         if late and not is_new_take(last_time, frame.time, self.max_gap, self.back_gap):
             return f"time {frame.time:.6f} s does not increase (last {last_time:.6f} s)"
-        if (np.abs(pos) > MAX_COORDINATE_M).any():  # (NaN compares False: missing is fine)
-            return f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
         return None
+
+    def _checked(
+        self, known: _Session | None, name: str, frames: list[Frame]
+    ) -> tuple[list[Frame], np.ndarray | None, float]:
+        """The frames of session ``name`` its recognizer can take (the others counted and
+        logged), their positions as one block, and the last one's time. The coordinates
+        of the whole group are checked at once, where a recognizer takes them."""
+        last = -math.inf if known is None else known.last_time
+        good: list[Frame] = []
+        for frame in frames:
+            why = self._check(last, frame)
+            if why is None:
+                good.append(frame)
+                last = frame.time
+            else:
+                self._reject(known, name, (frame,), why)
+        if not good:
+            return good, None, last
+        block = good[0].positions[None] if len(good) == 1 else np.stack([f.positions for f in good])
+        far = np.abs(block) > MAX_COORDINATE_M  # (NaN compares False: missing is fine)
+        if far.any():
+            bad = far.reshape(len(good), -1).any(axis=1)
+            why = f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
+            for frame in (f for f, b in zip(good, bad.tolist(), strict=True) if b):
+                self._reject(known, name, (frame,), why)
+            good = [f for f, b in zip(good, bad.tolist(), strict=True) if not b]
+            block = block[~bad]
+            last = good[-1].time if good else (-math.inf if known is None else known.last_time)
+        return good, block, last
 
     def _reject(self, s: _Session | None, session: str, frames: Sequence[Frame], why: str) -> None:
         if s is not None:
@@ -260,16 +288,8 @@ class _Recognition:
         items: list[_Item] = []
         for name, frames in groups.items():
             known = self._live.get(name)
-            last = -math.inf if known is None else known.last_time
-            good: list[Frame] = []
-            for frame in frames:
-                why = self._check(last, frame)
-                if why is None:
-                    good.append(frame)
-                    last = frame.time
-                else:
-                    self._reject(known, name, (frame,), why)
-            if not good:  # (frames that cannot be taken make no session, evict none)
+            good, block, last = self._checked(known, name, frames)
+            if not good or block is None:  # (frames that cannot be taken make no session)
                 continue
             if self._resume:
                 self._resumed(name, good[0])
@@ -284,11 +304,8 @@ class _Recognition:
                 if len(good) == 1:
                     events = rec.update(good[0].positions, good[0].time, checked=True)
                 else:
-                    events = rec.update_block(
-                        np.stack([f.positions for f in good]),
-                        np.array([f.time for f in good], dtype=np.float64),
-                        checked=True,
-                    )
+                    stamps = np.array([f.time for f in good], dtype=np.float64)
+                    events = rec.update_block(block, stamps, checked=True)
             except InputError as exc:
                 self._reject(s, name, good, str(exc))
                 continue
@@ -316,10 +333,7 @@ class _Recognition:
                 await self._emit(items)
                 items = []
             done = time.perf_counter()
-            hist = self.stats.latency
-            for frame in good:
-                if frame.received > 0:
-                    hist.add(done - frame.received)
+            self.stats.latency.add_many([done - f.received for f in good if f.received > 0])
         if items:  # (an eviction's flushed events, where the session's frames were refused)
             await self._emit(items)
 

@@ -9,6 +9,8 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from streamrec.errors import ConfigError
 from streamrec.events import Detection
 from streamrec.live.sources.stats import SourceStats
@@ -51,6 +53,25 @@ class LatencyHistogram:
         out._counts = list(self._counts)
         out.count, out.max = self.count, self.max
         return out
+
+    def add_many(self, seconds: Sequence[float]) -> None:
+        """:meth:`add` each of ``seconds`` (the frames of one block, in one go)."""
+        if len(seconds) < 4:
+            for v in seconds:
+                self.add(v)
+            return
+        x = np.asarray(seconds, dtype=np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            i = np.where(
+                x <= self.LOW, 0, (np.log(x / self.LOW) * self._scale).astype(np.int64) + 1
+            )
+        np.minimum(i, self.BINS - 1, out=i)
+        for k, n in zip(*np.unique(i, return_counts=True), strict=True):
+            self._counts[int(k)] += int(n)
+        self.count += len(x)
+        top = float(x.max())
+        if top > self.max:
+            self.max = top
 
     def merge(self, other: LatencyHistogram) -> None:
         """Add ``other``'s latencies (another worker's) to these."""

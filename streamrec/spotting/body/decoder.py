@@ -37,6 +37,19 @@ from streamrec.spotting.body.spotter import BodyReference
 
 __all__ = ["SegmentDecoder"]
 
+_SCRATCH: dict[int, np.ndarray] = {}
+
+
+def _scratch(n: int) -> np.ndarray:
+    """A buffer of ``n`` local distances that every decoder of this process shares: each
+    step writes it and reads it at once, so the many sessions of a pipeline do not each
+    keep (and push through the caches) their own."""
+    buf = _SCRATCH.get(n)
+    if buf is None:
+        buf = _SCRATCH[n] = np.zeros(n)
+    return buf
+
+
 #: One segment of a path: (reference, first step, last step).
 Segment = tuple[int, int, int]
 
@@ -146,7 +159,7 @@ class SegmentDecoder:
         self.origin = float(origin)
         self._G = np.full((self._rows, n_refs), np.inf)
         self._S = np.zeros((self._rows, n_refs), dtype=np.int64)
-        self._du = np.zeros(cdp.n_states)
+        self._du = _scratch(cdp.n_states)  # (one per process: read at once, never kept)
         self._out = np.zeros(7)
         self._t = 0  # steps consumed
         self._c = 0  # the commit node: steps before it are decided
