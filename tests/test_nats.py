@@ -161,7 +161,7 @@ def test_workers_on_a_nats_source_take_a_partition_each(
     async def feed(_: int) -> None:
         await publish(nats_server, rec, NAMES)
 
-    url = f"nats://{nats_server.url}/test.*.frame"
+    url = f"nats://{nats_server.url}/test.*.frame?queue=65536"  # (holds every frame)
     stats, sink = run_fleet(2, str(data.model_path), url, feed)
     assert_each_session_as_one(stats, sink, data, rec, NAMES, f32(rec))
 
@@ -208,6 +208,8 @@ def test_three_workers_on_a_three_node_cluster_give_one_process_events(
         await asyncio.sleep(0.5)  # the workers' subscriptions reach every node
         await publish(nats_cluster[0], rec, names)
 
-    url = f"nats://{','.join(s.url for s in nats_cluster)}/test.*.frame"
+    # (published as fast as it goes: a queue that holds every frame, so that a slow or
+    # busy machine delays the workers but never makes them drop)
+    url = f"nats://{','.join(s.url for s in nats_cluster)}/test.*.frame?queue=65536"
     stats, sink = run_fleet(3, str(data.model_path), url, feed, settle=2.0, timeout=300)
     assert_each_session_as_one(stats, sink, data, rec, names, f32(rec))
