@@ -9,6 +9,9 @@ a. ``recognize(model, positions, times)`` throughput in frames/s: the least time
    ``--repeats`` runs (and their median) (target: >= 120,000 frames/s on one core);
 b. the per-frame cost of the incremental ``Recognizer.update`` (one frame per call):
    median and p99 microseconds, of the better of two passes (target: median <= 20 µs);
+   then, for every method (``--methods``, default pose, body, parts), the batch cost per
+   frame (one ``recognize`` call) beside the frame-by-frame mean and p99 in the same run,
+   and their ratios (issue 28's targets: mean within 2x, p99 within 5x of the batch);
 c. symbol nearest-neighbour search on the test stream's segments: total time of
    ``Codebook.symbolize(..., exact_search="pruned")`` (lower bounds + early abandoning in
    ``SegmentIndex.nearest``) against ``exact_search="brute"`` on the same segments, in
@@ -42,7 +45,7 @@ from streamrec.recording import Recording  # noqa: E402
 from streamrec.stages import symbolizer  # noqa: E402
 from streamrec.stages.distance import SegmentIndex  # noqa: E402
 from streamrec.synth import synthesize_session  # noqa: E402
-from streamrec.training.trainer import part_segments, train  # noqa: E402
+from streamrec.training.trainer import TrainOptions, part_segments, train  # noqa: E402
 
 TARGET_FPS = 120_000
 TARGET_UPDATE_US = 20.0
@@ -87,8 +90,8 @@ def bench_recognize(model: Model, rec: Recording, repeats: int) -> tuple[float, 
     return min(runs), statistics.median(runs), n_events
 
 
-def bench_update(model: Model, rec: Recording) -> np.ndarray:
-    r = Recognizer(model)
+def bench_update(model: Model, rec: Recording, method: str | None = None) -> np.ndarray:
+    r = Recognizer(model, method=method)
     pos, times = rec.positions, rec.times.tolist()
     cost = np.empty(rec.n_frames, np.int64)
     clock = time.perf_counter_ns
@@ -99,6 +102,28 @@ def bench_update(model: Model, rec: Recording) -> np.ndarray:
         cost[i] = clock() - t0
     r.flush()
     return cost / 1000.0
+
+
+def bench_methods(model: Model, rec: Recording, methods: list[str], repeats: int) -> None:
+    """Batch against frame by frame, per method, side by side in one run."""
+    print("   method | batch µs/frame | frame by frame mean / p50 / p99 µs | mean / p99 ratio")
+    for method in methods:
+        recognize(model, rec.positions[:2400], rec.times[:2400], method=method)  # warm-up
+        batch = math.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            recognize(model, rec.positions, rec.times, method=method)
+            batch = min(batch, time.perf_counter() - t0)
+        per = 1e6 * batch / rec.n_frames
+        cost = min(
+            (bench_update(model, rec, method) for _ in range(2)), key=lambda c: float(c.mean())
+        )
+        mean, p50, p99 = float(cost.mean()), float(np.median(cost)), float(np.percentile(cost, 99))
+        ok = mean <= 2 * per and p99 <= 5 * per
+        print(
+            f"   {method:6s} | {per:14.1f} | {mean:8.1f} / {p50:6.1f} / {p99:7.1f}"
+            f"{'':11s} | {mean / per:4.1f}x / {p99 / per:5.1f}x  {verdict(ok)}"
+        )
 
 
 def _queries(model: Model, segs: list[Any]) -> list[tuple[SegmentIndex, np.ndarray]]:
@@ -164,10 +189,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train", type=int, default=3, help="training sessions, seeds 0..N-1")
     ap.add_argument("--seconds", type=float, default=120.0, help="test stream length (s)")
     ap.add_argument("--repeats", type=int, default=5, help="repeats of the one-call timing")
+    ap.add_argument(
+        "--methods", default="pose,body,parts", help="methods compared batch vs frame by frame"
+    )
     args = ap.parse_args(argv)
+    methods = [m for m in args.methods.split(",") if m]
 
     t0 = time.perf_counter()
-    model = train([synthesize_session(s, fps=120.0) for s in range(args.train)])
+    opts = TrainOptions(methods=tuple(methods))
+    model = train([synthesize_session(s, fps=120.0) for s in range(args.train)], opts)
     t_train = time.perf_counter() - t0
     rec, seeds = test_stream(args.seconds)
     which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]} concatenated"
@@ -203,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         f"({1e6 / cost.mean():,.0f} frames/s); target median <= {TARGET_UPDATE_US:g} µs: "
         f"{verdict(med <= TARGET_UPDATE_US)}"
     )
+
+    bench_methods(model, rec, methods, args.repeats)
 
     # c. nearest-neighbour search
     nn = bench_nn(model, rec, args.repeats)
