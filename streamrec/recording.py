@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from streamrec.errors import RecordingError
+from streamrec.marker_names import MarkerIndex
 
 #: Units a recording may have been read from, and their factor to metres.
 UNIT_SCALE: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -38,7 +39,7 @@ class Recording:
     fps: float
     units: str = "m"
     name: str = ""
-    _index: dict[str, int] = field(init=False, repr=False, compare=False)
+    _index: MarkerIndex = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         where = f"recording {self.name!r}" if self.name else "recording"
@@ -79,7 +80,7 @@ class Recording:
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "markers", markers)
         object.__setattr__(self, "fps", float(self.fps))
-        object.__setattr__(self, "_index", {m: i for i, m in enumerate(markers)})
+        object.__setattr__(self, "_index", MarkerIndex(markers))
 
     @property
     def n_frames(self) -> int:
@@ -95,16 +96,28 @@ class Recording:
         return float(self.times[-1] - self.times[0]) if self.n_frames else 0.0
 
     def marker_index(self, name: str) -> int:
-        """Column of marker ``name``; the error lists the markers there are."""
-        try:
-            return self._index[name]
-        except KeyError:
+        """Column of marker ``name`` (or of the one marker with its name under another
+        subject prefix, :mod:`~streamrec.marker_names`); the error lists the markers there
+        are."""
+        i = self._index.get(name)
+        if i is None:
             raise RecordingError(
-                f"recording {self.name!r} has no marker {name!r}; it has {list(self.markers)}"
-            ) from None
+                f"recording {self.name!r} has no marker {self._index.why_missing([name])}; it "
+                f"has {list(self.markers)}"
+            )
+        return i
+
+    def missing(self, names: Sequence[str]) -> list[str]:
+        """Those of the markers ``names`` the recording does not have."""
+        return self._index.missing(names)
+
+    def why_missing(self, names: Sequence[str]) -> str:
+        """The markers of ``names`` it lacks, for an error message."""
+        return self._index.why_missing(names)
 
     def select(self, names: Sequence[str]) -> Recording:
-        """A recording with only the markers ``names``, in that order."""
+        """A recording with only the markers ``names``, in that order and by those names
+        (a marker found under another subject prefix takes the name asked for)."""
         cols = [self.marker_index(n) for n in names]
         return Recording(
             self.positions[:, cols, :], self.times, tuple(names), self.fps, self.units, self.name

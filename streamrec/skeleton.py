@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from streamrec.errors import ConfigError
+from streamrec.marker_names import marker_key
 
 __all__ = [
     "CANONICAL",
@@ -57,11 +58,6 @@ REQUIRED: tuple[str, ...] = (
     "l_knee", "r_knee", "l_ankle", "r_ankle",
 )  # fmt: skip
 _UP = ("x", "y", "z", "-x", "-y", "-z")
-
-
-def _key(name: str) -> str:
-    """How marker names are compared: without a ``Subject:`` prefix, without case."""
-    return name.rpartition(":")[2].casefold()
 
 
 @dataclass(frozen=True)
@@ -114,8 +110,9 @@ class Skeleton:
 
     def missing(self, markers: tuple[str, ...] | list[str]) -> list[str]:
         """Required points none of whose markers are among ``markers``."""
-        have = {_key(m) for m in markers}
-        return [p for p in REQUIRED if not any(_key(n) in have for n in self.points.get(p, ()))]
+        have = {marker_key(m) for m in markers}
+        points = self.points
+        return [p for p in REQUIRED if not any(marker_key(n) in have for n in points.get(p, ()))]
 
     def bind(self, markers: tuple[str, ...] | list[str]) -> SkeletonMap:
         """The map from frames of ``markers`` to the points this skeleton gives for them."""
@@ -126,9 +123,9 @@ class Skeleton:
                 f"of: {'; '.join(f'{p}: ' + ', '.join(self.points.get(p, ())) for p in gone)})"
             )
         by_key: dict[str, str] = {}
-        wanted = {_key(n) for names in self.points.values() for n in names}
+        wanted = {marker_key(n) for names in self.points.values() for n in names}
         for m in markers:
-            k = _key(m)
+            k = marker_key(m)
             if k in wanted and k in by_key:
                 raise ConfigError(
                     f"skeleton {self.name!r}: markers {by_key[k]!r} and {m!r} are the same "
@@ -137,7 +134,8 @@ class Skeleton:
             by_key[k] = m
         sources: dict[str, tuple[str, ...]] = {}
         for point in CANONICAL:
-            found = tuple(by_key[_key(n)] for n in self.points.get(point, ()) if _key(n) in by_key)
+            keys = (marker_key(n) for n in self.points.get(point, ()))
+            found = tuple(by_key[k] for k in keys if k in by_key)
             if found:
                 sources[point] = tuple(dict.fromkeys(found))
         used = {m for names in sources.values() for m in names}

@@ -75,12 +75,12 @@ def _takes(paths: Sequence[str], units: str | None, csv_units: str | None = None
 
 
 def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
-    """Warn about the model's markers that are missing in every frame of ``rec``."""
+    """Warn about the model's markers that are missing in every frame of ``rec`` (its
+    markers those, in that order)."""
     import numpy as np
 
     positions = rec.positions  # type: ignore[attr-defined]
-    names = list(rec.markers)  # type: ignore[attr-defined]
-    empty = [m for m in markers if m in names and np.isnan(positions[:, names.index(m)]).all()]
+    empty = [m for i, m in enumerate(markers) if np.isnan(positions[:, i]).all()]
     if empty:
         print(
             f"warning: {path}: the model's markers {', '.join(empty)} are missing in every "
@@ -190,11 +190,12 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     model = Model.load(args.model)
     rec = read_recording(args.recording, units=args.units)
     compile_notice("recognize")
-    missing = [m for m in model.markers if m not in rec.markers]
-    if missing:
-        raise ConfigError(f"{args.recording}: lacks the model's markers {missing}")
-    _missing_markers(args.recording, rec, model.markers)
+    if rec.missing(model.markers):
+        raise ConfigError(
+            f"{args.recording}: lacks the model's markers {rec.why_missing(model.markers)}"
+        )
     rec = rec.select(model.markers)
+    _missing_markers(args.recording, rec, model.markers)
     r = Recognizer(
         model,
         mode=args.mode,

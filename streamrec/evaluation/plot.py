@@ -114,9 +114,10 @@ def draw(
     if not hi > lo:
         raise ConfigError(f"the time window is empty: from {lo:g} s to {hi:g} s")
     if rec.markers != model.markers:
-        missing = [m for m in model.markers if m not in rec.markers]
-        if missing:
-            raise ConfigError(f"recording {rec.name!r} lacks the model's markers {missing}")
+        if rec.missing(model.markers):
+            raise ConfigError(
+                f"recording {rec.name!r} lacks the model's markers {rec.why_missing(model.markers)}"
+            )
         rec = rec.select(model.markers)
 
     # the part's trajectory in the body frame, and the breakpoints the segmenter confirms

@@ -70,11 +70,10 @@ def run_recognizer(
     """
     rec = recording
     if rec.markers != model.markers:
-        missing = [m for m in model.markers if m not in rec.markers]
-        if missing:
+        if rec.missing(model.markers):
             raise ConfigError(
-                f"recording {rec.name!r} lacks the model's markers {missing}; it has "
-                f"{list(rec.markers)}"
+                f"recording {rec.name!r} lacks the model's markers "
+                f"{rec.why_missing(model.markers)}; it has {list(rec.markers)}"
             )
         rec = rec.select(model.markers)
     recognizer = Recognizer(model, mode=mode, method=method, parts_events=True, symbols=symbols)

@@ -179,9 +179,10 @@ def train(
     inputs = first.markers if skeleton is None else skeleton.inputs
     recs = []
     for rec, labels in takes:
-        missing = [m for m in inputs if m not in rec.markers]
-        if missing:
-            raise ConfigError(f"recording {rec.name!r} lacks markers {missing} of {first.name!r}")
+        if rec.missing(inputs):
+            raise ConfigError(
+                f"recording {rec.name!r} lacks markers {rec.why_missing(inputs)} of {first.name!r}"
+            )
         if not labels:
             raise ConfigError(f"recording {rec.name!r} has no labels to train on")
         rec = rec.select(inputs) if rec.markers != inputs else rec

@@ -37,6 +37,7 @@ import numpy as np
 
 from streamrec.errors import InputError
 from streamrec.events import Frame
+from streamrec.marker_names import MarkerIndex
 
 __all__ = [
     "BINARY_MAGIC",
@@ -127,7 +128,7 @@ def decode_json_frame(
             f"'markers' must be an object of name: [x, y, z] or null, got {entries!r}"
         )
     if index is None:
-        index = {m: i for i, m in enumerate(markers)}
+        index = MarkerIndex(markers)
     pos = np.full((len(markers), 3), np.nan)
     unknown = []
     for name, value in entries.items():

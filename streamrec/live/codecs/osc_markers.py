@@ -29,6 +29,7 @@ from streamrec.live.codecs.osc_wire import (
     encode_bundle,
     encode_message,
 )
+from streamrec.marker_names import MarkerIndex
 
 __all__ = ["MarkersCodec"]
 
@@ -55,7 +56,7 @@ class MarkersCodec(_BundleCodec):
         self.marker_address = check_address(marker_address, "marker_address")
         self._marker_root = self.marker_address + "/"
         self._roots = (self.address, self._marker_root)
-        self._index = {m: i for i, m in enumerate(self.markers)}
+        self._index = MarkerIndex(self.markers)
         self._cache = _LayoutCache()
         #: (nesting depth, elements) a bundle may have (OscSource's max_bundle_*)
         self.bundle_limits = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)

@@ -30,6 +30,7 @@ from streamrec.live.codecs.osc_wire import (
     encode_message,
     osc_string,
 )
+from streamrec.marker_names import MarkerIndex
 
 __all__ = ["QTM_TAKE_EVENTS", "QtmCodec", "qtm_take_end"]
 
@@ -109,7 +110,7 @@ class QtmCodec(_BundleCodec):
 
     def __init__(self, markers: Sequence[str]) -> None:
         self.markers = _check_markers(markers)
-        self._index = {m: i for i, m in enumerate(self.markers)}
+        self._index = MarkerIndex(self.markers)
         self._cache = _LayoutCache()
         #: (nesting depth, elements) a bundle may have (OscSource's max_bundle_*)
         self.bundle_limits = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)

@@ -34,6 +34,7 @@ from streamrec.events import Frame
 from streamrec.limits import BACK_GAP_S, MAX_GAP_S
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import QueueSource
+from streamrec.marker_names import MarkerIndex
 from streamrec.recording import unit_scale
 
 __all__ = ["LslSource", "channel_markers"]
@@ -48,7 +49,7 @@ def channel_markers(
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """``index (len(markers), 3)`` of each marker's X, Y, Z channel (-1: absent), and the
     stream's marker names the model does not have."""
-    want = {m: i for i, m in enumerate(markers)}
+    want = MarkerIndex(markers)
     index = np.full((len(markers), 3), -1, np.int64)
     unknown: dict[str, None] = {}
     for c, label in enumerate(labels):

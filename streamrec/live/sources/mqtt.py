@@ -59,6 +59,7 @@ from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import TRACKED_SESSIONS
 from streamrec.live.sources.payload import PayloadSource
 from streamrec.live.sources.stats import SourceStats
+from streamrec.marker_names import MarkerIndex
 
 __all__ = ["MqttSource", "MqttSourceStats"]
 
@@ -197,7 +198,7 @@ class MqttSource(PayloadSource):
             raise ConfigError(f"qos must be 0, 1 or 2, got {qos!r}")
         levels = topic.split("/")
         self._session_level = levels.index("+") if "+" in levels else None
-        self._index = {m: i for i, m in enumerate(self.markers)}
+        self._index = MarkerIndex(self.markers)
         self._identifier = client_id or f"streamrec-source-{os.getpid()}-{secrets.token_hex(3)}"
         self._stats: MqttSourceStats = MqttSourceStats()
         self._task: asyncio.Task[None] | None = None

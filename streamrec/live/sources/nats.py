@@ -48,6 +48,7 @@ from streamrec.live.fleet import (
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.handover import Handover
 from streamrec.live.sources.payload import PayloadSource
+from streamrec.marker_names import MarkerIndex
 
 __all__ = ["NatsSource"]
 
@@ -134,7 +135,7 @@ class NatsSource(PayloadSource):
         self._part_of: dict[str, int] = {}  # session -> its partition (as the server put it)
         self._subs: dict[int, Any] = {}  # partition -> subscription
         self._resubscribing: asyncio.Task[None] | None = None
-        self._index = {m: i for i, m in enumerate(self.markers)}
+        self._index = MarkerIndex(self.markers)
         self._nc: Any = None
 
     @property

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from streamrec.live.codecs.frames import DecodedPayload, FrameDecodeError, decode_payload
 from streamrec.live.sources.base import QueueSource
+from streamrec.marker_names import MarkerIndex
 
 __all__ = ["PayloadSource"]
 
@@ -16,7 +17,7 @@ class PayloadSource(QueueSource):
 
     markers: tuple[str, ...]
     payload: str
-    _index: dict[str, int]
+    _index: MarkerIndex
 
     def _decode(
         self, data: bytes | bytearray, where: object, session: str, received: float

@@ -36,6 +36,7 @@ from streamrec.limits import BACK_GAP_S, MAX_GAP_S
 from streamrec.live.codecs.osc import QTM_TAKE_EVENTS
 from streamrec.live.sessions import DEFAULT_SESSION, session_problem
 from streamrec.live.sources.base import QueueSource
+from streamrec.marker_names import MarkerIndex
 
 __all__ = ["QtmSource", "label_index"]
 
@@ -50,7 +51,7 @@ def label_index(
 ) -> tuple[np.ndarray, tuple[str, ...]]:
     """Per QTM label, the model marker it is (``-1``: none), and the labels the model
     lacks."""
-    want = {m: i for i, m in enumerate(markers)}
+    want = MarkerIndex(markers)
     index = np.array([want.get(name, -1) for name in labels], dtype=np.int64)
     return index, tuple(n for n in labels if n not in want)
 
