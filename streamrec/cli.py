@@ -202,14 +202,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
     p = sub.add_parser(
         "run",
-        help="recognize motions live from OSC, MQTT or a replayed recording",
+        help="recognize motions live from OSC, MQTT, NATS, QTM, LSL or a replayed recording",
         description="Recognize the motions of MODEL in a live stream (one recognizer per "
         "session) and send every event to every sink until the stream ends or SIGINT / "
         "SIGTERM, which flush the pending decisions first. A status line goes to stderr on "
         "a terminal. Sources: osc://HOST:PORT?layout=flat|markers|qtm, "
-        "mqtt://HOST:PORT/mocap/+/frame?payload=auto|json|binary, file:PATH?rate=1&loop=1. "
+        "mqtt[s]://HOST:PORT/mocap/+/frame?payload=auto|json|binary, "
+        "nats://HOST:PORT/mocap.*.frame, qtm://HOST, lsl://NAME, "
+        "file:PATH?rate=1&loop=1 (.c3d .csv .trc .bvh .npz). "
         "Sinks: jsonl:- (default), jsonl:PATH, osc://HOST:PORT?prefix=/ADDR, "
-        "mqtt://HOST:PORT?prefix=streamrec. The summary at the end names every loss by "
+        "mqtt[s]://HOST:PORT?prefix=streamrec, nats://HOST:PORT?prefix=streamrec, "
+        "record:PATH.npz (the frames, to label and train on); every event sink takes "
+        "?events=motion,segment,candidate,cancel. The summary at the end names every loss by "
         "cause. Exit status: 0; 2 on a bad option or a failure; 3 when something accepted "
         "was lost (a sink did not deliver every event it was given, or a worker process "
         "died); 130 when aborted (a second signal). "

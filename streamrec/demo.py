@@ -256,8 +256,8 @@ def run_demo(
         t2 = time.perf_counter()
         _say(
             stream,
-            f"model: {len(model.labels)} motions, {len(model.references)} reference patterns, "
-            f"{len(model.parts)} body parts (trained in {t2 - t1:.1f} s)",
+            f"model: {len(model.labels)} motions, {model.references_text()} "
+            f"(trained in {t2 - t1:.1f} s)",
         )
         stats, printer, interrupted = asyncio.run(
             _live(model, made[-1], port, rate, folder, stream, view, view_linger)

@@ -121,6 +121,20 @@ class Model:
             return "pose"
         return "body" if wanted != "parts" and self.body_references else "parts"
 
+    def references_text(self) -> str:
+        """The references of each method the model has, the default first (``"160 pose
+        references (default), 1015 per-part"``)."""
+        have = {"pose": self.pose_references, "body": self.body_references,
+                "parts": self.references}  # fmt: skip
+        names = {"pose": "pose", "body": "body", "parts": "per-part"}
+        order = [self.method, *(m for m in have if m != self.method)]
+        found = [f"{len(have[m])} {names[m]}" for m in order if have[m]]
+        if not found:
+            return "no references"
+        return f"{found[0]} references (the default method)" + "".join(
+            f", {x}" for x in found[1:]
+        )
+
     @property
     def pose_parts(self) -> tuple[str, ...]:
         return tuple(self.pose.parts or ())

@@ -39,6 +39,8 @@ class Recording:
     fps: float
     units: str = "m"
     name: str = ""
+    #: How ``units`` were settled where they were detected, not given (else empty).
+    units_note: str = field(default="", compare=False)
     _index: MarkerIndex = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:

@@ -64,7 +64,9 @@ def test_bvh_forward_kinematics(tmp_path: Path) -> None:
     # frame 2: the spine turned about z, the leg about x (Zrotation Xrotation Yrotation)
     np.testing.assert_allclose(p[2][3], [-5, 100, 0], atol=1e-9)
     np.testing.assert_allclose(p[2][4], [10, 90, -40], atol=1e-9)
-    np.testing.assert_allclose(read_recording(path, units="m").positions[0, 0], [0, 90, 0])
+    np.testing.assert_allclose(read_recording(path, units="mm").positions[0, 0], [0, 0.09, 0])
+    with pytest.raises(RecordingError, match="pass --units cm"):
+        read_recording(path, units="m")  # a body 55 m across
 
 
 @pytest.mark.parametrize(

@@ -281,3 +281,23 @@ def test_progress_bars_show_on_a_terminal_only(tmp_path) -> None:
     piped = subprocess.run([*cmd[:4], str(tmp_path / "b"), "--sessions", "2"],
                            capture_output=True, timeout=120)  # fmt: skip
     assert piped.returncode == 0 and piped.stderr == b""
+
+
+def test_train_counts_the_references_of_the_methods_it_trained(tmp_path, capsys) -> None:
+    """The counts `train` prints are those of the methods the model has (not the per-part
+    patterns alone, which read 0 for a pose-only model)."""
+    from streamrec.formats import write_labels
+    from streamrec.model import Model
+    from streamrec.synth import synthesize_session
+
+    rec, labels = synthesize_session(0, exercises=["squat", "left_punch"], reps=(2, 2))
+    write_recording(tmp_path / "t.npz", rec)
+    write_labels(tmp_path / "t.labels.csv", labels)
+    out = tmp_path / "m.npz"
+    capsys.readouterr()
+    assert main(["train", str(tmp_path / "t.npz"), "-o", str(out)]) == 0
+    model = Model.load(out)
+    n = len(model.pose_references)
+    assert n > 0 and not model.references
+    assert f"{n} pose references (the default method)" in capsys.readouterr().err
+    assert model.references_text() == f"{n} pose references (the default method)"

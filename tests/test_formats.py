@@ -374,9 +374,11 @@ def test_c3d_real_file(shared_data: Path) -> None:
 
 
 def test_c3d_units_override(shared_data: Path) -> None:
-    rec = read_recording(shared_data / HDM05, units="m")
-    assert rec.units == "m"
-    assert np.nanmax(rec.positions[:, :, 2]) > 1000
+    rec = read_recording(shared_data / HDM05, units="cm")
+    assert rec.units == "cm" and not rec.units_note
+    assert np.nanmax(rec.positions[:, :, 2]) > 10
+    with pytest.raises(RecordingError, match="no person is .*pass --units mm"):
+        read_recording(shared_data / HDM05, units="m")  # a body 1,700 m across
 
 
 def test_c3d_invalid_points_are_nan(tmp_path: Path) -> None:

@@ -8,9 +8,13 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from streamrec.errors import ConfigError, StreamrecError
 from streamrec.progress import bar, compile_notice, stages
+
+if TYPE_CHECKING:
+    from streamrec.recording import Recording
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
@@ -30,10 +34,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def cmd_segment(args: argparse.Namespace) -> int:
-    from streamrec.formats import read_recording
     from streamrec.stages.segmenter import Segmenter, SegmenterOptions
 
-    rec = read_recording(args.recording, units=args.units)
+    rec = read_stated(args.recording, args.units)
     parts = args.parts.split(",") if args.parts else None
     options = SegmenterOptions(v_min=args.v_min) if args.v_min is not None else None
     seg = Segmenter(rec.markers, rec.fps, options, parts)
@@ -56,9 +59,12 @@ def _takes(paths: Sequence[str], units: str | None, csv_units: str | None = None
     from streamrec.formats import read_recording, read_sidecar_labels
 
     takes = []
+    detected = []
     for p in paths:
         u = units or (csv_units if p.lower().endswith(".csv") else None)
         rec, labels = read_recording(p, units=u), read_sidecar_labels(p)
+        if rec.units_note:
+            detected.append((p, rec))
         t0, t1 = float(rec.times[0]), float(rec.times[-1])
         outside = [lab for lab in labels if lab.end < t0 or lab.start > t1]
         beyond = [lab for lab in labels if lab not in outside and (lab.start < t0 or lab.end > t1)]
@@ -71,7 +77,21 @@ def _takes(paths: Sequence[str], units: str | None, csv_units: str | None = None
                     file=sys.stderr,
                 )
         takes.append((rec, labels))
+    if detected:
+        p, rec = detected[0]
+        more = f" (and {len(detected) - 1} more file(s) read so)" if len(detected) > 1 else ""
+        print(f"note: {p}: {rec.units_note}{more}", file=sys.stderr)
     return takes
+
+
+def read_stated(path: str, units: str | None) -> Recording:
+    """The recording at ``path``; where its units were detected, a note says which."""
+    from streamrec.formats import read_recording
+
+    rec = read_recording(path, units=units)
+    if rec.units_note:
+        print(f"note: {path}: {rec.units_note}", file=sys.stderr)
+    return rec
 
 
 def _missing_markers(path: str, rec: object, markers: Sequence[str]) -> None:
@@ -157,8 +177,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     t1 = model.training["table1"]
     print(
         f"trained on {len(takes)} recordings, {model.training['n_labels']} labelled motions "
-        f"({len(kinds)} kinds); {len(model.references)} reference patterns over "
-        f"{len(model.parts)} parts; default method {model.method}; wrote {args.output}",
+        f"({len(kinds)} kinds); {model.references_text()}; default method {model.method}; "
+        f"wrote {args.output}",
         file=sys.stderr,
     )
     for line in motion_summary(takes, model.pose_references):
@@ -183,12 +203,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_recognize(args: argparse.Namespace) -> int:
     from streamrec.events import Symbol
-    from streamrec.formats import read_recording
     from streamrec.model import Model
     from streamrec.recognizer import Recognizer
 
     model = Model.load(args.model)
-    rec = read_recording(args.recording, units=args.units)
+    rec = read_stated(args.recording, args.units)
     compile_notice("recognize")
     if rec.missing(model.markers):
         raise ConfigError(
@@ -242,11 +261,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from streamrec.evaluation.plot import plot_recording
-    from streamrec.formats import read_recording, read_sidecar_labels
+    from streamrec.formats import read_sidecar_labels
     from streamrec.model import Model
 
     model = Model.load(args.model)
-    rec = read_recording(args.recording, units=args.units)
+    rec = read_stated(args.recording, args.units)
     try:
         labels = read_sidecar_labels(args.recording)
     except StreamrecError:

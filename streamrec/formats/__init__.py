@@ -19,6 +19,7 @@ from streamrec.formats.csv import read_csv, write_csv
 from streamrec.formats.labels import read_labels, read_sidecar_labels, sidecar_path, write_labels
 from streamrec.formats.npz import read_npz, write_npz
 from streamrec.formats.trc import read_trc
+from streamrec.formats.units import settle_units
 from streamrec.recording import Recording
 
 READ_SUFFIXES = (".c3d", ".csv", ".npz", ".bvh", ".trc")
@@ -28,8 +29,10 @@ WRITE_SUFFIXES = (".csv", ".npz")
 def read_recording(path: str | os.PathLike[str], *, units: str | None = None) -> Recording:
     """Read a recording by suffix: ``.c3d``, ``.csv``, ``.bvh``, ``.trc`` or ``.npz``.
 
-    ``units`` are those of the file's numbers: for CSV the default is ``'m'``, for BVH
-    ``'cm'``, for C3D and TRC the file's own. Native ``.npz`` files are in metres and take
+    ``units`` are those of the file's numbers: for C3D and TRC the file's own; for CSV
+    (``'m'`` assumed) and BVH (``'cm'``) the ones that make the body a person's size
+    (:mod:`.units`; ``Recording.units_note`` says so). A body of impossible size, in any
+    units, is an error that names ``--units``. Native ``.npz`` files are in metres and take
     no ``units``. A BVH file's joint rotations become joint positions (:mod:`.bvh`).
     """
     p = Path(path)
@@ -58,7 +61,8 @@ def read_recording(path: str | os.PathLike[str], *, units: str | None = None) ->
             f"{p}: every marker position of its {rec.n_frames} frames is missing (NaN): "
             "nothing to recognize or train on"
         )
-    return rec
+    # C3D, TRC and npz say their units; CSV and BVH do not, unless the user did
+    return settle_units(rec, str(p), given=units is not None or suffix in (".c3d", ".trc", ".npz"))
 
 
 def write_recording(path: str | os.PathLike[str], recording: Recording) -> None:

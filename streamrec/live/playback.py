@@ -326,6 +326,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
             recording = read_recording(args.recording, units=args.units)
         except RecordingError as exc:
             raise UsageError(str(exc)) from None
+        if recording.units_note:
+            print(f"note: {args.recording}: {recording.units_note}", file=sys.stderr)
         if recording.n_frames == 0:
             raise UsageError(f"{args.recording}: the recording has no frames")
         if target.scheme == "osc" and target.options["layout"] == "qtm" and recording.times[0] < 0:

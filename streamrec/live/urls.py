@@ -53,6 +53,7 @@ are parsed by :mod:`streamrec.live.url_parsing`, their options checked by
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -189,6 +190,8 @@ def make_source(
 
         rate = None if o["rate"] in ("fast", "0") or float(o["rate"]) == 0 else float(o["rate"])
         recording = read_recording(spec.path, units=o.get("units"))
+        if recording.units_note:
+            logging.getLogger("streamrec.live").warning("%s: %s", spec.path, recording.units_note)
         return ReplaySource(recording, rate, o["session"], o["loop"] == "1", markers=markers)
     except StreamrecError as exc:
         raise type(exc)(f"source {spec.url!r}: {exc}") from exc

@@ -1,0 +1,83 @@
+"""A file's units, judged by the size of the body in it.
+
+A take's numbers say nothing of their units unless the format does (C3D, TRC): a CSV in
+millimetres read as metres holds a body 1,700 m tall, and everything after it fails
+quietly (every frame rejected live, F1 0 offline). So where the file does not say, the
+units are the ones of ``m``, ``cm`` and ``mm`` that make the body a body; and whatever
+the units, a body of impossible size is an error that says what to pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from streamrec.errors import RecordingError
+from streamrec.recording import UNIT_SCALE, Recording
+
+#: A body's extent in one frame (its bounding box's largest side), in metres, that reads
+#: as a person: a child's hands-down stance to an adult's arms spread overhead, or a
+#: hand's and arm's markers alone.
+PLAUSIBLE_M = (0.15, 4.0)
+#: A person's usual extent, in metres: of units that all fit, the nearest wins.
+TYPICAL_M = 1.2
+#: Outside this, in metres, no capture of a person is meant: the units are wrong.
+POSSIBLE_M = (0.01, 25.0)
+#: Fewest markers seen in a frame for its extent to count.
+MIN_MARKERS = 3
+
+
+def body_extent(positions: np.ndarray) -> float | None:
+    """The median over frames of the largest side of the markers' bounding box (the
+    positions' units), over frames with at least ``MIN_MARKERS`` markers seen and some
+    extent; None where there are none."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[0] == 0:
+        return None
+    seen = np.isfinite(pos).all(axis=2)
+    frames = seen.sum(axis=1) >= MIN_MARKERS
+    if not frames.any():
+        return None
+    sel = pos[frames]
+    with np.errstate(invalid="ignore"):
+        side = (np.nanmax(sel, axis=1) - np.nanmin(sel, axis=1)).max(axis=1)
+    side = side[side > 0]
+    return float(np.median(side)) if side.size else None
+
+
+def settle_units(rec: Recording, where: str, *, given: bool) -> Recording:
+    """``rec`` in the units its body's size says (``given``: the units were the user's or
+    the file's, and are only checked). Detected units are recorded in ``rec.units`` and
+    stated in ``rec.units_note``. An impossible size is a :class:`RecordingError` that
+    names ``--units``."""
+    extent = body_extent(rec.positions)
+    if extent is None:
+        return rec
+    lo, hi = PLAUSIBLE_M
+    if not given and not lo <= extent <= hi:
+        base = UNIT_SCALE[rec.units]
+        sizes = {u: extent * UNIT_SCALE[u] / base for u in UNIT_SCALE}
+        fits = [u for u, size in sizes.items() if lo <= size <= hi]
+        if fits:  # (the one nearest a person's usual extent)
+            units = min(fits, key=lambda u: abs(np.log(sizes[u] / TYPICAL_M)))
+            note = (
+                f"read as {units}: its body is {sizes[units]:.2f} m across in {units}, "
+                f"{extent:g} m in {rec.units}; pass --units to say otherwise"
+            )
+            return replace(
+                rec, positions=rec.positions * (UNIT_SCALE[units] / base), units=units,
+                units_note=note,
+            )  # fmt: skip
+    lo, hi = POSSIBLE_M
+    if not lo <= extent <= hi:
+        fits = [
+            u for u in UNIT_SCALE
+            if PLAUSIBLE_M[0] <= extent * UNIT_SCALE[u] / UNIT_SCALE[rec.units] <= PLAUSIBLE_M[1]
+        ]  # fmt: skip
+        hint = f"; it reads as a body in {fits[0]}: pass --units {fits[0]}" if fits else ""
+        raise RecordingError(
+            f"{where}: read as {rec.units}, its body is {extent:g} m across, which no "
+            f"person is (the units are wrong?){hint}"
+        )
+    return rec
