@@ -527,8 +527,7 @@ def main() -> None:
                 end="",
             )
         print(
-            f"{len(model.labels)} motions, {model.references_text()}, "
-            f"{len(model.markers)} markers"
+            f"{len(model.labels)} motions, {model.references_text()}, {len(model.markers)} markers"
         )
         held = [
             synthesize_session(session_seed(1, k), exercises=exercises)[0] for k in range(N_TAKES)

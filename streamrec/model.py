@@ -131,9 +131,7 @@ class Model:
         found = [f"{len(have[m])} {names[m]}" for m in order if have[m]]
         if not found:
             return "no references"
-        return f"{found[0]} references (the default method)" + "".join(
-            f", {x}" for x in found[1:]
-        )
+        return f"{found[0]} references (the default method)" + "".join(f", {x}" for x in found[1:])
 
     @property
     def pose_parts(self) -> tuple[str, ...]:

@@ -377,7 +377,7 @@ def test_c3d_units_override(shared_data: Path) -> None:
     rec = read_recording(shared_data / HDM05, units="cm")
     assert rec.units == "cm" and not rec.units_note
     assert np.nanmax(rec.positions[:, :, 2]) > 10
-    with pytest.raises(RecordingError, match="no person is .*pass --units mm"):
+    with pytest.raises(RecordingError, match=r"no person is .*pass --units mm"):
         read_recording(shared_data / HDM05, units="m")  # a body 1,700 m across
 
 
