@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -124,8 +125,9 @@ class Model:
     def references_text(self) -> str:
         """The references of each method the model has, the default first (``"160 pose
         references (default), 1015 per-part"``)."""
-        have = {"pose": self.pose_references, "body": self.body_references,
-                "parts": self.references}  # fmt: skip
+        have: dict[str, Sequence[object]] = {
+            "pose": self.pose_references, "body": self.body_references, "parts": self.references,
+        }  # fmt: skip
         names = {"pose": "pose", "body": "body", "parts": "per-part"}
         order = [self.method, *(m for m in have if m != self.method)]
         found = [f"{len(have[m])} {names[m]}" for m in order if have[m]]

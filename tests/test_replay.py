@@ -18,7 +18,8 @@ from typing import TypeVar
 import aiomqtt
 import numpy as np
 import pytest
-from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
+from mqtt_broker import MosquittoBroker, SecureBroker, mosquitto, secure_broker  # noqa: F401
+from nats_server import NatsServer, nats_server  # noqa: F401
 from virtual_clock import run_virtual
 
 from streamrec.errors import ConfigError, InputError
@@ -378,15 +379,19 @@ def test_replay_tool_over_mqtt_json_and_binary(
         (["--to", "127.0.0.1:9000"], "unknown scheme"),
         (["--to", "osc://127.0.0.1"], "needs a port"),
         (["--to", "osc://:9000"], "no host"),
-        (["--to", "osc://127.0.0.1:99999"], "port must be a number"),
-        (["--to", "osc://127.0.0.1:x"], "port must be a number"),
+        (["--to", "osc://127.0.0.1:99999"], "port '99999' is not a number"),
+        (["--to", "osc://127.0.0.1:x"], "port 'x' is not a number"),
+        (["--to", "osc://127.0.0.1:0"], "port 0 means any free port"),
         (["--to", "osc://127.0.0.1:9000?layout=json"], "layout='json' is not one of"),
         (["--to", "osc://127.0.0.1:9000?payload=json"], "unknown option 'payload'"),
         (["--to", "osc://127.0.0.1:9000?layout=qtm&address=/a"], "fixed /qtm"),
         (["--to", "osc://127.0.0.1:9000?address=nope"], "literal OSC address"),
         (["--to", "osc://127.0.0.1:9000/path"], "no path"),
         (["--to", "mqtt://127.0.0.1/mocap/s/frame?payload=xml"], "payload='xml'"),
-        (["--to", "mqtt://127.0.0.1/mocap/+/frame"], "not an MQTT topic"),
+        (["--to", "mqtt://127.0.0.1/mocap/#"], "'mocap/#' is a filter of many topics"),
+        (["--to", "mqtt://127.0.0.1/mocap/+/frame?queue=5"], "unknown option 'queue'"),
+        (["--to", "nats://127.0.0.1/mocap.>"], "a filter of many topics"),
+        (["--to", "mqtts://127.0.0.1/m/+/f?ca=/nope.pem"], "does not exist"),
         (["--to", "osc://127.0.0.1:9000", "--rate", "-1"], "--rate"),
         (["--to", "osc://127.0.0.1:9000", "--session", "a/b"], "--session"),
     ],
@@ -407,7 +412,9 @@ def test_replay_tool_runs_as_a_directory_and_exits_2_on_bad_urls(tmp_path: Path)
     write_recording(path, random_motion(0, n_frames=5, n_parts=1))
     result = replay_tool(str(path), "--to", "osc://127.0.0.1:9000?layout=json")
     assert result.returncode == 2
-    assert "python tools/replay: error: --to 'osc://127.0.0.1:9000?layout=json'" in result.stderr
+    assert (
+        "python tools/replay: error: --to URL 'osc://127.0.0.1:9000?layout=json'" in result.stderr
+    )
     assert "layout='json' is not one of flat, markers, qtm" in result.stderr
 
 
@@ -421,3 +428,81 @@ def test_replay_tool_bad_recording_and_unreachable_broker(
     write_recording(path, random_motion(0, n_frames=5, n_parts=1, gaps=False))
     assert main([str(path), "--to", "mqtt://127.0.0.1:1/mocap/a/frame"]) == 1
     assert "cannot connect to the MQTT broker 127.0.0.1:1" in capsys.readouterr().err
+
+
+async def replay_to_source(url: str, rec: Recording, path: Path) -> tuple[list[Frame], int, str]:
+    """Replay ``path`` with ``--to url`` into streamrec's own source of the same URL."""
+    from streamrec.live.urls import make_source
+
+    source = make_source(url, rec.markers)
+    async with source:
+        if hasattr(source, "wait_connected"):
+            await source.wait_connected(5.0)
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable, "tools/replay", str(path), "--to", url, "--rate", "0",
+            "--session", "p1", cwd=REPO, stderr=asyncio.subprocess.PIPE,
+        )  # fmt: skip
+        frames = await collect(source, rec.n_frames)
+        _, err = await proc.communicate()
+    assert proc.returncode is not None
+    return frames, proc.returncode, err.decode()
+
+
+def test_replay_logs_in_to_a_broker_that_needs_a_password_as_run_does(
+    tmp_path: Path,
+    take24: Recording,
+    secure_broker: SecureBroker,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The URL `run --source` reads from a broker with a password file is the URL replay
+    sends to (it ended in 'Not authorized' before)."""
+    b = secure_broker
+    path = tmp_path / "take.npz"
+    write_recording(path, take24)
+    url = f"mqtt://{b.USER}@127.0.0.1:{b.login_port}/pw/+/frame?qos=1"
+    monkeypatch.setenv("STREAMREC_MQTT_PASSWORD", b.PASSWORD)  # (the source's and replay's)
+    frames, code, err = run(lambda: replay_to_source(url, take24, path), timeout=30)
+    assert code == 0, err
+    assert len(frames) == take24.n_frames and {f.session for f in frames} == {"p1"}
+    np.testing.assert_array_equal([f.time for f in frames], take24.times)
+    assert "to mqtt://127.0.0.1:" in err and "/pw/p1/frame" in err
+    bad = replay_tool(str(path), "--to", url.replace(b.USER, "mallory"))
+    assert bad.returncode == 1 and "cannot connect to the MQTT broker" in bad.stderr
+
+
+def test_replay_sends_a_bvh_file_to_nats_as_run_reads_it(
+    tmp_path: Path,
+    nats_server: NatsServer,  # noqa: F811
+) -> None:
+    from test_bvh_trc import BVH
+
+    from streamrec.formats import read_recording
+
+    path = tmp_path / "t.bvh"
+    path.write_text(BVH)
+    rec = read_recording(path)
+    url = f"nats://{nats_server.url}/mocap.*.frame?payload=binary"
+    frames, code, err = run(lambda: replay_to_source(url, rec, path), timeout=30)
+    assert code == 0, err
+    assert len(frames) == rec.n_frames and {f.session for f in frames} == {"p1"}
+    np.testing.assert_allclose(
+        np.stack([f.positions for f in frames]), rec.positions, rtol=0, atol=1e-6
+    )
+    assert "mocap.p1.frame" in err and "real time (as fast as possible)" in err
+
+
+def test_a_replay_that_falls_behind_says_so_once_and_reports_its_rate(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    from streamrec.live import playback
+
+    clock = iter([0.0, 1.0, 4.0, 6.0, 10.0])
+    monkeypatch.setattr(playback.time, "monotonic", lambda: next(clock))
+    pace = playback.Pace(1.0)
+    with caplog.at_level("WARNING", logger="streamrec.live.playback"):
+        for t in (0.0, 1.0, 2.0, 3.0, 5.0):  # due at 0, 1, 2, 3, 5 s; sent at 0, 1, 4, 6, 10
+            pace.update(t)
+    warned = [r.getMessage() for r in caplog.records if "falling behind" in r.getMessage()]
+    assert len(warned) == 1 and "2.0 s late at t=2.00 s" in warned[0]
+    assert pace.achieved() == pytest.approx(0.5)
+    assert pace.summary() == " at 0.50x real time (asked 1x)"

@@ -1,22 +1,29 @@
-"""Play a recording onto OSC or MQTT as a motion-capture system would stream it.
+"""Play a recording onto OSC, MQTT or NATS as a motion-capture system would stream it.
 
 The logic of the replay tool, importable from the installed package (the repository's
 ``tools/replay`` is a thin wrapper around :func:`main`)::
 
     python -m streamrec.live.playback RECORDING --to URL [--rate R] [--loop] [--session S]
 
-URLs:
+``--to`` takes the URLs ``streamrec run --source`` reads, parsed by the same code
+(:func:`~streamrec.live.url_parsing.parse_source`), so whatever ``run`` can read from,
+replay can send to:
 
 * ``osc://HOST:PORT?layout=flat|markers|qtm`` (``&address=/streamrec/frame`` for
   ``flat`` and ``markers``): one OSC datagram per frame, see :mod:`streamrec.live.codecs.osc`;
   ``qtm`` sends what Qualisys Track Manager sends (millimetres, microsecond timestamps).
-* ``mqtt://HOST[:PORT]/TOPIC?payload=json|binary&qos=0|1|2``: one message per frame on
-  ``TOPIC`` (default ``mocap/SESSION/frame``), payloads of :mod:`streamrec.live.codecs.frames`.
+* ``mqtt[s]://[USER@]HOST[:PORT]/TOPIC?payload=json|binary&qos=0|1|2`` (logins and TLS as
+  :mod:`streamrec.live.mqtt_security` says): one message per frame on ``TOPIC`` (default
+  ``mocap/+/frame``, the session in place of ``+``), payloads of
+  :mod:`streamrec.live.codecs.frames`.
+* ``nats://HOST[:4222][,HOST2...]/SUBJECT?payload=json|binary`` (default
+  ``mocap.*.frame``, the session in place of ``*``; ``pip install 'streamrec[nats]'``).
 
 Frames carry the recording's own times (and frame indices); ``--rate`` scales the pace
-(``2`` = twice real time, ``0`` = as fast as possible). A progress bar goes to stderr on a
-terminal. Exit status: 0 done, 1 network failure, 2 bad options or recording, 130 on Ctrl-C.
-:func:`play` is the coroutine behind it, for use in a running event loop.
+(``2`` = twice real time, ``0`` = as fast as possible); a replay that falls more than a
+second behind says so, and the summary gives the rate achieved. A progress bar goes to
+stderr on a terminal. Exit status: 0 done, 1 network failure, 2 bad options or recording,
+130 on Ctrl-C. :func:`play` is the coroutine behind it, for use in a running event loop.
 """
 
 from __future__ import annotations
@@ -29,8 +36,8 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
-from urllib.parse import parse_qs, urlsplit
+from typing import TYPE_CHECKING, Any, Protocol
+from urllib.parse import parse_qs
 
 from streamrec.errors import ConfigError, RecordingError, SourceError, StreamrecError
 from streamrec.events import Frame
@@ -38,14 +45,14 @@ from streamrec.formats import read_recording
 from streamrec.live.codecs.frames import encode_binary_frame, encode_json_frame
 from streamrec.live.codecs.osc import (
     DEFAULT_SESSION,
-    LAYOUTS,
     FlatCodec,
-    check_address,
     check_session,
     make_codec,
 )
+from streamrec.live.mqtt_security import MqttSecurity, fatal_connect_error
 from streamrec.live.sinks.osc import UdpSender
 from streamrec.live.sources.replay import ReplaySource
+from streamrec.live.url_parsing import parse_source
 from streamrec.recording import Recording
 
 if TYPE_CHECKING:
@@ -58,78 +65,83 @@ class UsageError(Exception):
     """A bad option: printed as ``PROG: error: ...`` with exit status 2."""
 
 
+#: The URLs ``--to`` takes: those ``streamrec run --source`` reads, and what of their query
+#: means something to a sender (the rest is the receiver's business and refused).
+TARGET_FORMS = (
+    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt[s]://[USER@]HOST[:PORT]/mocap/+/frame"
+    "?payload=json|binary&qos=0|1|2 or nats://HOST[:PORT][,HOST2...]/mocap.*.frame"
+    "?payload=json|binary"
+)
+_SENDER_OPTIONS = {
+    "osc": ("layout", "address"),
+    "mqtt": ("payload", "qos", "password_env"),
+    "mqtts": ("payload", "qos", "password_env", "ca", "cert", "key"),
+    "nats": ("payload",),
+}
+
+
 @dataclass(frozen=True)
 class Target:
+    """Where ``--to`` sends: ``scheme`` ``osc``, ``mqtt``, ``mqtts`` or ``nats``; ``topic``
+    the MQTT topic or NATS subject with the session in its wildcard level; ``servers`` the
+    NATS servers; ``security`` an MQTT login and TLS."""
+
     scheme: str
     host: str
     port: int
     options: dict[str, str] = field(default_factory=dict)
     topic: str = ""
+    servers: tuple[str, ...] = ()
+    security: MqttSecurity | None = None
 
-
-_OSC_OPTIONS = {"layout": LAYOUTS, "address": None}
-_MQTT_OPTIONS = {"payload": ("json", "binary"), "qos": ("0", "1", "2")}
+    @property
+    def where(self) -> str:
+        if self.scheme == "nats":
+            return (
+                f"nats://{','.join(s.removeprefix('nats://') for s in self.servers)}/{self.topic}"
+            )
+        where = f"{self.scheme}://{self.host}:{self.port}"
+        return f"{where}/{self.topic}" if self.topic else where
 
 
 def parse_target(url: str, session: str = DEFAULT_SESSION) -> Target:
-    """Check ``--to URL`` and return what it names; :class:`UsageError` says what is wrong."""
-    parts = urlsplit(url)
-    scheme = parts.scheme.lower()
-    if scheme not in ("osc", "mqtt"):
+    """Check ``--to URL`` (a URL ``streamrec run --source`` reads, parsed as it parses it:
+    logins, TLS and NATS clusters alike) and return where it sends ``session``'s frames;
+    :class:`UsageError` says what is wrong."""
+    scheme = url.partition(":")[0].lower() if ":" in url else ""
+    if scheme not in _SENDER_OPTIONS:
+        raise UsageError(f"--to {url!r}: unknown scheme {scheme or '(none)'!r}; use {TARGET_FORMS}")
+    query = url.partition("?")[2]
+    given = {k for k in parse_qs(query.replace("+", "%2B"), keep_blank_values=True)}
+    extra = sorted(given - set(_SENDER_OPTIONS[scheme]))
+    if extra:
         raise UsageError(
-            f"--to {url!r}: unknown scheme {parts.scheme or '(none)'!r}; use "
-            "osc://HOST:PORT?layout=flat|markers|qtm or mqtt://HOST:PORT/TOPIC"
+            f"--to URL {url!r}: unknown option {extra[0]!r} for a sender to {scheme}:// "
+            f"(known: {', '.join(_SENDER_OPTIONS[scheme])})"
         )
-    if not parts.hostname:
-        raise UsageError(f"--to {url!r}: no host (e.g. {scheme}://127.0.0.1:9000)")
     try:
-        port = parts.port
-    except ValueError:
-        raise UsageError(f"--to {url!r}: the port must be a number in 1..65535") from None
-    if port is None:
-        if scheme == "osc":
-            raise UsageError(f"--to {url!r}: an OSC URL needs a port (osc://HOST:PORT)")
-        port = 1883
-    if port == 0:
-        raise UsageError(f"--to {url!r}: the port must be a number in 1..65535")
-    query = parse_qs(parts.query, keep_blank_values=True)
-    allowed = _OSC_OPTIONS if scheme == "osc" else _MQTT_OPTIONS
-    options: dict[str, str] = {}
-    for key, values in query.items():
-        if key not in allowed:
-            raise UsageError(
-                f"--to {url!r}: unknown option {key!r} for {scheme}:// "
-                f"(known: {', '.join(allowed)})"
-            )
-        if len(values) != 1:
-            raise UsageError(f"--to {url!r}: option {key!r} given {len(values)} times")
-        choices = allowed[key]
-        if choices is not None and values[0] not in choices:
-            raise UsageError(
-                f"--to {url!r}: {key}={values[0]!r} is not one of {', '.join(choices)}"
-            )
-        options[key] = values[0]
-    topic = ""
+        spec = parse_source(url, role="--to")
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    options = {k: v for k, v in spec.options.items() if k in _SENDER_OPTIONS[scheme]}
     if scheme == "osc":
-        options.setdefault("layout", "flat")
-        if parts.path not in ("", "/"):
-            raise UsageError(
-                f"--to {url!r}: an OSC URL has no path; use ?address=... for the address"
-            )
-        if "address" in options:
-            if options["layout"] == "qtm":
-                raise UsageError(f"--to {url!r}: the qtm layout has fixed /qtm/... addresses")
-            try:
-                check_address(options["address"])
-            except ConfigError as exc:
-                raise UsageError(f"--to {url!r}: {exc}") from None
-    else:
-        options.setdefault("payload", "json")
-        options.setdefault("qos", "0")
-        topic = parts.path.lstrip("/") or f"mocap/{session}/frame"
-        if any(c in topic for c in "+#\0") or "//" in topic or topic.endswith("/"):
-            raise UsageError(f"--to {url!r}: {topic!r} is not an MQTT topic to publish to")
-    return Target(scheme, parts.hostname, port, options, topic)
+        if spec.port == 0:
+            raise UsageError(f"--to URL {url!r}: port 0 means any free port; give the receiver's")
+        return Target(scheme, spec.host, spec.port, options)
+    if options.get("payload", "auto") == "auto":
+        options["payload"] = "json"
+    separator, wildcard = (".", "*") if scheme == "nats" else ("/", "+")
+    levels = spec.path.split(separator)
+    if any(level in ("#", ">") for level in levels):
+        raise UsageError(
+            f"--to URL {url!r}: {spec.path!r} is a filter of many topics; name one, or put "
+            f"{wildcard!r} where the session goes"
+        )
+    topic = separator.join(session if level == wildcard else level for level in levels)
+    if scheme == "nats":
+        return Target(scheme, "", 0, options, topic, spec.servers)
+    options.setdefault("qos", "0")
+    return Target(scheme, spec.host, spec.port, options, topic, security=spec.security)
 
 
 class Publisher(Protocol):
@@ -166,35 +178,48 @@ class OscPublisher:
         await self.sender.close()
 
 
+def _payload(target: Target, markers: tuple[str, ...], frame: Frame) -> bytes:
+    if target.options["payload"] == "binary":
+        return encode_binary_frame(frame)
+    return encode_json_frame(frame, markers)
+
+
 class MqttPublisher:
+    """Frames to an MQTT broker, logged in and over TLS as ``run``'s MQTT source would
+    be (:mod:`streamrec.live.mqtt_security`, :func:`~streamrec.live.mqtt_connection.new_client`)."""
+
     def __init__(self, target: Target, markers: tuple[str, ...]) -> None:
         self.target = target
         self.markers = markers
-        self.binary = target.options["payload"] == "binary"
         self.qos = int(target.options["qos"])
         self._client: aiomqtt.Client | None = None
 
     async def open(self) -> None:
         import aiomqtt
 
-        client = aiomqtt.Client(self.target.host, self.target.port, timeout=5.0)
+        from streamrec.live.mqtt_connection import diagnose_port, new_client
+
+        t = self.target
+        security = t.security or MqttSecurity()
+        client = new_client(t.host, t.port, security, timeout=5.0)
         try:
             await client.__aenter__()
         except aiomqtt.MqttError as exc:
+            hint = fatal_connect_error(exc) or diagnose_port(t.host, t.port, security.tls)
             raise SourceError(
-                f"cannot connect to the MQTT broker {self.target.host}:{self.target.port}: {exc}"
+                f"cannot connect to the MQTT broker {t.host}:{t.port}: {exc}"
+                + (f" ({hint})" if hint else "")
             ) from exc
         self._client = client
 
     async def send(self, frame: Frame) -> None:
         import aiomqtt
 
-        payload = (
-            encode_binary_frame(frame) if self.binary else encode_json_frame(frame, self.markers)
-        )
         assert self._client is not None
         try:
-            await self._client.publish(self.target.topic, payload, qos=self.qos)
+            await self._client.publish(
+                self.target.topic, _payload(self.target, self.markers, frame), qos=self.qos
+            )
         except aiomqtt.MqttError as exc:
             raise SourceError(f"MQTT publish to {self.target.topic!r} failed: {exc}") from exc
 
@@ -205,6 +230,46 @@ class MqttPublisher:
         if client is not None:
             with contextlib.suppress(aiomqtt.MqttError):
                 await client.__aexit__(None, None, None)
+
+
+class NatsPublisher:
+    """Frames to a NATS server or cluster (nats-py, ``pip install 'streamrec[nats]'``),
+    flushed at the end."""
+
+    def __init__(self, target: Target, markers: tuple[str, ...]) -> None:
+        self.target = target
+        self.markers = markers
+        self._nc: Any = None
+
+    async def open(self) -> None:
+        try:
+            import nats
+        except ImportError as exc:
+            raise SourceError("--to nats:// needs nats-py: pip install 'streamrec[nats]'") from exc
+        servers = list(self.target.servers)
+        try:
+            self._nc = await asyncio.wait_for(
+                nats.connect(servers=servers, connect_timeout=5.0, allow_reconnect=False,
+                             name="streamrec-replay"),
+                10.0,
+            )  # fmt: skip
+        except Exception as exc:
+            raise SourceError(
+                f"cannot connect to the NATS server {','.join(servers)}: "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
+
+    async def send(self, frame: Frame) -> None:
+        try:
+            await self._nc.publish(self.target.topic, _payload(self.target, self.markers, frame))
+        except Exception as exc:
+            raise SourceError(f"NATS publish to {self.target.topic!r} failed: {exc}") from exc
+
+    async def close(self) -> None:
+        nc, self._nc = self._nc, None
+        if nc is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(nc.drain(), 10.0)
 
 
 class Progress:
@@ -254,9 +319,12 @@ async def play(
     publisher: Publisher
     if target.scheme == "osc":
         publisher = OscPublisher(target, recording.markers, session)
+    elif target.scheme == "nats":
+        publisher = NatsPublisher(target, recording.markers)
     else:
         publisher = MqttPublisher(target, recording.markers)
     bar = Progress(recording.n_frames, loop, progress)
+    pace = Pace(rate)
     sent = 0
     await publisher.open()
     try:
@@ -267,25 +335,74 @@ async def play(
                 sent += 1
                 last = frame
                 bar.update(sent, frame)
+                pace.update(frame.time)
             if last is not None:
                 bar.update(sent, last, force=True)
     finally:
         bar.finish()
         await publisher.close()
-    where = f"{target.scheme}://{target.host}:{target.port}"
-    if target.scheme == "mqtt":
-        where += f"/{target.topic}"
-    print(f"sent {sent} frames of {recording.name or 'recording'} to {where}", file=sys.stderr)
+    print(
+        f"sent {sent} frames of {recording.name or 'recording'} to {target.where}{pace.summary()}",
+        file=sys.stderr,
+    )
     return 0
+
+
+class Pace:
+    """The rate a replay achieves against the one asked for: a warning, once, when it
+    falls more than :attr:`BEHIND` behind (a sender that cannot keep up is a slower
+    stream than the one the user meant), and the figure in the summary."""
+
+    #: Seconds behind the asked pace that make the warning.
+    BEHIND = 1.0
+
+    def __init__(self, rate: float | None) -> None:
+        self.rate = rate
+        self._first: tuple[float, float] | None = None  # (frame time, wall time)
+        self._last: tuple[float, float] | None = None
+        self._warned = False
+
+    def update(self, frame_time: float) -> None:
+        now = time.monotonic()
+        if self._first is None:
+            self._first = (frame_time, now)
+        self._last = (frame_time, now)
+        if self.rate is None or self._warned:
+            return
+        due = self._first[1] + (frame_time - self._first[0]) / self.rate
+        if now - due > self.BEHIND:
+            self._warned = True
+            logging.getLogger("streamrec.live.playback").warning(
+                "falling behind: %.1f s late at t=%.2f s (asked %gx real time); the "
+                "receiver sees a slower stream",
+                now - due,
+                frame_time,
+                self.rate,
+            )
+
+    def achieved(self) -> float | None:
+        """Recording seconds sent per wall second (None: under two frames or no time)."""
+        if self._first is None or self._last is None:
+            return None
+        span, wall = self._last[0] - self._first[0], self._last[1] - self._first[1]
+        return span / wall if span > 0 and wall > 0 else None
+
+    def summary(self) -> str:
+        got = self.achieved()
+        if got is None:
+            return ""
+        asked = "as fast as possible" if self.rate is None else f"asked {self.rate:g}x"
+        return f" at {got:.2f}x real time ({asked})"
 
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
-        description="Play a recording (.c3d, .csv, .npz) onto OSC or MQTT in real time, "
-        "as a motion-capture system streams it.",
-        epilog="URLs: osc://HOST:PORT?layout=flat|markers|qtm  "
-        "mqtt://HOST:PORT/mocap/SESSION/frame?payload=json|binary",
+        description="Play a recording (.c3d, .csv, .trc, .bvh, .npz) onto OSC, MQTT or NATS "
+        "in real time, as a motion-capture system streams it. --to takes the URLs "
+        "`streamrec run --source` reads (logins, TLS, clusters alike), the session in "
+        "place of the topic's or subject's wildcard.",
+        epilog=f"URLs: {TARGET_FORMS}",
     )
     parser.add_argument("recording", metavar="RECORDING", help="recording file to play")
     parser.add_argument("--to", required=True, metavar="URL", help="where to send the frames")

@@ -40,6 +40,8 @@ class SourceUrl:
     path: str = ""
     options: Mapping[str, str] = field(default_factory=dict)
     security: MqttSecurity | None = None
+    #: a NATS URL's servers, as ``nats://HOST:PORT``
+    servers: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,8 @@ class SinkUrl:
     path: str = ""
     options: Mapping[str, str] = field(default_factory=dict)
     security: MqttSecurity | None = None
+    #: a NATS URL's servers, as ``nats://HOST:PORT``
+    servers: tuple[str, ...] = ()
 
 
 _MQTT = ("mqtt", "mqtts")
@@ -109,9 +113,9 @@ def _file_path(role: str, url: str, scheme: str) -> tuple[str, str]:
     return path, query
 
 
-def parse_source(url: str) -> SourceUrl:
-    """Check a ``--source`` URL; :class:`ConfigError` says which part is wrong."""
-    role = "source"
+def parse_source(url: str, role: str = "source") -> SourceUrl:
+    """Check a ``--source`` URL; :class:`ConfigError` says which part is wrong (naming it
+    the ``role`` URL: ``tools/replay --to`` reads the same URLs)."""
     scheme = url.partition(":")[0].lower() if ":" in url else ""
     if scheme == "file":
         path, query = _file_path(role, url, "file")
@@ -133,7 +137,9 @@ def parse_source(url: str) -> SourceUrl:
         options = _options(
             role, url, scheme, query, _SOURCE_OPTIONS["nats"], _SOURCE_DEFAULTS["nats"]
         )
-        return SourceUrl(url, scheme, servers[0], 0, subject or "mocap.*.frame", options)
+        return SourceUrl(
+            url, scheme, servers[0], 0, subject or "mocap.*.frame", options, servers=tuple(servers)
+        )
     if scheme == "qtm":
         parts = urlsplit(url)
         options = _options(
@@ -258,7 +264,7 @@ def parse_sink(url: str) -> SinkUrl:
         if subject:
             raise ConfigError(f"{role} URL {url!r}: a nats sink URL has no path; use ?prefix=...")
         options = _options(role, url, scheme, query, _SINK_OPTIONS["nats"], _SINK_DEFAULTS["nats"])
-        return SinkUrl(url, scheme, servers[0], 0, options=options)
+        return SinkUrl(url, scheme, servers[0], 0, options=options, servers=tuple(servers))
     if scheme not in ("osc", *_MQTT):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"

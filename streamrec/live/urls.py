@@ -72,7 +72,6 @@ from streamrec.live.url_parsing import (
     _MQTT,
     SinkUrl,
     SourceUrl,
-    _nats_parts,
     parse_sink,
     parse_source,
 )
@@ -139,7 +138,7 @@ def make_source(
         if spec.scheme == "nats":
             from streamrec.live.sources.nats import NatsSource
 
-            servers, _, _ = _nats_parts("source", spec.url)
+            servers = list(spec.servers)
             return NatsSource(
                 markers,
                 servers,
@@ -234,7 +233,7 @@ def make_sink(
     if spec.scheme == "nats":
         from streamrec.live.sinks.nats import NatsSink
 
-        servers, _, _ = _nats_parts("sink", spec.url)
+        servers = list(spec.servers)
         return NatsSink(
             servers,
             o["prefix"],
