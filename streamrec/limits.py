@@ -9,6 +9,7 @@ from __future__ import annotations
 
 __all__ = [
     "BACK_GAP_S",
+    "FAR_WHY",
     "MAX_BUNDLE_DEPTH",
     "MAX_BUNDLE_ELEMENTS",
     "MAX_COORDINATE_M",
@@ -29,8 +30,10 @@ MAX_SESSIONS = 256
 #: Bytes of one MQTT payload, checked before parsing (a 120-marker JSON frame is ~6 kB).
 MAX_PAYLOAD_BYTES = 1 << 20
 #: Metres from the origin beyond which a coordinate is not a body in a capture volume
-#: (a corrupt packet, a unit mix-up): the live pipeline rejects such a frame.
+#: (a corrupt packet, a unit mix-up): the live pipeline and the recognizer reject such a
+#: frame (an infinite coordinate is one), saying :data:`FAR_WHY`.
 MAX_COORDINATE_M = 1000.0
+FAR_WHY = f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
 #: Nesting of OSC bundles in one datagram, and messages in one bundle.
 MAX_BUNDLE_DEPTH = 4
 MAX_BUNDLE_ELEMENTS = 4096

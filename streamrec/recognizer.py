@@ -27,8 +27,15 @@ import numpy as np
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Detection, Symbol
-from streamrec.kernels.segment_ops import any_infinite
-from streamrec.limits import MAX_GAP_S, SMALL_BLOCK, back_gap_for, is_new_take
+from streamrec.kernels.segment_ops import any_beyond
+from streamrec.limits import (
+    FAR_WHY,
+    MAX_COORDINATE_M,
+    MAX_GAP_S,
+    SMALL_BLOCK,
+    back_gap_for,
+    is_new_take,
+)
 from streamrec.model import METHODS, Model
 from streamrec.spotting.base import Event, FrameTimes, SpottingMethod
 from streamrec.spotting.body.method import BodyMethod, PoseMethod
@@ -224,11 +231,11 @@ class Recognizer:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return
-        if any_infinite(pos.reshape(-1)):  # (NaN is a missing marker; inf is no position)
-            f, m = (int(i[0]) for i in np.nonzero(np.isinf(pos).any(axis=2)))
+        if any_beyond(pos.reshape(-1), MAX_COORDINATE_M):  # (NaN is a missing marker)
+            f, m = (int(i[0]) for i in np.nonzero((np.abs(pos) > MAX_COORDINATE_M).any(axis=2)))
             raise InputError(
-                f"frame {f} of the block has an infinite coordinate (marker "
-                f"{self.model.markers[m]!r}); a missing marker is NaN"
+                f"frame {f} of the block has {FAR_WHY} (marker {self.model.markers[m]!r}: "
+                f"{pos[f, m].tolist()}); a missing marker is NaN"
             )
         if t.size <= SMALL_BLOCK:
             for x in t.tolist():

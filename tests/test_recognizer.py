@@ -182,7 +182,8 @@ def test_a_refused_frame_leaves_the_recognizer_as_it_was(model, held_out, method
     turned = rec.positions[half] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0, 0, 1]])
     bad = [
         (turned * 2.0, rec.times[half - 10], "does not increase"),  # back, another pose
-        (np.full((24, 3), np.inf), rec.times[half], "infinite coordinate"),
+        (np.full((24, 3), np.inf), rec.times[half], "beyond 1000 m from the origin, or infinite"),
+        (rec.positions[half] + [0.0, 0.0, 1500.0], rec.times[half], "beyond 1000 m"),  # as run
         (np.zeros((23, 3)), rec.times[half], r"expected \(24, 3\)"),
     ]
     for pos, t, why in bad:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from streamrec.kernels.segment_ops import any_infinite, max_extent, resample_into
+from streamrec.kernels.segment_ops import any_beyond, any_infinite, max_extent, resample_into
 from streamrec.stages.symbolizer import resample
 
 
@@ -53,3 +53,15 @@ def test_any_infinite_finds_either_infinity_and_ignores_nan() -> None:
         values[21] = bad
         assert any_infinite(values) == bool(np.isinf(values).any())
     assert not any_infinite(np.zeros(0))
+
+
+def test_any_beyond_finds_large_or_infinite_values_and_ignores_nan() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        values = rng.normal(0, 600, int(rng.integers(0, 40)))
+        values[rng.random(values.size) < 0.2] = np.nan
+        if values.size and rng.random() < 0.3:
+            values[int(rng.integers(values.size))] = rng.choice([np.inf, -np.inf])
+        want = bool((np.abs(values) > 1000.0).any())  # (NaN compares False)
+        assert any_beyond(values, 1000.0) == want
+    assert not any_beyond(np.array([np.nan, 1000.0, -1000.0]), 1000.0)

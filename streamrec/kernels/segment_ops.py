@@ -49,6 +49,16 @@ def max_extent(positions: np.ndarray) -> float:
 
 
 @jit_noalloc
+def any_beyond(values: np.ndarray, limit: float) -> bool:
+    """Whether a value of the 1-D ``values`` is beyond ``limit`` in magnitude, infinities
+    included (NaN does not count)."""
+    for v in values:  # noqa: SIM110 (a generator in any() does not compile in nopython)
+        if v > limit or v < -limit:
+            return True
+    return False
+
+
+@jit_noalloc
 def any_infinite(values: np.ndarray) -> bool:
     """Whether the 1-D ``values`` hold ``+inf`` or ``-inf`` (NaN does not count)."""
     for v in values:  # noqa: SIM110 (a generator in any() does not compile in nopython)

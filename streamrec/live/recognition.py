@@ -15,7 +15,7 @@ import numpy as np
 
 from streamrec.errors import InputError
 from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
-from streamrec.limits import MAX_COORDINATE_M, is_new_take
+from streamrec.limits import FAR_WHY, MAX_COORDINATE_M, is_new_take
 from streamrec.live.delivery import Delivery, Item
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.stats import PipelineStats, SessionStats
@@ -171,7 +171,7 @@ class _Recognition:
         far = np.abs(block) > MAX_COORDINATE_M  # (NaN compares False: missing is fine)
         if far.any():
             bad = far.reshape(len(good), -1).any(axis=1)
-            why = f"coordinates beyond {MAX_COORDINATE_M:g} m from the origin, or infinite"
+            why = FAR_WHY
             for frame in (f for f, b in zip(good, bad.tolist(), strict=True) if b):
                 self._reject(known, name, (frame,), why)
             good = [f for f, b in zip(good, bad.tolist(), strict=True) if not b]
