@@ -18,7 +18,7 @@ writes the result(s) (with ``--compare``: ``{"body": ..., "parts": ..., ...}``).
 trains on seeds ``train-seed + 10 i ..`` and tests on ``test-seed + 100 i ..``) and
 prints one summary row per split and variant plus the mean, so that a figure can be told
 from the luck of one split. ``--body KEY=VALUE`` (repeatable) overrides an option of the
-whole-body spotter's training (``streamrec.training.body.BODY_DEFAULTS``), e.g.
+whole-body spotter's training (``streamrec.model_options.BODY_DEFAULTS``), e.g.
 ``--body snap_s=0`` for detections left on the step grid.
 
 ``--capture-stage`` measures what a capture stage gives instead: one performer performs
@@ -49,11 +49,12 @@ import numpy as np
 
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
+from streamrec.commands.options import parse_body_option  # noqa: E402
 from streamrec.errors import ConfigError  # noqa: E402
 from streamrec.evaluation.conventions import prf  # noqa: E402
 from streamrec.evaluation.report import evaluate_recordings, format_report  # noqa: E402
+from streamrec.model_options import BODY_DEFAULTS  # noqa: E402
 from streamrec.synth import EXERCISES, synthesize_session, synthesize_session_full  # noqa: E402
-from streamrec.training.body import BODY_DEFAULTS, parse_body_option  # noqa: E402
 from streamrec.training.trainer import TrainOptions, train  # noqa: E402
 
 #: Recognizer options of each variant.

@@ -77,7 +77,7 @@ class Model:
     body: BodyMethodOptions = field(default_factory=BodyMethodOptions)
     body_references: list[BodyReference] = field(default_factory=list)
     body_tables: np.ndarray | None = None
-    #: the pose method: options (:data:`streamrec.training.pose.POSE_DEFAULTS`, with ``parts``
+    #: the pose method: options (:data:`streamrec.model_options.POSE_DEFAULTS`, with ``parts``
     #: and the learned offsets) and references of pose vectors ``(N, 6 * len(parts))``
     pose: PoseMethodOptions = field(default_factory=PoseMethodOptions)
     pose_references: list[BodyReference] = field(default_factory=list)

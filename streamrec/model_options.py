@@ -20,15 +20,27 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+import numpy as np
+
 from streamrec.errors import ConfigError
+from streamrec.stages.pose import PoseOptions
 
 __all__ = [
+    "BODY_DEFAULTS",
+    "FINE_GRID",
+    "POSE_CALIBRATION",
+    "POSE_DEFAULTS",
+    "POSE_LEARNED",
     "V2_MISSING",
     "V3_MISSING",
     "BodyMethodOptions",
     "FusionOptions",
     "PoseMethodOptions",
     "SpotterOptions",
+    "check_body_options",
+    "check_pose_options",
+    "pose_options",
+    "rate_grid",
     "section",
 ]
 
@@ -80,7 +92,7 @@ class PoseMethodOptions(_Section):
     parts: tuple[str, ...] | None = None
     metric: bool = True
     metric_shrink: float = 0.8
-    #: sources at this rate (Hz) or faster train on :data:`~streamrec.training.pose.FINE_GRID`
+    #: sources at this rate (Hz) or faster train on :data:`FINE_GRID`
     #: where the grid options are left at their defaults
     fine_rate_hz: float = 60.0
     #: ``segments``: the segment decoder (:mod:`streamrec.spotting.body.decoder`);
@@ -121,8 +133,6 @@ class PoseMethodOptions(_Section):
     runs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
-
         check_pose_options({k: getattr(self, k) for k in POSE_DEFAULTS})
         _finite(self, "start_offset_s", "end_offset_s", "segment_start_offset_s",
                 "segment_end_offset_s")  # fmt: skip
@@ -152,8 +162,6 @@ class BodyMethodOptions(_Section):
     end_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
-        from streamrec.training.body import check_body_options
-
         if self.method not in ("pose", "body", "parts"):
             raise ConfigError(f"method must be pose, body or parts, got {self.method!r}")
         check_body_options(
@@ -248,3 +256,139 @@ V2_MISSING: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 #: What the recognizer of version-3 files written before a key existed assumed for it.
 V3_MISSING: dict[str, dict[str, Any]] = {"pose": {"reject": False, "decoder": "spotter"}}
+
+
+# -- the sections' option checks, defaults and derived grids -----------------------------
+
+#: What training learns into the ``pose`` section (not options one sets).
+POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained",
+                "segment_start_offset_s", "segment_end_offset_s", "runs")  # fmt: skip
+#: Defaults of the pose options (those of :class:`~streamrec.model_options.PoseMethodOptions`,
+#: the one set): the grid (:class:`~streamrec.stages.pose.PoseOptions`), the decisions (as
+#: the body spotter's), the calibration, and ``parts`` (``None``: every marker).
+POSE_DEFAULTS: dict[str, Any] = {
+    f.name: f.default for f in dataclasses.fields(PoseMethodOptions) if f.name not in POSE_LEARNED
+}
+
+
+#: The grid where the source runs at ``fine_rate_hz`` or faster (optical systems: 3 and
+#: more frames a step at 0.05 s, millimetre jitter), in place of the defaults, which suit
+#: 15-30 Hz skeleton trackers (at 0.05 s a 15 Hz step would often hold no frame at all).
+#: Half-length steps resolve short beats: a clap at the top of an arm raise is 2 steps
+#: at 0.1 s. An activity there ends after 0.15 s still (3 steps; 0.2 s is 2 steps at
+#: 0.1 s): its stillness test sees velocities over 0.1 s, not 0.2 s (synthetic splits
+#: 0.899 -> 0.914). An option given at its default value counts as left: to keep the
+#: 0.1 s grid for a fast source, give ``fine_rate_hz`` above its rate.
+FINE_GRID: dict[str, float] = {"step_s": 0.05, "anchor_gap_s": 0.15, "tolerance_s": 0.1}
+
+
+def rate_grid(pose: Mapping[str, Any], fps: float) -> tuple[dict[str, Any], str]:
+    """``pose`` with the grid of a ``fps`` source (:data:`FINE_GRID` at ``fine_rate_hz``
+    or above where ``step_s`` is left at its default, for each of its options left at
+    its default) and a line saying which."""
+    out = dict(pose)
+    rate = float(pose["fine_rate_hz"])
+    if fps < rate:
+        why = f"a {fps:g} Hz source, under fine_rate_hz {rate:g}"
+    elif pose["step_s"] != POSE_DEFAULTS["step_s"]:
+        why = "step_s as given"
+    else:
+        out.update({k: v for k, v in FINE_GRID.items() if pose[k] == POSE_DEFAULTS[k]})
+        why = f"the fine grid of a {fps:g} Hz source: fine_rate_hz {rate:g}"
+    return out, (
+        f"pose grid: {out['step_s']:g} s steps, activities end after {out['anchor_gap_s']:g} s "
+        f"still ({why})"
+    )
+
+
+#: The pose options that calibrate thresholds (they override the body section's).
+POSE_CALIBRATION = (
+    "still_speed",
+    "variance",
+    "max_components",
+    "position",
+    "alone_position",
+    "other_inside",
+    "idle",
+    "anchor_gap_s",
+    "metric",
+    "metric_shrink",
+)
+
+
+def check_pose_options(pose: Mapping[str, Any]) -> None:
+    """A clear :class:`ConfigError` for a bad option of the pose section."""
+    unknown = sorted(set(pose) - set(POSE_DEFAULTS))
+    if unknown:
+        raise ConfigError(f"unknown pose options {unknown}; known: {sorted(POSE_DEFAULTS)}")
+    if pose["decoder"] not in ("segments", "spotter"):
+        raise ConfigError(
+            f"pose option decoder must be 'segments' or 'spotter', got {pose['decoder']!r}"
+        )
+    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject", "fit_unexplained",
+                "fit_filler"):  # fmt: skip
+        if not isinstance(pose[key], bool | np.bool_):
+            raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
+    if pose["rank"] not in ("score", "ratio"):
+        raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
+    ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
+              "still_speed": (0, None),
+              "min_moving": (0, 1), "moving_share": (0, 1), "hold_margin": (0, None),
+              "hold_progress": (0, 1),
+              "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
+              "alone_position": (0, 1), "anchor_gap_s": (0, None),
+              "anchor_factor": (0, None), "min_excursion": (0, None),
+              "metric_shrink": (0, 1), "fine_rate_hz": (0, None),
+              "filler": (0, None), "rest_filler": (0, None), "segment_cost": (0, None),
+              "hold_cost": (0, None), "skip_cost": (0, None), "stretch": (1, None),
+              "confirm_s": (0, None), "tolerance_s": (0, None),
+              "threshold_weight": (0, 2), "untaught_weight": (0, 10)}  # fmt: skip
+    for key, (lo, hi) in ranges.items():
+        v = pose[key]
+        if not (
+            isinstance(v, int | float) and math.isfinite(v) and v >= lo and (hi is None or v <= hi)
+        ):
+            within = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+            raise ConfigError(f"pose option {key} must be a number {within}, got {v!r}")
+    factor = pose["unexplained_factor"]  # (a cost: at zero, dropping any match would be free)
+    if not (isinstance(factor, int | float) and math.isfinite(factor) and factor > 0):
+        raise ConfigError(f"pose option unexplained_factor must be a number > 0, got {factor!r}")
+    pose_options(pose)  # the grid options check themselves
+
+
+def pose_options(section: Mapping[str, Any] | PoseMethodOptions) -> PoseOptions:
+    """The grid options of a model's ``pose`` section (or of pose options being trained)."""
+    o = section.to_dict() if isinstance(section, PoseMethodOptions) else section
+    return PoseOptions(
+        step_s=float(o["step_s"]),
+        velocity_weight=float(o["velocity_weight"]),
+        velocity_steps=int(o["velocity_steps"]),
+        center=bool(o.get("center", False)),
+        velocity_scale=float(o.get("velocity_scale", 0.0)),
+    )
+
+
+#: Defaults of the model's ``body`` section.
+BODY_DEFAULTS: dict[str, Any] = {
+    f.name: f.default
+    for f in dataclasses.fields(BodyMethodOptions)
+    if f.name not in ("method", "start_offset_s", "end_offset_s")
+}
+
+
+def check_body_options(body: Mapping[str, Any]) -> None:
+    """A clear :class:`ConfigError` for a bad option of the body spotter's section."""
+    unknown = sorted(set(body) - set(BODY_DEFAULTS) - {"method"})
+    if unknown:
+        raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")
+    for key in ("hold", "cover"):
+        if not isinstance(body[key], bool | np.bool_):
+            raise ConfigError(f"body option {key} must be true or false, got {body[key]!r}")
+    for key in ("step_s", "scale"):
+        value = body[key]
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"body option {key} must be a number > 0, got {value!r}")
+    for key in ("horizon_s", "overlap", "snap_s"):
+        value = body[key]
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ConfigError(f"body option {key} must be a number >= 0, got {value!r}")

@@ -31,18 +31,18 @@ from streamrec import StreamrecError
 from streamrec.events import Detection, Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
+from streamrec.model_options import pose_options
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.spotting.body.method import pose_spotter, segment_decoder
 from streamrec.spotting.parts.fusion import Fusion
 from streamrec.spotting.parts.spotter import Reference, Spotter
 from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import BodyStates
-from streamrec.stages.pose import PoseStates
+from streamrec.stages.pose import PoseStates, projection_scale
 from streamrec.stages.segmenter import Segmenter
 from streamrec.stages.snapping import BoundarySnapper, SpanGuard
 from streamrec.stages.symbolizer import Symbolizer
 from streamrec.synth import synthesize_session
-from streamrec.training.pose import pose_options, projection_scale
 from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]

@@ -12,6 +12,7 @@ from streamrec.errors import ConfigError
 from streamrec.evaluation.matching import event_scores
 from streamrec.evaluation.runs import run_recognizer
 from streamrec.events import Detection
+from streamrec.model_options import POSE_DEFAULTS, check_pose_options
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.synth import synthesize_session
 from streamrec.training.decisions import (
@@ -21,7 +22,6 @@ from streamrec.training.decisions import (
     choose_factor,
     spotted_takes,
 )
-from streamrec.training.pose import POSE_DEFAULTS, check_pose_options
 from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["left_punch", "right_punch", "one_two_punch", "squat"]

@@ -116,7 +116,7 @@ def test_training_folds_the_metric_into_the_projection_and_can_leave_it_out() ->
     (m0, b0), (m1, b1) = plain.pose_projection, learned.pose_projection
     assert np.array_equal(m0, m1) and b0.shape == b1.shape and not np.allclose(b0, b1)
     # without the metric the axes are the training poses' principal axes
-    from streamrec.training.pose import pose_options
+    from streamrec.model_options import pose_options
     from streamrec.training.trainer import to_points
 
     grid = pose_options(plain.pose)

@@ -150,7 +150,8 @@ def test_one_pose_kernels_equal_the_numpy_of_many(scale: float) -> None:
     """kernels/pose.py against the array functions training uses: the fastest part's
     speed (part_speeds) and the projection (project)."""
     from streamrec.kernels.pose import fastest_speed, project_into
-    from streamrec.training.pose import project, projection_scale
+    from streamrec.stages.pose import projection_scale
+    from streamrec.training.pose import project
 
     rng = np.random.default_rng(7)
     n = 5

@@ -1,12 +1,12 @@
-"""The pose grid by the source's frame rate (streamrec.training.pose.rate_grid)."""
+"""The pose grid by the source's frame rate (streamrec.model_options.rate_grid)."""
 
 from __future__ import annotations
 
 import pytest
 
 from streamrec.errors import ConfigError
+from streamrec.model_options import FINE_GRID, POSE_DEFAULTS, check_pose_options, rate_grid
 from streamrec.synth import synthesize_session
-from streamrec.training.pose import FINE_GRID, POSE_DEFAULTS, check_pose_options, rate_grid
 from streamrec.training.trainer import TrainOptions, train
 
 

@@ -132,9 +132,9 @@ def cmd_skeletons(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from streamrec.commands.options import parse_body_option, parse_pose_option
     from streamrec.skeleton import detect_skeleton, load_skeleton
-    from streamrec.training.body import parse_body_option
-    from streamrec.training.pose import motion_summary, parse_pose_option
+    from streamrec.training.pose import motion_summary
     from streamrec.training.trainer import TrainOptions, train
 
     csv_units = None

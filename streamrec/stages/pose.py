@@ -243,3 +243,8 @@ def pose_sequence(
     if not steps:
         return np.zeros((0, states.dims))
     return np.stack([s.pose for s in steps])
+
+
+def projection_scale(basis: np.ndarray) -> float:
+    """``sqrt(d / D)`` of a ``(D, d)`` basis (:func:`project`)."""
+    return float(np.sqrt(basis.shape[1] / basis.shape[0]))

@@ -28,16 +28,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from streamrec.errors import ConfigError
 from streamrec.events import Symbol
-from streamrec.model_options import BodyMethodOptions
 from streamrec.recording import Label
 from streamrec.spotting.body.activity import Activity, ActivityTracker
 from streamrec.spotting.body.spotter import BodyReference
@@ -45,66 +41,6 @@ from streamrec.spotting.parts.spotter import calibrate_threshold
 from streamrec.stages.body_states import body_states
 from streamrec.stages.distance import DtwOptions, dtw
 from streamrec.stages.symbolizer import Codebook
-
-#: Defaults of the model's ``body`` section.
-BODY_DEFAULTS: dict[str, Any] = {
-    f.name: f.default
-    for f in dataclasses.fields(BodyMethodOptions)
-    if f.name not in ("method", "start_offset_s", "end_offset_s")
-}
-
-
-def parse_option(pair: str, defaults: Mapping[str, Any], what: str) -> tuple[str, Any]:
-    """``"KEY=VALUE"`` (command lines) as an option of ``defaults``, typed as its default:
-    a number, one of ``0 1 true false yes no on off`` for a switch, the text for a string.
-    Keys whose default is ``None`` cannot be set this way. A clear :class:`ConfigError`
-    naming ``what`` otherwise (ranges are the option checks' business)."""
-    key, sep, text = pair.partition("=")
-    key, text = key.strip(), text.strip()
-    known = sorted(k for k, v in defaults.items() if v is not None)
-    if not sep or key not in known:
-        raise ConfigError(f"{what} option wants KEY=VALUE with KEY one of {known}, got {pair!r}")
-    default = defaults[key]
-    if isinstance(default, bool):
-        words = {"1": True, "true": True, "yes": True, "on": True,
-                 "0": False, "false": False, "no": False, "off": False}  # fmt: skip
-        if text.lower() not in words:
-            raise ConfigError(f"{what} option {key} must be true or false, got {text!r}")
-        return key, words[text.lower()]
-    if isinstance(default, str):
-        return key, text
-    try:
-        number = float(text)
-    except ValueError:
-        raise ConfigError(f"{what} option {key} must be a number, got {text!r}") from None
-    if isinstance(default, int):
-        if not number.is_integer():
-            raise ConfigError(f"{what} option {key} takes a whole number, got {text!r}")
-        return key, int(number)
-    return key, number
-
-
-def parse_body_option(pair: str) -> tuple[str, Any]:
-    """``"KEY=VALUE"`` as an option of the body section (:func:`parse_option`)."""
-    return parse_option(pair, BODY_DEFAULTS, "body")
-
-
-def check_body_options(body: Mapping[str, Any]) -> None:
-    """A clear :class:`ConfigError` for a bad option of the body spotter's section."""
-    unknown = sorted(set(body) - set(BODY_DEFAULTS) - {"method"})
-    if unknown:
-        raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")
-    for key in ("hold", "cover"):
-        if not isinstance(body[key], bool | np.bool_):
-            raise ConfigError(f"body option {key} must be true or false, got {body[key]!r}")
-    for key in ("step_s", "scale"):
-        value = body[key]
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ConfigError(f"body option {key} must be a number > 0, got {value!r}")
-    for key in ("horizon_s", "overlap", "snap_s"):
-        value = body[key]
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise ConfigError(f"body option {key} must be a number >= 0, got {value!r}")
 
 
 def symbol_distances(

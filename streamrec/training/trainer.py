@@ -19,10 +19,17 @@ from streamrec.errors import ConfigError
 from streamrec.events import Segment, Symbol
 from streamrec.model import METHODS, Model, ReferencePattern
 from streamrec.model_options import (
+    BODY_DEFAULTS,
+    POSE_CALIBRATION,
+    POSE_DEFAULTS,
     BodyMethodOptions,
     FusionOptions,
     PoseMethodOptions,
     SpotterOptions,
+    check_body_options,
+    check_pose_options,
+    pose_options,
+    rate_grid,
     section,
 )
 from streamrec.recording import Label, Recording
@@ -32,23 +39,10 @@ from streamrec.spotting.body.spotter import BodyReference
 from streamrec.stages.body_frame import BodyFrame, BodyFrameOptions
 from streamrec.stages.segmenter import Segmenter, SegmenterOptions
 from streamrec.stages.symbolizer import Codebook, SymbolizerOptions, is_still
-from streamrec.training.body import (
-    BODY_DEFAULTS,
-    body_references,
-    check_body_options,
-    recording_states,
-    symbol_distances,
-)
+from streamrec.training.body import body_references, recording_states, symbol_distances
 from streamrec.training.decisions import fit_filler, fit_unexplained
 from streamrec.training.parts import _active_parts, _calibrated, _calibration_scores, _inside
-from streamrec.training.pose import (
-    POSE_CALIBRATION,
-    POSE_DEFAULTS,
-    check_pose_options,
-    pose_options,
-    pose_references,
-    rate_grid,
-)
+from streamrec.training.pose import pose_references
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).

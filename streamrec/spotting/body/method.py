@@ -18,7 +18,7 @@ import numpy as np
 from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
-from streamrec.model_options import BodyMethodOptions, PoseMethodOptions
+from streamrec.model_options import BodyMethodOptions, PoseMethodOptions, pose_options
 from streamrec.spotting.base import (
     Event,
     FrameTimes,
@@ -32,9 +32,8 @@ from streamrec.spotting.body.decoder import SegmentDecoder
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import TIME_EPS, BodyStates
-from streamrec.stages.pose import PoseStates, PoseStep
+from streamrec.stages.pose import PoseStates, PoseStep, projection_scale
 from streamrec.stages.snapping import BoundarySnapper
-from streamrec.training.pose import pose_options, projection_scale
 
 
 def _decision_options(o: PoseMethodOptions | BodyMethodOptions, step: float) -> dict[str, Any]:
