@@ -192,10 +192,16 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"the rest of the training data, so they will not be recognized: {', '.join(lost)}",
             file=sys.stderr,
         )
+    per_part = bool(model.references)
+    print(
+        "primitive motions per part (the segment events' symbols"
+        + ("; the per-part method's references)" if per_part else ")"),
+        file=sys.stderr,
+    )
     for part, row in t1.items():
+        refs = f"  per-part references {row['references']:>5}" if per_part else ""
         print(
-            f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}  "
-            f"references {row['references']:>5}",
+            f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}{refs}",
             file=sys.stderr,
         )
     return 0

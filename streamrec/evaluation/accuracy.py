@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Literal, Protocol
 
 from streamrec.errors import ConfigError
-from streamrec.evaluation.conventions import _checked
+from streamrec.evaluation.conventions import checked
 from streamrec.events import Detection
 from streamrec.recording import Label
 
@@ -68,7 +68,7 @@ def segment_accuracy(
         raise ConfigError(f"segment_accuracy use must be 'part' or 'body', got {use!r}")
     by_part = _segments_by_part(segments)
     truths = list(labels)
-    dets = [_checked(d) for d in detections]
+    dets = [checked(d) for d in detections]
     per_part: dict[str, float | None] = {}
     n_segments: dict[str, int] = {}
     n_correct: dict[str, int] = {}

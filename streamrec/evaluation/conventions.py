@@ -53,13 +53,13 @@ def prf(n_matched: int, n_detections: int, n_truths: int) -> tuple[float, float,
 # -- helpers --------------------------------------------------------------------------------
 
 
-def _check_iou(value: float) -> float:
-    if not (_is_number(value) and 0 < value <= 1):
+def check_iou(value: float) -> float:
+    if not (is_number(value) and 0 < value <= 1):
         raise ConfigError(f"iou threshold must be in (0, 1], got {value!r}")
     return float(value)
 
 
-def _checked(d: Detection) -> Detection:
+def checked(d: Detection) -> Detection:
     if not (math.isfinite(d.start) and math.isfinite(d.end)) or d.end < d.start:
         raise InputError(
             f"detection {d.label!r} of {d.part!r} has span [{d.start}, {d.end}]: expected "
@@ -68,18 +68,18 @@ def _checked(d: Detection) -> Detection:
     return d
 
 
-def _select(detections: Iterable[Detection], part: str | None) -> list[Detection]:
-    return [_checked(d) for d in detections if part is None or d.part == part]
+def select(detections: Iterable[Detection], part: str | None) -> list[Detection]:
+    return [checked(d) for d in detections if part is None or d.part == part]
 
 
-def _iou(d: Detection, lab: Label) -> float:
+def detection_iou(d: Detection, lab: Label) -> float:
     return iou(d.start, d.end, lab.start, lab.end)
 
 
-def _mean(values: Iterable[float]) -> float | None:
+def mean_or_none(values: Iterable[float]) -> float | None:
     vals = list(values)
     return math.fsum(vals) / len(vals) if vals else None
 
 
-def _is_number(value: object) -> bool:
+def is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)

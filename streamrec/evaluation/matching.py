@@ -17,12 +17,12 @@ from streamrec.errors import ConfigError, InputError
 from streamrec.evaluation.conventions import (
     IOU_SLACK,
     NONE,
-    _check_iou,
-    _iou,
-    _is_number,
-    _mean,
-    _select,
+    check_iou,
+    detection_iou,
+    is_number,
+    mean_or_none,
     prf,
+    select,
 )
 from streamrec.events import Detection
 from streamrec.recording import Label
@@ -56,8 +56,8 @@ def match_events(
     kept when neither side is matched yet. ``part`` keeps only detections of that part
     (e.g. ``"body"``); ``None`` takes them all. Returns the matches in label order.
     """
-    thr = _check_iou(iou)
-    dets = _select(detections, part)
+    thr = check_iou(iou)
+    dets = select(detections, part)
     truths = sorted(enumerate(labels), key=lambda il: (il[1].start, il[1].end, il[0]))
     ordered = [lab for _, lab in truths]
     return [
@@ -74,7 +74,7 @@ def _greedy(
         for i, d in enumerate(dets):
             if same_label and d.label != lab.label:
                 continue
-            v = _iou(d, lab)
+            v = detection_iou(d, lab)
             if v >= thr - IOU_SLACK:
                 err = (abs(d.start - lab.start) + abs(d.end - lab.end)) / 2.0
                 pairs.append((-v, err, j, i))
@@ -122,8 +122,8 @@ def event_scores(
 
     Also returns ``n_detections``, ``n_labels``, ``n_matched``, ``iou`` and ``part``.
     """
-    thr = _check_iou(iou)
-    dets = _select(detections, part)
+    thr = check_iou(iou)
+    dets = select(detections, part)
     truths = sorted(labels, key=lambda lab: (lab.start, lab.end))
     pairs = _greedy(dets, truths, thr, same_label=True)
     matches = [Match(dets[i], truths[j], v) for j, i, v in pairs]
@@ -170,11 +170,11 @@ def event_scores(
         "event_precision": p,
         "event_recall": r,
         "event_f1": f,
-        "boundary_error_s": _mean(
+        "boundary_error_s": mean_or_none(
             (abs(m.detection.start - m.label.start) + abs(m.detection.end - m.label.end)) / 2.0
             for m in matches
         ),
-        "latency_s": _mean(m.detection.decided_at - m.label.end for m in matches),
+        "latency_s": mean_or_none(m.detection.decided_at - m.label.end for m in matches),
         "n_detections": len(dets),
         "n_labels": len(truths),
         "n_matched": len(matches),
@@ -209,13 +209,13 @@ def action_point_scores(
     ``recall``, ``f1``, ``n_detections``, ``n_points``, ``n_hits`` per gesture. ``part``
     keeps only detections of that part.
     """
-    if not (_is_number(tolerance_s) and math.isfinite(tolerance_s) and tolerance_s >= 0):
+    if not (is_number(tolerance_s) and math.isfinite(tolerance_s) and tolerance_s >= 0):
         raise ConfigError(f"tolerance_s must be a finite number >= 0, got {tolerance_s!r}")
-    dets = _select(detections, part)
+    dets = select(detections, part)
     pts: list[tuple[float, str]] = []
     for point in points:
         t, name = point
-        if not (_is_number(t) and math.isfinite(t)) or not isinstance(name, str) or not name:
+        if not (is_number(t) and math.isfinite(t)) or not isinstance(name, str) or not name:
             raise InputError(f"action point must be (finite time, gesture name), got {point!r}")
         pts.append((float(t), name))
     names = sorted({d.label for d in dets} | {n for _, n in pts})
@@ -251,7 +251,7 @@ def action_point_scores(
         "precision": p,
         "recall": r,
         "f1": f,
-        "latency_s": _mean(d.decided_at - t for d, t in hits),
+        "latency_s": mean_or_none(d.decided_at - t for d, t in hits),
         "n_detections": len(dets),
         "n_points": len(pts),
         "n_hits": len(hits),

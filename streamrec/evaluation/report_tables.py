@@ -14,7 +14,7 @@ from typing import Any
 from streamrec.errors import ConfigError
 from streamrec.evaluation.conventions import NONE
 from streamrec.evaluation.runs import IOU, RESULT_KEYS
-from streamrec.evaluation.tables import _grid, _pct, format_table
+from streamrec.evaluation.tables import format_table, pct, text_grid
 
 
 def format_report(result: Mapping[str, Any], *, title: str | None = None) -> str:
@@ -75,7 +75,7 @@ def _format_table1(t: Mapping[str, Any]) -> str:
     )
     head = ["part", "segments", "clusters", "seg/cluster", "references"]
     note = "misclassified segments: not measured (needs a human judgement of each cluster)"
-    return "Clustering of the training data (Table 1)\n" + _grid(head, rows) + "\n" + note
+    return "Clustering of the training data (Table 1)\n" + text_grid(head, rows) + "\n" + note
 
 
 def _format_confusion(confusion: Mapping[str, Mapping[str, int]]) -> str:
@@ -92,7 +92,7 @@ def _format_confusion(confusion: Mapping[str, Mapping[str, int]]) -> str:
         rows.append([head, *(counts.get(g, 0) or "." for g in order)])
     title = "Confusion (rows: truth, columns: detected"
     title += ", numbered as the rows; - = none)" if wide else ")"
-    return title + "\n" + _grid(["", *cols], rows)
+    return title + "\n" + text_grid(["", *cols], rows)
 
 
 def _format_runs(runs: Sequence[Mapping[str, Any]]) -> str:
@@ -107,11 +107,11 @@ def _format_runs(runs: Sequence[Mapping[str, Any]]) -> str:
             _num(r["event_precision"]),
             _num(r["event_recall"]),
             _num(r["event_f1"]),
-            _pct(r["segment_accuracy"]),
+            pct(r["segment_accuracy"]),
         ]
         for r in runs
     ]
-    return "Per recording (body events)\n" + _grid(head, rows)
+    return "Per recording (body events)\n" + text_grid(head, rows)
 
 
 def _num(x: float | None, digits: int = 3) -> str:

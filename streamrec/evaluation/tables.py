@@ -50,28 +50,28 @@ def format_table(result: Mapping[str, Any]) -> str:
 
 def _format_clustering(r: Mapping[str, Any]) -> str:
     rows = [
-        [p, v["segments"], v["clusters"], v["misclassified"], _pct(v["misclassified_rate"])]
+        [p, v["segments"], v["clusters"], v["misclassified"], pct(v["misclassified_rate"])]
         for p, v in r["per_part"].items()
     ]
     t = r["total"]
     rows.append(
-        ["total", t["segments"], t["clusters"], t["misclassified"], _pct(t["misclassified_rate"])]
+        ["total", t["segments"], t["clusters"], t["misclassified"], pct(t["misclassified_rate"])]
     )
     head = ["part", "segments", "clusters", "misclassified", "rate"]
-    return "Clustering (Table 1)\n" + _grid(head, rows, total=True)
+    return "Clustering (Table 1)\n" + text_grid(head, rows, total=True)
 
 
 def _format_segments(r: Mapping[str, Any]) -> str:
     rows = [
-        [p, r["n_segments"][p], r["n_correct"][p], _pct(acc)] for p, acc in r["per_part"].items()
+        [p, r["n_segments"][p], r["n_correct"][p], pct(acc)] for p, acc in r["per_part"].items()
     ]
     rows.append(
-        ["overall", sum(r["n_segments"].values()), sum(r["n_correct"].values()), _pct(r["overall"])]
+        ["overall", sum(r["n_segments"].values()), sum(r["n_correct"].values()), pct(r["overall"])]
     )
     whose = "each part" if r["use"] == "part" else "the body"
     title = f"Segment accuracy (Table 2; detections of {whose}"
     title += ", labelled segments only)" if r.get("labelled_only") else ")"
-    return title + "\n" + _grid(["part", "segments", "correct", "accuracy"], rows, total=True)
+    return title + "\n" + text_grid(["part", "segments", "correct", "accuracy"], rows, total=True)
 
 
 def _score_rows(
@@ -92,7 +92,7 @@ def _format_events(r: Mapping[str, Any]) -> str:
     counts = ("n_labels", "n_detections", "n_matched")
     rows = _score_rows(r, counts, ("event_precision", "event_recall", "event_f1"))
     which = f", part {r['part']}" if r.get("part") else ""
-    lines = [f"Events (IoU >= {r['iou']:g}{which})", _grid(head, rows, total=True)]
+    lines = [f"Events (IoU >= {r['iou']:g}{which})", text_grid(head, rows, total=True)]
     lines.append(f"boundary error {_secs(r['boundary_error_s'])}   latency {_secs(r['latency_s'])}")
     confusion: Mapping[str, Mapping[str, int]] = r["confusion"]
     if confusion:
@@ -101,7 +101,7 @@ def _format_events(r: Mapping[str, Any]) -> str:
         crow = [[t, *(confusion.get(t, {}).get(g, 0) or "." for g in got)] for t in got]
         lines.append("")
         lines.append("Confusion (rows: truth, columns: detected)")
-        lines.append(_grid(["", *got], crow))
+        lines.append(text_grid(["", *got], crow))
     return "\n".join(lines)
 
 
@@ -109,10 +109,10 @@ def _format_points(r: Mapping[str, Any]) -> str:
     head = ["gesture", "points", "detections", "hits", "precision", "recall", "F1"]
     rows = _score_rows(r, ("n_points", "n_detections", "n_hits"), ("precision", "recall", "f1"))
     title = f"Action points (tolerance {r['tolerance_s']:g} s)"
-    return f"{title}\n{_grid(head, rows, total=True)}\nlatency {_secs(r['latency_s'])}"
+    return f"{title}\n{text_grid(head, rows, total=True)}\nlatency {_secs(r['latency_s'])}"
 
 
-def _grid(head: Sequence[str], rows: Sequence[Sequence[Any]], *, total: bool = False) -> str:
+def text_grid(head: Sequence[str], rows: Sequence[Sequence[Any]], *, total: bool = False) -> str:
     cells = [[str(c) for c in head], *[[str(c) for c in row] for row in rows]]
     widths = [max(len(row[k]) for row in cells) for k in range(len(head))]
 
@@ -128,7 +128,7 @@ def _grid(head: Sequence[str], rows: Sequence[Sequence[Any]], *, total: bool = F
     return "\n".join(out)
 
 
-def _pct(x: float | None) -> str:
+def pct(x: float | None) -> str:
     return "n/a" if x is None else f"{100 * x:.1f} %"
 
 

@@ -47,8 +47,8 @@ from streamrec.limits import MAX_GAP_S, MAX_SESSIONS, back_gap_for
 from streamrec.live.delivery import Delivery
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.protocols import EventSink, FrameSource
-from streamrec.live.recognition import _Recognition, _Session
-from streamrec.live.reporting import _Reporting, udp_drops
+from streamrec.live.recognition import Recognition, Session
+from streamrec.live.reporting import Reporting, udp_drops
 from streamrec.live.sources.osc import OscSource
 from streamrec.live.stats import (
     LatencyHistogram,
@@ -81,7 +81,7 @@ MAX_BATCH = 256
 # -- the pipeline -------------------------------------------------------------------------
 
 
-class Pipeline(_Recognition, _Reporting):
+class Pipeline(Recognition, Reporting):
     """One live run: :meth:`run` does what :func:`run_pipeline` says, whose options these
     are (checked here). Two more, for a process that hands its events elsewhere (a
     worker of ``run --workers``): ``delivery`` takes the events instead of ``sinks``, and
@@ -137,7 +137,7 @@ class Pipeline(_Recognition, _Reporting):
         self.recognizer_options = options
         self.stats = PipelineStats()
         self._n_markers = len(model.markers)
-        self._live: dict[str, _Session] = {}
+        self._live: dict[str, Session] = {}
         # taken-over sessions: reported until (s), and per label the last reported end
         self._reported: dict[str, tuple[float, dict[str, float]]] = {}
         #: where the events go: the sinks (or, in a worker, the pipe to the parent)

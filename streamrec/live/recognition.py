@@ -26,7 +26,7 @@ from streamrec.recognizer import Event, Recognizer
 log = logging.getLogger("streamrec.live.pipeline")
 
 
-class _Session:
+class Session:
     __slots__ = ("last_time", "received", "recognizer", "stats")
 
     def __init__(self, recognizer: Recognizer, stats: SessionStats) -> None:
@@ -39,7 +39,7 @@ class _Session:
 _Item = Item
 
 
-class _Recognition:
+class Recognition:
     """The per-session part of :class:`~streamrec.live.pipeline._Pipeline`, which sets
     these attributes."""
 
@@ -51,7 +51,7 @@ class _Recognition:
     max_gap: float
     back_gap: float
     _n_markers: int
-    _live: dict[str, _Session]
+    _live: dict[str, Session]
     _reported: dict[str, tuple[float, dict[str, float]]]
     _delivery: Delivery
     _resume: dict[str, SessionStats]
@@ -63,7 +63,7 @@ class _Recognition:
 
     def _session(
         self, name: str, items: list[_Item], batch_last: dict[str, int] | None = None
-    ) -> _Session:
+    ) -> Session:
         """The live session ``name``, now the most recently active; a new one (with a new
         recognizer) evicts the least recently active beyond ``max_sessions``, its pending
         decisions flushed into ``items`` first. Within a batch, recency is the batch's
@@ -78,7 +78,7 @@ class _Recognition:
                 stats = self._new_stats(name)
             stats.recognizers += 1
             recognizer = Recognizer(self.model, **self.recognizer_options)
-            s = _Session(recognizer, stats)
+            s = Session(recognizer, stats)
             log.info("session %r: new recognizer", name)
         self._live[name] = s
         return s
@@ -151,7 +151,7 @@ class _Recognition:
         return None
 
     def _checked(
-        self, known: _Session | None, name: str, frames: list[Frame]
+        self, known: Session | None, name: str, frames: list[Frame]
     ) -> tuple[list[Frame], np.ndarray | None, float]:
         """The frames of session ``name`` its recognizer can take (the others counted and
         logged), their positions as one block, and the last one's time. The coordinates
@@ -179,7 +179,7 @@ class _Recognition:
             last = good[-1].time if good else (-math.inf if known is None else known.last_time)
         return good, block, last
 
-    def _reject(self, s: _Session | None, session: str, frames: Sequence[Frame], why: str) -> None:
+    def _reject(self, s: Session | None, session: str, frames: Sequence[Frame], why: str) -> None:
         if s is not None:
             s.stats.rejected += len(frames)
         self.stats.rejected += len(frames)
@@ -337,7 +337,7 @@ class _Recognition:
         if items:  # (an eviction's flushed events, where the session's frames were refused)
             await self._emit(items)
 
-    def _restarted(self, s: _Session, session: str, n: int) -> None:
+    def _restarted(self, s: Session, session: str, n: int) -> None:
         self._reported.pop(session, None)
         s.stats.restarts += n
         self.stats.restarts += n

@@ -7,20 +7,20 @@ import time
 
 from streamrec.live.delivery import Delivery
 from streamrec.live.protocols import FrameSource
-from streamrec.live.recognition import _Session
-from streamrec.live.stats import PipelineStats, PipelineStatus, _losses
+from streamrec.live.recognition import Session
+from streamrec.live.stats import PipelineStats, PipelineStatus, loss_causes
 
 __all__ = ["udp_drops"]
 
 
-class _Reporting:
+class Reporting:
     """The figures part of :class:`~streamrec.live.pipeline._Pipeline`, which sets these
     attributes."""
 
     source: FrameSource
     stats: PipelineStats
     _delivery: Delivery
-    _live: dict[str, _Session]
+    _live: dict[str, Session]
     _t0: float
     _udp_port: int | None
     _udp_base: int | None
@@ -30,8 +30,8 @@ class _Reporting:
 
     def _losses_now(self, kernel: int | None) -> dict[str, int]:
         st = self.stats
-        return _losses(self.source.stats, kernel, st.rejected, self._delivery.reports(), st.shed,
-                       st.worker_lost)  # fmt: skip
+        return loss_causes(self.source.stats, kernel, st.rejected, self._delivery.reports(),
+                           st.shed, st.worker_lost)  # fmt: skip
 
     def _stats_now(self, kernel: int | None) -> PipelineStats:
         """A copy of the run's counters as they stand, source and sinks included."""

@@ -238,7 +238,7 @@ class PipelineStats:
 
     def losses(self) -> dict[str, int]:
         """Every loss by cause: frames on the way in, then events on the way out."""
-        return _losses(
+        return loss_causes(
             self.source, self.kernel_drops, self.rejected, self.sinks, self.shed, self.worker_lost
         )
 
@@ -296,7 +296,7 @@ _FRAME_CAUSES = ("malformed", "oversize", "queue_full", "out_of_order", "duplica
 _EVENT_CAUSES = ("sink_failed", "sink_dropped", "unacknowledged", "network_errors")
 
 
-def _losses(
+def loss_causes(
     src: SourceStats,
     kernel: int | None,
     rejected: int,

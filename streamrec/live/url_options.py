@@ -1,5 +1,5 @@
 """The options of source and sink URLs: each scheme's option table (their checks) and
-defaults, and :func:`_options`, which checks a URL's query against them.
+defaults, and :func:`checked_options`, which checks a URL's query against them.
 
 :func:`~streamrec.live.url_parsing.parse_source` and
 :func:`~streamrec.live.url_parsing.parse_sink` use them; the URLs themselves are described in
@@ -27,7 +27,7 @@ _FLAG = ("0", "1")
 QTM_OSC_PORT = 22225
 
 
-def _qtm_address(value: str) -> tuple[str, int] | None:
+def qtm_address(value: str) -> tuple[str, int] | None:
     host, sep, port = value.rpartition(":")
     if not sep:
         host, port = value, str(QTM_OSC_PORT)
@@ -95,13 +95,13 @@ def _seconds(value: str) -> str | None:
     return None if math.isfinite(x) and x > 0 else "a number of seconds > 0"
 
 
-_SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
+SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     "osc": {
         "layout": LAYOUTS,
         "address": _address,
         "queue": _positive_int,
         "max_payload": _positive_int,
-        "qtm": lambda v: None if _qtm_address(v) else "QTMHOST[:PORT] (QTM's OSC port, 22225)",
+        "qtm": lambda v: None if qtm_address(v) else "QTMHOST[:PORT] (QTM's OSC port, 22225)",
         "max_bundle_depth": _positive_int,
         "max_bundle_elements": _positive_int,
     },
@@ -115,7 +115,7 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
     "qtm": {"session": _session, "connect_timeout": _seconds, "queue": _positive_int},
     "nats": {
         "payload": ("auto", "json", "binary"),
-        "partition": lambda v: None if _partition(v) else "K/N with 0 <= K < N",
+        "partition": lambda v: None if partition_of(v) else "K/N with 0 <= K < N",
         "group": group_problem,
         "partitions": _positive_int,
         "heartbeat": _seconds,
@@ -138,9 +138,9 @@ _SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
 
 _LOGIN: dict[str, Check] = {"password_env": None, "connect_timeout": _seconds}
 _TLS: dict[str, Check] = {"ca": None, "cert": None, "key": None}
-_SOURCE_OPTIONS["mqtt"].update(_LOGIN | _TLS)  # (TLS ones refused with a hint: mqtts://)
-_SOURCE_OPTIONS["mqtts"] = _SOURCE_OPTIONS["mqtt"]
-_SOURCE_DEFAULTS = {
+SOURCE_OPTIONS["mqtt"].update(_LOGIN | _TLS)  # (TLS ones refused with a hint: mqtts://)
+SOURCE_OPTIONS["mqtts"] = SOURCE_OPTIONS["mqtt"]
+SOURCE_DEFAULTS = {
     "osc": {
         "layout": "flat",
         "address": "/streamrec/frame",
@@ -150,35 +150,35 @@ _SOURCE_DEFAULTS = {
     "mqtt": {"payload": "auto", "qos": "0", "queue": "4096", "max_payload": str(MAX_PAYLOAD_BYTES)},
     "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
 }
-_SINK_OPTIONS: dict[str, dict[str, Check]] = {
+SINK_OPTIONS: dict[str, dict[str, Check]] = {
     "osc": {"prefix": _osc_prefix, "events": _events, "layout": ("compact", "full")},
     "mqtt": {"prefix": _mqtt_prefix, "events": _events},
     "jsonl": {"append": _FLAG, "events": _events},
     "record": {},
 }
-_SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
-_SINK_OPTIONS["mqtts"] = _SINK_OPTIONS["mqtt"]
-_SINK_DEFAULTS = {
+SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
+SINK_OPTIONS["mqtts"] = SINK_OPTIONS["mqtt"]
+SINK_DEFAULTS = {
     "osc": {"prefix": "", "events": ",".join(DEFAULT_EVENTS), "layout": "compact"},
     "mqtt": {"prefix": "streamrec"},
     "jsonl": {"append": "0"},
     "record": {},
 }
-_SOURCE_DEFAULTS["mqtts"] = _SOURCE_DEFAULTS["mqtt"]
-_SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
-_SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
-_SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
+SOURCE_DEFAULTS["mqtts"] = SOURCE_DEFAULTS["mqtt"]
+SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
+SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
+SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
                             "max_payload": str(MAX_PAYLOAD_BYTES)}  # fmt: skip
-_SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds, "events": _events}
-_SINK_DEFAULTS["nats"] = {"prefix": "streamrec"}
-_SINK_DEFAULTS["mqtts"] = _SINK_DEFAULTS["mqtt"]
+SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds, "events": _events}
+SINK_DEFAULTS["nats"] = {"prefix": "streamrec"}
+SINK_DEFAULTS["mqtts"] = SINK_DEFAULTS["mqtt"]
 
 
 def _subject_prefix(value: str) -> bool:
     return bool(value) and all(t and t not in ("*", ">") for t in value.split("."))
 
 
-def _partition(value: str) -> tuple[int, int] | None:
+def partition_of(value: str) -> tuple[int, int] | None:
     """``(K, N)`` of ``"K/N"`` with ``0 <= K < N``, else None."""
     k, _, n = value.partition("/")
     if not (k.isdigit() and n.isdigit()) or not 0 <= int(k) < int(n):
@@ -186,7 +186,7 @@ def _partition(value: str) -> tuple[int, int] | None:
     return int(k), int(n)
 
 
-def _options(
+def checked_options(
     role: str, url: str, scheme: str, query: str, table: dict[str, Check], defaults: dict[str, str]
 ) -> dict[str, str]:
     options = dict(defaults)

@@ -17,11 +17,11 @@ from urllib.parse import unquote, urlsplit
 from streamrec.errors import ConfigError
 from streamrec.live.mqtt_security import PASSWORD_ENV, MqttSecurity
 from streamrec.live.url_options import (
-    _SINK_DEFAULTS,
-    _SINK_OPTIONS,
-    _SOURCE_DEFAULTS,
-    _SOURCE_OPTIONS,
-    _options,
+    SINK_DEFAULTS,
+    SINK_OPTIONS,
+    SOURCE_DEFAULTS,
+    SOURCE_OPTIONS,
+    checked_options,
 )
 
 # the logger of streamrec.live.urls, where these parsers were written first: its name stays
@@ -60,7 +60,7 @@ class SinkUrl:
     servers: tuple[str, ...] = ()
 
 
-_MQTT = ("mqtt", "mqtts")
+MQTT_SCHEMES = ("mqtt", "mqtts")
 _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
@@ -119,47 +119,47 @@ def parse_source(url: str, role: str = "source") -> SourceUrl:
     scheme = url.partition(":")[0].lower() if ":" in url else ""
     if scheme == "file":
         path, query = _file_path(role, url, "file")
-        options = _options(
-            role, url, scheme, query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
+        options = checked_options(
+            role, url, scheme, query, SOURCE_OPTIONS[scheme], SOURCE_DEFAULTS[scheme]
         )
         return SourceUrl(url, scheme, path=path, options=options)
     if scheme == "lsl":
         rest = url[len("lsl:") :].removeprefix("//")
         name, _, query = rest.partition("?")
-        options = _options(
-            role, url, scheme, query, _SOURCE_OPTIONS["lsl"], _SOURCE_DEFAULTS["lsl"]
+        options = checked_options(
+            role, url, scheme, query, SOURCE_OPTIONS["lsl"], SOURCE_DEFAULTS["lsl"]
         )
         if not unquote(name) and "type" not in options:
             raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
         return SourceUrl(url, scheme, path=unquote(name), options=options)
     if scheme == "nats":
         servers, subject, query = _nats_parts(role, url)
-        options = _options(
-            role, url, scheme, query, _SOURCE_OPTIONS["nats"], _SOURCE_DEFAULTS["nats"]
+        options = checked_options(
+            role, url, scheme, query, SOURCE_OPTIONS["nats"], SOURCE_DEFAULTS["nats"]
         )
         return SourceUrl(
             url, scheme, servers[0], 0, subject or "mocap.*.frame", options, servers=tuple(servers)
         )
     if scheme == "qtm":
         parts = urlsplit(url)
-        options = _options(
-            role, url, scheme, parts.query, _SOURCE_OPTIONS["qtm"], _SOURCE_DEFAULTS["qtm"]
+        options = checked_options(
+            role, url, scheme, parts.query, SOURCE_OPTIONS["qtm"], SOURCE_DEFAULTS["qtm"]
         )
         if parts.path not in ("", "/"):
             raise ConfigError(f"{role} URL {url!r}: a QTM URL has no path {parts.path!r}")
         host, port = _host_port(role, url, 22223, allow_zero=False)
         return SourceUrl(url, scheme, host, port, options=options)
-    if scheme not in ("osc", *_MQTT):
+    if scheme not in ("osc", *MQTT_SCHEMES):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
         )
     user = password = None
-    if scheme in _MQTT:
+    if scheme in MQTT_SCHEMES:
         url, user, password = _mqtt_login(role, url)
     # '#' is MQTT's multi-level wildcard here, not the start of a URL fragment
-    parts = urlsplit(url.replace("#", "%23") if scheme in _MQTT else url)
-    options = _options(
-        role, url, scheme, parts.query, _SOURCE_OPTIONS[scheme], _SOURCE_DEFAULTS[scheme]
+    parts = urlsplit(url.replace("#", "%23") if scheme in MQTT_SCHEMES else url)
+    options = checked_options(
+        role, url, scheme, parts.query, SOURCE_OPTIONS[scheme], SOURCE_DEFAULTS[scheme]
     )
     if scheme == "osc":
         host, port = _host_port(role, url, None, allow_zero=True)
@@ -255,7 +255,9 @@ def parse_sink(url: str) -> SinkUrl:
     scheme = url.partition(":")[0].lower() if ":" in url else ""
     if scheme in ("jsonl", "record"):
         path, query = _file_path(role, url, scheme)
-        options = _options(role, url, scheme, query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme])
+        options = checked_options(
+            role, url, scheme, query, SINK_OPTIONS[scheme], SINK_DEFAULTS[scheme]
+        )
         if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
             raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
         return SinkUrl(url, scheme, path=path, options=options)
@@ -263,18 +265,20 @@ def parse_sink(url: str) -> SinkUrl:
         servers, subject, query = _nats_parts(role, url)
         if subject:
             raise ConfigError(f"{role} URL {url!r}: a nats sink URL has no path; use ?prefix=...")
-        options = _options(role, url, scheme, query, _SINK_OPTIONS["nats"], _SINK_DEFAULTS["nats"])
+        options = checked_options(
+            role, url, scheme, query, SINK_OPTIONS["nats"], SINK_DEFAULTS["nats"]
+        )
         return SinkUrl(url, scheme, servers[0], 0, options=options, servers=tuple(servers))
-    if scheme not in ("osc", *_MQTT):
+    if scheme not in ("osc", *MQTT_SCHEMES):
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"
         )
     user = password = None
-    if scheme in _MQTT:
+    if scheme in MQTT_SCHEMES:
         url, user, password = _mqtt_login(role, url)
     parts = urlsplit(url)
-    options = _options(
-        role, url, scheme, parts.query, _SINK_OPTIONS[scheme], _SINK_DEFAULTS[scheme]
+    options = checked_options(
+        role, url, scheme, parts.query, SINK_OPTIONS[scheme], SINK_DEFAULTS[scheme]
     )
     if parts.path not in ("", "/"):
         raise ConfigError(

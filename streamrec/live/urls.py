@@ -67,9 +67,9 @@ from streamrec.limits import (
 from streamrec.live.sinks.jsonl import SessionJsonlSink
 from streamrec.live.sinks.osc import SessionOscSink
 from streamrec.live.url_options import QTM_OSC_PORT as QTM_OSC_PORT  # (re-exported)
-from streamrec.live.url_options import _partition, _qtm_address
+from streamrec.live.url_options import partition_of, qtm_address
 from streamrec.live.url_parsing import (
-    _MQTT,
+    MQTT_SCHEMES,
     SinkUrl,
     SourceUrl,
     parse_sink,
@@ -114,11 +114,11 @@ def make_source(
                 max_gap=max_gap,
                 back_gap=back_gap,
                 max_payload=int(o["max_payload"]),
-                qtm=_qtm_address(o["qtm"]) if "qtm" in o else None,
+                qtm=qtm_address(o["qtm"]) if "qtm" in o else None,
                 max_bundle_depth=int(o.get("max_bundle_depth", MAX_BUNDLE_DEPTH)),
                 max_bundle_elements=int(o.get("max_bundle_elements", MAX_BUNDLE_ELEMENTS)),
             )
-        if spec.scheme in _MQTT:
+        if spec.scheme in MQTT_SCHEMES:
             from streamrec.live.sources.mqtt import MqttSource
 
             return MqttSource(
@@ -145,7 +145,7 @@ def make_source(
                 spec.path,
                 o["payload"],
                 int(o["queue"]),
-                partition=_partition(o["partition"]) if "partition" in o else None,
+                partition=partition_of(o["partition"]) if "partition" in o else None,
                 group=o.get("group"),
                 partitions=int(o["partitions"]) if "partitions" in o else None,
                 heartbeat=float(o.get("heartbeat", 0.25)),

@@ -3,10 +3,10 @@
 ALGORITHM.md sections 3-5, the part of :func:`streamrec.training.trainer.train` that is
 specific to the per-part spotters (:mod:`streamrec.spotting.parts`). A reference is, per
 body part, the symbols of the segments whose midpoint lies in a labelled span
-(:func:`_inside`); its threshold is calibrated between the scores it gets on the other
-performances of its own motion and on everything else (:func:`_calibration_scores`,
-:func:`_calibrated`); references are then kept only for the parts that take part in the
-motion (:func:`_active_parts`).
+(:func:`symbols_inside`); its threshold is calibrated between the scores it gets on the other
+performances of its own motion and on everything else (:func:`calibration_scores`,
+:func:`calibrated_patterns`); references are then kept only for the parts that take part in the
+motion (:func:`parts_in_use`).
 """
 
 from __future__ import annotations
@@ -24,12 +24,12 @@ from streamrec.recording import Label, Recording
 from streamrec.spotting.parts.reference import calibrate_threshold
 
 
-def _inside(symbols: Sequence[Symbol], label: Label) -> list[int]:
+def symbols_inside(symbols: Sequence[Symbol], label: Label) -> list[int]:
     """Indices of the symbols whose segment midpoint lies in the label's span."""
     return [i for i, s in enumerate(symbols) if label.start <= 0.5 * (s.start + s.end) <= label.end]
 
 
-def _calibrated(
+def calibrated_patterns(
     scored: Sequence[
         tuple[tuple[str, str, tuple[int, ...], int, Label], list[float], list[float], list[float]]
     ],
@@ -73,7 +73,7 @@ def _calibrated(
     return references, len(scored) - len(references)
 
 
-def _calibration_scores(
+def calibration_scores(
     refs: Sequence[tuple[str, str, tuple[int, ...], int, Label]],
     streams: Sequence[Sequence[Symbol]],
     labels: Sequence[Sequence[Label]],
@@ -122,7 +122,7 @@ def _calibration_scores(
     return own, idle_scores, other
 
 
-def _active_parts(
+def parts_in_use(
     references: list[ReferencePattern],
     recs: Sequence[tuple[Recording, Sequence[Label]]],
     parts: Sequence[str],

@@ -41,7 +41,12 @@ from streamrec.stages.segmenter import Segmenter, SegmenterOptions
 from streamrec.stages.symbolizer import Codebook, SymbolizerOptions, is_still
 from streamrec.training.body import body_references, recording_states, symbol_distances
 from streamrec.training.decisions import fit_filler, fit_unexplained
-from streamrec.training.parts import _active_parts, _calibrated, _calibration_scores, _inside
+from streamrec.training.parts import (
+    calibrated_patterns,
+    calibration_scores,
+    parts_in_use,
+    symbols_inside,
+)
 from streamrec.training.pose import pose_references
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
@@ -381,7 +386,7 @@ def _part_references(
     for n, (_, labels) in enumerate(recs):
         for lab in labels:
             for p in parts:
-                idx = _inside(streams[n][p], lab)
+                idx = symbols_inside(streams[n][p], lab)
                 if idx and not all(streams[n][p][i].rest for i in idx):
                     symbols = tuple(streams[n][p][i].symbol for i in idx)
                     raw.append((lab.label, p, symbols, n, lab))
@@ -394,13 +399,13 @@ def _part_references(
             continue
         if progress:
             progress(f"calibrate {p}", 0, 1)
-        own, idle, others = _calibration_scores(
+        own, idle, others = calibration_scores(
             mine, [s[p] for s in streams], [lab for _, lab in recs]
         )
         for k, ref in enumerate(mine):
             scored.append((ref, own[k], idle[k], others[k]))
-    references, dropped = _calibrated(scored, opts.threshold, [rec.name for rec, _ in recs])
-    references, need, active = _active_parts(references, recs, parts, opts.fusion)
+    references, dropped = calibrated_patterns(scored, opts.threshold, [rec.name for rec, _ in recs])
+    references, need, active = parts_in_use(references, recs, parts, opts.fusion)
     return references, dropped, need, active
 
 

@@ -44,8 +44,8 @@ from streamrec.live.codecs.osc_wire import (
     DecodedFrame,
     NotAFrame,
     OscDecodeError,
-    _check_markers,
     check_address,
+    check_markers,
     encode_bundle,
     encode_message,
     osc_string,
@@ -85,7 +85,7 @@ def make_codec(
 ) -> Codec:
     """The codec of ``layout`` (one of :data:`LAYOUTS`) for the model's ``markers``."""
     if layout == "flat":
-        names = _check_markers(markers)
+        names = check_markers(markers)
         return FlatCodec(len(names), address)
     if layout == "markers":
         return MarkersCodec(markers, address, marker_address)

@@ -1,5 +1,5 @@
 """What the bundle layouts (``markers``, ``qtm``) share: the layout cache that reads a
-bundle of a layout seen before fast, and their base class :class:`_BundleCodec`."""
+bundle of a layout seen before fast, and their base class :class:`BundleCodec`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from streamrec.live.codecs.osc_wire import _BUNDLE, DecodedFrame
+from streamrec.live.codecs.osc_wire import BUNDLE, DecodedFrame
 
 # -- a decoded bundle's layout, kept: the next bundle of the same layout is read fast ----
 
@@ -28,7 +28,7 @@ def _message_offsets(
     while i < stop:
         (size,) = struct.unpack_from(">i", data, i)
         body = i + 4
-        if data.startswith(_BUNDLE, body):
+        if data.startswith(BUNDLE, body):
             bundles.append(i)
             if not _message_offsets(data, body, body + size, out, bundles):
                 return False
@@ -45,7 +45,7 @@ def _message_offsets(
     return True
 
 
-class _LayoutCache:
+class LayoutCache:
     """What the slow, checking decoder found in a bundle, kept by the bundle's layout (its
     header, element sizes, addresses and type tags: every byte but the arguments').
 
@@ -103,7 +103,7 @@ class _LayoutCache:
         self._count += 1
 
 
-def _rows_reader(
+def rows_reader(
     n_markers: int,
     rows: list[tuple[int, int]],
     scale: float,
@@ -129,12 +129,12 @@ def _rows_reader(
     return read
 
 
-class _BundleCodec:
+class BundleCodec:
     """What the bundle layouts share: ``decode`` reads a bundle of a layout seen before
-    through the :class:`_LayoutCache`, else checks it (``_decode_checked``) and keeps its
+    through the :class:`LayoutCache`, else checks it (``_decode_checked``) and keeps its
     layout (``_plan`` gives the fast reader)."""
 
-    _cache: _LayoutCache
+    _cache: LayoutCache
 
     def decode(self, data: bytes) -> DecodedFrame:
         fast = self._cache.get(data)

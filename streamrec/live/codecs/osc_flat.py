@@ -10,15 +10,15 @@ import numpy as np
 
 from streamrec.errors import ConfigError
 from streamrec.live.codecs.osc_wire import (
-    _BUNDLE,
+    BUNDLE,
     DecodedFrame,
     OscDecodeError,
-    _check_positions,
-    _check_time,
-    _parse_message,
-    _prefix,
     check_address,
+    check_positions,
+    check_time,
     osc_string,
+    parse_message,
+    session_prefix,
 )
 from streamrec.live.sessions import DEFAULT_SESSION, session_problem
 
@@ -66,16 +66,16 @@ class FlatCodec:
             if time_type not in ("f", "d"):
                 raise ConfigError(f"time_type must be 'f' or 'd', got {time_type!r}")
             tag = self._tag_f if time_type == "f" else self._tag_d
-            header = osc_string(_prefix(session) + self.address) + tag
+            header = osc_string(session_prefix(session) + self.address) + tag
             self._headers[(session, time_type)] = header
-        pos = _check_positions(positions, self.n_markers)
+        pos = check_positions(positions, self.n_markers)
         stamp = struct.pack(">f" if time_type == "f" else ">d", time)
         return header + stamp + pos.astype(">f4").tobytes()
 
     def decode(self, data: bytes) -> DecodedFrame:
         """One frame from a datagram; :class:`OscDecodeError` says what is wrong."""
         if not data.startswith(b"/"):
-            if data.startswith(_BUNDLE):
+            if data.startswith(BUNDLE):
                 raise OscDecodeError(
                     "got an OSC bundle; the flat layout takes one message per frame"
                 )
@@ -99,7 +99,7 @@ class FlatCodec:
         size = args_at + width + 4 * self._coords
         if len(data) != size:
             self._bad_size(len(data), size, args_at)
-        time = _check_time(struct.unpack_from(fmt, data, args_at)[0], self.address)
+        time = check_time(struct.unpack_from(fmt, data, args_at)[0], self.address)
         pos = np.frombuffer(data, ">f4", self._coords, args_at + width)
         with np.errstate(invalid="ignore"):  # a signalling NaN (a corrupt datagram) is NaN
             return DecodedFrame(session, time, -1, pos.astype(np.float64).reshape(-1, 3))
@@ -151,7 +151,7 @@ class FlatCodec:
         size = args_at + 4 * types.count("f") + 8 * types.count("d")
         if len(data) != size:
             self._bad_size(len(data), size, args_at)
-        params = _parse_message(data).params
-        time = _check_time(params[0], self.address)
+        params = parse_message(data).params
+        time = check_time(params[0], self.address)
         pos = np.array(params[1:], dtype=np.float64).reshape(-1, 3)
         return DecodedFrame(session, time, -1, pos)

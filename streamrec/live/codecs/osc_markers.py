@@ -10,31 +10,31 @@ from typing import Any
 import numpy as np
 
 from streamrec.limits import MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS
-from streamrec.live.codecs.osc_bundles import _BundleCodec, _LayoutCache, _rows_reader
+from streamrec.live.codecs.osc_bundles import BundleCodec, LayoutCache, rows_reader
 from streamrec.live.codecs.osc_wire import (
-    _BUNDLE,
+    BUNDLE,
     DecodedFrame,
     OscDecodeError,
-    _check_markers,
-    _check_positions,
-    _check_time,
-    _floats,
-    _params,
-    _parse_bundle,
-    _parse_message,
-    _prefix,
-    _split_session,
-    _type_letter,
     check_address,
+    check_markers,
+    check_positions,
+    check_time,
+    checked_params,
     encode_bundle,
     encode_message,
+    float_params,
+    parse_bundle,
+    parse_message,
+    session_prefix,
+    split_session,
+    type_letter,
 )
 from streamrec.marker_names import MarkerIndex
 
 __all__ = ["MarkersCodec"]
 
 
-class MarkersCodec(_BundleCodec):
+class MarkersCodec(BundleCodec):
     """The ``markers`` layout: a bundle of ``/streamrec/marker/NAME fff`` per frame.
 
     The optional ``/streamrec/frame i:frame f|d:time`` message gives frame number and
@@ -51,13 +51,13 @@ class MarkersCodec(_BundleCodec):
         address: str = "/streamrec/frame",
         marker_address: str = "/streamrec/marker",
     ) -> None:
-        self.markers = _check_markers(markers)
+        self.markers = check_markers(markers)
         self.address = check_address(address)
         self.marker_address = check_address(marker_address, "marker_address")
         self._marker_root = self.marker_address + "/"
         self._roots = (self.address, self._marker_root)
         self._index = MarkerIndex(self.markers)
-        self._cache = _LayoutCache()
+        self._cache = LayoutCache()
         #: (nesting depth, elements) a bundle may have (OscSource's max_bundle_*)
         self.bundle_limits = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)
 
@@ -76,8 +76,8 @@ class MarkersCodec(_BundleCodec):
         A marker whose three coordinates are NaN is left out (the receiver reads it as
         missing). With ``frame_message=False`` the time goes in the bundle's timetag.
         """
-        pos = _check_positions(positions, len(self.markers))
-        prefix = _prefix(session)
+        pos = check_positions(positions, len(self.markers))
+        prefix = session_prefix(session)
         elements = []
         if frame_message:
             elements.append(encode_message(prefix + self.address, "id", [frame, time]))
@@ -94,7 +94,7 @@ class MarkersCodec(_BundleCodec):
         rows: list[tuple[int, int]] = []
         timing: tuple[int, str] | None = None
         for _, _, address, tags, at in messages:
-            _, rest = _split_session(address, self._roots)
+            _, rest = split_session(address, self._roots)
             if rest.startswith(self._marker_root):
                 if tags != "fff":  # doubles: their words are not float32 (left to python-osc)
                     return None
@@ -110,20 +110,20 @@ class MarkersCodec(_BundleCodec):
 
         def time_frame(data: bytes) -> tuple[float, int]:
             frame, time = struct.unpack_from(fmt, data, at)
-            return _check_time(time, "bundle"), frame
+            return check_time(time, "bundle"), frame
 
-        return _rows_reader(len(self.markers), rows, 1.0, d.session, d.unknown, time_frame)
+        return rows_reader(len(self.markers), rows, 1.0, d.session, d.unknown, time_frame)
 
     def _decode_checked(self, data: bytes) -> DecodedFrame:
-        if not data.startswith(_BUNDLE):
+        if not data.startswith(BUNDLE):
             if data.startswith(b"/"):
-                addr = _parse_message(data).address
+                addr = parse_message(data).address
                 raise OscDecodeError(
                     f"got a single message to {addr!r}; the markers layout takes one "
                     "bundle per frame"
                 )
             raise OscDecodeError("not an OSC bundle")
-        timetag, messages = _parse_bundle(data, self.bundle_limits)
+        timetag, messages = parse_bundle(data, self.bundle_limits)
         if not messages:
             raise OscDecodeError("empty bundle")
         session: str | None = None
@@ -133,7 +133,7 @@ class MarkersCodec(_BundleCodec):
         seen = np.zeros(len(self.markers), dtype=bool)
         unknown: list[str] = []
         for msg in messages:
-            s, rest = _split_session(msg.address, self._roots)
+            s, rest = split_session(msg.address, self._roots)
             if session is None:
                 session = s
             elif s != session:
@@ -146,14 +146,14 @@ class MarkersCodec(_BundleCodec):
                     continue
                 if seen[i]:
                     raise OscDecodeError(f"marker {name!r} twice in one bundle")
-                pos[i] = _floats(msg, (3,), "a marker")
+                pos[i] = float_params(msg, (3,), "a marker")
                 seen[i] = True
             elif rest == self.address:
                 if time is not None:
                     raise OscDecodeError(f"two {self.address} messages in one bundle")
-                params = _params(msg)
+                params = checked_params(msg)
                 if len(params) != 2 or type(params[0]) is not int or type(params[1]) is not float:
-                    types = "".join(_type_letter(p) for p in params) or "none"
+                    types = "".join(type_letter(p) for p in params) or "none"
                     raise OscDecodeError(
                         f"{msg.address} needs arguments i:frame f:time, got {types}"
                     )
@@ -168,5 +168,5 @@ class MarkersCodec(_BundleCodec):
                 )
             time = timetag
         assert session is not None
-        _check_time(time, "bundle")
+        check_time(time, "bundle")
         return DecodedFrame(session, time, frame, pos, tuple(unknown))

@@ -11,24 +11,24 @@ import numpy as np
 
 from streamrec.errors import InputError
 from streamrec.limits import MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS
-from streamrec.live.codecs.osc_bundles import _BundleCodec, _LayoutCache, _rows_reader
+from streamrec.live.codecs.osc_bundles import BundleCodec, LayoutCache, rows_reader
 from streamrec.live.codecs.osc_wire import (
-    _BUNDLE,
+    BUNDLE,
     DecodedFrame,
     NotAFrame,
     OscDecodeError,
-    _check_markers,
-    _check_positions,
-    _floats,
-    _params,
-    _parse_bundle,
-    _parse_message,
-    _prefix,
-    _split_session,
-    _type_letter,
+    check_markers,
+    check_positions,
+    checked_params,
     encode_bundle,
     encode_message,
+    float_params,
     osc_string,
+    parse_bundle,
+    parse_message,
+    session_prefix,
+    split_session,
+    type_letter,
 )
 from streamrec.marker_names import MarkerIndex
 
@@ -70,7 +70,7 @@ def qtm_take_end(rest: str, params: Sequence[object]) -> str:
     return f"QTM event {name}" if name else ""
 
 
-class QtmCodec(_BundleCodec):
+class QtmCodec(BundleCodec):
     """Qualisys Track Manager's real-time stream over OSC (3D component), metres out.
 
     What QTM sends, from the QTM RT protocol documentation (github.com/qualisys/
@@ -109,9 +109,9 @@ class QtmCodec(_BundleCodec):
     _CONTROL = ("/qtm/cmd_res", "/qtm/xml", "/qtm/error", "/qtm/event", "/qtm/no_data")
 
     def __init__(self, markers: Sequence[str]) -> None:
-        self.markers = _check_markers(markers)
+        self.markers = check_markers(markers)
         self._index = MarkerIndex(self.markers)
-        self._cache = _LayoutCache()
+        self._cache = LayoutCache()
         #: (nesting depth, elements) a bundle may have (OscSource's max_bundle_*)
         self.bundle_limits = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)
 
@@ -124,13 +124,13 @@ class QtmCodec(_BundleCodec):
         session: str | None = None,
     ) -> bytes:
         """A QTM-style bundle: ``/qtm/data`` (µs timestamp) and every marker in mm."""
-        pos = _check_positions(positions, len(self.markers))
+        pos = check_positions(positions, len(self.markers))
         micros = round(time * 1e6)
         if not 0 <= micros < 2**64:
             raise InputError(f"QTM timestamps are microseconds from start >= 0, got {time} s")
         if not 0 <= frame < 2**31:
             raise InputError(f"QTM frame numbers are 0..2**31-1, got {frame}")
-        prefix = _prefix(session)
+        prefix = session_prefix(session)
         hi, lo = struct.unpack(">ii", struct.pack(">Q", micros))
         header = encode_message(prefix + "/qtm/data", "iiiiiii", [hi, lo, 0, frame, 0, 0, 1])
         mm = (pos * 1000.0).astype(">f4")
@@ -146,7 +146,7 @@ class QtmCodec(_BundleCodec):
         rows: list[tuple[int, int]] = []
         header: int | None = None
         for _, _, address, tags, at in messages:
-            _, rest = _split_session(address, ("/qtm/",))
+            _, rest = split_session(address, ("/qtm/",))
             if rest == "/qtm/data":
                 if not tags.startswith("iiii"):
                     return None
@@ -165,14 +165,14 @@ class QtmCodec(_BundleCodec):
             hi, lo, _, frame = struct.unpack_from(">iiii", data, at)
             return (((hi & 0xFFFFFFFF) << 32) | (lo & 0xFFFFFFFF)) * 1e-6, frame
 
-        return _rows_reader(len(self.markers), rows, 0.001, d.session, d.unknown, time_frame)
+        return rows_reader(len(self.markers), rows, 0.001, d.session, d.unknown, time_frame)
 
     def _decode_checked(self, data: bytes) -> DecodedFrame:
-        if not data.startswith(_BUNDLE):
+        if not data.startswith(BUNDLE):
             if not data.startswith(b"/"):
                 raise OscDecodeError("not an OSC packet")
-            msg = _parse_message(data)
-            sender, rest = _split_session(msg.address, ("/qtm",))
+            msg = parse_message(data)
+            sender, rest = split_session(msg.address, ("/qtm",))
             if rest in self._CONTROL:
                 raise NotAFrame(
                     f"{msg.address} {' '.join(map(str, msg.params))[:200]}",
@@ -180,14 +180,14 @@ class QtmCodec(_BundleCodec):
                     qtm_take_end(rest, msg.params),
                 )
             raise OscDecodeError(f"unexpected message {msg.address!r}: QTM sends frames as bundles")
-        _, messages = _parse_bundle(data, self.bundle_limits)
+        _, messages = parse_bundle(data, self.bundle_limits)
         session: str | None = None
         header: list[int] | None = None
         pos = np.full((len(self.markers), 3), np.nan)
         seen = np.zeros(len(self.markers), dtype=bool)
         unknown: list[str] = []
         for msg in messages:
-            s, rest = _split_session(msg.address, ("/qtm/",))
+            s, rest = split_session(msg.address, ("/qtm/",))
             if session is None:
                 session = s
             elif s != session:
@@ -195,9 +195,9 @@ class QtmCodec(_BundleCodec):
             if rest == "/qtm/data":
                 if header is not None:
                     raise OscDecodeError("two /qtm/data headers in one bundle")
-                params = _params(msg)
+                params = checked_params(msg)
                 if len(params) < 4 or any(type(p) is not int for p in params[:4]):
-                    types = "".join(_type_letter(p) for p in params) or "none"
+                    types = "".join(type_letter(p) for p in params) or "none"
                     raise OscDecodeError(
                         "/qtm/data needs Int32 TimeStamp Hi, TimeStamp Lo, SMPTE, "
                         f"FrameNumber, ...; got {types}"
@@ -212,7 +212,7 @@ class QtmCodec(_BundleCodec):
                 if seen[i]:
                     raise OscDecodeError(f"marker {name!r} twice in one bundle")
                 counts = (3, 4) if rest.startswith("/qtm/3d/") else (4,)
-                pos[i] = _floats(msg, counts, "a 3D marker")[:3]
+                pos[i] = float_params(msg, counts, "a 3D marker")[:3]
                 seen[i] = True
             # any other /qtm/... message is another component: not ours to read
         if header is None:

@@ -26,7 +26,7 @@ __all__ = [
     "osc_string",
 ]
 
-_BUNDLE = b"#bundle\x00"
+BUNDLE = b"#bundle\x00"
 _IMMEDIATELY = b"\x00\x00\x00\x00\x00\x00\x00\x01"
 _NTP_DELTA = 2208988800  # seconds from 1900-01-01 (NTP epoch) to 1970-01-01
 _ADDRESS_BAD_CHARS = set(" #*,?[]{}\x00")
@@ -86,7 +86,7 @@ def check_address(address: str, what: str = "address") -> str:
     return address
 
 
-def _prefix(session: str | None) -> str:
+def session_prefix(session: str | None) -> str:
     if session is None or session == DEFAULT_SESSION:
         return ""
     return "/" + check_session(session)
@@ -123,14 +123,14 @@ def _timetag(seconds: float | None) -> bytes:
 
 def encode_bundle(elements: Sequence[bytes], timetag: float | None = None) -> bytes:
     """An OSC bundle of encoded messages; ``timetag`` is Unix seconds, None = immediately."""
-    parts = [_BUNDLE, _timetag(timetag)]
+    parts = [BUNDLE, _timetag(timetag)]
     for e in elements:
         parts.append(struct.pack(">i", len(e)))
         parts.append(e)
     return b"".join(parts)
 
 
-def _split_session(address: str, roots: tuple[str, ...]) -> tuple[str, str]:
+def split_session(address: str, roots: tuple[str, ...]) -> tuple[str, str]:
     """``(session, address without the /SESSION prefix)``; OscDecodeError if no root fits."""
     if address.startswith(roots):
         return DEFAULT_SESSION, address
@@ -179,7 +179,7 @@ def _check_bundle_sizes(
                 f"bad bundle element size {size} at byte {i - 4} ({stop - i} bytes left)"
             )
         count += 1
-        if data.startswith(_BUNDLE, i):
+        if data.startswith(BUNDLE, i):
             count += _check_bundle_sizes(data, i, i + size, depth + 1, max_depth, max_elements)
         if count > max_elements:
             raise OscDecodeError(
@@ -189,7 +189,7 @@ def _check_bundle_sizes(
     return count
 
 
-def _parse_bundle(
+def parse_bundle(
     data: bytes, limits: tuple[int, int] = (MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS)
 ) -> tuple[float | None, list[osc_message.OscMessage]]:
     """python-osc's parse of a bundle: (Unix-time timetag or None = immediately, messages)."""
@@ -203,11 +203,11 @@ def _parse_bundle(
     messages = list(_walk(iter(bundle)))
     if bundle.num_contents and not messages:
         raise OscDecodeError("bundle holds no OSC message")
-    immediate = data[len(_BUNDLE) : len(_BUNDLE) + 8] == _IMMEDIATELY
+    immediate = data[len(BUNDLE) : len(BUNDLE) + 8] == _IMMEDIATELY
     return (None if immediate else bundle.timestamp), messages
 
 
-def _parse_message(data: bytes) -> osc_message.OscMessage:
+def parse_message(data: bytes) -> osc_message.OscMessage:
     try:
         return osc_message.OscMessage(data)
     except (osc_message.ParseError, osc_types.ParseError) as exc:
@@ -219,7 +219,7 @@ def _parse_message(data: bytes) -> osc_message.OscMessage:
 _FIXED_SIZES = {ord("i"): 4, ord("f"): 4, ord("d"): 8, ord("h"): 8, ord("t"): 8}
 
 
-def _params(msg: osc_message.OscMessage) -> list[object]:
+def checked_params(msg: osc_message.OscMessage) -> list[object]:
     """The arguments, after checking that fixed-size ones fill the message exactly
     (python-osc reads a cut-off final float as if padded with zeros)."""
     d = msg.dgram
@@ -236,11 +236,11 @@ def _params(msg: osc_message.OscMessage) -> list[object]:
     return msg.params
 
 
-def _floats(msg: osc_message.OscMessage, counts: tuple[int, ...], what: str) -> list[float]:
+def float_params(msg: osc_message.OscMessage, counts: tuple[int, ...], what: str) -> list[float]:
     """The message's arguments if they are ``counts`` floats (``f`` or ``d``)."""
-    params = _params(msg)
+    params = checked_params(msg)
     if len(params) not in counts or any(type(p) is not float for p in params):
-        types = "".join(_type_letter(p) for p in params) or "none"
+        types = "".join(type_letter(p) for p in params) or "none"
         want = " or ".join(str(c) for c in counts)
         raise OscDecodeError(
             f"{msg.address}: {what} needs {want} float arguments ('f' or 'd'), got {types}"
@@ -248,7 +248,7 @@ def _floats(msg: osc_message.OscMessage, counts: tuple[int, ...], what: str) -> 
     return cast(list[float], params)
 
 
-def _type_letter(value: object) -> str:
+def type_letter(value: object) -> str:
     if isinstance(value, bool):
         return "T" if value else "F"
     if isinstance(value, int):
@@ -262,20 +262,20 @@ def _type_letter(value: object) -> str:
     return "?"
 
 
-def _check_time(time: float, where: str) -> float:
+def check_time(time: float, where: str) -> float:
     if not math.isfinite(time):
         raise OscDecodeError(f"{where}: time is {time} (must be a finite number of seconds)")
     return time
 
 
-def _check_positions(positions: np.ndarray, n_markers: int) -> np.ndarray:
+def check_positions(positions: np.ndarray, n_markers: int) -> np.ndarray:
     pos = np.asarray(positions, dtype=np.float64)
     if pos.shape != (n_markers, 3):
         raise InputError(f"positions must be ({n_markers}, 3), got shape {pos.shape}")
     return pos
 
 
-def _check_markers(markers: Sequence[str]) -> tuple[str, ...]:
+def check_markers(markers: Sequence[str]) -> tuple[str, ...]:
     names = tuple(markers)
     if not names or not all(isinstance(m, str) and m for m in names):
         raise ConfigError(f"markers must be a non-empty sequence of names, got {markers!r}")

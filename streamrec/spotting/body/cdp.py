@@ -2,7 +2,7 @@
 :class:`BodyCdp` over symbol states (:mod:`streamrec.kernels.body_cdp`, the local
 distance from the symbol tables), :class:`PoseCdp` over pose vectors
 (:mod:`streamrec.kernels.pose_cdp`, RMS differences); both keep their step count and
-partial matches in :class:`_ColumnsCdp`."""
+partial matches in :class:`ColumnsCdp`."""
 
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ def pack_states(states: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, n
     return np.ascontiguousarray(ranked[new]), cell, lengths
 
 
-class _ColumnsCdp:
+class ColumnsCdp:
     """Frame-synchronous CDP of a state stream against many references: the buffers,
     the step count and the partial matches, whatever the states are."""
 
@@ -107,7 +107,7 @@ class _ColumnsCdp:
         return scores, starts
 
 
-class BodyCdp(_ColumnsCdp):
+class BodyCdp(ColumnsCdp):
     """CDP over body states of symbols, local distance from the symbol tables."""
 
     def __init__(
@@ -165,7 +165,7 @@ _SHARED: dict[tuple[int, ...], tuple[PoseCdp, list[np.ndarray]]] = {}
 _SHARED_MAX = 8
 
 
-class PoseCdp(_ColumnsCdp):
+class PoseCdp(ColumnsCdp):
     """CDP over pose vectors (:mod:`streamrec.stages.pose`): the local distance is the RMS
     difference of two vectors. Its state is stored by rows (:func:`~streamrec.kernels.
     pose_cdp.pose_cdp_step`: one row per reference state, the references longest first,
@@ -271,7 +271,7 @@ class PoseCdp(_ColumnsCdp):
         return self.scores, self.starts
 
     def partial_starts(self, inv_threshold: np.ndarray, min_progress: float = 0.0) -> np.ndarray:
-        """:meth:`_ColumnsCdp.partial_starts` of the row layout: the same kernel over the
+        """:meth:`ColumnsCdp.partial_starts` of the row layout: the same kernel over the
         rows seen as columns, the references in their row order."""
         o = self.order
         r = len(o)

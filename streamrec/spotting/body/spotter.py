@@ -45,7 +45,7 @@ from streamrec.events import Cancel, Candidate, Detection
 from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio
 from streamrec.spotting.body.activity import ActivityTracker
 from streamrec.spotting.body.candidates import closes, step_time, track_candidates
-from streamrec.spotting.body.cdp import BodyCdp, PoseCdp, _ColumnsCdp
+from streamrec.spotting.body.cdp import BodyCdp, ColumnsCdp, PoseCdp
 from streamrec.spotting.body.matches import Match, OpenCandidate, better, covers_better
 from streamrec.spotting.body.whole import (
     PAUSE_TEMPO,
@@ -94,7 +94,7 @@ class BodySpotter:
         distances: np.ndarray | None = None,
         rest: np.ndarray | None = None,
         *,
-        cdp: _ColumnsCdp | None = None,
+        cdp: ColumnsCdp | None = None,
         step_s: float,
         horizon: int = 10,
         overlap: float = 0.3,

@@ -43,11 +43,11 @@ class Reference:
             ) from None
         if not symbols:
             raise ConfigError(f"{where}: symbols must hold at least 1 symbol, got none")
-        bad = [s for s in symbols if isinstance(s, bool | np.bool_) or not _is_int(s)]
+        bad = [s for s in symbols if isinstance(s, bool | np.bool_) or not is_int(s)]
         if bad:
             raise ConfigError(f"{where}: symbols must be ints, got {bad[0]!r}")
         thr = self.threshold
-        if not _is_real(thr) or not 0.0 <= float(thr) <= 1.0:
+        if not is_real(thr) or not 0.0 <= float(thr) <= 1.0:
             raise ConfigError(
                 f"{where}: threshold must be a score in [0, 1] (0 = exact match, 1 = every "
                 f"symbol wrong), got {self.threshold!r}"
@@ -89,10 +89,10 @@ def calibrate_threshold(
     if own.size == 0:
         raise ConfigError("own_scores must hold at least one score, got none")
     for name, value in (("floor", floor), ("ceiling", ceiling), ("position", position)):
-        if not _is_real(value) or not 0.0 <= value <= 1.0:
+        if not is_real(value) or not 0.0 <= value <= 1.0:
             raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
     for name, value in (("own_quantile", own_quantile), ("other_quantile", other_quantile)):
-        if not _is_real(value) or not 0.0 <= value <= 1.0:
+        if not is_real(value) or not 0.0 <= value <= 1.0:
             raise ConfigError(f"{name} must be a quantile in [0, 1], got {value!r}")
     if floor > ceiling:
         raise ConfigError(f"floor ({floor}) must not exceed ceiling ({ceiling})")
@@ -129,17 +129,17 @@ def check_spotter_options(
         ("timeout_frames", timeout_frames),
         ("min_len", min_len),
     ):
-        if isinstance(value, bool) or not _is_int(value) or value < 1:
+        if isinstance(value, bool) or not is_int(value) or value < 1:
             raise ConfigError(f"spotter option {name} must be an int >= 1, got {value!r}")
-    if fps is not None and not (_is_real(fps) and math.isfinite(fps) and fps > 0):
+    if fps is not None and not (is_real(fps) and math.isfinite(fps) and fps > 0):
         raise ConfigError(f"spotter option fps must be a number > 0 or None, got {fps!r}")
 
 
-def _is_int(value: object) -> bool:
+def is_int(value: object) -> bool:
     return isinstance(value, int | np.integer)
 
 
-def _is_real(value: object) -> bool:
+def is_real(value: object) -> bool:
     return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
         value, bool | np.bool_
     )

@@ -76,10 +76,10 @@ from streamrec.kernels.cdp import CdpState
 from streamrec.spotting.parts.reference import (
     MODES,
     Reference,
-    _is_int,
-    _is_real,
     calibrate_threshold,
     check_spotter_options,
+    is_int,
+    is_real,
 )
 
 __all__ = ["MODES", "Reference", "Spotter", "calibrate_threshold", "spot"]
@@ -204,9 +204,9 @@ class Spotter:
         not); returns the detections confirmed by the time-out."""
         if self._flushed:
             return []
-        if isinstance(frame, bool) or not _is_int(frame):
+        if isinstance(frame, bool) or not is_int(frame):
             raise InputError(f"tick frame must be an int, got {frame!r}")
-        if not (_is_real(time) and math.isfinite(time)):
+        if not (is_real(time) and math.isfinite(time)):
             raise InputError(f"tick time must be a finite number, got {time!r}")
         if self._tick is not None and (frame < self._tick[0] or time < self._tick[1]):
             raise InputError(
