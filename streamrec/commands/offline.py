@@ -199,9 +199,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     for part, row in t1.items():
-        refs = f"  per-part references {row['references']:>5}" if per_part else ""
+        count = f"  per-part references {row['references']:>5}" if per_part else ""
         print(
-            f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}{refs}",
+            f"  {part:<14} segments {row['segments']:>6}  clusters {row['clusters']:>5}{count}",
             file=sys.stderr,
         )
     return 0
