@@ -108,3 +108,44 @@ def test_lsl_urls_and_a_stream_that_is_not_there() -> None:
 
     with pytest.raises(SourceError, match="no LSL stream with name 'no-such-stream'"):
         asyncio.run(main())
+
+
+def test_the_inlet_hands_on_each_sample_as_it_comes() -> None:
+    """The reading thread blocks for one sample, then takes only what is buffered
+    already (``pull_chunk(timeout=T)`` waits the whole T before it returns: 200 ms late)."""
+    from streamrec.live.sources.lsl import PULL_WAIT_S, LslSource
+
+    calls: list[tuple[str, float]] = []
+    source = LslSource("s", ("a",))
+
+    class FakeInlet:
+        def __init__(self) -> None:
+            self.samples = [([1.0, 2.0, 3.0], 10.0), None, ([4.0, 5.0, 6.0], 10.1)]
+
+        def time_correction(self, timeout: float) -> float:
+            return 0.5
+
+        def pull_sample(self, timeout: float) -> tuple[object, object]:
+            calls.append(("sample", timeout))
+            if not self.samples:
+                source._stop.set()
+                return None, None
+            got = self.samples.pop(0)
+            return (None, None) if got is None else got
+
+        def pull_chunk(self, timeout: float) -> tuple[list[list[float]], list[float]]:
+            calls.append(("chunk", timeout))
+            return ([[7.0, 8.0, 9.0]], [10.05]) if len(self.samples) == 2 else ([], [])
+
+    delivered: list[tuple[np.ndarray, np.ndarray]] = []
+
+    class Loop:
+        def call_soon_threadsafe(self, fn: object, *args: object) -> None:
+            if fn == source._deliver:
+                delivered.append((args[0], args[1]))  # type: ignore[arg-type]
+
+    source._pull(FakeInlet(), Loop())  # type: ignore[arg-type]
+    assert all(t == 0.0 for kind, t in calls if kind == "chunk")
+    assert all(t == PULL_WAIT_S for kind, t in calls if kind == "sample")
+    assert [d.tolist() for d, _ in delivered] == [[[1, 2, 3], [7, 8, 9]], [[4, 5, 6]]]
+    np.testing.assert_allclose(delivered[0][1], [10.5, 10.55])

@@ -3,8 +3,9 @@
 LSL (labstreaminglayer.org) is how many labs stream motion capture next to EEG and eye
 tracking: Qualisys, Vicon, OptiTrack and Kinect bridges publish an outlet on the local
 network, found by name. :class:`LslSource` resolves the stream named ``name`` (or of
-``type``), opens an inlet and reads it in a thread (pylsl blocks), handing each chunk to
-the event loop, where every sample becomes a :class:`~streamrec.events.Frame`:
+``type``), opens an inlet and reads it in a thread (pylsl blocks): each sample as soon as
+it arrives, with whatever else is buffered by then, goes to the event loop, where every
+sample becomes a :class:`~streamrec.events.Frame`:
 
 * **channels** are grouped into markers by their ``label`` in the stream's description:
   ``NAME_X, NAME_Y, NAME_Z`` (or ``NAME_x``, ``NAME X``, ``NAME.X``), in any order;
@@ -42,6 +43,10 @@ __all__ = ["LslSource", "channel_markers"]
 log = logging.getLogger(__name__)
 
 _AXIS = re.compile(r"^(.*?)[_ .:-]?([xyzXYZ])$")
+
+
+#: How long the reading thread blocks for a sample before it looks whether it should stop.
+PULL_WAIT_S = 0.2
 
 
 def channel_markers(
@@ -162,11 +167,15 @@ class LslSource(QueueSource):
             offset = 0.0
         while not self._stop.is_set():
             try:
-                chunk, stamps = inlet.pull_chunk(timeout=0.2)
-                if not stamps:
+                # the next sample as soon as it comes, then what else is buffered already:
+                # pull_chunk(timeout=T) waits the whole T (or for 1024 samples) before it
+                # returns, 200 ms of latency at every chunk
+                sample, stamp = inlet.pull_sample(timeout=PULL_WAIT_S)
+                if sample is None:
                     continue
-                data = np.asarray(chunk, np.float64)  # (a string stream fails here)
-                t = np.asarray(stamps, np.float64) + offset
+                chunk, stamps = inlet.pull_chunk(timeout=0.0)
+                data = np.asarray([sample, *chunk], np.float64)  # (a string stream fails here)
+                t = np.asarray([stamp, *stamps], np.float64) + offset
             except Exception as exc:  # the stream is lost, or not numbers
                 loop.call_soon_threadsafe(self._fail, exc, "the LSL inlet failed")
                 return
