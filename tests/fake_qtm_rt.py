@@ -53,8 +53,11 @@ class FakeQtmRt:
         self._server: asyncio.Server | None = None
         self._task: asyncio.Task[None] | None = None
 
-    async def start(self) -> int:
-        self._server = await asyncio.start_server(self._client, "127.0.0.1", 0)
+    async def start(self, port: int = 0) -> int:
+        """Listen on ``port`` (0: a free one) of the loopback; the port."""
+        self._server = await asyncio.start_server(
+            self._client, "127.0.0.1", port, reuse_address=True
+        )
         self._task = asyncio.create_task(self._stream())
         return int(self._server.sockets[0].getsockname()[1])
 

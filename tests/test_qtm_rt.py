@@ -87,7 +87,7 @@ def test_no_qtm_is_a_clear_error_and_so_is_no_shared_label() -> None:
         async with QtmSource(("a",), "127.0.0.1", free, connect_timeout=2.0):
             pass
 
-    with pytest.raises(SourceError, match="no QTM RT server answered"):
+    with pytest.raises(SourceError, match="the connection was refused after"):
         run(refused())
 
     async def strangers() -> None:
@@ -103,11 +103,11 @@ def test_no_qtm_is_a_clear_error_and_so_is_no_shared_label() -> None:
         run(strangers())
 
 
-def test_a_lost_connection_ends_the_stream_with_an_error() -> None:
+def test_a_lost_connection_ends_the_stream_with_an_error_where_asked() -> None:
     async def main() -> None:
         qtm = FakeQtmRt(("a",), np.zeros((5, 1, 3)), fps=100.0)
         port = await qtm.start()
-        async with QtmSource(("a",), "127.0.0.1", port) as src:
+        async with QtmSource(("a",), "127.0.0.1", port, reconnect=False) as src:
             await take(src, 3)
             await qtm.stop()  # QTM quits
             with pytest.raises(SourceError, match="connection was lost"):
@@ -115,6 +115,41 @@ def test_a_lost_connection_ends_the_stream_with_an_error() -> None:
                     await anext(src)
 
     run(main())
+
+
+def test_a_lost_connection_ends_the_take_and_the_source_connects_again() -> None:
+    """QTM quits mid-take and starts again on its port: the take ends (its motions are
+    decided), the source says so, retries, and frames come again on the new clock."""
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(-1, 1, (50, 1, 3))
+
+    async def main() -> tuple[list[Frame], QtmSource, FakeQtmRt]:
+        qtm = FakeQtmRt(("a",), pos, fps=100.0)
+        port = await qtm.start()
+        src = QtmSource(("a",), "127.0.0.1", port)
+        src.RECONNECT_S = 0.05
+        async with src:
+            got = await take(src, 5)
+            await qtm.stop()  # QTM quits
+            await asyncio.sleep(0.3)  # (a try or more finds nobody)
+            again = FakeQtmRt(("a",), pos, fps=100.0)
+            await again.start(port)  # and comes back
+            try:
+                while sum(not f.end_of_take for f in got) < 10:
+                    got.append(await anext(src))
+            finally:
+                await again.stop()
+        return got, src, again
+
+    got, src, again = run(main())
+    ends = [i for i, f in enumerate(got) if f.end_of_take]
+    assert len(ends) == 1 and "connection was lost" in got[ends[0]].end_of_take
+    after = [f for f in got[ends[0] + 1 :] if not f.end_of_take]
+    assert len(after) >= 5 and after[0].time < 0.05  # the new QTM's clock, from 0
+    assert src.stats.reconnects == 1 and src.stats.connect_failures >= 1
+    assert [c.lower() for c in again.commands[:3]] == [
+        "version 1.25", "getparameters 3d", "streamframes allframes 3d",
+    ]  # fmt: skip
 
 
 @pytest.mark.skipif(os.name != "posix", reason="loopback TCP")

@@ -112,7 +112,12 @@ SOURCE_OPTIONS: dict[str, dict[str, Check]] = {
         "max_payload": _positive_int,
     },
     "file": {"rate": _rate, "loop": _FLAG, "session": _session, "units": tuple(UNIT_SCALE)},
-    "qtm": {"session": _session, "connect_timeout": _seconds, "queue": _positive_int},
+    "qtm": {
+        "session": _session,
+        "connect_timeout": _seconds,
+        "queue": _positive_int,
+        "reconnect": _FLAG,
+    },
     "nats": {
         "payload": ("auto", "json", "binary"),
         "partition": lambda v: None if partition_of(v) else "K/N with 0 <= K < N",
@@ -166,7 +171,7 @@ SINK_DEFAULTS = {
 }
 SOURCE_DEFAULTS["mqtts"] = SOURCE_DEFAULTS["mqtt"]
 SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
-SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096"}
+SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096", "reconnect": "1"}
 SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
                             "max_payload": str(MAX_PAYLOAD_BYTES)}  # fmt: skip
 SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds, "events": _events}

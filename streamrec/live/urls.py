@@ -169,6 +169,7 @@ def make_source(
                 queue_size=int(o["queue"]),
                 max_gap=max_gap,
                 back_gap=back_gap,
+                reconnect=o["reconnect"] == "1",
             )
         if spec.scheme == "lsl":
             from streamrec.live.sources.lsl import LslSource

@@ -26,6 +26,7 @@ import math
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,7 @@ from streamrec.limits import BACK_GAP_S, MAX_GAP_S
 from streamrec.live.codecs.osc import QTM_TAKE_EVENTS
 from streamrec.live.sessions import DEFAULT_SESSION, session_problem
 from streamrec.live.sources.base import QueueSource
+from streamrec.live.sources.stats import SourceStats
 from streamrec.marker_names import MarkerIndex
 
 __all__ = ["QtmSource", "label_index"]
@@ -56,6 +58,10 @@ def label_index(
     return index, tuple(n for n in labels if n not in want)
 
 
+class NoSharedLabel(SourceError):
+    """None of QTM's 3D labels is a model marker: connecting again will not help."""
+
+
 def parameter_labels(xml: bytes) -> list[str]:
     """The 3D labels of QTM's ``GetParameters 3D`` answer, in QTM's order."""
     try:
@@ -65,9 +71,26 @@ def parameter_labels(xml: bytes) -> list[str]:
     return [(el.text or "").strip() for el in root.iterfind(".//The_3D/Label/Name")]
 
 
+@dataclass
+class QtmSourceStats(SourceStats):
+    """:class:`SourceStats` plus the connection's history: ``reconnects``, connections
+    made again after QTM closed one; ``connect_failures``, attempts that failed since."""
+
+    reconnects: int = 0
+    connect_failures: int = 0
+
+
 class QtmSource(QueueSource):
     """Frames of the QTM at ``host:port`` (its RT protocol, little endian), an async
-    iterator; ``session`` names them (default ``"default"``)."""
+    iterator; ``session`` names them (default ``"default"``).
+
+    Where QTM closes the connection (QTM quit, restarted, its RT output turned off), the
+    session's take ends (its pending motions are decided) and the source connects again,
+    every ``RECONNECT_S`` to ``MAX_RECONNECT_S`` seconds, until it is closed: a stage's
+    recognizer outlives a restart of QTM. ``reconnect=False`` ends the stream instead."""
+
+    RECONNECT_S = 0.5
+    MAX_RECONNECT_S = 5.0
 
     def __init__(
         self,
@@ -80,8 +103,12 @@ class QtmSource(QueueSource):
         queue_size: int = 4096,
         max_gap: float = MAX_GAP_S,
         back_gap: float = BACK_GAP_S,
+        reconnect: bool = True,
     ) -> None:
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
+        self._stats: QtmSourceStats = QtmSourceStats()
+        self.reconnect = bool(reconnect)
+        self._reconnecting: asyncio.Task[None] | None = None
         if session is not None and (why := session_problem(session)):
             raise SourceError(why)
         self.markers = tuple(markers)
@@ -98,10 +125,16 @@ class QtmSource(QueueSource):
         return f"QTM {self.host}:{self.port}"
 
     async def _open(self) -> None:
+        await self._connect()
+
+    async def _connect(self) -> None:
+        """Connect, read the 3D labels, start the frames; a :class:`SourceError` that says
+        why not (QTM refused at once, or nobody answered within ``connect_timeout``)."""
         try:
             import qtm_rt
         except ImportError as exc:
             raise SourceError("a qtm:// source needs qtm-rt: pip install 'streamrec[qtm]'") from exc
+        started = time.monotonic()
         try:
             conn = await asyncio.wait_for(
                 qtm_rt.connect(
@@ -113,6 +146,13 @@ class QtmSource(QueueSource):
         except TimeoutError:
             conn = None
         if conn is None:
+            took = time.monotonic() - started
+            if took < 0.9 * self.connect_timeout:  # (qtm-rt returns None on a refusal)
+                raise SourceError(
+                    f"{self.name}: the connection was refused after {took:.1f} s (nothing "
+                    "listens there: is QTM running with real-time output on, and this its RT "
+                    "port, 22223?)"
+                )
             raise SourceError(
                 f"{self.name}: no QTM RT server answered within {self.connect_timeout:g} s "
                 "(is QTM running with real-time output on, and this its RT port, 22223?)"
@@ -131,7 +171,7 @@ class QtmSource(QueueSource):
         labels = parameter_labels(await self._conn.get_parameters(parameters=["3d"]))
         index, unknown = label_index(labels, self.markers)
         if not (index >= 0).any():
-            raise SourceError(
+            raise NoSharedLabel(
                 f"{self.name}: none of QTM's 3D labels ({', '.join(labels[:6]) or 'none'}"
                 f"{'...' if len(labels) > 6 else ''}) is a model marker"
             )
@@ -141,8 +181,9 @@ class QtmSource(QueueSource):
 
     async def _shutdown(self) -> None:
         conn, self._conn = self._conn, None
-        if self._relabel is not None:
-            self._relabel.cancel()
+        for task in (self._relabel, self._reconnecting):
+            if task is not None:
+                task.cancel()
         if conn is not None:
             try:
                 await asyncio.wait_for(conn.stream_frames_stop(), 2.0)
@@ -194,6 +235,30 @@ class QtmSource(QueueSource):
         if self._conn is None:
             return  # closing
         self._conn = None
-        self._fail(
-            exc or ConnectionError("QTM closed the connection"), "the QTM RT connection was lost"
-        )
+        why = exc or ConnectionError("QTM closed the connection")
+        if not self.reconnect or self.closed:
+            self._fail(why, "the QTM RT connection was lost")
+            return
+        log.warning("%s: the QTM RT connection was lost (%s): connecting again", self.name, why)
+        self._end_take(self.session, "the QTM RT connection was lost", time.perf_counter())
+        self._reconnecting = asyncio.ensure_future(self._connect_again())
+
+    async def _connect_again(self) -> None:
+        """Connect until it works (waits growing to ``MAX_RECONNECT_S``) or the source
+        closes; a model that shares no label with QTM's new parameters ends the stream."""
+        wait = self.RECONNECT_S
+        while not self.closed:
+            await asyncio.sleep(wait)
+            try:
+                await self._connect()
+            except NoSharedLabel as exc:
+                self._fail(exc, "QTM's 3D labels after connecting again")
+                return
+            except (SourceError, OSError) as exc:
+                self._stats.connect_failures += 1
+                log.warning("%s: %s; trying again in %g s", self.name, exc, wait)
+                wait = min(2 * wait, self.MAX_RECONNECT_S)
+                continue
+            self._stats.reconnects += 1
+            log.warning("%s: connected again (%d reconnects)", self.name, self._stats.reconnects)
+            return
