@@ -1,13 +1,43 @@
-"""Helpers for tests and examples: seeded synthetic motion that needs no files, and a
-sink that keeps what it is sent (:class:`ListSink`)."""
+"""Helpers for tests and examples, and the contract checks a stage or sink of your own can
+run (as river's ``check_estimator`` does for an estimator):
+
+- :func:`check_stage` of a :class:`StageCase` (how to drive a stage over a stream of its
+  input): streaming equals one call, reset equals new, copies continue identically, bad
+  input names the fault and changes nothing, a second flush returns nothing. Every
+  stage of streamrec passes it (``tests/test_contract.py``).
+- :func:`check_sink` (:func:`acheck_sink` in a running event loop) of a function that
+  makes a sink: every kind of event of two sessions goes out (counted as the events
+  filter says), closing is idempotent, a send after it and a non-event are clear errors,
+  and, given a way to count what arrived, nothing is lost or doubled.
+- :func:`random_motion`: seeded synthetic motion that needs no files; :class:`ListSink`:
+  a sink that keeps what it is sent.
+"""
 
 from __future__ import annotations
 
+import asyncio
+import copy
+import dataclasses
+import inspect
+import pickle
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from streamrec.errors import StreamrecError
+from streamrec.events import Cancel, Candidate, Detection, Symbol
 from streamrec.recording import Recording
+
+__all__ = [
+    "ListSink",
+    "StageCase",
+    "acheck_sink",
+    "check_sink",
+    "check_stage",
+    "random_motion",
+]
 
 
 def random_motion(
@@ -70,6 +100,9 @@ class ListSink:
         self.closed = False
 
     async def send(self, event: Any, session: str = "default") -> None:
+        if self.closed:
+            raise StreamrecError("ListSink: closed; send() after aclose()")
+        _kind(event)  # (an InputError for what is no event)
         self.items.append((session, event))
 
     async def aclose(self) -> None:
@@ -77,3 +110,246 @@ class ListSink:
 
     def events(self, session: str | None = None) -> list[Any]:
         return [e for s, e in self.items if session is None or s == session]
+
+
+# -- the stage contract -------------------------------------------------------------------
+
+
+@dataclass
+class StageCase:
+    """How to drive one stage over a stream of its input: ``make`` a new one, ``items`` of
+    the stream, ``update(stage, *item)`` -> outputs, ``flush(stage)`` -> outputs, ``bad``
+    items with the words their error must hold, ``block(stage)``: every item in one call
+    (where the stage takes blocks), ``key``: what of an output must agree."""
+
+    name: str
+    make: Callable[[], Any]
+    items: Sequence[tuple[Any, ...]]
+    update: Callable[..., Sequence[Any]]
+    flush: Callable[[Any], Sequence[Any]]
+    bad: Sequence[tuple[tuple[Any, ...], str]] = ()
+    block: Callable[[Any], Sequence[Any]] | None = None
+    key: Callable[[Any], Any] = lambda x: x
+
+    def run(self, stage: Any, items: Sequence[tuple[Any, ...]]) -> list[Any]:
+        out: list[Any] = []
+        for item in items:
+            out.extend(self.update(stage, *item))
+        return out
+
+    def outputs(self, out: Sequence[Any]) -> Any:
+        """A comparable form of outputs (:func:`canon` of their keys)."""
+        return canon([self.key(x) for x in out])
+
+    def whole(self) -> Any:
+        """The outputs of a new stage on every item, one by one, then its flush."""
+        s = self.make()
+        return self.outputs(self.run(s, self.items) + list(self.flush(s)))
+
+
+def canon(x: Any) -> Any:
+    """A comparable form of a stage's output (arrays by their bytes, floats exactly)."""
+    if isinstance(x, np.ndarray):
+        return ("array", x.shape, x.dtype.str, x.tobytes())
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__, *(canon(getattr(x, f.name)) for f in dataclasses.fields(x)))
+    if isinstance(x, list | tuple):
+        return tuple(canon(v) for v in x)
+    if isinstance(x, float):
+        return float(x).hex()
+    return x
+
+
+def _fail(case: StageCase, check: str, why: str) -> AssertionError:
+    return AssertionError(f"{case.name}: {check}: {why}")
+
+
+def check_streaming_equals_one_call(case: StageCase) -> None:
+    """Item by item gives what one ``block`` call gives (a stage that takes blocks)."""
+    if case.block is None:
+        return
+    s = case.make()
+    if case.outputs(list(case.block(s)) + list(case.flush(s))) != case.whole():
+        raise _fail(case, "streaming equals one call", "one call gave other outputs")
+
+
+def check_reset_equals_new(case: StageCase) -> None:
+    s = case.make()
+    case.run(s, case.items[: len(case.items) // 3])
+    s.reset()
+    if case.outputs(case.run(s, case.items) + list(case.flush(s))) != case.whole():
+        raise _fail(case, "reset equals new", "a reset stage gave other outputs than a new one")
+
+
+def check_copies_continue(case: StageCase) -> None:
+    """A deep copy and a pickled copy made halfway go on as the original, which goes on
+    as if never copied."""
+    want = case.whole()
+    for how, clone in (("deepcopy", copy.deepcopy), ("pickle", _pickled)):
+        h = len(case.items) // 2
+        s = case.make()
+        head = case.run(s, case.items[:h])
+        twin = clone(s)
+        tail = case.run(s, case.items[h:]) + list(case.flush(s))
+        twin_tail = case.run(twin, case.items[h:]) + list(case.flush(twin))
+        if case.outputs(head + tail) != want:
+            raise _fail(case, f"copies continue ({how})", "the original changed by the copy")
+        if case.outputs(twin_tail) != case.outputs(tail):
+            raise _fail(case, f"copies continue ({how})", "the copy went on otherwise")
+
+
+def _pickled(x: Any) -> Any:
+    return pickle.loads(pickle.dumps(x))
+
+
+def check_bad_input(case: StageCase) -> None:
+    """Each bad item raises a :class:`~streamrec.errors.StreamrecError` whose message
+    holds its words, and leaves the stage as it was."""
+    import re
+
+    h = len(case.items) // 2
+    s = case.make()
+    got = case.run(s, case.items[:h])
+    for item, words in case.bad:
+        try:
+            case.update(s, *item)
+        except StreamrecError as exc:
+            if not re.search(words, str(exc)):
+                raise _fail(case, "bad input", f"{exc!r} does not say {words!r}") from exc
+        else:
+            raise _fail(case, "bad input", f"no error for an item that should say {words!r}")
+    got += case.run(s, case.items[h:]) + list(case.flush(s))
+    if case.outputs(got) != case.whole():
+        raise _fail(case, "bad input", "a refused item changed the outputs after it")
+
+
+def check_second_flush(case: StageCase) -> None:
+    s = case.make()
+    case.run(s, case.items)
+    case.flush(s)
+    if list(case.flush(s)):
+        raise _fail(case, "a second flush", "it returned outputs")
+
+
+def check_stage(case: StageCase) -> None:
+    """Every check of the stage contract (module docstring); an ``AssertionError`` names
+    the stage and the check that failed (an error a check did not expect too)."""
+    if not case.whole():
+        raise _fail(case, "outputs", "the stream gives no outputs, so nothing is compared")
+    for name, check in (
+        ("streaming equals one call", check_streaming_equals_one_call),
+        ("reset equals new", check_reset_equals_new),
+        ("copies continue", check_copies_continue),
+        ("bad input", check_bad_input),
+        ("a second flush", check_second_flush),
+    ):
+        try:
+            check(case)
+        except AssertionError:
+            raise
+        except Exception as exc:
+            raise _fail(case, name, f"raised {exc!r}") from exc
+
+
+# -- the sink contract --------------------------------------------------------------------
+
+
+def sample_events() -> list[Any]:
+    """One event of each kind a recognizer emits."""
+    return [
+        Symbol("l_wrist", 3, 10, 40, 0.1, 0.4, 0.02, False, 45),
+        Candidate("squat", 0.5, 0.3, 0.5, 1.0),
+        Cancel("squat", 0.5, 1.2),
+        Candidate("jump", 1.5, 0.2, 0.5, 2.0),
+        Detection("jump", "body", 1.5, 2.6, 0.08, 2.9),
+    ]
+
+
+def _kind(event: Any) -> str:
+    from streamrec.live.sinks.base import kind_of
+
+    return kind_of(event)
+
+
+async def acheck_sink(
+    make: Callable[[], Any],
+    *,
+    received: Callable[[], int | Awaitable[int]] | None = None,
+    settle_s: float = 2.0,
+) -> None:
+    """:func:`check_sink` in a running event loop."""
+    events = sample_events()
+    sessions = ("p1", "p2")
+    sink = make()
+    wants = getattr(sink, "wants", None)
+    sent = [e for e in events if wants is None or wants(_kind(e))]
+    before = await _count(received) if received is not None else 0
+    enter = getattr(sink, "__aenter__", None)
+    if enter is not None:
+        await enter()
+    for session in sessions:
+        for e in events:
+            await sink.send(e, session)
+    await sink.aclose()
+    name = type(sink).__name__
+    stats = getattr(sink, "stats", None)
+    if stats is not None:
+        n = len(sent) * len(sessions)
+        if stats.sent != n or stats.skipped != (len(events) - len(sent)) * len(sessions):
+            raise AssertionError(
+                f"{name}: {n} events sent and the rest skipped, but stats say {stats}"
+            )
+        if stats.undelivered:
+            raise AssertionError(f"{name}: {stats.undelivered} events undelivered ({stats})")
+    await sink.aclose()  # (a second close changes nothing)
+    if getattr(sink, "closed", True) is not True:
+        raise AssertionError(f"{name}: not closed after aclose()")
+    try:
+        await sink.send(events[-1], "p1")
+    except StreamrecError:
+        pass
+    else:
+        raise AssertionError(f"{name}: send() after aclose() raised no StreamrecError")
+    if received is not None:
+        want = before + len(sent) * len(sessions)
+        got = await _count(received)
+        deadline = asyncio.get_running_loop().time() + settle_s
+        while got < want and asyncio.get_running_loop().time() < deadline:
+            await asyncio.sleep(0.02)
+            got = await _count(received)
+        if got != want:
+            raise AssertionError(f"{name}: the receiver got {got - before} of {want - before}")
+    other = make()  # a non-event is refused, naming it, and the sink goes on
+    try:
+        try:
+            await other.send(object(), "p1")
+        except StreamrecError as exc:
+            if "object" not in str(exc):
+                raise AssertionError(f"{name}: a non-event's error {exc!r} names no type") from exc
+        else:
+            raise AssertionError(f"{name}: a non-event was accepted")
+        await other.send(events[-1], "p1")
+    finally:
+        await other.aclose()
+
+
+async def _count(received: Callable[[], int | Awaitable[int]]) -> int:
+    n = received()
+    return int(await n) if inspect.isawaitable(n) else int(n)
+
+
+def check_sink(
+    make: Callable[[], Any],
+    *,
+    received: Callable[[], int | Awaitable[int]] | None = None,
+    settle_s: float = 2.0,
+) -> None:
+    """The sink contract for sinks ``make()`` returns (a :class:`~streamrec.live.sinks.Sink`
+    or anything with ``send(event, session)`` and ``aclose()``): every kind of event of two
+    sessions is taken (counted as sent, or skipped where the sink's ``events`` leave it
+    out, none undelivered), ``aclose`` is idempotent, a send after it is a
+    :class:`~streamrec.errors.StreamrecError`, and so is a non-event (naming its type,
+    the sink going on). ``received()`` (optional): how many events the receiver has got
+    so far: then every event sent must arrive, once, within ``settle_s``. Raises
+    ``AssertionError`` naming what failed."""
+    asyncio.run(acheck_sink(make, received=received, settle_s=settle_s))

@@ -17,17 +17,11 @@ error must hold.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import pickle
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pytest
 
-from streamrec import StreamrecError
 from streamrec.events import Detection, Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model
@@ -43,52 +37,27 @@ from streamrec.stages.segmenter import Segmenter
 from streamrec.stages.snapping import BoundarySnapper, SpanGuard
 from streamrec.stages.symbolizer import Symbolizer
 from streamrec.synth import synthesize_session
+from streamrec.testing import (
+    StageCase,
+    check_bad_input,
+    check_copies_continue,
+    check_reset_equals_new,
+    check_second_flush,
+    check_stage,
+    check_streaming_equals_one_call,
+)
 from streamrec.training.trainer import TrainOptions, train
 
 EXERCISES = ["jumping_jack", "squat", "left_punch"]
 
 
-@dataclass
-class Case:
-    name: str
-    make: Callable[[], Any]
-    items: Sequence[tuple[Any, ...]]
-    update: Callable[..., Sequence[Any]]  # (stage, *item) -> outputs
-    flush: Callable[[Any], Sequence[Any]]
-    bad: Sequence[tuple[tuple[Any, ...], str]]  # (item, words of its error)
-    block: Callable[[Any], Sequence[Any]] | None = None  # every item in one call
-    #: what of an output must agree (default: all of it)
-    key: Callable[[Any], Any] = lambda x: x
-
-
-def canon(x: Any) -> Any:
-    """A comparable form of a stage's output (arrays by their bytes, floats exactly)."""
-    if isinstance(x, np.ndarray):
-        return ("array", x.shape, x.dtype.str, x.tobytes())
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return (type(x).__name__, *(canon(getattr(x, f.name)) for f in dataclasses.fields(x)))
-    if isinstance(x, list | tuple):
-        return tuple(canon(v) for v in x)
-    if isinstance(x, float):
-        return float(x).hex()
-    return x
+Case = StageCase
 
 
 def _started(states: BodyStates, origin: float) -> BodyStates:
     """``states`` with its stream begun at ``origin`` (the first frame's time)."""
     states.start(origin)  # (a no-op once begun)
     return states
-
-
-def run(case: Case, stage: Any, items: Sequence[tuple[Any, ...]]) -> list[Any]:
-    out: list[Any] = []
-    for item in items:
-        out.extend(case.update(stage, *item))
-    return out
-
-
-def outputs(case: Case, out: Sequence[Any]) -> Any:
-    return canon([case.key(x) for x in out])
 
 
 # --- the stream every case is made from ------------------------------------------------
@@ -318,16 +287,9 @@ def case(request: pytest.FixtureRequest, cases: dict[str, Case]) -> Case:
     return cases[request.param]
 
 
-@pytest.fixture
-def want(case: Case) -> list[Any]:
-    """The stage's outputs on its whole stream, item by item, then flush."""
-    s = case.make()
-    return outputs(case, run(case, s, case.items) + list(case.flush(s)))
-
-
-def test_a_stream_has_outputs(case: Case, want: list[Any]) -> None:
+def test_a_stream_has_outputs(case: Case) -> None:
     assert len(case.items) > 10
-    assert len(want) > 0  # (so that the checks below compare something)
+    assert len(case.whole()) > 0  # (so that the checks below compare something)
 
 
 #: The stages that take a block of items in one call (the others take one at a time).
@@ -341,55 +303,53 @@ def test_the_block_stages_are_those_listed(cases: dict[str, Case]) -> None:
 
 @pytest.mark.parametrize("name", BLOCK_NAMES)
 def test_streaming_equals_one_call(name: str, cases: dict[str, Case]) -> None:
-    case = cases[name]
-    assert case.block is not None
-    s = case.make()
-    want = outputs(case, run(case, s, case.items) + list(case.flush(s)))
-    s = case.make()
-    assert outputs(case, list(case.block(s)) + list(case.flush(s))) == want
+    check_streaming_equals_one_call(cases[name])
 
 
-def test_reset_equals_new(case: Case, want: list[Any]) -> None:
-    s = case.make()
-    run(case, s, case.items[: len(case.items) // 3])
-    s.reset()
-    assert outputs(case, run(case, s, case.items) + list(case.flush(s))) == want
+def test_reset_equals_new(case: Case) -> None:
+    check_reset_equals_new(case)
 
 
-@pytest.mark.parametrize("clone", [copy.deepcopy, lambda s: pickle.loads(pickle.dumps(s))])
-def test_copies_continue_identically(case: Case, want: list[Any], clone: Callable) -> None:
-    h = len(case.items) // 2
-    s = case.make()
-    head = run(case, s, case.items[:h])
-    twin = clone(s)
-    tail = run(case, s, case.items[h:]) + list(case.flush(s))
-    twin_tail = run(case, twin, case.items[h:]) + list(case.flush(twin))
-    assert outputs(case, head + tail) == want  # the original went on as if never copied
-    assert outputs(case, twin_tail) == outputs(case, tail)
+def test_copies_continue_identically(case: Case) -> None:
+    check_copies_continue(case)
 
 
-def test_bad_input_names_the_fault_and_changes_nothing(case: Case, want: list[Any]) -> None:
-    h = len(case.items) // 2
-    s = case.make()
-    got = run(case, s, case.items[:h])
-    for item, words in case.bad:
-        with pytest.raises(StreamrecError, match=words):
-            case.update(s, *item)
-    got += run(case, s, case.items[h:]) + list(case.flush(s))
-    assert outputs(case, got) == want
+def test_bad_input_names_the_fault_and_changes_nothing(case: Case) -> None:
+    check_bad_input(case)
 
 
 def test_a_second_flush_returns_nothing(case: Case) -> None:
-    s = case.make()
-    run(case, s, case.items)
-    case.flush(s)
-    assert list(case.flush(s)) == []
+    check_second_flush(case)
 
 
 def test_every_symbol_and_detection_type_is_seen(cases: dict[str, Case]) -> None:
     """The recognizer cases emit symbols and detections (the checks compare both)."""
     c = cases["Recognizer[pose]"]
     s = c.make()
-    events = run(c, s, c.items) + list(c.flush(s))
+    events = c.run(s, c.items) + list(c.flush(s))
     assert any(isinstance(e, Symbol) for e in events)
     assert any(isinstance(e, Detection) for e in events)
+
+
+def test_the_checks_fail_a_stage_that_breaks_the_contract(cases: dict[str, Case]) -> None:
+    """check_stage names the check a faulty stage fails: one whose reset forgets to clear
+    its state, one whose second flush repeats its outputs."""
+    good = cases["PoseStates"]
+    check_stage(good)
+
+    class NoReset:
+        def __init__(self) -> None:
+            self.inner = good.make()
+
+        def reset(self) -> None:  # (keeps the state)
+            pass
+
+    bad = dataclasses.replace(
+        good, name="NoReset", make=NoReset, block=None,
+        update=lambda s, *item: good.update(s.inner, *item), flush=lambda s: good.flush(s.inner),
+    )  # fmt: skip
+    with pytest.raises(AssertionError, match="NoReset: reset equals new"):
+        check_stage(bad)
+    twice = dataclasses.replace(good, name="Twice", flush=lambda s: ["again"])
+    with pytest.raises(AssertionError, match="Twice: a second flush"):
+        check_second_flush(twice)
