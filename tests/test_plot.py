@@ -93,3 +93,27 @@ def test_a_window_a_legend_misses_false_alarms_and_the_f1(model: Model, take) ->
     assert legend[-2:] == ["false alarm", "missed"] and "left_punch" in legend
     with pytest.raises(ConfigError, match="time window is empty"):
         draw(model, rec, labels, t_from=5.0, t_to=5.0)
+
+
+def test_every_motion_is_in_the_legend_each_in_its_own_colour() -> None:
+    """17 motions (and the two kinds of error) all in the legend, inside the figure,
+    no two motions of one colour (13 were shown, with 10 colours, before)."""
+    pytest.importorskip("matplotlib")
+    from streamrec.evaluation.plot import draw, label_colours
+
+    colours = label_colours(70)
+    assert len(set(colours)) == 70
+    take, labels = synthesize_session(0)
+    model = train([(take, labels)])
+    fig = draw(model, take, labels)
+    motions = fig.axes[-1]
+    legend = motions.get_legend()
+    names = [t.get_text() for t in legend.get_texts()]
+    assert set(names[:-2]) == {lab.label for lab in labels} and len(names[:-2]) == 17
+    faces = [h.get_facecolor() for h in legend.legend_handles[:-2]]
+    assert len(set(faces)) == len(faces)
+    renderer = fig.canvas.get_renderer()
+    box, page = legend.get_window_extent(renderer), fig.bbox
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0 and box.y1 <= page.y1
+    axes = motions.get_window_extent(renderer)
+    assert box.y1 <= axes.y0  # under the time axis, not over the bars

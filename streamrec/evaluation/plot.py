@@ -144,11 +144,19 @@ def draw(
     def inside(t0: float, t1: float) -> bool:
         return t1 >= lo and t0 <= hi
 
-    px_per_s = 14 * 100 * 0.79 / (hi - lo)  # (the axes' width in pixels, per second)
+    px_per_s = 14 * 100 * 0.86 / (hi - lo)  # (the axes' width in pixels, per second)
 
     names = sorted({lab.label for lab in labels} | {d.label for d in body})
     n_parts = len(model.parts)
-    fig = figure_cls(figsize=(14, 4.0 + 0.32 * n_parts + 1.6), dpi=100)
+    shown = sorted(
+        {lab.label for lab in labels if inside(lab.start, lab.end)}
+        | {d.label for d in body if inside(d.start, d.end)}
+    )
+    legend_cols = LEGEND_COLUMNS
+    legend_rows = -(-(len(shown) + 2) // legend_cols)  # (the motions, false alarm, missed)
+    legend_h = 0.2 * legend_rows + 0.15  # inches under the time axis
+    height = 4.0 + 0.32 * n_parts + 1.6 + legend_h
+    fig = figure_cls(figsize=(14, height), dpi=100)
     canvas_cls(fig)
     grid = fig.add_gridspec(3, 1, height_ratios=[3.0, 0.4 * n_parts + 0.4, 1.4], hspace=0.12)
     ax_v = fig.add_subplot(grid[0])
@@ -219,7 +227,7 @@ def draw(
     ax_s.tick_params(labelbottom=False)
 
     # 3. detected motions against the truth: false alarms outlined red, misses hatched
-    label_colour = {name: cmap[(2 * i + 1) % len(cmap)] for i, name in enumerate(names)}
+    label_colour = dict(zip(names, label_colours(len(names)), strict=True))
     rows = (
         (1, [(d.label, d.start, d.end, id(d) not in found and bool(labels)) for d in body]),
         (0, [(lab.label, lab.start, lab.end, id(lab) not in hit) for lab in labels]),
@@ -254,16 +262,17 @@ def draw(
     ax_d.set_ylim(0, 2)
     ax_d.set_xlabel("time (s)")
     ax_d.set_xlim(lo, hi)
-    shown = sorted({n for _, spans in rows for n, t0, t1, _ in spans if inside(t0, t1)})
     handles = [_patch(facecolor=label_colour[n], edgecolor="0.2", label=n) for n in shown]
     handles += [
         _patch(facecolor="white", edgecolor="red", linewidth=1.6, label="false alarm"),
         _patch(facecolor="white", edgecolor="0.2", hatch="////", label="missed"),
     ]
-    ax_d.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.002, 1.0), fontsize=6,
-                frameon=False, borderaxespad=0)  # fmt: skip
-
-    fig.subplots_adjust(left=0.11, right=0.9, top=0.95, bottom=0.06)
+    # every motion shown, in rows under the time axis (a column beside it was cut off)
+    ax_d.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0),
+                bbox_transform=fig.transFigure, ncol=legend_cols, fontsize=7, frameon=False,
+                borderaxespad=0.3)  # fmt: skip
+    bottom = (legend_h + 0.45) / height
+    fig.subplots_adjust(left=0.11, right=0.97, top=1 - 0.2 / height, bottom=bottom)
     return fig
 
 
@@ -284,6 +293,26 @@ def _speed(positions: np.ndarray, times: np.ndarray, h: int) -> np.ndarray:
         smooth = positions
     vel = np.gradient(smooth, times, axis=0)
     return np.asarray(np.linalg.norm(vel, axis=1))
+
+
+#: Columns of the motions' legend.
+LEGEND_COLUMNS = 8
+
+
+def label_colours(n: int) -> list[Any]:
+    """``n`` colours, all different: tab20's (dark shades first), then tab20b's and
+    tab20c's, then evenly spaced hues for more than 60 labels."""
+    from matplotlib import colormaps
+
+    out: list[Any] = []
+    for name in ("tab20", "tab20b", "tab20c"):
+        cmap = colormaps[name]
+        out += [cmap(i) for i in (*range(0, cmap.N, 2), *range(1, cmap.N, 2))]
+    out = list(dict.fromkeys(out))  # (should the maps share a colour)
+    if n > len(out):
+        hsv = colormaps["hsv"]
+        out += [hsv(i / (n - len(out) + 1)) for i in range(n - len(out))]
+    return out[:n]
 
 
 def _colours(n: int) -> list[Any]:
