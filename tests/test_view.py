@@ -204,7 +204,8 @@ def test_run_with_view_shows_recognize_events_in_a_real_browser(data: Data, tmp_
         proc.wait(20)
     for e in expected:
         assert f"{e.label} {e.start:.2f}-{e.end:.2f} s" in text, text
-    assert "live" in text or "stream ended" in text
+    # (the page opened after the file's end: not "live" at the last rate)
+    assert "stream ended" in text and "0 frames/s" in text, text
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
     assert img.shape[0] > 200 and img.std() > 10, "the screenshot is blank"
     (tmp_path / "view.png").write_bytes(png)
@@ -216,3 +217,69 @@ def free_tcp_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+class Status:
+    """What the pipeline's status callback gives the hub, with ``frames`` frames."""
+
+    def __init__(self, frames: int, fps: float) -> None:
+        self.frames, self.fps, self.sessions, self.motions = frames, fps, 1, 0
+        self.losses: dict[str, int] = {}
+        self.latency_p50 = self.latency_p99 = None
+
+
+def test_a_page_opened_after_the_end_is_told_it_ended() -> None:
+    async def go() -> list[dict[str, Any]]:
+        hub = ViewHub(["a"], "z")
+        hub.observe(Status(891, 891.0))
+        await hub.aclose()
+        page = hub.connect()
+        return [json.loads(page.queue.get_nowait()) for _ in range(page.queue.qsize())]
+
+    msgs = asyncio.run(go())
+    health = next(m for m in msgs if m["type"] == "health")
+    assert health["ended"] is True and health["fps"] == 0.0 and health["frames"] == 891
+    assert msgs[-1] == {"type": "end"}
+
+
+@pytest.mark.slow
+def test_the_page_shows_a_stalled_stream_as_stale_then_ended(tmp_path: Path) -> None:
+    """In headless Chromium: frames that stop coming read "stale" after 2 s (the health
+    still comes, its frame count unchanged), the end reads "stream ended"."""
+
+    async def go() -> tuple[str, str, str]:
+        hub = ViewHub(["a"], "z")
+        server = ViewServer(hub, "127.0.0.1", 0)
+        await server.start()
+        try:
+            hub.observe(Status(100, 120.0))
+            async with open_page(f"http://127.0.0.1:{server.port}/", tmp_path / "p") as page:
+
+                async def link() -> str:
+                    return str(await page.evaluate("document.getElementById('link').textContent"))
+
+                first = ""
+                for _ in range(50):
+                    first = await link()
+                    if first == "live":
+                        break
+                    await asyncio.sleep(0.1)
+                for _ in range(40):  # 4 s of ticks, no new frame
+                    hub.observe(Status(100, 0.0))
+                    await asyncio.sleep(0.1)
+                stale = await link()
+                await hub.aclose()
+                ended = ""
+                for _ in range(50):
+                    ended = await link()
+                    if ended.startswith("stream ended"):
+                        break
+                    await asyncio.sleep(0.1)
+                return first, stale, ended
+        finally:
+            await server.close()
+
+    first, stale, ended = asyncio.run(asyncio.wait_for(go(), 90))
+    assert first == "live"
+    assert stale.startswith("stale: no frames for"), stale
+    assert ended.startswith("stream ended"), ended

@@ -89,6 +89,8 @@ class ViewHub:
         self.sessions: dict[str, _Session] = {}
         self.dropped = 0  # messages pages lost, all pages
         self._health: str | None = None
+        #: the stream ended: a page opened later is told so (not "live" at the last rate)
+        self.ended = False
         self._hello = json.dumps({
             "type": "hello", "points": list(self.points), "up": up,
             "bones": [b for b in BONES if b[0] in self.points and b[1] in self.points],
@@ -135,10 +137,20 @@ class ViewHub:
             "sessions": status.sessions, "motions": status.motions,
             "losses": status.losses, "latency_p50_ms": _ms(status.latency_p50),
             "latency_p99_ms": _ms(status.latency_p99), "view_dropped": self.dropped,
+            "ended": False,
         })  # fmt: skip
         self._broadcast(self._health)
 
     async def aclose(self) -> None:
+        """The stream ended: every page, open now or later, shows it ended, at 0 frames/s."""
+        if self.ended:
+            return
+        self.ended = True
+        if self._health is not None:
+            health = json.loads(self._health)
+            health.update(fps=0.0, ended=True)
+            self._health = json.dumps(health)
+            self._broadcast(self._health)
         for page in list(self.pages):
             _offer(page, END)
 
@@ -175,6 +187,8 @@ class ViewHub:
                 out.append(self._pose(name, s))
             out.extend(json.dumps(obj) for obj in s.symbols.values())
             out.extend(json.dumps(obj) for obj in s.events)
+        if self.ended:
+            out.append(END)
         return out
 
     # -- inside ---------------------------------------------------------------------------

@@ -5,7 +5,11 @@
 const view = {
   points: [], bones: [], up: "z", history: 30, health: null,
   sessions: new Map(), current: null, wanted: null, dirty: true,
+  ended: false, frames: -1, framesAt: 0, // the last frame count and when it last grew
 };
+
+// After this long without a new frame the stream reads as stale, not live.
+const STALE_MS = 2000;
 
 function session(name) {
   let s = view.sessions.get(name);
@@ -26,8 +30,12 @@ function take(msg) {
       document.getElementById("window").textContent = String(view.history);
       renderTabs();
       break;
-    case "health": view.health = msg; break;
-    case "end": document.getElementById("link").textContent = "stream ended"; break;
+    case "health":
+      view.health = msg;
+      if (msg.frames !== view.frames) { view.frames = msg.frames; view.framesAt = Date.now(); }
+      if (msg.ended) view.ended = true;
+      break;
+    case "end": view.ended = true; break;
     case "pose": {
       const s = session(msg.session);
       s.pose = msg.p; s.t = msg.t; s.newest = Math.max(s.newest, msg.t);
@@ -58,12 +66,14 @@ function connect() {
   const ws = new WebSocket(`ws://${location.host}/ws`);
   socket = ws;
   ws.onopen = () => {
-    link.textContent = "live"; link.className = "up"; delay = 250;
+    view.connected = true; delay = 250; showLink();
     if (view.current !== null) choose(view.current);
   };
   ws.onmessage = (e) => JSON.parse(e.data).forEach(take); // a frame: an array of messages
   ws.onclose = () => {
-    link.textContent = "reconnecting"; link.className = "down";
+    view.connected = false;
+    link.textContent = view.ended ? "stream ended (server gone)" : "reconnecting";
+    link.className = view.ended ? "ended" : "down";
     setTimeout(connect, delay); delay = Math.min(delay * 2, 5000);
   };
 }
@@ -132,6 +142,19 @@ function drawTimeline(s) {
   }
 }
 
+function showLink() { // live, stale (no frames for a while) or ended
+  const link = document.getElementById("link");
+  if (!view.connected) return;
+  let text = "live", cls = "up";
+  const idle = Date.now() - view.framesAt;
+  if (view.ended) { text = "stream ended"; cls = "ended"; }
+  else if (view.frames >= 0 && idle > STALE_MS) {
+    text = `stale: no frames for ${(idle / 1000).toFixed(0)} s`; cls = "stale";
+  }
+  if (link.textContent !== text) link.textContent = text;
+  if (link.className !== cls) link.className = cls;
+}
+
 function renderHealth() {
   const h = view.health, el = document.getElementById("health");
   if (!h) return;
@@ -144,6 +167,7 @@ function renderHealth() {
 }
 
 function render() {
+  showLink();
   if (view.dirty) {
     view.dirty = false;
     renderHealth();
