@@ -59,8 +59,10 @@ class Page:
 
 
 @contextlib.asynccontextmanager
-async def open_page(url: str, profile: Path) -> AsyncIterator[Page]:
-    """``url`` in a headless Chromium with its own empty profile."""
+async def open_page(
+    url: str, profile: Path, size: tuple[int, int] = (1280, 900)
+) -> AsyncIterator[Page]:
+    """``url`` in a headless Chromium with its own empty profile, its window ``size``."""
     import aiohttp
 
     port = free_port()
@@ -68,7 +70,7 @@ async def open_page(url: str, profile: Path) -> AsyncIterator[Page]:
         [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
          "--no-first-run", "--disable-background-networking", "--disable-component-update",
          "--disable-sync", f"--user-data-dir={profile}", f"--remote-debugging-port={port}",
-         "--remote-allow-origins=*", "--window-size=1280,900", url],
+         "--remote-allow-origins=*", f"--window-size={size[0]},{size[1]}", url],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:

@@ -283,3 +283,62 @@ def test_the_page_shows_a_stalled_stream_as_stale_then_ended(tmp_path: Path) -> 
     assert first == "live"
     assert stale.startswith("stale: no frames for"), stale
     assert ended.startswith("stream ended"), ended
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("size", [(800, 600), (1920, 1080)])
+def test_the_page_fits_the_screen_and_reads_from_across_the_room(
+    tmp_path: Path, size: tuple[int, int]
+) -> None:
+    """At 800x600 and at 1920x1080 (screenshots checked): nothing wider than the window,
+    the newest motion large, the points a performer's poses miss listed with their
+    share, and candidate labels that would overlap left out."""
+    from PIL import Image
+
+    async def go() -> tuple[dict[str, Any], bytes]:
+        hub = ViewHub(["head", "l_hand", "r_hand"], "z")
+        server = ViewServer(hub, "127.0.0.1", 0)
+        await server.start()
+        try:
+            hub.observe(Status(300, 120.0))
+            for k in range(60):  # l_hand lost in every second pose, r_hand in none
+                pos = np.array([[0.0, 0.0, 1.7], [0.3, 0.0, 1.0], [-0.3, 0.0, 1.0]])
+                if k % 2:
+                    pos[1] = np.nan
+                hub.write_frames("p1", [Frame("p1", 1.0 + k / 30, pos)])
+            for i in range(6):  # candidates 0.1 s apart: their labels would overlap
+                await hub.send(
+                    Candidate(f"reach_{i}", 2.0 + 0.1 * i, 0.1, 0.5, 2.6 + 0.1 * i), "p1"
+                )
+            await hub.send(motion("overhead_clap", 3.0, 4.0), "p1")
+            await hub.send(motion("jumping_jack", 4.5, 5.5), "p1")
+            async with open_page(f"http://127.0.0.1:{server.port}/", tmp_path / "p", size) as page:
+                await page.evaluate(
+                    "document.querySelector('#sessions button') && "
+                    "document.querySelector('#sessions button').click()"
+                )
+                got: dict[str, Any] = {}
+                for _ in range(100):
+                    got = await page.evaluate(
+                        "({wide: document.documentElement.scrollWidth, width: innerWidth,"
+                        " last: document.getElementById('last-label').textContent,"
+                        " lastSize: parseFloat(getComputedStyle("
+                        "document.getElementById('last')).fontSize),"
+                        " drops: document.getElementById('dropouts').innerText,"
+                        " timeline: document.getElementById('timeline').width})"
+                    )
+                    if got.get("last") == "jumping_jack" and "l_hand" in got.get("drops", ""):
+                        break
+                    await asyncio.sleep(0.1)
+                return got, await page.screenshot()
+        finally:
+            await server.close()
+
+    got, png = asyncio.run(asyncio.wait_for(go(), 90))
+    assert got["wide"] <= got["width"], got  # no sideways scrolling
+    assert got["last"] == "jumping_jack" and got["lastSize"] >= 28, got
+    assert "l_hand" in got["drops"] and "r_hand" not in got["drops"], got
+    assert got["timeline"] <= got["width"], got
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    assert img.shape[1] >= size[0] * 0.9 and img.std() > 10, "the screenshot is blank"
+    (tmp_path / f"view-{size[0]}x{size[1]}.png").write_bytes(png)

@@ -14,7 +14,8 @@ const STALE_MS = 2000;
 function session(name) {
   let s = view.sessions.get(name);
   if (!s) {
-    s = { pose: null, t: 0, symbols: new Map(), events: [], newest: -Infinity };
+    s = { pose: null, t: 0, symbols: new Map(), events: [], newest: -Infinity,
+          last: null, missing: [] }; // the newest motion; per point, its share unseen
     view.sessions.set(name, s);
     if (view.current === null || name === view.wanted) choose(name);
     renderTabs();
@@ -39,12 +40,17 @@ function take(msg) {
     case "pose": {
       const s = session(msg.session);
       s.pose = msg.p; s.t = msg.t; s.newest = Math.max(s.newest, msg.t);
+      msg.p.forEach((p, i) => { // (a moving share over about the last 30 poses)
+        const gone = !p || p[0] === null ? 1 : 0;
+        s.missing[i] = s.missing[i] === undefined ? gone : 0.967 * s.missing[i] + 0.033 * gone;
+      });
       break;
     }
     case "segment": session(msg.session).symbols.set(msg.part, msg); break;
     case "motion": case "candidate": case "cancel": {
       const s = session(msg.session);
       s.events.push(msg);
+      if (msg.type === "motion" && (!s.last || msg.end >= s.last.end)) s.last = msg;
       s.newest = Math.max(s.newest, msg.end ?? msg.start);
       const old = s.newest - view.history;
       while (s.events.length && (s.events[0].end ?? s.events[0].start) < old) s.events.shift();
@@ -72,7 +78,7 @@ function connect() {
   ws.onmessage = (e) => JSON.parse(e.data).forEach(take); // a frame: an array of messages
   ws.onclose = () => {
     view.connected = false;
-    link.textContent = view.ended ? "stream ended (server gone)" : "reconnecting";
+    link.textContent = view.ended ? "stream ended" : "reconnecting";
     link.className = view.ended ? "ended" : "down";
     setTimeout(connect, delay); delay = Math.min(delay * 2, 5000);
   };
@@ -129,17 +135,53 @@ function drawTimeline(s) {
     g.beginPath(); g.moveTo(x(t), 0); g.lineTo(x(t), c.height - 12); g.stroke();
     g.fillText(`${t.toFixed(0)} s`, x(t) + 2, c.height - 2);
   }
+  const free = { motion: -Infinity, candidate: -Infinity, cancel: -Infinity };
+  const label = (kind, text, at, y, font, room = Infinity) => { // never over another label
+    g.font = font;
+    const w = g.measureText(text).width;
+    if (at < free[kind] || w > room) return;
+    g.fillText(text, at, y); free[kind] = at + w + 6;
+  };
   for (const e of s.events) {
     if (e.type === "motion") {
-      g.fillStyle = "#1d5f9e"; g.fillRect(x(e.start), 8, Math.max(2, x(e.end) - x(e.start)), 30);
-      g.fillStyle = "#fff"; g.font = "11px sans-serif"; g.fillText(e.label, x(e.start) + 3, 27);
+      const w = Math.max(2, x(e.end) - x(e.start));
+      g.fillStyle = "#1d5f9e"; g.fillRect(x(e.start), 8, w, 30);
+      g.fillStyle = "#fff"; label("motion", e.label, x(e.start) + 3, 27, "11px sans-serif", w - 4);
     } else if (e.type === "candidate") {
       g.strokeStyle = "#8a6d00"; g.strokeRect(x(e.start), 46, Math.max(2, x(e.decided_at) - x(e.start)), 18);
-      g.fillStyle = "#8a6d00"; g.font = "10px sans-serif"; g.fillText(e.label + "?", x(e.start) + 2, 59);
+      g.fillStyle = "#8a6d00"; label("candidate", e.label + "?", x(e.start) + 2, 59, "10px sans-serif");
     } else if (e.type === "cancel") {
-      g.fillStyle = "#a33"; g.font = "12px sans-serif"; g.fillText("x " + e.label, x(e.start), 82);
+      g.fillStyle = "#a33"; label("cancel", "x " + e.label, x(e.start), 82, "12px sans-serif");
     }
   }
+}
+
+function renderLast(s) { // the newest motion, large: readable across the room
+  const m = s && s.last;
+  document.getElementById("last-label").textContent = m ? m.label : "no motion yet";
+  document.getElementById("last-detail").textContent =
+    m ? `${m.start.toFixed(2)}-${m.end.toFixed(2)} s, score ${m.score.toFixed(2)}` : "";
+}
+
+function renderDropouts(s) {
+  const rows = s ? view.points.map((name, i) => [name, s.missing[i] || 0])
+    .filter(([, share]) => share >= 0.005).sort((a, b) => b[1] - a[1]) : [];
+  const body = document.querySelector("#dropouts tbody");
+  if (!rows.length) {
+    const tr = document.createElement("tr"), td = document.createElement("td");
+    td.textContent = s && s.pose ? "every point seen" : "-"; tr.append(td);
+    body.replaceChildren(tr);
+    return;
+  }
+  body.replaceChildren(...rows.map(([name, share]) => {
+    const tr = document.createElement("tr");
+    for (const v of [name, `${Math.round(100 * share)} %`]) {
+      const td = document.createElement("td"); td.textContent = v;
+      if (share >= 0.2) td.className = "bad";
+      tr.append(td);
+    }
+    return tr;
+  }));
 }
 
 function showLink() { // live, stale (no frames for a while) or ended
@@ -183,6 +225,10 @@ function render() {
       }
       return tr;
     }));
+    renderLast(s);
+    renderDropouts(s);
+    const c = document.getElementById("timeline"); // as wide as it is shown
+    if (c.clientWidth && c.width !== c.clientWidth) c.width = c.clientWidth;
     if (s) drawTimeline(s);
     const list = s ? s.events.slice(-40).reverse() : [];
     document.getElementById("events").replaceChildren(...list.map((e) => {
@@ -199,3 +245,4 @@ function render() {
 
 connect();
 render();
+window.addEventListener("resize", () => { view.dirty = true; });
