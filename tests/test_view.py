@@ -319,14 +319,16 @@ def test_the_page_fits_the_screen_and_reads_from_across_the_room(
                 )
                 got: dict[str, Any] = {}
                 for _ in range(100):
-                    got = await page.evaluate(
-                        "({wide: document.documentElement.scrollWidth, width: innerWidth,"
+                    text = await page.evaluate(
+                        "document.getElementById('dropouts') && JSON.stringify({"
+                        "wide: document.documentElement.scrollWidth, width: innerWidth,"
                         " last: document.getElementById('last-label').textContent,"
                         " lastSize: parseFloat(getComputedStyle("
                         "document.getElementById('last')).fontSize),"
                         " drops: document.getElementById('dropouts').innerText,"
                         " timeline: document.getElementById('timeline').width})"
                     )
+                    got = json.loads(text) if isinstance(text, str) else {}
                     if got.get("last") == "jumping_jack" and "l_hand" in got.get("drops", ""):
                         break
                     await asyncio.sleep(0.1)
