@@ -212,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
         "file:PATH?rate=1&loop=1 (.c3d .csv .trc .bvh .npz). "
         "Sinks: jsonl:- (default), jsonl:PATH, osc://HOST:PORT?prefix=/ADDR, "
         "mqtt[s]://HOST:PORT?prefix=streamrec, nats://HOST:PORT?prefix=streamrec, "
+        "lsl:NAME (an LSL marker stream, beside EEG), "
         "record:PATH.npz (the frames, to label and train on); every event sink takes "
         "?events=motion,segment,candidate,cancel. The summary at the end names every loss by "
         "cause. Exit status: 0; 2 on a bad option or a failure; 3 when something accepted "

@@ -4,6 +4,7 @@ an lsl:// source and the pipeline give what the offline recognizer gives."""
 from __future__ import annotations
 
 import asyncio
+import json
 import threading
 import time
 import uuid
@@ -16,7 +17,7 @@ from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Detection
 from streamrec.live.pipeline import PipelineStats, run_pipeline
 from streamrec.live.sources.lsl import channel_markers
-from streamrec.live.urls import make_source, parse_source
+from streamrec.live.urls import make_sink, make_source, parse_source
 from streamrec.recognizer import Recognizer
 
 pylsl = pytest.importorskip("pylsl", reason="pylsl is not installed (pip install pylsl)")
@@ -149,3 +150,52 @@ def test_the_inlet_hands_on_each_sample_as_it_comes() -> None:
     assert all(t == PULL_WAIT_S for kind, t in calls if kind == "sample")
     assert [d.tolist() for d, _ in delivered] == [[[1, 2, 3], [7, 8, 9]], [[4, 5, 6]]]
     np.testing.assert_allclose(delivered[0][1], [10.5, 10.55])
+
+
+def test_events_go_out_as_an_lsl_marker_stream() -> None:
+    """``lsl:NAME``: a marker stream (one string channel, irregular rate) a recorder finds
+    by name; each event one sample, its JSON with the session; it keeps the sink
+    contract."""
+    from streamrec.events import Detection
+    from streamrec.testing import acheck_sink
+
+    name = f"streamrec-events-{uuid.uuid4().hex[:6]}"
+
+    async def main() -> tuple[list[dict[str, object]], object]:
+        sink = make_sink(f"lsl:{name}?events=motion")
+        async with sink:
+            found = await asyncio.to_thread(pylsl.resolve_byprop, "name", name, 1, 5.0)
+            if not found:
+                pytest.skip("LSL stream discovery (UDP multicast on this host) finds nothing")
+            info = found[0]
+            inlet = pylsl.StreamInlet(info)
+            await asyncio.to_thread(inlet.open_stream, 5.0)
+            await asyncio.sleep(0.3)
+            await sink.send(Detection("jump", "body", 1.5, 2.5, 0.08, 2.9), "p1")
+            await sink.send(Detection("squat", "body", 3.0, 4.0, 0.05, 4.3), "p2")
+            got: list[dict[str, object]] = []
+            for _ in range(50):
+                chunk, _stamps = await asyncio.to_thread(inlet.pull_chunk, 0.1)
+                got += [json.loads(s[0]) for s in chunk]
+                if len(got) == 2:
+                    break
+            meta = (info.type(), info.channel_count(), info.channel_format(), info.nominal_srate())
+        second = f"{name}-contract"
+
+        def make() -> object:
+            return make_sink(f"lsl:{second}")
+
+        await acheck_sink(make)  # (no receiver count: an outlet has no subscribers to ask)
+        return got, meta
+
+    got, meta = run(main, timeout=60)
+    assert [(g["label"], g["session"]) for g in got] == [("jump", "p1"), ("squat", "p2")]
+    assert got[0]["type"] == "motion" and got[0]["start"] == 1.5
+    assert meta == ("Markers", 1, pylsl.cf_string, 0.0)
+
+
+def test_an_lsl_sink_url_names_its_stream() -> None:
+    with pytest.raises(ConfigError, match="name the marker stream"):
+        make_sink("lsl:")
+    with pytest.raises(ConfigError, match="unknown option 'rate'"):
+        make_sink("lsl:x?rate=3")

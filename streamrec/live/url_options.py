@@ -177,6 +177,8 @@ SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": 
 SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds, "events": _events}
 SINK_DEFAULTS["nats"] = {"prefix": "streamrec"}
 SINK_DEFAULTS["mqtts"] = SINK_DEFAULTS["mqtt"]
+SINK_OPTIONS["lsl"] = {"type": None, "source_id": None, "events": _events}
+SINK_DEFAULTS["lsl"] = {"type": "Markers"}
 
 
 def _subject_prefix(value: str) -> bool:

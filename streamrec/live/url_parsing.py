@@ -68,7 +68,8 @@ _SOURCE_FORMS = (
     "qtm://HOST, nats://HOST/mocap.*.frame or file:PATH?rate=1"
 )
 _SINK_FORMS = (
-    "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT, mqtt://HOST:PORT or nats://HOST"
+    "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT, mqtt://HOST:PORT, nats://HOST "
+    "or lsl:NAME"
 )
 
 
@@ -261,6 +262,14 @@ def parse_sink(url: str) -> SinkUrl:
         if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
             raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
         return SinkUrl(url, scheme, path=path, options=options)
+    if scheme == "lsl":
+        name, _, query = url[len("lsl:") :].removeprefix("//").partition("?")
+        options = checked_options(
+            role, url, scheme, query, SINK_OPTIONS["lsl"], SINK_DEFAULTS["lsl"]
+        )
+        if not unquote(name):
+            raise ConfigError(f"{role} URL {url!r}: name the marker stream (lsl:NAME)")
+        return SinkUrl(url, scheme, path=unquote(name), options=options)
     if scheme == "nats":
         servers, subject, query = _nats_parts(role, url)
         if subject:

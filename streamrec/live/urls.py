@@ -231,6 +231,16 @@ def make_sink(
             events=tuple(o["events"].split(",")),
             label_ids=label_ids,
         )
+    if spec.scheme == "lsl":
+        from streamrec.live.sinks.lsl import LslSink
+
+        return LslSink(
+            spec.path,
+            stream_type=o["type"],
+            source_id=o.get("source_id"),
+            symbol_names=symbol_names,
+            events=events,
+        )
     if spec.scheme == "nats":
         from streamrec.live.sinks.nats import NatsSink
 
