@@ -206,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Recognize the motions of MODEL in a live stream (one recognizer per "
         "session) and send every event to every sink until the stream ends or SIGINT / "
         "SIGTERM, which flush the pending decisions first. A status line goes to stderr on "
-        "a terminal. Sources: osc://HOST:PORT?layout=flat|markers|qtm, "
+        "a terminal. Sources: osc://HOST:PORT?layout=flat|markers|qtm|wekinator, "
         "mqtt[s]://HOST:PORT/mocap/+/frame?payload=auto|json|binary, "
         "nats://HOST:PORT/mocap.*.frame, qtm://HOST, lsl://NAME, "
         "file:PATH?rate=1&loop=1 (.c3d .csv .trc .bvh .npz). "

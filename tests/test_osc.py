@@ -796,3 +796,72 @@ def test_datagrams_waiting_in_the_socket_at_close_are_part_of_the_stream() -> No
 
     n, source = asyncio.run(main())
     assert n == 300 and source.stats.received == 300 and source.stats.lost == 0
+
+
+def wek_inputs(values: Sequence[float], address: str = "/wek/inputs") -> bytes:
+    """A ``/wek/inputs`` message as a program feeding Wekinator builds it."""
+    b = OscMessageBuilder(address)
+    for v in values:
+        b.add_arg(float(v), "f")
+    return b.build().dgram
+
+
+def test_a_program_that_feeds_wekinator_feeds_the_wekinator_layout() -> None:
+    """``layout=wekinator``: ``/wek/inputs`` with x, y, z of each marker, timed at arrival
+    (Wekinator's inputs carry no time), session ``default``; a wrong count or address is
+    malformed, counted, and the frames around it are kept."""
+    markers = ("a", "b")
+
+    async def main() -> tuple[list[Frame], OscSource]:
+        async with OscSource(markers, port=0, layout="wekinator") as src:
+            out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            for data in (
+                wek_inputs([0.1, 0.2, 0.3, 1.0, 1.1, float("nan")]),
+                wek_inputs([0.1, 0.2, 0.3]),  # one marker short
+                wek_inputs([0.0] * 6, "/wek/other"),
+                wek_inputs([0.4, 0.5, 0.6, 1.4, 1.5, 1.6]),
+            ):
+                out.sendto(data, ("127.0.0.1", src.port))
+                await asyncio.sleep(0.01)
+            out.close()
+            frames = [await anext(src) for _ in range(2)]
+            await asyncio.sleep(0.05)
+        return frames, src
+
+    frames, src = run(main)
+    np.testing.assert_allclose(frames[0].positions[0], [0.1, 0.2, 0.3], rtol=1e-6)
+    assert np.isnan(frames[0].positions[1, 2]) and frames[1].positions[1, 0] == pytest.approx(1.4)
+    assert frames[0].session == "default" and frames[1].time > frames[0].time
+    assert src.stats.malformed == 2 and src.stats.accepted == 2
+
+
+def test_the_wekinator_sink_sends_the_motions_class_as_wekinator_does() -> None:
+    """``osc://HOST:12000?layout=wekinator``: each motion ``/wek/outputs f:class`` (the
+    label's id plus one), candidates left out; it can send nothing else."""
+    from streamrec.events import Candidate, Detection
+    from streamrec.live.urls import make_sink
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5.0)
+    port = rx.getsockname()[1]
+    ids = {"jump": 0, "squat": 4}
+
+    async def main() -> object:
+        sink = make_sink(f"osc://127.0.0.1:{port}?layout=wekinator", label_ids=ids)
+        async with sink:
+            await sink.send(Candidate("squat", 1.0, 0.1, 0.5, 1.2), "p1")
+            await sink.send(Detection("squat", "body", 1.0, 2.0, 0.05, 2.3), "p1")
+            await sink.send(Detection("jump", "body", 3.0, 4.0, 0.05, 4.3), "p2")
+        return sink.stats
+
+    stats = run(main)
+    got = [OscMessage(rx.recv(65536)) for _ in range(2)]
+    rx.close()
+    assert [(m.address, m.params) for m in got] == [
+        ("/wek/outputs", [5.0]),
+        ("/wek/outputs", [1.0]),
+    ]
+    assert stats.sent == 2 and stats.skipped == 1  # type: ignore[attr-defined]
+    with pytest.raises(ConfigError, match="wekinator layout sends motions only"):
+        make_sink(f"osc://127.0.0.1:{port}?layout=wekinator&events=motion,candidate")

@@ -18,7 +18,6 @@ from streamrec.live.codecs.osc import DEFAULT_SESSION, LAYOUTS, check_address, c
 from streamrec.live.fleet import group_problem
 from streamrec.live.sessions import SESSION_RULE
 from streamrec.live.sinks.base import EVENT_KINDS
-from streamrec.live.sinks.osc import DEFAULT_EVENTS
 from streamrec.recording import UNIT_SCALE
 
 _FLAG = ("0", "1")
@@ -156,7 +155,7 @@ SOURCE_DEFAULTS = {
     "file": {"rate": "1", "loop": "0", "session": DEFAULT_SESSION},
 }
 SINK_OPTIONS: dict[str, dict[str, Check]] = {
-    "osc": {"prefix": _osc_prefix, "events": _events, "layout": ("compact", "full")},
+    "osc": {"prefix": _osc_prefix, "events": _events, "layout": ("compact", "full", "wekinator")},
     "mqtt": {"prefix": _mqtt_prefix, "events": _events},
     "jsonl": {"append": _FLAG, "events": _events},
     "record": {},
@@ -164,7 +163,7 @@ SINK_OPTIONS: dict[str, dict[str, Check]] = {
 SINK_OPTIONS["mqtt"].update(_LOGIN | _TLS)
 SINK_OPTIONS["mqtts"] = SINK_OPTIONS["mqtt"]
 SINK_DEFAULTS = {
-    "osc": {"prefix": "", "events": ",".join(DEFAULT_EVENTS), "layout": "compact"},
+    "osc": {"prefix": "", "layout": "compact"},  # (events: by layout, in make_sink)
     "mqtt": {"prefix": "streamrec"},
     "jsonl": {"append": "0"},
     "record": {},

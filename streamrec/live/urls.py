@@ -65,7 +65,7 @@ from streamrec.limits import (
     MAX_GAP_S,
 )
 from streamrec.live.sinks.jsonl import SessionJsonlSink
-from streamrec.live.sinks.osc import SessionOscSink
+from streamrec.live.sinks.osc import DEFAULT_EVENTS, SessionOscSink
 from streamrec.live.url_options import QTM_OSC_PORT as QTM_OSC_PORT  # (re-exported)
 from streamrec.live.url_options import partition_of, qtm_address
 from streamrec.live.url_parsing import (
@@ -222,13 +222,14 @@ def make_sink(
             spec.path, append=o["append"] == "1", symbol_names=symbol_names, events=events
         )
     if spec.scheme == "osc":
+        kinds = events or (("motion",) if o["layout"] == "wekinator" else DEFAULT_EVENTS)
         return SessionOscSink(
             spec.host,
             spec.port,
             o["prefix"],
             symbol_names=symbol_names,
             layout=o["layout"],
-            events=tuple(o["events"].split(",")),
+            events=kinds,
             label_ids=label_ids,
         )
     if spec.scheme == "lsl":

@@ -1,4 +1,4 @@
-"""Encode and decode streamrec's three OSC frame layouts, straight from datagram bytes.
+"""Encode and decode streamrec's OSC frame layouts, straight from datagram bytes.
 
 The wire format is OSC 1.0: strings NUL-terminated and padded with NULs to a multiple of
 four bytes (always at least one NUL), big-endian 32-bit ints and floats, 64-bit doubles,
@@ -19,6 +19,9 @@ frame, such as QTM's ``/qtm/event``):
     ``/streamrec/frame i:frame f|d:time`` (else the bundle's timetag is the time).
 ``qtm`` (:class:`QtmCodec`)
     Qualisys Track Manager's real-time OSC stream, see :class:`QtmCodec`.
+``wekinator`` (:class:`~streamrec.live.codecs.osc_wekinator.WekinatorCodec`)
+    Wekinator's inputs, ``/wek/inputs`` with x, y, z of every marker as floats (no time:
+    the arrival's; no session), so a program that feeds Wekinator feeds streamrec.
 
 Every layout takes an optional session prefix: ``/SESSION/streamrec/frame`` gives session
 ``SESSION``; without one the session is ``"default"``. Bundles are parsed with python-osc
@@ -40,6 +43,7 @@ from streamrec.errors import ConfigError
 from streamrec.live.codecs.osc_flat import FlatCodec
 from streamrec.live.codecs.osc_markers import MarkersCodec
 from streamrec.live.codecs.osc_qtm import QTM_TAKE_EVENTS, QtmCodec, qtm_take_end
+from streamrec.live.codecs.osc_wekinator import WekinatorCodec
 from streamrec.live.codecs.osc_wire import (
     DecodedFrame,
     NotAFrame,
@@ -72,9 +76,9 @@ __all__ = [
     "qtm_take_end",
 ]
 
-LAYOUTS = ("flat", "markers", "qtm")
+LAYOUTS = ("flat", "markers", "qtm", "wekinator")
 
-Codec = FlatCodec | MarkersCodec | QtmCodec
+Codec = FlatCodec | MarkersCodec | QtmCodec | WekinatorCodec
 
 
 def make_codec(
@@ -91,4 +95,8 @@ def make_codec(
         return MarkersCodec(markers, address, marker_address)
     if layout == "qtm":
         return QtmCodec(markers)
+    if layout == "wekinator":
+        names = check_markers(markers)
+        wek = "/wek/inputs" if address == "/streamrec/frame" else address
+        return WekinatorCodec(len(names), wek)
     raise ConfigError(f"unknown OSC layout {layout!r}: expected one of {', '.join(LAYOUTS)}")

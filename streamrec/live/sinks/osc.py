@@ -20,6 +20,11 @@ a label the model does not know) and float64 times, for receivers that read more
     /streamrec/candidate s:label i:id d:start f:score f:progress d:decided_at
     /streamrec/cancel    s:label i:id d:start d:decided_at
 
+``wekinator``: Wekinator's classifier outputs, for programs written to take them (motions
+only; no session prefix; Wekinator sends them to port 12000)::
+
+    /wek/outputs f:class      (the label's id, ``streamrec labels MODEL``, plus one)
+
 ``symbol`` is the string of ``Symbol.to_json()`` (``"PART:INDEX"`` or its name); with a
 ``session_prefix`` every address starts with ``/SESSION``. ``events`` chooses the kinds
 sent (default motions, candidates and cancels; segments, about 28 per motion, only when
@@ -153,7 +158,11 @@ def _build(address: str, args: list[tuple[Any, str]]) -> bytes:
 
 #: The kinds of event an OSC sink sends by default.
 DEFAULT_EVENTS = ("motion", "candidate", "cancel")
-LAYOUTS = ("compact", "full")
+LAYOUTS = ("compact", "full", "wekinator")
+#: Where a ``wekinator`` sink sends (Wekinator's own outputs: a program written to take
+#: Wekinator's classes takes streamrec's motions as they are).
+WEKINATOR_OUTPUTS = "/wek/outputs"
+WEKINATOR_OUTPUT_PORT = 12000
 
 
 def check_osc_events(events: object, layout: object) -> frozenset[str]:
@@ -163,6 +172,11 @@ def check_osc_events(events: object, layout: object) -> frozenset[str]:
     kinds = check_events(events, "OSC sink")
     if kinds is None:
         raise ConfigError("OSC sink events must be some of the event kinds, got None")
+    if layout == "wekinator" and kinds != {"motion"}:
+        raise ConfigError(
+            "the OSC sink's wekinator layout sends motions only (/wek/outputs f:class); "
+            f"got events {sorted(kinds)}"
+        )
     return kinds
 
 
@@ -202,7 +216,17 @@ def osc_message(
 ) -> bytes:
     if layout == "full":
         return full_message(event, prefix, names, ids)
+    if layout == "wekinator":
+        return wekinator_message(event, ids)
     return event_message(event, prefix, names)
+
+
+def wekinator_message(event: Event, ids: Mapping[str, int]) -> bytes:
+    """``/wek/outputs f:class``, Wekinator's classifier output: the motion's label id
+    plus one (Wekinator numbers classes from 1; 0 for a label the model does not know)."""
+    if not isinstance(event, Detection):
+        raise InputError(f"the wekinator layout sends motions only, got {type(event).__name__}")
+    return _build(WEKINATOR_OUTPUTS, [(float(ids.get(event.label, -1) + 1), "f")])
 
 
 def event_message(event: Event, prefix: str = "", names: dict[int, str] | None = None) -> bytes:

@@ -36,6 +36,7 @@ from streamrec.live.codecs.osc import (
     encode_message,
     make_codec,
 )
+from streamrec.live.codecs.osc_wekinator import WekinatorCodec
 from streamrec.live.sources.base import QueueSource
 
 __all__ = ["OscSource"]
@@ -170,7 +171,7 @@ class OscSource(QueueSource):
                             ("max_bundle_elements", max_bundle_elements)):  # fmt: skip
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if not isinstance(self._codec, FlatCodec):
+        if not isinstance(self._codec, FlatCodec | WekinatorCodec):  # (those take no bundles)
             self._codec.bundle_limits = (max_bundle_depth, max_bundle_elements)
         self._requested_port = port
         self._bound_port: int | None = None
