@@ -169,6 +169,14 @@ def test_run_with_view_shows_recognize_events_in_a_real_browser(data: Data, tmp_
     from streamrec.formats import write_recording
 
     write_recording(path, take)
+    from test_pipeline import EXERCISES
+
+    from streamrec.formats import write_labels
+    from streamrec.synth import synthesize_session
+
+    _, labels = synthesize_session(3, exercises=EXERCISES, reps=(2, 2))  # (the take's)
+    truth = [lab for lab in labels if lab.end <= float(take.times[-1])]
+    write_labels(tmp_path / "take.labels.csv", truth)  # (the sidecar: truth on the timeline)
     expected = [e for e in batch(data.model, take.positions, take.times)
                 if isinstance(e, Detection)]  # fmt: skip
     assert expected, "the take holds no motion: the test would show nothing"
@@ -196,6 +204,8 @@ def test_run_with_view_shows_recognize_events_in_a_real_browser(data: Data, tmp_
                     if all(w in text for w in want):
                         break
                     await asyncio.sleep(0.2)
+                shown = await page.evaluate("view.sessions.get('default').truth.length")
+                assert shown == len(truth), (shown, len(truth))
                 return text, await page.screenshot()
 
         text, png = asyncio.run(asyncio.wait_for(look(), 120))
@@ -344,3 +354,17 @@ def test_the_page_fits_the_screen_and_reads_from_across_the_room(
     img = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
     assert img.shape[1] >= size[0] * 0.9 and img.std() > 10, "the screenshot is blank"
     (tmp_path / f"view-{size[0]}x{size[1]}.png").write_bytes(png)
+
+
+def test_a_labelled_files_truth_reaches_every_page() -> None:
+    from streamrec.recording import Label
+
+    async def go() -> list[dict[str, Any]]:
+        hub = ViewHub(["a"], "z")
+        hub.truth("p1", [Label("wave", 1.0, 2.0), Label("jump", 3.0, 4.5)], period=10.0)
+        page = hub.connect()
+        return [json.loads(page.queue.get_nowait()) for _ in range(page.queue.qsize())]
+
+    (truth,) = [m for m in asyncio.run(go()) if m["type"] == "truth"]
+    assert truth == {"type": "truth", "session": "p1", "period": 10.0,
+                     "labels": [["wave", 1.0, 2.0], ["jump", 3.0, 4.5]]}  # fmt: skip

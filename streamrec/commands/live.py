@@ -117,6 +117,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                 status=show if tty else None,
             )  # fmt: skip
         source = make_source(source_url, model.markers, max_gap=args.max_gap, back_gap=back)
+        if server is not None:
+            _show_truth(server.hub, source)
         try:
             async with source:
                 if await until_reading(source, stop):  # (a broker: once subscribed)
@@ -187,3 +189,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         view_linger=args.view_linger,
     )
     return 130 if result.interrupted else 0
+
+
+def _show_truth(hub: Any, source: Any) -> None:
+    """A replayed file's labels (its sidecar, where it has one) on the view's timeline."""
+    from streamrec.live.sources.replay import ReplaySource
+
+    if isinstance(source, ReplaySource) and source.labels:
+        hub.truth(source.session, source.labels, source.period if source.loop else 0.0)

@@ -186,13 +186,16 @@ def make_source(
                 back_gap=back_gap,
             )
         from streamrec.formats import read_recording
-        from streamrec.live.sources.replay import ReplaySource
+        from streamrec.live.sources.replay import ReplaySource, sidecar_labels
 
         rate = None if o["rate"] in ("fast", "0") or float(o["rate"]) == 0 else float(o["rate"])
         recording = read_recording(spec.path, units=o.get("units"))
         if recording.units_note:
             logging.getLogger("streamrec.live").warning("%s: %s", spec.path, recording.units_note)
-        return ReplaySource(recording, rate, o["session"], o["loop"] == "1", markers=markers)
+        return ReplaySource(
+            recording, rate, o["session"], o["loop"] == "1", markers=markers,
+            labels=sidecar_labels(spec.path),
+        )  # fmt: skip
     except StreamrecError as exc:
         raise type(exc)(f"source {spec.url!r}: {exc}") from exc
 

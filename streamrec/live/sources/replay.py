@@ -17,13 +17,13 @@ import time
 from collections.abc import Sequence
 from typing import Self
 
-from streamrec.errors import ConfigError, SourceError
+from streamrec.errors import ConfigError, SourceError, StreamrecError
 from streamrec.events import Frame
 from streamrec.formats import read_recording
 from streamrec.live.codecs.osc import DEFAULT_SESSION
 from streamrec.live.lifecycle import Lifecycle
 from streamrec.live.sources.stats import SourceStats
-from streamrec.recording import Recording
+from streamrec.recording import Label, Recording
 
 __all__ = ["ReplaySource"]
 
@@ -49,6 +49,7 @@ class ReplaySource(Lifecycle):
         loop: bool = False,
         *,
         markers: Sequence[str] | None = None,
+        labels: Sequence[Label] | None = None,
     ) -> None:
         if rate is not None and not (isinstance(rate, int | float) and math.isfinite(rate)):
             raise ConfigError(f"rate must be a positive number or None, got {rate!r}")
@@ -60,6 +61,11 @@ class ReplaySource(Lifecycle):
         if markers is not None:
             rec = rec.select(markers)
         self.recording = rec
+        #: the file's labels (its sidecar), where it has them: the live view shows them
+        self.labels: list[Label] = (
+            list(labels) if labels is not None
+            else [] if isinstance(recording, Recording) else sidecar_labels(recording)
+        )  # fmt: skip
         self.rate = rate
         self.session = session
         self.loop = loop
@@ -73,6 +79,11 @@ class ReplaySource(Lifecycle):
     @property
     def markers(self) -> tuple[str, ...]:
         return self.recording.markers
+
+    @property
+    def period(self) -> float:
+        """Seconds one pass shifts the times by, with ``loop`` (duration plus a frame)."""
+        return self._period
 
     @property
     def stats(self) -> SourceStats:
@@ -147,3 +158,13 @@ class ReplaySource(Lifecycle):
 def _wake(waiter: asyncio.Future[None]) -> None:
     if not waiter.done():
         waiter.set_result(None)
+
+
+def sidecar_labels(path: str | os.PathLike[str]) -> list[Label]:
+    """The labels beside the recording at ``path``, or none."""
+    from streamrec.formats import read_sidecar_labels
+
+    try:
+        return read_sidecar_labels(path)
+    except StreamrecError:  # (none, or one that does not read: the replay goes on)
+        return []

@@ -91,6 +91,7 @@ class ViewHub:
         self._health: str | None = None
         #: the stream ended: a page opened later is told so (not "live" at the last rate)
         self.ended = False
+        self._truth: dict[str, str] = {}  # session -> its "truth" message
         self._hello = json.dumps({
             "type": "hello", "points": list(self.points), "up": up,
             "bones": [b for b in BONES if b[0] in self.points and b[1] in self.points],
@@ -141,6 +142,16 @@ class ViewHub:
         })  # fmt: skip
         self._broadcast(self._health)
 
+    def truth(self, session: str, labels: Sequence[Any], period: float = 0.0) -> None:
+        """The true motions of ``session`` (a replayed file's labels), on the timeline
+        under what is recognized; ``period``: a looped file's pass, every pass shows them."""
+        msg = json.dumps({
+            "type": "truth", "session": session, "period": float(period),
+            "labels": [[lab.label, float(lab.start), float(lab.end)] for lab in labels],
+        })  # fmt: skip
+        self._truth[session] = msg
+        self._broadcast(msg)
+
     async def aclose(self) -> None:
         """The stream ended: every page, open now or later, shows it ended, at 0 frames/s."""
         if self.ended:
@@ -187,6 +198,7 @@ class ViewHub:
                 out.append(self._pose(name, s))
             out.extend(json.dumps(obj) for obj in s.symbols.values())
             out.extend(json.dumps(obj) for obj in s.events)
+        out.extend(self._truth.values())
         if self.ended:
             out.append(END)
         return out

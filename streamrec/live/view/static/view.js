@@ -15,7 +15,8 @@ function session(name) {
   let s = view.sessions.get(name);
   if (!s) {
     s = { pose: null, t: 0, symbols: new Map(), events: [], newest: -Infinity,
-          last: null, missing: [] }; // the newest motion; per point, its share unseen
+          last: null, missing: [], // the newest motion; per point, its share unseen
+          truth: [], period: 0 };  // a replayed file's labels, and its loop's pass
     view.sessions.set(name, s);
     if (view.current === null || name === view.wanted) choose(name);
     renderTabs();
@@ -47,6 +48,11 @@ function take(msg) {
       break;
     }
     case "segment": session(msg.session).symbols.set(msg.part, msg); break;
+    case "truth": {
+      const s = session(msg.session);
+      s.truth = msg.labels; s.period = msg.period;
+      break;
+    }
     case "motion": case "candidate": case "cancel": {
       const s = session(msg.session);
       s.events.push(msg);
@@ -135,13 +141,26 @@ function drawTimeline(s) {
     g.beginPath(); g.moveTo(x(t), 0); g.lineTo(x(t), c.height - 12); g.stroke();
     g.fillText(`${t.toFixed(0)} s`, x(t) + 2, c.height - 2);
   }
-  const free = { motion: -Infinity, candidate: -Infinity, cancel: -Infinity };
+  const free = { motion: -Infinity, candidate: -Infinity, cancel: -Infinity, truth: -Infinity };
   const label = (kind, text, at, y, font, room = Infinity) => { // never over another label
     g.font = font;
     const w = g.measureText(text).width;
     if (at < free[kind] || w > room) return;
     g.fillText(text, at, y); free[kind] = at + w + 6;
   };
+  if (s.truth.length) { // the true motions, under the recognized ones (every pass of a loop)
+    const first = s.period > 0 ? Math.floor(left / s.period) : 0;
+    const last = s.period > 0 ? Math.floor(right / s.period) : 0;
+    for (let k = first; k <= last; k++) {
+      for (const [name, a, b] of s.truth) {
+        const t0 = a + k * s.period, t1 = b + k * s.period;
+        if (t1 < left || t0 > right) continue;
+        const w = Math.max(2, x(t1) - x(t0));
+        g.fillStyle = "#d8dde3"; g.fillRect(x(t0), 90, w, 16);
+        g.fillStyle = "#445"; label("truth", name, x(t0) + 2, 102, "10px sans-serif", w - 3);
+      }
+    }
+  }
   for (const e of s.events) {
     if (e.type === "motion") {
       const w = Math.max(2, x(e.end) - x(e.start));
