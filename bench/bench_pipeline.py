@@ -264,7 +264,8 @@ async def load_workers(
         "processed": stats.frames,
         "lost": sent - stats.frames,
         "dropped_queue_full": stats.source.dropped,
-        "kernel_socket_drops": drops,
+        # (the run's own count: the port's and, behind its dealer, every worker's socket)
+        "kernel_socket_drops": stats.kernel_drops if stats.kernel_drops is not None else drops,
         "sessions": len(stats.sessions),
         "motions": stats.motions,
         "latency_ms": {k: (v * 1e3 if v is not None else None) for k, v in _lat(stats).items()},

@@ -503,3 +503,53 @@ def test_frames_lost_between_a_sessions_last_report_and_its_next_frame() -> None
     ss.last_number = -1
     assert ss.frames_between(1.5) == 4  # (0.1 s apart)
     assert SessionStats(frames=1, first_time=0.0, last_time=0.0).frames_between(5.0) == 0
+
+
+def test_the_dealer_gives_each_worker_its_sessions_from_one_sender() -> None:
+    """One sender socket with eight performers (as a capture server sends): the dealer
+    gives each worker's socket exactly the sessions whose hash is its own, in order; a
+    frame without a session prefix is session 'default'. (SO_REUSEPORT hashed the sender:
+    one worker got all eight.)"""
+    import socket as so
+
+    from streamrec.live.codecs.osc import FlatCodec
+    from streamrec.live.sessions import DEFAULT_SESSION, shard_of
+    from streamrec.live.workers import _Dealer, _loopback_socket
+
+    front = so.socket(so.AF_INET, so.SOCK_DGRAM)
+    front.bind(("127.0.0.1", 0))
+    backs = [_loopback_socket() for _ in range(2)]
+    dealer = _Dealer(front, backs, (b"/streamrec/frame", b"/streamrec/marker"))
+    dealer.start()
+    codec = FlatCodec(1)
+    names = [f"p{i}" for i in range(8)] + [DEFAULT_SESSION]
+    sender = so.socket(so.AF_INET, so.SOCK_DGRAM)
+    try:
+        for k in range(5):
+            for name in names:
+                session = None if name == DEFAULT_SESSION else name
+                sender.sendto(codec.encode(float(k), np.zeros((1, 3)), session=session),
+                              front.getsockname())  # fmt: skip
+        time.sleep(0.3)
+        dealer.finish()
+        got: list[list[tuple[str, float]]] = [[], []]
+        for i, back in enumerate(backs):
+            back.setblocking(False)
+            while True:
+                try:
+                    frame = codec.decode(back.recv(65536))
+                except BlockingIOError:
+                    break
+                got[i].append((frame.session, frame.time))
+    finally:
+        sender.close()
+        front.close()
+        for back in backs:
+            back.close()
+    for i in range(2):
+        mine = [n for n in names if shard_of(n, 2) == i]
+        assert mine, "both workers have sessions (the test would prove nothing)"
+        assert sorted({s for s, _ in got[i]}) == sorted(mine)
+        for name in mine:
+            assert [t for s, t in got[i] if s == name] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert dealer.dealt == [len(g) for g in got]

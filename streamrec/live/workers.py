@@ -3,13 +3,13 @@
 N worker processes each run a whole pipeline (source, recognizers), so each session's
 recognizer lives in one process and gets its frames in order:
 
-* **OSC**: the parent binds N sockets on the same UDP port with ``SO_REUSEPORT`` and hands
-  one to each worker; the kernel hashes each datagram's sender (address and port) to one
-  of the sockets, so every frame of a sender reaches one worker. (A session whose frames
-  come from several sender sockets would be split: one sender per session, as capture
-  systems and ``tools/replay`` send.) The parent keeps its copy of each socket open, so
-  when a worker dies its socket stays in the group: its senders keep their slot, their
-  datagrams wait in its buffer, and the new worker reads on from there.
+* **OSC**: the parent binds the port and deals its datagrams to the workers by session
+  (:class:`_Dealer`: the address's first level, hashed as below), each worker reading a
+  loopback socket of its own, so a capture server that sends every performer from one
+  socket reaches every worker. The parent keeps each worker's socket open, so when a
+  worker dies its sessions' datagrams wait in its buffer and the new worker reads on from
+  there. QTM's layout (one sender, whose handshake is answered from the socket) binds N
+  sockets on the port with ``SO_REUSEPORT`` instead, the kernel hashing each sender to one.
 * **MQTT** and **NATS**: each worker subscribes to the same topic filter (subject) and
   reads only the sessions whose stable hash (:func:`~streamrec.live.sessions.shard_of`) is
   its own, skipping the others before decoding (``foreign``). Mosquitto's shared
@@ -57,6 +57,7 @@ from streamrec.errors import ConfigError, SourceError, StreamrecError
 from streamrec.live.delivery import Delivery
 from streamrec.live.pipeline import PipelineStats, PipelineStatus, SessionStats
 from streamrec.live.reporting import udp_drops
+from streamrec.live.sessions import DEFAULT_SESSION, shard_of
 from streamrec.live.url_parsing import SourceUrl
 
 __all__ = ["DEATH_WINDOW_S", "MAX_DEATHS", "free_udp_port", "merge_stats", "run_workers"]
@@ -72,6 +73,12 @@ _READY, _EVENTS, _STATS, _DONE, _FAILED = "ready", "events", "stats", "done", "f
 _DIED = "died"  # (said by the parent's reader when the pipe closes without _DONE / _FAILED)
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 _SCHEMES = ("osc", "mqtt", "mqtts", "nats")
+
+
+#: How often the dealer looks whether it should stop (its socket's timeout), seconds.
+DEALER_POLL_S = 0.1
+#: OSC addresses whose worker the dealer remembers.
+DEALER_CACHE = 4096
 
 
 def free_udp_port(host: str) -> int:
@@ -283,6 +290,8 @@ class _Supervisor:
         self.gave_up = False
         self._udp_base: int | None = None  # (read once the sockets are bound)
         self._udp_last: int | None = None
+        self._udp_ports: list[int] = []
+        self.dealer: _Dealer | None = None
         self._t0 = time.perf_counter()
 
     # -- processes --------------------------------------------------------------------
@@ -340,6 +349,8 @@ class _Supervisor:
                     slot.proc.join(timeout=10)
                     if slot.proc.is_alive():
                         slot.proc.kill()
+            if self.dealer is not None:
+                self.dealer.finish()
             stats = self.merged()
             for sock in self.sockets:
                 sock.close()
@@ -349,6 +360,8 @@ class _Supervisor:
 
     async def _halt_on_stop(self) -> None:
         await self.stop.wait()
+        if self.dealer is not None:  # (what waits on the port goes to its worker first)
+            await asyncio.to_thread(self.dealer.finish)
         self._kernel_drops()  # (read while the sockets are open)
         self.halt.set()  # each worker ends its stream, flushes, and sends what is left
 
@@ -421,14 +434,34 @@ class _Supervisor:
         self.start(slot, resume)
 
     def _sockets(self) -> list[socket.socket | None]:
-        """OSC: the slots' sockets on one port (bound here, so they outlive a worker)."""
+        """OSC: the slots' sockets, bound here so that they outlive a worker: for the
+        layouts whose session is in the address, each worker's loopback socket, dealt to
+        by :class:`_Dealer` from the one on the port; for QTM's (one sender, and its
+        handshake answered from the socket), sockets on one port (``SO_REUSEPORT``)."""
         url = self.spec.source
         if url.scheme != "osc":
             return [None] * self.n
-        self.sockets = _shared_sockets(url.host, self.port, self.n)
-        self._udp_base = udp_drops(self.port)
+        layout = url.options.get("layout", "flat")
+        if layout in ("flat", "markers"):
+            (front,) = _shared_sockets(url.host, self.port, 1)
+            backs = [_loopback_socket() for _ in range(self.n)]
+            self.sockets = [front, *backs]
+            roots = (url.options.get("address", "/streamrec/frame").encode(), b"/streamrec/marker")
+            self.dealer = _Dealer(front, backs, roots)
+            self.dealer.start()
+            self._udp_ports = [self.port, *(b.getsockname()[1] for b in backs)]
+            out: list[socket.socket | None] = list(backs)
+        else:
+            self.sockets = _shared_sockets(url.host, self.port, self.n)
+            self._udp_ports = [self.port]
+            out = list(self.sockets)
+        self._udp_base = self._udp_drops()
         self._udp_last = 0 if self._udp_base is not None else None
-        return list(self.sockets)
+        return out
+
+    def _udp_drops(self) -> int | None:
+        counts = [udp_drops(p) for p in self._udp_ports]
+        return None if any(c is None for c in counts) else sum(c for c in counts if c)
 
     # -- figures ----------------------------------------------------------------------
 
@@ -448,7 +481,7 @@ class _Supervisor:
     def _kernel_drops(self) -> int | None:
         if self._udp_base is None:
             return None
-        now = udp_drops(self.port)
+        now = self._udp_drops()
         if now is not None:
             self._udp_last = now - self._udp_base
         return self._udp_last
@@ -469,6 +502,109 @@ class _Supervisor:
             delivery.report(snapshot.losses)
             if self.status is not None:
                 self.status(snapshot)
+
+
+class _Dealer:
+    """OSC: the run's one socket on its port, its datagrams dealt to the workers by
+    session, each worker reading a loopback socket of its own.
+
+    The session is the first level of a datagram's address (of a bundle's first message),
+    as the OSC layouts put it, hashed as MQTT and NATS workers hash it
+    (:func:`~streamrec.live.sessions.shard_of`): a capture server that sends every
+    performer from one socket reaches every worker (``SO_REUSEPORT`` hashes the sender,
+    and gave one worker all of them). One thread reads and forwards, about 3 µs a
+    datagram; what a worker's socket cannot take the kernel drops and counts there."""
+
+    def __init__(self, front: socket.socket, backs: Sequence[socket.socket],
+                 roots: tuple[bytes, ...]) -> None:  # fmt: skip
+        from streamrec.live.sources.osc import RECEIVE_BUFFER
+
+        self.front = front
+        self.targets = [b.getsockname() for b in backs]
+        self.roots = roots
+        self.dealt = [0] * len(backs)
+        self._out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            self._out.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, RECEIVE_BUFFER)
+        self._worker: dict[bytes, int] = {}
+        self._stop = threading.Event()
+        self._done = False
+        self._thread = threading.Thread(target=self._run, daemon=True, name="osc-dealer")
+
+    def start(self) -> None:
+        self.front.settimeout(DEALER_POLL_S)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from streamrec.live.sources.osc import RECV_BYTES
+
+        recv = self.front.recv
+        while not self._stop.is_set():
+            try:
+                data = recv(RECV_BYTES)
+            except TimeoutError:
+                continue
+            except OSError:  # (closed)
+                return
+            self._deal(data)
+
+    def _deal(self, data: bytes) -> None:
+        k = self.worker_of(data)
+        with contextlib.suppress(OSError):  # (a full socket: the kernel counts the drop)
+            self._out.sendto(data, self.targets[k])
+        self.dealt[k] += 1
+
+    def worker_of(self, data: bytes) -> int:
+        """The worker of a datagram's session."""
+        at = 20 if data.startswith(b"#bundle\x00") else 0  # (a bundle's first element)
+        end = data.find(b"\x00", at)
+        addr = data[at:end] if end > at else b""
+        k = self._worker.get(addr)
+        if k is None:
+            k = shard_of(_address_session(addr, self.roots), len(self.targets))
+            if len(self._worker) < DEALER_CACHE:
+                self._worker[addr] = k
+        return k
+
+    def finish(self) -> None:
+        """Stop, after dealing what waits on the port (at most ``CLOSE_DRAIN_S``)."""
+        from streamrec.live.sources.osc import CLOSE_DRAIN_S, RECV_BYTES
+
+        if self._done:
+            return
+        self._done = True
+        self._stop.set()
+        self._thread.join(2 * DEALER_POLL_S + 1.0)
+        with contextlib.suppress(OSError):
+            self.front.setblocking(False)
+            deadline = time.monotonic() + CLOSE_DRAIN_S
+            while time.monotonic() < deadline:
+                try:
+                    data = self.front.recv(RECV_BYTES)
+                except (BlockingIOError, InterruptedError):
+                    break
+                self._deal(data)
+        self._out.close()
+
+
+def _address_session(addr: bytes, roots: tuple[bytes, ...]) -> str:
+    """The session an OSC address names: none (``default``) where it starts with a root
+    (``/streamrec/frame``), else its first level."""
+    if addr.startswith(roots):
+        return DEFAULT_SESSION
+    k = addr.find(b"/", 1)
+    return addr[1:k].decode("utf-8", "replace") if k > 1 else addr.decode("utf-8", "replace")
+
+
+def _loopback_socket() -> socket.socket:
+    """A worker's own UDP socket, where the dealer sends it its sessions."""
+    from streamrec.live.sources.osc import RECEIVE_BUFFER
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER)
+    sock.bind(("127.0.0.1", 0))
+    return sock
 
 
 def _shared_sockets(host: str, port: int, n: int) -> list[socket.socket]:

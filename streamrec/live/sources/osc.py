@@ -205,7 +205,9 @@ class OscSource(QueueSource):
             ) from exc
         self._transport = transport
         self._sock = sock
-        self._bound_port = int(sock.getsockname()[1])
+        # (a worker's socket: the run's port, where its sender sends, not its own)
+        given = self._given is not None and self._requested_port
+        self._bound_port = int(self._requested_port if given else sock.getsockname()[1])
         log.info("%s listening (%d markers)", self.name, len(self.markers))
         if self._given is None:  # (whoever bound a given socket warned already)
             with contextlib.suppress(OSError):  # a platform without the option
