@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from streamrec.events import Frame
+from streamrec.events import Detection, Frame
 from streamrec.formats import read_recording, write_recording
 from streamrec.live.codecs.frames import encode_binary_frame
 from streamrec.live.codecs.osc import FlatCodec
@@ -228,6 +228,32 @@ def self_cpu() -> float:
 EVENTS: tuple[str, ...] | None = None
 
 
+def same_as_offline(
+    model: Model, folder: Path, sessions: int, hz: float, seconds: float, events_path: Path
+) -> tuple[int, int]:
+    """How many sessions' motions (label, start, end to the ms) in the run's JSONL equal
+    offline ``recognize`` on the frames each performer sent (float32 on the wire), of all."""
+    got: dict[str, list[tuple[str, float, float]]] = {}
+    for line in events_path.read_text().splitlines():
+        e = json.loads(line)
+        if e.get("type") == "motion":
+            got.setdefault(e["session"], []).append(
+                (e["label"], round(e["start"], 3), round(e["end"], 3))
+            )
+    same = 0
+    streams = _streams(folder, sessions, hz, seconds)
+    for name, times, pos in streams:
+        r = Recognizer(model, symbols=EVENTS is None or "segment" in EVENTS)
+        wire = pos.astype(np.float32).astype(np.float64)
+        want = [
+            (d.label, round(d.start, 3), round(d.end, 3))
+            for d in r.update_block(wire, np.asarray(times)) + r.flush()
+            if isinstance(d, Detection)
+        ]
+        same += sorted(got.get(name, [])) == sorted(want)
+    return same, len(streams)
+
+
 async def load_workers(
     workers: int, model: Model, folder: Path, sessions: int, hz: float, seconds: float
 ) -> dict[str, Any]:
@@ -239,7 +265,8 @@ async def load_workers(
     model.save(path)
     stop = asyncio.Event()
     ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-    sink = SessionJsonlSink(os.devnull, events=EVENTS)
+    events_path = folder / "workers-events.jsonl"
+    sink = SessionJsonlSink(events_path, events=EVENTS)
     task = asyncio.create_task(run_workers(
         workers, str(path), "osc://127.0.0.1:0?layout=flat", [sink], stop,
         on_ready=ready.set_result,
@@ -271,6 +298,7 @@ async def load_workers(
         "latency_ms": {k: (v * 1e3 if v is not None else None) for k, v in _lat(stats).items()},
         "recognizer_us_per_frame": (stats.frame_cost or 0.0) * 1e6,
         "wall_s": wall,
+        "same_as_offline": same_as_offline(model, folder, sessions, hz, seconds, events_path),
     }
 
 
@@ -570,7 +598,9 @@ def main() -> None:
                 f"%; kernel socket drops {w['kernel_socket_drops']}, queue full "
                 f"{w['dropped_queue_full']}); {w['sessions']} sessions, {w['motions']} motions; "
                 f"latency receipt -> events out p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms; "
-                f"recognizer {w['recognizer_us_per_frame']:.0f} µs/frame"
+                f"recognizer {w['recognizer_us_per_frame']:.0f} µs/frame; sessions whose motions "
+                f"equal offline recognize on the frames sent: {w['same_as_offline'][0]} of "
+                f"{w['same_as_offline'][1]}"
             )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
