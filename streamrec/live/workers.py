@@ -546,7 +546,12 @@ class _Dealer:
                 continue
             except OSError:  # (closed)
                 return
-            self._deal(data)
+            try:
+                self._deal(data)
+            except Exception:  # a bug must not stop the port: the datagram goes to worker 0
+                log.exception("the OSC dealer failed on a datagram; it goes to worker 0")
+                with contextlib.suppress(OSError):
+                    self._out.sendto(data, self.targets[0])
 
     def _deal(self, data: bytes) -> None:
         k = self.worker_of(data)
