@@ -128,7 +128,9 @@ class Detection:
 
     ``part`` is ``"body"`` for fused whole-body events; ``score`` is the normalised CDP
     cost (0 = exact match, lower is better); ``decided_at`` the stream time (seconds) at
-    which it was confirmed; frames give the same span in frames.
+    which it was confirmed; frames give the same span in frames. ``repetitions``: for a
+    motion taught as a run of repetitions (walk, wave), how many times its example matched
+    back to back in this one event (its repetitions, where each example is one).
     """
 
     label: str
@@ -140,10 +142,12 @@ class Detection:
     start_frame: int = -1
     end_frame: int = -1
     id: str = field(default="", compare=False)
+    repetitions: int = 1
 
     def to_json(self) -> dict[str, Any]:
-        """``{"type": "motion", "label", "start", "end", "score", "part", "decided_at"}``."""
-        return {
+        """``{"type": "motion", "label", "start", "end", "score", "part", "decided_at"}``,
+        and ``"repetitions"`` where a run joined more than one."""
+        out = {
             "type": "motion",
             "label": self.label,
             "start": round(self.start, 6),
@@ -152,6 +156,9 @@ class Detection:
             "part": self.part,
             "decided_at": round(self.decided_at, 6),
         } | _id(self.id)
+        if self.repetitions != 1:
+            out["repetitions"] = self.repetitions
+        return out
 
 
 @dataclass(frozen=True)

@@ -198,3 +198,20 @@ def test_bad_options_and_input_are_refused() -> None:
         dec.update(np.zeros(3), 0.0)
     with pytest.raises(InputError, match="NaN"):
         dec.update(np.full(6, np.nan), 0.0)
+
+
+def test_a_run_of_repetitions_is_one_event_that_counts_them() -> None:
+    """A label taught as a run (``runs``): its repetitions back to back are one event,
+    ``repetitions`` of them (in the JSON too); another label's motions stay one each."""
+    rng = np.random.default_rng(4)
+    refs = motions(rng)
+    order = ["b", "a", "a", "a", "c", "a", "a", "b"]
+    x, truth = stream(refs, order, rng)
+    got = [e for e in feed(decoder(refs, runs=("a",)), x) if isinstance(e, Detection)]
+    assert [(d.label, d.repetitions) for d in got] == [
+        ("b", 1), ("a", 3), ("c", 1), ("a", 2), ("b", 1)
+    ]  # fmt: skip
+    run = got[1]
+    assert abs(run.start - 0.1 * truth[1][1]) <= 0.1 + 1e-9
+    assert abs(run.end - 0.1 * truth[3][2]) <= 0.1 + 1e-9
+    assert run.to_json()["repetitions"] == 3 and "repetitions" not in got[0].to_json()

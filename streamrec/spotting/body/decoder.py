@@ -62,9 +62,11 @@ class _Piece:
     start: int
     end: int
     cost: float
+    count: int = 1  # the reference's matches joined in it
 
     def joined(self, other: _Piece) -> _Piece:
-        return _Piece(self.label, self.start, other.end, self.cost + other.cost)
+        return _Piece(self.label, self.start, other.end, self.cost + other.cost,
+                      self.count + other.count)  # fmt: skip
 
 
 class SegmentDecoder:
@@ -368,6 +370,7 @@ class SegmentDecoder:
             self._time(piece.end) + self.end_offset_s,
             piece.cost / (piece.end - piece.start + 1),
             decided_at,
+            repetitions=piece.count,
         )
         out: list[Detection | Cancel] = [det]
         if self.candidates:
