@@ -54,28 +54,23 @@ def settle_units(rec: Recording, where: str, *, given: bool) -> Recording:
     extent = body_extent(rec.positions)
     if extent is None:
         return rec
+    base = UNIT_SCALE[rec.units]
+    sizes = {u: extent * UNIT_SCALE[u] / base for u in UNIT_SCALE}
     lo, hi = PLAUSIBLE_M
-    if not given and not lo <= extent <= hi:
-        base = UNIT_SCALE[rec.units]
-        sizes = {u: extent * UNIT_SCALE[u] / base for u in UNIT_SCALE}
-        fits = [u for u, size in sizes.items() if lo <= size <= hi]
-        if fits:  # (the one nearest a person's usual extent)
-            units = min(fits, key=lambda u: abs(np.log(sizes[u] / TYPICAL_M)))
-            note = (
-                f"read as {units}: its body is {sizes[units]:.2f} m across in {units}, "
-                f"{extent:g} m in {rec.units}; pass --units to say otherwise"
-            )
-            return replace(
-                rec, positions=rec.positions * (UNIT_SCALE[units] / base), units=units,
-                units_note=note,
-            )  # fmt: skip
-    lo, hi = POSSIBLE_M
-    if not lo <= extent <= hi:
-        fits = [
-            u for u in UNIT_SCALE
-            if PLAUSIBLE_M[0] <= extent * UNIT_SCALE[u] / UNIT_SCALE[rec.units] <= PLAUSIBLE_M[1]
-        ]  # fmt: skip
-        hint = f"; it reads as a body in {fits[0]}: pass --units {fits[0]}" if fits else ""
+    fits = [u for u, size in sizes.items() if lo <= size <= hi]
+    # (of the units that make a person, the one nearest a person's usual extent)
+    best = min(fits, key=lambda u: abs(np.log(sizes[u] / TYPICAL_M))) if fits else None
+    if not given and not lo <= extent <= hi and best is not None:
+        note = (
+            f"read as {best}: its body is {sizes[best]:.2f} m across in {best}, "
+            f"{extent:g} m in {rec.units}; pass --units to say otherwise"
+        )
+        return replace(
+            rec, positions=rec.positions * (UNIT_SCALE[best] / base), units=best,
+            units_note=note,
+        )  # fmt: skip
+    if not POSSIBLE_M[0] <= extent <= POSSIBLE_M[1]:
+        hint = f"; it reads as a body in {best}: pass --units {best}" if best else ""
         raise RecordingError(
             f"{where}: read as {rec.units}, its body is {extent:g} m across, which no "
             f"person is (the units are wrong?){hint}"
