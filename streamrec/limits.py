@@ -7,6 +7,8 @@ and is counted and logged when hit.
 
 from __future__ import annotations
 
+from typing import Any
+
 __all__ = [
     "BACK_GAP_S",
     "FAR_WHY",
@@ -17,6 +19,7 @@ __all__ = [
     "MAX_PAYLOAD_BYTES",
     "MAX_SESSIONS",
     "back_gap_for",
+    "far_markers",
     "is_new_take",
 ]
 
@@ -58,3 +61,17 @@ def is_new_take(last: float, time: float, max_gap: float, back_gap: float | None
     jumped forward more than ``max_gap`` seconds, or back more than ``back_gap``
     (default ``max_gap``)."""
     return time - last > max_gap or last - time > (max_gap if back_gap is None else back_gap)
+
+
+def far_markers(block: Any) -> Any:
+    """Of a block of frames ``(n, markers, 3)`` metres: ``(n, markers)``, whether each
+    marker has a coordinate beyond :data:`MAX_COORDINATE_M` (or an infinite one; NaN is a
+    missing marker), or None where none has: one pass in numba when all is well. The one
+    test of the pipeline and the recognizer alike (:data:`FAR_WHY` says it)."""
+    import numpy as np
+
+    from streamrec.kernels.segment_ops import any_beyond
+
+    if not any_beyond(block.reshape(-1), MAX_COORDINATE_M):
+        return None
+    return (np.abs(block) > MAX_COORDINATE_M).any(axis=2)

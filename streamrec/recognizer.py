@@ -27,13 +27,12 @@ import numpy as np
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Detection, Symbol
-from streamrec.kernels.segment_ops import any_beyond
 from streamrec.limits import (
     FAR_WHY,
-    MAX_COORDINATE_M,
     MAX_GAP_S,
     SMALL_BLOCK,
     back_gap_for,
+    far_markers,
     is_new_take,
 )
 from streamrec.model import METHODS, Model
@@ -231,8 +230,9 @@ class Recognizer:
             raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
         if t.size == 0:
             return
-        if any_beyond(pos.reshape(-1), MAX_COORDINATE_M):  # (NaN is a missing marker)
-            f, m = (int(i[0]) for i in np.nonzero((np.abs(pos) > MAX_COORDINATE_M).any(axis=2)))
+        far = far_markers(pos)
+        if far is not None:
+            f, m = (int(i[0]) for i in np.nonzero(far))
             raise InputError(
                 f"frame {f} of the block has {FAR_WHY} (marker {self.model.markers[m]!r}: "
                 f"{pos[f, m].tolist()}); a missing marker is NaN"

@@ -15,7 +15,7 @@ import numpy as np
 
 from streamrec.errors import InputError
 from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
-from streamrec.limits import FAR_WHY, MAX_COORDINATE_M, is_new_take
+from streamrec.limits import FAR_WHY, far_markers, is_new_take
 from streamrec.live.delivery import Delivery, Item
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.stats import PipelineStats, SessionStats
@@ -168,9 +168,9 @@ class Recognition:
         if not good:
             return good, None, last
         block = good[0].positions[None] if len(good) == 1 else np.stack([f.positions for f in good])
-        far = np.abs(block) > MAX_COORDINATE_M  # (NaN compares False: missing is fine)
-        if far.any():
-            bad = far.reshape(len(good), -1).any(axis=1)
+        far = far_markers(block)
+        if far is not None:
+            bad = far.any(axis=1)
             why = FAR_WHY
             for frame in (f for f, b in zip(good, bad.tolist(), strict=True) if b):
                 self._reject(known, name, (frame,), why)
