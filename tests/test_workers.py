@@ -519,7 +519,7 @@ def test_the_dealer_gives_each_worker_its_sessions_from_one_sender() -> None:
     front = so.socket(so.AF_INET, so.SOCK_DGRAM)
     front.bind(("127.0.0.1", 0))
     backs = [_loopback_socket() for _ in range(2)]
-    dealer = _Dealer(front, backs, (b"/streamrec/frame", b"/streamrec/marker"))
+    dealer = _Dealer(front, backs, ("/streamrec/frame", "/streamrec/marker"))
     dealer.start()
     codec = FlatCodec(1)
     names = [f"p{i}" for i in range(8)] + [DEFAULT_SESSION]

@@ -54,6 +54,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from streamrec.errors import ConfigError, SourceError, StreamrecError
+from streamrec.live.codecs.osc_wire import OscDecodeError, split_session
 from streamrec.live.delivery import Delivery
 from streamrec.live.pipeline import PipelineStats, PipelineStatus, SessionStats
 from streamrec.live.reporting import udp_drops
@@ -446,7 +447,7 @@ class _Supervisor:
             (front,) = _shared_sockets(url.host, self.port, 1)
             backs = [_loopback_socket() for _ in range(self.n)]
             self.sockets = [front, *backs]
-            roots = (url.options.get("address", "/streamrec/frame").encode(), b"/streamrec/marker")
+            roots = (url.options.get("address", "/streamrec/frame"), "/streamrec/marker")
             self.dealer = _Dealer(front, backs, roots)
             self.dealer.start()
             self._udp_ports = [self.port, *(b.getsockname()[1] for b in backs)]
@@ -516,7 +517,7 @@ class _Dealer:
     datagram; what a worker's socket cannot take the kernel drops and counts there."""
 
     def __init__(self, front: socket.socket, backs: Sequence[socket.socket],
-                 roots: tuple[bytes, ...]) -> None:  # fmt: skip
+                 roots: tuple[str, ...]) -> None:  # fmt: skip
         from streamrec.live.sources.osc import RECEIVE_BUFFER
 
         self.front = front
@@ -566,7 +567,8 @@ class _Dealer:
         addr = data[at:end] if end > at else b""
         k = self._worker.get(addr)
         if k is None:
-            k = shard_of(_address_session(addr, self.roots), len(self.targets))
+            k = shard_of(_address_session(addr.decode("utf-8", "replace"), self.roots),
+                         len(self.targets))  # fmt: skip
             if len(self._worker) < DEALER_CACHE:
                 self._worker[addr] = k
         return k
@@ -592,13 +594,13 @@ class _Dealer:
         self._out.close()
 
 
-def _address_session(addr: bytes, roots: tuple[bytes, ...]) -> str:
-    """The session an OSC address names: none (``default``) where it starts with a root
-    (``/streamrec/frame``), else its first level."""
-    if addr.startswith(roots):
+def _address_session(addr: str, roots: tuple[str, ...]) -> str:
+    """The session an OSC address names, as the codecs read it (``split_session``); one
+    they will refuse goes to any worker (``default``'s), which counts it."""
+    try:
+        return split_session(addr, roots)[0]
+    except OscDecodeError:
         return DEFAULT_SESSION
-    k = addr.find(b"/", 1)
-    return addr[1:k].decode("utf-8", "replace") if k > 1 else addr.decode("utf-8", "replace")
 
 
 def _loopback_socket() -> socket.socket:
