@@ -325,10 +325,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
         raise ConfigError(
             f"pose option decoder must be 'segments' or 'spotter', got {pose['decoder']!r}"
         )
-    for key in ("hold", "cover", "other_inside", "idle", "metric", "reject", "fit_unexplained",
-                "fit_filler"):  # fmt: skip
-        if not isinstance(pose[key], bool | np.bool_):
-            raise ConfigError(f"pose option {key} must be true or false, got {pose[key]!r}")
+    _switches(pose, "pose", ("hold", "cover", "other_inside", "idle", "metric", "reject",
+                             "fit_unexplained", "fit_filler"))  # fmt: skip
     if pose["rank"] not in ("score", "ratio"):
         raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
     ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
@@ -344,15 +342,9 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "confirm_s": (0, None), "tolerance_s": (0, None),
               "threshold_weight": (0, 2), "untaught_weight": (0, 10)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
-        v = pose[key]
-        if not (
-            isinstance(v, int | float) and math.isfinite(v) and v >= lo and (hi is None or v <= hi)
-        ):
-            within = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
-            raise ConfigError(f"pose option {key} must be a number {within}, got {v!r}")
-    factor = pose["unexplained_factor"]  # (a cost: at zero, dropping any match would be free)
-    if not (isinstance(factor, int | float) and math.isfinite(factor) and factor > 0):
-        raise ConfigError(f"pose option unexplained_factor must be a number > 0, got {factor!r}")
+        _number(pose, "pose", key, lo, hi)
+    # (a cost: at zero, dropping any match would be free)
+    _number(pose, "pose", "unexplained_factor", 0, above=True)
     pose_options(pose)  # the grid options check themselves
 
 
@@ -381,14 +373,26 @@ def check_body_options(body: Mapping[str, Any]) -> None:
     unknown = sorted(set(body) - set(BODY_DEFAULTS) - {"method"})
     if unknown:
         raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")
-    for key in ("hold", "cover"):
-        if not isinstance(body[key], bool | np.bool_):
-            raise ConfigError(f"body option {key} must be true or false, got {body[key]!r}")
+    _switches(body, "body", ("hold", "cover"))
     for key in ("step_s", "scale"):
-        value = body[key]
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ConfigError(f"body option {key} must be a number > 0, got {value!r}")
+        _number(body, "body", key, 0, above=True)
     for key in ("horizon_s", "overlap", "snap_s"):
-        value = body[key]
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise ConfigError(f"body option {key} must be a number >= 0, got {value!r}")
+        _number(body, "body", key, 0)
+
+
+def _switches(options: Mapping[str, Any], what: str, keys: tuple[str, ...]) -> None:
+    for key in keys:
+        if not isinstance(options[key], bool | np.bool_):
+            raise ConfigError(f"{what} option {key} must be true or false, got {options[key]!r}")
+
+
+def _number(options: Mapping[str, Any], what: str, key: str, lo: float,
+            hi: float | None = None, *, above: bool = False) -> None:  # fmt: skip
+    """A :class:`ConfigError` unless ``options[key]`` is a finite number ``>= lo`` (``> lo``
+    if ``above``) and ``<= hi`` where given."""
+    v = options[key]
+    ok = isinstance(v, int | float) and math.isfinite(v)
+    ok = ok and (v > lo if above else v >= lo) and (hi is None or v <= hi)
+    if not ok:
+        within = f"> {lo}" if above else f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ConfigError(f"{what} option {key} must be a number {within}, got {v!r}")
