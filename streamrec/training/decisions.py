@@ -66,6 +66,12 @@ RUN_SHARE = 0.25
 MAX_STEPS = 60_000
 
 
+def _which_takes(spotted: tuple[int, int]) -> str:
+    """``"each training take"``, or how many of them a fit decoded (:data:`MAX_STEPS`)."""
+    done, total = spotted
+    return "each training take" if done == total else f"{done} of the {total} training takes"
+
+
 class UnexplainedFit(NamedTuple):
     """What :func:`fit_unexplained` found: the chosen factor and the event F1 of each."""
 
@@ -76,8 +82,7 @@ class UnexplainedFit(NamedTuple):
 
     def summary(self) -> str:
         scores = ", ".join(f"{f:g}: {v:.3f}" for f, v in sorted(self.f1.items()))
-        done, total = self.spotted
-        which = "each training take" if done == total else f"{done} of the {total} training takes"
+        which = _which_takes(self.spotted)
         return (
             f"pose: movement left unexplained costs {self.factor:g} x the median threshold, "
             f"chosen by spotting {which} with the other takes' references "
@@ -142,8 +147,7 @@ class FillerFit(NamedTuple):
     runs: tuple[str, ...] = ()
 
     def summary(self) -> str:
-        done, total = self.spotted
-        which = "each training take" if done == total else f"{done} of the {total} training takes"
+        which = _which_takes(self.spotted)
         best = self.f1.get((self.filler, self.segment_cost))
         return (
             f"pose: the decoder's filler costs {self.filler:g} and a segment "

@@ -273,15 +273,16 @@ def train(
     filler_f1: dict[str, float] = {}
     if pose_refs:  # a step left unexplained costs about what a passable match costs
         median = float(np.median([r.threshold for r in pose_refs]))
+        # (what both fits decode: the takes' steps, origins and labels)
+        decoded = (
+            learned.take_of, learned.poses, learned.moving,
+            [float(rec.times[0]) for rec, _ in recs], [labels for _, labels in recs],
+        )  # fmt: skip
         factor = float(pose["unexplained_factor"])
         if pose["decoder"] == "spotter" and pose["fit_unexplained"] and len(recs) > 1:
             fit = fit_unexplained(
                 pose_refs,
-                learned.take_of,
-                learned.poses,
-                learned.moving,
-                [float(rec.times[0]) for rec, _ in recs],
-                [labels for _, labels in recs],
+                *decoded,
                 section(PoseMethodOptions, {**pose, "unexplained": factor * median}, "pose"),
                 factor,
                 progress,
@@ -293,11 +294,7 @@ def train(
         if pose["decoder"] == "segments" and pose["fit_filler"]:
             filled = fit_filler(
                 pose_refs,
-                learned.take_of,
-                learned.poses,
-                learned.moving,
-                [float(rec.times[0]) for rec, _ in recs],
-                [labels for _, labels in recs],
+                *decoded,
                 section(PoseMethodOptions, pose, "pose"),
                 progress,
             )
