@@ -202,13 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_plot)
     p = sub.add_parser(
         "run",
-        help="recognize motions live from OSC, MQTT, NATS, QTM, LSL or a replayed recording",
+        help="recognize motions live from OSC, MQTT, NATS, QTM, NatNet, LSL or a recording",
         description="Recognize the motions of MODEL in a live stream (one recognizer per "
         "session) and send every event to every sink until the stream ends or SIGINT / "
         "SIGTERM, which flush the pending decisions first. A status line goes to stderr on "
         "a terminal. Sources: osc://HOST:PORT?layout=flat|markers|qtm|wekinator, "
         "mqtt[s]://HOST:PORT/mocap/+/frame?payload=auto|json|binary, "
-        "nats://HOST:PORT/mocap.*.frame, qtm://HOST, lsl://NAME, "
+        "nats://HOST:PORT/mocap.*.frame, qtm://HOST, natnet://HOST (OptiTrack Motive), "
+        "lsl://NAME, "
         "file:PATH?rate=1&loop=1 (.c3d .csv .trc .bvh .npz). "
         "Sinks: jsonl:- (default), jsonl:PATH, osc://HOST:PORT?prefix=/ADDR, "
         "mqtt[s]://HOST:PORT?prefix=streamrec, nats://HOST:PORT?prefix=streamrec, "

@@ -35,6 +35,15 @@ def qtm_address(value: str) -> tuple[str, int] | None:
     return host, int(port)
 
 
+def _port(value: str) -> str | None:
+    return None if value.isdigit() and 0 < int(value) < 65536 else "a port, 1-65535"
+
+
+def _ipv4(value: str) -> bool:
+    parts = value.split(".")
+    return len(parts) == 4 and all(p.isdigit() and int(p) < 256 for p in parts)
+
+
 def _positive_int(value: str) -> str | None:
     return None if value.isdigit() and int(value) > 0 else "a positive integer"
 
@@ -171,6 +180,18 @@ SINK_DEFAULTS = {
 SOURCE_DEFAULTS["mqtts"] = SOURCE_DEFAULTS["mqtt"]
 SOURCE_DEFAULTS["lsl"] = {"timeout": "10", "queue": "4096"}
 SOURCE_DEFAULTS["qtm"] = {"connect_timeout": "10", "queue": "4096", "reconnect": "1"}
+SOURCE_OPTIONS["natnet"] = {
+    "multicast": lambda v: None if v == "off" or _ipv4(v) else "an IPv4 group or off (unicast)",
+    "data_port": _port,
+    "local": lambda v: None if _ipv4(v) else "this host's IPv4 address",
+    "session": _session,
+    "units": tuple(UNIT_SCALE),
+    "connect_timeout": _seconds,
+    "queue": _positive_int,
+}
+SOURCE_DEFAULTS["natnet"] = {"multicast": "239.255.42.99", "data_port": "1511",
+                              "local": "0.0.0.0", "units": "m", "connect_timeout": "10",
+                              "queue": "4096"}  # fmt: skip
 SOURCE_DEFAULTS["nats"] = {"payload": "auto", "connect_timeout": "30", "queue": "4096",
                             "max_payload": str(MAX_PAYLOAD_BYTES)}  # fmt: skip
 SINK_OPTIONS["nats"] = {"prefix": None, "connect_timeout": _seconds, "events": _events}

@@ -65,7 +65,7 @@ _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
     "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME, "
-    "qtm://HOST, nats://HOST/mocap.*.frame or file:PATH?rate=1"
+    "qtm://HOST, natnet://HOST, nats://HOST/mocap.*.frame or file:PATH?rate=1"
 )
 _SINK_FORMS = (
     "jsonl:-, jsonl:PATH, record:PATH.npz, osc://HOST:PORT, mqtt://HOST:PORT, nats://HOST "
@@ -141,14 +141,15 @@ def parse_source(url: str, role: str = "source") -> SourceUrl:
         return SourceUrl(
             url, scheme, servers[0], 0, subject or "mocap.*.frame", options, servers=tuple(servers)
         )
-    if scheme == "qtm":
+    if scheme in ("qtm", "natnet"):
         parts = urlsplit(url)
         options = checked_options(
-            role, url, scheme, parts.query, SOURCE_OPTIONS["qtm"], SOURCE_DEFAULTS["qtm"]
+            role, url, scheme, parts.query, SOURCE_OPTIONS[scheme], SOURCE_DEFAULTS[scheme]
         )
         if parts.path not in ("", "/"):
-            raise ConfigError(f"{role} URL {url!r}: a QTM URL has no path {parts.path!r}")
-        host, port = _host_port(role, url, 22223, allow_zero=False)
+            raise ConfigError(f"{role} URL {url!r}: a {scheme} URL has no path {parts.path!r}")
+        default_port = 22223 if scheme == "qtm" else 1510
+        host, port = _host_port(role, url, default_port, allow_zero=False)
         return SourceUrl(url, scheme, host, port, options=options)
     if scheme not in ("osc", *MQTT_SCHEMES):
         raise ConfigError(

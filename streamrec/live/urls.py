@@ -11,6 +11,9 @@ Sources (frames in)::
     file:PATH[?rate=R][&loop=1][&session=NAME][&units=m|cm|mm]
     lsl://NAME[?type=MoCap][&session=NAME][&units=m|cm|mm][&timeout=10]  (pip install pylsl)
     qtm://HOST[:22223][?session=NAME][&connect_timeout=10][&queue=4096]  (pip install qtm-rt)
+    natnet://HOST[:1510][?multicast=239.255.42.99|off][&data_port=1511][&local=IP]
+        [&session=MARKERSET][&units=m|cm|mm][&connect_timeout=10][&queue=4096]
+        OptiTrack Motive (pip install natnet); each marker set is a session
     nats://HOST[:4222][,HOST2:PORT...]/mocap.*.frame[?payload=auto|json|binary][&partition=K/N]
         [&connect_timeout=30][&queue=4096]  (pip install nats-py)
         or, for a fleet that moves a gone worker's sessions, [&group=NAME][&heartbeat=0.25]
@@ -170,6 +173,23 @@ def make_source(
                 max_gap=max_gap,
                 back_gap=back_gap,
                 reconnect=o["reconnect"] == "1",
+            )
+        if spec.scheme == "natnet":
+            from streamrec.live.sources.natnet import NatNetSource
+
+            return NatNetSource(
+                markers,
+                spec.host,
+                spec.port,
+                data_port=int(o["data_port"]),
+                multicast=None if o["multicast"] == "off" else o["multicast"],
+                local=o["local"],
+                session=o.get("session"),
+                units=o["units"],
+                connect_timeout=float(o["connect_timeout"]),
+                queue_size=int(o["queue"]),
+                max_gap=max_gap,
+                back_gap=back_gap,
             )
         if spec.scheme == "lsl":
             from streamrec.live.sources.lsl import LslSource
