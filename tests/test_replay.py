@@ -302,6 +302,32 @@ def test_replay_tool_over_osc_delivers_every_frame_with_the_recordings_times(
         assert [f.frame for f in frames] == list(range(take24.n_frames))
 
 
+@pytest.mark.parametrize("layout", ["kinectv2osc", "osceleton"])
+def test_replay_tool_sends_what_the_kinect_bridges_send(
+    tmp_path: Path, take24: Recording, layout: str
+) -> None:
+    """``tools/replay ... --to osc://...?layout=kinectv2osc|osceleton`` stands in for the
+    sensor: the source of that layout reads back every frame's markers (timed at arrival,
+    as the bridges send no time; OSCeleton's normalisation costs a little precision)."""
+    path = tmp_path / "take.npz"
+    write_recording(path, take24)
+
+    async def main() -> tuple[list[Frame], int, str, OscSource]:
+        async with OscSource(take24.markers, port=0, layout=layout) as source:
+            url = f"osc://127.0.0.1:{source.port}?layout={layout}"
+            got = await replay_into(source, take24.n_frames, str(path), "--to", url)
+        return (*got, source)
+
+    frames, code, err, source = run(main)
+    assert code == 0, err
+    assert source.stats.accepted == take24.n_frames and source.stats.lost == 0
+    got = np.stack([f.positions for f in frames])
+    sent = take24.positions.astype(np.float32).astype(np.float64)
+    assert np.array_equal(np.isnan(got), np.isnan(sent))
+    np.testing.assert_allclose(got, sent, rtol=0, atol=0 if layout == "kinectv2osc" else 1e-6)
+    assert {f.session for f in frames} == {"body1" if layout == "kinectv2osc" else "user1"}
+
+
 def test_replay_tool_session_rate_and_loop(tmp_path: Path) -> None:
     rec = random_motion(5, n_frames=30, n_parts=2)  # 0.25 s at 120 Hz
     path = tmp_path / "short.npz"

@@ -9,9 +9,11 @@ The logic of the replay tool, importable from the installed package (the reposit
 (:func:`~streamrec.live.url_parsing.parse_source`), so whatever ``run`` can read from,
 replay can send to:
 
-* ``osc://HOST:PORT?layout=flat|markers|qtm`` (``&address=/streamrec/frame`` for
-  ``flat`` and ``markers``): one OSC datagram per frame, see :mod:`streamrec.live.codecs.osc`;
-  ``qtm`` sends what Qualisys Track Manager sends (millimetres, microsecond timestamps).
+* ``osc://HOST:PORT?layout=flat|markers|qtm|kinectv2osc|osceleton`` (``&address=...``
+  for ``flat`` and ``markers``): one OSC datagram per frame, see
+  :mod:`streamrec.live.codecs.osc`; ``qtm`` sends what Qualisys Track Manager sends
+  (millimetres, microsecond timestamps), ``kinectv2osc`` and ``osceleton`` what those
+  Kinect bridges send (a message per joint; a normalised bundle per user).
 * ``mqtt[s]://[USER@]HOST[:PORT]/TOPIC?payload=json|binary&qos=0|1|2`` (logins and TLS as
   :mod:`streamrec.live.mqtt_security` says): one message per frame on ``TOPIC`` (default
   ``mocap/+/frame``, the session in place of ``+``), payloads of
@@ -46,6 +48,8 @@ from streamrec.live.codecs.frames import encode_binary_frame, encode_json_frame
 from streamrec.live.codecs.osc import (
     DEFAULT_SESSION,
     FlatCodec,
+    KinectV2OscCodec,
+    OsceletonCodec,
     check_session,
     make_codec,
 )
@@ -68,7 +72,7 @@ class UsageError(Exception):
 #: The URLs ``--to`` takes: those ``streamrec run --source`` reads, and what of their query
 #: means something to a sender (the rest is the receiver's business and refused).
 TARGET_FORMS = (
-    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt[s]://[USER@]HOST[:PORT]/mocap/+/frame"
+    "osc://HOST:PORT?layout=flat|markers|qtm|kinectv2osc|osceleton, mqtt[s]://[USER@]HOST[:PORT]/mocap/+/frame"
     "?payload=json|binary&qos=0|1|2 or nats://HOST[:PORT][,HOST2...]/mocap.*.frame"
     "?payload=json|binary"
 )
@@ -166,7 +170,13 @@ class OscPublisher:
 
     async def send(self, frame: Frame) -> None:
         codec = self.codec
-        if isinstance(codec, FlatCodec):
+        if isinstance(codec, KinectV2OscCodec):  # a message per joint, as the bridge does
+            for data in codec.encode(frame.positions, session=self.session):
+                await self.sender.send(data)
+            return
+        if isinstance(codec, OsceletonCodec):
+            data = codec.encode(frame.positions, session=self.session)
+        elif isinstance(codec, FlatCodec):
             data = codec.encode(frame.time, frame.positions, session=self.session)
         else:
             data = codec.encode(

@@ -64,7 +64,8 @@ MQTT_SCHEMES = ("mqtt", "mqtts")
 _MQTT_PORTS = {"mqtt": 1883, "mqtts": 8883}
 
 _SOURCE_FORMS = (
-    "osc://HOST:PORT?layout=flat|markers|qtm, mqtt://HOST:PORT/mocap/+/frame, lsl://NAME, "
+    "osc://HOST:PORT?layout=flat|markers|qtm|kinectv2osc|osceleton, "
+    "mqtt://HOST:PORT/mocap/+/frame, lsl://NAME, "
     "qtm://HOST, natnet://HOST, nats://HOST/mocap.*.frame or file:PATH?rate=1"
 )
 _SINK_FORMS = (

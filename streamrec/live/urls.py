@@ -2,7 +2,7 @@
 
 Sources (frames in)::
 
-    osc://HOST:PORT?layout=flat|markers|qtm[&address=/streamrec/frame][&queue=N]
+    osc://HOST:PORT?layout=flat|markers|qtm|wekinator|kinectv2osc|osceleton[&address=/streamrec/frame][&queue=N]
         [&qtm=QTMHOST[:22225]]: with layout=qtm, ask QTM to stream here (its handshake)
     mqtt://[USER@]HOST[:PORT][/TOPIC_FILTER][?payload=auto|json|binary][&qos=0|1|2][&queue=N]
     mqtts://[USER@]HOST[:8883][/TOPIC_FILTER][?ca=FILE][&cert=FILE&key=FILE][&...as mqtt]

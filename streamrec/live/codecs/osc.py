@@ -22,6 +22,9 @@ frame, such as QTM's ``/qtm/event``):
 ``wekinator`` (:class:`~streamrec.live.codecs.osc_wekinator.WekinatorCodec`)
     Wekinator's inputs, ``/wek/inputs`` with x, y, z of every marker as floats (no time:
     the arrival's; no session), so a program that feeds Wekinator feeds streamrec.
+``kinectv2osc``, ``osceleton`` (:mod:`~streamrec.live.codecs.osc_kinect`)
+    What the Kinect OSC bridges send: KinectV2-OSC's ``/bodies/ID/joints/JOINT`` messages
+    (assembled into frames) and OSCeleton's ``/joint s i fff`` bundles.
 
 Every layout takes an optional session prefix: ``/SESSION/streamrec/frame`` gives session
 ``SESSION``; without one the session is ``"default"``. Bundles are parsed with python-osc
@@ -41,6 +44,7 @@ from collections.abc import Sequence
 
 from streamrec.errors import ConfigError
 from streamrec.live.codecs.osc_flat import FlatCodec
+from streamrec.live.codecs.osc_kinect import KinectV2OscCodec, OsceletonCodec
 from streamrec.live.codecs.osc_markers import MarkersCodec
 from streamrec.live.codecs.osc_qtm import QTM_TAKE_EVENTS, QtmCodec, qtm_take_end
 from streamrec.live.codecs.osc_wekinator import WekinatorCodec
@@ -63,9 +67,11 @@ __all__ = [
     "Codec",
     "DecodedFrame",
     "FlatCodec",
+    "KinectV2OscCodec",
     "MarkersCodec",
     "NotAFrame",
     "OscDecodeError",
+    "OsceletonCodec",
     "QtmCodec",
     "check_address",
     "check_session",
@@ -76,9 +82,9 @@ __all__ = [
     "qtm_take_end",
 ]
 
-LAYOUTS = ("flat", "markers", "qtm", "wekinator")
+LAYOUTS = ("flat", "markers", "qtm", "wekinator", "kinectv2osc", "osceleton")
 
-Codec = FlatCodec | MarkersCodec | QtmCodec | WekinatorCodec
+Codec = FlatCodec | MarkersCodec | QtmCodec | WekinatorCodec | KinectV2OscCodec | OsceletonCodec
 
 
 def make_codec(
@@ -95,6 +101,10 @@ def make_codec(
         return MarkersCodec(markers, address, marker_address)
     if layout == "qtm":
         return QtmCodec(markers)
+    if layout == "kinectv2osc":
+        return KinectV2OscCodec(markers)
+    if layout == "osceleton":
+        return OsceletonCodec(markers)
     if layout == "wekinator":
         names = check_markers(markers)
         wek = "/wek/inputs" if address == "/streamrec/frame" else address

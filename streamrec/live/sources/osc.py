@@ -30,12 +30,14 @@ from streamrec.limits import (
 from streamrec.live.codecs.osc import (
     LAYOUTS,
     Codec,
+    DecodedFrame,
     FlatCodec,
     NotAFrame,
     OscDecodeError,
     encode_message,
     make_codec,
 )
+from streamrec.live.codecs.osc_kinect import KinectV2OscCodec
 from streamrec.live.codecs.osc_wekinator import WekinatorCodec
 from streamrec.live.sources.base import QueueSource
 
@@ -171,7 +173,9 @@ class OscSource(QueueSource):
                             ("max_bundle_elements", max_bundle_elements)):  # fmt: skip
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if not isinstance(self._codec, FlatCodec | WekinatorCodec):  # (those take no bundles)
+        if not isinstance(
+            self._codec, FlatCodec | WekinatorCodec | KinectV2OscCodec
+        ):  # (no bundles)
             self._codec.bundle_limits = (max_bundle_depth, max_bundle_elements)
         self._requested_port = port
         self._bound_port: int | None = None
@@ -268,7 +272,11 @@ class OscSource(QueueSource):
             before = self._stats.received
             self._drain(DRAIN_DATAGRAMS)
             if self._stats.received - before < DRAIN_DATAGRAMS:
-                return
+                break
+        if isinstance(self._codec, KinectV2OscCodec):  # frames begun: the joints that came
+            for decoded in self._codec.pending():
+                self._stats.parts -= 1  # (its last part is the frame's packet)
+                self._accept(decoded, time.perf_counter())
 
     async def _shutdown(self) -> None:
         task, self._qtm_task = self._qtm_task, None
@@ -331,6 +339,12 @@ class OscSource(QueueSource):
         except Exception as exc:  # a parser bug must not kill the callback
             self._malformed(f"{type(exc).__name__}: {exc}", addr, len(data))
             return
+        if decoded is None:  # a piece of a frame sent in several messages, held
+            self._stats.parts += 1
+            return
+        self._accept(decoded, received)
+
+    def _accept(self, decoded: DecodedFrame, received: float) -> None:
         if decoded.unknown:
             self._unknown_markers(decoded.unknown, decoded.session)
         self._last_frame = time.monotonic()

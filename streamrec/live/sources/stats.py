@@ -32,9 +32,12 @@ class SourceStats:
     events; the packets are counted as ``ignored`` too): each is queued as a
     :meth:`~streamrec.events.Frame.take_end` marker.
 
-    For a packet-per-frame source, ``received == accepted + malformed + oversize +
-    dropped + duplicate + out_of_order + outlier + ignored + foreign + standby - replayed``
-    (+1 while a jumped frame waits for the next).
+    ``parts``: packets that are a piece of a frame sent in several (a Kinect bridge's joint
+    messages), held until the frame is whole; the packet that completes it is the frame's.
+
+    ``received == accepted + malformed + oversize + dropped + duplicate + out_of_order +
+    outlier + ignored + foreign + standby + parts - replayed`` (+1 while a jumped frame
+    waits for the next).
     """
 
     received: int = 0
@@ -53,6 +56,7 @@ class SourceStats:
     replayed: int = 0
     taken_over: int = 0
     released: int = 0
+    parts: int = 0
 
     @property
     def lost(self) -> int:
