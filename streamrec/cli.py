@@ -287,6 +287,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep the view up S seconds after the stream ends (default 0)",
     )
     p.add_argument(
+        "--teach",
+        metavar="DIR",
+        help="teach it live: record labelled examples from the stream into DIR (OSC "
+        "commands on --control, or the --view page's buttons), train on DIR's takes and "
+        "swap the new model in without losing a frame (one process; see docs/LIVE.md)",
+    )
+    p.add_argument(
+        "--control",
+        metavar="HOST:PORT",
+        default="127.0.0.1:9100",
+        help="with --teach: the UDP port of its OSC commands, /streamrec/teach/record "
+        "LABEL, /stop, /cancel, /train (default 127.0.0.1:9100)",
+    )
+    p.add_argument(
         "--max-sessions",
         type=int,
         default=MAX_SESSIONS,

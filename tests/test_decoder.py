@@ -215,3 +215,13 @@ def test_a_run_of_repetitions_is_one_event_that_counts_them() -> None:
     assert abs(run.start - 0.1 * truth[1][1]) <= 0.1 + 1e-9
     assert abs(run.end - 0.1 * truth[3][2]) <= 0.1 + 1e-9
     assert run.to_json()["repetitions"] == 3 and "repetitions" not in got[0].to_json()
+
+
+def test_span_offsets_never_turn_a_short_segment_inside_out() -> None:
+    """The fit of a few short takes can find a start offset larger than the span is long
+    and a negative end one: the ends then meet in the middle (a Detection cannot end
+    before it starts, and training stopped there)."""
+    from streamrec.spotting.body.decoder import shifted_span
+
+    assert shifted_span(1.0, 2.0, (0.1, -0.2)) == (1.1, 1.8)
+    assert shifted_span(1.0, 1.2, (0.3, -0.3)) == pytest.approx((1.1, 1.1))

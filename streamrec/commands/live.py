@@ -44,10 +44,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     sink_urls = [parse_sink(url) for url in args.sink or ["jsonl:-"]]
     view_at = parse_view_address(args.view) if args.view else None
     keeps_frames = view_at is not None or any(u.scheme == "record" for u in sink_urls)
+    teach = getattr(args, "teach", None)
+    keeps_frames = keeps_frames or teach is not None
     if args.workers == "auto":
         cores = os.cpu_count() or 1
         many = source_url.scheme in ("osc", "mqtt", "mqtts", "nats")
         args.workers = cores if many and not keeps_frames else 1
+    if teach is not None and args.workers > 1:
+        raise ConfigError("--teach records and swaps models in one process: use --workers 1")
     if view_at is not None and args.workers > 1:
         raise ConfigError("--view shows the frames of one process: use --workers 1")
     if not args.workers >= 1:
@@ -89,11 +93,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             make_sink(url, label_ids=model.label_ids, markers=model.markers, fps=model.fps)
             for url in sink_urls
         ]
+        teacher = None
+        if teach is not None:
+            from streamrec.live.teaching import Teacher
+            from streamrec.training.examples import train_examples
+
+            teacher = Teacher(teach, model.markers, model.fps, model.method, train_examples,
+                              control=parse_view_address(args.control, "--control"))  # fmt: skip
         server = None
         if view_at is not None:
             from streamrec.live.view import start_view
 
-            server = await start_view(model, *view_at)
+            server = await start_view(model, *view_at, teacher=teacher)
             sinks.append(server.hub)
         pipeline_options: dict[str, Any] = dict(
             idle_flush=args.idle_flush or None,
@@ -130,6 +141,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                     sinks,
                     status=show if tty else None,
                     stop=stop,
+                    teacher=teacher,
                     **pipeline_options,
                 )
         finally:

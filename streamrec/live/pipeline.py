@@ -57,6 +57,7 @@ from streamrec.live.stats import (
     SessionStats,
     SinkReport,
 )
+from streamrec.live.teaching import Teacher
 from streamrec.model import Model
 
 __all__ = [
@@ -106,6 +107,7 @@ class Pipeline(Recognition, Reporting):
         on_stats: Callable[[PipelineStats], object] | None = None,
         delivery: Delivery | None = None,
         resume: Mapping[str, SessionStats] | None = None,
+        teacher: Teacher | None = None,
     ) -> None:
         if not (isinstance(status_interval, int | float) and status_interval > 0):
             raise ConfigError(f"status_interval must be a positive number, got {status_interval!r}")
@@ -154,8 +156,35 @@ class Pipeline(Recognition, Reporting):
         self._udp_port: int | None = None
         self._udp_base: int | None = None
         self._udp_last: int | None = None
+        self.teacher = teacher
+        if teacher is not None:  # (it sees every frame a recognizer takes, as a recorder)
+            self._delivery.recorders.append(teacher.write_frames)
+            teacher.swap = self.replace_model
+
+    async def replace_model(self, model: Model) -> None:
+        """Recognize with ``model`` from the next frame on: each session's recognizer
+        decides what it has pending first (those events go out); no frame is skipped."""
+        if tuple(model.markers) != tuple(self.model.markers):
+            raise ConfigError("a new model must have the running model's markers")
+        async with self._lock:
+            self.model = model
+            self.back_gap = float(
+                self.recognizer_options.get("back_gap") or back_gap_for(model.fps)
+            )
+            for name in list(self._live):
+                await self._flush_session(name)
+        log.info("recognizing with a new model: %s", model.references_text())
 
     async def run(self) -> PipelineStats:
+        if self.teacher is not None:
+            await self.teacher.open()
+        try:
+            return await self._serve()
+        finally:
+            if self.teacher is not None:
+                await self.teacher.close()
+
+    async def _serve(self) -> PipelineStats:
         await self._delivery.open()
         self._t0 = time.perf_counter()
         port = getattr(self.source, "port", None) if isinstance(self.source, OscSource) else None
@@ -282,6 +311,7 @@ async def run_pipeline(
     recognizer_options: dict[str, Any] | None = None,
     max_lag: float | None = None,
     on_stats: Callable[[PipelineStats], object] | None = None,
+    teacher: Teacher | None = None,
 ) -> PipelineStats:
     """Recognize the motions of ``model`` in ``source``'s frames and send every event to
     every sink, until the source ends or ``stop`` is set; see the module docstring.
@@ -305,7 +335,9 @@ async def run_pipeline(
     logged), so when the process cannot keep up, latency stays bounded and the newest
     frames are recognized; without it the bounded source queue and the socket do the
     dropping (counted too). A source failure (:class:`~streamrec.errors.SourceError`) is
-    raised after the recognizers were flushed and the sinks closed.
+    raised after the recognizers were flushed and the sinks closed. ``teacher``
+    (a :class:`~streamrec.live.teaching.Teacher`) records examples from the frames and
+    swaps the models it trains in (:meth:`Pipeline.replace_model`).
     """
     pipeline = Pipeline(
         model,
@@ -321,5 +353,6 @@ async def run_pipeline(
         recognizer_options=recognizer_options,
         max_lag=max_lag,
         on_stats=on_stats,
+        teacher=teacher,
     )
     return await pipeline.run()

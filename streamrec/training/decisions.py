@@ -48,7 +48,7 @@ from streamrec.events import Cancel, Candidate, Detection
 from streamrec.model_options import PoseMethodOptions
 from streamrec.recording import Label
 from streamrec.spotting.body.cdp import PoseCdp
-from streamrec.spotting.body.decoder import SegmentDecoder
+from streamrec.spotting.body.decoder import SegmentDecoder, shifted_span
 from streamrec.spotting.body.method import pose_spotter
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 
@@ -302,8 +302,11 @@ def _span_offsets(runs: Sequence[tuple[list[Detection], Sequence[Label]]]) -> tu
 
 
 def _shifted(dets: Sequence[Detection], offsets: tuple[float, float]) -> list[Detection]:
-    return [dataclasses.replace(d, start=d.start + offsets[0], end=d.end + offsets[1])
-            for d in dets]  # fmt: skip
+    out = []
+    for d in dets:
+        start, end = shifted_span(d.start, d.end, offsets)
+        out.append(dataclasses.replace(d, start=start, end=end))
+    return out
 
 
 def spotted_takes(steps: Sequence[int], max_steps: int) -> list[int]:

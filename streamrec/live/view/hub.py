@@ -92,6 +92,7 @@ class ViewHub:
         #: the stream ended: a page opened later is told so (not "live" at the last rate)
         self.ended = False
         self._truth: dict[str, str] = {}  # session -> its "truth" message
+        self._teach: str | None = None  # the teaching panel's last message (run --teach)
         self._hello = json.dumps({
             "type": "hello", "points": list(self.points), "up": up,
             "bones": [b for b in BONES if b[0] in self.points and b[1] in self.points],
@@ -152,6 +153,12 @@ class ViewHub:
         self._truth[session] = msg
         self._broadcast(msg)
 
+    def teaching(self, text: str, examples: int) -> None:
+        """``run --teach``: the page shows its panel (label, record / stop / train) with
+        the teacher's last answer and the number of examples."""
+        self._teach = json.dumps({"type": "teach", "text": text, "examples": examples})
+        self._broadcast(self._teach)
+
     async def aclose(self) -> None:
         """The stream ended: every page, open now or later, shows it ended, at 0 frames/s."""
         if self.ended:
@@ -199,6 +206,8 @@ class ViewHub:
             out.extend(json.dumps(obj) for obj in s.symbols.values())
             out.extend(json.dumps(obj) for obj in s.events)
         out.extend(self._truth.values())
+        if self._teach is not None:
+            out.append(self._teach)
         if self.ended:
             out.append(END)
         return out

@@ -5,8 +5,10 @@ and ``/view.css`` its script and style (shipped in the package, nothing fetched 
 time, no build step), ``/ws`` a WebSocket that sends the hub's snapshot, then everything
 new; each text frame is a JSON array of the messages queued since the last one. The page
 is read-only: it may say which session it shows (``{"watch": SESSION}``, whose poses then
-come to it), and anything else it sends is ignored. Loopback by default; another address
-is served only when given, with a warning in the log.
+come to it), and anything else it sends is ignored; with ``run --teach`` it may also send
+the teacher's commands (``{"teach": "record", "label": LABEL, "session": SESSION}``,
+``stop``, ``cancel``, ``train``: :mod:`streamrec.live.teaching`). Loopback by default;
+another address is served only when given, with a warning in the log.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import contextlib
 import ipaddress
 import json
 import logging
+from collections.abc import Callable
 from importlib import resources
 from typing import Any
 
@@ -31,25 +34,44 @@ _FILES = {"/": ("index.html", "text/html"), "/view.js": ("view.js", "text/javasc
           "/view.css": ("view.css", "text/css")}  # fmt: skip
 
 
-def parse_view_address(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` (``PORT`` alone: loopback) as ``(host, port)``; ConfigError else."""
+def parse_view_address(text: str, option: str = "--view") -> tuple[str, int]:
+    """``HOST:PORT`` (``PORT`` alone: loopback) as ``(host, port)``; ConfigError naming
+    ``option`` else."""
     host, sep, port = text.rpartition(":")
     if not sep:
         host, port = "127.0.0.1", text
     host = host.strip("[]") or "127.0.0.1"
     if not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise ConfigError(f"--view {text!r}: HOST:PORT with a port 0-65535, e.g. 127.0.0.1:8080")
+        raise ConfigError(f"{option} {text!r}: HOST:PORT with a port 0-65535, e.g. 127.0.0.1:8080")
     return host, int(port)
 
 
-def _watched(text: str) -> str | None:
-    """The session of a page's ``{"watch": SESSION}``; None for anything else."""
+def _message(text: str) -> dict[str, Any]:
     try:
         obj = json.loads(text)
     except ValueError:
-        return None
-    name = obj.get("watch") if isinstance(obj, dict) else None
+        return {}
+    return obj if isinstance(obj, dict) else {}
+
+
+def _watched(obj: dict[str, Any]) -> str | None:
+    """The session of a page's ``{"watch": SESSION}``; None for anything else."""
+    name = obj.get("watch")
     return name if isinstance(name, str) and session_problem(name) is None else None
+
+
+def _teach_command(obj: dict[str, Any]) -> tuple[str, list[object]] | None:
+    """A page's ``{"teach": VERB, "label": ..., "session": ...}`` as the teacher's verb
+    and arguments; None for anything else."""
+    verb = obj.get("teach")
+    if not isinstance(verb, str):
+        return None
+    args: list[object] = []
+    if verb == "record":
+        args.append(str(obj.get("label", "")))
+    if verb != "train" and isinstance(obj.get("session"), str) and obj["session"]:
+        args.append(obj["session"])
+    return verb, args
 
 
 def _waiting(page: Page, first: str, most: int = 512) -> list[str]:
@@ -76,8 +98,16 @@ def _loopback(host: str) -> bool:
 class ViewServer:
     """Serves ``hub`` on ``host:port`` (port 0: a free one, :attr:`port` once started)."""
 
-    def __init__(self, hub: ViewHub, host: str = "127.0.0.1", port: int = 8080) -> None:
+    def __init__(
+        self,
+        hub: ViewHub,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        *,
+        teach: Callable[[str, list[object]], object] | None = None,
+    ) -> None:
         self.hub = hub
+        self.teach = teach  # the teacher's commands, where the run teaches
         self.host = host
         self.port = port
         self._runner: Any = None
@@ -113,8 +143,9 @@ class ViewServer:
         if not _loopback(self.host):
             log.warning(
                 "live view on %s: reachable beyond this machine, by anyone who can reach "
-                "that address (read-only); bind 127.0.0.1 unless you mean it",
+                "that address (%s); bind 127.0.0.1 unless you mean it",
                 self.url,
+                "who can record examples and train" if self.teach else "read-only",
             )
 
     async def close(self) -> None:
@@ -143,12 +174,17 @@ class ViewServer:
         if task is not None:
             self._tasks.add(task)
 
-        async def drain_input() -> None:  # read-only: only which session it shows counts
+        async def drain_input() -> None:  # which session it shows; teaching where on
             async for msg in ws:
                 if msg.type in (WSMsgType.CLOSE, WSMsgType.ERROR):
                     break
-                if msg.type == WSMsgType.TEXT and (session := _watched(msg.data)) is not None:
+                if msg.type != WSMsgType.TEXT:
+                    continue
+                obj = _message(msg.data)
+                if (session := _watched(obj)) is not None:
                     self.hub.watch(page, session)
+                elif self.teach is not None and (command := _teach_command(obj)) is not None:
+                    self.teach(*command)
 
         reader = asyncio.create_task(drain_input())
         try:

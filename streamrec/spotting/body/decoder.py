@@ -35,7 +35,7 @@ from streamrec.kernels.onepass import decode_step
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference
 
-__all__ = ["SegmentDecoder"]
+__all__ = ["SegmentDecoder", "shifted_span"]
 
 _SCRATCH: dict[int, np.ndarray] = {}
 
@@ -48,6 +48,16 @@ def _scratch(n: int) -> np.ndarray:
     if buf is None:
         buf = _SCRATCH[n] = np.zeros(n)
     return buf
+
+
+def shifted_span(start: float, end: float, offsets: tuple[float, float]) -> tuple[float, float]:
+    """A segment's span with the fitted span offsets added; where they would turn it
+    inside out (a short segment, a large start offset and a negative end one: the fit of
+    a few short takes finds such), both ends meet in the middle."""
+    a, b = start + offsets[0], end + offsets[1]
+    if b < a:
+        a = b = 0.5 * (a + b)
+    return a, b
 
 
 #: One segment of a path: (reference, first step, last step).
@@ -363,11 +373,15 @@ class SegmentDecoder:
         return first is not None and self._labels[first[0]] == held.label and first[1] <= near
 
     def _emit(self, piece: _Piece, decided_at: float) -> list[Detection | Cancel]:
+        start, end = shifted_span(
+            self._time(piece.start), self._time(piece.end),
+            (self.start_offset_s, self.end_offset_s),
+        )  # fmt: skip
         det = Detection(
             piece.label,
             "body",
-            self._time(piece.start) + self.start_offset_s,
-            self._time(piece.end) + self.end_offset_s,
+            start,
+            end,
             piece.cost / (piece.end - piece.start + 1),
             decided_at,
             repetitions=piece.count,

@@ -1,5 +1,6 @@
-// streamrec's live view: one WebSocket (/ws), read-only. The server sends a snapshot
-// (hello, health, every session's last pose, symbols and recent events), then what is new.
+// streamrec's live view: one WebSocket (/ws). The server sends a snapshot (hello, health,
+// every session's last pose, symbols and recent events), then what is new. The page sends
+// which session it shows, and, where the run teaches (run --teach), the teacher's commands.
 "use strict";
 
 const view = {
@@ -38,6 +39,11 @@ function take(msg) {
       if (msg.ended) view.ended = true;
       break;
     case "end": view.ended = true; break;
+    case "teach": { // run --teach: the panel, and the teacher's last answer
+      document.getElementById("teach").hidden = false;
+      document.getElementById("teach-text").textContent = `${msg.text} (${msg.examples} examples)`;
+      break;
+    }
     case "pose": {
       const s = session(msg.session);
       s.pose = msg.p; s.t = msg.t; s.newest = Math.max(s.newest, msg.t);
@@ -88,6 +94,16 @@ function connect() {
     link.className = view.ended ? "ended" : "down";
     setTimeout(connect, delay); delay = Math.min(delay * 2, 5000);
   };
+}
+
+function teach(verb) { // a command for the session shown (record: with the label typed)
+  if (!socket || socket.readyState !== WebSocket.OPEN) return;
+  const msg = { teach: verb, session: view.current || "" };
+  if (verb === "record") msg.label = document.getElementById("teach-label").value.trim();
+  socket.send(JSON.stringify(msg));
+}
+for (const verb of ["record", "stop", "cancel", "train"]) {
+  document.getElementById(`teach-${verb}`).onclick = () => teach(verb);
 }
 
 function renderTabs() {
