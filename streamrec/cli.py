@@ -297,8 +297,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--control",
         metavar="HOST:PORT",
         default="127.0.0.1:9100",
-        help="with --teach: the UDP port of its OSC commands, /streamrec/teach/record "
-        "LABEL, /stop, /cancel, /train (default 127.0.0.1:9100)",
+        help="with --teach: where its commands come: [osc://]HOST:PORT, OSC "
+        "/streamrec/teach/record LABEL, /stop, /cancel, /train (default 127.0.0.1:9100); "
+        "or mqtt[s]://[USER@]HOST[:PORT][?prefix=streamrec], messages on "
+        "PREFIX/teach/record (payload LABEL), /stop, /cancel, /train",
     )
     p.add_argument(
         "--max-sessions",

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
 from pythonosc.osc_message import OscMessage
 from pythonosc.osc_message_builder import OscMessageBuilder
 from test_pipeline import EXERCISES, ListSink, make_data
@@ -18,7 +19,7 @@ from test_pipeline import EXERCISES, ListSink, make_data
 from streamrec.errors import ConfigError
 from streamrec.events import Detection, Frame
 from streamrec.formats import read_labels, read_recording, sidecar_path
-from streamrec.live.teaching import POST_S, PRE_S, Teacher
+from streamrec.live.teaching import POST_S, PRE_S, MqttControl, Teacher, mqtt_args
 from streamrec.synth import synthesize_session
 from streamrec.training.examples import train_examples
 
@@ -285,3 +286,76 @@ def test_taught_from_the_live_page_in_a_real_browser(
         "default-squat-001.npz",
         "model.npz",
     ]
+
+
+def test_mqtt_payloads_are_words_or_a_json_object() -> None:
+    assert mqtt_args(b"wave p1") == ["wave", "p1"] and mqtt_args(b"") == []
+    assert mqtt_args(b'{"label": "wave", "session": "p1"}') == ["wave", "p1"]
+    with pytest.raises(ConfigError, match="not JSON"):
+        mqtt_args(b"{nope")
+
+
+def test_taught_over_mqtt_with_answers_on_the_status_topic(
+    mosquitto: MosquittoBroker,
+    tmp_path: Path,  # noqa: F811
+) -> None:
+    """``--control mqtt://HOST``: commands on ``streamrec/teach/VERB`` through a real
+    Mosquitto, each answer published on ``streamrec/teach/status``."""
+    import aiomqtt
+
+    from streamrec.live.mqtt_security import MqttSecurity
+
+    async def main() -> list[str]:
+        teacher = Teacher(tmp_path, MARKERS, 100.0, "pose", no_training, control=None)
+        MqttControl(teacher, mosquitto.host, mosquitto.port, MqttSecurity(), "streamrec/teach")
+        await teacher.open()
+        answers: list[str] = []
+        async with aiomqtt.Client(mosquitto.host, mosquitto.port) as client:
+            await client.subscribe("streamrec/teach/status", qos=1)
+
+            async def said(text: str) -> None:
+                async with asyncio.timeout(10):
+                    async for message in client.messages:
+                        answers.append(bytes(message.payload).decode())  # type: ignore[arg-type]
+                        if text in answers[-1]:
+                            return
+
+            await asyncio.wait_for(teacher.controls[0].connected.wait(), 10)
+            teacher.write_frames("p1", frames(0.0, 2.0, session="p1"))
+            await client.publish("streamrec/teach/record", b'{"label": "wave", "session": "p1"}')
+            await said("recording wave")
+            teacher.write_frames("p1", frames(2.0, 3.0, session="p1"))
+            await client.publish("streamrec/teach/stop", b"")
+            await said("wave from")
+            await client.publish("streamrec/teach/jump", b"")
+            await said("unknown command 'jump'")
+            teacher.write_frames("p1", frames(3.0, 4.5, session="p1"))
+            await said("wrote p1-wave-001.npz")
+        await teacher.close()
+        return answers
+
+    answers = asyncio.run(asyncio.wait_for(main(), 60))
+    assert (tmp_path / "p1-wave-001.npz").exists(), answers
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--teach", "nope"], "--teach nope: no such folder"),
+        (["--teach", ".", "--workers", "2"], "in one process: use --workers 1"),
+        (["--teach", ".", "--control", "bad"], "--control 'bad': HOST:PORT"),
+    ],
+)
+def test_run_says_what_is_wrong_with_its_teaching_options(
+    tmp_path_factory: pytest.TempPathFactory, tmp_path: Path, args: list[str], says: str
+) -> None:
+    import subprocess
+    import sys
+
+    data = make_data(tmp_path_factory)
+    done = subprocess.run(
+        [sys.executable, "-m", "streamrec", "run", str(data.model_path), "--source",
+         "osc://127.0.0.1:0", *args],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2 and says in done.stderr, done.stderr

@@ -98,8 +98,19 @@ def cmd_run(args: argparse.Namespace) -> int:
             from streamrec.live.teaching import Teacher
             from streamrec.training.examples import train_examples
 
-            teacher = Teacher(teach, model.markers, model.fps, model.method, train_examples,
-                              control=parse_view_address(args.control, "--control"))  # fmt: skip
+            mqtt = args.control.startswith(("mqtt://", "mqtts://"))
+            teacher = Teacher(
+                teach, model.markers, model.fps, model.method, train_examples,
+                control=None if mqtt else parse_view_address(
+                    args.control.removeprefix("osc://"), "--control"
+                ),
+            )  # fmt: skip
+            if mqtt:
+                from streamrec.live.teaching import MqttControl
+
+                spec = parse_sink(args.control)
+                MqttControl(teacher, spec.host, spec.port, spec.security,
+                            f"{spec.options['prefix']}/teach")  # fmt: skip
         server = None
         if view_at is not None:
             from streamrec.live.view import start_view

@@ -48,7 +48,16 @@ from streamrec.live.sessions import session_problem
 from streamrec.model import Model
 from streamrec.recording import Label, Recording
 
-__all__ = ["POST_S", "PRE_S", "TEACH_ADDRESS", "Teacher", "Trainer", "label_problem"]
+__all__ = [
+    "POST_S",
+    "PRE_S",
+    "TEACH_ADDRESS",
+    "TEACH_TOPIC",
+    "MqttControl",
+    "Teacher",
+    "Trainer",
+    "label_problem",
+]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +67,7 @@ POST_S = 1.0
 #: An example longer than this ends by itself (a forgotten ``stop``).
 MAX_EXAMPLE_S = 60.0
 TEACH_ADDRESS = "/streamrec/teach"
+TEACH_TOPIC = "streamrec/teach"
 _LABEL = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
 #: ``trainer(directory, method, out)``: trains on the takes in ``directory`` with
 #: ``method``, writes the model to ``out``, returns a summary (``takes``, ``labels``,
@@ -95,8 +105,8 @@ class Teacher:
     """Records examples of ``markers`` frames into ``directory`` and trains on them
     (module docstring). ``swap(model)`` puts a new model into the running pipeline
     (:meth:`~streamrec.live.pipeline.Pipeline.replace_model`, bound by the pipeline);
-    ``announce(text)`` shows each answer elsewhere (the live page); ``trainer`` trains
-    (:data:`Trainer`)."""
+    each of ``listeners`` hears every answer (the live page, :class:`MqttControl`);
+    ``trainer`` trains (:data:`Trainer`). ``control``: the OSC control port (None: none)."""
 
     def __init__(
         self,
@@ -117,7 +127,10 @@ class Teacher:
         self.trainer = trainer
         self.control = control
         self.swap: Callable[[Model], Awaitable[None]] | None = None
-        self.announce: Callable[[str], object] | None = None
+        #: who else hears each answer: the live page, the MQTT control's status topic
+        self.listeners: list[Callable[[str], object]] = []
+        #: more ways in, opened and closed with the teacher (:class:`MqttControl`)
+        self.controls: list[MqttControl] = []
         self.examples = sum(1 for _ in self.directory.glob("*.labels.csv"))
         self.trainings = 0
         self._performers: dict[str, _Performer] = {}
@@ -131,6 +144,8 @@ class Teacher:
     # -- the control port -------------------------------------------------------------
 
     async def open(self) -> None:
+        for extra in self.controls:
+            await extra.open()
         if self.control is None:
             return
         loop = asyncio.get_running_loop()
@@ -155,6 +170,8 @@ class Teacher:
         if self._transport is not None:
             self._transport.close()
             self._transport = None
+        for extra in self.controls:
+            await extra.close()
         for name, p in self._performers.items():
             if p.example is not None:
                 if p.example.end is None:
@@ -184,7 +201,7 @@ class Teacher:
                 ex.positions.append(f.positions)
                 if ex.end is None and f.time - ex.start > MAX_EXAMPLE_S:
                     ex.end = f.time
-                    self._say(f"{session}: the example of {ex.label} ran {MAX_EXAMPLE_S:g} s "
+                    self.say(f"{session}: the example of {ex.label} ran {MAX_EXAMPLE_S:g} s "
                               "without a stop: ended there")  # fmt: skip
                 if ex.end is not None and f.time >= ex.end + POST_S:
                     self._write(session, ex)
@@ -204,7 +221,7 @@ class Teacher:
             text = self._command(verb, list(args))
         except (ConfigError, ValueError) as exc:
             text = f"refused: {exc}"
-        self._say(text, reply_to)
+        self.say(text, reply_to)
         return text
 
     def _command(self, verb: str, args: list[object]) -> str:
@@ -266,7 +283,7 @@ class Teacher:
         write_recording(path, rec)
         write_labels(sidecar_path(path), [Label(ex.label, ex.start, ex.end)])
         self.examples += 1
-        self._say(f"wrote {path.name}: {ex.label} from {ex.start:.2f} to {ex.end:.2f} s")
+        self.say(f"wrote {path.name}: {ex.label} from {ex.start:.2f} to {ex.end:.2f} s")
 
     def _train(self) -> str:
         if self._training is not None and not self._training.done():
@@ -288,26 +305,26 @@ class Teacher:
             if tuple(model.markers) != self.markers:
                 raise ConfigError("the examples' markers are not the running model's")
         except (StreamrecError, OSError, ValueError, RuntimeError) as exc:
-            self._say(f"training failed, the running model stays: {exc}")
+            self.say(f"training failed, the running model stays: {exc}")
             return
         self.trainings += 1
         if self.swap is None:
-            self._say(f"trained ({out}), but the run is ending: not swapped in")
+            self.say(f"trained ({out}), but the run is ending: not swapped in")
             return
         await self.swap(model)
-        self._say(
+        self.say(
             f"now recognizing {len(done['labels'])} motions ({', '.join(done['labels'])}) "
             f"taught by {done['takes']} takes, trained in {done['seconds']:.1f} s; "
             f"model in {out}"
         )
 
-    def _say(self, text: str, reply_to: tuple[str, int] | None = None) -> None:
+    def say(self, text: str, reply_to: tuple[str, int] | None = None) -> None:
         """An answer: logged, shown on the live page, sent to the OSC senders of commands
         (the one of this command, and of the last ``train``, for its outcome; and the
         last one to send a command, for an example written)."""
         log.warning("teaching: %s", text)
-        if self.announce is not None:
-            self.announce(text)
+        for listener in self.listeners:
+            listener(text)
         for to in {reply_to, self._trainer_reply} - {None}:
             if self._transport is not None and to is not None:
                 from pythonosc.osc_message_builder import OscMessageBuilder
@@ -335,3 +352,108 @@ class _Control(asyncio.DatagramProtocol):
         if verb == "train":
             self.teacher._trainer_reply = addr
         self.teacher.command(verb if verb != msg.address else msg.address, msg.params, addr)
+
+
+def mqtt_args(payload: bytes) -> list[object]:
+    """A command's arguments from an MQTT payload: a JSON object (``{"label": "wave",
+    "session": "p1"}``), else words (``wave p1``); empty: none."""
+    import json
+
+    text = payload.decode("utf-8", "replace").strip()
+    if text.startswith("{"):
+        try:
+            obj = json.loads(text)
+        except ValueError as exc:
+            raise ConfigError(f"the payload is not JSON: {exc}") from None
+        if not isinstance(obj, dict):
+            raise ConfigError("the payload is not a JSON object")
+        return [str(obj[k]) for k in ("label", "session") if obj.get(k)]
+    return list(text.split())
+
+
+class MqttControl:
+    """The teacher's commands over MQTT (``--control mqtt://[USER@]HOST[:PORT]/PREFIX``):
+    a message on ``PREFIX/record`` (payload ``LABEL [SESSION]`` or JSON), ``PREFIX/stop``,
+    ``PREFIX/cancel``, ``PREFIX/train``; every answer is published on ``PREFIX/status``.
+    The connection is the shared one of :mod:`streamrec.live.mqtt_connection` (logins,
+    TLS, reconnecting)."""
+
+    def __init__(
+        self,
+        teacher: Teacher,
+        host: str,
+        port: int,
+        security: Any,
+        prefix: str = TEACH_TOPIC,
+        *,
+        connect_timeout: float = 30.0,
+    ) -> None:
+        self.teacher = teacher
+        self.host = host
+        self.port = port
+        self.security = security
+        self.prefix = prefix.strip("/")
+        self.connect_timeout = connect_timeout
+        self.connected = asyncio.Event()
+        self._client: Any = None
+        self._task: asyncio.Task[None] | None = None
+        self._sends: set[asyncio.Task[None]] = set()
+        teacher.listeners.append(self._publish)
+        teacher.controls.append(self)
+
+    async def open(self) -> None:
+        from streamrec.live.mqtt_connection import GaveUp, Reconnect
+
+        reconnect = Reconnect(
+            f"teaching control {self.host}:{self.port}", 0.5, 5.0, self.connect_timeout,
+            self.connected, log, (self.host, self.port, bool(self.security.tls)),
+        )  # fmt: skip
+
+        async def run() -> None:
+            try:
+                await reconnect.run(self._connection, failed=lambda: None)
+            except GaveUp as exc:
+                log.error("teaching: no MQTT control: %s", exc)
+
+        self._task = asyncio.get_running_loop().create_task(run())
+
+    async def close(self) -> None:
+        for task in list(self._sends):
+            await asyncio.gather(task, return_exceptions=True)
+        if self._task is not None:
+            self._task.cancel()
+            await asyncio.gather(self._task, return_exceptions=True)
+
+    async def _connection(self, reconnecting: bool) -> None:
+        from streamrec.live.mqtt_connection import new_client
+
+        async with new_client(self.host, self.port, self.security) as client:
+            await client.subscribe(f"{self.prefix}/+", qos=1)
+            self._client = client
+            self.connected.set()
+            log.warning("teaching: commands on MQTT %s:%d %s/record|stop|cancel|train",
+                        self.host, self.port, self.prefix)  # fmt: skip
+            try:
+                async for message in client.messages:
+                    verb = str(message.topic).rpartition("/")[2]
+                    if verb == "status":
+                        continue
+                    payload = message.payload if isinstance(message.payload, bytes) else b""
+                    try:
+                        args = mqtt_args(payload)
+                    except ConfigError as exc:
+                        self.teacher.say(f"refused: {verb}: {exc}")
+                        continue
+                    self.teacher.command(verb, args)
+            finally:
+                self._client = None
+
+    def _publish(self, text: str) -> None:
+        client = self._client
+        if client is None:
+            return
+        task = asyncio.get_running_loop().create_task(
+            client.publish(f"{self.prefix}/status", text.encode(), qos=1)
+        )
+        self._sends.add(task)
+        task.add_done_callback(self._sends.discard)

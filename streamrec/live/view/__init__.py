@@ -19,7 +19,7 @@ async def start_view(model: Any, host: str, port: int, teacher: Any = None) -> V
     hub = ViewHub(model.canonical, model.body_frame.up, mapper=None if sk is None else sk.apply)
     server = ViewServer(hub, host, port, teach=None if teacher is None else teacher.command)
     if teacher is not None:
-        teacher.announce = lambda text: hub.teaching(text, teacher.examples)
+        teacher.listeners.append(lambda text: hub.teaching(text, teacher.examples))
         hub.teaching(f"teaching: {teacher.examples} examples in {teacher.directory}",
                      teacher.examples)  # fmt: skip
     await server.start()
