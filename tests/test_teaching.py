@@ -296,8 +296,8 @@ def test_mqtt_payloads_are_words_or_a_json_object() -> None:
 
 
 def test_taught_over_mqtt_with_answers_on_the_status_topic(
-    mosquitto: MosquittoBroker,
-    tmp_path: Path,  # noqa: F811
+    mosquitto: MosquittoBroker,  # noqa: F811
+    tmp_path: Path,
 ) -> None:
     """``--control mqtt://HOST``: commands on ``streamrec/teach/VERB`` through a real
     Mosquitto, each answer published on ``streamrec/teach/status``."""
