@@ -9,6 +9,12 @@ run (as river's ``check_estimator`` does for an estimator):
   makes a sink: every kind of event of two sessions goes out (counted as the events
   filter says), closing is idempotent, a send after it and a non-event are clear errors,
   and, given a way to count what arrived, nothing is lost or doubled.
+- :func:`check_source` (:func:`acheck_source`) of a function that makes a source and
+  one that sends it frames (and, optionally, a broken packet) over its transport: the
+  frames of two sessions arrive once each, in order, as sent; a repeated and a late
+  frame are dropped and counted, a broken packet is counted and the stream goes on,
+  every packet is accounted for, a second start is refused, and after ``close()`` the
+  iteration ends with what was queued.
 - :func:`random_motion`: seeded synthetic motion that needs no files; :class:`ListSink`:
   a sink that keeps what it is sent.
 """
@@ -34,7 +40,9 @@ __all__ = [
     "ListSink",
     "StageCase",
     "acheck_sink",
+    "acheck_source",
     "check_sink",
+    "check_source",
     "check_stage",
     "random_motion",
 ]
@@ -353,3 +361,134 @@ def check_sink(
     so far: then every event sent must arrive, once, within ``settle_s``. Raises
     ``AssertionError`` naming what failed."""
     asyncio.run(acheck_sink(make, received=received, settle_s=settle_s))
+
+
+# -- the source contract ------------------------------------------------------------------
+
+#: ``feed(source, frames)``: deliver ``frames`` to a started source over its transport
+#: (datagrams to its port, messages through a broker), in order.
+Feed = Callable[[Any, Sequence[Any]], Awaitable[None]]
+
+
+def sample_frames(n_markers: int, n: int = 6) -> list[Any]:
+    """``n`` frames of each of two sessions, interleaved, times increasing, a missing
+    marker here and there (float32-exact values: what most wires carry)."""
+    from streamrec.events import Frame
+
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(n):
+        for session in ("p1", "p2"):
+            pos = rng.uniform(-1.0, 1.0, (n_markers, 3)).astype(np.float32).astype(np.float64)
+            if k % 3 == 1:
+                pos[k % n_markers] = np.nan
+            out.append(Frame(session, 0.01 * (k + 1), pos, k))
+    return out
+
+
+def _accounted(stats: Any) -> int:
+    return sum(
+        getattr(stats, name, 0)
+        for name in ("accepted", "malformed", "oversize", "dropped", "duplicate",
+                     "out_of_order", "outlier", "ignored", "foreign", "standby", "parts")
+    ) - getattr(stats, "replayed", 0)  # fmt: skip
+
+
+async def _next(source: Any, timeout: float) -> Any:
+    return await asyncio.wait_for(anext(source), timeout)
+
+
+async def acheck_source(
+    make: Callable[[], Any],
+    feed: Feed,
+    n_markers: int,
+    *,
+    garbage: Callable[[Any], Awaitable[None]] | None = None,
+    atol: float = 0.0,
+    timeout: float = 5.0,
+) -> None:
+    """:func:`check_source` in a running event loop."""
+    frames = sample_frames(n_markers)
+    source = make()
+    name = type(source).__name__
+    async with source:
+        try:
+            await source.start()
+        except StreamrecError:
+            pass
+        else:
+            raise AssertionError(f"{name}: a second start() raised no StreamrecError")
+        wait = getattr(source, "wait_connected", None)
+        if wait is not None:
+            await asyncio.wait_for(wait(), timeout)
+        await feed(source, frames)
+        got = [await _next(source, timeout) for _ in frames]
+        key = sorted(range(len(frames)), key=lambda i: (frames[i].session, frames[i].time))
+        mine = sorted(range(len(got)), key=lambda i: (got[i].session, got[i].time))
+        for i, j in zip(key, mine, strict=True):
+            want, have = frames[i], got[j]
+            if have.session != want.session or abs(have.time - want.time) > 1e-6:
+                raise AssertionError(
+                    f"{name}: got {have.session!r} at {have.time} where {want.session!r} "
+                    f"at {want.time} was sent"
+                )
+            if have.positions.shape != want.positions.shape or not np.allclose(
+                have.positions, want.positions, rtol=0.0, atol=atol, equal_nan=True
+            ):
+                raise AssertionError(f"{name}: the positions of {want.session!r} at "
+                                     f"{want.time} differ from those sent")  # fmt: skip
+        for session in ("p1", "p2"):
+            times = [f.time for f in got if f.session == session]
+            if times != sorted(times):
+                raise AssertionError(f"{name}: session {session!r}'s frames out of order")
+        last = frames[-1]
+        again = dataclasses.replace(last)  # the same time again, then an earlier one
+        late = dataclasses.replace(last, time=last.time - 0.005)
+        after = dataclasses.replace(last, time=last.time + 0.01, frame=last.frame + 1)
+        await feed(source, [again, late])
+        if garbage is not None:
+            await garbage(source)
+        await feed(source, [after])
+        nxt = await _next(source, timeout)
+        if nxt.session != after.session or abs(nxt.time - after.time) > 1e-6:
+            raise AssertionError(f"{name}: after a repeated and a late frame, got "
+                                 f"{nxt.session!r} at {nxt.time}, not the next one")  # fmt: skip
+        st = source.stats
+        if st.duplicate < 1 or st.out_of_order < 1:
+            raise AssertionError(f"{name}: the repeated / late frame is not counted ({st})")
+        if garbage is not None and st.malformed < 1:
+            raise AssertionError(f"{name}: the broken packet is not counted as malformed ({st})")
+        deadline = asyncio.get_running_loop().time() + timeout
+        while _accounted(st) != st.received and asyncio.get_running_loop().time() < deadline:
+            await asyncio.sleep(0.02)
+        if _accounted(st) != st.received:
+            raise AssertionError(f"{name}: {st.received} packets received, "
+                                 f"{_accounted(st)} accounted for ({st})")  # fmt: skip
+        await feed(source, [dataclasses.replace(after, time=after.time + 0.01)])
+        queued_by = asyncio.get_running_loop().time() + timeout
+        while source.pending < 1 and asyncio.get_running_loop().time() < queued_by:
+            await asyncio.sleep(0.01)
+        await source.close()
+        await source.close()  # (a second close changes nothing)
+        rest = [f async for f in source]
+        if len(rest) != 1:
+            raise AssertionError(f"{name}: after close() the iteration gave {len(rest)} "
+                                 "frames, not the one queued")  # fmt: skip
+
+
+def check_source(
+    make: Callable[[], Any],
+    feed: Feed,
+    n_markers: int,
+    *,
+    garbage: Callable[[Any], Awaitable[None]] | None = None,
+    atol: float = 0.0,
+    timeout: float = 5.0,
+) -> None:
+    """The source contract for the (unstarted) sources ``make()`` returns, whose frames
+    have ``n_markers`` markers, fed by ``feed(source, frames)`` over their transport and,
+    optionally, sent a broken packet by ``garbage(source)``: see the module docstring.
+    ``atol``: how far a coordinate may move on the wire (0: exact; times may move 1 µs).
+    Raises ``AssertionError`` naming what failed."""
+    asyncio.run(acheck_source(make, feed, n_markers, garbage=garbage, atol=atol,
+                              timeout=timeout))  # fmt: skip
