@@ -45,9 +45,8 @@ from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
 from streamrec.limits import MAX_GAP_S, MAX_SESSIONS, back_gap_for
 from streamrec.live.delivery import Delivery
-from streamrec.live.logs import RateLimitedLog
 from streamrec.live.protocols import EventSink, FrameSource
-from streamrec.live.recognition import Recognition, Session
+from streamrec.live.recognition import Recognition
 from streamrec.live.reporting import Reporting, udp_drops
 from streamrec.live.sources.osc import OscSource
 from streamrec.live.stats import (
@@ -82,12 +81,16 @@ MAX_BATCH = 256
 # -- the pipeline -------------------------------------------------------------------------
 
 
-class Pipeline(Recognition, Reporting):
+class Pipeline:
     """One live run: :meth:`run` does what :func:`run_pipeline` says, whose options these
     are (checked here). Two more, for a process that hands its events elsewhere (a
     worker of ``run --workers``): ``delivery`` takes the events instead of ``sinks``, and
     ``resume`` names sessions another (dead) process had, with its last figures of each:
-    their frames lost in between are counted (``worker_lost``) when they arrive here."""
+    their frames lost in between are counted (``worker_lost``) when they arrive here.
+
+    It is the tasks; the sessions are its :class:`~streamrec.live.recognition.Recognition`
+    (``recognition``), the figures its :class:`~streamrec.live.reporting.Reporting`
+    (``reporting``), the sinks' queues its :class:`~streamrec.live.delivery.Delivery`."""
 
     def __init__(
         self,
@@ -123,11 +126,6 @@ class Pipeline(Recognition, Reporting):
         if not (isinstance(max_sessions, int) and max_sessions > 0):
             raise ConfigError(f"max_sessions must be a positive integer, got {max_sessions!r}")
         options = {**(recognizer_options or {}), "max_gap": float(max_gap)}
-        self.max_sessions = max_sessions
-        self.max_lag = max_lag
-        self.max_gap = float(max_gap)
-        self.back_gap = float(options.get("back_gap") or back_gap_for(model.fps))
-        self.model = model
         self.source = source
         self.sinks = list(sinks)
         self.status = status
@@ -135,44 +133,36 @@ class Pipeline(Recognition, Reporting):
         self.status_interval = float(status_interval)
         self.idle_flush = idle_flush
         self.silence_flush = silence_flush
-        self._arrival = time.perf_counter()  # receipt of the latest frame fed
-        self.recognizer_options = options
         self.stats = PipelineStats()
-        self._n_markers = len(model.markers)
-        self._live: dict[str, Session] = {}
-        # taken-over sessions: reported until (s), and per label the last reported end
-        self._reported: dict[str, tuple[float, dict[str, float]]] = {}
         #: where the events go: the sinks (or, in a worker, the pipe to the parent)
         self._delivery = delivery if delivery is not None else Delivery(sinks, self.stats)
         if "symbols" not in options:  # (segments only where some sink wants them)
             options["symbols"] = self._delivery.wants("segment")
+        self.recognition = Recognition(
+            model, self._delivery, self.stats, recognizer_options=options,
+            max_sessions=max_sessions, max_lag=max_lag, max_gap=float(max_gap),
+            back_gap=float(options.get("back_gap") or back_gap_for(model.fps)),
+            resume=resume, run=secrets.token_hex(4),  # (events' ids: RUN-N)
+        )  # fmt: skip
+        self.reporting = Reporting(source, self.stats, self._delivery, self.recognition)
         self._on_stats = on_stats
-        self._resume: dict[str, SessionStats] = dict(resume or {})
         self._lock = asyncio.Lock()  # one of recognize / idle flush touches sessions at a time
-        self._log = RateLimitedLog(log)
         self._error: BaseException | None = None
-        self._t0 = time.perf_counter()
-        self._run = secrets.token_hex(4)  # events' ids: RUN-N
-        self._udp_port: int | None = None
-        self._udp_base: int | None = None
-        self._udp_last: int | None = None
         self.teacher = teacher
         if teacher is not None:  # (it sees every frame a recognizer takes, as a recorder)
             self._delivery.recorders.append(teacher.write_frames)
             teacher.swap = self.replace_model
 
+    @property
+    def model(self) -> Model:
+        """The model recognized with now (:meth:`replace_model` changes it)."""
+        return self.recognition.model
+
     async def replace_model(self, model: Model) -> None:
         """Recognize with ``model`` from the next frame on: each session's recognizer
         decides what it has pending first (those events go out); no frame is skipped."""
-        if tuple(model.markers) != tuple(self.model.markers):
-            raise ConfigError("a new model must have the running model's markers")
         async with self._lock:
-            self.model = model
-            self.back_gap = float(
-                self.recognizer_options.get("back_gap") or back_gap_for(model.fps)
-            )
-            for name in list(self._live):
-                await self._flush_session(name)
+            await self.recognition.use_model(model)
         log.info("recognizing with a new model: %s", model.references_text())
 
     async def run(self) -> PipelineStats:
@@ -186,11 +176,8 @@ class Pipeline(Recognition, Reporting):
 
     async def _serve(self) -> PipelineStats:
         await self._delivery.open()
-        self._t0 = time.perf_counter()
         port = getattr(self.source, "port", None) if isinstance(self.source, OscSource) else None
-        self._udp_port = port
-        self._udp_base = udp_drops(port) if port else None
-        self._udp_last = 0 if self._udp_base is not None else None
+        self.reporting.start(port)
         try:
             async with asyncio.TaskGroup() as tg:
                 helpers = [tg.create_task(self._ticker(), name="pipeline-status")]
@@ -203,9 +190,9 @@ class Pipeline(Recognition, Reporting):
                 raise group.exceptions[0] from None
             raise
         finally:
-            self.stats.elapsed = time.perf_counter() - self._t0
+            self.stats.elapsed = time.perf_counter() - self.reporting.t0
             self.stats.source = self.source.stats.copy()
-            self.stats.kernel_drops = self._kernel_drops()
+            self.stats.kernel_drops = self.reporting.kernel_drops()
             self.stats.sinks = self._delivery.reports()
         if self._error is not None:
             raise self._error
@@ -232,16 +219,15 @@ class Pipeline(Recognition, Reporting):
                     done = True
                 if batch:
                     async with self._lock:
-                        await self._process_with_take_ends(batch)
+                        await self.recognition.process(batch)
         finally:
             # end of stream (or failure, or cancellation): decide what is pending, deliver
             if not _cancelling():
                 async with self._lock:
-                    for name in list(self._live):
-                        await self._flush_session(name)
+                    await self.recognition.flush()
                 now = time.perf_counter()  # the whole run's figures, last
-                fps = self.stats.frames / max(now - self._t0, 1e-9)
-                snapshot = self._snapshot(now, fps, self._kernel_drops())
+                fps = self.stats.frames / max(now - self.reporting.t0, 1e-9)
+                snapshot = self.reporting.snapshot(fps, self.reporting.kernel_drops())
                 self._delivery.report(snapshot.losses, snapshot)
                 await self._delivery.end()
             for task in helpers:
@@ -252,22 +238,22 @@ class Pipeline(Recognition, Reporting):
         while True:
             await asyncio.sleep(self.status_interval)
             now = time.perf_counter()
-            kernel = self._kernel_drops()  # (read every tick: the last value outlives the socket)
+            kernel = self.reporting.kernel_drops()  # (every tick: the last outlives the socket)
             if self._idle(now):
                 async with self._lock:
                     for name in self._idle(now):
                         log.info("session %r idle: flushing its recognizer", name)
-                        await self._flush_session(name)
+                        await self.recognition.flush(name)
             fps = (self.stats.frames - last_frames) / max(now - last_t, 1e-9)
             last_frames, last_t = self.stats.frames, now
             delivery = self._delivery
             if self.status is not None or delivery.reporters or delivery.observers:
-                snapshot = self._snapshot(now, fps, kernel)
+                snapshot = self.reporting.snapshot(fps, kernel)
                 delivery.report(snapshot.losses, snapshot)
                 if self.status is not None:
                     self.status(snapshot)
             if self._on_stats is not None:
-                self._on_stats(self._stats_now(kernel))
+                self._on_stats(self.reporting.stats_now(kernel))
 
     def _idle(self, now: float) -> list[str]:
         """Sessions to flush: silent for ``idle_flush`` seconds while frames of others
@@ -276,18 +262,13 @@ class Pipeline(Recognition, Reporting):
         neither does anything while frames wait in the source's queue."""
         if getattr(self.source, "pending", 0):
             return []
-        if self.silence_flush is not None and now - self._arrival > self.silence_flush:
-            return list(self._live)
-        if self.idle_flush is None:
-            return []
-        latest = self._arrival
-        return [n for n, s in self._live.items() if latest - s.received > self.idle_flush]
+        return self.recognition.idle(now, self.idle_flush, self.silence_flush)
 
     async def _watch_stop(self) -> None:
         assert self.stop is not None
         await self.stop.wait()
         log.info("stop requested: ending the stream")
-        self._kernel_drops()  # the socket's counter goes with it
+        self.reporting.kernel_drops()  # the socket's counter goes with it
         await self.source.close()
 
 

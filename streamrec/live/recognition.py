@@ -7,15 +7,15 @@ import bisect
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import is_dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from streamrec.errors import InputError
+from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
-from streamrec.limits import FAR_WHY, far_markers, is_new_take
+from streamrec.limits import FAR_WHY, back_gap_for, far_markers, is_new_take
 from streamrec.live.delivery import Delivery, Item
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.stats import PipelineStats, SessionStats
@@ -40,24 +40,77 @@ _Item = Item
 
 
 class Recognition:
-    """The per-session part of :class:`~streamrec.live.pipeline._Pipeline`, which sets
-    these attributes."""
+    """The pipeline's sessions: their frames checked and fed to each session's
+    :class:`~streamrec.recognizer.Recognizer` (made on its first frame, evicted beyond
+    ``max_sessions``), their events counted and handed to ``delivery``. The options are
+    :func:`~streamrec.live.pipeline.run_pipeline`'s (checked there); ``run`` prefixes the
+    events' ids."""
 
-    model: Model
-    recognizer_options: dict[str, Any]
-    stats: PipelineStats
-    max_sessions: int
-    max_lag: float | None
-    max_gap: float
-    back_gap: float
-    _n_markers: int
-    _live: dict[str, Session]
-    _reported: dict[str, tuple[float, dict[str, float]]]
-    _delivery: Delivery
-    _resume: dict[str, SessionStats]
-    _log: RateLimitedLog
-    _arrival: float
-    _run: str
+    def __init__(
+        self,
+        model: Model,
+        delivery: Delivery,
+        stats: PipelineStats,
+        *,
+        recognizer_options: dict[str, Any],
+        max_sessions: int,
+        max_lag: float | None,
+        max_gap: float,
+        back_gap: float,
+        resume: Mapping[str, SessionStats] | None,
+        run: str,
+    ) -> None:
+        self.model = model
+        self.recognizer_options = recognizer_options
+        self.stats = stats
+        self.max_sessions = max_sessions
+        self.max_lag = max_lag
+        self.max_gap = max_gap
+        self.back_gap = back_gap
+        self._n_markers = len(model.markers)
+        self._live: dict[str, Session] = {}
+        # taken-over sessions: reported until (s), and per label the last reported end
+        self._reported: dict[str, tuple[float, dict[str, float]]] = {}
+        self._delivery = delivery
+        self._resume: dict[str, SessionStats] = dict(resume or {})
+        self._log = RateLimitedLog(log)
+        self._arrival = time.perf_counter()  # receipt of the latest frame fed
+        self._run = run
+
+    # -- what the pipeline asks -------------------------------------------------------
+
+    @property
+    def live(self) -> int:
+        """Sessions with a recognizer now."""
+        return len(self._live)
+
+    def idle(self, now: float, idle_flush: float | None, silence_flush: float | None) -> list[str]:
+        """Sessions to flush: silent for ``idle_flush`` seconds while frames of others
+        kept arriving, or all of them once nothing at all came for ``silence_flush``."""
+        if silence_flush is not None and now - self._arrival > silence_flush:
+            return list(self._live)
+        if idle_flush is None:
+            return []
+        latest = self._arrival
+        return [n for n, s in self._live.items() if latest - s.received > idle_flush]
+
+    async def process(self, batch: list[Frame]) -> None:
+        """A batch of frames (take-end and handover markers among them), in order."""
+        await self._process_with_take_ends(batch)
+
+    async def flush(self, name: str | None = None) -> None:
+        """Session ``name``'s recognizer decides what is pending (None: every session's);
+        its next frame starts afresh."""
+        for one in [name] if name is not None else list(self._live):
+            await self._flush_session(one)
+
+    async def use_model(self, model: Model) -> None:
+        """Recognize with ``model`` from the next frame on, every session flushed first."""
+        if tuple(model.markers) != tuple(self.model.markers):
+            raise ConfigError("a new model must have the running model's markers")
+        self.model = model
+        self.back_gap = float(self.recognizer_options.get("back_gap") or back_gap_for(model.fps))
+        await self.flush()
 
     # -- work -------------------------------------------------------------------------
 

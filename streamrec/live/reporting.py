@@ -7,43 +7,56 @@ import time
 
 from streamrec.live.delivery import Delivery
 from streamrec.live.protocols import FrameSource
-from streamrec.live.recognition import Session
+from streamrec.live.recognition import Recognition
 from streamrec.live.stats import PipelineStats, PipelineStatus, loss_causes
 
-__all__ = ["udp_drops"]
+__all__ = ["Reporting", "udp_drops"]
 
 
 class Reporting:
-    """The figures part of :class:`~streamrec.live.pipeline._Pipeline`, which sets these
-    attributes."""
+    """The run's figures as they stand, from ``stats``, the ``source``'s and the sinks'
+    counters (``delivery``), the sessions of ``recognition`` and the kernel's drops on
+    the socket of ``udp_port`` (an OSC source's; None: none)."""
 
-    source: FrameSource
-    stats: PipelineStats
-    _delivery: Delivery
-    _live: dict[str, Session]
-    _t0: float
-    _udp_port: int | None
-    _udp_base: int | None
-    _udp_last: int | None
+    def __init__(
+        self,
+        source: FrameSource,
+        stats: PipelineStats,
+        delivery: Delivery,
+        recognition: Recognition,
+    ) -> None:
+        self.source = source
+        self.stats = stats
+        self._delivery = delivery
+        self._recognition = recognition
+        self.t0 = time.perf_counter()
+        self._udp_port: int | None = None
+        self._udp_base: int | None = None
+        self._udp_last: int | None = None
 
-    # -- work -------------------------------------------------------------------------
+    def start(self, udp_port: int | None) -> None:
+        """The run starts now; kernel drops are counted from here on ``udp_port``."""
+        self.t0 = time.perf_counter()
+        self._udp_port = udp_port
+        self._udp_base = udp_drops(udp_port) if udp_port else None
+        self._udp_last = 0 if self._udp_base is not None else None
 
-    def _losses_now(self, kernel: int | None) -> dict[str, int]:
+    def losses_now(self, kernel: int | None) -> dict[str, int]:
         st = self.stats
         return loss_causes(self.source.stats, kernel, st.rejected, self._delivery.reports(),
                            st.shed, st.worker_lost)  # fmt: skip
 
-    def _stats_now(self, kernel: int | None) -> PipelineStats:
+    def stats_now(self, kernel: int | None) -> PipelineStats:
         """A copy of the run's counters as they stand, source and sinks included."""
         out = self.stats.copy()
-        out.elapsed = time.perf_counter() - self._t0
+        out.elapsed = time.perf_counter() - self.t0
         out.source = self.source.stats.copy()
         out.kernel_drops = kernel
         out.sinks = self._delivery.reports()
-        out.sessions_live = len(self._live)
+        out.sessions_live = self._recognition.live
         return out
 
-    def _kernel_drops(self) -> int | None:
+    def kernel_drops(self) -> int | None:
         """Kernel drops since the start; the last value read once the socket is closed."""
         if not self._udp_port or self._udp_base is None:
             return None
@@ -52,8 +65,8 @@ class Reporting:
             self._udp_last = now - self._udp_base
         return self._udp_last
 
-    def _snapshot(self, now: float, fps: float, kernel: int | None) -> PipelineStatus:
-        return PipelineStatus.of(self._stats_now(kernel), fps=fps, sessions=len(self._live))
+    def snapshot(self, fps: float, kernel: int | None) -> PipelineStatus:
+        return PipelineStatus.of(self.stats_now(kernel), fps=fps, sessions=self._recognition.live)
 
 
 def udp_drops(port: int) -> int | None:
