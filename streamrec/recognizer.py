@@ -133,7 +133,13 @@ class Recognizer:
 
     def _reset_stages(self, method_fresh: bool = False) -> None:
         m = self.model
-        self._bf = BodyFrame(m.canonical, m.parts, m.fps, m.body_frame)
+        # one body frame for the stream: the segmenter's parts, then the method's others
+        seg = m.parts if self.symbols else ()
+        wanted = tuple(dict.fromkeys((*seg, *self._method.parts)))
+        self._bf = BodyFrame(m.canonical, wanted, m.fps, m.body_frame)
+        self._seg_cols = None if wanted[: len(seg)] == wanted else np.arange(len(seg))
+        cols = [wanted.index(p) for p in self._method.parts]
+        self._method_cols = None if cols == list(range(len(wanted))) else np.array(cols, np.int64)
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
         self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
         if not method_fresh:
@@ -277,8 +283,10 @@ class Recognizer:
         if self._skeleton is not None:  # the marker set's markers -> canonical points
             pos = np.ascontiguousarray(self._skeleton.apply(pos))
         symbols: list[Symbol] = []
+        body = self._bf.update_trusted(pos, t) if self._bf.parts else pos[:, :0]
         if self.symbols:
-            segments = self._seg.update_trusted(self._bf.update_trusted(pos, t), t)
+            cols = self._seg_cols
+            segments = self._seg.update_trusted(body if cols is None else body[:, cols], t)
             symbols = [self._sym.symbol(s) for s in segments]
         if t.size == 0:  # nothing fed: no segment, no event, no state moved
             return []
@@ -287,7 +295,8 @@ class Recognizer:
         self._times.add(t, first)
         if first == 0:
             self._method.start(float(t[0]))
-        return self._method.update(symbols, pos, t)
+        cols = self._method_cols
+        return self._method.update(symbols, body if cols is None else body[:, cols], t)
 
     def flush(self) -> list[Event]:
         """End of stream: everything pending is decided. A second flush returns nothing."""

@@ -145,13 +145,17 @@ class SoundEvents:
 
 
 class SpottingMethod(ABC):
-    """One stream's symbols (and frames) in, events out, in decision order.
+    """One stream's symbols (and body-frame positions) in, events out, in decision order.
 
     :meth:`reset` builds every stage afresh; :meth:`start` gives the stream's first frame
-    time; :meth:`update` takes a checked block (``positions (n, points, 3)`` on the
-    model's canonical points, ``times (n,)``, already in the shared :class:`FrameTimes`)
-    and the symbols the block decided; :meth:`flush` ends the stream (``last``: its last
-    stream frame)."""
+    time; :meth:`update` takes a checked block (``body (n, len(parts), 3)``: the
+    body-frame positions of the method's :attr:`parts`, from the stream's one
+    :class:`~streamrec.stages.body_frame.BodyFrame`; ``times (n,)``, already in the
+    shared :class:`FrameTimes`) and the symbols the block decided; :meth:`flush` ends the
+    stream (``last``: its last stream frame)."""
+
+    #: the parts whose body-frame positions :meth:`update` reads (none: symbols only)
+    parts: tuple[str, ...] = ()
 
     @abstractmethod
     def reset(self) -> None: ...
@@ -161,7 +165,7 @@ class SpottingMethod(ABC):
 
     @abstractmethod
     def update(
-        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
+        self, symbols: Sequence[Symbol], body: np.ndarray, times: np.ndarray
     ) -> list[Event]: ...
 
     @abstractmethod

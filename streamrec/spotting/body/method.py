@@ -30,7 +30,6 @@ from streamrec.spotting.base import (
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.decoder import SegmentDecoder
 from streamrec.spotting.body.spotter import BodyReference, BodySpotter
-from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.body_states import TIME_EPS, BodyStates
 from streamrec.stages.pose import PoseStates, PoseStep, projection_scale
 from streamrec.stages.snapping import BoundarySnapper
@@ -122,7 +121,8 @@ class PoseMethod(SpottingMethod):
         self._grid = grid = pose_options(o)
         self._candidates = candidates
         self._still_speed = o.still_speed
-        self._n_parts = len(model.pose_parts)
+        self.parts = model.pose_parts
+        self._n_parts = len(self.parts)
         assert model.pose_projection is not None
         mean, basis = model.pose_projection
         self._projection = (mean, basis, projection_scale(basis))
@@ -134,7 +134,6 @@ class PoseMethod(SpottingMethod):
 
     def reset(self) -> None:
         m = self.model
-        self._body_frame = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
         self._pose = PoseStates(self._n_parts, self._grid)
         make = segment_decoder if m.pose.decoder == "segments" else pose_spotter
         self._body = make(m.pose_references, m.pose, candidates=self._candidates)
@@ -145,11 +144,9 @@ class PoseMethod(SpottingMethod):
         self._body.reset(time)
         self._sound.start(time)
 
-    def update(
-        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
-    ) -> list[Event]:
+    def update(self, symbols: Sequence[Symbol], body: np.ndarray, times: np.ndarray) -> list[Event]:
         """Symbols and pose steps of the block, each at the frame that decided it."""
-        steps = self._pose.update_trusted(self._body_frame.update_trusted(positions, times), times)
+        steps = self._pose.update_trusted(body, times)
         first = self._times.t0
         events: list[Event] = []
         k = 0
@@ -226,9 +223,7 @@ class BodyMethod(SpottingMethod):
         self._body.reset(time)
         self._sound.start(time)
 
-    def update(
-        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
-    ) -> list[Event]:
+    def update(self, symbols: Sequence[Symbol], body: np.ndarray, times: np.ndarray) -> list[Event]:
         """Visit the block's frames where a symbol arrives or a step falls due."""
         lo = self._times.t0
         hi = lo + times.size

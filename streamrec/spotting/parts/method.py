@@ -61,9 +61,7 @@ class PartsMethod(SpottingMethod):
         self._fusion = Fusion(self._parts, **self._fusion_opts)
         self._spot_due: float = math.inf  # earliest spotter time-out (frame)
 
-    def update(
-        self, symbols: Sequence[Symbol], positions: np.ndarray, times: np.ndarray
-    ) -> list[Event]:
+    def update(self, symbols: Sequence[Symbol], body: np.ndarray, times: np.ndarray) -> list[Event]:
         """Run spotters and fusion over the block's frames, given its symbols (each
         decided at its ``decided_frame``, in order)."""
         lo = self._times.t0
