@@ -86,6 +86,10 @@ class Model:
     #: the marker set (:class:`~streamrec.skeleton.SkeletonMap` as a dict): frames of
     #: ``markers`` become frames of its canonical points first; None: markers as they are
     skeleton: dict[str, Any] | None = None
+    #: what the recognizers of this model build once and share while they run (the pose
+    #: references' CDP template: :func:`~streamrec.spotting.body.method.pose_cdp`); not
+    #: saved, not compared
+    runtime: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def skeleton_map(self) -> SkeletonMap | None:
         return None if self.skeleton is None else SkeletonMap.from_dict(self.skeleton)

@@ -132,8 +132,9 @@ def test_least_moving_is_the_least_after_masking_the_still_matches(seed: int, ga
 def test_shared_pose_cdps_read_one_copy_of_the_references_and_keep_their_own_state() -> None:
     rng = np.random.default_rng(3)
     refs = [rng.normal(size=(int(rng.integers(2, 6)), 4)) for _ in range(4)]
-    a, b = PoseCdp.shared(refs), PoseCdp.shared(refs)
-    assert a._poses_m is b._poses_m and a._S is not b._S
+    template = PoseCdp(refs)
+    a, b = template.fresh(), template.fresh()
+    assert a._poses_m is b._poses_m and a._S is not b._S and a.scratch is b.scratch
     alone = PoseCdp(refs)
     x = rng.normal(size=(12, 4))
     for k in range(len(x)):
@@ -142,7 +143,7 @@ def test_shared_pose_cdps_read_one_copy_of_the_references_and_keep_their_own_sta
         b.step(x[-1 - k])  # another session in between
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
-    assert PoseCdp.shared([r.copy() for r in refs])._poses_m is not a._poses_m  # other arrays
+    assert PoseCdp(refs).fresh()._poses_m is not a._poses_m  # another template: its own
 
 
 @pytest.mark.parametrize("scale", [0.0, 0.6])

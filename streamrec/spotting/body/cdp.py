@@ -160,11 +160,6 @@ class BodyCdp(ColumnsCdp):
         return self.scores, self.starts
 
 
-#: :meth:`PoseCdp.shared`'s templates, by the ids of their reference arrays (oldest first)
-_SHARED: dict[tuple[int, ...], tuple[PoseCdp, list[np.ndarray]]] = {}
-_SHARED_MAX = 8
-
-
 class PoseCdp(ColumnsCdp):
     """CDP over pose vectors (:mod:`streamrec.stages.pose`): the local distance is the RMS
     difference of two vectors. Its state is stored by rows (:func:`~streamrec.kernels.
@@ -203,6 +198,9 @@ class PoseCdp(ColumnsCdp):
         self._poses_m = np.zeros((self.dims, nmax, len(seqs)))
         for j, r in enumerate(self.order.tolist()):
             self._poses_m[:, : self.lengths[r], j] = seqs[r].T
+        #: a step's local distances for a decoder to write and read at once: one buffer
+        #: that every copy made by :meth:`fresh` shares (never kept across steps)
+        self.scratch = np.zeros(self.n_states)
         self.reset()
 
     def reset(self) -> None:
@@ -219,20 +217,12 @@ class PoseCdp(ColumnsCdp):
         self._anchor_S: np.ndarray | None = None
         self._anchor_d = np.zeros(0)
 
-    @classmethod
-    def shared(cls, sequences: Sequence[np.ndarray]) -> PoseCdp:
-        """A fresh CDP over ``sequences`` whose reference arrays (read only) are those of
-        every other CDP made here over the same arrays: the recognizers of many sessions
-        of one model read one copy of its poses (one copy in the CPU caches, not one per
-        session), and each keeps only its own CDP state."""
-        key = tuple(id(s) for s in sequences)
-        hit = _SHARED.get(key)
-        if hit is None:
-            hit = (cls(sequences), list(sequences))  # the arrays kept: their ids stay theirs
-            _SHARED[key] = hit
-            while len(_SHARED) > _SHARED_MAX:
-                _SHARED.pop(next(iter(_SHARED)))
-        cdp = copy.copy(hit[0])
+    def fresh(self) -> PoseCdp:
+        """A CDP over the same references in its start state, reading this one's reference
+        arrays (read only): the recognizers of many sessions of one model read one copy of
+        its poses (one copy in the CPU caches, not one per session), each with its own
+        state. The model keeps the template (:func:`~streamrec.spotting.body.method.pose_cdp`)."""
+        cdp = copy.copy(self)
         cdp.reset()
         return cdp
 

@@ -37,18 +37,6 @@ from streamrec.spotting.body.spotter import BodyReference
 
 __all__ = ["SegmentDecoder", "shifted_span"]
 
-_SCRATCH: dict[int, np.ndarray] = {}
-
-
-def _scratch(n: int) -> np.ndarray:
-    """A buffer of ``n`` local distances that every decoder of this process shares: each
-    step writes it and reads it at once, so the many sessions of a pipeline do not each
-    keep (and push through the caches) their own."""
-    buf = _SCRATCH.get(n)
-    if buf is None:
-        buf = _SCRATCH[n] = np.zeros(n)
-    return buf
-
 
 def shifted_span(start: float, end: float, offsets: tuple[float, float]) -> tuple[float, float]:
     """A segment's span with the fitted span offsets added; where they would turn it
@@ -171,7 +159,9 @@ class SegmentDecoder:
         self.origin = float(origin)
         self._G = np.full((self._rows, n_refs), np.inf)
         self._S = np.zeros((self._rows, n_refs), dtype=np.int64)
-        self._du = _scratch(cdp.n_states)  # (one per process: read at once, never kept)
+        # (the CDP template's: every session's decoder of one model writes and reads it at
+        # once in a step, so the many sessions do not each keep and cache their own)
+        self._du = cdp.scratch
         self._out = np.zeros(7)
         self._t = 0  # steps consumed
         self._c = 0  # the commit node: steps before it are decided

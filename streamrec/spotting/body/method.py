@@ -56,13 +56,14 @@ def pose_spotter(
     cdp: PoseCdp | None = None,
 ) -> BodySpotter:
     """The pose method's spotter of ``references`` with the decision options of a model's
-    ``pose`` section. ``cdp`` (default: :meth:`PoseCdp.shared` over the references' poses,
-    which every spotter of one model shares) is the CDP over them."""
+    ``pose`` section. ``cdp`` (default: a new one over the references' poses; a
+    recognizer's is :func:`pose_cdp`'s, which every spotter of one model shares) is the CDP
+    over them."""
     o = options
     step = o.step_s
     return BodySpotter(
         references,
-        cdp=cdp if cdp is not None else PoseCdp.shared([r.states for r in references]),
+        cdp=cdp if cdp is not None else PoseCdp([r.states for r in references]),
         **_decision_options(o, step),
         rank=o.rank,
         unexplained=o.unexplained,
@@ -93,7 +94,7 @@ def segment_decoder(
     unit = float(np.median(thresholds))
     return SegmentDecoder(
         references,
-        cdp if cdp is not None else PoseCdp.shared([r.states for r in references]),
+        cdp if cdp is not None else PoseCdp([r.states for r in references]),
         step_s=step,
         filler=o.filler * unit,
         rest=o.rest_filler * unit,
@@ -109,6 +110,16 @@ def segment_decoder(
         weights=(unit / thresholds) ** o.threshold_weight,
         runs=o.runs,
     )
+
+
+def pose_cdp(model: Model) -> PoseCdp:
+    """A fresh CDP over ``model``'s pose references, reading the reference arrays of the
+    one template the model keeps (``model.runtime``): every session's recognizer of a
+    model shares them."""
+    template = model.runtime.get("pose_cdp")
+    if template is None:
+        template = model.runtime["pose_cdp"] = PoseCdp([r.states for r in model.pose_references])
+    return template.fresh()
 
 
 class PoseMethod(SpottingMethod):
@@ -136,7 +147,8 @@ class PoseMethod(SpottingMethod):
         m = self.model
         self._pose = PoseStates(self._n_parts, self._grid)
         make = segment_decoder if m.pose.decoder == "segments" else pose_spotter
-        self._body = make(m.pose_references, m.pose, candidates=self._candidates)
+        self._body = make(m.pose_references, m.pose, candidates=self._candidates,
+                          cdp=pose_cdp(m))  # fmt: skip
         w = self._snap_window
         self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
 
