@@ -20,7 +20,8 @@ would.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from itertools import pairwise
 
 import numpy as np
@@ -43,7 +44,18 @@ from streamrec.stages.body_frame import BodyFrame
 from streamrec.stages.segmenter import Segmenter
 from streamrec.stages.symbolizer import Symbolizer
 
-__all__ = ["Event", "Recognizer", "recognize"]
+__all__ = ["METHOD_REGISTRY", "Event", "MethodEntry", "Recognizer", "recognize"]
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """A recognition method: whether a model was trained for it, and how a recognizer
+    builds its :class:`~streamrec.spotting.base.SpottingMethod` (from the model, the
+    stream's :class:`~streamrec.spotting.base.FrameTimes` and the recognizer)."""
+
+    trained: Callable[[Model], bool]
+    build: Callable[[Model, FrameTimes, Recognizer], SpottingMethod]
+    candidates: bool = True  # early candidates come from it
 
 
 class Recognizer:
@@ -90,17 +102,14 @@ class Recognizer:
         self.mode = mode or model.spotter.mode
         if method is None:
             method = "parts" if mode == "sequential" else model.method
-        if method not in METHODS:
+        entry = METHOD_REGISTRY.get(method) if isinstance(method, str) else None
+        if entry is None:
             raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
-        if method == "body" and not model.body_references:
-            raise ConfigError(_untrained("body", model))
-        if method == "pose" and (not model.pose_references or model.pose_projection is None):
-            raise ConfigError(_untrained("pose", model))
-        if method == "parts" and not model.references:
-            raise ConfigError(_untrained("parts", model))
+        if not entry.trained(model):
+            raise ConfigError(_untrained(method, model))
         self.method = method
         self.parts_events = parts_events
-        if candidates and method == "parts":
+        if candidates and not entry.candidates:
             raise ConfigError("early candidates come from the pose and body methods, not parts")
         self.candidates = bool(candidates)
         # the pose method needs segments only for their symbol events and for snapping
@@ -108,17 +117,7 @@ class Recognizer:
         # frames a resting part lags behind: the segmenter's confirmation delay
         lookahead = model.segmenter.min_latency_frames(model.fps)
         self._times = FrameTimes(lookahead + 1)
-        self._method: SpottingMethod
-        if method == "pose":
-            self._method = PoseMethod(model, self._times, candidates=self.candidates)
-        elif method == "body":
-            self._method = BodyMethod(
-                model, self._times, lookahead=lookahead, candidates=self.candidates
-            )
-        else:
-            self._method = PartsMethod(
-                model, self._times, mode=self.mode, parts_events=parts_events
-            )
+        self._method: SpottingMethod = entry.build(model, self._times, self)
         self._new_stream(method_fresh=True)  # (the method was just built: no second reset)
 
     def reset(self) -> None:
@@ -308,9 +307,28 @@ class Recognizer:
         return self._shifted(self._method.flush(symbols, self._frame - 1))
 
 
+#: name -> :class:`MethodEntry`, one per method of :data:`~streamrec.model.METHODS`
+METHOD_REGISTRY: dict[str, MethodEntry] = {
+    "pose": MethodEntry(
+        lambda m: bool(m.pose_references) and m.pose_projection is not None,
+        lambda m, times, r: PoseMethod(m, times, candidates=r.candidates),
+    ),
+    "body": MethodEntry(
+        lambda m: bool(m.body_references),
+        lambda m, times, r: BodyMethod(
+            m, times, lookahead=m.segmenter.min_latency_frames(m.fps), candidates=r.candidates
+        ),
+    ),
+    "parts": MethodEntry(
+        lambda m: bool(m.references),
+        lambda m, times, r: PartsMethod(m, times, mode=r.mode, parts_events=r.parts_events),
+        candidates=False,
+    ),
+}
+
+
 def _untrained(method: str, model: Model) -> str:
-    have = [m for m, refs in (("pose", model.pose_references), ("body", model.body_references),
-                              ("parts", model.references)) if refs]  # fmt: skip
+    have = [name for name, entry in METHOD_REGISTRY.items() if entry.trained(model)]
     return (
         f"the model was not trained for the {method} method (it has {', '.join(have) or 'none'}); "
         f"train it with that method among its methods (streamrec train --method "

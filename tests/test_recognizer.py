@@ -477,3 +477,13 @@ def test_an_unknown_marker_set_is_taken_relative_to_its_centre(held_out) -> None
     found = [e for e in recognize(model, moved, rec.times) if isinstance(e, Detection)]
     scores = event_scores(found, labels)
     assert scores["event_recall"] >= 0.6 and scores["event_precision"] >= 0.6
+
+
+def test_every_method_has_its_entry_in_the_registry() -> None:
+    """The recognizer builds its method from ``METHOD_REGISTRY`` (no if / elif): one
+    entry per method the model format knows, each telling a model trained for it."""
+    from streamrec.model import METHODS
+    from streamrec.recognizer import METHOD_REGISTRY
+
+    assert tuple(METHOD_REGISTRY) == METHODS
+    assert [m for m in METHODS if not METHOD_REGISTRY[m].candidates] == ["parts"]
