@@ -282,10 +282,11 @@ class Recognizer:
         if self._skeleton is not None:  # the marker set's markers -> canonical points
             pos = np.ascontiguousarray(self._skeleton.apply(pos))
         symbols: list[Symbol] = []
-        body = self._bf.update_trusted(pos, t) if self._bf.parts else pos[:, :0]
+        body = self._bf.update_block(pos, t, checked=True) if self._bf.parts else pos[:, :0]
         if self.symbols:
             cols = self._seg_cols
-            segments = self._seg.update_trusted(body if cols is None else body[:, cols], t)
+            segments = self._seg.update_block(body if cols is None else body[:, cols], t,
+                                              checked=True)  # fmt: skip
             symbols = [self._sym.symbol(s) for s in segments]
         if t.size == 0:  # nothing fed: no segment, no event, no state moved
             return []

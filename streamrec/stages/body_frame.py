@@ -119,23 +119,27 @@ class BodyFrame:
     def reset(self) -> None:
         self._state = kbf.new_state()
 
-    def update_block(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """``(n, n_markers, 3)`` world positions at ``times`` -> ``(n, n_parts, 3)``."""
+    def update_block(
+        self, positions: np.ndarray, times: np.ndarray, *, checked: bool = False
+    ) -> np.ndarray:
+        """``(n, n_markers, 3)`` world positions at ``times`` -> ``(n, n_parts, 3)``.
+        ``checked=True``: the caller checked them (the recognizer's entry): float64
+        positions and ``(n,)`` times."""
+        if checked:
+            return self._update(positions, times)
         if positions.ndim != 3 or positions.shape[1:] != (len(self.markers), 3):
             raise InputError(
                 f"frames have shape {positions.shape}, expected (n, {len(self.markers)}, 3)"
             )
         if times.shape != (positions.shape[0],):  # the kernel reads one time per frame
             raise InputError(f"{positions.shape[0]} frames but times has shape {times.shape}")
-        return self.update_trusted(positions, times)
+        return self._update(positions, times)
 
     def flush(self) -> np.ndarray:
         """End of stream: nothing is pending (each frame's output is decided at once)."""
         return np.empty((0, len(self.parts), 3), np.float64)
 
-    def update_trusted(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """:meth:`update_block` of frames already checked (by the recognizer's entry): float64
-        ``(n, n_markers, 3)`` positions and ``(n,)`` times."""
+    def _update(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
         out = np.empty((positions.shape[0], len(self.parts), 3), np.float64)
         kbf.body_frame(
             positions,

@@ -119,8 +119,14 @@ class PoseStates:
         self._history: deque[np.ndarray] = deque(maxlen=self.options.velocity_steps)
         self._last_time = -math.inf
 
-    def update_block(self, positions: np.ndarray, times: np.ndarray) -> list[PoseStep]:
-        """Frames in; the steps they decide, in order."""
+    def update_block(
+        self, positions: np.ndarray, times: np.ndarray, *, checked: bool = False
+    ) -> list[PoseStep]:
+        """Frames in; the steps they decide, in order. ``checked=True``: the caller checked
+        them (the recognizer's entry): ``(n, n_parts, 3)`` positions at times that do not
+        decrease from the last ones."""
+        if checked:
+            return self._update(positions, times)
         n = times.shape[0]
         if positions.shape != (n, self.n_parts, 3):
             raise InputError(
@@ -135,11 +141,9 @@ class PoseStates:
             falls = bool(times[0] < self._last_time or np.any(np.diff(times) < 0))
         if falls:
             raise InputError("pose input times must not decrease")
-        return self.update_trusted(positions, times)
+        return self._update(positions, times)
 
-    def update_trusted(self, positions: np.ndarray, times: np.ndarray) -> list[PoseStep]:
-        """:meth:`update_block` of frames already checked (by the recognizer's entry):
-        ``(n, n_parts, 3)`` positions at times that do not decrease from the last ones."""
+    def _update(self, positions: np.ndarray, times: np.ndarray) -> list[PoseStep]:
         n = times.shape[0]
         if n == 0:
             return []
@@ -167,7 +171,7 @@ class PoseStates:
         return out
 
     def _update_one(self, positions: np.ndarray, time: float, index: int = 0) -> list[PoseStep]:
-        """:meth:`update_trusted` of one frame (the same float operations, in Python), the
+        """:meth:`update_block` of one checked frame (the same float operations, in Python), the
         block's frame ``index``."""
         self._last_time = time
         assert self._origin is not None

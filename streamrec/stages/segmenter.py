@@ -154,17 +154,21 @@ class Segmenter:
             )
         return self.update_block(pos[None], np.array([time], dtype=np.float64))
 
-    def update_block(self, positions: np.ndarray, times: np.ndarray) -> list[Segment]:
-        """Feed frames ``positions`` ``(n, n_markers, 3)`` at ``times`` ``(n,)`` seconds."""
+    def update_block(
+        self, positions: np.ndarray, times: np.ndarray, *, checked: bool = False
+    ) -> list[Segment]:
+        """Feed frames ``positions`` ``(n, n_markers, 3)`` at ``times`` ``(n,)`` seconds.
+        ``checked=True``: the caller checked them (the recognizer's entry does, once for
+        every stage): float64 positions, finite, at writable float64 times that increase
+        from the last frame's."""
+        if checked:
+            return self._update(positions, times)
         pos = np.asarray(positions, dtype=np.float64)
         t = np.array(times, dtype=np.float64)  # a writable copy: one kernel signature
         self._check_block(pos, t)
-        return self.update_trusted(pos, t)
+        return self._update(pos, t)
 
-    def update_trusted(self, pos: np.ndarray, t: np.ndarray) -> list[Segment]:
-        """:meth:`update_block` of frames already checked (by the recognizer's entry): float64
-        ``(n, n_markers, 3)`` positions, finite, at writable float64 times that increase
-        from the last frame's."""
+    def _update(self, pos: np.ndarray, t: np.ndarray) -> list[Segment]:
         if t.size == 0:
             return []
         parts = np.ascontiguousarray(pos if self._all_cols else pos[:, self._cols, :])

@@ -158,7 +158,7 @@ class PoseMethod(SpottingMethod):
 
     def update(self, symbols: Sequence[Symbol], body: np.ndarray, times: np.ndarray) -> list[Event]:
         """Symbols and pose steps of the block, each at the frame that decided it."""
-        steps = self._pose.update_trusted(body, times)
+        steps = self._pose.update_block(body, times, checked=True)
         first = self._times.t0
         events: list[Event] = []
         k = 0
