@@ -6,6 +6,8 @@
    (``FlatCodec.decode``) beside python-osc's parser (``OscMessage``, ``OscPacket``), and
    the ratio; the bundle layouts (``markers``, ``qtm``): a bundle of a layout already
    seen (every frame but the first of a stream) and the first one (python-osc, checked).
+   Encoding one frame (replay and the senders below): the codecs' hand-written
+   encoders beside python-osc's builders of the same bytes, and the ratio.
 2. Sustained load: ``--senders`` concurrent senders (one UDP socket and one session each,
    in a separate process) at ``--hz`` each, 24-marker ``flat`` frames, for ``--seconds``
    into one :class:`~streamrec.live.sources.OscSource`. Each frame's time is the sender's
@@ -85,6 +87,49 @@ def bench_decode(n_markers: int) -> None:
     ours = results[rows[1][0]]
     theirs = results[rows[2][0]]
     print(f"  python-osc OscMessage / streamrec fast decoder: {theirs / ours:.1f}x")
+
+
+def bench_encode(n_markers: int) -> None:
+    """Encoding one frame (what replay and the load's senders do per frame): the codecs'
+    hand-written encoders beside python-osc's builders of the same bytes."""
+    from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+    from pythonosc.osc_message_builder import OscMessageBuilder
+
+    pos = np.random.default_rng(0).uniform(-1.0, 1.0, (n_markers, 3))
+    names = [f"M{i:02d}" for i in range(n_markers)]
+    flat, markers = FlatCodec(n_markers), MarkersCodec(names)
+
+    def built_flat() -> bytes:
+        b = OscMessageBuilder("/streamrec/frame")
+        b.add_arg(12.345, "d")
+        for v in pos.reshape(-1).tolist():
+            b.add_arg(v, "f")
+        return b.build().dgram
+
+    def built_markers() -> bytes:
+        bundle = OscBundleBuilder(IMMEDIATELY)
+        for name, xyz in zip(names, pos.tolist(), strict=True):
+            b = OscMessageBuilder(f"/streamrec/marker/{name}")
+            for v in xyz:
+                b.add_arg(v, "f")
+            bundle.add_content(b.build())  # type: ignore[arg-type]
+        return bundle.build().dgram
+
+    assert built_flat() == flat.encode(12.345, pos)  # (the same bytes)
+    print(f"encode one {n_markers}-marker frame")
+    rows = [
+        ("flat, streamrec FlatCodec.encode", lambda: flat.encode(12.345, pos), 20000),
+        ("flat, python-osc OscMessageBuilder", built_flat, 1000),
+        ("markers bundle, streamrec MarkersCodec.encode", lambda: markers.encode(12.345, pos,
+                                                                                  frame=1),
+         1000),
+        ("markers bundle, python-osc builders", built_markers, 300),
+    ]  # fmt: skip
+    results = [per_call_us(fn, number) for _, fn, number in rows]
+    for (label, _, _), us in zip(rows, results, strict=True):
+        print(f"  {label:<52} {us:8.2f} us")
+    print(f"  python-osc builder / streamrec encoder: flat {results[1] / results[0]:.1f}x, "
+          f"markers {results[3] / results[2]:.1f}x")  # fmt: skip
 
 
 # -- sustained load -----------------------------------------------------------------------
@@ -209,6 +254,7 @@ def main() -> None:
     parser.add_argument("--decode-only", action="store_true")
     args = parser.parse_args()
     bench_decode(args.markers)
+    bench_encode(args.markers)
     if not args.decode_only:
         asyncio.run(bench_load(args.senders, args.hz, args.seconds, args.markers))
 
