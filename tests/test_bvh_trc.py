@@ -150,3 +150,63 @@ def test_a_synthetic_performer_as_bvh_joints_and_as_trc_markers_is_recognized(
     test = recs[1][0].select(model.markers)
     found = {e.label for e in recognize(model, test.positions, test.times) if hasattr(e, "label")}
     assert found == set(ex)
+
+
+def random_bvh(rng: np.random.Generator, n_frames: int = 20) -> str:
+    """A random hierarchy (every rotation order, position channels on some joints) and
+    random motion, as a BVH file's text."""
+    orders = ["Zrotation Xrotation Yrotation", "Xrotation Yrotation Zrotation",
+              "Yrotation Zrotation Xrotation", "Zrotation Yrotation Xrotation",
+              "Xrotation Zrotation Yrotation", "Yrotation Xrotation Zrotation"]  # fmt: skip
+    lines, counts = ["HIERARCHY"], []
+
+    def joint(name: str, depth: int, root: bool = False) -> None:
+        pad = "  " * depth
+        lines.append(f"{pad}{'ROOT' if root else 'JOINT'} {name}")
+        lines.append(pad + "{")
+        off = rng.uniform(-20, 20, 3) if not root else np.zeros(3)
+        lines.append(f"{pad}  OFFSET {off[0]:.4f} {off[1]:.4f} {off[2]:.4f}")
+        order = orders[int(rng.integers(len(orders)))]
+        if root or rng.random() < 0.2:
+            lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {order}")
+            counts.append(6)
+        else:
+            lines.append(f"{pad}  CHANNELS 3 {order}")
+            counts.append(3)
+        if depth < 3:
+            for k in range(int(rng.integers(1, 3))):
+                joint(f"{name}_{k}", depth + 1)
+        else:
+            lines.append(f"{pad}  End Site")
+            lines.append(pad + "  {")
+            lines.append(f"{pad}    OFFSET 0.0 5.0 0.0")
+            lines.append(pad + "  }")
+        lines.append(pad + "}")
+
+    joint("Hips", 0, root=True)
+    lines += ["MOTION", f"Frames: {n_frames}", "Frame Time: 0.0083333"]
+    for _ in range(n_frames):
+        values = []
+        for c in counts:
+            if c == 6:
+                values += [*rng.uniform(-50, 50, 3).round(4)]
+            values += [*rng.uniform(-180, 180, 3).round(4)]
+        lines.append(" ".join(f"{v:.4f}" for v in values))
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_bvh_joint_positions_equal_bvhios(tmp_path: Path, seed: int) -> None:
+    """Our reader's forward kinematics against bvhio's (a maintained BVH library, in
+    float32) on random hierarchies and motion: every joint within 2e-5 cm of a cm."""
+    bvhio = pytest.importorskip("bvhio", reason="bvhio is not installed (the test extra)")
+    path = tmp_path / "r.bvh"
+    path.write_text(random_bvh(np.random.default_rng(seed)))
+    rec = read_recording(path, units="cm")
+    root = bvhio.readAsHierarchy(str(path))
+    for f in range(rec.n_frames):
+        root.loadPose(f)
+        for j, *_ in root.layout():
+            got = rec.positions[f, rec.markers.index(j.Name)] * 100
+            scale = max(1.0, float(np.abs(got).max()))
+            np.testing.assert_allclose(got, tuple(j.PositionWorld), rtol=0, atol=2e-5 * scale)

@@ -5,8 +5,10 @@ their parent and ``CHANNELS``; ``End Site`` leaves with an ``OFFSET`` only) and 
 ``MOTION`` section: ``Frames: N``, ``Frame Time: DT`` and one line of channel values per
 frame, in the order the channels were declared. Rotations are in degrees and apply in the
 order of their channels (``Zrotation Xrotation Yrotation`` means R = Rz @ Rx @ Ry); a
-joint's frame is its parent's, moved by its offset (plus its position channels, if any),
-then rotated.
+joint's frame is its parent's, moved by its offset, then rotated. Position channels give
+the joint's place in its parent's frame whole, in place of the offset (as MotionBuilder
+writes them on every joint, and Blender and bvhio read them); a joint's positions equal
+bvhio's (``tests/test_bvh_trc.py``).
 
 Each joint becomes a marker at the origin of its frame (``LeftLeg`` is the knee), named
 as in the file; each end site a marker ``PARENT_end`` (the tip of the head, a toe). The
@@ -151,8 +153,8 @@ def _forward(
         for c, name in enumerate(j.channels):
             v = values[:, j.first + c]
             axis = _AXIS[name[0].lower()]
-            if name.endswith("position"):
-                local_t[:, axis] += v
+            if name.endswith("position"):  # (the place itself, not added to the offset)
+                local_t[:, axis] = v
             else:
                 local_r = local_r @ axis_rotations(axis, v)
         if j.parent < 0:
