@@ -301,3 +301,13 @@ def test_train_counts_the_references_of_the_methods_it_trained(tmp_path, capsys)
     assert n > 0 and not model.references
     assert f"{n} pose references (the default method)" in capsys.readouterr().err
     assert model.references_text() == f"{n} pose references (the default method)"
+
+
+def test_every_source_scheme_has_its_parser_options_and_builder() -> None:
+    """One registry per step of a source URL (parse, options, build), keyed alike."""
+    from streamrec.live.url_options import SOURCE_DEFAULTS, SOURCE_OPTIONS
+    from streamrec.live.url_parsing import SOURCE_PARSERS
+    from streamrec.live.urls import SOURCE_BUILDERS
+
+    assert set(SOURCE_PARSERS) == set(SOURCE_OPTIONS) == set(SOURCE_BUILDERS)
+    assert set(SOURCE_DEFAULTS) == set(SOURCE_OPTIONS)

@@ -9,7 +9,7 @@ that is wrong.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
@@ -119,63 +119,72 @@ def parse_source(url: str, role: str = "source") -> SourceUrl:
     """Check a ``--source`` URL; :class:`ConfigError` says which part is wrong (naming it
     the ``role`` URL: ``tools/replay --to`` reads the same URLs)."""
     scheme = url.partition(":")[0].lower() if ":" in url else ""
-    if scheme == "file":
-        path, query = _file_path(role, url, "file")
-        options = checked_options(
-            role, url, scheme, query, SOURCE_OPTIONS[scheme], SOURCE_DEFAULTS[scheme]
-        )
-        return SourceUrl(url, scheme, path=path, options=options)
-    if scheme == "lsl":
-        rest = url[len("lsl:") :].removeprefix("//")
-        name, _, query = rest.partition("?")
-        options = checked_options(
-            role, url, scheme, query, SOURCE_OPTIONS["lsl"], SOURCE_DEFAULTS["lsl"]
-        )
-        if not unquote(name) and "type" not in options:
-            raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
-        return SourceUrl(url, scheme, path=unquote(name), options=options)
-    if scheme == "nats":
-        servers, subject, query = _nats_parts(role, url)
-        options = checked_options(
-            role, url, scheme, query, SOURCE_OPTIONS["nats"], SOURCE_DEFAULTS["nats"]
-        )
-        return SourceUrl(
-            url, scheme, servers[0], 0, subject or "mocap.*.frame", options, servers=tuple(servers)
-        )
-    if scheme in ("qtm", "natnet"):
-        parts = urlsplit(url)
-        options = checked_options(
-            role, url, scheme, parts.query, SOURCE_OPTIONS[scheme], SOURCE_DEFAULTS[scheme]
-        )
-        if parts.path not in ("", "/"):
-            raise ConfigError(f"{role} URL {url!r}: a {scheme} URL has no path {parts.path!r}")
-        default_port = 22223 if scheme == "qtm" else 1510
-        host, port = _host_port(role, url, default_port, allow_zero=False)
-        return SourceUrl(url, scheme, host, port, options=options)
-    if scheme not in ("osc", *MQTT_SCHEMES):
+    parse = SOURCE_PARSERS.get(scheme)
+    if parse is None:
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SOURCE_FORMS}"
         )
-    user = password = None
-    if scheme in MQTT_SCHEMES:
-        url, user, password = _mqtt_login(role, url)
-    # '#' is MQTT's multi-level wildcard here, not the start of a URL fragment
-    parts = urlsplit(url.replace("#", "%23") if scheme in MQTT_SCHEMES else url)
-    options = checked_options(
-        role, url, scheme, parts.query, SOURCE_OPTIONS[scheme], SOURCE_DEFAULTS[scheme]
+    return parse(role, url, scheme)
+
+
+def _source_options(role: str, url: str, scheme: str, query: str) -> dict[str, str]:
+    return checked_options(role, url, scheme, query, SOURCE_OPTIONS[scheme],
+                           SOURCE_DEFAULTS[scheme])  # fmt: skip
+
+
+def _file_source(role: str, url: str, scheme: str) -> SourceUrl:
+    path, query = _file_path(role, url, scheme)
+    return SourceUrl(url, scheme, path=path, options=_source_options(role, url, scheme, query))
+
+
+def _lsl_source(role: str, url: str, scheme: str) -> SourceUrl:
+    rest = url[len("lsl:") :].removeprefix("//")
+    name, _, query = rest.partition("?")
+    options = _source_options(role, url, scheme, query)
+    if not unquote(name) and "type" not in options:
+        raise ConfigError(f"{role} URL {url!r}: name the stream (lsl://NAME) or give ?type=")
+    return SourceUrl(url, scheme, path=unquote(name), options=options)
+
+
+def _nats_source(role: str, url: str, scheme: str) -> SourceUrl:
+    servers, subject, query = _nats_parts(role, url)
+    options = _source_options(role, url, scheme, query)
+    return SourceUrl(
+        url, scheme, servers[0], 0, subject or "mocap.*.frame", options, servers=tuple(servers)
     )
-    if scheme == "osc":
-        host, port = _host_port(role, url, None, allow_zero=True)
-        if parts.path not in ("", "/"):
-            raise ConfigError(
-                f"{role} URL {url!r}: an OSC URL has no path {parts.path!r}; use "
-                "?address=/streamrec/frame for the frame address"
-            )
-        if options["layout"] == "qtm" and "address=" in parts.query:
-            raise ConfigError(f"{role} URL {url!r}: the qtm layout has fixed /qtm/... addresses")
-        if "qtm" in options and options["layout"] != "qtm":
-            raise ConfigError(f"{role} URL {url!r}: qtm= (the QTM handshake) needs layout=qtm")
-        return SourceUrl(url, scheme, host, port, options=options)
+
+
+def _host_source(role: str, url: str, scheme: str) -> SourceUrl:
+    """A system's own protocol on a host (``qtm://``, ``natnet://``): host, port, options."""
+    parts = urlsplit(url)
+    options = _source_options(role, url, scheme, parts.query)
+    if parts.path not in ("", "/"):
+        raise ConfigError(f"{role} URL {url!r}: a {scheme} URL has no path {parts.path!r}")
+    host, port = _host_port(role, url, _HOST_PORTS[scheme], allow_zero=False)
+    return SourceUrl(url, scheme, host, port, options=options)
+
+
+def _osc_source(role: str, url: str, scheme: str) -> SourceUrl:
+    parts = urlsplit(url)
+    options = _source_options(role, url, scheme, parts.query)
+    host, port = _host_port(role, url, None, allow_zero=True)
+    if parts.path not in ("", "/"):
+        raise ConfigError(
+            f"{role} URL {url!r}: an OSC URL has no path {parts.path!r}; use "
+            "?address=/streamrec/frame for the frame address"
+        )
+    if options["layout"] == "qtm" and "address=" in parts.query:
+        raise ConfigError(f"{role} URL {url!r}: the qtm layout has fixed /qtm/... addresses")
+    if "qtm" in options and options["layout"] != "qtm":
+        raise ConfigError(f"{role} URL {url!r}: qtm= (the QTM handshake) needs layout=qtm")
+    return SourceUrl(url, scheme, host, port, options=options)
+
+
+def _mqtt_source(role: str, url: str, scheme: str) -> SourceUrl:
+    url, user, password = _mqtt_login(role, url)
+    # '#' is MQTT's multi-level wildcard here, not the start of a URL fragment
+    parts = urlsplit(url.replace("#", "%23"))
+    options = _source_options(role, url, scheme, parts.query)
     host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
     topic = unquote(parts.path[1:] if parts.path.startswith("/") else parts.path)
     topic = topic or "mocap/+/frame"
@@ -184,6 +193,21 @@ def parse_source(url: str, role: str = "source") -> SourceUrl:
         raise ConfigError(f"{role} URL {url!r}: topic filter {topic!r}: {problem}")
     security = _security(role, url, scheme, user, password, options)
     return SourceUrl(url, scheme, host, port, topic, options, security)
+
+
+_HOST_PORTS = {"qtm": 22223, "natnet": 1510}
+#: scheme -> its parser: ``(role, url, scheme) -> SourceUrl`` (the options each checks are
+#: :data:`~streamrec.live.url_options.SOURCE_OPTIONS`; what each builds, ``urls.make_source``)
+SOURCE_PARSERS: dict[str, Callable[[str, str, str], SourceUrl]] = {
+    "osc": _osc_source,
+    "mqtt": _mqtt_source,
+    "mqtts": _mqtt_source,
+    "nats": _nats_source,
+    "qtm": _host_source,
+    "natnet": _host_source,
+    "lsl": _lsl_source,
+    "file": _file_source,
+}
 
 
 def _nats_parts(role: str, url: str) -> tuple[list[str], str, str]:

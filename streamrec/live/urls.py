@@ -57,7 +57,7 @@ are parsed by :mod:`streamrec.live.url_parsing`, their options checked by
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from streamrec.errors import ConfigError, StreamrecError
@@ -72,7 +72,6 @@ from streamrec.live.sinks.osc import DEFAULT_EVENTS, SessionOscSink
 from streamrec.live.url_options import QTM_OSC_PORT as QTM_OSC_PORT  # (re-exported)
 from streamrec.live.url_options import partition_of, qtm_address
 from streamrec.live.url_parsing import (
-    MQTT_SCHEMES,
     SinkUrl,
     SourceUrl,
     parse_sink,
@@ -102,122 +101,159 @@ def make_source(
     """The (not yet started) source a URL names, delivering frames of ``markers``;
     ``max_gap`` and ``back_gap``: see :class:`~streamrec.live.sources.base.QueueSource`."""
     spec = parse_source(url) if isinstance(url, str) else url
-    o = spec.options
     try:
-        if spec.scheme == "osc":
-            from streamrec.live.sources.osc import OscSource
-
-            return OscSource(
-                markers,
-                spec.host,
-                spec.port,
-                o["layout"],
-                o["address"],
-                int(o["queue"]),
-                max_gap=max_gap,
-                back_gap=back_gap,
-                max_payload=int(o["max_payload"]),
-                qtm=qtm_address(o["qtm"]) if "qtm" in o else None,
-                max_bundle_depth=int(o.get("max_bundle_depth", MAX_BUNDLE_DEPTH)),
-                max_bundle_elements=int(o.get("max_bundle_elements", MAX_BUNDLE_ELEMENTS)),
-            )
-        if spec.scheme in MQTT_SCHEMES:
-            from streamrec.live.sources.mqtt import MqttSource
-
-            return MqttSource(
-                markers,
-                spec.host,
-                spec.port,
-                spec.path,
-                o["payload"],  # type: ignore[arg-type]
-                int(o["queue"]),
-                qos=int(o["qos"]),
-                max_gap=max_gap,
-                back_gap=back_gap,
-                max_payload=int(o["max_payload"]),
-                security=spec.security,
-                connect_timeout=float(o.get("connect_timeout", 30.0)),
-            )
-        if spec.scheme == "nats":
-            from streamrec.live.sources.nats import NatsSource
-
-            servers = list(spec.servers)
-            return NatsSource(
-                markers,
-                servers,
-                spec.path,
-                o["payload"],
-                int(o["queue"]),
-                partition=partition_of(o["partition"]) if "partition" in o else None,
-                group=o.get("group"),
-                partitions=int(o["partitions"]) if "partitions" in o else None,
-                heartbeat=float(o.get("heartbeat", 0.25)),
-                timeout=float(o.get("timeout", 1.0)),
-                window=float(o.get("window", 10.0)),
-                events=o.get("events", "streamrec"),
-                connect_timeout=float(o["connect_timeout"]),
-                max_gap=max_gap,
-                back_gap=back_gap,
-                max_payload=int(o["max_payload"]),
-            )
-        if spec.scheme == "qtm":
-            from streamrec.live.sources.qtm import QtmSource
-
-            return QtmSource(
-                markers,
-                spec.host,
-                spec.port,
-                session=o.get("session"),
-                connect_timeout=float(o["connect_timeout"]),
-                queue_size=int(o["queue"]),
-                max_gap=max_gap,
-                back_gap=back_gap,
-                reconnect=o["reconnect"] == "1",
-            )
-        if spec.scheme == "natnet":
-            from streamrec.live.sources.natnet import NatNetSource
-
-            return NatNetSource(
-                markers,
-                spec.host,
-                spec.port,
-                data_port=int(o["data_port"]),
-                multicast=None if o["multicast"] == "off" else o["multicast"],
-                local=o["local"],
-                session=o.get("session"),
-                units=o["units"],
-                connect_timeout=float(o["connect_timeout"]),
-                queue_size=int(o["queue"]),
-                max_gap=max_gap,
-                back_gap=back_gap,
-            )
-        if spec.scheme == "lsl":
-            from streamrec.live.sources.lsl import LslSource
-
-            return LslSource(
-                markers,
-                spec.path or None,
-                stream_type=o.get("type"),
-                session=o.get("session"),
-                units=o.get("units"),
-                resolve_timeout=float(o["timeout"]),
-                queue_size=int(o["queue"]),
-                max_gap=max_gap,
-                back_gap=back_gap,
-            )
-        from streamrec.formats import read_recording
-        from streamrec.live.sources.replay import ReplaySource, sidecar_labels
-
-        rate = None if o["rate"] in ("fast", "0") or float(o["rate"]) == 0 else float(o["rate"])
-        recording = read_recording(spec.path, units=o.get("units"))
-        if recording.units_note:
-            logging.getLogger("streamrec.live").warning("%s: %s", spec.path, recording.units_note)
-        return ReplaySource(
-            recording, rate, o["session"], o["loop"] == "1", markers=markers,
-            labels=sidecar_labels(spec.path),
-        )  # fmt: skip
+        return SOURCE_BUILDERS[spec.scheme](spec, tuple(markers), max_gap, back_gap)
     except StreamrecError as exc:
         raise type(exc)(f"source {spec.url!r}: {exc}") from exc
+
+
+def _osc_source(spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float) -> Any:
+    from streamrec.live.sources.osc import OscSource
+
+    o = spec.options
+    return OscSource(
+        markers,
+        spec.host,
+        spec.port,
+        o["layout"],
+        o["address"],
+        int(o["queue"]),
+        max_gap=max_gap,
+        back_gap=back_gap,
+        max_payload=int(o["max_payload"]),
+        qtm=qtm_address(o["qtm"]) if "qtm" in o else None,
+        max_bundle_depth=int(o.get("max_bundle_depth", MAX_BUNDLE_DEPTH)),
+        max_bundle_elements=int(o.get("max_bundle_elements", MAX_BUNDLE_ELEMENTS)),
+    )
+
+
+def _mqtt_source(spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float) -> Any:
+    from streamrec.live.sources.mqtt import MqttSource
+
+    o = spec.options
+    return MqttSource(
+        markers,
+        spec.host,
+        spec.port,
+        spec.path,
+        o["payload"],  # type: ignore[arg-type]
+        int(o["queue"]),
+        qos=int(o["qos"]),
+        max_gap=max_gap,
+        back_gap=back_gap,
+        max_payload=int(o["max_payload"]),
+        security=spec.security,
+        connect_timeout=float(o.get("connect_timeout", 30.0)),
+    )
+
+
+def _nats_source(spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float) -> Any:
+    from streamrec.live.sources.nats import NatsSource
+
+    o = spec.options
+    return NatsSource(
+        markers,
+        list(spec.servers),
+        spec.path,
+        o["payload"],
+        int(o["queue"]),
+        partition=partition_of(o["partition"]) if "partition" in o else None,
+        group=o.get("group"),
+        partitions=int(o["partitions"]) if "partitions" in o else None,
+        heartbeat=float(o.get("heartbeat", 0.25)),
+        timeout=float(o.get("timeout", 1.0)),
+        window=float(o.get("window", 10.0)),
+        events=o.get("events", "streamrec"),
+        connect_timeout=float(o["connect_timeout"]),
+        max_gap=max_gap,
+        back_gap=back_gap,
+        max_payload=int(o["max_payload"]),
+    )
+
+
+def _qtm_source(spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float) -> Any:
+    from streamrec.live.sources.qtm import QtmSource
+
+    o = spec.options
+    return QtmSource(
+        markers,
+        spec.host,
+        spec.port,
+        session=o.get("session"),
+        connect_timeout=float(o["connect_timeout"]),
+        queue_size=int(o["queue"]),
+        max_gap=max_gap,
+        back_gap=back_gap,
+        reconnect=o["reconnect"] == "1",
+    )
+
+
+def _natnet_source(
+    spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float
+) -> Any:
+    from streamrec.live.sources.natnet import NatNetSource
+
+    o = spec.options
+    return NatNetSource(
+        markers,
+        spec.host,
+        spec.port,
+        data_port=int(o["data_port"]),
+        multicast=None if o["multicast"] == "off" else o["multicast"],
+        local=o["local"],
+        session=o.get("session"),
+        units=o["units"],
+        connect_timeout=float(o["connect_timeout"]),
+        queue_size=int(o["queue"]),
+        max_gap=max_gap,
+        back_gap=back_gap,
+    )
+
+
+def _lsl_source(spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float) -> Any:
+    from streamrec.live.sources.lsl import LslSource
+
+    o = spec.options
+    return LslSource(
+        markers,
+        spec.path or None,
+        stream_type=o.get("type"),
+        session=o.get("session"),
+        units=o.get("units"),
+        resolve_timeout=float(o["timeout"]),
+        queue_size=int(o["queue"]),
+        max_gap=max_gap,
+        back_gap=back_gap,
+    )
+
+
+def _file_source(spec: SourceUrl, markers: tuple[str, ...], max_gap: float, back_gap: float) -> Any:
+    from streamrec.formats import read_recording
+    from streamrec.live.sources.replay import ReplaySource, sidecar_labels
+
+    o = spec.options
+    rate = None if o["rate"] in ("fast", "0") or float(o["rate"]) == 0 else float(o["rate"])
+    recording = read_recording(spec.path, units=o.get("units"))
+    if recording.units_note:
+        logging.getLogger("streamrec.live").warning("%s: %s", spec.path, recording.units_note)
+    return ReplaySource(
+        recording, rate, o["session"], o["loop"] == "1", markers=markers,
+        labels=sidecar_labels(spec.path),
+    )  # fmt: skip
+
+
+#: scheme -> what builds its source from a parsed URL (its parser:
+#: :data:`~streamrec.live.url_parsing.SOURCE_PARSERS`)
+SOURCE_BUILDERS: dict[str, Callable[[SourceUrl, tuple[str, ...], float, float], Any]] = {
+    "osc": _osc_source,
+    "mqtt": _mqtt_source,
+    "mqtts": _mqtt_source,
+    "nats": _nats_source,
+    "qtm": _qtm_source,
+    "natnet": _natnet_source,
+    "lsl": _lsl_source,
+    "file": _file_source,
+}
 
 
 def make_sink(
