@@ -311,3 +311,11 @@ def test_every_source_scheme_has_its_parser_options_and_builder() -> None:
 
     assert set(SOURCE_PARSERS) == set(SOURCE_OPTIONS) == set(SOURCE_BUILDERS)
     assert set(SOURCE_DEFAULTS) == set(SOURCE_OPTIONS)
+
+
+def test_every_sink_scheme_has_its_parser_options_and_builder() -> None:
+    from streamrec.live.url_options import SINK_DEFAULTS, SINK_OPTIONS
+    from streamrec.live.url_parsing import SINK_PARSERS
+    from streamrec.live.urls import SINK_BUILDERS
+
+    assert set(SINK_PARSERS) == set(SINK_OPTIONS) == set(SINK_BUILDERS) == set(SINK_DEFAULTS)

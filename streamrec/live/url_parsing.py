@@ -280,41 +280,49 @@ def parse_sink(url: str) -> SinkUrl:
     """Check a ``--sink`` URL; :class:`ConfigError` says which part is wrong."""
     role = "sink"
     scheme = url.partition(":")[0].lower() if ":" in url else ""
-    if scheme in ("jsonl", "record"):
-        path, query = _file_path(role, url, scheme)
-        options = checked_options(
-            role, url, scheme, query, SINK_OPTIONS[scheme], SINK_DEFAULTS[scheme]
-        )
-        if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
-            raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
-        return SinkUrl(url, scheme, path=path, options=options)
-    if scheme == "lsl":
-        name, _, query = url[len("lsl:") :].removeprefix("//").partition("?")
-        options = checked_options(
-            role, url, scheme, query, SINK_OPTIONS["lsl"], SINK_DEFAULTS["lsl"]
-        )
-        if not unquote(name):
-            raise ConfigError(f"{role} URL {url!r}: name the marker stream (lsl:NAME)")
-        return SinkUrl(url, scheme, path=unquote(name), options=options)
-    if scheme == "nats":
-        servers, subject, query = _nats_parts(role, url)
-        if subject:
-            raise ConfigError(f"{role} URL {url!r}: a nats sink URL has no path; use ?prefix=...")
-        options = checked_options(
-            role, url, scheme, query, SINK_OPTIONS["nats"], SINK_DEFAULTS["nats"]
-        )
-        return SinkUrl(url, scheme, servers[0], 0, options=options, servers=tuple(servers))
-    if scheme not in ("osc", *MQTT_SCHEMES):
+    parse = SINK_PARSERS.get(scheme)
+    if parse is None:
         raise ConfigError(
             f"{role} URL {url!r}: unknown scheme {scheme or '(none)'!r}; use {_SINK_FORMS}"
         )
+    return parse(role, url, scheme)
+
+
+def _sink_options(role: str, url: str, scheme: str, query: str) -> dict[str, str]:
+    return checked_options(role, url, scheme, query, SINK_OPTIONS[scheme], SINK_DEFAULTS[scheme])
+
+
+def _file_sink(role: str, url: str, scheme: str) -> SinkUrl:
+    path, query = _file_path(role, url, scheme)
+    options = _sink_options(role, url, scheme, query)
+    if scheme == "record" and Path(path).suffix.lower() not in (".npz", ".csv"):
+        raise ConfigError(f"{role} URL {url!r}: record:PATH must end in .npz or .csv")
+    return SinkUrl(url, scheme, path=path, options=options)
+
+
+def _lsl_sink(role: str, url: str, scheme: str) -> SinkUrl:
+    name, _, query = url[len("lsl:") :].removeprefix("//").partition("?")
+    options = _sink_options(role, url, scheme, query)
+    if not unquote(name):
+        raise ConfigError(f"{role} URL {url!r}: name the marker stream (lsl:NAME)")
+    return SinkUrl(url, scheme, path=unquote(name), options=options)
+
+
+def _nats_sink(role: str, url: str, scheme: str) -> SinkUrl:
+    servers, subject, query = _nats_parts(role, url)
+    if subject:
+        raise ConfigError(f"{role} URL {url!r}: a nats sink URL has no path; use ?prefix=...")
+    options = _sink_options(role, url, scheme, query)
+    return SinkUrl(url, scheme, servers[0], 0, options=options, servers=tuple(servers))
+
+
+def _network_sink(role: str, url: str, scheme: str) -> SinkUrl:
+    """``osc://HOST:PORT`` or ``mqtt[s]://[USER@]HOST[:PORT]``: no path, options."""
     user = password = None
     if scheme in MQTT_SCHEMES:
         url, user, password = _mqtt_login(role, url)
     parts = urlsplit(url)
-    options = checked_options(
-        role, url, scheme, parts.query, SINK_OPTIONS[scheme], SINK_DEFAULTS[scheme]
-    )
+    options = _sink_options(role, url, scheme, parts.query)
     if parts.path not in ("", "/"):
         raise ConfigError(
             f"{role} URL {url!r}: a {scheme} sink URL has no path {parts.path!r}; use ?prefix=..."
@@ -325,3 +333,16 @@ def parse_sink(url: str) -> SinkUrl:
     host, port = _host_port(role, url, _MQTT_PORTS[scheme], allow_zero=False)
     security = _security(role, url, scheme, user, password, options)
     return SinkUrl(url, scheme, host, port, options=options, security=security)
+
+
+#: scheme -> its parser: ``(role, url, scheme) -> SinkUrl`` (options:
+#: :data:`~streamrec.live.url_options.SINK_OPTIONS`; built by ``urls.make_sink``)
+SINK_PARSERS: dict[str, Callable[[str, str, str], SinkUrl]] = {
+    "jsonl": _file_sink,
+    "record": _file_sink,
+    "osc": _network_sink,
+    "mqtt": _network_sink,
+    "mqtts": _network_sink,
+    "nats": _nats_sink,
+    "lsl": _lsl_sink,
+}

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from streamrec.errors import ConfigError, StreamrecError
@@ -268,61 +269,102 @@ def make_sink(
     for the OSC ``full`` layout; ``markers`` and ``fps``: the frames a ``record:`` sink
     writes)."""
     spec = parse_sink(url) if isinstance(url, str) else url
+    context = _SinkContext(symbol_names, label_ids, markers, fps)
+    try:
+        return SINK_BUILDERS[spec.scheme](spec, context)
+    except StreamrecError as exc:
+        if spec.scheme in ("mqtt", "mqtts"):  # (the others' errors name their URL)
+            raise type(exc)(f"sink {spec.url!r}: {exc}") from exc
+        raise
+
+
+@dataclass(frozen=True)
+class _SinkContext:
+    """What a sink may need beside its URL: the model's symbol names and label ids, and
+    the frames' markers and rate (a ``record:`` sink)."""
+
+    symbol_names: dict[int, str] | None
+    label_ids: Mapping[str, int] | None
+    markers: Sequence[str] | None
+    fps: float | None
+
+
+def _events(spec: SinkUrl) -> tuple[str, ...] | None:
     o = spec.options
-    if spec.scheme == "record":
-        from streamrec.live.sinks.record import RecordSink
+    return tuple(o["events"].split(",")) if "events" in o else None
 
-        if markers is None or fps is None:
-            raise ConfigError(f"sink URL {spec.url!r}: a record sink needs the model's markers")
-        return RecordSink(spec.path, markers, fps)
-    events = tuple(o["events"].split(",")) if "events" in o else None
-    if spec.scheme == "jsonl":
-        return SessionJsonlSink(
-            spec.path, append=o["append"] == "1", symbol_names=symbol_names, events=events
-        )
-    if spec.scheme == "osc":
-        kinds = events or (("motion",) if o["layout"] == "wekinator" else DEFAULT_EVENTS)
-        return SessionOscSink(
-            spec.host,
-            spec.port,
-            o["prefix"],
-            symbol_names=symbol_names,
-            layout=o["layout"],
-            events=kinds,
-            label_ids=label_ids,
-        )
-    if spec.scheme == "lsl":
-        from streamrec.live.sinks.lsl import LslSink
 
-        return LslSink(
-            spec.path,
-            stream_type=o["type"],
-            source_id=o.get("source_id"),
-            symbol_names=symbol_names,
-            events=events,
-        )
-    if spec.scheme == "nats":
-        from streamrec.live.sinks.nats import NatsSink
+def _record_sink(spec: SinkUrl, c: _SinkContext) -> Any:
+    from streamrec.live.sinks.record import RecordSink
 
-        servers = list(spec.servers)
-        return NatsSink(
-            servers,
-            o["prefix"],
-            symbol_names=symbol_names,
-            connect_timeout=float(o.get("connect_timeout", 30.0)),
-            events=events,
-        )
+    if c.markers is None or c.fps is None:
+        raise ConfigError(f"sink URL {spec.url!r}: a record sink needs the model's markers")
+    return RecordSink(spec.path, c.markers, c.fps)
+
+
+def _jsonl_sink(spec: SinkUrl, c: _SinkContext) -> Any:
+    return SessionJsonlSink(spec.path, append=spec.options["append"] == "1",
+                            symbol_names=c.symbol_names, events=_events(spec))  # fmt: skip
+
+
+def _osc_sink(spec: SinkUrl, c: _SinkContext) -> Any:
+    o = spec.options
+    kinds = _events(spec) or (("motion",) if o["layout"] == "wekinator" else DEFAULT_EVENTS)
+    return SessionOscSink(
+        spec.host,
+        spec.port,
+        o["prefix"],
+        symbol_names=c.symbol_names,
+        layout=o["layout"],
+        events=kinds,
+        label_ids=c.label_ids,
+    )
+
+
+def _lsl_sink(spec: SinkUrl, c: _SinkContext) -> Any:
+    from streamrec.live.sinks.lsl import LslSink
+
+    o = spec.options
+    return LslSink(spec.path, stream_type=o["type"], source_id=o.get("source_id"),
+                   symbol_names=c.symbol_names, events=_events(spec))  # fmt: skip
+
+
+def _nats_sink(spec: SinkUrl, c: _SinkContext) -> Any:
+    from streamrec.live.sinks.nats import NatsSink
+
+    o = spec.options
+    return NatsSink(
+        list(spec.servers),
+        o["prefix"],
+        symbol_names=c.symbol_names,
+        connect_timeout=float(o.get("connect_timeout", 30.0)),
+        events=_events(spec),
+    )
+
+
+def _mqtt_sink(spec: SinkUrl, c: _SinkContext) -> Any:
     from streamrec.live.sinks.mqtt import MqttSink
 
-    try:
-        return MqttSink(
-            spec.host,
-            spec.port,
-            topic_prefix=o["prefix"],
-            symbol_names=symbol_names,
-            security=spec.security,
-            connect_timeout=float(o.get("connect_timeout", 30.0)),
-            events=events,
-        )
-    except StreamrecError as exc:
-        raise type(exc)(f"sink {spec.url!r}: {exc}") from exc
+    o = spec.options
+    return MqttSink(
+        spec.host,
+        spec.port,
+        topic_prefix=o["prefix"],
+        symbol_names=c.symbol_names,
+        security=spec.security,
+        connect_timeout=float(o.get("connect_timeout", 30.0)),
+        events=_events(spec),
+    )
+
+
+#: scheme -> what builds its sink from a parsed URL (its parser:
+#: :data:`~streamrec.live.url_parsing.SINK_PARSERS`)
+SINK_BUILDERS: dict[str, Callable[[SinkUrl, _SinkContext], Any]] = {
+    "jsonl": _jsonl_sink,
+    "record": _record_sink,
+    "osc": _osc_sink,
+    "mqtt": _mqtt_sink,
+    "mqtts": _mqtt_sink,
+    "nats": _nats_sink,
+    "lsl": _lsl_sink,
+}
