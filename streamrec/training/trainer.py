@@ -227,108 +227,30 @@ def train(
     if progress:
         progress("segment+cluster", len(recs), len(recs))
 
-    # 3, 4. the paper's reference patterns: every labelled span, per part where it moved
-    references: list[ReferencePattern] = []
-    dropped = 0
-    need: dict[str, int] = {}
-    active: dict[str, list[str]] = {}
-    if "parts" in methods:
-        references, dropped, need, active = _part_references(recs, parts, streams, opts, progress)
-
-    # 5. the whole-body spotter: references as body states, calibrated the same way
-    body = {**BODY_DEFAULTS, **opts.body}
-    tables: np.ndarray | None = None
-    body_refs: list[BodyReference] = []
-    body_dropped = 0
-    if "body" in methods:
-        tables, body_refs, body_dropped = _body_references(recs, parts, books, body_streams,
-                                                          body, opts, progress)  # fmt: skip
-
-    # 6. the pose method: references of body-frame poses, calibrated the same way
-    pose, grid = rate_grid({**POSE_DEFAULTS, **opts.pose}, fps)
-    check_pose_options(pose)
-    pose["parts"] = list(choose_parts(markers, pose["parts"]) if pose["parts"] else markers)
-    # no root marker (an unknown marker set): positions relative to the parts' mean
-    pose["center"] = body_frame.root is None
-    pose_refs: list[BodyReference] = []
-    pose_dropped = 0
-    pose_metric = ""
-    projection: tuple[np.ndarray, np.ndarray] | None = None
-    if "pose" in methods:
-        learned = pose_references(
-            recs,
-            pose["parts"],
-            body_frame,
-            fps,
-            pose_options(pose),
-            {**body, **{k: pose[k] for k in POSE_CALIBRATION}},
-            progress,
-        )
-        pose_refs, pose_dropped = learned.references, learned.dropped
-        projection = learned.projection
-        pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
-        pose_metric = learned.metric.summary() if learned.metric is not None else ""
-    pose_unexplained = pose_filler = ""
-    unexplained_f1: dict[str, float] = {}
-    filler_f1: dict[str, float] = {}
-    if pose_refs:  # a step left unexplained costs about what a passable match costs
-        median = float(np.median([r.threshold for r in pose_refs]))
-        # (what both fits decode: the takes' steps, origins and labels)
-        decoded = (
-            learned.take_of, learned.poses, learned.moving,
-            [float(rec.times[0]) for rec, _ in recs], [labels for _, labels in recs],
-        )  # fmt: skip
-        factor = float(pose["unexplained_factor"])
-        if pose["decoder"] == "spotter" and pose["fit_unexplained"] and len(recs) > 1:
-            fit = fit_unexplained(
-                pose_refs,
-                *decoded,
-                section(PoseMethodOptions, {**pose, "unexplained": factor * median}, "pose"),
-                factor,
-                progress,
-            )
-            factor = fit.factor
-            pose_unexplained = fit.summary()
-            unexplained_f1 = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
-        pose["unexplained"] = factor * median
-        if pose["decoder"] == "segments" and pose["fit_filler"]:
-            filled = fit_filler(
-                pose_refs,
-                *decoded,
-                section(PoseMethodOptions, pose, "pose"),
-                progress,
-            )
-            pose["filler"], pose["segment_cost"] = filled.filler, filled.segment_cost
-            pose["segment_start_offset_s"], pose["segment_end_offset_s"] = filled.offsets
-            pose["runs"] = list(filled.runs)
-            pose_filler = filled.summary()
-            filler_f1 = {f"{f:g},{c:g}": v for (f, c), v in sorted(filled.f1.items())}
+    # 3-6. each method's references (TRAINERS), the others' sections at their defaults
+    shared = _Shared(recs, markers, parts, fps, body_frame, books, streams, body_streams,
+                     opts, progress)  # fmt: skip
+    t = MethodParts.defaults(shared)
+    for method, trainer in TRAINERS.items():  # (in this order: each reads what came before)
+        if method in methods:
+            trainer(shared, t)
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),
-        "references_dropped": dropped,
-        "body_references_dropped": body_dropped,
-        "pose_references_dropped": pose_dropped,
+        "references_dropped": t.dropped["parts"],
+        "body_references_dropped": t.dropped["body"],
+        "pose_references_dropped": t.dropped["pose"],
         "table1": {
             p: {
                 "segments": sum(len(s[p]) for s in streams),
                 "clusters": books[p].n_clusters,
-                "references": sum(1 for r in references if r.part == p),
+                "references": sum(1 for r in t.references if r.part == p),
             }
             for p in parts
         },
     }
     training["methods"] = list(methods)
-    if "pose" in methods:
-        training["pose_grid"] = grid
-    if pose_metric:
-        training["pose_metric"] = pose_metric
-    if pose_unexplained:
-        training["pose_unexplained"] = pose_unexplained
-        training["pose_unexplained_f1"] = unexplained_f1
-    if pose_filler:
-        training["pose_filler"] = pose_filler
-        training["pose_filler_f1"] = filler_f1
+    training.update(t.training)
     spotter = dict(opts.spotter)
     if skeleton is not None:
         training["skeleton"] = skeleton.name
@@ -342,22 +264,148 @@ def train(
         segmenter=opts.segmenter,
         symbolizer=opts.symbolizer,
         codebooks=books,
-        references=references,
+        references=t.references,
         spotter=section(SpotterOptions, spotter, "spotter"),
         fusion=section(
             FusionOptions,
-            {**opts.fusion, "min_parts_by_label": need, "active_parts": active},
+            {**opts.fusion, "min_parts_by_label": t.need, "active_parts": t.active},
             "fusion",
         ),
         training=training,
-        body=section(BodyMethodOptions, body, "body"),
-        body_references=body_refs,
-        body_tables=tables,
-        pose=section(PoseMethodOptions, pose, "pose"),
-        pose_references=pose_refs,
-        pose_projection=projection,
+        body=section(BodyMethodOptions, t.body, "body"),
+        body_references=t.body_references,
+        body_tables=t.body_tables,
+        pose=section(PoseMethodOptions, t.pose, "pose"),
+        pose_references=t.pose_references,
+        pose_projection=t.pose_projection,
         skeleton=None if skeleton is None else skeleton.to_dict(),
     )
+
+
+@dataclass
+class _Shared:
+    """What every method's trainer reads: the takes on the points, the parts, the body
+    frame, the codebooks and each take's symbols (by part; and all, in time order)."""
+
+    recs: list[tuple[Recording, list[Label]]]
+    markers: tuple[str, ...]
+    parts: tuple[str, ...]
+    fps: float
+    body_frame: BodyFrameOptions
+    books: dict[str, Codebook]
+    streams: list[dict[str, list[Symbol]]]
+    body_streams: list[list[Symbol]]
+    opts: TrainOptions
+    progress: Callable[[str, int, int], None] | None
+
+
+@dataclass
+class MethodParts:
+    """The model's parts each method's trainer fills (the others keep their defaults),
+    and the ``training`` entries it reports."""
+
+    body: dict[str, Any]
+    pose: dict[str, Any]
+    references: list[ReferencePattern] = field(default_factory=list)
+    need: dict[str, int] = field(default_factory=dict)
+    active: dict[str, list[str]] = field(default_factory=dict)
+    body_tables: np.ndarray | None = None
+    body_references: list[BodyReference] = field(default_factory=list)
+    pose_references: list[BodyReference] = field(default_factory=list)
+    pose_projection: tuple[np.ndarray, np.ndarray] | None = None
+    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(METHODS, 0))
+    training: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def defaults(cls, c: _Shared) -> MethodParts:
+        """Every method's section as the options give it (a model keeps all three)."""
+        pose, grid = rate_grid({**POSE_DEFAULTS, **c.opts.pose}, c.fps)
+        check_pose_options(pose)
+        pose["parts"] = list(choose_parts(c.markers, pose["parts"]) if pose["parts"]
+                             else c.markers)  # fmt: skip
+        # no root marker (an unknown marker set): positions relative to the parts' mean
+        pose["center"] = c.body_frame.root is None
+        out = cls({**BODY_DEFAULTS, **c.opts.body}, pose)
+        out._grid = grid
+        return out
+
+    _grid: str = ""  # the pose grid's summary (training["pose_grid"], where pose is trained)
+
+
+def _train_parts(c: _Shared, t: MethodParts) -> None:
+    """3, 4. the paper's reference patterns: every labelled span, per part where it moved."""
+    t.references, t.dropped["parts"], t.need, t.active = _part_references(
+        c.recs, c.parts, c.streams, c.opts, c.progress
+    )
+
+
+def _train_body(c: _Shared, t: MethodParts) -> None:
+    """5. the whole-body spotter: references as body states, calibrated the same way."""
+    t.body_tables, t.body_references, t.dropped["body"] = _body_references(
+        c.recs, c.parts, c.books, c.body_streams, t.body, c.opts, c.progress
+    )
+
+
+def _train_pose(c: _Shared, t: MethodParts) -> None:
+    """6. the pose method: references of body-frame poses, calibrated the same way, then
+    its decision costs fitted to the takes."""
+    pose, recs = t.pose, c.recs
+    t.training["pose_grid"] = t._grid
+    learned = pose_references(
+        recs,
+        pose["parts"],
+        c.body_frame,
+        c.fps,
+        pose_options(pose),
+        {**t.body, **{k: pose[k] for k in POSE_CALIBRATION}},
+        c.progress,
+    )
+    t.pose_references, t.dropped["pose"] = learned.references, learned.dropped
+    t.pose_projection = learned.projection
+    pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
+    if learned.metric is not None and (summary := learned.metric.summary()):
+        t.training["pose_metric"] = summary
+    pose_refs = t.pose_references
+    if not pose_refs:
+        return
+    # a step left unexplained costs about what a passable match costs
+    median = float(np.median([r.threshold for r in pose_refs]))
+    # (what both fits decode: the takes' steps, origins and labels)
+    decoded = (
+        learned.take_of, learned.poses, learned.moving,
+        [float(rec.times[0]) for rec, _ in recs], [labels for _, labels in recs],
+    )  # fmt: skip
+    factor = float(pose["unexplained_factor"])
+    if pose["decoder"] == "spotter" and pose["fit_unexplained"] and len(recs) > 1:
+        fit = fit_unexplained(
+            pose_refs,
+            *decoded,
+            section(PoseMethodOptions, {**pose, "unexplained": factor * median}, "pose"),
+            factor,
+            c.progress,
+        )
+        factor = fit.factor
+        t.training["pose_unexplained"] = fit.summary()
+        t.training["pose_unexplained_f1"] = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
+    pose["unexplained"] = factor * median
+    if pose["decoder"] == "segments" and pose["fit_filler"]:
+        filled = fit_filler(pose_refs, *decoded, section(PoseMethodOptions, pose, "pose"),
+                            c.progress)  # fmt: skip
+        pose["filler"], pose["segment_cost"] = filled.filler, filled.segment_cost
+        pose["segment_start_offset_s"], pose["segment_end_offset_s"] = filled.offsets
+        pose["runs"] = list(filled.runs)
+        t.training["pose_filler"] = filled.summary()
+        t.training["pose_filler_f1"] = {
+            f"{f:g},{cost:g}": v for (f, cost), v in sorted(filled.f1.items())
+        }
+
+
+#: method -> its trainer, which fills its parts of the model (:class:`MethodParts`)
+TRAINERS: dict[str, Callable[[_Shared, MethodParts], None]] = {
+    "parts": _train_parts,
+    "body": _train_body,
+    "pose": _train_pose,
+}
 
 
 def trained_methods(opts: TrainOptions) -> tuple[str, ...]:
