@@ -359,3 +359,35 @@ def test_run_says_what_is_wrong_with_its_teaching_options(
         cwd=tmp_path, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert done.returncode == 2 and says in done.stderr, done.stderr
+
+
+def slow_training(directory: str, method: str, out: str) -> dict[str, Any]:
+    import time
+
+    time.sleep(60)
+    return {}
+
+
+def broken_training(directory: str, method: str, out: str) -> dict[str, Any]:
+    raise KeyError("no such thing")
+
+
+def test_a_failed_training_is_said_and_one_under_way_stops_with_the_run(tmp_path: Path) -> None:
+    import time
+
+    async def main(trainer: Any, wait_for: str) -> tuple[list[str], float]:
+        teacher = Teacher(tmp_path, MARKERS, 100.0, "pose", trainer, control=None)
+        said: list[str] = []
+        teacher.listeners.append(said.append)
+        teacher.command("train")
+        async with asyncio.timeout(60):
+            while not any(wait_for in s for s in said):
+                await asyncio.sleep(0.05)
+        started = time.monotonic()
+        await teacher.close()
+        return said, time.monotonic() - started
+
+    said, _ = asyncio.run(main(broken_training, "training failed"))
+    assert any("training failed, the running model stays: KeyError" in s for s in said), said
+    said, took = asyncio.run(main(slow_training, "training on the examples"))
+    assert "training stopped: the run ended" in said and took < 10, (said, took)

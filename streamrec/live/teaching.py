@@ -34,7 +34,6 @@ import logging
 import re
 from collections import deque
 from collections.abc import Awaitable, Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -136,7 +135,7 @@ class Teacher:
         self._performers: dict[str, _Performer] = {}
         self._latest: str | None = None
         self._training: asyncio.Task[None] | None = None
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: Any = None  # a spawned multiprocessing pool of one process
         self._transport: asyncio.DatagramTransport | None = None
         self._trainer_reply: tuple[str, int] | None = None  # who asked for the training
         self.port: int | None = None
@@ -165,8 +164,8 @@ class Teacher:
         )  # fmt: skip
 
     async def close(self) -> None:
-        """Stop taking commands; a training under way is waited for (its model is kept
-        in ``DIR/model.npz``) but no longer swapped in; examples under way are written."""
+        """Stop taking commands; examples under way are written; a training under way is
+        stopped (the run is ending: its process is terminated, nothing is swapped in)."""
         if self._transport is not None:
             self._transport.close()
             self._transport = None
@@ -179,10 +178,15 @@ class Teacher:
                 self._write(name, p.example)
                 p.example = None
         self.swap = None
+        if self._training is not None and not self._training.done():
+            self._training.cancel()
+            self.say("training stopped: the run ended")
         if self._training is not None:
             await asyncio.gather(self._training, return_exceptions=True)
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
 
     # -- frames -----------------------------------------------------------------------
 
@@ -288,24 +292,26 @@ class Teacher:
     def _train(self) -> str:
         if self._training is not None and not self._training.done():
             return "training already: wait for it"
-        loop = asyncio.get_running_loop()
         if self._pool is None:  # (spawned: a fork of this loop's process is not safe)
-            self._pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"))
+            self._pool = get_context("spawn").Pool(1)
         out = self.directory / "model.npz"
-        job = loop.run_in_executor(
-            self._pool, self.trainer, str(self.directory), self.method, str(out)
-        )
-        self._training = loop.create_task(self._swap_when_trained(job, out))
+        job = self._pool.apply_async(self.trainer, (str(self.directory), self.method, str(out)))
+        self._training = asyncio.get_running_loop().create_task(self._swap_when_trained(job, out))
         return f"training on the examples in {self.directory}"
 
-    async def _swap_when_trained(self, job: Awaitable[dict[str, Any]], out: Path) -> None:
+    async def _swap_when_trained(self, job: Any, out: Path) -> None:
         try:
-            done = await job
+            while not job.ready():  # (polled: a stopped run terminates the pool)
+                await asyncio.sleep(0.05)
+            done = job.get()
             model = Model.load(out)
             if tuple(model.markers) != self.markers:
                 raise ConfigError("the examples' markers are not the running model's")
-        except (StreamrecError, OSError, ValueError, RuntimeError) as exc:
-            self.say(f"training failed, the running model stays: {exc}")
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # (the job's error, whatever it is: said, the run goes on)
+            why = str(exc) if isinstance(exc, StreamrecError) else f"{type(exc).__name__}: {exc}"
+            self.say(f"training failed, the running model stays: {why}")
             return
         self.trainings += 1
         if self.swap is None:
@@ -319,9 +325,9 @@ class Teacher:
         )
 
     def say(self, text: str, reply_to: tuple[str, int] | None = None) -> None:
-        """An answer: logged, shown on the live page, sent to the OSC senders of commands
-        (the one of this command, and of the last ``train``, for its outcome; and the
-        last one to send a command, for an example written)."""
+        """An answer: logged, heard by the listeners (the live page, the MQTT status
+        topic), sent over OSC to ``reply_to`` (the command's sender) and to whoever sent
+        the last ``train`` (its outcome comes later)."""
         log.warning("teaching: %s", text)
         for listener in self.listeners:
             listener(text)
