@@ -31,6 +31,10 @@ matches it overlaps (none replaces it) where it explains the activity at less co
 they do (as ``cover`` counts costs). Otherwise they go on as before.
 
 Two spans *overlap* when their intersection exceeds ``overlap`` times the shorter one.
+
+Early candidates (``candidates``): the state machine possible / began -> ended (a
+:class:`~streamrec.events.Detection`) | cancelled (docs/RECOGNITION.md); the last section
+of the class.
 """
 
 from __future__ import annotations
@@ -42,22 +46,11 @@ import numpy as np
 
 from streamrec.errors import ConfigError
 from streamrec.events import Cancel, Candidate, Detection
+from streamrec.kernels.body_cdp import excursion as _excursion
 from streamrec.kernels.body_cdp import least_gated, least_moving, least_ratio
-from streamrec.spotting.body.activity import ActivityTracker
-from streamrec.spotting.body.candidates import closes, step_time, track_candidates
+from streamrec.spotting.body.activity import Activity, ActivityTracker
 from streamrec.spotting.body.cdp import BodyCdp, ColumnsCdp, PoseCdp
 from streamrec.spotting.body.matches import Match, OpenCandidate, better, covers_better
-from streamrec.spotting.body.whole import (
-    PAUSE_TEMPO,
-    anchor,
-    awaits_activity,
-    excursion,
-    held_anchored,
-    moves_enough,
-    moving_cost,
-    remember,
-    track_activity,
-)
 
 __all__ = ["BodyCdp", "BodyReference", "BodySpotter", "PoseCdp", "excursion"]
 
@@ -79,6 +72,18 @@ class BodyReference:
     #: match holds other matches until the body has been still ``PAUSE_TEMPO`` times as
     #: long (:meth:`BodySpotter._still_under_way`)
     pause: int = -1
+
+
+#: How much longer than in its example a pause inside a motion may last: a performer at
+#: half the tempo (CDP's slowest slope) pauses twice as long.
+PAUSE_TEMPO = 2
+
+
+def excursion(states: np.ndarray) -> float:
+    """How far a sequence of pose states ``(n, D)`` moves from rest: the mean over its
+    states of the RMS distance to the nearer of its first and last state
+    (:func:`~streamrec.kernels.body_cdp.excursion`)."""
+    return float(_excursion(np.ascontiguousarray(states, dtype=np.float64)))
 
 
 class BodySpotter:
@@ -255,7 +260,7 @@ class BodySpotter:
         self._still_run = 0 if moving else self._still_run + 1
         scores, starts = self._cdp.step(x) if checked else self._cdp.step_trusted(x)
         if self._keep:
-            remember(self, x)
+            self._remember(x)
         gated = self.rank != "ratio"  # the best raw score among those under threshold
         if self.min_moving > 0:  # matches of mostly still steps are rest, not motion
             r, q = least_moving(
@@ -267,16 +272,16 @@ class BodySpotter:
             r, q = least_ratio(scores, self._inv_thr)
         found = q < np.inf if gated else q < 1.0
         if found and self.min_excursion > 0:
-            found = moves_enough(self, r, int(starts[r]), k, k)
+            found = self._moves_enough(r, int(starts[r]), k, k)
         if found:
             self._offer(Match(q, r, int(starts[r]), k))
         if self._activity is not None:
-            done = track_activity(self, k, bool(moving))
+            done = self._track_activity(k, bool(moving))
             if done is not None:
-                anchor(self, done, k)
+                self._anchor(done, k)
         out: list[Detection | Candidate | Cancel] = list(self._confirm(k, decided_at))
         if self.candidates:
-            out.extend(track_candidates(self, k, decided_at))
+            out.extend(self._track_candidates(k, decided_at))
         return out
 
     def flush(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
@@ -285,11 +290,11 @@ class BodySpotter:
         if self._activity is not None:
             done = self._activity.close()
             if done is not None:
-                anchor(self, done, self._cdp.t - 1)
+                self._anchor(done, self._cdp.t - 1)
         out: list[Detection | Candidate | Cancel] = list(self._confirm(None, decided_at))
         if self.candidates and self._open is not None:
-            if not closes(self, self._open):
-                out.append(Cancel(self._open.label, step_time(self, self._open.start), decided_at))
+            if not self._closes(self._open):
+                out.append(Cancel(self._open.label, self._step_time(self._open.start), decided_at))
             self._open = None
         return out
 
@@ -318,13 +323,13 @@ class BodySpotter:
             if k is not None and k - p.end < (0 if p.anchored else self.horizon):
                 keep.append(p)
                 continue
-            if k is not None and awaits_activity(self, p):
+            if k is not None and self._awaits_activity(p):
                 keep.append(p)
                 continue
             if k is not None and self.hold and k - p.end < self.horizon + 2 * self._longest:
                 if partial is None:
                     partial = self._cdp.partial_starts(self._inv_thr, self.hold_progress)
-                if held_anchored(self, p, partial) if p.anchored else self._held(p, k, partial):
+                if self._held_anchored(p, partial) if p.anchored else self._held(p, k, partial):
                     keep.append(p)
                     continue
             if self._clashes(p):
@@ -361,7 +366,7 @@ class BodySpotter:
             return True
         if p.anchored:  # a sub-span match replaces a whole-activity match only where it
             # explains more of the movement around it at less cost
-            return moving_cost(self, [c], p) < moving_cost(self, [p], c)
+            return self._moving_cost([c], p) < self._moving_cost([p], c)
         if self.cover and self.references[c.ref].label != self.references[p.ref].label:
             return covers_better(c, p, self.unexplained)
         return better(c, p)
@@ -393,7 +398,7 @@ class BodySpotter:
     def _still_under_way(self) -> np.ndarray:
         """Per reference, whether its motion may still be under way after the body's
         current still steps: no more of them than its example paused inside, at half its
-        tempo (:data:`~streamrec.spotting.body.whole.PAUSE_TEMPO`; a pause not known: yes)."""
+        tempo (:data:`PAUSE_TEMPO`; a pause not known: yes)."""
         return (self._pauses < 0) | (self._still_run <= PAUSE_TEMPO * self._pauses)
 
     def _detection(self, c: Match, decided_at: float) -> Detection:
@@ -406,3 +411,173 @@ class BodySpotter:
             float(c.q * ref.threshold) if self.rank == "ratio" else float(c.q),
             decided_at,
         )
+
+    # -- whole activities (pose references only) and early candidates -------------------
+
+    def _kept_states(self, start: int, end: int, k: int) -> np.ndarray:
+        """The kept states of steps ``start..end`` (``k``: the last step)."""
+        first = self._n_recent - 1 - (k - start)
+        return self._recent[first : first + end - start + 1]
+
+    def _moves_enough(self, r: int, start: int, end: int, k: int) -> bool:
+        """Whether steps ``start..end`` move about as much as reference ``r`` does: their
+        excursion from their own end poses (:func:`excursion`) is at least
+        ``min_excursion`` times the reference'self. A shift of weight or a posture change
+        between two motions lies as close to some reference as people lie to each other,
+        but moves far less."""
+        return (
+            excursion(self._kept_states(start, end, k)) >= self.min_excursion * self._excursion[r]
+        )
+
+    def _remember(self, x: np.ndarray) -> None:
+        """Keep state ``x`` among the last ones (enough for the longest activity)."""
+        buf = self._recent
+        if self._n_recent == len(buf):  # full: keep the newer half
+            half = len(buf) // 2
+            buf[:half] = buf[half:]
+            self._n_recent = half
+        buf[self._n_recent] = x
+        self._n_recent += 1
+
+    def _awaits_activity(self, p: Match) -> bool:
+        """Whether the sub-span match ``p`` waits for the open activity it reaches."""
+        return not p.anchored and self._activity is not None and self._activity.waits_for(p.end)
+
+    def _track_activity(self, k: int, moving: bool) -> Activity | None:
+        """Step ``k`` of the activity tracker and of the CDP anchored at the open
+        activity's start; an activity no whole-activity reference can still explain
+        (none has a match from its start, partial or full, under ``anchor_factor`` times
+        its threshold) is given up: what waits for it goes on at once."""
+        act = self._activity
+        assert act is not None and self._from_start is not None
+        opened = act.start is None and moving
+        done = act.step(k, moving)
+        if opened:
+            self._from_start.reset()
+        if act.start is not None and not act.long:
+            assert isinstance(self._cdp, PoseCdp)
+            f = self._from_start
+            f.follow(self._cdp)
+            inv = self._inv_anchor
+            if not f.any_under(inv, self._whole):
+                act.long = True
+        return done
+
+    def _anchor(self, a: Activity, k: int) -> None:
+        """Match the closed activity ``a`` whole (references of half to twice its length:
+        the tempo range of CDP's slopes). The best, if close enough and a cheaper
+        explanation of the activity than the sub-span matches pending over it (their
+        ``q`` per step they cover, ``unexplained`` per step they leave), replaces them."""
+        assert isinstance(self._cdp, PoseCdp)
+        n = a.end - a.start + 1
+        lengths = self._cdp.lengths
+        fits = (2 * lengths >= n) & (lengths <= 2 * n)
+        scores = self._cdp.anchored(self._kept_states(a.start, a.end, k), fits)
+        r = int(np.argmin(scores))
+        threshold = self.references[r].threshold
+        if not scores[r] <= self.anchor_factor * threshold:
+            if self.reject:
+                self._reject_inside(a)
+            return
+        if self.min_excursion > 0 and not self._moves_enough(r, a.start, a.end, k):
+            return
+        q = float(scores[r]) if self.rank == "score" else float(scores[r]) / threshold
+        c = Match(q, r, a.start, a.end, anchored=True)
+        if self._clashes(c):
+            return
+        # every pending match it touches: one left pending would make it clash later
+        rivals = [p for p in self._pending if min(c.end, p.end) >= max(c.start, p.start)]
+        if rivals and self._moving_cost(rivals, c) <= self._moving_cost([c], *rivals):
+            return
+        self._pending = [p for p in self._pending if p not in rivals]
+        self._pending.append(c)
+
+    def _reject_inside(self, a: Activity) -> None:
+        """Drop the pending sub-span matches that lie mostly (over half their steps) inside
+        activity ``a``, which no reference matches whole: a motion the model was not taught,
+        or one too unlike every example, whose pieces would otherwise pass for motions."""
+        self._pending = [
+            p
+            for p in self._pending
+            if p.anchored
+            or 2 * (min(p.end, a.end) - max(p.start, a.start) + 1) <= p.end - p.start + 1
+        ]
+
+    def _moving_cost(self, mine: Sequence[Match], *others: Match) -> float:
+        """What the matches ``mine`` cost as the explanation of the union of their spans
+        and ``others``': ``q`` per step they cover, ``unexplained`` per *moving* step of the
+        union they leave (cover's count, where still steps need no explaining)."""
+        lo = min(p.start for p in (*mine, *others))
+        hi = max(p.end for p in (*mine, *others))
+        moving = np.diff(self._moving[lo : hi + 2]).astype(bool)
+        covered = np.zeros(hi - lo + 1, dtype=bool)
+        for p in mine:
+            covered[p.start - lo : p.end - lo + 1] = True
+        cost = sum(p.q * (p.end - p.start + 1) for p in mine)
+        return cost + self.unexplained * int(np.count_nonzero(moving & ~covered))
+
+    def _held_anchored(self, p: Match, partial: np.ndarray) -> bool:
+        """Whether a whole-activity match ``p`` may be the first part of a longer motion
+        (one with a pause in it): a partial match under its threshold, of a reference
+        longer than ``p``'s span, began with it, at most ``hold_margin`` times ``p``'s
+        score per step (with raw scores), while the body has been still no longer than
+        :data:`PAUSE_TEMPO` times the longest pause inside that reference's example."""
+        longer = self._cdp.lengths > p.end - p.start + 1
+        began = longer & (partial >= 0) & (partial <= p.start + 2)
+        if self.rank == "score":
+            began &= self._cdp.partial_scores <= self.hold_margin * p.q
+        began &= self._still_under_way()
+        return bool(np.any(began))
+
+    def _step_time(self, step: int) -> float:
+        return self.origin + step * self.step_s + self.start_offset_s
+
+    def _closes(self, o: OpenCandidate) -> bool:
+        """Whether a detection emitted at this step ends the open candidate ``o``: one of
+        its label overlapping it. (One of another label over it cancels it.)"""
+        return any(self._labels[p.ref] == o.label and p.end >= o.start for p in self._just)
+
+    def _track_candidates(self, k: int, decided_at: float) -> list[Candidate | Cancel]:
+        """The candidate state machine after step ``k`` (docs/RECOGNITION.md)."""
+        out: list[Candidate | Cancel] = []
+        o = self._open
+        if o is not None:
+            if self._closes(o):
+                o = None
+            elif any(p.end >= o.start for p in self._just):
+                out.append(Cancel(o.label, self._step_time(o.start), decided_at))
+                o = None
+        partial = self._cdp.partial_starts(self._inv_thr, self.candidate_progress)
+        scores = self._cdp.partial_scores
+        ok = partial >= 0
+        if self.min_moving > 0 and ok.any():
+            ok &= self._moving_enough(partial, k)
+        if o is not None:
+            alive = any(self._labels[p.ref] == o.label for p in self._pending) or any(
+                self._labels[r] == o.label for r in np.flatnonzero(ok).tolist()
+            )
+            if alive:
+                o.alive = k
+            elif k - o.alive > self.horizon:
+                out.append(Cancel(o.label, self._step_time(o.start), decided_at))
+                o = None
+        if o is None:
+            best: tuple[float, str, int, float] | None = None
+            for p in self._pending:  # full matches waiting for confirmation
+                score = p.q if self.rank == "score" else p.q * self.references[p.ref].threshold
+                if best is None or score < best[0]:
+                    best = (score, self._labels[p.ref], p.start, 1.0)
+            for r in np.flatnonzero(ok).tolist():
+                c = Match(float(scores[r]), r, int(partial[r]), k)
+                if self._clashes(c):
+                    continue  # the rest of a motion already emitted
+                if best is None or scores[r] < best[0]:
+                    best = (float(scores[r]), self._labels[r], int(partial[r]),
+                            float(self._cdp.partial_progress[r]))  # fmt: skip
+            if best is not None:
+                o = OpenCandidate(best[1], best[2], k)
+                out.append(
+                    Candidate(best[1], self._step_time(best[2]), best[0], best[3], decided_at)
+                )
+        self._open = o
+        return out
