@@ -149,13 +149,12 @@ def test_body_states_sample_the_segments_on_the_grid() -> None:
 def test_a_resting_part_does_not_hold_the_others_up() -> None:
     states = BodyStates(["a", "b"], {"a": 9, "b": 9}, 0.1)
     states.start(0.0)
-    states.add(sym("a", 1, 0.0, 0.3, kind=kb.REST_ON))  # a rests from 0.3 on
-    states.add(sym("b", 2, 0.0, 0.45))
-    assert states.waiting_for_segments() is False
-    # a is known at rest up to 0.35: steps 0..3 are known
-    rows = states.advance(0.35)
+    symbols = [sym("a", 1, 0.0, 0.3, kind=kb.REST_ON), sym("b", 2, 0.0, 0.45)]  # a rests
+    # from 0.3 on; it is known at rest up to 0.35: steps 0..3 are known
+    rows = states.update(symbols, 0.35)
     assert [r.tolist() for r in rows] == [[1, 2], [1, 2], [1, 2], [1, 2]]
-    rows = states.advance(0.8)  # b only known to 0.45
+    assert states.waiting_for_segments() is False  # (step 4, at 0.4: b is known to 0.45)
+    rows = states.update([], 0.8)  # b only known to 0.45
     assert [r.tolist() for r in rows] == [[9, 2]]
     assert states.waiting_for_segments() is True
 

@@ -91,14 +91,14 @@ def test_body_states_while_streaming_equal_those_of_the_final_segments(model, he
     rec, _ = held_out
     r = Recognizer(model, method="body")
     rows: list[np.ndarray] = []
-    advance = r._method._states.advance  # type: ignore[attr-defined]
+    update = r._method._states.update  # type: ignore[attr-defined]
 
-    def spy(rest_known: float) -> list[np.ndarray]:
-        out = advance(rest_known)
+    def spy(symbols: list[Symbol], rest_known: float, *, checked: bool = False) -> list[np.ndarray]:
+        out = update(symbols, rest_known, checked=checked)
         rows.extend(out)
         return out
 
-    r._method._states.advance = spy  # type: ignore[attr-defined]
+    r._method._states.update = spy  # type: ignore[attr-defined]
     events = r.update_block(rec.positions, rec.times) + r.flush()
     symbols = [e for e in events if isinstance(e, Symbol)]
     rest = {p: model.body_rest for p in model.parts}

@@ -39,9 +39,8 @@ class BodyStates:
 
     ``rest_symbols[p]`` is the state used for part ``p`` when it is at rest or lost.
     :meth:`update` takes the symbols decided since the last call (in decision order) and
-    the time up to which a resting part is known; it returns the new steps' states
-    (:meth:`add` then :meth:`advance`). :meth:`flush` ``(end)`` gives the steps up to the
-    stream's last frame time.
+    the time up to which a resting part is known; it returns the new steps' states.
+    :meth:`flush` ``(end)`` gives the steps up to the stream's last frame time.
     """
 
     def __init__(
@@ -69,7 +68,7 @@ class BodyStates:
         # segment (plain lists: they are read on every frame)
         self._known = [-math.inf] * n
         self._open = [True] * n
-        self._waiting: bool | None = None  # waiting_for_segments(), until add or advance
+        self._waiting: bool | None = None  # waiting_for_segments(), until _add or _advance
 
     @property
     def n_steps(self) -> int:
@@ -92,24 +91,31 @@ class BodyStates:
             self.origin = float(time)
             self._waiting = None
 
-    def update(self, symbols: Sequence[Symbol], rest_known: float) -> list[np.ndarray]:
+    def update(
+        self, symbols: Sequence[Symbol], rest_known: float, *, checked: bool = False
+    ) -> list[np.ndarray]:
         """The symbols decided since the last call, and the time up to which a resting
         part is known: the states ``(P,)`` of the steps now known (checked first: nothing
-        changes when the input is bad)."""
+        changes when the input is bad; ``checked=True``: the caller's symbols and time,
+        a recognizer's own, need no check)."""
+        if checked:
+            for s in symbols:
+                self._add(s)
+            return self._advance(rest_known)
         for s in symbols:
             if not isinstance(s, Symbol):
                 raise InputError(f"body states take Symbol events, got {type(s).__name__}")
         if not (isinstance(rest_known, int | float) and not math.isnan(rest_known)):
             raise InputError(f"rest_known must be a time in seconds, got {rest_known!r}")
         for s in symbols:
-            self.add(s)
-        return self.advance(rest_known)
+            self._add(s)
+        return self._advance(rest_known)
 
     def flush(self, end: float) -> list[np.ndarray]:
         """End of stream at ``end`` seconds (the last frame's time): the remaining steps."""
         return self.update((), end)
 
-    def add(self, symbol: Symbol) -> None:
+    def _add(self, symbol: Symbol) -> None:
         """A decided segment of one part."""
         i = self._index.get(symbol.part)
         if i is None:
@@ -142,7 +148,7 @@ class BodyStates:
             self._waiting = any(k < limit and not o for k, o in known)
         return self._waiting
 
-    def advance(self, rest_known: float) -> list[np.ndarray]:
+    def _advance(self, rest_known: float) -> list[np.ndarray]:
         """States ``(P,)`` of every step now known, in order (each emitted once)."""
         if self.origin is None:
             return []
@@ -176,9 +182,8 @@ def body_states(
     all its symbols: what :class:`BodyStates` emits over the whole stream."""
     states = BodyStates(parts, rest_symbols, step_s)
     states.start(first_time)
-    for s in sorted(symbols, key=lambda s: (s.end, s.part)):
-        states.add(s)
-    rows = states.advance(max(last_time, first_time))
+    ordered = sorted(symbols, key=lambda s: (s.end, s.part))
+    rows = states.update(ordered, max(last_time, first_time), checked=True)
     if not rows:
         return np.zeros((0, len(parts)), dtype=np.int64)
     return np.stack(rows)

@@ -244,7 +244,7 @@ class BodyMethod(SpottingMethod):
     def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
         events = visit_remaining(symbols, last, self._step)
         end = self._times.time_of(last)
-        for x in self._states.advance(end):
+        for x in self._states.update((), end, checked=True):
             events.extend(self._sound(self._body.update(x, end, checked=False)))
         events.extend(self._sound(self._body.flush(end)))
         return events
@@ -252,12 +252,14 @@ class BodyMethod(SpottingMethod):
     def _step(self, f: int, symbols: Sequence[Symbol], k: int, events: list[Event]) -> int:
         """Frame ``f``: the symbols decided at ``f``, then the steps known."""
         time = self._times.time_of(f)
+        first = k
         while k < len(symbols) and symbols[k].decided_frame <= f:
-            events.append(symbols[k])
-            self._states.add(symbols[k])
             self._sound.add(symbols[k])
             k += 1
-        for x in self._states.advance(self._times.time_back(f, self._lookahead)):
+        decided = symbols[first:k]
+        events.extend(decided)
+        rest_known = self._times.time_back(f, self._lookahead)
+        for x in self._states.update(decided, rest_known, checked=True):
             events.extend(self._sound(self._body.update(x, time, checked=False)))
         return k
 
