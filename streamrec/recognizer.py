@@ -132,13 +132,12 @@ class Recognizer:
 
     def _reset_stages(self, method_fresh: bool = False) -> None:
         m = self.model
-        # one body frame for the stream: the segmenter's parts, then the method's others
+        # one body frame for the stream: the method's parts, then the segmenter's others
         seg = m.parts if self.symbols else ()
-        wanted = tuple(dict.fromkeys((*seg, *self._method.parts)))
+        wanted = tuple(dict.fromkeys((*self._method.parts, *seg)))
         self._bf = BodyFrame(m.canonical, wanted, m.fps, m.body_frame)
-        self._seg_cols = None if wanted[: len(seg)] == wanted else np.arange(len(seg))
-        cols = [wanted.index(p) for p in self._method.parts]
-        self._method_cols = None if cols == list(range(len(wanted))) else np.array(cols, np.int64)
+        self._seg_cols = _columns(wanted, seg)
+        self._method_cols = _columns(wanted, self._method.parts)
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
         self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
         if not method_fresh:
@@ -326,6 +325,19 @@ METHOD_REGISTRY: dict[str, MethodEntry] = {
         candidates=False,
     ),
 }
+
+
+def _columns(have: tuple[str, ...], want: tuple[str, ...]) -> slice | np.ndarray | None:
+    """Where ``want`` sits in ``have``: None (all of it), a slice (a run of it: a view
+    of the body frame, no copy), else the indices."""
+    cols = [have.index(p) for p in want]
+    if cols == list(range(len(have))):
+        return None
+    if not cols:
+        return slice(0, 0)
+    if cols == list(range(cols[0], cols[0] + len(cols))):
+        return slice(cols[0], cols[0] + len(cols))
+    return np.array(cols, np.int64)
 
 
 def _untrained(method: str, model: Model) -> str:
