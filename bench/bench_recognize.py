@@ -17,7 +17,11 @@ c. symbol nearest-neighbour search on the test stream's segments: total time of
    ``SegmentIndex.nearest``) against ``exact_search="brute"`` on the same segments, in
    ``--repeats`` alternating rounds (least time of each), their ratio (target: pruned
    >= 10x less time) and whether they agree;
-d. a cProfile summary (top 15 functions by own time) of one ``recognize`` call.
+d. a cProfile summary (top 15 functions by own time) of one ``recognize`` call;
+e. what the frames frame by frame cost, by what they do (pose method): no work of their
+   own; a pose grid step (one decoder step, or more where a decision replays the steps
+   since); segments closed (a nearest-neighbour search each); both. Each class's share
+   of the frames, mean and p99: what the p99 of (b) is made of (issue 28).
 
 Timings use ``time.perf_counter`` / ``perf_counter_ns`` on one thread.
 """
@@ -268,7 +272,61 @@ def main(argv: list[str] | None = None) -> int:
     body = text[text.find("   ncalls") :] if "   ncalls" in text else text
     print("\nd. cProfile of one recognize call (under the profiler), top 15 by tottime:")
     print(body.rstrip())
+    if "pose" in methods:
+        frame_classes(model, rec)
     return 0
+
+
+def frame_classes(model: Model, rec: Recording) -> None:
+    """Section e: frame by frame, each frame's cost beside what it did (counted by
+    wrapping the decoder's step kernel and the nearest-neighbour search)."""
+    from streamrec.spotting.body import decoder
+
+    counts = {"steps": 0, "searches": 0}
+    step_kernel, nearest = decoder.decode_step, SegmentIndex.nearest
+
+    def counted_step(*a: Any, **k: Any) -> Any:
+        counts["steps"] += 1
+        return step_kernel(*a, **k)
+
+    def counted_nearest(self: SegmentIndex, *a: Any, **k: Any) -> Any:
+        counts["searches"] += 1
+        return nearest(self, *a, **k)
+
+    decoder.decode_step = counted_step  # type: ignore[assignment]
+    SegmentIndex.nearest = counted_nearest  # type: ignore[method-assign]
+    try:
+        r = Recognizer(model, method="pose")
+        pos, times = rec.positions, rec.times.tolist()
+        cost = np.empty(rec.n_frames)
+        steps = np.empty(rec.n_frames, np.int64)
+        searches = np.empty(rec.n_frames, np.int64)
+        clock = time.perf_counter_ns
+        for i in range(rec.n_frames):
+            counts["steps"] = counts["searches"] = 0
+            t0 = clock()
+            r.update(pos[i], times[i])
+            cost[i] = (clock() - t0) / 1000.0
+            steps[i], searches[i] = counts["steps"], counts["searches"]
+    finally:
+        decoder.decode_step = step_kernel
+        SegmentIndex.nearest = nearest  # type: ignore[method-assign]
+    print("\ne. pose, frame by frame, by what a frame did (the counting adds a little):")
+    print("   frames                                   share   mean µs    p99 µs")
+    classes = [
+        ("no step, no segment closed", (steps == 0) & (searches == 0)),
+        ("one grid step", (steps == 1) & (searches == 0)),
+        ("a decision replaying steps (2 or more)", (steps > 1) & (searches == 0)),
+        ("segments closed (a search each)", (steps == 0) & (searches > 0)),
+        ("a step and segments closed", (steps > 0) & (searches > 0)),
+    ]
+    for name, mask in classes:
+        if mask.any():
+            c = cost[mask]
+            print(f"   {name:40s} {100 * mask.mean():5.1f} % {c.mean():9.1f} "
+                  f"{np.percentile(c, 99):9.1f}")  # fmt: skip
+    print(f"   all frames                               100.0 % {cost.mean():9.1f} "
+          f"{np.percentile(cost, 99):9.1f}")  # fmt: skip
 
 
 if __name__ == "__main__":
