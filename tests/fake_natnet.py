@@ -102,21 +102,28 @@ class FakeMotive(asyncio.DatagramProtocol):
         return out
 
     def frame(self, k: int) -> bytes:
+        """Frame ``k`` of every set's positions (looping), at ``k / fps`` seconds."""
+        sets = {name: pos[k % len(pos)] for name, (_, pos) in self.sets.items()}
+        return self.frame_of(k, k / self.fps, sets)
+
+    def frame_of(self, number: int, time: float, sets: dict[str, np.ndarray]) -> bytes:
+        """A frame of data: ``sets`` (marker set -> positions ``(markers, 3)``) at ``time``."""
+
         def listed(items: list[bytes]) -> bytes:
             count = struct.pack("<I", len(items))
             sizes = struct.pack("<I", sum(map(len, items))) if self.version >= (4, 1) else b""
             return count + sizes + b"".join(items)
 
-        sets = []
-        for name, (markers, pos) in self.sets.items():
-            p = pos[k % len(pos)].astype("<f4")
-            sets.append(cstr(name) + struct.pack("<I", len(markers)) + p.tobytes())
-        body = struct.pack("<I", k) + listed(sets)
+        encoded = []
+        for name, pos in sets.items():
+            p = np.asarray(pos, dtype="<f4")
+            encoded.append(cstr(name) + struct.pack("<I", len(p)) + p.tobytes())
+        body = struct.pack("<I", number) + listed(encoded)
         since = [(0, 0), (0, 0), (2, 1), (4, 1), (2, 3), (2, 9), (2, 11)]  # unlabelled .. devices
         body += b"".join(listed([]) for v in since if self.version >= v)
         param = 2 if self.models_changed else 0
         self.models_changed = False
-        body += struct.pack("<IId", 0, 0, k / self.fps)
+        body += struct.pack("<IId", 0, 0, time)
         if self.version >= (3, 0):
             body += struct.pack("<QQQ", 0, 0, 0)
         body += struct.pack("<H", param)
@@ -124,6 +131,8 @@ class FakeMotive(asyncio.DatagramProtocol):
 
     async def _stream(self) -> None:
         await self.streaming.wait()
+        if not self.fps:  # (frames sent by hand only: send_raw(frame_of(...)))
+            return
         n = min(len(pos) for _, pos in self.sets.values())
         k = 0
         while self.loop or k < n:

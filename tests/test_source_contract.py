@@ -1,6 +1,6 @@
 """The source contract (streamrec.testing.check_source) over the network sources, fed
-through their real transports (UDP sockets, a Mosquitto broker, a NATS server), and a
-source that breaks it failing it."""
+through their real transports (UDP sockets, a Mosquitto broker, a NATS server, a fake
+Motive speaking NatNet), and a source that breaks it failing it."""
 
 # ruff: noqa: F811  (pytest fixtures imported from mqtt_broker / nats_server shadow their names)
 from __future__ import annotations
@@ -11,6 +11,7 @@ import uuid
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import pytest
 from mqtt_broker import MosquittoBroker, mosquitto  # noqa: F401
 from nats_server import NatsServer, nats_server  # noqa: F401
@@ -97,6 +98,49 @@ def test_the_nats_source_keeps_the_contract(nats_server: NatsServer) -> None:
 
     url = f"nats://{nats_server.url}/{root}.*.frame"
     check_source(lambda: make_source(url, MARKERS), feed, len(MARKERS), garbage=garbage)
+
+
+def test_the_natnet_source_keeps_the_contract() -> None:
+    """Through a fake Motive (``tests/fake_natnet.py``) over loopback UDP: each session a
+    marker set, a frame of data per frame fed."""
+    pytest.importorskip(
+        "natnet", reason="natnet is not installed (pip install 'streamrec[natnet]')"
+    )
+    from fake_natnet import FakeMotive
+
+    from streamrec.live.sources.natnet import NatNetSource
+
+    class WithMotive(NatNetSource):
+        """A NatNet source whose fake Motive starts and stops with it."""
+
+        def __init__(self) -> None:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.bind(("127.0.0.1", 0))
+                data_port = int(s.getsockname()[1])
+            blank = np.zeros((1, len(MARKERS), 3))
+            self.motive = FakeMotive({"p1": (MARKERS, blank), "p2": (MARKERS, blank)}, 0.0,
+                                     ("127.0.0.1", data_port))  # fmt: skip
+            super().__init__(MARKERS, "127.0.0.1", 0, data_port=data_port, multicast=None,
+                             local="127.0.0.1", connect_timeout=5.0)  # fmt: skip
+
+        async def _open(self) -> None:
+            self.port = await self.motive.start()
+            await super()._open()
+
+        async def _shutdown(self) -> None:
+            await super()._shutdown()
+            await self.motive.stop()
+
+    async def feed(source: Any, frames: Sequence[Frame]) -> None:
+        for f in frames:
+            data = source.motive.frame_of(max(f.frame, 0), f.time, {f.session: f.positions})
+            source.motive.send_raw(data)
+            await asyncio.sleep(0.001)
+
+    async def garbage(source: Any) -> None:
+        source.motive.send_raw(b"\x07\x00\x10\x00" + b"\xff" * 16)
+
+    check_source(WithMotive, feed, len(MARKERS), garbage=garbage)
 
 
 def test_a_source_that_passes_late_frames_on_fails_the_check() -> None:
