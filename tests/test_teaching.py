@@ -391,3 +391,16 @@ def test_a_failed_training_is_said_and_one_under_way_stops_with_the_run(tmp_path
     assert any("training failed, the running model stays: KeyError" in s for s in said), said
     said, took = asyncio.run(main(slow_training, "training on the examples"))
     assert "training stopped: the run ended" in said and took < 10, (said, took)
+
+
+def test_a_control_port_beyond_loopback_is_warned_of(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    async def main() -> None:
+        teacher = Teacher(tmp_path, MARKERS, 100.0, "pose", no_training, control=("0.0.0.0", 0))
+        await teacher.open()
+        await teacher.close()
+
+    with caplog.at_level("WARNING", logger="streamrec.live.teaching"):
+        asyncio.run(main())
+    assert "takes commands from beyond this machine" in caplog.text

@@ -44,6 +44,7 @@ import numpy as np
 from streamrec.errors import ConfigError, StreamrecError
 from streamrec.events import Frame
 from streamrec.live.sessions import session_problem
+from streamrec.live.sources.osc import is_loopback
 from streamrec.model import Model
 from streamrec.recording import Label, Recording
 
@@ -158,6 +159,12 @@ class Teacher:
                 f"{exc.strerror or exc}"
             ) from exc
         self.port = int(self._transport.get_extra_info("sockname")[1])
+        if not is_loopback(self.control[0]):
+            log.warning(
+                "teaching: the control port %s:%d takes commands from beyond this machine: "
+                "any host that reaches it can record examples and replace the running "
+                "model; bind 127.0.0.1 unless that is meant", self.control[0], self.port,
+            )  # fmt: skip
         log.warning(
             "teaching: OSC commands on %s:%d (%s/record LABEL, /stop, /cancel, /train); "
             "examples in %s", self.control[0], self.port, TEACH_ADDRESS, self.directory,
