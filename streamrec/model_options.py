@@ -112,9 +112,11 @@ class PoseMethodOptions(_Section):
     #: every reference alike; 1, each on the scale of its own threshold
     threshold_weight: float = 0.0
     #: a segment is confirmed once it stood first in the best hypothesis this long (its
-    #: ends within ``tolerance_s``), and ended this long ago
+    #: ends within ``tolerance_s``), and ended this long ago (0.3 s, not 0.2: the MSR
+    #: clips chained with no pause are decided sooner, p90 1.27 -> 1.15 s, every F1 kept;
+    #: the fine grid keeps its 0.1 s, :data:`FINE_GRID`)
     confirm_s: float = 0.3
-    tolerance_s: float = 0.2
+    tolerance_s: float = 0.3
     #: try other filler and segment costs too, keep those that decode the training takes
     #: best (:mod:`streamrec.training.decisions`)
     fit_filler: bool = True
@@ -255,7 +257,9 @@ V2_MISSING: dict[str, dict[str, Any]] = {
     "fusion": {"window_s": 0.5},  # (Fusion's own default)
 }  # fmt: skip
 #: What the recognizer of version-3 files written before a key existed assumed for it.
-V3_MISSING: dict[str, dict[str, Any]] = {"pose": {"reject": False, "decoder": "spotter"}}
+V3_MISSING: dict[str, dict[str, Any]] = {
+    "pose": {"reject": False, "decoder": "spotter", "tolerance_s": 0.2}
+}
 
 
 # -- the sections' option checks, defaults and derived grids -----------------------------
