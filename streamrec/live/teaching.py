@@ -43,6 +43,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError, StreamrecError
 from streamrec.events import Frame
+from streamrec.live.codecs.osc_wire import OscDecodeError, encode_message, parse_message
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.osc import is_loopback
 from streamrec.model import Model
@@ -338,13 +339,11 @@ class Teacher:
         log.warning("teaching: %s", text)
         for listener in self.listeners:
             listener(text)
-        for to in {reply_to, self._trainer_reply} - {None}:
-            if self._transport is not None and to is not None:
-                from pythonosc.osc_message_builder import OscMessageBuilder
-
-                b = OscMessageBuilder(f"{TEACH_ADDRESS}/status")
-                b.add_arg(text, "s")
-                self._transport.sendto(b.build().dgram, to)
+        to = {reply_to, self._trainer_reply} - {None}
+        if self._transport is not None and to:
+            status = encode_message(f"{TEACH_ADDRESS}/status", "s", [text])
+            for address in to:
+                self._transport.sendto(status, address)
 
 
 class _Control(asyncio.DatagramProtocol):
@@ -354,8 +353,6 @@ class _Control(asyncio.DatagramProtocol):
         self.teacher = teacher
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        from streamrec.live.codecs.osc_wire import OscDecodeError, parse_message
-
         try:
             msg = parse_message(data)
         except OscDecodeError as exc:

@@ -29,8 +29,6 @@ import time as _time
 from collections.abc import Sequence
 
 import numpy as np
-from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
-from pythonosc.osc_message_builder import OscMessageBuilder
 
 from streamrec.limits import MAX_BUNDLE_DEPTH, MAX_BUNDLE_ELEMENTS
 from streamrec.live.codecs.osc_wire import (
@@ -40,6 +38,8 @@ from streamrec.live.codecs.osc_wire import (
     OscDecodeError,
     check_markers,
     checked_params,
+    encode_bundle,
+    encode_message,
     parse_bundle,
     parse_message,
     type_letter,
@@ -121,16 +121,11 @@ class KinectV2OscCodec:
         out = []
         for name, xyz in zip(self.markers, np.asarray(positions, np.float64), strict=True):
             seen = bool(np.isfinite(xyz).all())
-            b = OscMessageBuilder(f"/bodies/{ident}/joints/{name}")
-            for v in xyz.tolist() if seen else (0.0, 0.0, 0.0):
-                b.add_arg(float(v), "f")
-            b.add_arg("Tracked" if seen else "NotTracked", "s")
-            out.append(b.build().dgram)
+            values = [*(xyz.tolist() if seen else (0.0, 0.0, 0.0)), "Tracked" if seen else
+                      "NotTracked"]  # fmt: skip
+            out.append(encode_message(f"/bodies/{ident}/joints/{name}", "fffs", values))
         for hand in ("Left", "Right"):
-            b = OscMessageBuilder(f"/bodies/{ident}/hands/{hand}")
-            b.add_arg("Unknown", "s")
-            b.add_arg("Low", "s")
-            out.append(b.build().dgram)
+            out.append(encode_message(f"/bodies/{ident}/hands/{hand}", "ss", ["Unknown", "Low"]))
         return out
 
     def decode(self, data: bytes) -> DecodedFrame | None:
@@ -198,17 +193,13 @@ class OsceletonCodec:
         """The bundle OSCeleton sends for one user's frame (``user`` + ID of ``session``,
         else user 1): each marker seen, normalised as OSCeleton does."""
         user = int(_ident(session, "user", "1", digits=True))
-        bundle = OscBundleBuilder(IMMEDIATELY)
+        joints = []
         for name, (x, y, z) in zip(self.markers, np.asarray(positions).tolist(), strict=True):
             if not all(map(math.isfinite, (x, y, z))):
                 continue  # (OSCeleton sends no joint under OpenNI's confidence 0.5)
-            b = OscMessageBuilder("/joint")
-            b.add_arg(name, "s")
-            b.add_arg(user, "i")
-            for v in ((1.28 - x) / 2.56, (1.28 - y) / 2.56, z / 1.28):
-                b.add_arg(float(v), "f")
-            bundle.add_content(b.build())
-        return bundle.build().dgram
+            xyz = [(1.28 - x) / 2.56, (1.28 - y) / 2.56, z / 1.28]
+            joints.append(encode_message("/joint", "sifff", [name, user, *xyz]))
+        return encode_bundle(joints)
 
     def decode(self, data: bytes) -> DecodedFrame:
         if data.startswith(BUNDLE):

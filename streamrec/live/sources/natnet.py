@@ -44,7 +44,7 @@ from streamrec.limits import BACK_GAP_S, MAX_GAP_S
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import QueueSource
 from streamrec.marker_names import MarkerIndex
-from streamrec.recording import UNIT_SCALE
+from streamrec.recording import unit_scale
 
 __all__ = ["NATNET_COMMAND_PORT", "NATNET_DATA_PORT", "NATNET_MULTICAST", "NatNetSource"]
 
@@ -131,9 +131,6 @@ class NatNetSource(QueueSource):
         super().__init__(queue_size, logger=log, max_gap=max_gap, back_gap=back_gap)
         if session is not None and (why := session_problem(session)):
             raise SourceError(why)
-        scale = UNIT_SCALE.get(units)
-        if scale is None:
-            raise SourceError(f"units must be one of {', '.join(UNIT_SCALE)}, got {units!r}")
         self.markers = tuple(markers)
         self._index = MarkerIndex(self.markers)
         self.host = host
@@ -142,7 +139,7 @@ class NatNetSource(QueueSource):
         self.multicast = multicast
         self.local = local
         self.session = session
-        self.scale = scale
+        self.scale = unit_scale(units)  # (an unknown unit: RecordingError, naming them)
         self.connect_timeout = float(connect_timeout)
         self._version: Any = None
         self._sets: dict[str, tuple[np.ndarray, str]] = {}  # set -> (index, session)
