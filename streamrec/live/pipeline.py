@@ -43,7 +43,7 @@ from typing import Any
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
-from streamrec.limits import MAX_GAP_S, MAX_SESSIONS, back_gap_for
+from streamrec.limits import MAX_GAP_S, MAX_SESSIONS
 from streamrec.live.delivery import Delivery
 from streamrec.live.protocols import EventSink, FrameSource
 from streamrec.live.recognition import Recognition
@@ -140,9 +140,8 @@ class Pipeline:
             options["symbols"] = self._delivery.wants("segment")
         self.recognition = Recognition(
             model, self._delivery, self.stats, recognizer_options=options,
-            max_sessions=max_sessions, max_lag=max_lag, max_gap=float(max_gap),
-            back_gap=float(options.get("back_gap") or back_gap_for(model.fps)),
-            resume=resume, run=secrets.token_hex(4),  # (events' ids: RUN-N)
+            max_sessions=max_sessions, max_lag=max_lag, max_gap=float(max_gap), resume=resume,
+            run=secrets.token_hex(4),  # (events' ids: RUN-N)
         )  # fmt: skip
         self.reporting = Reporting(source, self.stats, self._delivery, self.recognition)
         self._on_stats = on_stats

@@ -56,7 +56,6 @@ class Recognition:
         max_sessions: int,
         max_lag: float | None,
         max_gap: float,
-        back_gap: float,
         resume: Mapping[str, SessionStats] | None,
         run: str,
     ) -> None:
@@ -66,7 +65,7 @@ class Recognition:
         self.max_sessions = max_sessions
         self.max_lag = max_lag
         self.max_gap = max_gap
-        self.back_gap = back_gap
+        self.back_gap = self._back_gap(model)
         self._n_markers = len(model.markers)
         self._live: dict[str, Session] = {}
         # taken-over sessions: reported until (s), and per label the last reported end
@@ -109,8 +108,13 @@ class Recognition:
         if tuple(model.markers) != tuple(self.model.markers):
             raise ConfigError("a new model must have the running model's markers")
         self.model = model
-        self.back_gap = float(self.recognizer_options.get("back_gap") or back_gap_for(model.fps))
+        self.back_gap = self._back_gap(model)
         await self.flush()
+
+    def _back_gap(self, model: Model) -> float:
+        """How far a session's clock may go back and still be late frames: the
+        recognizers' ``back_gap`` where given, else ten frames of ``model``'s rate."""
+        return float(self.recognizer_options.get("back_gap") or back_gap_for(model.fps))
 
     # -- work -------------------------------------------------------------------------
 
