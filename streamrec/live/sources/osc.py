@@ -31,14 +31,11 @@ from streamrec.live.codecs.osc import (
     LAYOUTS,
     Codec,
     DecodedFrame,
-    FlatCodec,
     NotAFrame,
     OscDecodeError,
     encode_message,
     make_codec,
 )
-from streamrec.live.codecs.osc_kinect import KinectV2OscCodec
-from streamrec.live.codecs.osc_wekinator import WekinatorCodec
 from streamrec.live.sources.base import QueueSource
 
 __all__ = ["OscSource"]
@@ -173,9 +170,7 @@ class OscSource(QueueSource):
                             ("max_bundle_elements", max_bundle_elements)):  # fmt: skip
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if not isinstance(
-            self._codec, FlatCodec | WekinatorCodec | KinectV2OscCodec
-        ):  # (no bundles)
+        if hasattr(self._codec, "bundle_limits"):  # (the layouts that take bundles)
             self._codec.bundle_limits = (max_bundle_depth, max_bundle_elements)
         self._requested_port = port
         self._bound_port: int | None = None
@@ -273,8 +268,9 @@ class OscSource(QueueSource):
             self._drain(DRAIN_DATAGRAMS)
             if self._stats.received - before < DRAIN_DATAGRAMS:
                 break
-        if isinstance(self._codec, KinectV2OscCodec):  # frames begun: the joints that came
-            for decoded in self._codec.pending():
+        pending = getattr(self._codec, "pending", None)  # (a layout of frames in parts)
+        if pending is not None:  # frames begun: the parts that came
+            for decoded in pending():
                 self._stats.parts -= 1  # (its last part is the frame's packet)
                 self._accept(decoded, time.perf_counter())
 
