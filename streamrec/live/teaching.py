@@ -133,7 +133,6 @@ class Teacher:
         #: more ways in, opened and closed with the teacher (:class:`MqttControl`)
         self.controls: list[MqttControl] = []
         self.examples = sum(1 for _ in self.directory.glob("*.labels.csv"))
-        self.trainings = 0
         self._performers: dict[str, _Performer] = {}
         self._latest: str | None = None
         self._training: asyncio.Task[None] | None = None
@@ -204,7 +203,6 @@ class Teacher:
         if p is None:
             p = self._performers[session] = _Performer()
         self._latest = session
-        keep = PRE_S
         for f in frames:
             p.last = f.time
             ex = p.example
@@ -219,7 +217,7 @@ class Teacher:
                     self._write(session, ex)
                     p.example = None
             p.recent.append((f.time, f.positions))
-            while p.recent and p.recent[0][0] < f.time - keep:
+            while p.recent and p.recent[0][0] < f.time - PRE_S:
                 p.recent.popleft()
 
     # -- commands ---------------------------------------------------------------------
@@ -321,7 +319,6 @@ class Teacher:
             why = str(exc) if isinstance(exc, StreamrecError) else f"{type(exc).__name__}: {exc}"
             self.say(f"training failed, the running model stays: {why}")
             return
-        self.trainings += 1
         if self.swap is None:
             self.say(f"trained ({out}), but the run is ending: not swapped in")
             return
