@@ -386,14 +386,6 @@ def sample_frames(n_markers: int, n: int = 6) -> list[Any]:
     return out
 
 
-def _accounted(stats: Any) -> int:
-    return sum(
-        getattr(stats, name, 0)
-        for name in ("accepted", "malformed", "oversize", "dropped", "duplicate",
-                     "out_of_order", "outlier", "ignored", "foreign", "standby", "parts")
-    ) - getattr(stats, "replayed", 0)  # fmt: skip
-
-
 async def _next(source: Any, timeout: float) -> Any:
     return await asyncio.wait_for(anext(source), timeout)
 
@@ -408,6 +400,8 @@ async def acheck_source(
     timeout: float = 5.0,
 ) -> None:
     """:func:`check_source` in a running event loop."""
+    from streamrec.live.sources.stats import accounted
+
     frames = sample_frames(n_markers)
     source = make()
     name = type(source).__name__
@@ -459,11 +453,11 @@ async def acheck_source(
         if garbage is not None and st.malformed < 1:
             raise AssertionError(f"{name}: the broken packet is not counted as malformed ({st})")
         deadline = asyncio.get_running_loop().time() + timeout
-        while _accounted(st) != st.received and asyncio.get_running_loop().time() < deadline:
+        while accounted(st) != st.received and asyncio.get_running_loop().time() < deadline:
             await asyncio.sleep(0.02)
-        if _accounted(st) != st.received:
+        if accounted(st) != st.received:
             raise AssertionError(f"{name}: {st.received} packets received, "
-                                 f"{_accounted(st)} accounted for ({st})")  # fmt: skip
+                                 f"{accounted(st)} accounted for ({st})")  # fmt: skip
         await feed(source, [dataclasses.replace(after, time=after.time + 0.01)])
         queued_by = asyncio.get_running_loop().time() + timeout
         while source.pending < 1 and asyncio.get_running_loop().time() < queued_by:

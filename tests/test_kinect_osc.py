@@ -14,7 +14,6 @@ from pythonosc.osc_message_builder import OscMessageBuilder
 from streamrec.events import Frame
 from streamrec.live.codecs.osc import OscDecodeError, make_codec
 from streamrec.live.sources.osc import OscSource
-from streamrec.live.sources.stats import SourceStats
 
 
 def message(address: str, *args: object) -> OscMessageBuilder:
@@ -48,11 +47,6 @@ def body_frame(body: int, pos: np.ndarray, hands: bool = True, lost: int = -1) -
         out += [dgram(f"/bodies/{body}/hands/Left", "Open", "High"),
                 dgram(f"/bodies/{body}/hands/Right", "Closed", "Low")]  # fmt: skip
     return out
-
-
-def accounted(s: SourceStats) -> int:
-    return (s.accepted + s.malformed + s.oversize + s.dropped + s.duplicate + s.out_of_order
-            + s.outlier + s.ignored + s.foreign + s.standby + s.parts - s.replayed)  # fmt: skip
 
 
 async def feed(layout: str, markers: tuple[str, ...], datagrams: list[bytes],
@@ -92,7 +86,7 @@ def test_kinectv2osc_assembles_each_bodys_joints_into_frames_in_v1_names_too() -
     s = src.stats
     assert s.accepted == 7 and s.malformed == 0 and s.ignored == 6  # the Right hands
     assert s.unknown_marker == 2 * 7  # Neck, ThumbRight in every frame
-    assert accounted(s) == s.received == len(datagrams)
+    assert s.accounted == s.received == len(datagrams)
 
 
 def test_kinectv2osc_without_hand_messages_a_joint_again_closes_the_frame() -> None:
@@ -103,7 +97,7 @@ def test_kinectv2osc_without_hand_messages_a_joint_again_closes_the_frame() -> N
     assert len(got) == 3
     for k, f in enumerate(got):
         np.testing.assert_allclose(f.positions, pos[k].astype(np.float32), rtol=1e-6)
-    assert src.stats.malformed == 1 and accounted(src.stats) == len(datagrams)
+    assert src.stats.malformed == 1 and src.stats.accounted == len(datagrams)
 
 
 @pytest.mark.parametrize(

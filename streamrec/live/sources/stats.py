@@ -4,7 +4,17 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
-__all__ = ["SourceStats"]
+__all__ = ["SourceStats", "accounted"]
+
+#: The counters whose sum, less ``replayed``, is every packet received.
+_FATES = ("accepted", "malformed", "oversize", "dropped", "duplicate", "out_of_order",
+          "outlier", "ignored", "foreign", "standby", "parts")  # fmt: skip
+
+
+def accounted(stats: object) -> int:
+    """The packets whose fate ``stats`` counts (a :class:`SourceStats`, or a source's own
+    counters: those it lacks count 0), to hold against its ``received``."""
+    return sum(int(getattr(stats, n, 0)) for n in _FATES) - int(getattr(stats, "replayed", 0))
 
 
 @dataclass
@@ -57,6 +67,12 @@ class SourceStats:
     taken_over: int = 0
     released: int = 0
     parts: int = 0
+
+    @property
+    def accounted(self) -> int:
+        """The packets whose fate is counted: ``received`` once the source has settled
+        (the identity in the class docstring; :func:`accounted`)."""
+        return accounted(self)
 
     @property
     def lost(self) -> int:
