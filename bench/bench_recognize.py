@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]} concatenated"
     print(
         f"model: trained on synthesize_session(seed) for seeds 0-{args.train - 1} in "
-        f"{t_train:.1f} s; {len(model.parts)} parts, {len(model.references)} reference "
+        f"{t_train:.1f} s; {len(model.parts)} parts, {len(model.per_part.references)} reference "
         f"patterns, {sum(b.n_clusters for b in model.codebooks.values())} clusters, "
         f"{sum(b.n_members for b in model.codebooks.values())} clustered segments"
     )

@@ -530,7 +530,7 @@ def speed(
     best of 3 runs each); with ``takes``, also the baseline with every training example a
     template (as many references as the pose method has)."""
     every = DtwBaseline(every_example=True).fit(takes) if takes else None
-    print(f"\nrecognize speed on {rec.name} ({rec.n_frames} frames, {len(model.pose_references)} "
+    print(f"\nrecognize speed on {rec.name} ({rec.n_frames} frames, {len(model.pose.references)} "
           f"pose references; baseline {len(base.templates)} templates"
           + (f", or {len(every.templates)}" if every else "") + ")")  # fmt: skip
     res = {}

@@ -247,9 +247,10 @@ def evaluate_split(
     model = train(train_takes, options)
     t_train = time.perf_counter() - t0
     print(
-        f"model: parts {', '.join(model.parts)}; {len(model.references)} reference patterns "
+        f"model: parts {', '.join(model.parts)}; "
+        f"{len(model.per_part.references)} reference patterns "
         f"({model.training.get('references_dropped', 0)} dropped in calibration); "
-        f"{len(model.body_references)} body references "
+        f"{len(model.body.references)} body references "
         f"({model.training.get('body_references_dropped', 0)} dropped); "
         f"trained in {t_train:.1f} s\n"
     )

@@ -143,10 +143,8 @@ class PoseMethodOptions(_Section):
 
 @dataclass(frozen=True)
 class BodyMethodOptions(_Section):
-    """The body method (:mod:`streamrec.training.body`); ``method`` is the recognition
-    method the model uses by default (``pose``, ``body`` or ``parts``)."""
+    """The body method (:mod:`streamrec.training.body`)."""
 
-    method: str = "pose"
     step_s: float = 0.1
     scale: float = 0.1
     horizon_s: float = 0.7
@@ -164,8 +162,6 @@ class BodyMethodOptions(_Section):
     end_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.method not in ("pose", "body", "parts"):
-            raise ConfigError(f"method must be pose, body or parts, got {self.method!r}")
         check_body_options(
             {k: getattr(self, k) for k in self.to_dict() if not k.endswith("offset_s")}
         )
@@ -368,13 +364,18 @@ def pose_options(section: Mapping[str, Any] | PoseMethodOptions) -> PoseOptions:
 BODY_DEFAULTS: dict[str, Any] = {
     f.name: f.default
     for f in dataclasses.fields(BodyMethodOptions)
-    if f.name not in ("method", "start_offset_s", "end_offset_s")
+    if f.name not in ("start_offset_s", "end_offset_s")
 }
 
 
 def check_body_options(body: Mapping[str, Any]) -> None:
     """A clear :class:`ConfigError` for a bad option of the body spotter's section."""
-    unknown = sorted(set(body) - set(BODY_DEFAULTS) - {"method"})
+    if "method" in body:
+        raise ConfigError(
+            "the default method is not a body option: give TrainOptions(method=...) "
+            "(train --method)"
+        )
+    unknown = sorted(set(body) - set(BODY_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")
     _switches(body, "body", ("hold", "cover"))

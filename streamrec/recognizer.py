@@ -49,11 +49,11 @@ __all__ = ["METHOD_REGISTRY", "Event", "MethodEntry", "Recognizer", "recognize"]
 
 @dataclass(frozen=True)
 class MethodEntry:
-    """A recognition method: whether a model was trained for it, and how a recognizer
-    builds its :class:`~streamrec.spotting.base.SpottingMethod` (from the model, the
-    stream's :class:`~streamrec.spotting.base.FrameTimes` and the recognizer)."""
+    """A recognition method: how a recognizer builds its
+    :class:`~streamrec.spotting.base.SpottingMethod` (from the model, the stream's
+    :class:`~streamrec.spotting.base.FrameTimes` and the recognizer). Whether a model can
+    recognize with it is its part's (:meth:`~streamrec.model.Model.part`)."""
 
-    trained: Callable[[Model], bool]
     build: Callable[[Model, FrameTimes, Recognizer], SpottingMethod]
     candidates: bool = True  # early candidates come from it
 
@@ -99,13 +99,13 @@ class Recognizer:
         if not (isinstance(back_gap, int | float) and back_gap > 0) or math.isnan(back_gap):
             raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
         self.back_gap = float(back_gap)
-        self.mode = mode or model.spotter.mode
+        self.mode = mode or model.per_part.spotter.mode
         if method is None:
             method = "parts" if mode == "sequential" else model.method
         entry = METHOD_REGISTRY.get(method) if isinstance(method, str) else None
         if entry is None:
             raise ConfigError(f"recognition method must be one of {METHODS}, got {method!r}")
-        if not entry.trained(model):
+        if not model.part(method).trained:
             raise ConfigError(_untrained(method, model))
         self.method = method
         self.parts_events = parts_events
@@ -113,7 +113,7 @@ class Recognizer:
             raise ConfigError("early candidates come from the pose and body methods, not parts")
         self.candidates = bool(candidates)
         # the pose method needs segments only for their symbol events and for snapping
-        self.symbols = bool(symbols) or method != "pose" or model.pose.snap_s > 0
+        self.symbols = bool(symbols) or method != "pose" or model.pose.options.snap_s > 0
         # frames a resting part lags behind: the segmenter's confirmation delay
         lookahead = model.segmenter.min_latency_frames(model.fps)
         self._times = FrameTimes(lookahead + 1)
@@ -309,18 +309,13 @@ class Recognizer:
 
 #: name -> :class:`MethodEntry`, one per method of :data:`~streamrec.model.METHODS`
 METHOD_REGISTRY: dict[str, MethodEntry] = {
-    "pose": MethodEntry(
-        lambda m: bool(m.pose_references) and m.pose_projection is not None,
-        lambda m, times, r: PoseMethod(m, times, candidates=r.candidates),
-    ),
+    "pose": MethodEntry(lambda m, times, r: PoseMethod(m, times, candidates=r.candidates)),
     "body": MethodEntry(
-        lambda m: bool(m.body_references),
         lambda m, times, r: BodyMethod(
             m, times, lookahead=m.segmenter.min_latency_frames(m.fps), candidates=r.candidates
         ),
     ),
     "parts": MethodEntry(
-        lambda m: bool(m.references),
         lambda m, times, r: PartsMethod(m, times, mode=r.mode, parts_events=r.parts_events),
         candidates=False,
     ),
@@ -341,7 +336,7 @@ def _columns(have: tuple[str, ...], want: tuple[str, ...]) -> slice | np.ndarray
 
 
 def _untrained(method: str, model: Model) -> str:
-    have = [name for name, entry in METHOD_REGISTRY.items() if entry.trained(model)]
+    have = [name for name in METHOD_REGISTRY if model.part(name).trained]
     return (
         f"the model was not trained for the {method} method (it has {', '.join(have) or 'none'}); "
         f"train it with that method among its methods (streamrec train --method "

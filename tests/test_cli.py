@@ -118,7 +118,7 @@ def test_train_takes_body_options(trained, tmp_path, capsys) -> None:
     plain = tmp_path / "plain.npz"
     args = ["train", str(paths[0]), "-o", str(plain), "--body", "snap_s=0", "--body", "hold=off"]
     assert main(args) == 0
-    body = Model.load(plain).body
+    body = Model.load(plain).body.options
     assert body.snap_s == 0.0 and body.hold is False and body.cover is True
     for bad, message in [
         ("hold=maybe", "hold must be true or false"),
@@ -175,18 +175,19 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "horizon_s=0.5"]) == 0
     from streamrec.model import Model
 
-    assert Model.load(out).pose.horizon_s == 0.5
+    assert Model.load(out).pose.options.horizon_s == 0.5
     err = capsys.readouterr().err
     assert "squat" in err and "examples in 1 takes" in err
-    whole = sum(r.whole for r in Model.load(out).pose_references)
-    assert f"  {whole} of {len(Model.load(out).pose_references)} examples had rest" in err
+    whole = sum(r.whole for r in Model.load(out).pose.references)
+    assert f"  {whole} of {len(Model.load(out).pose.references)} examples had rest" in err
     # one take: nothing to learn a distance from, and train says so
     assert "pose metric: not learned (0 pairs of one motion in different recordings" in err
     assert main(["train", *map(str, paths), "-o", str(out), "--pose", "metric_shrink=0.5"]) == 0
     err = capsys.readouterr().err
     assert "pose metric: learned from" in err
     assert (
-        Model.load(out).training["pose_metric"] in err and Model.load(out).pose.metric_shrink == 0.5
+        Model.load(out).training["pose_metric"] in err
+        and Model.load(out).pose.options.metric_shrink == 0.5
     )
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "metric_shrink=2"]) == 2
     assert "metric_shrink must be a number in [0, 1]" in capsys.readouterr().err
@@ -194,7 +195,7 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert Model.load(out).method == "body"
     assert main(["train", str(paths[0]), "-o", str(out), "--method", "pose,parts"]) == 0
     both = Model.load(out)
-    assert both.method == "pose" and both.references and not both.body_references
+    assert both.method == "pose" and both.per_part.references and not both.body.references
     capsys.readouterr()
     with pytest.raises(SystemExit):
         main(["train", str(paths[0]), "-o", str(out), "--method", "pose,paper"])
@@ -211,15 +212,18 @@ def test_train_picks_the_pose_grid_by_the_frame_rate(tmp_path, trained, capsys) 
     _, paths = trained
     out = tmp_path / "m.npz"
     assert main(["train", str(paths[0]), "-o", str(out)]) == 0  # 120 Hz: the fine grid
-    assert Model.load(out).pose.step_s == 0.05
+    assert Model.load(out).pose.options.step_s == 0.05
     err = capsys.readouterr().err
     assert "pose grid: 0.05 s steps, activities end after 0.15 s still (the fine grid" in err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "step_s=0.2"]) == 0
-    assert Model.load(out).pose.step_s == 0.2
+    assert Model.load(out).pose.options.step_s == 0.2
     err = capsys.readouterr().err
     assert "0.2 s steps, activities end after 0.1 s still (step_s as given)" in err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "fine_rate_hz=200"]) == 0
-    assert Model.load(out).pose.step_s == 0.1 and Model.load(out).pose.fine_rate_hz == 200
+    assert (
+        Model.load(out).pose.options.step_s == 0.1
+        and Model.load(out).pose.options.fine_rate_hz == 200
+    )
     assert "(a 120 Hz source, under fine_rate_hz 200)" in capsys.readouterr().err
     assert main(["train", str(paths[0]), "-o", str(out), "--pose", "fine_rate_hz=-1"]) == 2
     assert "fine_rate_hz must be a number >= 0" in capsys.readouterr().err
@@ -297,8 +301,8 @@ def test_train_counts_the_references_of_the_methods_it_trained(tmp_path, capsys)
     capsys.readouterr()
     assert main(["train", str(tmp_path / "t.npz"), "-o", str(out)]) == 0
     model = Model.load(out)
-    n = len(model.pose_references)
-    assert n > 0 and not model.references
+    n = len(model.pose.references)
+    assert n > 0 and not model.per_part.references
     assert f"{n} pose references (the default method)" in capsys.readouterr().err
     assert model.references_text() == f"{n} pose references (the default method)"
 

@@ -127,10 +127,10 @@ def cases(model: Model) -> dict[str, Case]:
     by_frame: dict[int, list[Symbol]] = {}
     for sym in symbols:
         by_frame.setdefault(min(sym.decided_frame, n - 1), []).append(sym)
-    rest = {p: m.body_rest for p in m.parts}
+    rest = {p: m.body.rest for p in m.parts}
     out["BodyStates"] = Case(
         "BodyStates",
-        lambda: BodyStates(m.parts, rest, m.body.step_s),
+        lambda: BodyStates(m.parts, rest, m.body.options.step_s),
         [
             (tuple(by_frame.get(f, ())), float(t[f - lag]) if f >= lag else -np.inf)
             for f in range(n)
@@ -144,12 +144,12 @@ def cases(model: Model) -> dict[str, Case]:
         block=lambda s: _started(s, float(t[0])).update(symbols, float(t[n - 1 - lag])),
     )
 
-    pose_bf = BodyFrame(m.canonical, m.pose_parts, m.fps, m.body_frame)
+    pose_bf = BodyFrame(m.canonical, m.pose.parts, m.fps, m.body_frame)
     body_pos = pose_bf.update_block(pos, t)
-    grid = pose_options(m.pose)
+    grid = pose_options(m.pose.options)
     out["PoseStates"] = Case(
         "PoseStates",
-        lambda: PoseStates(len(m.pose_parts), grid),
+        lambda: PoseStates(len(m.pose.parts), grid),
         [(body_pos[i : i + 1], t[i : i + 1]) for i in range(n)],
         lambda s, p, tt: s.update_block(p, tt),
         lambda s: s.flush(),
@@ -161,22 +161,22 @@ def cases(model: Model) -> dict[str, Case]:
         key=lambda st: (st.index, st.pose),  # (st.frame: the frame of the block fed)
     )
 
-    states = PoseStates(len(m.pose_parts), grid)
+    states = PoseStates(len(m.pose.parts), grid)
     steps = states.update_block(body_pos, t) + states.flush()
-    assert m.pose_projection is not None
-    mean, basis = m.pose_projection
+    assert m.pose.projection is not None
+    mean, basis = m.pose.projection
     scale = projection_scale(basis)
-    still = m.pose.still_speed
+    still = m.pose.options.still_speed
     spot_items = []
     for k, st in enumerate(steps):
         x = np.empty(basis.shape[1])
         project_into(st.pose, mean, basis, scale, x)
-        speed = fastest_speed(st.pose, len(m.pose_parts), grid.velocity_weight, 0.0)
+        speed = fastest_speed(st.pose, len(m.pose.parts), grid.velocity_weight, 0.0)
         spot_items.append((x, 0.1 * k, bool(speed >= still)))
     dims = basis.shape[1]
     out["BodySpotter"] = Case(
         "BodySpotter",
-        lambda: pose_spotter(m.pose_references, m.pose, candidates=True),
+        lambda: pose_spotter(m.pose.references, m.pose.options, candidates=True),
         spot_items,
         lambda s, x, d, mv: s.update(x, d, moving=mv),
         lambda s: s.flush(0.1 * len(spot_items)),
@@ -188,7 +188,7 @@ def cases(model: Model) -> dict[str, Case]:
 
     out["SegmentDecoder"] = Case(
         "SegmentDecoder",
-        lambda: segment_decoder(m.pose_references, m.pose, candidates=True),
+        lambda: segment_decoder(m.pose.references, m.pose.options, candidates=True),
         spot_items,
         lambda s, x, d, mv: s.update(x, d, moving=mv),
         lambda s: s.flush(0.1 * len(spot_items)),
@@ -198,8 +198,8 @@ def cases(model: Model) -> dict[str, Case]:
         ],
     )
 
-    part, label = m.references[0].part, m.references[0].label
-    refs = [Reference(r.label, r.symbols, r.threshold) for r in m.references
+    part, label = m.per_part.references[0].part, m.per_part.references[0].label
+    refs = [Reference(r.label, r.symbols, r.threshold) for r in m.per_part.references
             if r.part == part and r.label == label]  # fmt: skip
     timeout = max(1, round(0.6 * m.fps))
     out["Spotter"] = Case(
@@ -214,7 +214,7 @@ def cases(model: Model) -> dict[str, Case]:
     votes = [e for e in recognize(m, pos, t, method="parts", parts_events=True)
              if isinstance(e, Detection) and e.part != "body"]  # fmt: skip
     assert len(votes) > 5
-    opts = m.fusion.fusion_kwargs()
+    opts = m.per_part.fusion.fusion_kwargs()
     out["Fusion"] = Case(
         "Fusion",
         lambda: Fusion(list(m.parts), **opts),
@@ -230,7 +230,7 @@ def cases(model: Model) -> dict[str, Case]:
     body_events = recognize(m, whole.positions, whole.times, method="body")
     snap_items = [(e,) for e in body_events if isinstance(e, Symbol | Detection)]
     assert any(isinstance(e, Detection) for (e,) in snap_items)
-    window = m.body.snap_s
+    window = m.body.options.snap_s
     out["BoundarySnapper"] = Case(
         "BoundarySnapper",
         lambda: BoundarySnapper(window, 20.0),

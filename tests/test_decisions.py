@@ -12,6 +12,7 @@ from streamrec.errors import ConfigError
 from streamrec.evaluation.matching import event_scores
 from streamrec.evaluation.runs import run_recognizer
 from streamrec.events import Detection
+from streamrec.model import PoseModel
 from streamrec.model_options import POSE_DEFAULTS, check_pose_options
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.synth import synthesize_session
@@ -59,11 +60,11 @@ def test_the_best_factor_wins_and_ties_go_to_the_given_one() -> None:
 
 def test_training_keeps_the_factor_of_its_best_spotting(model) -> None:
     f1 = {float(f): v for f, v in model.training["pose_unexplained_f1"].items()}
-    assert set(f1) == {*FACTORS, model.pose.unexplained_factor}
-    chosen = choose_factor(f1, model.pose.unexplained_factor)
+    assert set(f1) == {*FACTORS, model.pose.options.unexplained_factor}
+    chosen = choose_factor(f1, model.pose.options.unexplained_factor)
     assert f"costs {chosen:g} x" in model.training["pose_unexplained"]
-    median = float(np.median([r.threshold for r in model.pose_references]))
-    assert model.pose.unexplained == pytest.approx(chosen * median)
+    median = float(np.median([r.threshold for r in model.pose.references]))
+    assert model.pose.options.unexplained == pytest.approx(chosen * median)
 
 
 def test_without_the_fit_or_with_one_take_the_given_factor_stays(takes) -> None:
@@ -71,8 +72,8 @@ def test_without_the_fit_or_with_one_take_the_given_factor_stays(takes) -> None:
         options = {**pose, "unexplained_factor": 2.0, "decoder": "spotter"}
         m = train(t, TrainOptions(methods=("pose",), pose=options))
         assert "pose_unexplained" not in m.training
-        median = float(np.median([r.threshold for r in m.pose_references]))
-        assert m.pose.unexplained == pytest.approx(2.0 * median)
+        median = float(np.median([r.threshold for r in m.pose.references]))
+        assert m.pose.options.unexplained == pytest.approx(2.0 * median)
 
 
 def test_the_fit_scores_what_the_recognizer_finds(takes, model) -> None:
@@ -80,18 +81,15 @@ def test_the_fit_scores_what_the_recognizer_finds(takes, model) -> None:
     that the recognizer, fed each take's frames, gives with the other takes' references."""
     factor = 1.0
     expected = model.training["pose_unexplained_f1"]["1"]
-    median = float(np.median([r.threshold for r in model.pose_references]))
+    median = float(np.median([r.threshold for r in model.pose.references]))
     matched = detected = labelled = 0
     for rec, labels in takes:
-        mine = [r.source.startswith(f"{rec.name}@") for r in model.pose_references]
-        held = [r for r, m in zip(model.pose_references, mine, strict=True) if not m]
+        mine = [r.source.startswith(f"{rec.name}@") for r in model.pose.references]
+        held = [r for r, m in zip(model.pose.references, mine, strict=True) if not m]
         # every motion is in every take: the take's own references are all held out
         assert {r.label for r in held} == set(EXERCISES)
-        m = dataclasses.replace(
-            model,
-            pose_references=held,
-            pose=dataclasses.replace(model.pose, unexplained=factor * median),
-        )
+        options = dataclasses.replace(model.pose.options, unexplained=factor * median)
+        m = dataclasses.replace(model, pose=PoseModel(options, held, model.pose.projection))
         dets = [e for e in run_recognizer(m, rec, method="pose", symbols=False)
                 if isinstance(e, Detection) and e.part == "body"]  # fmt: skip
         sc = event_scores(dets, labels, 0.5)

@@ -98,7 +98,7 @@ def test_table1_comes_from_the_training(model: Model, result: dict[str, Any]) ->
         assert row["segments"] == model.training["table1"][part]["segments"]
         assert row["clusters"] == model.codebooks[part].n_clusters
         assert row["misclassified"] is None
-    assert t["total"]["references"] == len(model.references)
+    assert t["total"]["references"] == len(model.per_part.references)
 
 
 def test_pooled_counts_agree(

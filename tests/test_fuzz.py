@@ -159,8 +159,11 @@ def mutate_array(draw: st.DrawFn, a: np.ndarray) -> np.ndarray:
     return a[:0]
 
 
-META_SECTIONS = ["references", "pose_references", "body_references", "markers", "parts", "fps",
-                 "pose", "segmenter"]  # fmt: skip
+#: where in a model's ``meta`` (paths of keys) the fuzzer breaks things
+META_SECTIONS = [("methods", "parts", "references"), ("methods", "pose", "references"),
+                 ("methods", "body", "references"), ("markers",), ("parts",), ("fps",),
+                 ("methods", "pose", "options"), ("segmenter",), ("methods",),
+                 ("method",)]  # fmt: skip
 
 
 @st.composite
@@ -174,8 +177,10 @@ def broken_model(draw: st.DrawFn, files: dict[str, np.ndarray]) -> dict[str, np.
         elif key in out:
             out[key] = mutate_array(draw, out[key])
     if draw(st.booleans()):
-        meta = json.loads(str(files["meta"]))
-        section = draw(st.sampled_from(META_SECTIONS))
+        top = meta = json.loads(str(files["meta"]))
+        *path, section = draw(st.sampled_from(META_SECTIONS))
+        for k in path:
+            meta = meta[k]
         value = meta.get(section)
         if isinstance(value, list) and value:
             i = draw(st.integers(0, len(value) - 1))
@@ -186,7 +191,7 @@ def broken_model(draw: st.DrawFn, files: dict[str, np.ndarray]) -> dict[str, np.
                 value[i] = draw(st.sampled_from([None, 3, "", value[0]]))
         else:
             meta[section] = draw(st.sampled_from([None, -1.0, "x", [], {}]))
-        out["meta"] = np.array(json.dumps(meta))
+        out["meta"] = np.array(json.dumps(top))
     return out
 
 

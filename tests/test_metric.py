@@ -112,16 +112,16 @@ def test_training_folds_the_metric_into_the_projection_and_can_leave_it_out() ->
     learned = train(takes)
     assert "pose_metric" not in plain.training
     assert "learned from" in learned.training["pose_metric"]
-    assert plain.pose_projection is not None and learned.pose_projection is not None
-    (m0, b0), (m1, b1) = plain.pose_projection, learned.pose_projection
+    assert plain.pose.projection is not None and learned.pose.projection is not None
+    (m0, b0), (m1, b1) = plain.pose.projection, learned.pose.projection
     assert np.array_equal(m0, m1) and b0.shape == b1.shape and not np.allclose(b0, b1)
     # without the metric the axes are the training poses' principal axes
     from streamrec.model_options import pose_options
     from streamrec.training.trainer import to_points
 
-    grid = pose_options(plain.pose)
+    grid = pose_options(plain.pose.options)
     recs = [to_points(rec.select(plain.markers), plain.skeleton_map()) for rec, _ in takes]
-    xs = [recording_poses(r, plain.pose_parts, plain.body_frame, plain.fps, grid) for r in recs]
-    mean, basis = fit_projection(xs, plain.pose.variance, plain.pose.max_components)
+    xs = [recording_poses(r, plain.pose.parts, plain.body_frame, plain.fps, grid) for r in recs]
+    mean, basis = fit_projection(xs, plain.pose.options.variance, plain.pose.options.max_components)
     assert np.allclose(basis, b0) and np.allclose(project(xs[0], mean, basis)[:3],
                                                   project(xs[0], m0, b0)[:3])  # fmt: skip

@@ -42,5 +42,5 @@ def test_a_bad_fine_rate_is_refused_by_name(bad) -> None:
 def test_the_model_keeps_the_grid_it_was_trained_on(fps, step) -> None:
     takes = [synthesize_session(0, fps=fps, exercises=["squat", "arm_circle"], reps=(2, 2))]
     model = train(takes, TrainOptions(methods=("pose",)))
-    assert model.pose.step_s == step
+    assert model.pose.options.step_s == step
     assert model.training["pose_grid"].startswith(f"pose grid: {step:g} s steps")

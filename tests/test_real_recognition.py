@@ -62,7 +62,7 @@ def test_most_whole_clips_of_other_people_are_recognized(msr, msr_model) -> None
     """Clips of subject 2, never seen: the lowest-score motion names the action far
     more often than chance (1 in 6); the references were whole activities (rest around
     them), so each clip is matched whole."""
-    assert sum(r.whole for r in msr_model.pose_references) > len(msr_model.pose_references) / 2
+    assert sum(r.whole for r in msr_model.pose.references) > len(msr_model.pose.references) / 2
     right = total = 0
     for s in (2,):
         for a, rec in msr[s]:

@@ -101,9 +101,9 @@ def test_body_states_while_streaming_equal_those_of_the_final_segments(model, he
     r._method._states.update = spy  # type: ignore[attr-defined]
     events = r.update_block(rec.positions, rec.times) + r.flush()
     symbols = [e for e in events if isinstance(e, Symbol)]
-    rest = {p: model.body_rest for p in model.parts}
+    rest = {p: model.body.rest for p in model.parts}
     offline = body_states(
-        symbols, model.parts, rest, model.body.step_s, rec.times[0], rec.times[-1]
+        symbols, model.parts, rest, model.body.options.step_s, rec.times[0], rec.times[-1]
     )
     np.testing.assert_array_equal(np.stack(rows), offline)
 
@@ -236,9 +236,9 @@ def test_model_round_trip_gives_the_same_events(model, held_out, tmp_path) -> No
     path = tmp_path / "m.npz"
     model.save(path)
     loaded = Model.load(path)
-    assert loaded.references == model.references and loaded.parts == model.parts
-    assert len(loaded.body_references) == len(model.body_references) > 0
-    for a, b in zip(loaded.body_references, model.body_references, strict=True):
+    assert loaded.per_part.references == model.per_part.references and loaded.parts == model.parts
+    assert len(loaded.body.references) == len(model.body.references) > 0
+    for a, b in zip(loaded.body.references, model.body.references, strict=True):
         assert (a.label, a.threshold, a.source) == (b.label, b.threshold, b.source)
         np.testing.assert_array_equal(a.states, b.states)
     a = recognize(model, rec.positions, rec.times)
@@ -299,54 +299,111 @@ def _rewritten(path, tmp_path, name, change) -> object:
     return out
 
 
+def _as_version(meta: dict, version: int) -> None:
+    """A version-4 ``meta`` laid out as a version-2 or -3 file's: the methods' sections side
+    by side, the default method in the body section."""
+    methods, method = meta.pop("methods"), meta.pop("method")
+    meta.update(
+        version=version,
+        pose=methods["pose"]["options"], pose_references=methods["pose"]["references"],
+        body={**methods["body"]["options"], "method": method},
+        body_references=methods["body"]["references"],
+        spotter=methods["parts"]["spotter"], fusion=methods["parts"]["fusion"],
+        references=methods["parts"]["references"],
+    )  # fmt: skip
+
+
+def _sections(m: Model) -> tuple:
+    return (m.pose.options, m.body.options, m.per_part.spotter, m.per_part.fusion)
+
+
 def test_pose_references_keep_their_longest_pause(model, tmp_path) -> None:
-    pauses = [r.pause for r in model.pose_references]
+    pauses = [r.pause for r in model.pose.references]
     assert min(pauses) >= 0 and max(pauses) > 0  # (holds inside the synthetic exercises)
     path = tmp_path / "m.npz"
     model.save(path)
-    assert [r.pause for r in Model.load(path).pose_references] == pauses
+    assert [r.pause for r in Model.load(path).pose.references] == pauses
 
     def without(meta: dict) -> None:  # a model from before the pause was kept
-        for r in meta["pose_references"]:
+        for r in meta["methods"]["pose"]["references"]:
             del r["pause"]
 
     old = Model.load(_rewritten(path, tmp_path, "old.npz", without))
-    assert {r.pause for r in old.pose_references} == {-1}  # not known: no bound
+    assert {r.pause for r in old.pose.references} == {-1}  # not known: no bound
 
     def bad(meta: dict) -> None:
-        meta["pose_references"][0]["pause"] = -2
+        meta["methods"]["pose"]["references"][0]["pause"] = -2
 
     with pytest.raises(ModelError, match="pose reference 0 has a pause of -2 steps"):
         Model.load(_rewritten(path, tmp_path, "bad.npz", bad))
 
 
+def test_version_4_keeps_each_method_in_its_own_section(model, tmp_path) -> None:
+    path = tmp_path / "m.npz"
+    model.save(path)
+    with np.load(path) as z:
+        meta = json.loads(str(z["meta"]))
+    assert meta["version"] == 4 and meta["method"] == "pose"
+    assert set(meta["methods"]) == {"pose", "body", "parts"}
+    assert len(meta["methods"]["pose"]["references"]) == len(model.pose.references)
+    assert "method" not in meta["methods"]["body"]["options"]
+
+    def unknown(meta: dict) -> None:
+        meta["method"] = "paper"
+
+    with pytest.raises(ModelError, match="default method 'paper' is not one of pose, body, parts"):
+        Model.load(_rewritten(path, tmp_path, "unknown.npz", unknown))
+
+    def lacking(meta: dict) -> None:
+        del meta["methods"]["body"]
+
+    with pytest.raises(ModelError, match=r"model methods must be \['pose', 'body', 'parts'\]"):
+        Model.load(_rewritten(path, tmp_path, "lacking.npz", lacking))
+
+
+def test_a_version_3_file_reads_as_version_4(model, held_out, tmp_path) -> None:
+    """A version-3 file (sections side by side, the default method in the body section)
+    gives the same model as version 4, and its recognizer the same events."""
+    path = tmp_path / "m.npz"
+    model.save(path)
+    v3 = Model.load(_rewritten(path, tmp_path, "v3.npz", lambda m: _as_version(m, 3)))
+    assert _sections(v3) == _sections(model) and v3.default_method == "pose"
+    assert v3.per_part.references == model.per_part.references
+    assert [r.label for r in v3.pose.references] == [r.label for r in model.pose.references]
+
+    def body_default(meta: dict) -> None:
+        _as_version(meta, 3)
+        meta["body"]["method"] = "body"
+
+    assert Model.load(_rewritten(path, tmp_path, "v3b.npz", body_default)).method == "body"
+    rec, _ = held_out
+    rec = rec.frames(0, 3000)
+    for method in ("pose", "body", "parts"):
+        a = recognize(model, rec.positions, rec.times, method=method)
+        b = recognize(v3, rec.positions, rec.times, method=method)
+        assert [key(e) for e in a] == [key(e) for e in b]
+
+
 def test_a_version_2_file_reads_as_its_recognizer_read_it(model, held_out, tmp_path) -> None:
     """Version 2 had untyped sections, and the recognizer filled a missing key itself
     (hold off, no excursion check, ...); its reader fills them the same way, and a file
-    with every key gives the same model as version 3."""
+    with every key gives the same model as version 4."""
     path = tmp_path / "m.npz"
     model.save(path)
 
-    def as_v2(meta: dict) -> None:
-        meta["version"] = 2
-
     def old_v2(meta: dict) -> None:
-        meta["version"] = 2
+        _as_version(meta, 2)
         for key in ("hold", "min_excursion", "rank"):
             del meta["pose"][key]
         del meta["body"]["method"]
 
-    full = Model.load(_rewritten(path, tmp_path, "v2.npz", as_v2))
-    assert (full.pose, full.body, full.spotter, full.fusion) == (
-        model.pose,
-        model.body,
-        model.spotter,
-        model.fusion,
-    )
+    full = Model.load(_rewritten(path, tmp_path, "v2.npz", lambda m: _as_version(m, 2)))
+    assert _sections(full) == _sections(model)
     old = Model.load(_rewritten(path, tmp_path, "old.npz", old_v2))
-    assert (old.pose.hold, old.pose.min_excursion, old.pose.rank) == (False, 0.0, "ratio")
-    assert old.body.method == "body" and old.method == "body"
-    assert model.pose.hold is True and model.method == "pose"  # (what version 3 writes)
+    o = old.pose.options
+    assert (o.hold, o.min_excursion, o.rank) == (False, 0.0, "ratio")
+    assert old.default_method == "body" and old.method == "body"
+    assert model.pose.options.hold is True and model.method == "pose"  # (what is written now)
     rec, _ = held_out
     rec = rec.frames(0, 3000)
     a = recognize(model, rec.positions, rec.times)
@@ -359,20 +416,21 @@ def test_a_version_3_file_from_before_reject_keeps_its_behaviour(model, tmp_path
     it; they still do, and a new file writes it (on)."""
     path = tmp_path / "m.npz"
     model.save(path)
-    assert model.pose.reject is True and Model.load(path).pose.reject is True
+    assert model.pose.options.reject is True and Model.load(path).pose.options.reject is True
 
     def before(meta: dict) -> None:
+        _as_version(meta, 3)
         del meta["pose"]["reject"]
 
     old = Model.load(_rewritten(path, tmp_path, "before.npz", before))
-    assert old.pose.reject is False
-    assert dataclasses.replace(old.pose, reject=True) == model.pose
+    assert old.pose.options.reject is False
+    assert dataclasses.replace(old.pose.options, reject=True) == model.pose.options
 
 
 def test_model_sections_are_typed_and_checked(model, tmp_path) -> None:
     from streamrec.model_options import BodyMethodOptions, PoseMethodOptions, SpotterOptions
 
-    assert isinstance(model.pose, PoseMethodOptions) and model.pose.parts
+    assert isinstance(model.pose.options, PoseMethodOptions) and model.pose.parts
     with pytest.raises(ConfigError, match="hold must be true or false"):
         PoseMethodOptions(hold="yes")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="overlap must be a number"):
@@ -383,10 +441,10 @@ def test_model_sections_are_typed_and_checked(model, tmp_path) -> None:
     model.save(path)
 
     def unknown(meta: dict) -> None:
-        meta["pose"]["hold_forever"] = True
+        meta["methods"]["pose"]["options"]["hold_forever"] = True
 
     def bad_value(meta: dict) -> None:
-        meta["body"]["step_s"] = -0.1
+        meta["methods"]["body"]["options"]["step_s"] = -0.1
 
     with pytest.raises(ModelError, match=r"unknown options \['hold_forever'\]"):
         Model.load(_rewritten(path, tmp_path, "unknown.npz", unknown))
@@ -398,13 +456,13 @@ def test_training_builds_only_the_methods_a_model_uses() -> None:
     takes = [synthesize_session(s, exercises=EXERCISES[:2], reps=(2, 2)) for s in range(2)]
     plain = train(takes)  # the default method alone
     assert plain.method == "pose" and plain.training["methods"] == ["pose"]
-    assert plain.pose_references and not plain.references and not plain.body_references
+    assert plain.pose.references and not plain.per_part.references and not plain.body.references
     for method in ("body", "parts"):
         with pytest.raises(ConfigError, match=f"not trained for the {method} method"):
             Recognizer(plain, method=method)
     both = train(takes, TrainOptions(methods=("parts",)))
-    assert both.training["methods"] == ["pose", "parts"] and both.references
-    assert not both.body_references
+    assert both.training["methods"] == ["pose", "parts"] and both.per_part.references
+    assert not both.body.references
     Recognizer(both, method="parts")
     with pytest.raises(ConfigError, match="among"):
         train(takes, TrainOptions(methods=("poses",)))
@@ -425,9 +483,10 @@ def test_training_errors() -> None:
         ({"hold": "no"}, "hold must be true or false"),
         ({"step_s": 0}, "step_s must be a number > 0"),
         ({"snap": 0.4}, r"unknown body options \['snap'\]"),
+        ({"method": "parts"}, "the default method is not a body option"),
     ]:
         with pytest.raises(ConfigError, match=message):
-            train([(rec, labels)], TrainOptions(body={"method": "body", **body}))
+            train([(rec, labels)], TrainOptions(method="body", body=body))
 
 
 # --- codebook ------------------------------------------------------------------------
@@ -471,7 +530,7 @@ def test_an_unknown_marker_set_is_taken_relative_to_its_centre(held_out) -> None
 
     takes = [renamed(synthesize_session(s, exercises=EXERCISES, reps=(2, 3))) for s in range(3)]
     model = train(takes)
-    assert model.body_frame.root is None and model.pose.center is True
+    assert model.body_frame.root is None and model.pose.options.center is True
     rec, labels = renamed(held_out)
     moved = rec.positions + np.array([1.5, -0.8, 0.0])  # elsewhere in the room
     found = [e for e in recognize(model, moved, rec.times) if isinstance(e, Detection)]
@@ -479,11 +538,19 @@ def test_an_unknown_marker_set_is_taken_relative_to_its_centre(held_out) -> None
     assert scores["event_recall"] >= 0.6 and scores["event_precision"] >= 0.6
 
 
-def test_every_method_has_its_entry_in_the_registry() -> None:
-    """The recognizer builds its method from ``METHOD_REGISTRY`` (no if / elif): one
-    entry per method the model format knows, each telling a model trained for it."""
-    from streamrec.model import METHODS
+def test_every_method_has_its_part_recognizer_and_trainer(model) -> None:
+    """One name per method keys its model part, how it recognizes and how it is trained
+    (no if / elif); each part tells whether a model was trained for it."""
+    from streamrec.model import METHOD_PARTS, METHODS
     from streamrec.recognizer import METHOD_REGISTRY
+    from streamrec.training.trainer import TRAINERS
 
-    assert tuple(METHOD_REGISTRY) == METHODS
+    assert tuple(METHOD_REGISTRY) == METHODS == tuple(METHOD_PARTS)
+    assert set(TRAINERS) == set(METHODS)
     assert [m for m in METHODS if not METHOD_REGISTRY[m].candidates] == ["parts"]
+    for name, cls in METHOD_PARTS.items():
+        part = model.part(name)
+        assert isinstance(part, cls) and part.method == name and part.trained
+        assert not cls().trained  # (a part nothing was trained for)
+    with pytest.raises(ConfigError, match="unknown method 'paper'"):
+        model.part("paper")

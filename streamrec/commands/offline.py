@@ -159,20 +159,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     for pair in args.body:
         key, value = parse_body_option(pair)
         body[key] = value
-    methods = None
+    methods, method = None, "pose"
     if args.method:
-        body["method"] = args.method[0]
-        methods = args.method[1:]
+        method, methods = args.method[0], args.method[1:]
     pose = dict(TrainOptions().pose)
     for pair in args.pose:
         key, value = parse_pose_option(pair)
         pose[key] = value
-    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton, methods=methods)
+    options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton, method=method,
+                           methods=methods)  # fmt: skip
     model = train(takes, options, progress)
     model.save(args.output)
     kinds = sorted({lab.label for _, labels in takes for lab in labels})
-    refs = {"pose": model.pose_references, "body": model.body_references}
-    known = {r.label for r in refs.get(model.method, model.references)}
+    known = {r.label for r in model.part(model.method).references}
     lost = sorted(set(kinds) - known)
     t1 = model.training["table1"]
     print(
@@ -181,7 +180,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"wrote {args.output}",
         file=sys.stderr,
     )
-    for line in motion_summary(takes, model.pose_references):
+    for line in motion_summary(takes, model.pose.references):
         print(line, file=sys.stderr)
     for key in ("pose_grid", "pose_metric", "pose_unexplained", "pose_filler"):
         if key in model.training:
@@ -192,7 +191,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"the rest of the training data, so they will not be recognized: {', '.join(lost)}",
             file=sys.stderr,
         )
-    per_part = bool(model.references)
+    per_part = bool(model.per_part.references)
     print(
         "primitive motions per part (the segment events' symbols"
         + ("; the per-part method's references)" if per_part else ")"),

@@ -100,7 +100,8 @@ def table1(model: Model) -> dict[str, Any]:
         row = raw.get(part, {})
         segs = int(row.get("segments", 0))
         clusters = int(row.get("clusters", model.codebooks[part].n_clusters))
-        refs = int(row.get("references", sum(1 for r in model.references if r.part == part)))
+        own = sum(1 for r in model.per_part.references if r.part == part)
+        refs = int(row.get("references", own))
         per_part[part] = _table1_row(segs, clusters, refs)
     total = _table1_row(
         sum(r["segments"] for r in per_part.values()),

@@ -62,7 +62,7 @@ def _patch(**kwargs: Any) -> Any:
 def default_part(model: Model) -> str:
     """The part with the most reference patterns (the first such in ``model.parts``)."""
     counts = {p: 0 for p in model.parts}
-    for r in model.references:
+    for r in model.per_part.references:
         if r.part in counts:
             counts[r.part] += 1
     return max(model.parts, key=lambda p: counts[p])

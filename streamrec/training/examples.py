@@ -26,9 +26,8 @@ def train_examples(directory: str, method: str, out: str) -> dict[str, Any]:
     if not any(labels for _, labels in takes):
         raise ConfigError(f"no labelled example in {directory} yet: record some first")
     started = time.perf_counter()
-    options = TrainOptions()
-    options.body["method"] = method  # (the running model's: recognized the same way)
-    model = train(takes, options)
+    # (the running model's method: recognized the same way)
+    model = train(takes, TrainOptions(method=method))
     model.save(out)
     labels = sorted({lab.label for _, labels in takes for lab in labels})
     return {"takes": len(takes), "labels": labels, "seconds": time.perf_counter() - started}

@@ -17,7 +17,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError
 from streamrec.events import Segment, Symbol
-from streamrec.model import METHODS, Model, ReferencePattern
+from streamrec.model import METHODS, BodyModel, Model, PartsModel, PoseModel, ReferencePattern
 from streamrec.model_options import (
     BODY_DEFAULTS,
     POSE_CALIBRATION,
@@ -96,13 +96,15 @@ class TrainOptions:
             "min_other": 0.1,
         }
     )
-    #: The whole-body spotter (:mod:`streamrec.training.body`); ``method`` is what the
-    #: recognizer uses by default: ``"body"`` or the paper's per-part ``"parts"``.
-    body: dict[str, Any] = field(default_factory=lambda: {"method": "pose", **BODY_DEFAULTS})
+    #: The method the recognizer uses by default (``pose``, ``body`` or the paper's
+    #: per-part ``parts``); always among those trained.
+    method: str = "pose"
+    #: The whole-body spotter (:mod:`streamrec.training.body`).
+    body: dict[str, Any] = field(default_factory=lambda: dict(BODY_DEFAULTS))
     #: The pose method (:mod:`streamrec.training.pose`).
     pose: dict[str, Any] = field(default_factory=lambda: dict(POSE_DEFAULTS))
     #: The methods whose references are built (``pose``, ``body``, ``parts``): ``None``,
-    #: the default method alone (``body["method"]``); the default is always among them.
+    #: the default method alone (``method``); the default is always among them.
     #: A model recognizes with a method it was trained for (``Recognizer(method=...)``).
     methods: tuple[str, ...] | None = None
 
@@ -227,35 +229,39 @@ def train(
     if progress:
         progress("segment+cluster", len(recs), len(recs))
 
-    # 3-6. each method's references (TRAINERS), the others' sections at their defaults
-    shared = _Shared(recs, markers, parts, fps, body_frame, books, streams, body_streams,
-                     opts, progress)  # fmt: skip
-    t = MethodParts.defaults(shared)
-    for method, trainer in TRAINERS.items():  # (in this order: each reads what came before)
-        if method in methods:
-            trainer(shared, t)
+    # 3-6. each method's part of the model (TRAINERS); the others' at their defaults
+    shared = _Shared.of(recs, markers, parts, fps, body_frame, books, streams, body_streams,
+                        opts, progress)  # fmt: skip
+    done = {m: TRAINERS[m](shared) for m in METHODS if m in methods}  # (parts, body, pose)
+    dropped = {m: done[m].dropped if m in done else 0 for m in METHODS}
+    per_part = done["parts"].part if "parts" in done else _untrained_parts(shared)
+    assert isinstance(per_part, PartsModel)
     training = {
         "recordings": [rec.name for rec, _ in recs],
         "n_labels": sum(len(labels) for _, labels in recs),
-        "references_dropped": t.dropped["parts"],
-        "body_references_dropped": t.dropped["body"],
-        "pose_references_dropped": t.dropped["pose"],
+        "references_dropped": dropped["parts"],
+        "body_references_dropped": dropped["body"],
+        "pose_references_dropped": dropped["pose"],
         "table1": {
             p: {
                 "segments": sum(len(s[p]) for s in streams),
                 "clusters": books[p].n_clusters,
-                "references": sum(1 for r in t.references if r.part == p),
+                "references": sum(1 for r in per_part.references if r.part == p),
             }
             for p in parts
         },
     }
     training["methods"] = list(methods)
-    training.update(t.training)
-    spotter = dict(opts.spotter)
+    for m in METHODS:
+        if m in done:
+            training.update(done[m].training)
     if skeleton is not None:
         training["skeleton"] = skeleton.name
     kinds = sorted({lab.label for _, labels in recs for lab in labels})
     training["label_ids"] = {label: i for i, label in enumerate(kinds)}
+    body = done["body"].part if "body" in done else BodyModel()
+    pose = done["pose"].part if "pose" in done else PoseModel()
+    assert isinstance(body, BodyModel) and isinstance(pose, PoseModel)
     return Model(
         markers=tuple(inputs),
         parts=parts,
@@ -264,20 +270,12 @@ def train(
         segmenter=opts.segmenter,
         symbolizer=opts.symbolizer,
         codebooks=books,
-        references=t.references,
-        spotter=section(SpotterOptions, spotter, "spotter"),
-        fusion=section(
-            FusionOptions,
-            {**opts.fusion, "min_parts_by_label": t.need, "active_parts": t.active},
-            "fusion",
-        ),
+        # (a method not trained keeps its options as given)
+        pose=replace(pose, options=section(PoseMethodOptions, shared.pose, "pose")),
+        body=replace(body, options=section(BodyMethodOptions, shared.body, "body")),
+        per_part=per_part,
+        default_method=opts.method,
         training=training,
-        body=section(BodyMethodOptions, t.body, "body"),
-        body_references=t.body_references,
-        body_tables=t.body_tables,
-        pose=section(PoseMethodOptions, t.pose, "pose"),
-        pose_references=t.pose_references,
-        pose_projection=t.pose_projection,
         skeleton=None if skeleton is None else skeleton.to_dict(),
     )
 
@@ -285,7 +283,8 @@ def train(
 @dataclass
 class _Shared:
     """What every method's trainer reads: the takes on the points, the parts, the body
-    frame, the codebooks and each take's symbols (by part; and all, in time order)."""
+    frame, the codebooks and each take's symbols (by part; and all, in time order); and
+    the pose and body sections, which the trainers complete with what they learn."""
 
     recs: list[tuple[Recording, list[Label]]]
     markers: tuple[str, ...]
@@ -297,77 +296,82 @@ class _Shared:
     body_streams: list[list[Symbol]]
     opts: TrainOptions
     progress: Callable[[str, int, int], None] | None
-
-
-@dataclass
-class MethodParts:
-    """The model's parts each method's trainer fills (the others keep their defaults),
-    and the ``training`` entries it reports."""
-
-    body: dict[str, Any]
-    pose: dict[str, Any]
-    references: list[ReferencePattern] = field(default_factory=list)
-    need: dict[str, int] = field(default_factory=dict)
-    active: dict[str, list[str]] = field(default_factory=dict)
-    body_tables: np.ndarray | None = None
-    body_references: list[BodyReference] = field(default_factory=list)
-    pose_references: list[BodyReference] = field(default_factory=list)
-    pose_projection: tuple[np.ndarray, np.ndarray] | None = None
-    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(METHODS, 0))
-    training: dict[str, Any] = field(default_factory=dict)
+    body: dict[str, Any] = field(default_factory=dict)
+    pose: dict[str, Any] = field(default_factory=dict)
+    grid: str = ""  # the pose grid's summary (training["pose_grid"], where pose is trained)
 
     @classmethod
-    def defaults(cls, c: _Shared) -> MethodParts:
-        """Every method's section as the options give it (a model keeps all three)."""
-        pose, grid = rate_grid({**POSE_DEFAULTS, **c.opts.pose}, c.fps)
+    def of(cls, *args: Any) -> _Shared:
+        """The trainers' inputs, with every method's section as the options give it (a
+        model keeps all three)."""
+        c = cls(*args)
+        pose, c.grid = rate_grid({**POSE_DEFAULTS, **c.opts.pose}, c.fps)
         check_pose_options(pose)
         pose["parts"] = list(choose_parts(c.markers, pose["parts"]) if pose["parts"]
                              else c.markers)  # fmt: skip
         # no root marker (an unknown marker set): positions relative to the parts' mean
         pose["center"] = c.body_frame.root is None
-        out = cls({**BODY_DEFAULTS, **c.opts.body}, pose)
-        out._grid = grid
-        return out
-
-    _grid: str = ""  # the pose grid's summary (training["pose_grid"], where pose is trained)
+        c.pose, c.body = pose, {**BODY_DEFAULTS, **c.opts.body}
+        return c
 
 
-def _train_parts(c: _Shared, t: MethodParts) -> None:
+@dataclass
+class Trained:
+    """A method's part of the model as its trainer made it, how many labelled spans it
+    dropped, and the ``training`` entries it reports."""
+
+    part: PoseModel | BodyModel | PartsModel
+    dropped: int = 0
+    training: dict[str, Any] = field(default_factory=dict)
+
+
+def _untrained_parts(c: _Shared) -> PartsModel:
+    return PartsModel(
+        spotter=section(SpotterOptions, dict(c.opts.spotter), "spotter"),
+        fusion=section(
+            FusionOptions, {**c.opts.fusion, "min_parts_by_label": {}, "active_parts": {}}, "fusion"
+        ),
+    )
+
+
+def _train_parts(c: _Shared) -> Trained:
     """3, 4. the paper's reference patterns: every labelled span, per part where it moved."""
-    t.references, t.dropped["parts"], t.need, t.active = _part_references(
-        c.recs, c.parts, c.streams, c.opts, c.progress
-    )
+    refs, dropped, need, active = _part_references(c.recs, c.parts, c.streams, c.opts, c.progress)
+    fusion = {**c.opts.fusion, "min_parts_by_label": need, "active_parts": active}
+    spotter = section(SpotterOptions, dict(c.opts.spotter), "spotter")
+    return Trained(PartsModel(refs, spotter, section(FusionOptions, fusion, "fusion")), dropped)
 
 
-def _train_body(c: _Shared, t: MethodParts) -> None:
+def _train_body(c: _Shared) -> Trained:
     """5. the whole-body spotter: references as body states, calibrated the same way."""
-    t.body_tables, t.body_references, t.dropped["body"] = _body_references(
-        c.recs, c.parts, c.books, c.body_streams, t.body, c.opts, c.progress
+    tables, refs, dropped = _body_references(
+        c.recs, c.parts, c.books, c.body_streams, c.body, c.opts, c.progress
     )
+    return Trained(BodyModel(references=refs, tables=tables), dropped)
 
 
-def _train_pose(c: _Shared, t: MethodParts) -> None:
+def _train_pose(c: _Shared) -> Trained:
     """6. the pose method: references of body-frame poses, calibrated the same way, then
     its decision costs fitted to the takes."""
-    pose, recs = t.pose, c.recs
-    t.training["pose_grid"] = t._grid
+    pose, recs = c.pose, c.recs
+    training: dict[str, Any] = {"pose_grid": c.grid}
     learned = pose_references(
         recs,
         pose["parts"],
         c.body_frame,
         c.fps,
         pose_options(pose),
-        {**t.body, **{k: pose[k] for k in POSE_CALIBRATION}},
+        {**c.body, **{k: pose[k] for k in POSE_CALIBRATION}},
         c.progress,
     )
-    t.pose_references, t.dropped["pose"] = learned.references, learned.dropped
-    t.pose_projection = learned.projection
+    pose_refs = learned.references
+    out = Trained(PoseModel(references=pose_refs, projection=learned.projection),
+                  learned.dropped, training)  # fmt: skip
     pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
     if learned.metric is not None and (summary := learned.metric.summary()):
-        t.training["pose_metric"] = summary
-    pose_refs = t.pose_references
+        training["pose_metric"] = summary
     if not pose_refs:
-        return
+        return out
     # a step left unexplained costs about what a passable match costs
     median = float(np.median([r.threshold for r in pose_refs]))
     # (what both fits decode: the takes' steps, origins and labels)
@@ -385,8 +389,8 @@ def _train_pose(c: _Shared, t: MethodParts) -> None:
             c.progress,
         )
         factor = fit.factor
-        t.training["pose_unexplained"] = fit.summary()
-        t.training["pose_unexplained_f1"] = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
+        training["pose_unexplained"] = fit.summary()
+        training["pose_unexplained_f1"] = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
     pose["unexplained"] = factor * median
     if pose["decoder"] == "segments" and pose["fit_filler"]:
         filled = fit_filler(pose_refs, *decoded, section(PoseMethodOptions, pose, "pose"),
@@ -394,14 +398,16 @@ def _train_pose(c: _Shared, t: MethodParts) -> None:
         pose["filler"], pose["segment_cost"] = filled.filler, filled.segment_cost
         pose["segment_start_offset_s"], pose["segment_end_offset_s"] = filled.offsets
         pose["runs"] = list(filled.runs)
-        t.training["pose_filler"] = filled.summary()
-        t.training["pose_filler_f1"] = {
+        training["pose_filler"] = filled.summary()
+        training["pose_filler_f1"] = {
             f"{f:g},{cost:g}": v for (f, cost), v in sorted(filled.f1.items())
         }
+    return out
 
 
-#: method -> its trainer, which fills its parts of the model (:class:`MethodParts`)
-TRAINERS: dict[str, Callable[[_Shared, MethodParts], None]] = {
+#: method -> its trainer, which makes the method's part of the model (:class:`Trained`),
+#: keyed as :data:`~streamrec.model.METHOD_PARTS`; run in that order
+TRAINERS: dict[str, Callable[[_Shared], Trained]] = {
     "parts": _train_parts,
     "body": _train_body,
     "pose": _train_pose,
@@ -409,8 +415,8 @@ TRAINERS: dict[str, Callable[[_Shared, MethodParts], None]] = {
 
 
 def trained_methods(opts: TrainOptions) -> tuple[str, ...]:
-    """The methods ``opts`` trains, the default (``body["method"]``) first."""
-    default = opts.body.get("method", "pose")
+    """The methods ``opts`` trains, the default (``method``) first."""
+    default = opts.method
     chosen = (default,) if opts.methods is None else (default, *opts.methods)
     bad = sorted({m for m in chosen if m not in METHODS}, key=str)
     if bad:

@@ -17,7 +17,7 @@ import numpy as np
 
 from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
-from streamrec.model import Model
+from streamrec.model import Model, PoseModel
 from streamrec.model_options import BodyMethodOptions, PoseMethodOptions, pose_options
 from streamrec.spotting.base import (
     Event,
@@ -112,13 +112,13 @@ def segment_decoder(
     )
 
 
-def pose_cdp(model: Model) -> PoseCdp:
-    """A fresh CDP over ``model``'s pose references, reading the reference arrays of the
-    one template the model keeps (``model.runtime``): every session's recognizer of a
-    model shares them."""
-    template = model.runtime.get("pose_cdp")
+def pose_cdp(pose: PoseModel) -> PoseCdp:
+    """A fresh CDP over the pose references, reading the reference arrays of the one
+    template the model's pose part keeps (``pose.runtime``): every session's recognizer
+    of a model shares them."""
+    template = pose.runtime.get("pose_cdp")
     if template is None:
-        template = model.runtime["pose_cdp"] = PoseCdp([r.states for r in model.pose_references])
+        template = pose.runtime["pose_cdp"] = PoseCdp([r.states for r in pose.references])
     return template.fresh()
 
 
@@ -128,17 +128,17 @@ class PoseMethod(SpottingMethod):
     def __init__(self, model: Model, times: FrameTimes, *, candidates: bool) -> None:
         self.model = model
         self._times = times
-        o = model.pose
+        o = model.pose.options
         self._grid = grid = pose_options(o)
         self._candidates = candidates
         self._still_speed = o.still_speed
-        self.parts = model.pose_parts
+        self.parts = model.pose.parts
         self._n_parts = len(self.parts)
-        assert model.pose_projection is not None
-        mean, basis = model.pose_projection
+        assert model.pose.projection is not None
+        mean, basis = model.pose.projection
         self._projection = (mean, basis, projection_scale(basis))
         self._snap_window = o.snap_s
-        longest = max(len(r.states) for r in model.pose_references) * grid.step_s
+        longest = max(len(r.states) for r in model.pose.references) * grid.step_s
         lead = max(0.0, -o.start_offset_s)
         self._snap_keep = 4 * longest + o.horizon_s + lead
         self.reset()
@@ -146,9 +146,10 @@ class PoseMethod(SpottingMethod):
     def reset(self) -> None:
         m = self.model
         self._pose = PoseStates(self._n_parts, self._grid)
-        make = segment_decoder if m.pose.decoder == "segments" else pose_spotter
-        self._body = make(m.pose_references, m.pose, candidates=self._candidates,
-                          cdp=pose_cdp(m))  # fmt: skip
+        pose = m.pose
+        make = segment_decoder if pose.options.decoder == "segments" else pose_spotter
+        self._body = make(pose.references, pose.options, candidates=self._candidates,
+                          cdp=pose_cdp(pose))  # fmt: skip
         w = self._snap_window
         self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
 
@@ -206,7 +207,7 @@ class BodyMethod(SpottingMethod):
         self.model = model
         self._times = times
         self._lookahead = int(lookahead)
-        b = model.body
+        b = model.body.options
         self._step_s = step = b.step_s
         self._spotter_options = {**_decision_options(b, step), "candidates": candidates}
         # breakpoints kept: back to the earliest start a detection can be given when it
@@ -214,18 +215,18 @@ class BodyMethod(SpottingMethod):
         # confirmed a horizon after its end, with hold at most 2 * longest later still;
         # states lag the stream by the lookahead; offsets and the window move its start
         self._snap_window = window = b.snap_s
-        longest = max(len(r.states) for r in model.body_references) * step
+        longest = max(len(r.states) for r in model.body.references) * step
         lag = self._lookahead / model.fps + max(0.0, -b.start_offset_s)
         self._snap_keep = 4 * longest + b.horizon_s + lag + 2 * window + step
         self.reset()
 
     def reset(self) -> None:
-        m = self.model
-        self._states = BodyStates(m.parts, {p: m.body_rest for p in m.parts}, self._step_s)
+        m, body = self.model, self.model.body
+        self._states = BodyStates(m.parts, dict.fromkeys(m.parts, body.rest), self._step_s)
         self._body = BodySpotter(
-            m.body_references,
-            m.body_tables,
-            np.full(len(m.parts), m.body_rest, np.int64),
+            body.references,
+            body.tables,
+            np.full(len(m.parts), body.rest, np.int64),
             **self._spotter_options,
         )
         self._sound = SoundEvents(BoundarySnapper(self._snap_window, self._snap_keep))

@@ -28,7 +28,7 @@ class PartsMethod(SpottingMethod):
     def __init__(self, model: Model, times: FrameTimes, *, mode: str, parts_events: bool) -> None:
         self._times = times
         self.parts_events = parts_events
-        sp = model.spotter
+        sp = model.per_part.spotter
         # the paper feeds every symbol to CDP; by default still ones are left out
         self._skip_still = sp.skip_still
         self._spot_opts: dict[str, Any] = {
@@ -40,7 +40,7 @@ class PartsMethod(SpottingMethod):
         # one spotter per part and motion, so that a stroke shared by two motions votes
         # for both and the fusion can tell them apart by the other parts
         by_key: dict[tuple[str, str], list[Reference]] = {}
-        for r in model.references:
+        for r in model.per_part.references:
             by_key.setdefault((r.part, r.label), []).append(
                 Reference(r.label, r.symbols, r.threshold)
             )
@@ -48,7 +48,7 @@ class PartsMethod(SpottingMethod):
             raise ConfigError("model has no reference patterns")
         self._refs = by_key
         self._parts = [p for p in model.parts if any(k[0] == p for k in by_key)]
-        self._fusion_opts = model.fusion.fusion_kwargs()
+        self._fusion_opts = model.per_part.fusion.fusion_kwargs()
         self.reset()
 
     def reset(self) -> None:
