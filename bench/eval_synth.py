@@ -53,7 +53,7 @@ from streamrec.commands.options import parse_body_option  # noqa: E402
 from streamrec.errors import ConfigError  # noqa: E402
 from streamrec.evaluation.conventions import prf  # noqa: E402
 from streamrec.evaluation.report import evaluate_recordings, format_report  # noqa: E402
-from streamrec.model_options import BODY_DEFAULTS  # noqa: E402
+from streamrec.model_options import BodyMethodOptions  # noqa: E402
 from streamrec.synth import EXERCISES, synthesize_session, synthesize_session_full  # noqa: E402
 from streamrec.training.trainer import TrainOptions, train  # noqa: E402
 
@@ -145,15 +145,11 @@ def split_rows(rows: list[tuple[str, str, dict[str, Any]]]) -> str:
     return _table(head, table, left=2)
 
 
-def _body_options(pairs: list[str], ap: argparse.ArgumentParser) -> dict[str, Any]:
-    body: dict[str, Any] = {"method": "body", **BODY_DEFAULTS}
-    for pair in pairs:
-        try:
-            key, value = parse_body_option(pair)
-        except ConfigError as exc:
-            ap.error(f"--body: {exc}")
-        body[key] = value
-    return body
+def _body_options(pairs: list[str], ap: argparse.ArgumentParser) -> BodyMethodOptions:
+    try:
+        return BodyMethodOptions(**dict(parse_body_option(pair) for pair in pairs))
+    except ConfigError as exc:
+        ap.error(f"--body: {exc}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -197,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("with --splits, --train must be at most 10 (splits are 10 seeds apart)")
     if args.test > 100 and args.splits > 1:
         ap.error("with --splits, --test must be at most 100 (splits are 100 seeds apart)")
-    options = TrainOptions(body=_body_options(args.body, ap), methods=("pose", "body", "parts"))
+    options = TrainOptions(method="body", body=_body_options(args.body, ap),
+                           methods=("pose", "body", "parts"))  # fmt: skip
     modes = list(VARIANTS) if args.compare else [args.variant]
     split_results: list[tuple[str, str, dict[str, Any]]] = []
     payload: dict[str, Any] = {}

@@ -208,6 +208,35 @@ class FusionOptions(_Section):
         return out
 
 
+@dataclass(frozen=True)
+class ThresholdOptions(_Section):
+    """Training's calibration of the paper's per-part thresholds
+    (:func:`~streamrec.training.parts.calibrated_patterns`; not saved in the model): a
+    reference's threshold lies at ``position`` between the ``own_quantile`` of its scores
+    on its own motion and the ``other_quantile`` of its scores on everything else; one
+    whose others' quantile is under ``min_other`` is left out."""
+
+    own_quantile: float = 0.5
+    other_quantile: float = 0.05
+    position: float = 0.0
+    min_other: float = 0.1
+
+    def __post_init__(self) -> None:
+        for key in ("own_quantile", "other_quantile", "position"):
+            _number(self.to_dict(), "threshold", key, 0, 1)
+        _number(self.to_dict(), "threshold", "min_other", 0)
+
+
+def settable(options: PoseMethodOptions | BodyMethodOptions) -> dict[str, Any]:
+    """The options of a pose or body section one sets (:data:`POSE_DEFAULTS` /
+    :data:`BODY_DEFAULTS` keys), as a dict training completes with what it learns."""
+    keys = POSE_DEFAULTS if isinstance(options, PoseMethodOptions) else BODY_DEFAULTS
+    out = {k: getattr(options, k) for k in keys}
+    if isinstance(out.get("parts"), tuple):
+        out["parts"] = list(out["parts"])
+    return out
+
+
 def _finite(obj: object, *names: str) -> None:
     for name in names:
         v = getattr(obj, name)
@@ -370,11 +399,6 @@ BODY_DEFAULTS: dict[str, Any] = {
 
 def check_body_options(body: Mapping[str, Any]) -> None:
     """A clear :class:`ConfigError` for a bad option of the body spotter's section."""
-    if "method" in body:
-        raise ConfigError(
-            "the default method is not a body option: give TrainOptions(method=...) "
-            "(train --method)"
-        )
     unknown = sorted(set(body) - set(BODY_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")

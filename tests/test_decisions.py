@@ -13,7 +13,7 @@ from streamrec.evaluation.matching import event_scores
 from streamrec.evaluation.runs import run_recognizer
 from streamrec.events import Detection
 from streamrec.model import PoseModel
-from streamrec.model_options import POSE_DEFAULTS, check_pose_options
+from streamrec.model_options import POSE_DEFAULTS, PoseMethodOptions, check_pose_options
 from streamrec.spotting.body.spotter import BodyReference
 from streamrec.synth import synthesize_session
 from streamrec.training.decisions import (
@@ -36,7 +36,7 @@ def takes():
 @pytest.fixture(scope="module")
 def model(takes):
     """A model of the spotter (``decoder=spotter``), whose unexplained cost is fitted."""
-    return train(takes, TrainOptions(methods=("pose",), pose={"decoder": "spotter"}))
+    return train(takes, TrainOptions(methods=("pose",), pose=PoseMethodOptions(decoder="spotter")))
 
 
 def _ref(label: str) -> BodyReference:
@@ -69,7 +69,7 @@ def test_training_keeps_the_factor_of_its_best_spotting(model) -> None:
 
 def test_without_the_fit_or_with_one_take_the_given_factor_stays(takes) -> None:
     for t, pose in ((takes, {"fit_unexplained": False}), (takes[:1], {})):
-        options = {**pose, "unexplained_factor": 2.0, "decoder": "spotter"}
+        options = PoseMethodOptions(**pose, unexplained_factor=2.0, decoder="spotter")
         m = train(t, TrainOptions(methods=("pose",), pose=options))
         assert "pose_unexplained" not in m.training
         median = float(np.median([r.threshold for r in m.pose.references]))

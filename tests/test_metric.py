@@ -8,6 +8,7 @@ from naive_dtw import warping_path as naive_path
 
 from streamrec import ConfigError
 from streamrec.kernels.alignment import warping_path
+from streamrec.model_options import PoseMethodOptions
 from streamrec.recording import Label
 from streamrec.training.metric import _pairs, motion_metric
 
@@ -108,7 +109,7 @@ def test_training_folds_the_metric_into_the_projection_and_can_leave_it_out() ->
 
     takes = [synthesize_session(s, exercises=["squat", "left_punch", "march"], reps=(3, 3))
              for s in (0, 1, 2)]  # fmt: skip
-    plain = train(takes, TrainOptions(pose={"metric": False}))
+    plain = train(takes, TrainOptions(pose=PoseMethodOptions(metric=False)))
     learned = train(takes)
     assert "pose_metric" not in plain.training
     assert "learned from" in learned.training["pose_metric"]

@@ -14,6 +14,7 @@ from streamrec import ConfigError, InputError, ModelError
 from streamrec.evaluation.metrics import event_scores
 from streamrec.events import Detection, Symbol
 from streamrec.model import Model
+from streamrec.model_options import BodyMethodOptions
 from streamrec.recognizer import Recognizer, recognize
 from streamrec.stages.symbolizer import Codebook, SymbolizerOptions
 from streamrec.synth import synthesize_session
@@ -482,11 +483,11 @@ def test_training_errors() -> None:
         ({"snap_s": -1.0}, "snap_s must be a number >= 0"),
         ({"hold": "no"}, "hold must be true or false"),
         ({"step_s": 0}, "step_s must be a number > 0"),
-        ({"snap": 0.4}, r"unknown body options \['snap'\]"),
-        ({"method": "parts"}, "the default method is not a body option"),
     ]:
         with pytest.raises(ConfigError, match=message):
-            train([(rec, labels)], TrainOptions(method="body", body=body))
+            train([(rec, labels)], TrainOptions(method="body", body=BodyMethodOptions(**body)))
+    with pytest.raises(ConfigError, match=r"TrainOptions\.body must be a BodyMethodOptions"):
+        TrainOptions(body={"hold": False})  # type: ignore[arg-type]
 
 
 # --- codebook ------------------------------------------------------------------------

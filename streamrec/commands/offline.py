@@ -133,6 +133,7 @@ def cmd_skeletons(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from streamrec.commands.options import parse_body_option, parse_pose_option
+    from streamrec.model_options import BodyMethodOptions, PoseMethodOptions
     from streamrec.skeleton import detect_skeleton, load_skeleton
     from streamrec.training.pose import motion_summary
     from streamrec.training.trainer import TrainOptions, train
@@ -155,17 +156,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         if show is not None:
             show(stage, done, total)
 
-    body = dict(TrainOptions().body)
-    for pair in args.body:
-        key, value = parse_body_option(pair)
-        body[key] = value
+    body = BodyMethodOptions(**dict(parse_body_option(pair) for pair in args.body))
+    pose = PoseMethodOptions(**dict(parse_pose_option(pair) for pair in args.pose))
     methods, method = None, "pose"
     if args.method:
         method, methods = args.method[0], args.method[1:]
-    pose = dict(TrainOptions().pose)
-    for pair in args.pose:
-        key, value = parse_pose_option(pair)
-        pose[key] = value
     options = TrainOptions(parts=parts, body=body, pose=pose, skeleton=skeleton, method=method,
                            methods=methods)  # fmt: skip
     model = train(takes, options, progress)

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from streamrec.events import Symbol
 from streamrec.kernels.cdp import CdpState
 from streamrec.model import ReferencePattern
+from streamrec.model_options import FusionOptions, ThresholdOptions
 from streamrec.recording import Label, Recording
 from streamrec.spotting.parts.reference import calibrate_threshold
 
@@ -33,7 +33,7 @@ def calibrated_patterns(
     scored: Sequence[
         tuple[tuple[str, str, tuple[int, ...], int, Label], list[float], list[float], list[float]]
     ],
-    opts: dict[str, float],
+    opts: ThresholdOptions,
     names: Sequence[str],
 ) -> tuple[list[ReferencePattern], int]:
     """Thresholds for the references, and how many were left out.
@@ -47,9 +47,9 @@ def calibrated_patterns(
     """
 
     def separable(own: list[float], other: list[float]) -> bool:
-        hi = float(np.quantile(other, opts["other_quantile"])) if other else 1.0
-        lo = float(np.quantile(own, opts["own_quantile"])) if own else 0.0
-        return hi >= opts["min_other"] and hi > lo
+        hi = float(np.quantile(other, opts.other_quantile)) if other else 1.0
+        lo = float(np.quantile(own, opts.own_quantile)) if own else 0.0
+        return hi >= opts.min_other and hi > lo
 
     keep = [separable(own, idle + others) for _, own, idle, others in scored]
     kept_labels = {ref[0] for (ref, *_), k in zip(scored, keep, strict=True) if k}
@@ -64,9 +64,9 @@ def calibrated_patterns(
         threshold = calibrate_threshold(
             own or [0.0],
             idle + others,
-            own_quantile=opts["own_quantile"],
-            other_quantile=opts["other_quantile"],
-            position=opts["position"],
+            own_quantile=opts.own_quantile,
+            other_quantile=opts.other_quantile,
+            position=opts.position,
         )
         source = f"{names[n]}@{lab.start:.3f}-{lab.end:.3f}"
         references.append(ReferencePattern(label, part, symbols, threshold, source))
@@ -126,7 +126,7 @@ def parts_in_use(
     references: list[ReferencePattern],
     recs: Sequence[tuple[Recording, Sequence[Label]]],
     parts: Sequence[str],
-    fusion: dict[str, Any],
+    fusion: FusionOptions,
 ) -> tuple[list[ReferencePattern], dict[str, int], dict[str, list[str]]]:
     """Keep references only where the part takes part in the motion: it has references
     for at least ``active_share`` of the motion's training spans. A body event then needs
@@ -138,7 +138,7 @@ def parts_in_use(
     count: dict[tuple[str, str], int] = {}
     for r in references:
         count[(r.label, r.part)] = count.get((r.label, r.part), 0) + 1
-    share = float(fusion.get("active_share", 0.5))
+    share = float(fusion.active_share)
     active = {key for key, n in count.items() if n >= share * spans[key[0]]}
     kept = [r for r in references if (r.label, r.part) in active]
     need: dict[str, int] = {}
@@ -147,7 +147,7 @@ def parts_in_use(
         moving[label] = [p for p in parts if (label, p) in active]
         if moving[label]:
             n = len(moving[label])
-            need[label] = max(1, math.ceil(float(fusion.get("part_fraction", 0.5)) * n - 1e-9))
+            need[label] = max(1, math.ceil(float(fusion.part_fraction) * n - 1e-9))
         else:
             del moving[label]
     return kept, need, moving

@@ -19,18 +19,17 @@ from streamrec.errors import ConfigError
 from streamrec.events import Segment, Symbol
 from streamrec.model import METHODS, BodyModel, Model, PartsModel, PoseModel, ReferencePattern
 from streamrec.model_options import (
-    BODY_DEFAULTS,
     POSE_CALIBRATION,
-    POSE_DEFAULTS,
     BodyMethodOptions,
     FusionOptions,
     PoseMethodOptions,
     SpotterOptions,
-    check_body_options,
+    ThresholdOptions,
     check_pose_options,
     pose_options,
     rate_grid,
     section,
+    settable,
 )
 from streamrec.recording import Label, Recording
 from streamrec.skeleton import SkeletonMap, detect_skeleton, load_skeleton
@@ -79,34 +78,34 @@ class TrainOptions:
     body_frame: BodyFrameOptions | None = None
     segmenter: SegmenterOptions = field(default_factory=SegmenterOptions)
     symbolizer: SymbolizerOptions = field(default_factory=SymbolizerOptions)
-    spotter: dict[str, Any] = field(default_factory=lambda: SpotterOptions().to_dict())
-    fusion: dict[str, Any] = field(
-        default_factory=lambda: {
-            "min_parts": 1,
-            "window_s": 1.5,
-            "part_fraction": 0.5,
-            "active_share": 0.5,
-        }
-    )
-    threshold: dict[str, float] = field(
-        default_factory=lambda: {
-            "own_quantile": 0.5,
-            "other_quantile": 0.05,
-            "position": 0.0,
-            "min_other": 0.1,
-        }
-    )
+    #: The paper's per-part spotters, the fusion of their votes, and the calibration of
+    #: their thresholds.
+    spotter: SpotterOptions = field(default_factory=SpotterOptions)
+    fusion: FusionOptions = field(default_factory=FusionOptions)
+    threshold: ThresholdOptions = field(default_factory=ThresholdOptions)
     #: The method the recognizer uses by default (``pose``, ``body`` or the paper's
     #: per-part ``parts``); always among those trained.
     method: str = "pose"
-    #: The whole-body spotter (:mod:`streamrec.training.body`).
-    body: dict[str, Any] = field(default_factory=lambda: dict(BODY_DEFAULTS))
-    #: The pose method (:mod:`streamrec.training.pose`).
-    pose: dict[str, Any] = field(default_factory=lambda: dict(POSE_DEFAULTS))
+    #: The whole-body spotter (:mod:`streamrec.training.body`) and the pose method
+    #: (:mod:`streamrec.training.pose`): the options one sets (what these sections hold
+    #: of what training learns is replaced by what it learns).
+    body: BodyMethodOptions = field(default_factory=BodyMethodOptions)
+    pose: PoseMethodOptions = field(default_factory=PoseMethodOptions)
     #: The methods whose references are built (``pose``, ``body``, ``parts``): ``None``,
     #: the default method alone (``method``); the default is always among them.
     #: A model recognizes with a method it was trained for (``Recognizer(method=...)``).
     methods: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        for name, cls in (("spotter", SpotterOptions), ("fusion", FusionOptions),
+                          ("threshold", ThresholdOptions), ("body", BodyMethodOptions),
+                          ("pose", PoseMethodOptions)):  # fmt: skip
+            value = getattr(self, name)
+            if not isinstance(value, cls):
+                raise ConfigError(
+                    f"TrainOptions.{name} must be a {cls.__name__} (as "
+                    f"{cls.__name__}(key=value)), got {type(value).__name__}"
+                )
 
 
 def choose_skeleton(markers: Sequence[str], opts: TrainOptions) -> SkeletonMap | None:
@@ -171,8 +170,6 @@ def train(
     opts = options if options is not None else TrainOptions()
     if not takes:
         raise ConfigError("training needs at least one labelled recording")
-    check_body_options({**BODY_DEFAULTS, **opts.body})
-    check_pose_options({**POSE_DEFAULTS, **opts.pose})
     methods = trained_methods(opts)
     first = takes[0][0]
     fps = first.fps
@@ -223,7 +220,7 @@ def train(
                 )
             )
         body_streams.append(syms)
-        if opts.spotter.get("skip_still", False):
+        if opts.spotter.skip_still:
             syms = [s for s in syms if not s.rest]
         streams.append(symbols_by_part(syms, parts))
     if progress:
@@ -305,13 +302,13 @@ class _Shared:
         """The trainers' inputs, with every method's section as the options give it (a
         model keeps all three)."""
         c = cls(*args)
-        pose, c.grid = rate_grid({**POSE_DEFAULTS, **c.opts.pose}, c.fps)
+        pose, c.grid = rate_grid(settable(c.opts.pose), c.fps)
         check_pose_options(pose)
         pose["parts"] = list(choose_parts(c.markers, pose["parts"]) if pose["parts"]
                              else c.markers)  # fmt: skip
         # no root marker (an unknown marker set): positions relative to the parts' mean
         pose["center"] = c.body_frame.root is None
-        c.pose, c.body = pose, {**BODY_DEFAULTS, **c.opts.body}
+        c.pose, c.body = pose, settable(c.opts.body)
         return c
 
 
@@ -326,20 +323,14 @@ class Trained:
 
 
 def _untrained_parts(c: _Shared) -> PartsModel:
-    return PartsModel(
-        spotter=section(SpotterOptions, dict(c.opts.spotter), "spotter"),
-        fusion=section(
-            FusionOptions, {**c.opts.fusion, "min_parts_by_label": {}, "active_parts": {}}, "fusion"
-        ),
-    )
+    return PartsModel(spotter=c.opts.spotter, fusion=c.opts.fusion)
 
 
 def _train_parts(c: _Shared) -> Trained:
     """3, 4. the paper's reference patterns: every labelled span, per part where it moved."""
     refs, dropped, need, active = _part_references(c.recs, c.parts, c.streams, c.opts, c.progress)
-    fusion = {**c.opts.fusion, "min_parts_by_label": need, "active_parts": active}
-    spotter = section(SpotterOptions, dict(c.opts.spotter), "spotter")
-    return Trained(PartsModel(refs, spotter, section(FusionOptions, fusion, "fusion")), dropped)
+    fusion = replace(c.opts.fusion, min_parts_by_label=need, active_parts=active)
+    return Trained(PartsModel(refs, c.opts.spotter, fusion), dropped)
 
 
 def _train_body(c: _Shared) -> Trained:
