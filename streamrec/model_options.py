@@ -57,18 +57,60 @@ class _Section:
 
 
 @dataclass(frozen=True)
-class PoseMethodOptions(_Section):
-    """The pose method (docs/RECOGNITION.md). ``parts=None`` before training chose them."""
+class DecisionOptions(_Section):
+    """What the pose and body methods share: the grid their decisions are made on
+    (``step_s``), how the body spotter decides on it (a match is decided ``horizon_s``
+    after its end; matches overlapping more than ``overlap`` compete; ``hold``: a better
+    match under way holds it; ``cover``: a longer one that explains it better replaces
+    it), the window its boundaries snap to segment ends (``snap_s``) and the span
+    offsets training learns (the median differences of matched spans to the labels)."""
 
     step_s: float = 0.1
-    velocity_weight: float = 0.5
-    velocity_steps: int = 2
-    velocity_scale: float = 0.0
     horizon_s: float = 0.3
     overlap: float = 0.3
     hold: bool = True
     cover: bool = True
     snap_s: float = 0.0
+    # learned in training
+    start_offset_s: float = 0.0
+    end_offset_s: float = 0.0
+
+    def spotter_options(self) -> dict[str, Any]:
+        """The :class:`~streamrec.spotting.body.spotter.BodySpotter` keywords it sets."""
+        step = self.step_s
+        return {
+            "step_s": step,
+            "horizon": max(0, round(self.horizon_s / step)),
+            "overlap": self.overlap,
+            "start_offset_s": self.start_offset_s,
+            "end_offset_s": self.end_offset_s,
+            "hold": self.hold,
+            "cover": self.cover,
+        }
+
+
+def check_decision_options(options: Mapping[str, Any], what: str) -> None:
+    """A clear :class:`ConfigError` for a bad :class:`DecisionOptions` key of the ``what``
+    section (``pose`` or ``body``)."""
+    _switches(options, what, ("hold", "cover"))
+    _number(options, what, "step_s", 0, above=True)
+    _number(options, what, "overlap", 0, 1)
+    for key in ("horizon_s", "snap_s"):
+        _number(options, what, key, 0)
+
+
+#: the decision keys (:class:`DecisionOptions`) that training learns
+DECISIONS_LEARNED = ("start_offset_s", "end_offset_s")
+
+
+@dataclass(frozen=True)
+class PoseMethodOptions(DecisionOptions):
+    """The pose method (docs/RECOGNITION.md): its :class:`DecisionOptions` and its own.
+    ``parts=None`` before training chose them."""
+
+    velocity_weight: float = 0.5
+    velocity_steps: int = 2
+    velocity_scale: float = 0.0
     rank: str = "score"
     unexplained_factor: float = 2.5
     #: try other factors too, keep the one that spots the training takes best
@@ -125,8 +167,6 @@ class PoseMethodOptions(_Section):
     untaught_weight: float = 0.0
     # learned in training
     center: bool = False
-    start_offset_s: float = 0.0
-    end_offset_s: float = 0.0
     unexplained: float = 1.0
     #: the median offsets of the decoder's segments against the labels (seconds)
     segment_start_offset_s: float = 0.0
@@ -142,24 +182,18 @@ class PoseMethodOptions(_Section):
 
 
 @dataclass(frozen=True)
-class BodyMethodOptions(_Section):
-    """The body method (:mod:`streamrec.training.body`)."""
+class BodyMethodOptions(DecisionOptions):
+    """The body method (:mod:`streamrec.training.body`): its :class:`DecisionOptions` (a
+    later decision and a wider snap than the pose method's) and its own."""
 
-    step_s: float = 0.1
-    scale: float = 0.1
     horizon_s: float = 0.7
-    overlap: float = 0.3
+    snap_s: float = 0.4
+    scale: float = 0.1
     window: int = 3
     idle_chunk: int = 30
     own_quantile: float = 0.5
     other_quantile: float = 0.05
     position: float = 0.5
-    snap_s: float = 0.4
-    hold: bool = True
-    cover: bool = True
-    # learned in training
-    start_offset_s: float = 0.0
-    end_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
         check_body_options(
@@ -290,8 +324,8 @@ V3_MISSING: dict[str, dict[str, Any]] = {
 # -- the sections' option checks, defaults and derived grids -----------------------------
 
 #: What training learns into the ``pose`` section (not options one sets).
-POSE_LEARNED = ("center", "start_offset_s", "end_offset_s", "unexplained",
-                "segment_start_offset_s", "segment_end_offset_s", "runs")  # fmt: skip
+POSE_LEARNED = (*DECISIONS_LEARNED, "center", "unexplained", "segment_start_offset_s",
+                "segment_end_offset_s", "runs")  # fmt: skip
 #: Defaults of the pose options (those of :class:`~streamrec.model_options.PoseMethodOptions`,
 #: the one set): the grid (:class:`~streamrec.stages.pose.PoseOptions`), the decisions (as
 #: the body spotter's), the calibration, and ``parts`` (``None``: every marker).
@@ -354,12 +388,12 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
         raise ConfigError(
             f"pose option decoder must be 'segments' or 'spotter', got {pose['decoder']!r}"
         )
-    _switches(pose, "pose", ("hold", "cover", "other_inside", "idle", "metric", "reject",
-                             "fit_unexplained", "fit_filler"))  # fmt: skip
+    check_decision_options(pose, "pose")
+    _switches(pose, "pose", ("other_inside", "idle", "metric", "reject", "fit_unexplained",
+                             "fit_filler"))  # fmt: skip
     if pose["rank"] not in ("score", "ratio"):
         raise ConfigError(f"pose option rank must be 'score' or 'ratio', got {pose['rank']!r}")
-    ranges = {"horizon_s": (0, None), "overlap": (0, 1), "snap_s": (0, None),
-              "still_speed": (0, None),
+    ranges = {"still_speed": (0, None),
               "min_moving": (0, 1), "moving_share": (0, 1), "hold_margin": (0, None),
               "hold_progress": (0, 1),
               "variance": (0, 1), "max_components": (1, None), "position": (0, 1),
@@ -393,7 +427,7 @@ def pose_options(section: Mapping[str, Any] | PoseMethodOptions) -> PoseOptions:
 BODY_DEFAULTS: dict[str, Any] = {
     f.name: f.default
     for f in dataclasses.fields(BodyMethodOptions)
-    if f.name not in ("start_offset_s", "end_offset_s")
+    if f.name not in DECISIONS_LEARNED
 }
 
 
@@ -402,11 +436,8 @@ def check_body_options(body: Mapping[str, Any]) -> None:
     unknown = sorted(set(body) - set(BODY_DEFAULTS))
     if unknown:
         raise ConfigError(f"unknown body options {unknown}; known: {sorted(BODY_DEFAULTS)}")
-    _switches(body, "body", ("hold", "cover"))
-    for key in ("step_s", "scale"):
-        _number(body, "body", key, 0, above=True)
-    for key in ("horizon_s", "overlap", "snap_s"):
-        _number(body, "body", key, 0)
+    check_decision_options(body, "body")
+    _number(body, "body", "scale", 0, above=True)
 
 
 def _switches(options: Mapping[str, Any], what: str, keys: tuple[str, ...]) -> None:

@@ -11,14 +11,13 @@ grid, then snapping and sound spans (:class:`~streamrec.spotting.base.SoundEvent
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from streamrec.events import Symbol
 from streamrec.kernels.pose import fastest_speed, project_into
 from streamrec.model import Model, PoseModel
-from streamrec.model_options import BodyMethodOptions, PoseMethodOptions, pose_options
+from streamrec.model_options import PoseMethodOptions, pose_options
 from streamrec.spotting.base import (
     Event,
     FrameTimes,
@@ -33,19 +32,6 @@ from streamrec.spotting.body.spotter import BodyReference, BodySpotter
 from streamrec.stages.body_states import TIME_EPS, BodyStates
 from streamrec.stages.pose import PoseStates, PoseStep, projection_scale
 from streamrec.stages.snapping import BoundarySnapper
-
-
-def _decision_options(o: PoseMethodOptions | BodyMethodOptions, step: float) -> dict[str, Any]:
-    """The body spotter's decision options from a model's ``pose`` or ``body`` section."""
-    return {
-        "step_s": step,
-        "horizon": max(0, round(o.horizon_s / step)),
-        "overlap": o.overlap,
-        "start_offset_s": o.start_offset_s,
-        "end_offset_s": o.end_offset_s,
-        "hold": o.hold,
-        "cover": o.cover,
-    }
 
 
 def pose_spotter(
@@ -64,7 +50,7 @@ def pose_spotter(
     return BodySpotter(
         references,
         cdp=cdp if cdp is not None else PoseCdp([r.states for r in references]),
-        **_decision_options(o, step),
+        **o.spotter_options(),
         rank=o.rank,
         unexplained=o.unexplained,
         min_moving=o.min_moving,
@@ -209,7 +195,7 @@ class BodyMethod(SpottingMethod):
         self._lookahead = int(lookahead)
         b = model.body.options
         self._step_s = step = b.step_s
-        self._spotter_options = {**_decision_options(b, step), "candidates": candidates}
+        self._spotter_options = {**b.spotter_options(), "candidates": candidates}
         # breakpoints kept: back to the earliest start a detection can be given when it
         # is confirmed. A span is at most twice its reference (CDP's slope limit); it is
         # confirmed a horizon after its end, with hold at most 2 * longest later still;
