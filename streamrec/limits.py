@@ -20,7 +20,6 @@ __all__ = [
     "MAX_SESSIONS",
     "back_gap_for",
     "far_markers",
-    "is_new_take",
 ]
 
 #: Seconds of stream time between two frames of one session beyond which the second
@@ -54,13 +53,6 @@ def back_gap_for(fps: float) -> float:
     """How far back a session's clock may go and still be frames out of order: ten frame
     intervals at ``fps``, at least a quarter second (UDP never reorders that far)."""
     return max(0.25, 10.0 / fps) if fps > 0 else BACK_GAP_S
-
-
-def is_new_take(last: float, time: float, max_gap: float, back_gap: float | None = None) -> bool:
-    """Whether a frame at ``time`` after one at ``last`` starts a new stream: the clock
-    jumped forward more than ``max_gap`` seconds, or back more than ``back_gap``
-    (default ``max_gap``)."""
-    return time - last > max_gap or last - time > (max_gap if back_gap is None else back_gap)
 
 
 def far_markers(block: Any) -> Any:

@@ -19,7 +19,6 @@ would.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from itertools import pairwise
@@ -28,14 +27,8 @@ import numpy as np
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Detection, Symbol
-from streamrec.limits import (
-    FAR_WHY,
-    MAX_GAP_S,
-    SMALL_BLOCK,
-    back_gap_for,
-    far_markers,
-    is_new_take,
-)
+from streamrec.gate import FrameGate
+from streamrec.limits import MAX_GAP_S, back_gap_for
 from streamrec.model import METHODS, Model
 from streamrec.spotting.base import Event, FrameTimes, SpottingMethod
 from streamrec.spotting.body.method import BodyMethod, PoseMethod
@@ -91,14 +84,9 @@ class Recognizer:
         self.model = model
         sk = model.skeleton_map()
         self._skeleton = None if sk is None or sk.identity else sk
-        if not (isinstance(max_gap, int | float) and max_gap > 0) or math.isnan(max_gap):
-            raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
-        self.max_gap = float(max_gap)
-        if back_gap is None:
-            back_gap = back_gap_for(model.fps)
-        if not (isinstance(back_gap, int | float) and back_gap > 0) or math.isnan(back_gap):
-            raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
-        self.back_gap = float(back_gap)
+        back = back_gap_for(model.fps) if back_gap is None else back_gap
+        #: the judge of this stream's frames (shape, coordinates, order, new takes)
+        self.gate = FrameGate(len(model.markers), max_gap, back)
         self.mode = mode or model.per_part.spotter.mode
         if method is None:
             method = "parts" if mode == "sequential" else model.method
@@ -190,64 +178,11 @@ class Recognizer:
         return events
 
     def _takes(self, pos: np.ndarray, t: np.ndarray, checked: bool = False) -> list[int]:
-        """Check the block's shapes and times (unless ``checked``); the indices where a
-        new stream starts."""
+        """Check the block (unless ``checked``); the indices where a new stream starts."""
         if not checked:
-            self._check_frames(pos, t)
-        if t.size == 0:
-            return []
-        if t.size <= SMALL_BLOCK:  # live frames, a few at a time: the same checks on floats
-            cuts = []
-            last = self._last_t
-            for i, x in enumerate(t.tolist()):
-                take = last is not None and is_new_take(last, x, self.max_gap, self.back_gap)
-                if last is not None and not take and x <= last:
-                    raise InputError(
-                        f"frame time {x:.6f} s does not increase (previous {last:.6f} s)"
-                    )
-                if take:
-                    cuts.append(i)
-                last = x
-            self._last_t = last
-            return cuts
-        prev = np.empty_like(t)
-        prev[0] = t[0] - 1.0 if self._last_t is None else self._last_t
-        prev[1:] = t[:-1]
-        jump = (t - prev > self.max_gap) | (prev - t > self.back_gap)
-        if self._last_t is None:
-            jump[0] = False  # the stream's first frame follows nothing
-        back = ~jump & (t <= prev)
-        if back.any():
-            i = int(np.flatnonzero(back)[0])
-            raise InputError(
-                f"frame time {t[i]:.6f} s does not increase (previous {prev[i]:.6f} s)"
-            )
-        self._last_t = float(t[-1])
-        return [int(i) for i in np.flatnonzero(jump)]
-
-    def _check_frames(self, pos: np.ndarray, t: np.ndarray) -> None:
-        """The block's shapes, finite coordinates and finite times, or InputError."""
-        n_markers = len(self.model.markers)
-        if pos.ndim != 3 or pos.shape[1:] != (n_markers, 3):
-            raise InputError(f"frames have shape {pos.shape}, expected (n, {n_markers}, 3)")
-        if t.shape != (pos.shape[0],):
-            raise InputError(f"{pos.shape[0]} frames but times has shape {t.shape}")
-        if t.size == 0:
-            return
-        far = far_markers(pos)
-        if far is not None:
-            f, m = (int(i[0]) for i in np.nonzero(far))
-            raise InputError(
-                f"frame {f} of the block has {FAR_WHY} (marker {self.model.markers[m]!r}: "
-                f"{pos[f, m].tolist()}); a missing marker is NaN"
-            )
-        if t.size <= SMALL_BLOCK:
-            for x in t.tolist():
-                if not math.isfinite(x):
-                    raise InputError(f"frame time {x!r} is not finite")
-        elif not np.isfinite(t).all():
-            i = int(np.flatnonzero(~np.isfinite(t))[0])
-            raise InputError(f"frame time {t[i]!r} is not finite")
+            self.gate.check_block(pos, t, self.model.markers)
+        cuts, self._last_t = self.gate.takes(self._last_t, t)
+        return cuts
 
     def _restart(self) -> list[Event]:
         """End the stream at a time gap: decide what is pending, start the stages afresh."""

@@ -98,3 +98,45 @@ def test_max_gap_option_is_checked(model) -> None:
     for bad in (0, -1.0, float("nan"), "5"):
         with pytest.raises(ConfigError, match="max_gap"):
             Recognizer(model, max_gap=bad)  # type: ignore[arg-type]
+
+
+def test_the_frame_gate_is_one_rule() -> None:
+    """next / new take / duplicate / late, on floats one frame at a time and on a block
+    at once alike; a bad option names itself."""
+    import numpy as np
+
+    from streamrec.gate import FrameGate, Order
+
+    gate = FrameGate(2, max_gap=5.0, back_gap=0.5)
+    cases = [(None, 3.0, Order.NEXT), (1.0, 1.1, Order.NEXT), (1.0, 6.0, Order.NEXT),
+             (1.0, 6.01, Order.NEW_TAKE), (1.0, 0.4, Order.NEW_TAKE),
+             (1.0, 1.0, Order.DUPLICATE), (1.0, 0.6, Order.LATE)]  # fmt: skip
+    for last, t, want in cases:
+        assert gate.order(last, t) is want, (last, t)
+    frame = np.zeros((2, 3))
+    assert gate.fault(frame, 1.1, 1.0) is None
+    assert gate.fault(frame, 0.9, 1.0) == "time 0.900000 s does not increase (last 1.000000 s)"
+    assert gate.fault(np.zeros((3, 3)), 1.1, 1.0) == "positions of shape (3, 3), expected (2, 3)"
+    assert gate.fault(frame, float("nan"), 1.0) == "time nan is not finite"
+    times = np.array([0.0, 0.1, 9.0, 9.1, 8.0, 8.1] + [8.1 + 0.1 * i for i in range(1, 20)])
+    for block in (times[:6], times):  # (the float path and the numpy path)
+        assert gate.takes(None, block) == ([2, 4], float(block[-1]))
+    with pytest.raises(InputError, match="does not increase"):
+        gate.takes(None, np.array([0.0, 0.1, 0.1]))
+    far = np.zeros((2, 2, 3))
+    far[1, 0, 2] = 1e4
+    assert gate.far(far).tolist() == [False, True]
+    for bad in (0, -1.0, float("nan"), "5"):
+        with pytest.raises(ConfigError, match="back_gap must be a positive number"):
+            FrameGate(2, back_gap=bad)  # type: ignore[arg-type]
+
+
+def test_source_pipeline_and_recognizer_share_the_gate(model) -> None:
+    from streamrec.gate import FrameGate
+    from streamrec.live.sources.base import QueueSource
+
+    r = Recognizer(model, max_gap=2.0)
+    assert r.gate == FrameGate(len(model.markers), 2.0, r.gate.back_gap)
+    assert QueueSource(max_gap=2.0, back_gap=0.5).gate == FrameGate(None, 2.0, 0.5)
+    with pytest.raises(ConfigError, match="max_gap must be a positive number"):
+        QueueSource(max_gap=0)

@@ -15,7 +15,8 @@ import numpy as np
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
-from streamrec.limits import FAR_WHY, back_gap_for, far_markers, is_new_take
+from streamrec.gate import FrameGate
+from streamrec.limits import FAR_WHY, back_gap_for
 from streamrec.live.delivery import Delivery, Item
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.stats import PipelineStats, SessionStats
@@ -64,9 +65,8 @@ class Recognition:
         self.stats = stats
         self.max_sessions = max_sessions
         self.max_lag = max_lag
-        self.max_gap = max_gap
-        self.back_gap = self._back_gap(model)
-        self._n_markers = len(model.markers)
+        self._max_gap = max_gap
+        self.gate = self._gate(model)
         self._live: dict[str, Session] = {}
         # taken-over sessions: reported until (s), and per label the last reported end
         self._reported: dict[str, tuple[float, dict[str, float]]] = {}
@@ -108,13 +108,15 @@ class Recognition:
         if tuple(model.markers) != tuple(self.model.markers):
             raise ConfigError("a new model must have the running model's markers")
         self.model = model
-        self.back_gap = self._back_gap(model)
+        self.gate = self._gate(model)
         await self.flush()
 
-    def _back_gap(self, model: Model) -> float:
-        """How far a session's clock may go back and still be late frames: the
-        recognizers' ``back_gap`` where given, else ten frames of ``model``'s rate."""
-        return float(self.recognizer_options.get("back_gap") or back_gap_for(model.fps))
+    def _gate(self, model: Model) -> FrameGate:
+        """The judge of ``model``'s frames, as its recognizers judge them: its markers,
+        ``max_gap``, and how far a clock may go back and still be late frames (the
+        recognizers' ``back_gap`` where given, else ten frames of ``model``'s rate)."""
+        back = self.recognizer_options.get("back_gap") or back_gap_for(model.fps)
+        return FrameGate(len(model.markers), self._max_gap, back)
 
     # -- work -------------------------------------------------------------------------
 
@@ -196,16 +198,8 @@ class Recognition:
         ``last_time``), or None; all but the coordinates (:meth:`_checked`). Checked here
         so that a bad frame never reaches (and half-updates) the recognizer's state, nor
         makes a session."""
-        pos = frame.positions
-        if not isinstance(pos, np.ndarray) or pos.shape != (self._n_markers, 3):
-            shape = getattr(pos, "shape", type(pos).__name__)
-            return f"positions of shape {shape}, expected ({self._n_markers}, 3)"
-        if not math.isfinite(frame.time):
-            return f"time {frame.time!r} is not finite"
-        late = frame.time <= last_time
-        if late and not is_new_take(last_time, frame.time, self.max_gap, self.back_gap):
-            return f"time {frame.time:.6f} s does not increase (last {last_time:.6f} s)"
-        return None
+        last = None if last_time == -math.inf else last_time
+        return self.gate.fault(frame.positions, frame.time, last)
 
     def _checked(
         self, known: Session | None, name: str, frames: list[Frame]
@@ -225,9 +219,8 @@ class Recognition:
         if not good:
             return good, None, last
         block = good[0].positions[None] if len(good) == 1 else np.stack([f.positions for f in good])
-        far = far_markers(block)
-        if far is not None:
-            bad = far.any(axis=1)
+        bad = self.gate.far(block)
+        if bad is not None:
             why = FAR_WHY
             for frame in (f for f, b in zip(good, bad.tolist(), strict=True) if b):
                 self._reject(known, name, (frame,), why)
@@ -403,7 +396,7 @@ class Recognition:
             logging.INFO,
             "session %r: its clock jumped more than %.3g s: a new stream (%d so far)",
             session,
-            self.max_gap,
+            self.gate.max_gap,
             self.stats.restarts,
         )
 

@@ -31,7 +31,8 @@ from typing import Any, Self
 
 from streamrec.errors import ConfigError, SourceError
 from streamrec.events import Frame
-from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES, is_new_take
+from streamrec.gate import FrameGate, Order
+from streamrec.limits import BACK_GAP_S, MAX_GAP_S, MAX_PAYLOAD_BYTES
 from streamrec.live.lifecycle import Lifecycle
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.sessions import shard_of
@@ -68,15 +69,11 @@ class QueueSource(Lifecycle):
     ) -> None:
         if not isinstance(queue_size, int) or queue_size < 1:
             raise ConfigError(f"queue_size must be a positive integer, got {queue_size!r}")
-        if not (isinstance(max_gap, int | float) and max_gap > 0):
-            raise ConfigError(f"max_gap must be a positive number of seconds, got {max_gap!r}")
         self.queue_size = queue_size
-        if not (isinstance(back_gap, int | float) and back_gap > 0):
-            raise ConfigError(f"back_gap must be a positive number of seconds, got {back_gap!r}")
         if not isinstance(max_payload, int) or max_payload < 1:
             raise ConfigError(f"max_payload must be a positive integer, got {max_payload!r}")
-        self.max_gap = float(max_gap)
-        self.back_gap = float(back_gap)
+        #: the judge of each session's frame order (a source knows no marker set)
+        self.gate = FrameGate(None, max_gap, back_gap)
         self.max_payload = max_payload
         self._logger = logger or logging.getLogger(type(self).__module__)
         self._log = RateLimitedLog(self._logger)
@@ -206,8 +203,8 @@ class QueueSource(Lifecycle):
         last = self._last_time.get(session)
         held = self._held.pop(session, None)
         if held is not None:
-            old_clock = last is not None and 0 < frame.time - last <= self.max_gap
-            if not old_clock and 0 < frame.time - held.time <= self.max_gap:  # a new take
+            old_clock = last is not None and self.gate.order(last, frame.time) is Order.NEXT
+            if not old_clock and self.gate.order(held.time, frame.time) is Order.NEXT:  # new take
                 if not self._put(held, last, closing=replay):
                     return self._put(frame, last, closing=replay)
                 last = held.time
@@ -217,14 +214,15 @@ class QueueSource(Lifecycle):
                 return False
             else:
                 self._outlier(held, last)
-        if last is not None and is_new_take(last, frame.time, self.max_gap, self.back_gap):
+        order = self.gate.order(last, frame.time)
+        if order is Order.NEW_TAKE:
             if len(self._held) >= TRACKED_SESSIONS:
                 oldest = next(iter(self._held))
                 self._outlier(self._held.pop(oldest), self._last_time.get(oldest))
             self._held[session] = frame
             return True
-        if last is not None and frame.time <= last:
-            if frame.time == last:
+        if order is not Order.NEXT:
+            if order is Order.DUPLICATE:
                 self._stats.duplicate += 1
                 self._log(
                     "duplicate",
