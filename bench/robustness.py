@@ -1,5 +1,6 @@
 """How recognition holds when the test performers differ in ways the hidden sets will:
-sensor jitter, lost joints, a joint never seen, body size, tempo and frame rate.
+sensor jitter, lost joints, a joint never seen, body size and proportions, tempo and
+frame rate.
 
 Each condition changes every *test* clip the same seeded way (the model, trained on the
 clean training clips, stays as it is), and the clip accuracy is printed beside the DTW
@@ -57,6 +58,40 @@ def scaled(rec: Recording, factor: float) -> Recording:
     return with_positions(rec, (rec.positions - c) * factor + c)
 
 
+#: Kinect v1 bones, child -> parent, root to leaves (the order rebuilds parents first)
+KINECT_V1_BONES = {
+    "Spine": "HipCenter", "ShoulderCenter": "Spine", "Head": "ShoulderCenter",
+    "ShoulderLeft": "ShoulderCenter", "ElbowLeft": "ShoulderLeft", "WristLeft": "ElbowLeft",
+    "HandLeft": "WristLeft", "ShoulderRight": "ShoulderCenter", "ElbowRight": "ShoulderRight",
+    "WristRight": "ElbowRight", "HandRight": "WristRight", "HipLeft": "HipCenter",
+    "KneeLeft": "HipLeft", "AnkleLeft": "KneeLeft", "FootLeft": "AnkleLeft",
+    "HipRight": "HipCenter", "KneeRight": "HipRight", "AnkleRight": "KneeRight",
+    "FootRight": "AnkleRight",
+}  # fmt: skip
+
+
+def child_proportions(rec: Recording) -> Recording:
+    """``rec`` of a performer of a young child's proportions: every bone keeps its
+    direction, frame by frame, and is scaled as a six-year-old's against an adult's (the
+    head 0.85x, the torso 0.65x, the arms 0.6x, the legs 0.55x), so that the limbs are
+    shorter against the torso, not only the body smaller."""
+    pos = rec.positions
+    out = pos.copy()
+    idx = {m: k for k, m in enumerate(rec.markers)}
+    for child, parent in KINECT_V1_BONES.items():
+        c, p = idx[child], idx[parent]
+        if child == "Head":
+            f = 0.85
+        elif any(k in child for k in ("Elbow", "Wrist", "Hand")):
+            f = 0.6
+        elif any(k in child for k in ("Knee", "Ankle", "Foot")):
+            f = 0.55
+        else:
+            f = 0.65
+        out[:, c] = out[:, p] + f * (pos[:, c] - pos[:, p])
+    return with_positions(rec, out)
+
+
 def jittered(rec: Recording, rng: np.random.Generator, sd_m: float) -> Recording:
     return with_positions(rec, rec.positions + rng.normal(scale=sd_m, size=rec.positions.shape))
 
@@ -81,6 +116,7 @@ CONDITIONS: dict[str, Perturb] = {
     "left hand never seen": lambda r, g: never_seen(r, "HandLeft"),
     "body 0.8x": lambda r, g: scaled(r, 0.8),
     "body 1.25x": lambda r, g: scaled(r, 1.25),
+    "a child's proportions (shorter limbs)": lambda r, g: child_proportions(r),
     "tempo 0.7x (slower)": lambda r, g: resampled(r, 0.7),
     "tempo 1.4x (faster)": lambda r, g: resampled(r, 1.4),
     "30 Hz (resampled from 15)": lambda r, g: resampled(r, 1.0, 2.0),
