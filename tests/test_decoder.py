@@ -9,7 +9,7 @@ from naive_onepass import best_segments, onepass_table
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection
-from streamrec.kernels.onepass import decode_step, onepass_step
+from streamrec.kernels.onepass import decode_rows, decode_step, onepass_step
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.decoder import SegmentDecoder
 from streamrec.spotting.body.spotter import BodyReference
@@ -73,10 +73,11 @@ def test_the_fused_step_is_the_distances_then_the_step() -> None:
     shape = (len(cdp.counts), len(refs))
     state = [np.full(shape, np.inf), np.zeros(shape, dtype=np.int64)]
     fused = [np.full(shape, np.inf), np.zeros(shape, dtype=np.int64)]
-    du, du2 = np.zeros(cdp.n_states), np.zeros(cdp.n_states)
+    split = [np.full(shape, np.inf), np.zeros(shape, dtype=np.int64)]
+    du, du2, du3 = np.zeros(cdp.n_states), np.zeros(cdp.n_states), np.zeros(cdp.n_states)
     w = rng.uniform(0.5, 2.0, size=len(refs))
-    out, out2 = np.zeros(7), np.zeros(7)
-    b = b2 = 0.0
+    out, out2, out3 = np.zeros(7), np.zeros(7), np.zeros(7)
+    b = b2 = b3 = 0.0
     for t in range(40):
         x = np.ascontiguousarray(rng.normal(size=4))
         cdp.distances(x, du)
@@ -85,7 +86,12 @@ def test_the_fused_step_is_the_distances_then_the_step() -> None:
         decode_step(cdp.row_poses, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, w,
                     *fused, x, du2, b2, t, 0.7, 1.0, 0.1, 0.1, 2.0, out2)  # fmt: skip
         assert np.array_equal(out, out2) and np.array_equal(state[0], fused[0])
-        b, b2 = out[0], out2[0]
+        # the same step in two calls, as the pose method spreads it: distances, then rows
+        cdp.distances(x, du3)
+        decode_rows(du3, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, w, *split,
+                    b3, t, 0.7, 1.0, 0.1, 0.1, 2.0, out3)  # fmt: skip
+        assert np.array_equal(out, out3) and np.array_equal(state[0], split[0])
+        b, b2, b3 = out[0], out2[0], out3[0]
 
 
 # -- the decoder ------------------------------------------------------------------------

@@ -379,3 +379,59 @@ def test_candidates_are_refused_for_the_parts_method(small_model) -> None:
 
     with pytest.raises(ConfigError, match="candidates"):
         Recognizer(small_model, method="parts", candidates=True)
+
+
+def test_a_pose_step_is_spread_over_frames(small_model) -> None:
+    """Where a grid step holds several frames, the decoder's work for a step is spread
+    over the frames after the one that closes it (distances, step, decisions: one part a
+    frame), so that no live frame carries a whole step; the events equal one call's."""
+    from streamrec.recognizer import Recognizer, recognize
+    from streamrec.spotting.body import decoder, method
+    from streamrec.stages.pose import PoseStates
+    from streamrec.synth import synthesize_session
+
+    assert method.spread_lags(6) == (1, 2, 3) and method.spread_lags(3) == (0, 1, 2)
+    assert method.spread_lags(1.5) == (0, 0, 0) and method.spread_lags(2.999) == (0, 0, 0)
+    fps = small_model.fps
+    step = small_model.pose.options.step_s
+    lags = method.spread_lags(step * fps)
+    assert lags != (0, 0, 0), f"the fixture's {fps:g} Hz on a {step:g} s grid spreads nothing"
+    rec, _ = synthesize_session(12, exercises=["squat", "left_punch"], reps=(2, 2))
+    done: list[tuple[str, int]] = []
+    frame = [0]
+    originals = {}
+    seg = decoder.SegmentDecoder
+    for cls, name in ((PoseStates, "_close"), (seg, "prepare"), (seg, "step"), (seg, "decide")):
+        originals[(cls, name)] = f = getattr(cls, name)
+
+        def noted(self, *a, _f=f, _name=name, **k):
+            done.append((_name, frame[0]))
+            return _f(self, *a, **k)
+
+        setattr(cls, name, noted)
+    try:
+        r = Recognizer(small_model)
+        got = []
+        for i in range(rec.n_frames):
+            frame[0] = i
+            got += r.update(rec.positions[i], float(rec.times[i]))
+        got += r.flush()
+    finally:
+        for (cls, name), f in originals.items():
+            setattr(cls, name, f)
+    closes = [f for n, f in done if n == "_close"]
+    by_part = {n: [f for m, f in done if m == n] for n in ("prepare", "step", "decide")}
+    n = min(len(v) for v in by_part.values())
+    assert n > 20 and len(closes) >= n
+    lagged = [(by_part["prepare"][i] - closes[i], by_part["step"][i] - closes[i],
+               by_part["decide"][i] - closes[i]) for i in range(n)]  # fmt: skip
+    assert sum(x == lags for x in lagged) > 0.9 * n  # (a step's parts on later frames)
+    per_frame: dict[int, int] = {}
+    for name, f in done:
+        if name in ("_close", "prepare", "step"):
+            per_frame[f] = per_frame.get(f, 0) + 1
+    assert sum(c > 1 for c in per_frame.values()) < 0.05 * n
+    key = lambda e: repr(e)  # noqa: E731
+    assert [key(e) for e in got] == [
+        key(e) for e in recognize(small_model, rec.positions, rec.times)
+    ]

@@ -191,6 +191,44 @@ def onepass_step(
 
 
 @jit_noalloc
+def decode_rows(
+    du: np.ndarray,
+    counts: np.ndarray,
+    offsets: np.ndarray,
+    rank: np.ndarray,
+    lengths: np.ndarray,
+    weights: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    b_prev: float,
+    t: int,
+    fill: float,
+    segment: float,
+    hold: float,
+    skip: float,
+    stretch: float,
+    out: np.ndarray,
+) -> None:
+    """:func:`onepass_step` of the local distances ``du`` without the per-reference exits
+    (the same ``out``): the decoder's step once the distances of its pose are known."""
+    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch)
+    b_new = b_prev + fill
+    best_ref = -1
+    best_start = t
+    for r in range(rank.shape[0]):
+        j = rank[r]
+        cost = _exit(G, S, lengths, j, t, segment, stretch)
+        if cost < b_new:
+            b_new = cost
+            best_ref = r
+            best_start = S[lengths[j] - 1, j]
+    _least(G, S, counts, t, out)
+    out[0] = b_new
+    out[1] = best_ref
+    out[2] = best_start
+
+
+@jit_noalloc
 def decode_step(
     poses_m: np.ndarray,
     counts: np.ndarray,
@@ -211,22 +249,9 @@ def decode_step(
     stretch: float,
     out: np.ndarray,
 ) -> None:
-    """:func:`onepass_step` of pose ``x`` in one call, as the decoder runs it: the local
+    """:func:`decode_rows` of pose ``x`` in one call, as the decoder runs it: the local
     distances to the references' states (``poses_m``, the pose CDP's row layout) into
-    ``du``, then the step, without the per-reference exits (the same ``out``)."""
+    ``du``, then the step."""
     pose_distances_rows(poses_m, counts, offsets, x, du)
-    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch)
-    b_new = b_prev + fill
-    best_ref = -1
-    best_start = t
-    for r in range(rank.shape[0]):
-        j = rank[r]
-        cost = _exit(G, S, lengths, j, t, segment, stretch)
-        if cost < b_new:
-            b_new = cost
-            best_ref = r
-            best_start = S[lengths[j] - 1, j]
-    _least(G, S, counts, t, out)
-    out[0] = b_new
-    out[1] = best_ref
-    out[2] = best_start
+    decode_rows(du, counts, offsets, rank, lengths, weights, G, S, b_prev, t, fill, segment,
+                hold, skip, stretch, out)  # fmt: skip

@@ -31,7 +31,7 @@ import numpy as np
 
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection
-from streamrec.kernels.onepass import decode_step
+from streamrec.kernels.onepass import decode_rows, decode_step
 from streamrec.spotting.body.cdp import PoseCdp
 from streamrec.spotting.body.spotter import BodyReference
 
@@ -162,6 +162,10 @@ class SegmentDecoder:
         # (the CDP template's: every session's decoder of one model writes and reads it at
         # once in a step, so the many sessions do not each keep and cache their own)
         self._du = cdp.scratch
+        #: the next pose's distances (its own: computed a frame before its step, while
+        #: other sessions' decoders use the shared scratch)
+        self._du_next = np.empty(cdp.n_states)
+        self._next: tuple[np.ndarray, bool] | None = None
         self._out = np.zeros(7)
         self._t = 0  # steps consumed
         self._c = 0  # the commit node: steps before it are decided
@@ -192,11 +196,30 @@ class SegmentDecoder:
                 raise InputError("pose holds NaN or infinite values")
         else:
             x = x.copy()
+        self.prepare(x, moving=moving)
+        self.step()
+        return self.decide(decided_at)
+
+    def prepare(self, x: np.ndarray, *, moving: bool = True) -> None:
+        """The local distances of the next pose ``x`` (a finite ``(D,)`` float array the
+        decoder keeps: the caller's no more): :meth:`update` in three parts, as the pose
+        method spreads it over frames, each in turn: this, :meth:`step`, :meth:`decide`."""
+        self._next = (x, moving)
+        self._cdp.distances(x, self._du_next)
+
+    def step(self) -> None:
+        """The programme's step of the pose :meth:`prepare` gave."""
+        assert self._next is not None, "prepare() gives the pose of a step"
+        x, moving = self._next
         t = self._t
         self._xs.append(x)
         self._fill.append(self.filler if moving else self.rest)
-        self._advance(t)
+        self._advance(t, self._du_next)
         self._t = t + 1
+
+    def decide(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
+        """The events decided at the last :meth:`step` (the second half of :meth:`update`)."""
+        t = self._t - 1
         out: list[Detection | Candidate | Cancel] = []
         first = self._best_first()
         kept = t + 1 - self._c
@@ -232,15 +255,21 @@ class SegmentDecoder:
 
     # -- the programme ----------------------------------------------------------------
 
-    def _advance(self, t: int) -> None:
-        """Step ``t`` of the programme (its pose and filler cost are kept already)."""
+    def _advance(self, t: int, du: np.ndarray | None = None) -> None:
+        """Step ``t`` of the programme (its pose and filler cost are kept already; ``du``:
+        its local distances, where known)."""
         cdp = self._cdp
         k = t - self._c
         o = self._out
-        decode_step(cdp.row_poses, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths,
-                    self._weights, self._G, self._S, self._xs[k], self._du, self._B[k], t,
-                    self._fill[k], self.segment, self.hold, self.skip, self.stretch,
-                    o)  # fmt: skip
+        if du is None:
+            decode_step(cdp.row_poses, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths,
+                        self._weights, self._G, self._S, self._xs[k], self._du, self._B[k], t,
+                        self._fill[k], self.segment, self.hold, self.skip, self.stretch,
+                        o)  # fmt: skip
+        else:
+            decode_rows(du, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, self._weights,
+                        self._G, self._S, self._B[k], t, self._fill[k], self.segment,
+                        self.hold, self.skip, self.stretch, o)  # fmt: skip
         self._B.append(float(o[0]))
         r = int(o[1])
         self._ref.append(r)

@@ -10,6 +10,8 @@ grid, then snapping and sound spans (:class:`~streamrec.spotting.base.SoundEvent
 
 from __future__ import annotations
 
+import math
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -108,8 +110,32 @@ def pose_cdp(pose: PoseModel) -> PoseCdp:
     return template.fresh()
 
 
+def spread_lags(frames_per_step: float) -> tuple[int, int, int]:
+    """The frames after the one that closes a pose step at which the decoder takes its
+    distances, its step and its decisions. A step's work is spread where the source gives
+    several frames a step: at four or more (120 Hz on the 0.05 s grid), each part a frame
+    of its own after the pose's (a live frame then carries a quarter of a step, not a
+    whole one, and a decision comes three frames later); at three, the distances with the
+    pose; at fewer (15 Hz on the 0.1 s grid), all at once at the frame that closes it."""
+    n = math.floor(frames_per_step + 1e-9)
+    return (1, 2, 3) if n >= 4 else (0, 1, 2) if n >= 3 else (0, 0, 0)
+
+
+class _Pending:
+    """A step's projected pose awaiting the decoder, its next part (0: :meth:`prepare`,
+    1: :meth:`step`, 2: :meth:`decide`) due at frame ``due[part]``."""
+
+    __slots__ = ("due", "moving", "part", "x")
+
+    def __init__(self, x: np.ndarray, moving: bool, due: tuple[int, int, int]) -> None:
+        self.x, self.moving, self.due = x, moving, due
+        self.part = 0
+
+
 class PoseMethod(SpottingMethod):
-    """CDP over the body-frame pose (module docstring); ``candidates``: early events."""
+    """CDP over the body-frame pose (module docstring); ``candidates``: early events.
+    Where the source gives several frames a step, a step's work is spread over frames
+    (:func:`spread_lags`), in one block as frame by frame."""
 
     def __init__(self, model: Model, times: FrameTimes, *, candidates: bool) -> None:
         self.model = model
@@ -123,10 +149,12 @@ class PoseMethod(SpottingMethod):
         assert model.pose.projection is not None
         mean, basis = model.pose.projection
         self._projection = (mean, basis, projection_scale(basis))
+        #: frames from a step's close to its distances, its decoder step, its decisions
+        self._lags = spread_lags(grid.step_s * model.fps)
         self._snap_window = o.snap_s
         longest = max(len(r.states) for r in model.pose.references) * grid.step_s
         lead = max(0.0, -o.start_offset_s)
-        self._snap_keep = 4 * longest + o.horizon_s + lead
+        self._snap_keep = 4 * longest + o.horizon_s + lead + self._lags[2] / model.fps
         self.reset()
 
     def reset(self) -> None:
@@ -138,6 +166,8 @@ class PoseMethod(SpottingMethod):
                           cdp=pose_cdp(pose))  # fmt: skip
         w = self._snap_window
         self._sound = SoundEvents(BoundarySnapper(w, self._snap_keep + 2 * w + self._grid.step_s))
+        self._pending: deque[_Pending] = deque()
+        self._ran = 0  # the frame of the latest decoder work
 
     def start(self, time: float) -> None:
         self._body.reset(time)
@@ -149,21 +179,55 @@ class PoseMethod(SpottingMethod):
         first = self._times.t0
         events: list[Event] = []
         k = 0
+        a, b, c = self._lags
         for st in steps:
             f = first + st.frame
+            k = self._run_due(f, symbols, k, events)
             k = self._symbols_until(f, symbols, k, events)
-            events.extend(self._step(st, self._times.time_of(f)))
+            x, moving = self._projected(st)
+            self._pending.append(_Pending(x, moving, (f + a, f + b, f + c)))
+            k = self._run_due(f, symbols, k, events)
+        k = self._run_due(first + times.size - 1, symbols, k, events)
         self._symbols_until(1 << 62, symbols, k, events)
         return events
 
     def flush(self, symbols: Sequence[Symbol], last: int) -> list[Event]:
         events: list[Event] = []
-        self._symbols_until(1 << 62, symbols, 0, events)
+        k = self._run_due(1 << 62, symbols, 0, events, last=last)
+        self._symbols_until(1 << 62, symbols, k, events)
         end = self._times.time_of(last)
         for st in self._pose.flush():
-            events.extend(self._step(st, end))
+            x, moving = self._projected(st)
+            self._body.prepare(x, moving=moving)
+            self._body.step()
+            events.extend(self._sound(self._body.decide(end)))
         events.extend(self._sound(self._body.flush(end)))
         return events
+
+    def _run_due(
+        self, g: int, symbols: Sequence[Symbol], k: int, out: list[Event], last: int = 1 << 62
+    ) -> int:
+        """The pending decoder work due by frame ``g``, in order (a step's decisions before
+        the next step), each after the symbols decided by its frame (at the end of the
+        stream, ``last`` at the latest)."""
+        pending = self._pending
+        while pending:
+            p = pending[0]
+            at = max(p.due[p.part], self._ran)
+            if at > g:
+                break
+            at = min(at, last)
+            self._ran = at
+            k = self._symbols_until(at, symbols, k, out)
+            if p.part == 0:
+                self._body.prepare(p.x, moving=p.moving)
+            elif p.part == 1:
+                self._body.step()
+            else:
+                out.extend(self._sound(self._body.decide(self._times.time_of(at))))
+                pending.popleft()
+            p.part += 1
+        return k
 
     def _symbols_until(self, f: int, symbols: Sequence[Symbol], k: int, out: list[Event]) -> int:
         while k < len(symbols) and symbols[k].decided_frame <= f:
@@ -172,15 +236,15 @@ class PoseMethod(SpottingMethod):
             k += 1
         return k
 
-    def _step(self, st: PoseStep, decided_at: float) -> list[Event]:
-        # the rule that trimmed the references and measured their share of moving steps
+    def _projected(self, st: PoseStep) -> tuple[np.ndarray, bool]:
+        """The step's pose on the references' axes, and whether the body moves (the rule
+        that trimmed the references and measured their share of moving steps)."""
         g = self._grid
         speed = fastest_speed(st.pose, self._n_parts, g.velocity_weight, g.velocity_scale)
-        moving = bool(speed >= self._still_speed)
         mean, basis, scale = self._projection
         x = np.empty(basis.shape[1])
         project_into(st.pose, mean, basis, scale, x)
-        return self._sound(self._body.update(x, decided_at, checked=False, moving=moving))
+        return x, bool(speed >= self._still_speed)
 
 
 class BodyMethod(SpottingMethod):

@@ -245,6 +245,20 @@ class BodySpotter:
                 return True
         return False
 
+    def prepare(self, x: np.ndarray, *, moving: bool = True) -> None:
+        """:meth:`update` in three parts, as the segment decoder's (the pose method spreads
+        them over frames): this keeps the state, :meth:`step` does nothing, and
+        :meth:`decide` updates."""
+        self._next = (x, moving)
+
+    def step(self) -> None:
+        """(:meth:`prepare`)"""
+
+    def decide(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
+        """:meth:`update` of the state :meth:`prepare` kept."""
+        x, moving = self._next
+        return self.update(x, decided_at, checked=False, moving=moving)
+
     def update(
         self, x: np.ndarray, decided_at: float, *, checked: bool = True, moving: bool = True
     ) -> list[Detection | Candidate | Cancel]:
