@@ -24,7 +24,6 @@ exactly what one block gives.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import asdict, dataclass
 from itertools import pairwise
 from typing import Any
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from streamrec.errors import ConfigError, InputError
+from streamrec.kernels.pose import close_step
 from streamrec.limits import SMALL_BLOCK
 from streamrec.stages.body_states import TIME_EPS
 
@@ -114,9 +114,12 @@ class PoseStates:
     def reset(self) -> None:
         self._origin: float | None = None
         self._open = -1  # the step collecting frames (-1: none yet)
-        self._frames: list[np.ndarray] = []  # the open step's frames so far
+        self._frames = np.empty((8, self.n_parts, 3))  # the open step's frames so far
+        self._n = 0
         self._last = np.zeros((self.n_parts, 3))
-        self._history: deque[np.ndarray] = deque(maxlen=self.options.velocity_steps)
+        # the last velocity_steps poses, a ring: (how many, the oldest's slot)
+        self._history = np.zeros((self.options.velocity_steps, self.n_parts, 3))
+        self._ring = np.zeros(2, dtype=np.int64)
         self._last_time = -math.inf
 
     def update_block(
@@ -167,7 +170,7 @@ class PoseStates:
                     self._close(out, first, k)
                 self._open = k
             last = firsts[g + 1] if g + 1 < len(firsts) else n
-            self._frames.append(positions[first:last])
+            self._keep(positions[first:last])
         return out
 
     def _update_one(self, positions: np.ndarray, time: float, index: int = 0) -> list[PoseStep]:
@@ -181,8 +184,18 @@ class PoseStates:
             if self._open >= 0:
                 self._close(out, index, k)
             self._open = k
-        self._frames.append(positions)
+        self._keep(positions)
         return out
+
+    def _keep(self, frames: np.ndarray) -> None:
+        """The open step's next frames."""
+        n, m = self._n, frames.shape[0]
+        if n + m > self._frames.shape[0]:
+            grown = np.empty((2 * (n + m), self.n_parts, 3))
+            grown[:n] = self._frames[:n]
+            self._frames = grown
+        self._frames[n : n + m] = frames
+        self._n = n + m
 
     def flush(self) -> list[PoseStep]:
         """End of stream: the open step is decided. A second flush returns nothing."""
@@ -193,35 +206,18 @@ class PoseStates:
         return out
 
     def _close(self, out: list[PoseStep], frame: int, upto: int) -> None:
-        """Decide the open step and the empty steps before ``upto`` (held poses)."""
-        # the mean over the step's frames as one array: the same sums however the
-        # frames were split into blocks
-        frames = np.concatenate(self._frames) if len(self._frames) > 1 else self._frames[0]
-        self._frames = []
-        nan = np.isnan(frames)
-        if not nan.any():  # (the same sums as below, without the masks)
-            self._last[:] = frames[0] if len(frames) == 1 else frames.sum(axis=0) / len(frames)
-        else:
-            valid = ~nan.any(axis=2)
-            count = valid.sum(axis=0)
-            have = count > 0
-            total = np.where(valid[..., None], frames, 0.0).sum(axis=0)
-            self._last[have] = total[have] / count[have, None]
-        for k in range(self._open, upto):
-            out.append(PoseStep(k, self._vector(), frame))
-
-    def _vector(self) -> np.ndarray:
+        """Decide the open step and the empty steps before ``upto`` (held poses), in one
+        kernel each (:func:`~streamrec.kernels.pose.close_step`): the same sums however
+        the frames were split into blocks."""
         o = self.options
-        pose = self._last - self._last.mean(axis=0) if o.center else self._last.copy()
-        if self._history:  # over velocity_steps steps, fewer at the start
-            vel = (pose - self._history[0]) / (len(self._history) * o.step_s)
-        else:
-            vel = np.zeros_like(pose)
-        self._history.append(pose)
-        if o.velocity_scale > 0:
-            speed = np.sqrt((vel * vel).sum(axis=1, keepdims=True))
-            vel = vel / (speed + o.velocity_scale)
-        return np.concatenate([pose.ravel(), (o.velocity_weight * vel).ravel()])
+        n = self._n
+        self._n = 0
+        for k in range(self._open, upto):
+            vector = np.empty(self.dims)
+            close_step(self._frames, n, self._last, self._history, self._ring, o.center,
+                       o.step_s, o.velocity_weight, o.velocity_scale, vector)  # fmt: skip
+            out.append(PoseStep(k, vector, frame))
+            n = 0  # (the steps after the first held no frame)
 
 
 def part_speeds(poses: np.ndarray, n_parts: int, options: PoseOptions) -> np.ndarray:
