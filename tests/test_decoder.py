@@ -78,6 +78,10 @@ def test_the_fused_step_is_the_distances_then_the_step() -> None:
     w = rng.uniform(0.5, 2.0, size=len(refs))
     out, out2, out3 = np.zeros(7), np.zeros(7), np.zeros(7)
     b = b2 = b3 = 0.0
+    halves = {at: [np.full(shape, np.inf), np.zeros(shape, dtype=np.int64)]
+              for at in range(1, len(cdp.counts) + 1)}  # fmt: skip
+    bh = dict.fromkeys(halves, 0.0)
+    outh = np.zeros(7)
     for t in range(40):
         x = np.ascontiguousarray(rng.normal(size=4))
         cdp.distances(x, du)
@@ -91,6 +95,15 @@ def test_the_fused_step_is_the_distances_then_the_step() -> None:
         decode_rows(du3, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, w, *split,
                     b3, t, 0.7, 1.0, 0.1, 0.1, 2.0, out3)  # fmt: skip
         assert np.array_equal(out, out3) and np.array_equal(state[0], split[0])
+        # and the rows in two halves, the upper ones first (every split row)
+        for at in range(1, len(cdp.counts) + 1):
+            g, s_ = halves[at]
+            args = (cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, w, g, s_, bh[at], t,
+                    0.7, 1.0, 0.1, 0.1, 2.0, outh)  # fmt: skip
+            decode_rows(du3, *args, at, True)
+            decode_rows(du3, *args, at, False)
+            assert np.array_equal(out, outh) and np.array_equal(state[0], g), at
+            bh[at] = outh[0]
         b, b2, b3 = out[0], out2[0], out3[0]
 
 

@@ -390,8 +390,8 @@ def test_a_pose_step_is_spread_over_frames(small_model) -> None:
     from streamrec.stages.pose import PoseStates
     from streamrec.synth import synthesize_session
 
-    assert method.spread_lags(6) == (1, 2, 3) and method.spread_lags(3) == (0, 1, 2)
-    assert method.spread_lags(1.5) == (0, 0, 0) and method.spread_lags(2.999) == (0, 0, 0)
+    assert method.spread_lags(6) == (1, 2, 3, 4) and method.spread_lags(4) == (1, 2, 2, 3)
+    assert method.spread_lags(3) == (0, 1, 1, 2) and method.spread_lags(2.999) == (0,) * 4
     fps = small_model.fps
     step = small_model.pose.options.step_s
     lags = method.spread_lags(step * fps)
@@ -420,11 +420,12 @@ def test_a_pose_step_is_spread_over_frames(small_model) -> None:
         for (cls, name), f in originals.items():
             setattr(cls, name, f)
     closes = [f for n, f in done if n == "_close"]
-    by_part = {n: [f for m, f in done if m == n] for n in ("prepare", "step", "decide")}
+    steps = [f for m, f in done if m == "step"]
+    by_part = {"prepare": [f for m, f in done if m == "prepare"], "upper": steps[0::2],
+               "lower": steps[1::2], "decide": [f for m, f in done if m == "decide"]}  # fmt: skip
     n = min(len(v) for v in by_part.values())
     assert n > 20 and len(closes) >= n
-    lagged = [(by_part["prepare"][i] - closes[i], by_part["step"][i] - closes[i],
-               by_part["decide"][i] - closes[i]) for i in range(n)]  # fmt: skip
+    lagged = [tuple(by_part[p][i] - closes[i] for p in by_part) for i in range(n)]
     assert sum(x == lags for x in lagged) > 0.9 * n  # (a step's parts on later frames)
     per_frame: dict[int, int] = {}
     for name, f in done:

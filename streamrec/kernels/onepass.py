@@ -67,14 +67,18 @@ def _cells(lo: int, hi: int, can_hold: bool, gm: np.ndarray, sm: np.ndarray, g1:
 @jit_noalloc_inline
 def _rows(du: np.ndarray, counts: np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
           weights: np.ndarray, G: np.ndarray, S: np.ndarray, b_prev: float, t: int,
-          hold: float, skip: float, stretch: float) -> None:  # fmt: skip
+          hold: float, skip: float, stretch: float, below: int = 0,
+          above: int = -1) -> None:  # fmt: skip
     """The cells' recurrence of step ``t``, in place (row by row, downwards: rows m-1,
-    m-2 still hold step t-1). In row ``m`` the columns ``j < counts[m + 1]`` are of
-    references longer than ``m + 1`` (their state ``m`` may be held); the rest end
-    there (the last state is never held: a segment ends when its path reaches it)."""
+    m-2 still hold step t-1), for rows ``below <= m < above`` (``above`` -1: every row
+    from ``below``; rows above ``above`` done first, rows below after). In row ``m`` the
+    columns ``j < counts[m + 1]`` are of references longer than ``m + 1`` (their state
+    ``m`` may be held); the rest end there (the last state is never held: a segment ends
+    when its path reaches it)."""
     inf = np.inf
     nmax = counts.shape[0]
-    for m in range(nmax - 1, 1, -1):
+    top = nmax if above < 0 else min(above, nmax)
+    for m in range(top - 1, max(below, 2) - 1, -1):
         c = counts[m]
         longer = counts[m + 1] if m + 1 < nmax else 0
         dm = du[offsets[m] : offsets[m] + c]
@@ -83,7 +87,7 @@ def _rows(du: np.ndarray, counts: np.ndarray, offsets: np.ndarray, lengths: np.n
                stretch)  # fmt: skip
         _cells(longer, c, False, gm, sm, g1, s1, g2, s2, dm, weights, lengths, t, hold, skip,
                stretch)  # fmt: skip
-    for m in range(min(1, nmax - 1), -1, -1):  # rows 1 and 0: a segment starts from B
+    for m in range(min(1, top - 1), below - 1, -1):  # rows 1 and 0: a segment starts from B
         c = counts[m]
         o = offsets[m]
         g = G[m]
@@ -208,10 +212,19 @@ def decode_rows(
     skip: float,
     stretch: float,
     out: np.ndarray,
+    split: int = 0,
+    upper: bool = False,
 ) -> None:
     """:func:`onepass_step` of the local distances ``du`` without the per-reference exits
-    (the same ``out``): the decoder's step once the distances of its pose are known."""
-    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch)
+    (the same ``out``): the decoder's step once the distances of its pose are known. In
+    two calls where ``split`` > 0: ``upper`` the rows from ``split`` up, then the rest
+    and the step's ends (``out``)."""
+    if split > 0 and upper:
+        _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch,
+              split)  # fmt: skip
+        return
+    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch, 0,
+          split if split > 0 else -1)  # fmt: skip
     b_new = b_prev + fill
     best_ref = -1
     best_start = t

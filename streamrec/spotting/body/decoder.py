@@ -166,6 +166,10 @@ class SegmentDecoder:
         #: other sessions' decoders use the shared scratch)
         self._du_next = np.empty(cdp.n_states)
         self._next: tuple[np.ndarray, bool] | None = None
+        self._layout = (cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, self._weights)
+        # the row from which up the cells are about half of all (step("upper"))
+        cells_above = np.cumsum(cdp.counts[::-1])[::-1]
+        self._split = max(1, int(np.flatnonzero(cells_above >= cells_above[0] / 2)[-1]))
         self._out = np.zeros(7)
         self._t = 0  # steps consumed
         self._c = 0  # the commit node: steps before it are decided
@@ -207,15 +211,26 @@ class SegmentDecoder:
         self._next = (x, moving)
         self._cdp.distances(x, self._du_next)
 
-    def step(self) -> None:
-        """The programme's step of the pose :meth:`prepare` gave."""
+    def step(self, part: str = "whole") -> None:
+        """The programme's step of the pose :meth:`prepare` gave: ``"whole"``, or in two
+        calls, ``"upper"`` (the cells of the later reference states, about half of them)
+        then ``"lower"`` (the rest, and the step's ends)."""
         assert self._next is not None, "prepare() gives the pose of a step"
+        if part == "upper":
+            k = self._t - self._c
+            decode_rows(self._du_next, *self._layout, self._G, self._S, self._B[k], self._t,
+                        self._fill_of(self._next[1]), self.segment, self.hold, self.skip,
+                        self.stretch, self._out, self._split, True)  # fmt: skip
+            return
         x, moving = self._next
         t = self._t
         self._xs.append(x)
-        self._fill.append(self.filler if moving else self.rest)
-        self._advance(t, self._du_next)
+        self._fill.append(self._fill_of(moving))
+        self._advance(t, self._du_next, self._split if part == "lower" else 0)
         self._t = t + 1
+
+    def _fill_of(self, moving: bool) -> float:
+        return self.filler if moving else self.rest
 
     def decide(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
         """The events decided at the last :meth:`step` (the second half of :meth:`update`)."""
@@ -255,9 +270,9 @@ class SegmentDecoder:
 
     # -- the programme ----------------------------------------------------------------
 
-    def _advance(self, t: int, du: np.ndarray | None = None) -> None:
+    def _advance(self, t: int, du: np.ndarray | None = None, split: int = 0) -> None:
         """Step ``t`` of the programme (its pose and filler cost are kept already; ``du``:
-        its local distances, where known)."""
+        its local distances, where known; ``split``: the rows from it up done already)."""
         cdp = self._cdp
         k = t - self._c
         o = self._out
@@ -267,9 +282,9 @@ class SegmentDecoder:
                         self._fill[k], self.segment, self.hold, self.skip, self.stretch,
                         o)  # fmt: skip
         else:
-            decode_rows(du, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths, self._weights,
-                        self._G, self._S, self._B[k], t, self._fill[k], self.segment,
-                        self.hold, self.skip, self.stretch, o)  # fmt: skip
+            decode_rows(du, *self._layout, self._G, self._S, self._B[k], t, self._fill[k],
+                        self.segment, self.hold, self.skip, self.stretch, o,
+                        split)  # fmt: skip
         self._B.append(float(o[0]))
         r = int(o[1])
         self._ref.append(r)

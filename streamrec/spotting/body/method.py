@@ -110,24 +110,30 @@ def pose_cdp(pose: PoseModel) -> PoseCdp:
     return template.fresh()
 
 
-def spread_lags(frames_per_step: float) -> tuple[int, int, int]:
+def spread_lags(frames_per_step: float) -> tuple[int, int, int, int]:
     """The frames after the one that closes a pose step at which the decoder takes its
-    distances, its step and its decisions. A step's work is spread where the source gives
-    several frames a step: at four or more (120 Hz on the 0.05 s grid), each part a frame
-    of its own after the pose's (a live frame then carries a quarter of a step, not a
-    whole one, and a decision comes three frames later); at three, the distances with the
-    pose; at fewer (15 Hz on the 0.1 s grid), all at once at the frame that closes it."""
+    distances, the upper half of its step, the lower half and its decisions. A step's
+    work is spread where the source gives several frames a step: at five or more (120 Hz
+    on the 0.05 s grid), each part a frame of its own after the pose's (a live frame then
+    carries a fifth of a step, not a whole one, and a decision comes four frames later);
+    at four, the step's halves in one frame; at three, the distances with the pose too;
+    at fewer (15 Hz on the 0.1 s grid), all at once at the frame that closes it."""
     n = math.floor(frames_per_step + 1e-9)
-    return (1, 2, 3) if n >= 4 else (0, 1, 2) if n >= 3 else (0, 0, 0)
+    if n >= 5:
+        return (1, 2, 3, 4)
+    if n == 4:
+        return (1, 2, 2, 3)
+    return (0, 1, 1, 2) if n == 3 else (0, 0, 0, 0)
 
 
 class _Pending:
-    """A step's projected pose awaiting the decoder, its next part (0: :meth:`prepare`,
-    1: :meth:`step`, 2: :meth:`decide`) due at frame ``due[part]``."""
+    """A step's projected pose awaiting the decoder, its next part (0: ``prepare``, 1 and
+    2: the upper and lower halves of its ``step``, 3: ``decide``) due at frame
+    ``due[part]``."""
 
     __slots__ = ("due", "moving", "part", "x")
 
-    def __init__(self, x: np.ndarray, moving: bool, due: tuple[int, int, int]) -> None:
+    def __init__(self, x: np.ndarray, moving: bool, due: tuple[int, ...]) -> None:
         self.x, self.moving, self.due = x, moving, due
         self.part = 0
 
@@ -149,12 +155,12 @@ class PoseMethod(SpottingMethod):
         assert model.pose.projection is not None
         mean, basis = model.pose.projection
         self._projection = (mean, basis, projection_scale(basis))
-        #: frames from a step's close to its distances, its decoder step, its decisions
+        #: frames from a step's close to its distances, its step's halves, its decisions
         self._lags = spread_lags(grid.step_s * model.fps)
         self._snap_window = o.snap_s
         longest = max(len(r.states) for r in model.pose.references) * grid.step_s
         lead = max(0.0, -o.start_offset_s)
-        self._snap_keep = 4 * longest + o.horizon_s + lead + self._lags[2] / model.fps
+        self._snap_keep = 4 * longest + o.horizon_s + lead + self._lags[-1] / model.fps
         self.reset()
 
     def reset(self) -> None:
@@ -179,13 +185,12 @@ class PoseMethod(SpottingMethod):
         first = self._times.t0
         events: list[Event] = []
         k = 0
-        a, b, c = self._lags
         for st in steps:
             f = first + st.frame
             k = self._run_due(f, symbols, k, events)
             k = self._symbols_until(f, symbols, k, events)
             x, moving = self._projected(st)
-            self._pending.append(_Pending(x, moving, (f + a, f + b, f + c)))
+            self._pending.append(_Pending(x, moving, tuple(f + lag for lag in self._lags)))
             k = self._run_due(f, symbols, k, events)
         k = self._run_due(first + times.size - 1, symbols, k, events)
         self._symbols_until(1 << 62, symbols, k, events)
@@ -221,8 +226,8 @@ class PoseMethod(SpottingMethod):
             k = self._symbols_until(at, symbols, k, out)
             if p.part == 0:
                 self._body.prepare(p.x, moving=p.moving)
-            elif p.part == 1:
-                self._body.step()
+            elif p.part < 3:
+                self._body.step("upper" if p.part == 1 else "lower")
             else:
                 out.extend(self._sound(self._body.decide(self._times.time_of(at))))
                 pending.popleft()

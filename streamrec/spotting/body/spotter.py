@@ -251,7 +251,7 @@ class BodySpotter:
         :meth:`decide` updates."""
         self._next = (x, moving)
 
-    def step(self) -> None:
+    def step(self, part: str = "whole") -> None:
         """(:meth:`prepare`)"""
 
     def decide(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
