@@ -12,16 +12,19 @@ b. the per-frame cost of the incremental ``Recognizer.update`` (one frame per ca
    then, for every method (``--methods``, default pose, body, parts), the batch cost per
    frame (one ``recognize`` call) beside the frame-by-frame mean and p99 in the same run,
    and their ratios (issue 28's targets: mean within 2x, p99 within 5x of the batch);
+   the pose method twice: with every event, and motions only (no segments: as the live
+   pipeline runs it where no sink wants segment events);
 c. symbol nearest-neighbour search on the test stream's segments: total time of
    ``Codebook.symbolize(..., exact_search="pruned")`` (lower bounds + early abandoning in
    ``SegmentIndex.nearest``) against ``exact_search="brute"`` on the same segments, in
    ``--repeats`` alternating rounds (least time of each), their ratio (target: pruned
    >= 10x less time) and whether they agree;
 d. a cProfile summary (top 15 functions by own time) of one ``recognize`` call;
-e. what the frames frame by frame cost, by what they do (pose method): no work of their
-   own; a pose grid step (one decoder step, or more where a decision replays the steps
-   since); segments closed (a nearest-neighbour search each); both. Each class's share
-   of the frames, mean and p99: what the p99 of (b) is made of (issue 28).
+e. what the frames frame by frame cost, by what they do (pose method, every event and
+   motions only): no work of a step; the pose of a grid step; its distances; a half of
+   its decoder step; its decisions (a replay of the steps since, where one is decided);
+   segments closed (a nearest-neighbour search each). Each class's share of the frames,
+   mean and p99: what the p99 of (b) is made of (issue 28).
 
 Timings use ``time.perf_counter`` / ``perf_counter_ns`` on one thread.
 """
@@ -94,8 +97,10 @@ def bench_recognize(model: Model, rec: Recording, repeats: int) -> tuple[float, 
     return min(runs), statistics.median(runs), n_events
 
 
-def bench_update(model: Model, rec: Recording, method: str | None = None) -> np.ndarray:
-    r = Recognizer(model, method=method)
+def bench_update(
+    model: Model, rec: Recording, method: str | None = None, symbols: bool = True
+) -> np.ndarray:
+    r = Recognizer(model, method=method, symbols=symbols)
     pos, times = rec.positions, rec.times.tolist()
     cost = np.empty(rec.n_frames, np.int64)
     clock = time.perf_counter_ns
@@ -110,22 +115,28 @@ def bench_update(model: Model, rec: Recording, method: str | None = None) -> np.
 
 def bench_methods(model: Model, rec: Recording, methods: list[str], repeats: int) -> None:
     """Batch against frame by frame, per method, side by side in one run."""
-    print("   method | batch µs/frame | frame by frame mean / p50 / p99 µs | mean / p99 ratio")
-    for method in methods:
-        recognize(model, rec.positions[:2400], rec.times[:2400], method=method)  # warm-up
+    print(
+        "   method         | batch µs/frame | frame by frame mean / p50 / p99 µs | mean / p99 ratio"
+    )
+    rows = [(m, True) for m in methods]
+    if "pose" in methods:  # (as the live pipeline runs it where no sink wants segments)
+        rows.insert(methods.index("pose") + 1, ("pose", False))
+    for method, symbols in rows:
+        kw = {"method": method, "symbols": symbols}
+        recognize(model, rec.positions[:2400], rec.times[:2400], **kw)  # warm-up
         batch = math.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
-            recognize(model, rec.positions, rec.times, method=method)
+            recognize(model, rec.positions, rec.times, **kw)
             batch = min(batch, time.perf_counter() - t0)
         per = 1e6 * batch / rec.n_frames
-        cost = min(
-            (bench_update(model, rec, method) for _ in range(2)), key=lambda c: float(c.mean())
-        )
+        cost = min((bench_update(model, rec, method, symbols) for _ in range(2)),
+                   key=lambda c: float(c.mean()))  # fmt: skip
         mean, p50, p99 = float(cost.mean()), float(np.median(cost)), float(np.percentile(cost, 99))
         ok = mean <= 2 * per and p99 <= 5 * per
+        name = method if symbols else f"{method} (motions)"
         print(
-            f"   {method:6s} | {per:14.1f} | {mean:8.1f} / {p50:6.1f} / {p99:7.1f}"
+            f"   {name:14s} | {per:14.1f} | {mean:8.1f} / {p50:6.1f} / {p99:7.1f}"
             f"{'':11s} | {mean / per:4.1f}x / {p99 / per:5.1f}x  {verdict(ok)}"
         )
 
@@ -274,59 +285,61 @@ def main(argv: list[str] | None = None) -> int:
     print(body.rstrip())
     if "pose" in methods:
         frame_classes(model, rec)
+        frame_classes(model, rec, symbols=False)
     return 0
 
 
-def frame_classes(model: Model, rec: Recording) -> None:
+def frame_classes(model: Model, rec: Recording, symbols: bool = True) -> None:
     """Section e: frame by frame, each frame's cost beside what it did (counted by
-    wrapping the decoder's step kernel and the nearest-neighbour search)."""
-    from streamrec.spotting.body import decoder
+    wrapping the pose grid's step, the decoder's parts and the nearest-neighbour search)."""
+    from streamrec.spotting.body.decoder import SegmentDecoder
+    from streamrec.stages.pose import PoseStates
 
-    counts = {"steps": 0, "searches": 0}
-    step_kernel, nearest = decoder.decode_step, SegmentIndex.nearest
+    dec = SegmentDecoder
+    names: dict[tuple[Any, str], str] = {
+        (PoseStates, "_close"): "the pose of a step", (dec, "prepare"): "its distances",
+        (dec, "step"): "half its step", (dec, "decide"): "its decisions",
+        (dec, "_restart"): "a replay", (SegmentIndex, "nearest"): "a search",
+    }  # fmt: skip
+    did: set[str] = set()
+    originals = {key: getattr(*key) for key in names}
 
-    def counted_step(*a: Any, **k: Any) -> Any:
-        counts["steps"] += 1
-        return step_kernel(*a, **k)
+    def counted(f: Any, name: str) -> Any:
+        def run(self: Any, *a: Any, **k: Any) -> Any:
+            did.add(name)
+            return f(self, *a, **k)
 
-    def counted_nearest(self: SegmentIndex, *a: Any, **k: Any) -> Any:
-        counts["searches"] += 1
-        return nearest(self, *a, **k)
+        return run
 
-    decoder.decode_step = counted_step  # type: ignore[assignment]
-    SegmentIndex.nearest = counted_nearest  # type: ignore[method-assign]
+    for (cls, attr), f in originals.items():
+        setattr(cls, attr, counted(f, names[(cls, attr)]))
     try:
-        r = Recognizer(model, method="pose")
+        r = Recognizer(model, method="pose", symbols=symbols)
         pos, times = rec.positions, rec.times.tolist()
         cost = np.empty(rec.n_frames)
-        steps = np.empty(rec.n_frames, np.int64)
-        searches = np.empty(rec.n_frames, np.int64)
+        kinds: list[str] = []
         clock = time.perf_counter_ns
         for i in range(rec.n_frames):
-            counts["steps"] = counts["searches"] = 0
+            did.clear()
             t0 = clock()
             r.update(pos[i], times[i])
             cost[i] = (clock() - t0) / 1000.0
-            steps[i], searches[i] = counts["steps"], counts["searches"]
+            order = [n for n in names.values() if n in did]
+            kinds.append(" + ".join(order) if order else "nothing of a step")
     finally:
-        decoder.decode_step = step_kernel
-        SegmentIndex.nearest = nearest  # type: ignore[method-assign]
-    print("\ne. pose, frame by frame, by what a frame did (the counting adds a little):")
-    print("   frames                                   share   mean µs    p99 µs")
-    classes = [
-        ("no step, no segment closed", (steps == 0) & (searches == 0)),
-        ("one grid step", (steps == 1) & (searches == 0)),
-        ("a decision replaying steps (2 or more)", (steps > 1) & (searches == 0)),
-        ("segments closed (a search each)", (steps == 0) & (searches > 0)),
-        ("a step and segments closed", (steps > 0) & (searches > 0)),
-    ]
-    for name, mask in classes:
-        if mask.any():
-            c = cost[mask]
-            print(f"   {name:40s} {100 * mask.mean():5.1f} % {c.mean():9.1f} "
-                  f"{np.percentile(c, 99):9.1f}")  # fmt: skip
-    print(f"   all frames                               100.0 % {cost.mean():9.1f} "
-          f"{np.percentile(cost, 99):9.1f}")  # fmt: skip
+        for (cls, attr), f in originals.items():
+            setattr(cls, attr, f)
+    what = "every event" if symbols else "motions only"
+    print(f"\ne. pose ({what}), frame by frame, by what a frame did (the counting adds a little):")
+    print("   frames                                            share   mean µs    p99 µs")
+    arr = np.array(kinds)
+    for kind in sorted(set(kinds), key=lambda k: -kinds.count(k)):
+        c = cost[arr == kind]
+        if len(c) < 0.001 * len(cost):
+            continue
+        print(f"   {kind:48s} {100 * len(c) / len(cost):5.1f} % {c.mean():9.1f} "
+              f"{np.percentile(c, 99):9.1f}")  # fmt: skip
+    print(f"   {'all frames':48s} 100.0 % {cost.mean():9.1f} {np.percentile(cost, 99):9.1f}")
 
 
 if __name__ == "__main__":
