@@ -127,7 +127,7 @@ class Recognizer:
         self._seg_cols = _columns(wanted, seg)
         self._method_cols = _columns(wanted, self._method.parts)
         self._seg = Segmenter(m.parts, m.fps, m.segmenter)
-        self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m)
+        self._sym = Symbolizer(m.codebooks, m.symbolizer.still_m, spread=self._method.late_symbols)
         if not method_fresh:
             self._method.reset()
         self._times.reset()
@@ -221,7 +221,7 @@ class Recognizer:
             cols = self._seg_cols
             segments = self._seg.update_block(body if cols is None else body[:, cols], t,
                                               checked=True)  # fmt: skip
-            symbols = [self._sym.symbol(s) for s in segments]
+            symbols = self._sym.update_block(segments, self._frame + t.size - 1)
         if t.size == 0:  # nothing fed: no segment, no event, no state moved
             return []
         first = self._frame
@@ -236,8 +236,7 @@ class Recognizer:
         """End of stream: everything pending is decided. A second flush returns nothing."""
         if self._flushed:
             return []
-        segments = self._seg.flush() if self.symbols else []
-        symbols = [self._sym.symbol(s) for s in segments]
+        symbols = self._sym.flush(self._seg.flush(), self._frame - 1) if self.symbols else []
         self._flushed = True
         return self._shifted(self._method.flush(symbols, self._frame - 1))
 

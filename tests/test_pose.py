@@ -390,8 +390,8 @@ def test_a_pose_step_is_spread_over_frames(small_model) -> None:
     from streamrec.stages.pose import PoseStates
     from streamrec.synth import synthesize_session
 
-    assert method.spread_lags(6) == (1, 2, 3, 4) and method.spread_lags(4) == (1, 2, 2, 3)
-    assert method.spread_lags(3) == (0, 1, 1, 2) and method.spread_lags(2.999) == (0,) * 4
+    assert method.spread_lags(6) == (1, 2, 3, 4) and method.spread_lags(5) == (1, 2, 3, 4)
+    assert method.spread_lags(4.999) == (0,) * 4 and method.spread_lags(1.5) == (0,) * 4
     fps = small_model.fps
     step = small_model.pose.options.step_s
     lags = method.spread_lags(step * fps)

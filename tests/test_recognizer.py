@@ -6,6 +6,7 @@ import copy
 import dataclasses
 import json
 import zipfile
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -555,3 +556,46 @@ def test_every_method_has_its_part_recognizer_and_trainer(model) -> None:
         assert not cls().trained  # (a part nothing was trained for)
     with pytest.raises(ConfigError, match="unknown method 'paper'"):
         model.part("paper")
+
+
+def test_a_spread_symbolizer_searches_once_a_frame(model, held_out) -> None:
+    """Segments closed at one frame are searched at that frame and the next ones, one a
+    frame, each symbol decided where it was searched; fed in blocks as in one; the pose
+    method's recognizer makes at most one search a frame and gives one call's events."""
+    from streamrec.stages.body_frame import BodyFrame
+    from streamrec.stages.segmenter import Segmenter
+    from streamrec.stages.symbolizer import Symbolizer
+
+    rec, _ = held_out
+    rec = rec.frames(0, 2400)
+    bf = BodyFrame(model.canonical, model.parts, model.fps, model.body_frame)
+    seg = Segmenter(model.parts, model.fps, model.segmenter)
+    body = bf.update_block(rec.positions, rec.times)
+    segments = seg.update_block(body, rec.times) + seg.flush()
+    plain = Symbolizer(model.codebooks, model.symbolizer.still_m)
+    want = [plain.symbol(s) for s in segments]
+    assert max(np.unique([s.decided_frame for s in segments], return_counts=True)[1]) > 1
+    last = rec.n_frames - 1
+    whole = Symbolizer(model.codebooks, model.symbolizer.still_m, spread=True)
+    at_once = whole.flush(segments, last)
+    frames = [s.decided_frame for s in at_once]
+    assert all(b > a or b == last for a, b in pairwise(frames))  # (one search a frame,
+    # but at the end of the stream, where no frame is left)
+    assert all(f >= s.decided_frame for f, s in zip(frames, segments, strict=True))
+    assert [dataclasses.replace(s, decided_frame=0) for s in at_once] == [
+        dataclasses.replace(s, decided_frame=0) for s in want
+    ]
+    blocks = Symbolizer(model.codebooks, model.symbolizer.still_m, spread=True)
+    got = []
+    for end in range(99, last + 1, 100):  # (the segments as the segmenter decided them)
+        got += blocks.update_block([s for s in segments if end - 100 < s.decided_frame <= end], end)
+    got += blocks.flush([s for s in segments if s.decided_frame > end], last)
+    assert got == at_once
+    r = Recognizer(model, method="pose")
+    events = []
+    for i in range(rec.n_frames):
+        events += r.update(rec.positions[i], float(rec.times[i]))
+    events += r.flush()
+    searched = [e.decided_frame for e in events if isinstance(e, Symbol) and e.decided_frame < last]
+    assert len(searched) == len(set(searched)) > 0.9 * len(segments)
+    assert [key(e) for e in events] == [key(e) for e in recognize(model, rec.positions, rec.times)]

@@ -156,6 +156,10 @@ class SpottingMethod(ABC):
 
     #: the parts whose body-frame positions :meth:`update` reads (none: symbols only)
     parts: tuple[str, ...] = ()
+    #: whether its symbols may come frames after their segments were decided (each at its
+    #: own ``decided_frame``): the recognizer then makes at most one nearest-neighbour
+    #: search a frame (:class:`~streamrec.stages.symbolizer.Symbolizer`'s ``spread``)
+    late_symbols: bool = False
 
     @abstractmethod
     def reset(self) -> None: ...

@@ -9,8 +9,9 @@ its nearest member (1-NN over members, not over centres).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -165,22 +166,56 @@ class Codebook:
 
 
 class Symbolizer:
-    """Stage: segments in, symbols out (one per segment), by the part's codebook. It keeps
-    no state between segments: :meth:`reset` and :meth:`flush` have nothing to do."""
+    """Stage: segments in, symbols out (one per segment), by the part's codebook.
 
-    def __init__(self, codebooks: Mapping[str, Codebook], still_m: float = 0.0) -> None:
+    With ``spread``, a live frame makes at most one nearest-neighbour search (a frame that
+    closes the segments of several parts would otherwise search for each): the segments
+    wait in order, and each symbol is decided at the first frame from its segment's on
+    that has no search yet (its ``decided_frame``), in one block as frame by frame.
+    Without, it keeps no state between segments."""
+
+    def __init__(
+        self, codebooks: Mapping[str, Codebook], still_m: float = 0.0, *, spread: bool = False
+    ) -> None:
         self.codebooks = dict(codebooks)
         self.still_m = still_m
+        self.spread = spread
+        self.reset()
 
-    def reset(self) -> None:  # stateless between segments
-        pass
+    def reset(self) -> None:
+        self._waiting: deque[Segment] = deque()
+        self._searched = -1  # the frame of the latest search
 
     def update(self, segment: Segment) -> list[Symbol]:
         """The symbol of ``segment`` (a list of one: the stage contract)."""
         return [self.symbol(segment)]
 
-    def flush(self) -> list[Symbol]:
-        return []
+    def update_block(self, segments: Sequence[Segment], last_frame: int) -> list[Symbol]:
+        """The symbols of ``segments`` (in the order decided) and of those waiting, decided
+        by stream frame ``last_frame`` (all of them, unless ``spread``)."""
+        if not self.spread:
+            return [self.symbol(s) for s in segments]
+        waiting = self._waiting
+        waiting.extend(segments)
+        out: list[Symbol] = []
+        while waiting:
+            at = max(waiting[0].decided_frame, self._searched + 1)
+            if at > last_frame:
+                break
+            out.append(replace(self.symbol(waiting.popleft()), decided_frame=at))
+            self._searched = at
+        return out
+
+    def flush(self, segments: Sequence[Segment] = (), last_frame: int = -1) -> list[Symbol]:
+        """End of stream (its last frame ``last_frame``): the symbols of ``segments`` and
+        of those waiting, each decided at its frame, ``last_frame`` at the latest."""
+        out = self.update_block(segments, last_frame)
+        while self._waiting:
+            s = self._waiting.popleft()
+            at = max(s.decided_frame, min(self._searched + 1, last_frame))
+            out.append(replace(self.symbol(s), decided_frame=at))
+            self._searched = at
+        return out
 
     def symbol(self, segment: Segment) -> Symbol:
         """The symbol of ``segment``, by its part's codebook."""

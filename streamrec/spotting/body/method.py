@@ -112,18 +112,14 @@ def pose_cdp(pose: PoseModel) -> PoseCdp:
 
 def spread_lags(frames_per_step: float) -> tuple[int, int, int, int]:
     """The frames after the one that closes a pose step at which the decoder takes its
-    distances, the upper half of its step, the lower half and its decisions. A step's
-    work is spread where the source gives several frames a step: at five or more (120 Hz
-    on the 0.05 s grid), each part a frame of its own after the pose's (a live frame then
-    carries a fifth of a step, not a whole one, and a decision comes four frames later);
-    at four, the step's halves in one frame; at three, the distances with the pose too;
-    at fewer (15 Hz on the 0.1 s grid), all at once at the frame that closes it."""
-    n = math.floor(frames_per_step + 1e-9)
-    if n >= 5:
-        return (1, 2, 3, 4)
-    if n == 4:
-        return (1, 2, 2, 3)
-    return (0, 1, 1, 2) if n == 3 else (0, 0, 0, 0)
+    distances, the upper half of its step, the lower half and its decisions. Where a step
+    holds five frames or more (120 Hz on the 0.05 s grid), each part runs on a frame of
+    its own after the pose's: a live frame then carries a fifth of a step, not a whole
+    one, and a decision comes four frames (33 ms) later. Where frames are fewer (60 Hz on
+    the 0.05 s grid, 15-30 Hz on the 0.1 s one), a frame's time is long beside a step's
+    work, and a decision would come 2-4 frames (50-130 ms) later: all at once, at the frame
+    that closes the step."""
+    return (1, 2, 3, 4) if math.floor(frames_per_step + 1e-9) >= 5 else (0, 0, 0, 0)
 
 
 class _Pending:
@@ -142,6 +138,10 @@ class PoseMethod(SpottingMethod):
     """CDP over the body-frame pose (module docstring); ``candidates``: early events.
     Where the source gives several frames a step, a step's work is spread over frames
     (:func:`spread_lags`), in one block as frame by frame."""
+
+    #: its symbols only go out and mark boundaries to snap to, which its decisions (a
+    #: step's confirmation later) find there still
+    late_symbols = True
 
     def __init__(self, model: Model, times: FrameTimes, *, candidates: bool) -> None:
         self.model = model
