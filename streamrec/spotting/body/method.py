@@ -157,6 +157,7 @@ class PoseMethod(SpottingMethod):
         self._projection = (mean, basis, projection_scale(basis))
         #: frames from a step's close to its distances, its step's halves, its decisions
         self._lags = spread_lags(grid.step_s * model.fps)
+        self._spread = min(self._lags) > 0
         self._snap_window = o.snap_s
         longest = max(len(r.states) for r in model.pose.references) * grid.step_s
         lead = max(0.0, -o.start_offset_s)
@@ -190,8 +191,11 @@ class PoseMethod(SpottingMethod):
             k = self._run_due(f, symbols, k, events)
             k = self._symbols_until(f, symbols, k, events)
             x, moving = self._projected(st)
-            self._pending.append(_Pending(x, moving, tuple(f + lag for lag in self._lags)))
-            k = self._run_due(f, symbols, k, events)
+            if self._spread:  # (every part on a later frame)
+                self._pending.append(_Pending(x, moving, tuple(f + lag for lag in self._lags)))
+            else:  # the whole step at once, in one kernel
+                found = self._body.update(x, self._times.time_of(f), checked=False, moving=moving)
+                events.extend(self._sound(found))
         k = self._run_due(first + times.size - 1, symbols, k, events)
         self._symbols_until(1 << 62, symbols, k, events)
         return events
@@ -203,9 +207,7 @@ class PoseMethod(SpottingMethod):
         end = self._times.time_of(last)
         for st in self._pose.flush():
             x, moving = self._projected(st)
-            self._body.prepare(x, moving=moving)
-            self._body.step()
-            events.extend(self._sound(self._body.decide(end)))
+            events.extend(self._sound(self._body.update(x, end, checked=False, moving=moving)))
         events.extend(self._sound(self._body.flush(end)))
         return events
 
