@@ -217,6 +217,7 @@ class BodySpotter:
         self._cdp.reset()
         self.origin = float(origin)
         self._moving = np.zeros(1024, dtype=np.int64)  # moving steps before step k
+        self._next: tuple[np.ndarray, bool] | None = None  # (prepare)
         self._pending: list[Match] = []
         self._still_run = 0  # still steps in a row up to the last one
         self._emitted: list[tuple[int, int, str]] = []  # recent emitted spans (steps), label
@@ -256,6 +257,7 @@ class BodySpotter:
 
     def decide(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
         """:meth:`update` of the state :meth:`prepare` kept."""
+        assert self._next is not None, "prepare() gives the state of a step"
         x, moving = self._next
         return self.update(x, decided_at, checked=False, moving=moving)
 
