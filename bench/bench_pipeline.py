@@ -1,6 +1,7 @@
 """The live pipeline under sustained load: many performers over OSC and MQTT, a real model.
 
     python bench/bench_pipeline.py [--sessions 50] [--hz 120] [--seconds 10] [--workers N]
+                                   [--workers-transport osc,mqtt]
                                    [--model MODEL | --exercises a,b,c] [--transport osc,mqtt]
                                    [--json OUT]
 
@@ -255,36 +256,51 @@ def same_as_offline(
 
 
 async def load_workers(
-    workers: int, model: Model, folder: Path, sessions: int, hz: float, seconds: float
-) -> dict[str, Any]:
-    """The OSC load into ``streamrec run --workers N``'s engine (run_workers)."""
+    workers: int, model: Model, folder: Path, sessions: int, hz: float, seconds: float,
+    transport: str = "osc",
+) -> dict[str, Any]:  # fmt: skip
+    """The OSC (or MQTT, through a Mosquitto of its own: every worker subscribes and keeps
+    its sessions) load into ``streamrec run --workers N``'s engine (run_workers)."""
     from streamrec.live.pipeline import udp_drops
     from streamrec.live.workers import run_workers
 
     path = folder / "model.npz"
     model.save(path)
-    stop = asyncio.Event()
-    ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
-    events_path = folder / "workers-events.jsonl"
-    sink = SessionJsonlSink(events_path, events=EVENTS)
-    task = asyncio.create_task(run_workers(
-        workers, str(path), "osc://127.0.0.1:0?layout=flat", [sink], stop,
-        on_ready=ready.set_result,
-    ))  # fmt: skip
-    port = await asyncio.wait_for(ready, 300)
-    sender = await start_sender(
-        __file__, "osc", f"127.0.0.1:{port}", str(folder), str(sessions), str(hz), str(seconds)
-    )
-    wall0 = time.perf_counter()
-    report = await run_sender(sender)
-    await asyncio.sleep(3.0)  # drain (the workers' queues are not visible from here)
-    drops = udp_drops(port)
-    wall = time.perf_counter() - wall0
-    stop.set()
-    stats: PipelineStats = await task
+    broker: subprocess.Popen[bytes] | None = None
+    url = "osc://127.0.0.1:0?layout=flat"
+    if transport == "mqtt":
+        broker, broker_port = start_mosquitto(folder)
+        url = f"mqtt://127.0.0.1:{broker_port}/mocap/+/frame?payload=binary"
+    try:
+        stop = asyncio.Event()
+        ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        events_path = folder / "workers-events.jsonl"
+        sink = SessionJsonlSink(events_path, events=EVENTS)
+        task = asyncio.create_task(
+            run_workers(workers, str(path), url, [sink], stop, on_ready=ready.set_result)
+        )
+        port = await asyncio.wait_for(ready, 300)
+        if broker is not None:
+            port = broker_port
+            await asyncio.sleep(1.0)  # (the workers' subscriptions in place)
+        sender = await start_sender(
+            __file__, transport, f"127.0.0.1:{port}", str(folder), str(sessions), str(hz),
+            str(seconds),
+        )  # fmt: skip
+        wall0 = time.perf_counter()
+        report = await run_sender(sender)
+        await asyncio.sleep(3.0)  # drain (the workers' queues are not visible from here)
+        drops = udp_drops(port) if broker is None else None
+        wall = time.perf_counter() - wall0
+        stop.set()
+        stats: PipelineStats = await task
+    finally:
+        if broker is not None:
+            broker.terminate()
+            broker.wait()
     sent = int(report["sent"])
     return {
-        "transport": f"osc, {workers} workers",
+        "transport": f"{transport}, {workers} workers",
         "offered_fps": sessions * hz,
         "sent": sent,
         "received": stats.source.received,
@@ -529,7 +545,12 @@ def main() -> None:
         "--workers",
         type=int,
         default=0,
-        help="also the OSC load into N worker processes (run --workers N)",
+        help="also the load into N worker processes (run --workers N)",
+    )
+    parser.add_argument(
+        "--workers-transport",
+        default="osc",
+        help="the transports of the --workers load: osc, mqtt or both (default osc)",
     )
     parser.add_argument(
         "--events",
@@ -586,15 +607,15 @@ def main() -> None:
                     f"  view: {args.view} pages got {v['view']['messages']} messages; the "
                     f"pages' queues dropped {v['view']['dropped_all']}"
                 )
-        if args.workers > 1:
-            w = asyncio.run(
-                load_workers(args.workers, model, folder, args.sessions, args.hz, args.seconds)
-            )
-            results[f"osc_workers_{args.workers}"] = w
+        for transport in args.workers_transport.split(",") if args.workers > 1 else ():
+            w = asyncio.run(load_workers(args.workers, model, folder, args.sessions, args.hz,
+                                         args.seconds, transport))  # fmt: skip
+            results[f"{transport}_workers_{args.workers}"] = w
             lat = w["latency_ms"]
+            share = 100 * w["lost"] / max(w["sent"], 1)
             print(
-                f"\nOSC into {args.workers} workers: frames sent {w['sent']}, processed "
-                f"{w['processed']}, lost {w['lost']} ({100 * w['lost'] / max(w['sent'], 1):.2f} "
+                f"\n{transport.upper()} into {args.workers} workers: frames sent {w['sent']}, "
+                f"processed {w['processed']}, lost {w['lost']} ({share:.2f} "
                 f"%; kernel socket drops {w['kernel_socket_drops']}, queue full "
                 f"{w['dropped_queue_full']}); {w['sessions']} sessions, {w['motions']} motions; "
                 f"latency receipt -> events out p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms; "
