@@ -146,6 +146,53 @@ def _least(G: np.ndarray, S: np.ndarray, counts: np.ndarray, t: int, out: np.nda
 
 
 @jit_noalloc
+def decode_rows(
+    du: np.ndarray,
+    counts: np.ndarray,
+    offsets: np.ndarray,
+    rank: np.ndarray,
+    lengths: np.ndarray,
+    weights: np.ndarray,
+    G: np.ndarray,
+    S: np.ndarray,
+    b_prev: float,
+    t: int,
+    fill: float,
+    segment: float,
+    hold: float,
+    skip: float,
+    stretch: float,
+    out: np.ndarray,
+    split: int = 0,
+    upper: bool = False,
+) -> None:
+    """Step ``t`` of the local distances ``du`` (:func:`onepass_step`, without its
+    per-reference exits; the same ``out``): the decoder's step once the distances of its
+    pose are known. In two calls where ``split`` > 0: ``upper`` the rows from ``split``
+    up, then the rest and the step's ends (``out``)."""
+    if split > 0 and upper:
+        _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch,
+              split)  # fmt: skip
+        return
+    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch, 0,
+          split if split > 0 else -1)  # fmt: skip
+    b_new = b_prev + fill
+    best_ref = -1
+    best_start = t
+    for r in range(rank.shape[0]):
+        j = rank[r]
+        cost = _exit(G, S, lengths, j, t, segment, stretch)
+        if cost < b_new:
+            b_new = cost
+            best_ref = r
+            best_start = S[lengths[j] - 1, j]
+    _least(G, S, counts, t, out)
+    out[0] = b_new
+    out[1] = best_ref
+    out[2] = best_start
+
+
+@jit_noalloc
 def onepass_step(
     du: np.ndarray,
     counts: np.ndarray,
@@ -175,70 +222,12 @@ def onepass_step(
     and its start (``exit_starts``), and ``out`` = ``(B[t+1], reference of the best exit
     (-1: the filler), its start, the least cell cost, that cell's start, its column, its
     row)`` (no finite cell: ``inf``, ``t + 1``, -1, -1)."""
-    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch)
-    b_new = b_prev + fill
-    best_ref = -1
-    best_start = t
+    decode_rows(du, counts, offsets, rank, lengths, weights, G, S, b_prev, t, fill, segment,
+                hold, skip, stretch, out)  # fmt: skip
     for r in range(rank.shape[0]):
         j = rank[r]
-        cost = _exit(G, S, lengths, j, t, segment, stretch)
-        exits[r] = cost
+        exits[r] = _exit(G, S, lengths, j, t, segment, stretch)
         exit_starts[r] = S[lengths[j] - 1, j]
-        if cost < b_new:
-            b_new = cost
-            best_ref = r
-            best_start = exit_starts[r]
-    _least(G, S, counts, t, out)
-    out[0] = b_new
-    out[1] = best_ref
-    out[2] = best_start
-
-
-@jit_noalloc
-def decode_rows(
-    du: np.ndarray,
-    counts: np.ndarray,
-    offsets: np.ndarray,
-    rank: np.ndarray,
-    lengths: np.ndarray,
-    weights: np.ndarray,
-    G: np.ndarray,
-    S: np.ndarray,
-    b_prev: float,
-    t: int,
-    fill: float,
-    segment: float,
-    hold: float,
-    skip: float,
-    stretch: float,
-    out: np.ndarray,
-    split: int = 0,
-    upper: bool = False,
-) -> None:
-    """:func:`onepass_step` of the local distances ``du`` without the per-reference exits
-    (the same ``out``): the decoder's step once the distances of its pose are known. In
-    two calls where ``split`` > 0: ``upper`` the rows from ``split`` up, then the rest
-    and the step's ends (``out``)."""
-    if split > 0 and upper:
-        _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch,
-              split)  # fmt: skip
-        return
-    _rows(du, counts, offsets, lengths, weights, G, S, b_prev, t, hold, skip, stretch, 0,
-          split if split > 0 else -1)  # fmt: skip
-    b_new = b_prev + fill
-    best_ref = -1
-    best_start = t
-    for r in range(rank.shape[0]):
-        j = rank[r]
-        cost = _exit(G, S, lengths, j, t, segment, stretch)
-        if cost < b_new:
-            b_new = cost
-            best_ref = r
-            best_start = S[lengths[j] - 1, j]
-    _least(G, S, counts, t, out)
-    out[0] = b_new
-    out[1] = best_ref
-    out[2] = best_start
 
 
 @jit_noalloc
