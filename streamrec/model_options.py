@@ -265,10 +265,7 @@ def settable(options: PoseMethodOptions | BodyMethodOptions) -> dict[str, Any]:
     """The options of a pose or body section one sets (:data:`POSE_DEFAULTS` /
     :data:`BODY_DEFAULTS` keys), as a dict training completes with what it learns."""
     keys = POSE_DEFAULTS if isinstance(options, PoseMethodOptions) else BODY_DEFAULTS
-    out = {k: getattr(options, k) for k in keys}
-    if isinstance(out.get("parts"), tuple):
-        out["parts"] = list(out["parts"])
-    return out
+    return {k: getattr(options, k) for k in keys}
 
 
 def _finite(obj: object, *names: str) -> None:
