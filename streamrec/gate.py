@@ -21,7 +21,14 @@ from enum import Enum
 import numpy as np
 
 from streamrec.errors import ConfigError, InputError
-from streamrec.limits import BACK_GAP_S, FAR_WHY, MAX_GAP_S, SMALL_BLOCK, far_markers
+from streamrec.limits import (
+    BACK_GAP_S,
+    FAR_WHY,
+    MAX_GAP_S,
+    SMALL_BLOCK,
+    back_gap_for,
+    far_markers,
+)
 
 __all__ = ["FrameGate", "Order"]
 
@@ -50,6 +57,14 @@ class FrameGate:
             if not (isinstance(v, int | float) and v > 0) or math.isnan(v):
                 raise ConfigError(f"{name} must be a positive number of seconds, got {v!r}")
             object.__setattr__(self, name, float(v))
+
+    @classmethod
+    def of_stream(
+        cls, n_markers: int, fps: float, max_gap: float, back_gap: float | None = None
+    ) -> FrameGate:
+        """The gate of a ``fps`` stream of ``n_markers`` markers: ``back_gap`` where given,
+        else ten frame intervals (:func:`~streamrec.limits.back_gap_for`)."""
+        return cls(n_markers, max_gap, back_gap_for(fps) if back_gap is None else back_gap)
 
     def order(self, last: float | None, time: float) -> Order:
         """Where a frame at ``time`` stands after one at ``last`` (None: the first)."""

@@ -28,7 +28,7 @@ import numpy as np
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Detection, Symbol
 from streamrec.gate import FrameGate
-from streamrec.limits import MAX_GAP_S, back_gap_for
+from streamrec.limits import MAX_GAP_S
 from streamrec.model import METHODS, Model
 from streamrec.spotting.base import Event, FrameTimes, SpottingMethod
 from streamrec.spotting.body.method import BodyMethod, PoseMethod
@@ -84,9 +84,8 @@ class Recognizer:
         self.model = model
         sk = model.skeleton_map()
         self._skeleton = None if sk is None or sk.identity else sk
-        back = back_gap_for(model.fps) if back_gap is None else back_gap
         #: the judge of this stream's frames (shape, coordinates, order, new takes)
-        self.gate = FrameGate(len(model.markers), max_gap, back)
+        self.gate = FrameGate.of_stream(len(model.markers), model.fps, max_gap, back_gap)
         self.mode = mode or model.per_part.spotter.mode
         if method is None:
             method = "parts" if mode == "sequential" else model.method

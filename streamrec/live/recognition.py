@@ -16,7 +16,7 @@ import numpy as np
 from streamrec.errors import ConfigError, InputError
 from streamrec.events import Cancel, Candidate, Detection, Frame, Symbol
 from streamrec.gate import FrameGate
-from streamrec.limits import FAR_WHY, back_gap_for
+from streamrec.limits import FAR_WHY
 from streamrec.live.delivery import Delivery, Item
 from streamrec.live.logs import RateLimitedLog
 from streamrec.live.stats import PipelineStats, SessionStats
@@ -115,8 +115,8 @@ class Recognition:
         """The judge of ``model``'s frames, as its recognizers judge them: its markers,
         ``max_gap``, and how far a clock may go back and still be late frames (the
         recognizers' ``back_gap`` where given, else ten frames of ``model``'s rate)."""
-        back = self.recognizer_options.get("back_gap") or back_gap_for(model.fps)
-        return FrameGate(len(model.markers), self._max_gap, back)
+        back = self.recognizer_options.get("back_gap")
+        return FrameGate.of_stream(len(model.markers), model.fps, self._max_gap, back)
 
     # -- work -------------------------------------------------------------------------
 
