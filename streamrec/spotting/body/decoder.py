@@ -217,10 +217,7 @@ class SegmentDecoder:
         then ``"lower"`` (the rest, and the step's ends)."""
         assert self._next is not None, "prepare() gives the pose of a step"
         if part == "upper":
-            k = self._t - self._c
-            decode_rows(self._du_next, *self._layout, self._G, self._S, self._B[k], self._t,
-                        self._fill_of(self._next[1]), self.segment, self.hold, self.skip,
-                        self.stretch, self._out, self._split, True)  # fmt: skip
+            self._decode_rows(self._du_next, self._t, self._fill_of(self._next[1]), True)
             return
         x, moving = self._next
         t = self._t
@@ -231,6 +228,17 @@ class SegmentDecoder:
 
     def _fill_of(self, moving: bool) -> float:
         return self.filler if moving else self.rest
+
+    def _decode_rows(
+        self, du: np.ndarray, t: int, fill: float, upper: bool, split: int = 0
+    ) -> None:
+        """:func:`~streamrec.kernels.onepass.decode_rows` of step ``t`` from distances
+        ``du``: the upper rows (``upper``, from :attr:`_split`), else the rows below
+        ``split`` (0: all) and the step's ends."""
+        k = t - self._c
+        decode_rows(du, *self._layout, self._G, self._S, self._B[k], t, fill, self.segment,
+                    self.hold, self.skip, self.stretch, self._out,
+                    self._split if upper else split, upper)  # fmt: skip
 
     def decide(self, decided_at: float) -> list[Detection | Candidate | Cancel]:
         """The events decided at the last :meth:`step` (the second half of :meth:`update`)."""
@@ -277,14 +285,11 @@ class SegmentDecoder:
         k = t - self._c
         o = self._out
         if du is None:
-            decode_step(cdp.row_poses, cdp.counts, cdp.offsets, cdp.rank, cdp.row_lengths,
-                        self._weights, self._G, self._S, self._xs[k], self._du, self._B[k], t,
-                        self._fill[k], self.segment, self.hold, self.skip, self.stretch,
-                        o)  # fmt: skip
+            decode_step(cdp.row_poses, *self._layout, self._G, self._S, self._xs[k], self._du,
+                        self._B[k], t, self._fill[k], self.segment, self.hold, self.skip,
+                        self.stretch, o)  # fmt: skip
         else:
-            decode_rows(du, *self._layout, self._G, self._S, self._B[k], t, self._fill[k],
-                        self.segment, self.hold, self.skip, self.stretch, o,
-                        split)  # fmt: skip
+            self._decode_rows(du, t, self._fill[k], False, split)
         self._B.append(float(o[0]))
         r = int(o[1])
         self._ref.append(r)
