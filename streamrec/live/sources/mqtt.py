@@ -37,7 +37,6 @@ import contextlib
 import logging
 import os
 import secrets
-import select
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -54,6 +53,7 @@ from streamrec.live.mqtt_connection import (
     check_connection_options,
     new_client,
 )
+from streamrec.live.mqtt_reader import PacketReader, can_read
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
 from streamrec.live.sources.base import TRACKED_SESSIONS
@@ -312,45 +312,53 @@ class MqttSource(PayloadSource):
             raise aiomqtt.MqttError("the message stream ended")  # (aiomqtt raises first)
 
     def _read_in_bursts(self, client: aiomqtt.Client) -> None:
-        """Let ``client`` read every packet already waiting when its socket is readable
-        (up to ``BURST_PACKETS``), not one per turn of the event loop: aiomqtt 2.5 calls
-        paho's ``loop_read``, which reads one QoS 0 packet, once per readiness. A receiver
-        that falls behind then finds the frames on its queue and the pipeline takes each
-        session's together, as the OSC source gives them, instead of leaving them to the
-        broker, which drops a slow subscriber's messages. This reaches into aiomqtt
-        (``_client``, ``_disconnected``; pinned ``<3``): where they are not there, the
-        client keeps its own reader."""
+        """Read ``client``'s socket with a :class:`~streamrec.live.mqtt_reader.PacketReader`:
+        every packet already waiting when it is readable (up to the read budget, not one
+        per turn of the event loop as aiomqtt 2.5 has paho do), QoS 0 PUBLISH decoded here
+        and the rest handed to paho. A receiver that falls behind then finds the frames on
+        its queue and the pipeline takes each session's together, as the OSC source gives
+        them, instead of leaving them to the broker, which drops a slow subscriber's
+        messages. This reaches into aiomqtt and paho (``_client``, ``_disconnected``,
+        paho's socket; pinned ``<3``): where they are not there, or the connection is TLS
+        or MQTT 5, the client keeps its own reader."""
         paho: Any = getattr(client, "_client", None)
         failed = getattr(client, "_disconnected", None)
-        sock = paho.socket() if paho is not None else None
-        if sock is None or failed is None or hasattr(sock, "pending"):  # (TLS: aiomqtt's own)
+        if paho is None or failed is None or not can_read(paho):
             return
-        fd = sock.fileno()
         loop = asyncio.get_running_loop()
+        reader = PacketReader(
+            paho, self._publish, lambda why: self._malformed(why, self.topic),
+            lambda: self._read_budget(BURST_PACKETS), loop.call_soon,
+        )  # fmt: skip
 
-        def burst() -> None:
+        def read() -> None:
             try:
-                for _ in range(self._read_budget(BURST_PACKETS)):
-                    paho.loop_read()
-                    if paho.socket() is not sock or not select.select([sock], [], [], 0)[0]:
-                        break
+                reader.read()
             except Exception as exc:  # as aiomqtt's own reader: the connection broke
                 if not failed.done():
                     failed.set_exception(exc)
 
+        fd = reader.sock.fileno()
         loop.remove_reader(fd)
-        loop.add_reader(fd, burst)
+        loop.add_reader(fd, read)
 
     # -- the network side ----------------------------------------------------------------
 
     def _message(self, message: aiomqtt.Message) -> None:
-        """One MQTT message -> a frame offered to the queue. Runs in aiomqtt's callback:
+        """One MQTT message from paho (QoS 1 or 2, TLS, MQTT 5) -> :meth:`_publish`."""
+        payload = message.payload
+        if not isinstance(payload, bytes | bytearray):
+            self._stats.received += 1
+            self._malformed(f"payload of type {type(payload).__name__}", message.topic.value)
+            return
+        self._publish(message.topic.value, payload, message.retain, time.perf_counter())
+
+    def _publish(self, topic: str, data: bytes | bytearray, retain: bool, received: float) -> None:
+        """One MQTT message -> a frame offered to the queue. Runs in the network callback:
         never blocks and never raises (aiomqtt would take an exception for a dead socket)."""
-        received = time.perf_counter()
         self._stats.received += 1
         try:
-            topic = message.topic.value
-            if message.retain:
+            if retain:
                 self._ignored(f"retained message on {topic} (a stale frame)")
                 return
             session = "default"
@@ -360,10 +368,6 @@ class MqttSource(PayloadSource):
                 return
             if session not in self._last_time and (why := session_problem(session)):
                 self._malformed(why, topic)
-                return
-            data = message.payload
-            if not isinstance(data, bytes | bytearray):
-                self._malformed(f"payload of type {type(data).__name__}", topic)
                 return
             decoded = self._decode(data, topic, session, received)
             if decoded is None:
