@@ -80,6 +80,21 @@ def _streams(
     return out
 
 
+def _remaining_length(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, n = n % 128, n // 128
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def _publish(topic: bytes, payload: bytes) -> bytes:
+    """An MQTT 3.1.1 PUBLISH, QoS 0, as written on the wire."""
+    body = len(topic).to_bytes(2, "big") + topic + payload
+    return b"\x30" + _remaining_length(len(body)) + body
+
+
 def sender_main(
     transport: str, target: str, folder: str, sessions: int, hz: float, s: float
 ) -> None:
@@ -98,32 +113,50 @@ def sender_main(
         def send(k: int, j: int) -> None:
             sock.send(packets[k][j])
 
+        def flush() -> None:
+            pass
+
         def close() -> None:
             sock.close()
 
     else:
-        import paho.mqtt.client as mqtt
-
-        payloads = [
-            [encode_binary_frame(Frame(name, t[k], pos[k], k)) for name, t, pos in streams]
+        # A capture system's bridge writes its frames as they come, without a client library
+        # in between: each PUBLISH (QoS 0) is built here beforehand and written on a plain
+        # socket, as the OSC sender writes its packets (paho's publish costs 57 % of a core
+        # at 18,000 frames/s on the 2-core EPYC, more than the receiver it feeds).
+        topics = [f"mocap/{name}/frame".encode() for name, _, _ in streams]
+        packets = [
+            [_publish(topics[j], encode_binary_frame(Frame(name, t[k], pos[k], k)))
+             for j, (name, t, pos) in enumerate(streams)]
             for k in range(n)
-        ]
-        topics = [f"mocap/{name}/frame" for name, _, _ in streams]
-        client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"bench-{os.getpid()}")
-        client.max_queued_messages_set(0)
+        ]  # fmt: skip
         host, port = target.rsplit(":", 1)
-        client.connect(host, int(port))
-        client.loop_start()
+        sock = socket.create_connection((host, int(port)))
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        client_id = f"bench-{os.getpid()}".encode()
+        connect = b"\x00\x04MQTT\x04\x02\x00\x3c" + len(client_id).to_bytes(2, "big") + client_id
+        sock.sendall(b"\x10" + _remaining_length(len(connect)) + connect)
+        if sock.recv(4)[:1] != b"\x20":  # CONNACK
+            raise SystemExit("the broker did not answer CONNECT")
 
-        def send(k: int, j: int) -> None:
-            client.publish(topics[j], payloads[k][j], qos=0)
+        pending: list[bytes] = []
+
+        def send(k: int, j: int) -> None:  # (what is due goes out in one write, as TCP would)
+            pending.append(packets[k][j])
+            if len(pending) >= 64:
+                flush()
+
+        def flush() -> None:
+            sock.sendall(b"".join(pending))
+            pending.clear()
 
         def close() -> None:
-            client.loop_stop()
-            client.disconnect()
+            sock.sendall(b"\xe0\x00")  # DISCONNECT
+            sock.close()
 
     print("ready", flush=True)
     sys.stdin.readline()  # go
+    ready = resource.getrusage(resource.RUSAGE_SELF)  # (what the sending costs, from here)
     sent = 0
     period = 1.0 / hz
     t0 = time.perf_counter() + 0.05
@@ -132,15 +165,16 @@ def sender_main(
             due = t0 + (k + j / len(streams)) * period  # performers spread over a period
             wait = due - time.perf_counter()
             if wait > 5e-4:
+                flush()
                 time.sleep(wait)
             send(k, j)
             sent += 1
-    if transport == "mqtt":
-        time.sleep(0.2)  # let paho's thread write what it holds
+    flush()
     close()
     ru = resource.getrusage(resource.RUSAGE_SELF)
     wall = time.perf_counter() - t0
-    print(json.dumps({"sent": sent, "cpu": ru.ru_utime + ru.ru_stime, "wall": wall}), flush=True)
+    cpu = ru.ru_utime + ru.ru_stime - ready.ru_utime - ready.ru_stime
+    print(json.dumps({"sent": sent, "cpu": cpu, "wall": wall}), flush=True)
 
 
 async def start_sender(script: str, *args: str) -> asyncio.subprocess.Process:
@@ -220,6 +254,16 @@ def kernel_drops(port: int) -> int | None:
 # -- the receiving side -------------------------------------------------------------------
 
 
+def machine_cpu() -> tuple[float, float]:
+    """(busy, all) jiffies of every core so far, from ``/proc/stat`` (Linux; zeros elsewhere)."""
+    try:
+        fields = [float(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0.0, 0.0
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)  # idle, iowait
+    return sum(fields) - idle, sum(fields)
+
+
 def self_cpu() -> float:
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return ru.ru_utime + ru.ru_stime
@@ -288,7 +332,11 @@ async def load_workers(
             str(seconds),
         )  # fmt: skip
         wall0 = time.perf_counter()
+        busy0, all0 = machine_cpu()
+        broker_cpu0 = proc_cpu(broker.pid) if broker is not None else None
         report = await run_sender(sender)
+        busy1, all1 = machine_cpu()
+        broker_cpu = proc_cpu(broker.pid) if broker is not None else None
         await asyncio.sleep(3.0)  # drain (the workers' queues are not visible from here)
         drops = udp_drops(port) if broker is None else None
         wall = time.perf_counter() - wall0
@@ -314,6 +362,13 @@ async def load_workers(
         "latency_ms": {k: (v * 1e3 if v is not None else None) for k, v in _lat(stats).items()},
         "recognizer_us_per_frame": (stats.frame_cost or 0.0) * 1e6,
         "wall_s": wall,
+        "machine_busy": (busy1 - busy0) / (all1 - all0) if all1 > all0 else None,
+        "sender_cpu_share": report["cpu"] / report["wall"],
+        "broker_cpu_share": (
+            (broker_cpu - broker_cpu0) / report["wall"]
+            if broker_cpu is not None and broker_cpu0 is not None
+            else None
+        ),
         "same_as_offline": same_as_offline(model, folder, sessions, hz, seconds, events_path),
     }
 
@@ -622,6 +677,14 @@ def main() -> None:
                 f"recognizer {w['recognizer_us_per_frame']:.0f} µs/frame; sessions whose motions "
                 f"equal offline recognize on the frames sent: {w['same_as_offline'][0]} of "
                 f"{w['same_as_offline'][1]}"
+            )
+            busy, broker = w["machine_busy"], w["broker_cpu_share"]
+            print(
+                f"  CPU while sending: every core {busy:.0%} busy ({os.cpu_count()} cores); "
+                f"sender {w['sender_cpu_share']:.0%} of one core"
+                + (f", broker {broker:.0%}" if broker is not None else "")
+                if busy is not None
+                else "  CPU: /proc/stat not readable"
             )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
