@@ -165,6 +165,11 @@ class PoseMethodOptions(DecisionOptions):
     #: in that fit, what an event counts where a take is decoded as an untaught motion
     #: (the references of its labels left out): 0, nothing; 1, a false event
     untaught_weight: float = 0.0
+    #: a motion with at most ``variants_up_to`` examples also gets references of each
+    #: example played ``tempo_variant`` times as fast and as slow (1: none), which stand
+    #: in for the tempi of the people not seen (docs/RECOGNITION.md)
+    tempo_variant: float = 1.25
+    variants_up_to: int = 5
     # learned in training
     center: bool = False
     unexplained: float = 1.0
@@ -400,7 +405,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "filler": (0, None), "rest_filler": (0, None), "segment_cost": (0, None),
               "hold_cost": (0, None), "skip_cost": (0, None), "stretch": (1, None),
               "confirm_s": (0, None), "tolerance_s": (0, None),
-              "threshold_weight": (0, 2), "untaught_weight": (0, 10)}  # fmt: skip
+              "threshold_weight": (0, 2), "untaught_weight": (0, 10),
+              "tempo_variant": (1, 3), "variants_up_to": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         _number(pose, "pose", key, lo, hi)
     # (a cost: at zero, dropping any match would be free)

@@ -436,3 +436,61 @@ def test_a_pose_step_is_spread_over_frames(small_model) -> None:
     assert [key(e) for e in got] == [
         key(e) for e in recognize(small_model, rec.positions, rec.times)
     ]
+
+
+def test_tempo_variants_play_each_few_example_reference_faster_and_slower() -> None:
+    from streamrec.spotting.body.spotter import BodyReference
+    from streamrec.training.pose import tempo_variants
+
+    rng = np.random.default_rng(3)
+    few = BodyReference("few", rng.normal(size=(10, 4)), 0.7, "take-a", pause=5)
+    many = [BodyReference("many", rng.normal(size=(8, 4)), 0.5, f"t{i}") for i in range(3)]
+    out = tempo_variants([few, *many], 1.25, up_to=2)
+    assert out[:4] == [few, *many]  # (the examples first, as they were)
+    slow, fast = out[4:]
+    assert [len(slow.states), len(fast.states)] == [round(10 * 1.25), round(10 / 1.25)]
+    for v in (slow, fast):
+        assert (v.label, v.threshold) == ("few", 0.7)
+        np.testing.assert_allclose(v.states[[0, -1]], few.states[[0, -1]])  # same ends
+        assert v.states.flags.c_contiguous
+    assert (slow.pause, fast.pause) == (round(5 * 1.25), round(5 / 1.25))
+    assert slow.source == "take-a@0.8x" and fast.source == "take-a@1.25x"
+    # between the ends, the straight line between the example's states
+    t = 6 * 9 / (len(slow.states) - 1)  # where its state 6 sits on the example's steps
+    lo = int(t)
+    want = few.states[lo] + (t - lo) * (few.states[lo + 1] - few.states[lo])
+    np.testing.assert_allclose(slow.states[6], want)
+    assert tempo_variants([few], 1.0, up_to=5) == [few]
+    assert tempo_variants([few], 1.25, up_to=0) == [few]
+
+
+def test_tempo_variants_are_references_the_fit_does_not_see(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """One take per motion: each example gets its two variants in the model, and the fit
+    of the decoder's costs decodes the takes with the examples alone."""
+    import streamrec.training.trainer as trainer
+    from streamrec.model_options import PoseMethodOptions
+    from streamrec.synth import synthesize_session
+
+    takes = [synthesize_session(s, exercises=["squat", "left_punch"], reps=(1, 1)) for s in (0, 1)]
+    seen: list[int] = []
+    fit = trainer.fit_filler
+
+    def spy(refs, *args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(len(refs))
+        return fit(refs, *args, **kwargs)
+
+    monkeypatch.setattr(trainer, "fit_filler", spy)
+
+    def model(tempo: float):  # type: ignore[no-untyped-def]
+        pose = PoseMethodOptions(tempo_variant=tempo)
+        return trainer.train(takes, trainer.TrainOptions(methods=("pose",), pose=pose))
+
+    plain, varied = model(1.0), model(1.25)
+    n = len(plain.pose.references)
+    assert len(varied.pose.references) == 3 * n
+    assert varied.training["pose_tempo_variants"] == 2 * n
+    assert "pose_tempo_variants" not in plain.training
+    assert seen == [n, n]
+    assert varied.training["pose_filler"] == plain.training["pose_filler"]

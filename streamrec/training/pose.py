@@ -10,6 +10,8 @@ examples in one take calibrate themselves without anybody else's data.
 
 from __future__ import annotations
 
+import dataclasses
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
@@ -143,6 +145,34 @@ def pose_references(
         moving=moving_steps,
     )
     return PoseTraining(refs, dropped, offsets, projection, metric, poses, moving_steps, take_of)
+
+
+def tempo_variants(
+    references: Sequence[BodyReference], tempo: float, up_to: int
+) -> list[BodyReference]:
+    """``references`` and, for each label with at most ``up_to`` of them, each reference
+    played ``tempo`` times as fast and as slow (its states interpolated linearly along
+    the steps; its threshold, label and the rest kept). ``tempo`` 1 or ``up_to`` 0: none."""
+    refs = list(references)
+    if tempo == 1.0 or up_to <= 0:
+        return refs
+    count = Counter(r.label for r in references)
+    for r in references:
+        if count[r.label] > up_to:
+            continue
+        n = len(r.states)
+        for speed in (1.0 / tempo, tempo):
+            at = np.linspace(0.0, n - 1.0, max(2, round(n / speed)))
+            states = np.stack(
+                [np.interp(at, np.arange(n), r.states[:, j]) for j in range(r.states.shape[1])],
+                axis=1,
+            )
+            pause = r.pause if r.pause < 0 else round(r.pause / speed)
+            refs.append(dataclasses.replace(
+                r, states=np.ascontiguousarray(states), source=f"{r.source}@{speed:g}x",
+                pause=pause,
+            ))  # fmt: skip
+    return refs
 
 
 def motion_summary(

@@ -46,7 +46,7 @@ from streamrec.training.parts import (
     parts_in_use,
     symbols_inside,
 )
-from streamrec.training.pose import pose_references
+from streamrec.training.pose import pose_references, tempo_variants
 
 #: Body parts used when none are given, in order of preference (the paper's wrists,
 #: elbows, knees and feet; then the Kinect v1 joint names).
@@ -355,7 +355,11 @@ def _train_pose(c: _Shared) -> Trained:
         {**c.body, **{k: pose[k] for k in POSE_CALIBRATION}},
         c.progress,
     )
-    pose_refs = learned.references
+    pose_refs = tempo_variants(
+        learned.references, float(pose["tempo_variant"]), int(pose["variants_up_to"])
+    )
+    if len(pose_refs) > len(learned.references):
+        training["pose_tempo_variants"] = len(pose_refs) - len(learned.references)
     out = Trained(PoseModel(references=pose_refs, projection=learned.projection),
                   learned.dropped, training)  # fmt: skip
     pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
@@ -365,7 +369,10 @@ def _train_pose(c: _Shared) -> Trained:
         return out
     # a step left unexplained costs about what a passable match costs
     median = float(np.median([r.threshold for r in pose_refs]))
-    # (what both fits decode: the takes' steps, origins and labels)
+    # (what both fits decode: the takes' steps, origins and labels, with the examples'
+    # references, not their tempo variants: another take's variants would make a held-out
+    # take look nearer than a new person is)
+    fit_refs = learned.references
     decoded = (
         learned.take_of, learned.poses, learned.moving,
         [float(rec.times[0]) for rec, _ in recs], [labels for _, labels in recs],
@@ -373,7 +380,7 @@ def _train_pose(c: _Shared) -> Trained:
     factor = float(pose["unexplained_factor"])
     if pose["decoder"] == "spotter" and pose["fit_unexplained"] and len(recs) > 1:
         fit = fit_unexplained(
-            pose_refs,
+            fit_refs,
             *decoded,
             section(PoseMethodOptions, {**pose, "unexplained": factor * median}, "pose"),
             factor,
@@ -384,7 +391,7 @@ def _train_pose(c: _Shared) -> Trained:
         training["pose_unexplained_f1"] = {f"{f:g}": v for f, v in sorted(fit.f1.items())}
     pose["unexplained"] = factor * median
     if pose["decoder"] == "segments" and pose["fit_filler"]:
-        filled = fit_filler(pose_refs, *decoded, section(PoseMethodOptions, pose, "pose"),
+        filled = fit_filler(fit_refs, *decoded, section(PoseMethodOptions, pose, "pose"),
                             c.progress)  # fmt: skip
         pose["filler"], pose["segment_cost"] = filled.filler, filled.segment_cost
         pose["segment_start_offset_s"], pose["segment_end_offset_s"] = filled.offsets
