@@ -174,7 +174,7 @@ def sender_main(
     ru = resource.getrusage(resource.RUSAGE_SELF)
     wall = time.perf_counter() - t0
     cpu = ru.ru_utime + ru.ru_stime - ready.ru_utime - ready.ru_stime
-    print(json.dumps({"sent": sent, "cpu": cpu, "wall": wall}), flush=True)
+    print(json.dumps({"sent": sent, "cpu": cpu, "wall": wall, "t0": t0}), flush=True)
 
 
 async def start_sender(script: str, *args: str) -> asyncio.subprocess.Process:
@@ -254,6 +254,43 @@ def kernel_drops(port: int) -> int | None:
 # -- the receiving side -------------------------------------------------------------------
 
 
+class ArrivalSink:
+    """Keeps when each decided event reached a sink (``perf_counter``, which is the
+    sender's clock too: CLOCK_MONOTONIC on Linux), for the send -> event latency."""
+
+    def __init__(self) -> None:
+        self.arrivals: list[tuple[str, float, float]] = []
+
+    async def send(self, event: Any, session: str = "default") -> None:
+        decided = getattr(event, "decided_at", None)
+        if decided is not None:
+            self.arrivals.append((session, float(decided), time.perf_counter()))
+
+    async def aclose(self) -> None:
+        pass
+
+
+def send_to_event(
+    arrivals: list[tuple[str, float, float]], t0: float, sessions: int, hz: float, n: int
+) -> dict[str, float | None]:
+    """Latency from when the sender was due to send the frame that decided each event
+    (performer ``j`` of ``sessions``, frame ``k``: ``t0 + (k + j / sessions) / hz``) to
+    when the event reached the sink: everything between, the sender's lateness, the
+    kernel's and broker's buffers and the receiver's queue included. Events decided at
+    the end of the stream (at its last frame: the flush when the run stops) are left out."""
+    waits = []
+    for session, decided, arrived in arrivals:
+        k = round(decided * hz)
+        if not session.startswith("p") or not 0 <= k < n - 1:
+            continue
+        j = int(session[1:])
+        waits.append(arrived - (t0 + (k + j / sessions) / hz))
+    if not waits:
+        return {"p50": None, "p99": None}
+    w = np.asarray(waits) * 1e3
+    return {"p50": float(np.median(w)), "p99": float(np.percentile(w, 99))}
+
+
 def machine_cpu() -> tuple[float, float]:
     """(busy, all) jiffies of every core so far, from ``/proc/stat`` (Linux; zeros elsewhere)."""
     try:
@@ -320,9 +357,11 @@ async def load_workers(
         ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
         events_path = folder / "workers-events.jsonl"
         sink = SessionJsonlSink(events_path, events=EVENTS)
+        arrivals = ArrivalSink()
         task = asyncio.create_task(
-            run_workers(workers, str(path), url, [sink], stop, on_ready=ready.set_result)
-        )
+            run_workers(workers, str(path), url, [sink, arrivals], stop,
+                        on_ready=ready.set_result)
+        )  # fmt: skip
         port = await asyncio.wait_for(ready, 300)
         if broker is not None:
             port = broker_port
@@ -363,6 +402,9 @@ async def load_workers(
         "recognizer_us_per_frame": (stats.frame_cost or 0.0) * 1e6,
         "wall_s": wall,
         "machine_busy": (busy1 - busy0) / (all1 - all0) if all1 > all0 else None,
+        "send_to_event_ms": send_to_event(
+            arrivals.arrivals, report["t0"], sessions, hz, round(hz * seconds)
+        ),
         "sender_cpu_share": report["cpu"] / report["wall"],
         "broker_cpu_share": (
             (broker_cpu - broker_cpu0) / report["wall"]
@@ -436,6 +478,8 @@ async def load(
             )
             stop = asyncio.Event()
             sink = SessionJsonlSink(os.devnull, events=EVENTS)
+            arrivals = ArrivalSink()
+            extra.append(arrivals)
             cpu0, wall0 = self_cpu(), time.perf_counter()
             broker_cpu0 = proc_cpu(broker.pid) if broker else None
             pipeline = asyncio.create_task(
@@ -498,9 +542,16 @@ async def load(
         "max_batch": stats.max_batch,
         "wall_s": wall,
         "receiver_cpu_share": cpu / wall,
+        "send_to_event_ms": send_to_event(
+            arrivals.arrivals, report["t0"], sessions, hz, round(hz * seconds)
+        ),
         "sender_cpu_share": report["cpu"] / report["wall"],
         "broker_cpu_share": broker_cpu / wall if broker_cpu is not None else None,
     }
+
+
+def _ms(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f} ms"
 
 
 def _lat(stats: PipelineStats) -> dict[str, float | None]:
@@ -562,6 +613,11 @@ def print_result(r: dict[str, Any], sessions: int, hz: float, offline: float) ->
     print(
         f"  latency receipt -> events out: p50 {ms(lat['p50'])}  p99 {ms(lat['p99'])}  "
         f"max {ms(lat['max'])}   (target p99 < 5 ms)"
+    )
+    e2e = r["send_to_event_ms"]
+    print(
+        f"  latency send -> event at the sink (the sender's, kernel's and broker's buffers "
+        f"too): p50 {_ms(e2e['p50'])}  p99 {_ms(e2e['p99'])}"
     )
     broker = r["broker_cpu_share"]
     print(
@@ -673,7 +729,9 @@ def main() -> None:
                 f"processed {w['processed']}, lost {w['lost']} ({share:.2f} "
                 f"%; kernel socket drops {w['kernel_socket_drops']}, queue full "
                 f"{w['dropped_queue_full']}); {w['sessions']} sessions, {w['motions']} motions; "
-                f"latency receipt -> events out p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms; "
+                f"latency receipt -> events out p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms "
+                f"(send -> event at the sink p50 {_ms(w['send_to_event_ms']['p50'])} p99 "
+                f"{_ms(w['send_to_event_ms']['p99'])}); "
                 f"recognizer {w['recognizer_us_per_frame']:.0f} µs/frame; sessions whose motions "
                 f"equal offline recognize on the frames sent: {w['same_as_offline'][0]} of "
                 f"{w['same_as_offline'][1]}"

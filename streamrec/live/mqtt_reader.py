@@ -13,7 +13,8 @@ DISCONNECT) to paho, by feeding its bytes through :class:`FedSocket`, the socket
 holds: paho's ``recv`` gets only bytes fed to it, so it sees whole packets and is never
 left in the middle of one. paho keeps everything else (sending, keepalive, acks,
 reconnecting through aiomqtt); the reader tells it when bytes arrived
-(``_last_bytes_received``, what its keepalive watches).
+(``_last_bytes_received``, what its keepalive watches), and acknowledges what it read at
+once (``TCP_QUICKACK``).
 
 MQTT 5 (properties, topic aliases) and TLS are left to paho (:func:`can_read`).
 """
@@ -32,6 +33,11 @@ RECV_BYTES = 1 << 16
 _TYPE_AND_QOS = 0xF6  # a fixed header's packet type and QoS bits (DUP, RETAIN cleared)
 _PUBLISH_QOS0 = 0x30
 _RETAIN = 0x01
+#: Acknowledge at once, not up to 40 ms later (Linux): a broker that keeps Nagle's
+#: algorithm on (Mosquitto's default, ``set_tcp_nodelay false``) holds its next small
+#: packet until the last is acknowledged. 50 x 120 Hz into one process, send -> event
+#: p50 / p99 26 / 46 ms without, 1.9 / 13 ms with (OSC: 2.0 / 13 ms).
+_QUICKACK: int | None = getattr(socket, "TCP_QUICKACK", None)
 
 
 class ProtocolError(Exception):
@@ -114,8 +120,8 @@ class PacketReader:
     :meth:`read` is the socket's reader callback; ``budget()`` says how many packets one
     call may take. Packets already read beyond the budget wait in the buffer and
     ``again`` (the event loop's ``call_soon``) schedules their turn, since the socket will
-    not say it is readable for them. A frame's receipt time is when the read that brought
-    its last bytes returned."""
+    not say it is readable for them. A frame's receipt time is when it is taken from the
+    buffer, as the OSC source's is when it takes a datagram from the socket's."""
 
     def __init__(
         self,
@@ -134,7 +140,6 @@ class PacketReader:
         self._budget = budget
         self._again = again
         self._buf = bytearray()
-        self._received = 0.0  # when the last bytes arrived (perf_counter)
         self._scheduled = False
 
     def read(self) -> None:
@@ -174,6 +179,8 @@ class PacketReader:
             return
         try:
             chunk = self.sock.recv(RECV_BYTES)
+            if _QUICKACK is not None:  # (again after each read: Linux drops it)
+                self.sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
         except (BlockingIOError, InterruptedError):
             return
         except OSError as exc:
@@ -182,7 +189,6 @@ class PacketReader:
         if not chunk:
             self.fed.ended = True
             return
-        self._received = time.perf_counter()
         self._buf += chunk
         from paho.mqtt.client import time_func
 
@@ -195,4 +201,4 @@ class PacketReader:
         except (ValueError, UnicodeDecodeError) as exc:
             self._on_malformed(str(exc))
             return
-        self._on_publish(topic, payload, bool(buf[pos] & _RETAIN), self._received)
+        self._on_publish(topic, payload, bool(buf[pos] & _RETAIN), time.perf_counter())
