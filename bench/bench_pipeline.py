@@ -261,6 +261,9 @@ class ArrivalSink:
     def __init__(self) -> None:
         self.arrivals: list[tuple[str, float, float]] = []
 
+    def wants(self, kind: str) -> bool:  # (as the loads' other sink: no segments unasked)
+        return EVENTS is None or kind in EVENTS
+
     async def send(self, event: Any, session: str = "default") -> None:
         decided = getattr(event, "decided_at", None)
         if decided is not None:
