@@ -122,8 +122,8 @@ def sender_main(
     else:
         # A capture system's bridge writes its frames as they come, without a client library
         # in between: each PUBLISH (QoS 0) is built here beforehand and written on a plain
-        # socket, as the OSC sender writes its packets (paho's publish costs 57 % of a core
-        # at 18,000 frames/s on the 2-core EPYC, more than the receiver it feeds).
+        # socket, as the OSC sender writes its packets (paho's publish costs 30 µs of CPU a
+        # message on the 2-core EPYC: 55 % of a core at 18,000 frames/s).
         topics = [f"mocap/{name}/frame".encode() for name, _, _ in streams]
         packets = [
             [_publish(topics[j], encode_binary_frame(Frame(name, t[k], pos[k], k)))

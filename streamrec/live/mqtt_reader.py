@@ -26,6 +26,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from paho.mqtt.client import MQTTv5, time_func
+
 __all__ = ["RECV_BYTES", "FedSocket", "PacketReader", "can_read", "packet_bounds"]
 
 #: Bytes read from the socket at most per wake: about 200 frames of 24 markers.
@@ -104,8 +106,6 @@ class FedSocket:
 
 def can_read(paho: Any) -> bool:
     """Whether ``paho``'s connection suits the reader: a plain socket, MQTT 3.1 or 3.1.1."""
-    from paho.mqtt.client import MQTTv5
-
     sock = paho.socket()
     return (
         isinstance(sock, socket.socket)
@@ -190,8 +190,6 @@ class PacketReader:
             self.fed.ended = True
             return
         self._buf += chunk
-        from paho.mqtt.client import time_func
-
         with self.paho._msgtime_mutex:
             self.paho._last_bytes_received = time_func()
 
