@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import Iterator, Sequence
+import socket
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -66,6 +68,70 @@ def test_malformed_lengths_and_topics_are_refused() -> None:
         publish_fields(b"\x30\x01\x00", 2, 3)
     with pytest.raises(UnicodeDecodeError):
         publish_fields(publish_packet("ok", b"")[:2] + b"\x00\x02\xff\xfe", 2, 6)
+
+
+class FakePaho:
+    """What the reader asks of paho: its socket, protocol and keepalive clock, and a
+    ``loop_read`` that here keeps what it could read (``b""``: the connection ended)."""
+
+    protocol = 4  # MQTT 3.1.1
+
+    def __init__(self, sock: socket.socket) -> None:
+        self._sock: Any = sock
+        self._msgtime_mutex = threading.Lock()
+        self._last_bytes_received = 0.0
+        self.handed: list[bytes] = []
+
+    def socket(self) -> Any:
+        return self._sock
+
+    def loop_read(self) -> None:
+        data = b""
+        while True:
+            try:
+                got = self._sock.recv(1 << 20)
+            except BlockingIOError:
+                break
+            if not got:
+                self.handed.append(data + b"<end>")
+                return
+            data += got
+        self.handed.append(data)
+
+
+def test_the_reader_splits_reads_hands_other_packets_to_paho_and_counts_bad_ones() -> None:
+    ours, theirs = socket.socketpair()
+    ours.setblocking(False)
+    paho = FakePaho(ours)
+    got: list[tuple[str, bytes, bool]] = []
+    bad: list[str] = []
+    again: list[Callable[[], None]] = []
+    budget = [10]
+    reader = PacketReader(paho, lambda t, p, r, _: got.append((t, p, r)), bad.append,
+                          lambda: budget[0], again.append)  # fmt: skip
+    assert paho.socket() is reader.fed  # paho now reads what the reader feeds it
+    pingresp, suback = b"\xd0\x00", b"\x90\x03\x00\x01\x00"
+    first, second = publish_packet("a/x/frame", b"one"), publish_packet("a/y/frame", b"2", True)
+    broken = b"\x30\x04\x00\x09ab"  # its topic runs past its end
+    theirs.sendall(suback + first + pingresp + broken + second[:4])
+    reader.read()
+    assert got == [("a/x/frame", b"one", False)]
+    assert paho.handed == [suback, pingresp]  # each whole, fed alone
+    assert len(bad) == 1 and "runs past" in bad[0]
+    theirs.sendall(second[4:])
+    reader.read()
+    assert got[-1] == ("a/y/frame", b"2", True)  # (retained: the source ignores it)
+    assert paho._last_bytes_received > 0
+    budget[0] = 1  # one packet a call: the rest waits for its turn, scheduled
+    theirs.sendall(first * 3)
+    reader.read()
+    assert len(got) == 3 and len(again) == 1
+    again.pop()()
+    again.pop()()
+    assert len(got) == 5 and not again
+    theirs.close()
+    reader.read()
+    assert paho.handed[-1] == b"<end>"
 
 
 # -- against Mosquitto -------------------------------------------------------------------

@@ -141,6 +141,8 @@ class PacketReader:
         self._again = again
         self._buf = bytearray()
         self._scheduled = False
+        tcp = self.sock.family in (socket.AF_INET, socket.AF_INET6)  # (paho also has Unix)
+        self._quickack = _QUICKACK if tcp else None
 
     def read(self) -> None:
         """Read what the socket holds and handle up to ``budget()`` packets."""
@@ -179,8 +181,8 @@ class PacketReader:
             return
         try:
             chunk = self.sock.recv(RECV_BYTES)
-            if _QUICKACK is not None:  # (again after each read: Linux drops it)
-                self.sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
+            if self._quickack is not None:  # (again after each read: Linux drops it)
+                self.sock.setsockopt(socket.IPPROTO_TCP, self._quickack, 1)
         except (BlockingIOError, InterruptedError):
             return
         except OSError as exc:

@@ -327,8 +327,8 @@ class MqttSource(PayloadSource):
             return
         loop = asyncio.get_running_loop()
         reader = PacketReader(
-            paho, self._publish, lambda why: self._malformed(why, self.topic),
-            lambda: self._read_budget(BURST_PACKETS), loop.call_soon,
+            paho, self._publish, self._bad_packet, lambda: self._read_budget(BURST_PACKETS),
+            loop.call_soon,
         )  # fmt: skip
 
         def read() -> None:
@@ -352,6 +352,11 @@ class MqttSource(PayloadSource):
             self._malformed(f"payload of type {type(payload).__name__}", message.topic.value)
             return
         self._publish(message.topic.value, payload, message.retain, time.perf_counter())
+
+    def _bad_packet(self, why: str) -> None:
+        """A PUBLISH the reader could not take apart (its topic): received, malformed."""
+        self._stats.received += 1
+        self._malformed(f"a malformed PUBLISH: {why}", self.topic)
 
     def _publish(self, topic: str, data: bytes | bytearray, retain: bool, received: float) -> None:
         """One MQTT message -> a frame offered to the queue. Runs in the network callback:
