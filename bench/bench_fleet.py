@@ -43,11 +43,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_pipeline import (
     N_TAKES,
+    ArrivalSink,
     _lat,
     _streams,
     proc_cpu,
     run_sender,
     self_cpu,
+    send_to_event,
     start_sender,
 )
 
@@ -143,7 +145,8 @@ async def _send(
     await nc.flush()
     wall = time.perf_counter() - t0
     await nc.close()
-    print(json.dumps({"sent": sent, "cpu": time.process_time() - cpu0, "wall": wall}), flush=True)
+    print(json.dumps({"sent": sent, "cpu": time.process_time() - cpu0, "wall": wall, "t0": t0}),
+          flush=True)  # fmt: skip
 
 
 # -- the engine hop -----------------------------------------------------------------------
@@ -208,15 +211,17 @@ async def fleet(
     url = f"nats://{','.join(servers)}/{subject}"
     stop = asyncio.Event()
     sink = SessionJsonlSink(os.devnull)
+    arrivals = ArrivalSink()
     if k == 1:
         source = make_source(url, model.markers)
         await source.start()
-        task = asyncio.create_task(run_pipeline(model, source, [sink], stop=stop))
+        task = asyncio.create_task(run_pipeline(model, source, [sink, arrivals], stop=stop))
     else:
         ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
         task = asyncio.create_task(
-            run_workers(k, str(model_path), url, [sink], stop, on_ready=ready.set_result)
-        )
+            run_workers(k, str(model_path), url, [sink, arrivals], stop,
+                        on_ready=ready.set_result)
+        )  # fmt: skip
         await asyncio.wait_for(ready, 300)
     await asyncio.sleep(0.5)  # every subscription on every node
     sender = await start_sender(
@@ -262,11 +267,14 @@ async def fleet(
             "n": int(hops.size),
         },
         "sender_cpu_share": report["cpu"] / report["wall"],
+        "send_to_event_ms": send_to_event(
+            arrivals.arrivals, report["t0"], args.sessions, args.hz, round(args.hz * args.seconds)
+        ),
     }
 
 
 def show(r: dict[str, Any], offered: float) -> None:
-    lat, hop = r["latency_ms"], r["hop_ms"]
+    lat, hop, e2e = r["latency_ms"], r["hop_ms"], r["send_to_event_ms"]
 
     def ms(v: float | None) -> str:
         return "-" if v is None else f"{v:.2f}"
@@ -281,7 +289,8 @@ def show(r: dict[str, Any], offered: float) -> None:
         f"of a core, NATS nodes {nodes}; recognizer {cost:.0f} µs/frame (at most "
         f"{1e6 / max(cost, 1e-9):.0f} "
         f"frames/s per core); receipt -> event p50 {ms(lat['p50'])} p99 {ms(lat['p99'])} "
-        f"ms; engine hop p50 {ms(hop['p50'])} p99 {ms(hop['p99'])} ms ({hop['n']} probes)"
+        f"ms (send -> event at the sink p50 {ms(e2e['p50'])} p99 {ms(e2e['p99'])} ms); "
+        f"engine hop p50 {ms(hop['p50'])} p99 {ms(hop['p99'])} ms ({hop['n']} probes)"
     )
 
 
