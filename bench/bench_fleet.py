@@ -267,6 +267,8 @@ async def fleet(
             "n": int(hops.size),
         },
         "sender_cpu_share": report["cpu"] / report["wall"],
+        # (the sender's lateness: how much longer than the take it took to send it)
+        "sender_late_s": report["wall"] - args.seconds,
         "send_to_event_ms": send_to_event(
             arrivals.arrivals, report["t0"], args.sessions, args.hz, round(args.hz * args.seconds)
         ),
@@ -290,7 +292,8 @@ def show(r: dict[str, Any], offered: float) -> None:
         f"{1e6 / max(cost, 1e-9):.0f} "
         f"frames/s per core); receipt -> event p50 {ms(lat['p50'])} p99 {ms(lat['p99'])} "
         f"ms (send -> event at the sink p50 {ms(e2e['p50'])} p99 {ms(e2e['p99'])} ms); "
-        f"engine hop p50 {ms(hop['p50'])} p99 {ms(hop['p99'])} ms ({hop['n']} probes)"
+        f"engine hop p50 {ms(hop['p50'])} p99 {ms(hop['p99'])} ms ({hop['n']} probes); "
+        f"sender {r['sender_cpu_share']:.0%} of a core, done {r['sender_late_s']:.2f} s late"
     )
 
 
