@@ -174,9 +174,10 @@ def test_taught_over_osc_the_new_model_replaces_the_old_one_and_no_frame_is_lost
             await answer("training on the examples", 5)
             while not any("now recognizing" in a for a in answers):  # frames go on meanwhile
                 assert not any("failed" in a for a in answers), answers
-                step = min(end + 60, len(t))
-                await send(pos[end:step], t[end:step])
-                end = step if step < len(t) else end
+                if end < len(t):  # (once the take is all sent, none is sent again)
+                    step = min(end + 60, len(t))
+                    await send(pos[end:step], t[end:step])
+                    end = step
                 await asyncio.sleep(0.05)
             swapped_at = float(t[end - 1])
             shifted = after.times - after.times[0] + t[-1] + 0.1
