@@ -178,8 +178,12 @@ def test_train_takes_pose_options_and_refuses_bad_ones(tmp_path, trained, capsys
     assert Model.load(out).pose.options.horizon_s == 0.5
     err = capsys.readouterr().err
     assert "squat" in err and "examples in 1 takes" in err
-    whole = sum(r.whole for r in Model.load(out).pose.references)
-    assert f"  {whole} of {len(Model.load(out).pose.references)} examples had rest" in err
+    from streamrec.training.pose import is_tempo_variant
+
+    examples = [r for r in Model.load(out).pose.references if not is_tempo_variant(r)]
+    whole = sum(r.whole for r in examples)
+    assert f"  {whole} of {len(examples)} examples had rest" in err
+    assert "tempo variants" in err  # (one take: every motion has few examples)
     # one take: nothing to learn a distance from, and train says so
     assert "pose metric: not learned (0 pairs of one motion in different recordings" in err
     assert main(["train", *map(str, paths), "-o", str(out), "--pose", "metric_shrink=0.5"]) == 0

@@ -440,7 +440,7 @@ def test_a_pose_step_is_spread_over_frames(small_model) -> None:
 
 def test_tempo_variants_play_each_few_example_reference_faster_and_slower() -> None:
     from streamrec.spotting.body.spotter import BodyReference
-    from streamrec.training.pose import tempo_variants
+    from streamrec.training.pose import is_tempo_variant, tempo_variants
 
     rng = np.random.default_rng(3)
     few = BodyReference("few", rng.normal(size=(10, 4)), 0.7, "take-a", pause=5)
@@ -455,6 +455,7 @@ def test_tempo_variants_play_each_few_example_reference_faster_and_slower() -> N
         assert v.states.flags.c_contiguous
     assert (slow.pause, fast.pause) == (round(5 * 1.25), round(5 / 1.25))
     assert slow.source == "take-a@0.8x" and fast.source == "take-a@1.25x"
+    assert [is_tempo_variant(r) for r in out] == [False] * 4 + [True] * 2
     # between the ends, the straight line between the example's states
     t = 6 * 9 / (len(slow.states) - 1)  # where its state 6 sits on the example's steps
     lo = int(t)
@@ -490,7 +491,16 @@ def test_tempo_variants_are_references_the_fit_does_not_see(
     plain, varied = model(1.0), model(1.25)
     n = len(plain.pose.references)
     assert len(varied.pose.references) == 3 * n
-    assert varied.training["pose_tempo_variants"] == 2 * n
+    assert varied.training["pose_tempo_variants"].startswith(f"pose: {2 * n} tempo variants")
     assert "pose_tempo_variants" not in plain.training
     assert seen == [n, n]
     assert varied.training["pose_filler"] == plain.training["pose_filler"]
+    # what `train` prints counts the examples' references, and the variants apart
+    from streamrec.training.pose import motion_summary
+
+    plain_lines = motion_summary(takes, plain.pose.references)
+    varied_lines = motion_summary(takes, varied.pose.references)
+    for p_line, v_line in zip(plain_lines[:2], varied_lines[:2], strict=True):
+        assert " (and 4 tempo variants)" in v_line  # (2 examples, 2 variants each)
+        assert v_line.replace(" (and 4 tempo variants)", "") == p_line
+    assert plain_lines[2:] == varied_lines[2:]

@@ -177,7 +177,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     for line in motion_summary(takes, model.pose.references):
         print(line, file=sys.stderr)
-    for key in ("pose_grid", "pose_metric", "pose_unexplained", "pose_filler"):
+    for key in ("pose_grid", "pose_metric", "pose_tempo_variants", "pose_unexplained",
+                "pose_filler"):  # fmt: skip
         if key in model.training:
             print(model.training[key], file=sys.stderr)
     if lost:

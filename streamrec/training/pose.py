@@ -11,6 +11,7 @@ examples in one take calibrate themselves without anybody else's data.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
@@ -147,6 +148,15 @@ def pose_references(
     return PoseTraining(refs, dropped, offsets, projection, metric, poses, moving_steps, take_of)
 
 
+#: How a tempo variant's ``source`` ends: its example's, then ``@SPEEDx``.
+_VARIANT = re.compile(r"@[0-9.]+x$")
+
+
+def is_tempo_variant(reference: BodyReference) -> bool:
+    """Whether ``reference`` is one of :func:`tempo_variants`' copies, not an example."""
+    return bool(_VARIANT.search(reference.source))
+
+
 def tempo_variants(
     references: Sequence[BodyReference], tempo: float, up_to: int
 ) -> list[BodyReference]:
@@ -185,12 +195,16 @@ def motion_summary(
         for lab in labels:
             examples[lab.label] = examples.get(lab.label, 0) + 1
             takes_of.setdefault(lab.label, set()).add(n)
+    variants = Counter(r.label for r in references if is_tempo_variant(r))
+    references = [r for r in references if not is_tempo_variant(r)]
     lines = []
     for label in sorted(examples):
         mine = [r.threshold for r in references if r.label == label]
         line = f"  {label:<20} {examples[label]:>3} examples in {len(takes_of[label])} takes"
         if mine:
             line += f", {len(mine)} references, thresholds {min(mine):.3f}-{max(mine):.3f}"
+            if variants[label]:
+                line += f" (and {variants[label]} tempo variants)"
         else:
             line += ", no reference: it will not be recognized"
         if examples[label] == 1:

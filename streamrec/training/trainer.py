@@ -359,7 +359,12 @@ def _train_pose(c: _Shared) -> Trained:
         learned.references, float(pose["tempo_variant"]), int(pose["variants_up_to"])
     )
     if len(pose_refs) > len(learned.references):
-        training["pose_tempo_variants"] = len(pose_refs) - len(learned.references)
+        made = len(pose_refs) - len(learned.references)
+        training["pose_tempo_variants"] = (
+            f"pose: {made} tempo variants ({float(pose['tempo_variant']):g}x as fast and as "
+            f"slow) of the examples of the motions with {int(pose['variants_up_to'])} or fewer "
+            f"(--pose tempo_variant=1 makes none)"
+        )
     out = Trained(PoseModel(references=pose_refs, projection=learned.projection),
                   learned.dropped, training)  # fmt: skip
     pose["start_offset_s"], pose["end_offset_s"] = learned.offsets
