@@ -592,9 +592,6 @@ def offline_cost(
 def print_result(r: dict[str, Any], sessions: int, hz: float, offline: float) -> None:
     lat = r["latency_ms"]
 
-    def ms(v: float | None) -> str:
-        return "-" if v is None else f"{v:.2f} ms"
-
     print(
         f"\n{r['transport'].upper()}: {sessions} sessions x {hz:g} Hz = {r['offered_fps']:g} "
         f"frames/s offered for {r['wall_s']:.1f} s (wall, incl. drain)"
@@ -614,8 +611,8 @@ def print_result(r: dict[str, Any], sessions: int, hz: float, offline: float) ->
         f"{r['sessions']} sessions, {r['motions']} motions, {r['segments']} segments"
     )
     print(
-        f"  latency receipt -> events out: p50 {ms(lat['p50'])}  p99 {ms(lat['p99'])}  "
-        f"max {ms(lat['max'])}   (target p99 < 5 ms)"
+        f"  latency receipt -> events out: p50 {_ms(lat['p50'])}  p99 {_ms(lat['p99'])}  "
+        f"max {_ms(lat['max'])}   (target p99 < 5 ms)"
     )
     e2e = r["send_to_event_ms"]
     print(

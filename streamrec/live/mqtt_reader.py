@@ -2,13 +2,13 @@
 
 paho 2.2 reads each packet with three or more ``recv`` calls and builds a message, a
 callback and a log line for it: 26 µs of a receiver's 39 µs per frame on a 2-core EPYC
-(``/work`` profile of 60,000 frames from Mosquitto), more than the recognizer costs. A
+(a profile of 60,000 frames from Mosquitto), more than the recognizer costs. A
 receiver of 150 performers at 120 Hz cannot pay it, and a worker that reads every
 session to keep its own pays it for all of them.
 
 :class:`PacketReader` reads what the socket holds in one ``recv``, splits it into packets
 (:func:`packet_bounds`), hands each QoS 0 PUBLISH to ``on_publish`` as ``(topic, payload,
-retain)`` and every other packet (CONNACK, SUBACK, PINGRESP, QoS 1 and 2 PUBLISH, a
+retain, received)`` and every other packet (CONNACK, SUBACK, PINGRESP, QoS 1 and 2 PUBLISH, a
 DISCONNECT) to paho, by feeding its bytes through :class:`FedSocket`, the socket paho
 holds: paho's ``recv`` gets only bytes fed to it, so it sees whole packets and is never
 left in the middle of one. paho keeps everything else (sending, keepalive, acks,
