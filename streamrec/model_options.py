@@ -166,9 +166,11 @@ class PoseMethodOptions(DecisionOptions):
     #: (the references of its labels left out): 0, nothing; 1, a false event
     untaught_weight: float = 0.0
     #: a motion with at most ``variants_up_to`` examples also gets references of each
-    #: example played ``tempo_variant`` times as fast and as slow (1: none), which stand
-    #: in for the tempi of the people not seen (docs/RECOGNITION.md)
+    #: example played ``tempo_variant`` times as fast and as slow, and its powers up to
+    #: ``tempo_steps`` (1.25 and 1.5625 by default; 1 or 0: none), which stand in for the
+    #: tempi of the people not seen (docs/RECOGNITION.md)
     tempo_variant: float = 1.25
+    tempo_steps: int = 2
     variants_up_to: int = 5
     # learned in training
     center: bool = False
@@ -406,9 +408,12 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "hold_cost": (0, None), "skip_cost": (0, None), "stretch": (1, None),
               "confirm_s": (0, None), "tolerance_s": (0, None),
               "threshold_weight": (0, 2), "untaught_weight": (0, 10),
-              "tempo_variant": (1, 3), "variants_up_to": (0, None)}  # fmt: skip
+              "tempo_variant": (1, 3), "tempo_steps": (0, 4), "variants_up_to": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         _number(pose, "pose", key, lo, hi)
+    for key in ("tempo_steps", "variants_up_to"):  # (counts)
+        if not float(pose[key]).is_integer():
+            raise ConfigError(f"pose option {key} must be a whole number, got {pose[key]!r}")
     # (a cost: at zero, dropping any match would be free)
     _number(pose, "pose", "unexplained_factor", 0, above=True)
     pose_options(pose)  # the grid options check themselves

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -463,6 +464,31 @@ def test_tempo_variants_play_each_few_example_reference_faster_and_slower() -> N
     np.testing.assert_allclose(slow.states[6], want)
     assert tempo_variants([few], 1.0, up_to=5) == [few]
     assert tempo_variants([few], 1.25, up_to=0) == [few]
+    assert tempo_variants([few], 1.25, up_to=5, steps=0) == [few]
+    # two steps: 1.25 and 1.25 ** 2 times as fast and as slow, in that order
+    ladder = tempo_variants([few, *many], 1.25, up_to=2, steps=2)
+    assert [r.source for r in ladder[:4]] == [r.source for r in out[:4]]
+    assert [r.source for r in ladder[4:]] == [
+        "take-a@0.8x", "take-a@1.25x", "take-a@0.64x", "take-a@1.5625x"
+    ]
+    assert [len(r.states) for r in ladder[6:]] == [round(10 * 1.5625), round(10 / 1.5625)]
+
+
+@pytest.mark.parametrize(
+    ("option", "why"),
+    [
+        ({"tempo_steps": 1.5}, "tempo_steps must be a whole number, got 1.5"),
+        ({"tempo_steps": 5}, "tempo_steps must be a number in [0, 4], got 5"),
+        ({"variants_up_to": 2.5}, "variants_up_to must be a whole number, got 2.5"),
+        ({"tempo_variant": 0.8}, "tempo_variant must be a number in [1, 3], got 0.8"),
+    ],
+)
+def test_tempo_variant_options_are_checked(option: dict[str, float], why: str) -> None:
+    from streamrec.errors import ConfigError
+    from streamrec.model_options import PoseMethodOptions
+
+    with pytest.raises(ConfigError, match=re.escape(why)):
+        PoseMethodOptions(**option)  # type: ignore[arg-type]
 
 
 def test_tempo_variants_are_references_the_fit_does_not_see(
@@ -490,8 +516,11 @@ def test_tempo_variants_are_references_the_fit_does_not_see(
 
     plain, varied = model(1.0), model(1.25)
     n = len(plain.pose.references)
-    assert len(varied.pose.references) == 3 * n
-    assert varied.training["pose_tempo_variants"].startswith(f"pose: {2 * n} tempo variants")
+    assert varied.pose.options.tempo_steps == 2  # (the default: 1.25x and 1.5625x)
+    assert len(varied.pose.references) == 5 * n
+    assert varied.training["pose_tempo_variants"].startswith(
+        f"pose: {4 * n} tempo variants (1.25x and 1.5625x as fast and as slow)"
+    )
     assert "pose_tempo_variants" not in plain.training
     assert seen == [n, n]
     assert varied.training["pose_filler"] == plain.training["pose_filler"]
@@ -501,6 +530,6 @@ def test_tempo_variants_are_references_the_fit_does_not_see(
     plain_lines = motion_summary(takes, plain.pose.references)
     varied_lines = motion_summary(takes, varied.pose.references)
     for p_line, v_line in zip(plain_lines[:2], varied_lines[:2], strict=True):
-        assert " (and 4 tempo variants)" in v_line  # (2 examples, 2 variants each)
-        assert v_line.replace(" (and 4 tempo variants)", "") == p_line
+        assert " (and 8 tempo variants)" in v_line  # (2 examples, 4 variants each)
+        assert v_line.replace(" (and 8 tempo variants)", "") == p_line
     assert plain_lines[2:] == varied_lines[2:]

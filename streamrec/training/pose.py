@@ -158,20 +158,22 @@ def is_tempo_variant(reference: BodyReference) -> bool:
 
 
 def tempo_variants(
-    references: Sequence[BodyReference], tempo: float, up_to: int
+    references: Sequence[BodyReference], tempo: float, up_to: int, steps: int = 1
 ) -> list[BodyReference]:
     """``references`` and, for each label with at most ``up_to`` of them, each reference
-    played ``tempo`` times as fast and as slow (its states interpolated linearly along
-    the steps; its threshold, label and the rest kept). ``tempo`` 1 or ``up_to`` 0: none."""
+    played ``tempo``, ``tempo**2``, ... ``tempo**steps`` times as fast and as slow (its
+    states interpolated linearly along the steps; its threshold, label and the rest
+    kept). ``tempo`` 1, ``up_to`` 0 or ``steps`` 0: none."""
     refs = list(references)
-    if tempo == 1.0 or up_to <= 0:
+    if tempo == 1.0 or up_to <= 0 or steps <= 0:
         return refs
     count = Counter(r.label for r in references)
+    speeds = [s for k in range(1, steps + 1) for s in (tempo**-k, tempo**k)]
     for r in references:
         if count[r.label] > up_to:
             continue
         n = len(r.states)
-        for speed in (1.0 / tempo, tempo):
+        for speed in speeds:
             at = np.linspace(0.0, n - 1.0, max(2, round(n / speed)))
             states = np.stack(
                 [np.interp(at, np.arange(n), r.states[:, j]) for j in range(r.states.shape[1])],

@@ -355,15 +355,15 @@ def _train_pose(c: _Shared) -> Trained:
         {**c.body, **{k: pose[k] for k in POSE_CALIBRATION}},
         c.progress,
     )
-    pose_refs = tempo_variants(
-        learned.references, float(pose["tempo_variant"]), int(pose["variants_up_to"])
-    )
+    tempo, steps = float(pose["tempo_variant"]), int(pose["tempo_steps"])
+    pose_refs = tempo_variants(learned.references, tempo, int(pose["variants_up_to"]), steps)
     if len(pose_refs) > len(learned.references):
         made = len(pose_refs) - len(learned.references)
+        speeds = " and ".join(f"{tempo**k:g}x" for k in range(1, steps + 1))
         training["pose_tempo_variants"] = (
-            f"pose: {made} tempo variants ({float(pose['tempo_variant']):g}x as fast and as "
-            f"slow) of the examples of the motions with {int(pose['variants_up_to'])} or fewer "
-            f"(--pose tempo_variant=1 makes none)"
+            f"pose: {made} tempo variants ({speeds} as fast and as slow) of the examples of "
+            f"the motions with {int(pose['variants_up_to'])} or fewer (--pose tempo_variant=1 "
+            f"makes none)"
         )
     out = Trained(PoseModel(references=pose_refs, projection=learned.projection),
                   learned.dropped, training)  # fmt: skip
