@@ -13,7 +13,9 @@ b. the per-frame cost of the incremental ``Recognizer.update`` (one frame per ca
    frame (one ``recognize`` call) beside the frame-by-frame mean and p99 in the same run,
    and their ratios (issue 28's targets: mean within 2x, p99 within 5x of the batch);
    the pose method twice: with every event, and motions only (no segments: as the live
-   pipeline runs it where no sink wants segment events);
+   pipeline runs it where no sink wants segment events); and a capture stage's model (one
+   take of three repetitions an exercise, so tempo variants of its few examples) with
+   none, one and two tempo steps: what the variants cost a live frame;
 c. symbol nearest-neighbour search on the test stream's segments: total time of
    ``Codebook.symbolize(..., exact_search="pruned")`` (lower bounds + early abandoning in
    ``SegmentIndex.nearest``) against ``exact_search="brute"`` on the same segments, in
@@ -47,6 +49,7 @@ import numpy as np
 warnings.filterwarnings("ignore", message="nopython is set for njit")
 
 from streamrec.model import Model  # noqa: E402
+from streamrec.model_options import PoseMethodOptions  # noqa: E402
 from streamrec.recognizer import Recognizer, recognize  # noqa: E402
 from streamrec.recording import Recording  # noqa: E402
 from streamrec.stages import symbolizer  # noqa: E402
@@ -122,23 +125,44 @@ def bench_methods(model: Model, rec: Recording, methods: list[str], repeats: int
     if "pose" in methods:  # (as the live pipeline runs it where no sink wants segments)
         rows.insert(methods.index("pose") + 1, ("pose", False))
     for method, symbols in rows:
-        kw = {"method": method, "symbols": symbols}
-        recognize(model, rec.positions[:2400], rec.times[:2400], **kw)  # warm-up
-        batch = math.inf
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            recognize(model, rec.positions, rec.times, **kw)
-            batch = min(batch, time.perf_counter() - t0)
-        per = 1e6 * batch / rec.n_frames
-        cost = min((bench_update(model, rec, method, symbols) for _ in range(2)),
-                   key=lambda c: float(c.mean()))  # fmt: skip
-        mean, p50, p99 = float(cost.mean()), float(np.median(cost)), float(np.percentile(cost, 99))
-        ok = mean <= 2 * per and p99 <= 5 * per
         name = method if symbols else f"{method} (motions)"
-        print(
-            f"   {name:14s} | {per:14.1f} | {mean:8.1f} / {p50:6.1f} / {p99:7.1f}"
-            f"{'':11s} | {mean / per:4.1f}x / {p99 / per:5.1f}x  {verdict(ok)}"
-        )
+        bench_row(name, model, rec, method, symbols, repeats)
+
+
+def bench_row(
+    name: str, model: Model, rec: Recording, method: str, symbols: bool, repeats: int
+) -> None:
+    """One row of :func:`bench_methods`: ``model``'s batch cost beside frame by frame."""
+    kw = {"method": method, "symbols": symbols}
+    recognize(model, rec.positions[:2400], rec.times[:2400], **kw)  # warm-up
+    batch = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        recognize(model, rec.positions, rec.times, **kw)
+        batch = min(batch, time.perf_counter() - t0)
+    per = 1e6 * batch / rec.n_frames
+    cost = min((bench_update(model, rec, method, symbols) for _ in range(2)),
+               key=lambda c: float(c.mean()))  # fmt: skip
+    mean, p50, p99 = float(cost.mean()), float(np.median(cost)), float(np.percentile(cost, 99))
+    ok = mean <= 2 * per and p99 <= 5 * per
+    print(
+        f"   {name:14s} | {per:14.1f} | {mean:8.1f} / {p50:6.1f} / {p99:7.1f}"
+        f"{'':11s} | {mean / per:4.1f}x / {p99 / per:5.1f}x  {verdict(ok)}"
+    )
+
+
+def bench_stage_take(rec: Recording, repeats: int) -> None:
+    """A capture stage's model (one take, three repetitions of each exercise: few examples,
+    so tempo variants, ``tempo_steps`` 2) beside the same without variants and with one
+    step, pose method, motions only: what the variants cost a live frame."""
+    take = synthesize_session(1000, reps=(3, 3), fps=120.0)
+    print("   a capture stage's model (one take, 3 repetitions an exercise), pose (motions), "
+          "with tempo_steps 0 / 1 / 2 (the default):")  # fmt: skip
+    for steps in (0, 1, 2):
+        pose = PoseMethodOptions(tempo_steps=steps)
+        model = train([take], TrainOptions(methods=("pose",), pose=pose))
+        name = f"{steps}: {len(model.pose.references)} refs"
+        bench_row(name, model, rec, "pose", False, repeats)
 
 
 def _queries(model: Model, segs: list[Any]) -> list[tuple[SegmentIndex, np.ndarray]]:
@@ -250,6 +274,8 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     bench_methods(model, rec, methods, args.repeats)
+    if "pose" in methods:
+        bench_stage_take(rec, args.repeats)
 
     # c. nearest-neighbour search
     nn = bench_nn(model, rec, args.repeats)
