@@ -10,14 +10,11 @@ recognizer lives in one process and gets its frames in order:
   worker dies its sessions' datagrams wait in its buffer and the new worker reads on from
   there. QTM's layout (one sender, whose handshake is answered from the socket) binds N
   sockets on the port with ``SO_REUSEPORT`` instead, the kernel hashing each sender to one.
-* **MQTT**: the parent subscribes once and deals each message to the worker of its
-  session (the same hash), over the worker's loopback socket, which the parent keeps as
-  for OSC (:mod:`~streamrec.live.mqtt_dealing`): the broker sends each message once.
-  Mosquitto's shared subscriptions would balance per *message* and split every session
-  between workers, so they are not used.
-* **NATS**: each worker subscribes to the same subject and reads only the sessions whose
-  stable hash (:func:`~streamrec.live.sessions.shard_of`) is its own, skipping the others
-  before decoding (``foreign``); or ``?group=`` (:mod:`~streamrec.live.fleet`).
+* **MQTT** and **NATS**: each worker subscribes to the same topic filter (subject) and
+  reads only the sessions whose stable hash (:func:`~streamrec.live.sessions.shard_of`) is
+  its own, skipping the others before decoding (``foreign``). Mosquitto's shared
+  subscriptions would balance per *message* and split every session between workers,
+  so they are not used.
 
 The parent owns what the run promises, as one process would keep it:
 
@@ -59,7 +56,6 @@ from typing import Any
 from streamrec.errors import ConfigError, SourceError, StreamrecError
 from streamrec.live.codecs.osc_wire import OscDecodeError, split_session
 from streamrec.live.delivery import Delivery
-from streamrec.live.mqtt_dealing import MqttDealer
 from streamrec.live.pipeline import PipelineStats, PipelineStatus, SessionStats
 from streamrec.live.reporting import udp_drops
 from streamrec.live.sessions import DEFAULT_SESSION, shard_of
@@ -157,7 +153,7 @@ class _WorkerSpec:
     pipeline_options: dict[str, Any]
     status_interval: float
     log_level: int
-    sock: socket.socket | None = None  # OSC, MQTT: the parent's socket of this slot
+    sock: socket.socket | None = None  # OSC: the parent's socket of this slot
     resume: dict[str, SessionStats] = dataclasses.field(default_factory=dict)
 
 
@@ -297,10 +293,6 @@ class _Supervisor:
         self._udp_last: int | None = None
         self._udp_ports: list[int] = []
         self.dealer: _Dealer | None = None
-        self.mqtt: Any = None  # MQTT: the run's one subscription (MqttSource, dealing)
-        self.mqtt_dealer: MqttDealer | None = None
-        self._mqtt_final: Any = None  # (its counters, once closed)
-        self._mqtt_watch: asyncio.Task[None] | None = None
         self._t0 = time.perf_counter()
 
     # -- processes --------------------------------------------------------------------
@@ -360,7 +352,6 @@ class _Supervisor:
                         slot.proc.kill()
             if self.dealer is not None:
                 self.dealer.finish()
-            await self._close_mqtt()
             stats = self.merged()
             for sock in self.sockets:
                 sock.close()
@@ -372,19 +363,11 @@ class _Supervisor:
         await self.stop.wait()
         if self.dealer is not None:  # (what waits on the port goes to its worker first)
             await asyncio.to_thread(self.dealer.finish)
-        await self._close_mqtt()
         self._kernel_drops()  # (read while the sockets are open)
         self.halt.set()  # each worker ends its stream, flushes, and sends what is left
 
     async def _supervise(self) -> None:
         self.slots = [_Slot(i, sock) for i, sock in enumerate(self._sockets())]
-        if self.mqtt is not None:  # (subscribed before any worker says it is ready)
-            from streamrec.live.sources.base import until_reading
-
-            await self.mqtt.start()
-            if not await until_reading(self.mqtt, self.stop):
-                return
-            self._mqtt_watch = asyncio.create_task(self._watch_mqtt(self.mqtt))
         for slot in self.slots:
             self.start(slot)
         while any(slot.running for slot in self.slots):
@@ -455,11 +438,8 @@ class _Supervisor:
         """OSC: the slots' sockets, bound here so that they outlive a worker: for the
         layouts whose session is in the address, each worker's loopback socket, dealt to
         by :class:`_Dealer` from the one on the port; for QTM's (one sender, and its
-        handshake answered from the socket), sockets on one port (``SO_REUSEPORT``).
-        MQTT: each worker's loopback socket, dealt to by the run's one subscription."""
+        handshake answered from the socket), sockets on one port (``SO_REUSEPORT``)."""
         url = self.spec.source
-        if url.scheme in ("mqtt", "mqtts"):
-            return list(self._mqtt_sockets())
         if url.scheme != "osc":
             return [None] * self.n
         layout = url.options.get("layout", "flat")
@@ -480,46 +460,6 @@ class _Supervisor:
         self._udp_last = 0 if self._udp_base is not None else None
         return out
 
-    def _mqtt_sockets(self) -> list[socket.socket]:
-        """The workers' loopback sockets, and the subscription that deals to them (its
-        counters: :meth:`merged`). A record a worker's socket drops is a gap in its
-        session's frame numbers, which the worker counts (``skipped``): the sockets'
-        kernel drops are not read, or it would count twice."""
-        from streamrec.live.urls import make_source
-
-        backs = [_loopback_socket() for _ in range(self.n)]
-        self.sockets = backs
-        src = make_source(self.spec.source, ("dealt",), **self.spec.source_options)
-        self.mqtt_dealer = MqttDealer([b.getsockname() for b in backs], src.session_level,
-                                      src.name)  # fmt: skip
-        src.deal_to(self.mqtt_dealer)
-        self.mqtt = src
-        return backs
-
-    async def _watch_mqtt(self, src: Any) -> None:
-        """The subscription's end: its error (a login refused on reconnecting, the broker
-        refusing the topic) ends the run, as it would end one process."""
-        try:
-            async for _ in src:  # (it queues no frame: it ends, or it fails)
-                pass
-        except StreamrecError as exc:
-            log.error("the run's MQTT subscription failed: %s", exc)
-            self.errors.append(exc)
-            self.halt.set()
-
-    async def _close_mqtt(self) -> None:
-        """Stop the subscription (what it had read is dealt), once."""
-        src, self.mqtt = self.mqtt, None
-        if src is None:
-            return
-        self._mqtt_final = src.stats.copy()
-        await src.close()
-        self._mqtt_final = src.stats.copy()
-        if self._mqtt_watch is not None:
-            self._mqtt_watch.cancel()
-        if self.mqtt_dealer is not None:
-            self.mqtt_dealer.close()
-
     def _udp_drops(self) -> int | None:
         counts = [udp_drops(p) for p in self._udp_ports]
         return None if any(c is None for c in counts) else sum(c for c in counts if c)
@@ -536,24 +476,8 @@ class _Supervisor:
         out.send_latency = own.send_latency
         out.worker_deaths = own.worker_deaths
         out.kernel_drops = self._kernel_drops()
-        self._add_subscription(out)
         out.elapsed = time.perf_counter() - self._t0
         return out
-
-    def _add_subscription(self, out: PipelineStats) -> None:
-        """MQTT: the parent's subscription's counters in the run's: its connection's, the
-        packets that were no message, the payloads too long to deal."""
-        sub = self.mqtt.stats if self.mqtt is not None else self._mqtt_final
-        dealer = self.mqtt_dealer
-        if sub is None or dealer is None:
-            return
-        if not isinstance(out.source, type(sub)):
-            out.source = dataclasses.replace(sub, received=0, malformed=0, oversize=0)
-        src = out.source
-        src.reconnects, src.connect_failures = sub.reconnects, sub.connect_failures
-        src.received += sub.malformed + sub.oversize + dealer.too_long
-        src.malformed += sub.malformed
-        src.oversize += sub.oversize + dealer.too_long
 
     def _kernel_drops(self) -> int | None:
         if self._udp_base is None:

@@ -23,11 +23,6 @@ How it sits on aiomqtt 2.5 (``aiomqtt/client.py``):
   every discard is counted. So a frame is decoded (and time-stamped ``received``) in the
   network callback, which never blocks, and there is one queue, not two.
 
-``streamrec run --workers`` over MQTT subscribes once, in the parent, whose source deals
-each message to its session's worker (:meth:`MqttSource.deal_to`); each worker's source
-reads the messages dealt to it from a loopback socket (:meth:`MqttSource.use_socket`,
-:mod:`streamrec.live.mqtt_dealing`) and judges them as it would the broker's.
-
 Malformed payloads, unknown markers, duplicate or out-of-order frames and a full queue are
 counted in :attr:`MqttSource.stats` and logged (rate-limited); none ends the stream, nor
 does the broker going away: every connection attempt is logged and
@@ -42,9 +37,8 @@ import contextlib
 import logging
 import os
 import secrets
-import socket
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -59,7 +53,6 @@ from streamrec.live.mqtt_connection import (
     check_connection_options,
     new_client,
 )
-from streamrec.live.mqtt_dealing import decode_record
 from streamrec.live.mqtt_reader import PacketReader, can_read
 from streamrec.live.mqtt_security import MqttSecurity
 from streamrec.live.sessions import session_problem
@@ -211,8 +204,6 @@ class MqttSource(PayloadSource):
         self._task: asyncio.Task[None] | None = None
         self._connected = asyncio.Event()
         self._last_number: dict[str, int] = {}
-        self._deal: Callable[[str, bytes | bytearray, bool, float], None] | None = None
-        self._dealt: socket.socket | None = None  # (use_socket)
 
     # -- public API -----------------------------------------------------------------
 
@@ -246,27 +237,6 @@ class MqttSource(PayloadSource):
         if not self._connected.is_set():
             raise self._error or SourceError(f"{self.name}: the connection task ended")
 
-    @property
-    def session_level(self) -> int | None:
-        """The topic level that names the session (the filter's first ``+``), or None."""
-        return self._session_level
-
-    def deal_to(self, deal: Callable[[str, bytes | bytearray, bool, float], None]) -> None:
-        """Give every message received to ``deal(topic, payload, retain, received)``
-        instead of decoding it here (``run --workers``' parent:
-        :class:`~streamrec.live.mqtt_dealing.MqttDealer`); the source then counts only
-        what it received and what was not a message."""
-        if self._state != "new":
-            raise SourceError(f"{self.name}: deal_to() before the source starts")
-        self._deal = deal
-
-    def use_socket(self, sock: socket.socket) -> None:
-        """Read the messages dealt to ``sock`` (a bound UDP socket: ``run --workers``' parent
-        deals them, :mod:`streamrec.live.mqtt_dealing`) instead of connecting to the broker."""
-        if self._state != "new":
-            raise SourceError(f"{self.name}: use_socket() before the source starts")
-        self._dealt = sock
-
     def forget(self, session: str) -> None:
         """Forget the last frame time of ``session`` (for a sender that restarted its
         clock): its next frame is accepted whatever its time."""
@@ -276,29 +246,10 @@ class MqttSource(PayloadSource):
     # -- QueueSource --------------------------------------------------------------------
 
     async def _open(self) -> None:
-        if self._dealt is not None:  # (a worker: its parent deals it its messages)
-            self._dealt.setblocking(False)
-            asyncio.get_running_loop().add_reader(self._dealt.fileno(), self._read_dealt)
-            self._connected.set()
-            return
         # Returns at once: a broker that is down at start is retried in the background.
         self._task = asyncio.create_task(self._run(), name=f"mqtt-source {self._identifier}")
 
-    def _before_close(self) -> None:
-        """A worker: the records in its socket at the stop are taken (at most
-        ``CLOSE_DRAIN_S``), as the OSC source takes its datagrams."""
-        from streamrec.live.sources.osc import CLOSE_DRAIN_S, DRAIN_DATAGRAMS
-
-        deadline = time.perf_counter() + CLOSE_DRAIN_S
-        while self._dealt is not None and time.perf_counter() < deadline:
-            if self._read_dealt(DRAIN_DATAGRAMS) < DRAIN_DATAGRAMS:
-                break
-
     async def _shutdown(self) -> None:
-        if self._dealt is not None:
-            with contextlib.suppress(ValueError, OSError):  # (the parent owns the socket)
-                asyncio.get_running_loop().remove_reader(self._dealt.fileno())
-            self._dealt = None
         task, self._task = self._task, None
         if task is not None and not task.done():
             task.cancel()
@@ -402,31 +353,6 @@ class MqttSource(PayloadSource):
             return
         self._publish(message.topic.value, payload, message.retain, time.perf_counter())
 
-    def _read_dealt(self, most: int | None = None) -> int:
-        """The records waiting in the dealt socket, up to ``most`` (None: the read budget),
-        each as the message it was; how many were read."""
-        from streamrec.live.sources.osc import RECV_BYTES
-
-        sock = self._dealt
-        n = 0
-        budget = self._read_budget(BURST_PACKETS) if most is None else most
-        while sock is not None and n < budget:
-            try:
-                data = sock.recv(RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as exc:
-                self._log("dealt", logging.WARNING, "%s: dealt socket: %s", self.name, exc)
-                break
-            n += 1
-            try:
-                topic, payload, retain, received = decode_record(data)
-            except ValueError as exc:
-                self._bad_packet(f"a dealt record: {exc}")
-                continue
-            self._publish(topic, payload, retain, received)
-        return n
-
     def _bad_packet(self, why: str) -> None:
         """A PUBLISH the reader could not take apart (its topic): received, malformed."""
         self._stats.received += 1
@@ -436,9 +362,6 @@ class MqttSource(PayloadSource):
         """One MQTT message -> a frame offered to the queue. Runs in the network callback:
         never blocks and never raises (aiomqtt would take an exception for a dead socket)."""
         self._stats.received += 1
-        if self._deal is not None:  # (the parent of run --workers: to the session's worker)
-            self._deal(topic, data, retain, received)
-            return
         try:
             if retain:
                 self._ignored(f"retained message on {topic} (a stale frame)")
