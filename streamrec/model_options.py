@@ -408,7 +408,8 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "hold_cost": (0, None), "skip_cost": (0, None), "stretch": (1, None),
               "confirm_s": (0, None), "tolerance_s": (0, None),
               "threshold_weight": (0, 2), "untaught_weight": (0, 10),
-              "tempo_variant": (1, 3), "tempo_steps": (0, 4), "variants_up_to": (0, None)}  # fmt: skip
+              "tempo_variant": (1, 3), "tempo_steps": (0, 4),
+              "variants_up_to": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         _number(pose, "pose", key, lo, hi)
     for key in ("tempo_steps", "variants_up_to"):  # (counts)

@@ -469,7 +469,10 @@ def test_tempo_variants_play_each_few_example_reference_faster_and_slower() -> N
     ladder = tempo_variants([few, *many], 1.25, up_to=2, steps=2)
     assert [r.source for r in ladder[:4]] == [r.source for r in out[:4]]
     assert [r.source for r in ladder[4:]] == [
-        "take-a@0.8x", "take-a@1.25x", "take-a@0.64x", "take-a@1.5625x"
+        "take-a@0.8x",
+        "take-a@1.25x",
+        "take-a@0.64x",
+        "take-a@1.5625x",
     ]
     assert [len(r.states) for r in ladder[6:]] == [round(10 * 1.5625), round(10 / 1.5625)]
 
