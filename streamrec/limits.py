@@ -7,6 +7,7 @@ and is counted and logged when hit.
 
 from __future__ import annotations
 
+from functools import cache
 from typing import Any
 
 __all__ = [
@@ -60,10 +61,17 @@ def far_markers(block: Any) -> Any:
     marker has a coordinate beyond :data:`MAX_COORDINATE_M` (or an infinite one; NaN is a
     missing marker), or None where none has: one pass in numba when all is well. The one
     test of the pipeline and the recognizer alike (:data:`FAR_WHY` says it)."""
+    if not _any_beyond()(block.reshape(-1), MAX_COORDINATE_M):
+        return None
     import numpy as np
 
+    return (np.abs(block) > MAX_COORDINATE_M).any(axis=2)
+
+
+@cache
+def _any_beyond() -> Any:
+    """The kernel of :func:`far_markers`, imported once (this module stays light; an
+    import statement on every live frame cost 0.8 µs of its 1.7)."""
     from streamrec.kernels.segment_ops import any_beyond
 
-    if not any_beyond(block.reshape(-1), MAX_COORDINATE_M):
-        return None
-    return (np.abs(block) > MAX_COORDINATE_M).any(axis=2)
+    return any_beyond
