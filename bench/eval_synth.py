@@ -33,6 +33,15 @@ at random) 3 times each (``--reps``) with its rests, moves between exercises and
 distractors, trains a model of ``--variant``'s method on it, and spots a session of the
 same exercises by another performer; three draws per K (seeds 0, 2, 4 -> 1, 3, 5), event
 precision / recall / F1 over them.
+
+``--no-rest`` measures performances with no pause: the model of the default split
+(performers 0-5, taught from sessions with rests) on its four unseen performers' sessions
+(100-103) twice, as generated and with ``rests=False`` (the same movements, but no rest
+between bouts and distractors and no pause between repetitions, from the take's first
+rest to its last), event P / R / F1 and decision latency p50 / p90 (the
+event's decision after the motion's true end), beside the DTW template baseline of
+``bench/eval_real.py`` on the same streams (issue 27: F1 >= 0.75, p50 <= 0.5 s and p90
+<= 1.0 s with no pause).
 """
 
 from __future__ import annotations
@@ -172,7 +181,17 @@ def main(argv: list[str] | None = None) -> int:
         help="one take of 2-12 motions by one performer -> another performer",
     )  # fmt: skip
     ap.add_argument("--reps", type=int, default=3, help="--small-vocabulary repetitions (3)")
+    ap.add_argument(
+        "--no-rest", action="store_true",
+        help="the default split's unseen performers with rests and with none",
+    )  # fmt: skip
     args = ap.parse_args(argv)
+    if args.no_rest:
+        result = no_rest(args.variant)
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
+            print(f"\nwrote {args.json}")
+        return 0
     if args.small_vocabulary:
         if args.reps < 1:
             ap.error("--reps must be at least 1")
@@ -316,6 +335,37 @@ def small_vocabulary(
     mean = float(np.mean([r["f1"] for r in rows.values()]))
     print(f"  mean F1 {mean:.3f}")
     return {"sizes": rows, "mean_f1": mean}
+
+
+def no_rest(
+    variant: str, train_seeds: range = range(6), test_seeds: range = range(100, 104)
+) -> dict[str, Any]:
+    """``--no-rest`` (module docstring): per kind of stream, the method's and the
+    baseline's event P / R / F1 and latency over the unseen performers' sessions."""
+    from dtw_baseline import DtwBaseline
+    from eval_real import spot_streams
+
+    method = VARIANTS[variant]["method"]
+    if set(VARIANTS[variant]) != {"method"}:
+        raise SystemExit(f"--no-rest takes a method's default variant, not {variant!r}")
+    takes = [synthesize_session(s) for s in train_seeds]
+    model = train(takes, TrainOptions(methods=(method,)))
+    base = DtwBaseline().fit(takes)
+    rows: dict[str, Any] = {}
+    print(f"no rest: trained on performers {train_seeds[0]}-{train_seeds[-1]} (sessions with "
+          f"rests), spotting performers {test_seeds[0]}-{test_seeds[-1]}; "
+          f"variant {variant}")  # fmt: skip
+    print(f"  {'streams':26s} {'P / R / F1':>18s}   latency p50 / p90   baseline P / R / F1")
+    for kind, rests in (("as generated (with rests)", True), ("no rest, no pause", False)):
+        streams = [synthesize_session(s, rests=rests) for s in test_seeds]
+        spot = spot_streams(model, base, streams, [method])
+        seconds = sum(rec.duration for rec, _ in streams)
+        rows[kind] = {**spot, "seconds": seconds}
+        m, b = spot[method], spot["dtw baseline"]
+        print(f"  {kind:26s} {m['precision']:.2f} / {m['recall']:.2f} / {m['f1']:.2f}   "
+              f"{m['latency']:>17s}   {b['precision']:.2f} / {b['recall']:.2f} / {b['f1']:.2f}"
+              f"  ({m['truths']} motions in {seconds:.0f} s)")  # fmt: skip
+    return rows
 
 
 if __name__ == "__main__":

@@ -204,6 +204,28 @@ def test_bone_lengths_vary_across_performers_within_15_percent() -> None:
     assert 0.8 <= amps.min() < 0.9 and 1.1 < amps.max() <= 1.2
 
 
+def test_a_session_without_rests_is_the_same_performance_closer_together() -> None:
+    """``rests=False``: the same repetitions (labels, their lengths, the distractors), no
+    rest but the take's first and last and no pause, so the take is shorter."""
+    with_rests = synthesize_session_full(11, noise=CLEAN)
+    without = synthesize_session_full(11, noise=CLEAN, rests=False)
+    assert [lab.label for lab in without.labels] == [lab.label for lab in with_rests.labels]
+    np.testing.assert_allclose([lab.end - lab.start for lab in without.labels],
+                               [lab.end - lab.start for lab in with_rests.labels])  # fmt: skip
+    kinds = [sp.kind for sp in without.spans]
+    assert "pause" not in kinds and kinds.count("rest") == 2
+    rests = [sp for sp in without.spans if sp.kind == "rest"]
+    assert rests[0].start == 0.0 and rests[-1].end == pytest.approx(
+        max(sp.end for sp in without.spans)
+    )
+    assert kinds.count("distractor") == [sp.kind for sp in with_rests.spans].count("distractor")
+    assert without.recording.duration < 0.8 * with_rests.recording.duration
+    # the gaps between labelled repetitions are movement only: transitions, distractors
+    for a, b in zip(without.labels, without.labels[1:]):
+        between = [sp for sp in without.spans if a.end <= sp.start < b.start]
+        assert {sp.kind for sp in between} <= {"transition", "distractor", "stroke"}, between
+
+
 def test_performers_differ_in_sessions() -> None:
     a = synthesize_session_full(1, noise=CLEAN, exercises=["arm_raise_side"])
     b = synthesize_session_full(2, noise=CLEAN, exercises=["arm_raise_side"])

@@ -129,8 +129,11 @@ def _plan(
     names: Sequence[str],
     reps: tuple[int, int],
     distractors: bool,
+    rests: bool = True,
 ) -> tuple[Timeline, list[Label]]:
-    """The session's timeline: bouts in random order with rests and distractors between."""
+    """The session's timeline: bouts in random order with rests and distractors between
+    (``rests`` False: no rest between bouts, no pause between repetitions, the same
+    draws otherwise, so the same seed performs the same movements closer together)."""
     tl = Timeline(performer)
     labels: list[Label] = []
     order = [names[i] for i in rng.permutation(len(names))]
@@ -142,15 +145,20 @@ def _plan(
     pool = sorted(DISTRACTORS)
     p = performer
 
+    def hold(seconds: float, kind: str, always: bool = False) -> None:
+        if rests or always:
+            tl.hold(seconds, kind)
+
     def rest(gap: int, seconds: float) -> None:
+        ends = gap in (0, len(order))  # (a take begins and ends still, rests or not)
         if gap in with_distractor:
-            tl.hold(rng.uniform(0.6, 1.5), "rest")
+            hold(rng.uniform(0.6, 1.5), "rest", always=gap == 0)
             d = DISTRACTORS[pool[int(rng.integers(len(pool)))]]
             tempo = p.tempo * _jitter(rng, 0.1)
             _perform(tl, d, "distractor", tempo, p.amplitude * _jitter(rng, 0.1))
-            tl.hold(rng.uniform(0.8, 2.0), "rest")
+            hold(rng.uniform(0.8, 2.0), "rest", always=gap == len(order))
         else:
-            tl.hold(seconds, "rest")
+            hold(seconds, "rest", always=ends)
 
     for gap, name in enumerate(order):
         rest(gap, rng.uniform(1.0, 4.0) if gap else rng.uniform(1.0, 2.0))
@@ -165,7 +173,7 @@ def _plan(
             start, end = _perform(tl, ex, "rep", tempo, amp)
             labels.append(Label(name, start, end))
             if r < n - 1 and rng.random() < 0.7:
-                tl.hold(rng.uniform(0.05, 0.35) / tempo, "pause")
+                hold(rng.uniform(0.05, 0.35) / tempo, "pause")
         _transition(tl, NEUTRAL, rng.uniform(0.7, 1.1) / bout_tempo, 1.0)
     rest(len(order), rng.uniform(1.0, 2.5))
     return tl, labels
@@ -195,6 +203,7 @@ def synthesize_session_full(
     distractors: bool = True,
     noise: NoiseOptions | None = None,
     exercises: Sequence[str] | None = None,
+    rests: bool = True,
 ) -> SynthSession:
     """Like :func:`synthesize_session`, also returning the timeline and the performer."""
     names = list(EXERCISES) if exercises is None else list(exercises)
@@ -205,7 +214,8 @@ def synthesize_session_full(
     perf_ss, plan_ss, sway_ss, noise_ss = np.random.SeedSequence(seed).spawn(4)
     if performer is None:
         performer = sample_performer(np.random.default_rng(perf_ss))
-    tl, labels = _plan(np.random.default_rng(plan_ss), performer, names, reps, distractors)
+    tl, labels = _plan(np.random.default_rng(plan_ss), performer, names, reps, distractors,
+                       rests)  # fmt: skip
     n = int(np.ceil(tl.t * fps)) + 1
     times = np.arange(n) / fps
     sway_q, pendulum = _sway(np.random.default_rng(sway_ss), times, performer.sway)
@@ -224,6 +234,7 @@ def synthesize_session(
     distractors: bool = True,
     noise: NoiseOptions | None = None,
     exercises: Sequence[str] | None = None,
+    rests: bool = True,
 ) -> tuple[Recording, list[Label]]:
     """One performer's session from ``seed``: a recording and its labels (seconds).
 
@@ -232,7 +243,9 @@ def synthesize_session(
     ``distractors``, unlabelled non-exercise movements between them. Each repetition is one
     label, from the start of its movement to its end. ``noise`` defaults to
     :class:`NoiseOptions` (``NoiseOptions.off()`` for clean data); ``performer`` defaults
-    to one sampled from the seed.
+    to one sampled from the seed. ``rests=False``: between the take's first rest and its
+    last, no rest between bouts and movements and no pause between repetitions (an
+    exercise's own holds stay; the same performance otherwise).
     """
     s = synthesize_session_full(
         seed,
@@ -242,6 +255,7 @@ def synthesize_session(
         distractors=distractors,
         noise=noise,
         exercises=exercises,
+        rests=rests,
     )
     return s.recording, s.labels
 
