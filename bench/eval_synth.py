@@ -186,26 +186,20 @@ def main(argv: list[str] | None = None) -> int:
         help="the default split's unseen performers with rests and with none",
     )  # fmt: skip
     args = ap.parse_args(argv)
-    if args.no_rest:
-        result = no_rest(args.variant)
-        if args.json:
-            args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
-            print(f"\nwrote {args.json}")
-        return 0
-    if args.small_vocabulary:
-        if args.reps < 1:
-            ap.error("--reps must be at least 1")
-        result = small_vocabulary(args.variant, args.reps)
-        if args.json:
-            args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
-            print(f"\nwrote {args.json}")
-        return 0
-    if args.capture_stage:
-        result = capture_stage(args.variant)
-        if args.json:
-            args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
-            print(f"\nwrote {args.json}")
-        return 0
+    if args.small_vocabulary and args.reps < 1:
+        ap.error("--reps must be at least 1")
+    one = (
+        (args.no_rest, lambda: no_rest(args.variant)),
+        (args.small_vocabulary, lambda: small_vocabulary(args.variant, args.reps)),
+        (args.capture_stage, lambda: capture_stage(args.variant)),
+    )
+    for wanted, run in one:  # (a measurement of its own: its result, then done)
+        if wanted:
+            result = run()
+            if args.json:
+                args.json.write_text(json.dumps(result, indent=1, allow_nan=False))
+                print(f"\nwrote {args.json}")
+            return 0
     if args.train < 1 or args.test < 1 or args.splits < 1:
         ap.error("--train, --test and --splits must be at least 1")
     if args.train > 10 and args.splits > 1:
