@@ -26,6 +26,10 @@ without it the script says so and exits 0. Every model is trained with default
    taught half the actions (every other one, then the other half) spots streams of all
    20, where an event on an untaught motion is a false one; and with a *small
    vocabulary*: 5 actions taught (every 4th), on streams of those 5 and of all 20.
+   *Untaught movement of other people*: the model of all 20 actions on each test clip
+   followed at once by a Kinder-Gator adult's trial of a motion MSR lacks (swim, climb a
+   ladder, a jumping jack, a letter drawn or made with the body, ...; resampled to 15 Hz,
+   put on one spot), where an event on a Kinder-Gator trial is a false one.
    **Kinder-Gator** (``kindergator_adults``, 10 adults, 58 free-form motions, 51 labels):
    cross-person, 5 -> 5 both ways, trial accuracy and stream F1 on each person's trials
    joined in performed order.
@@ -60,7 +64,7 @@ warnings.filterwarnings("ignore", message="nopython is set for njit")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from dtw_baseline import DtwBaseline  # noqa: E402
-from natural import chain, load_kindergator, person_streams, trial_take  # noqa: E402
+from natural import chain, load_kindergator, on_spot, person_streams, trial_take  # noqa: E402
 from robustness import robustness  # noqa: E402
 
 from streamrec.evaluation.metrics import action_point_scores, event_scores, match_events  # noqa: E402
@@ -345,6 +349,48 @@ def evaluate_open_chain(clips: Sequence[Clip], out: dict[str, Any]) -> None:
           "untaught one (mean of both halves)")  # fmt: skip
     for m, r in rows.items():
         print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}")
+
+
+#: Kinder-Gator motions that are, or are near, an MSR action (a wave, a punch, a kick, a
+#: throw, a circle or an X drawn, running in place, bending down, a leg or an arm swept
+#: sideways): left out of the untaught movement of :func:`evaluate_other_movement`.
+MSR_LIKE = ("wave", "punch", "kick", "throw", "draw a circle", "letter x", "run in place",
+            "bow", "touch your toes", "lift your leg", "swipe")  # fmt: skip
+
+
+def evaluate_other_movement(
+    data: Path, clips: Sequence[Clip], model: Model, base: DtwBaseline, out: dict[str, Any]
+) -> None:
+    """(2) Untaught movement of other people, with no pause: per MSR test subject, their
+    clips in a seeded order, each followed by a Kinder-Gator adult's trial (drawn without
+    repeats) of a motion MSR has not (:data:`MSR_LIKE` left out), each cut to its moving
+    part, resampled to 15 Hz and put on one spot (:func:`natural.on_spot`), chained with
+    0.1 s blends. The model of all 20 actions; an event on a Kinder-Gator trial is a
+    false one (what people do between taught motions, which no example showed)."""
+    test_clips = [c for c in clips if c[1] not in TRAIN_SUBJECTS]
+    markers, fps = test_clips[0][3].markers, test_clips[0][3].fps
+    others = [t for t in load_kindergator(data) if not any(k in t[0] for k in MSR_LIKE)]
+    moved = [on_spot(t[3], markers, fps) for t in others]
+    streams = []
+    for s in sorted({c[1] for c in test_clips}):
+        rng = np.random.default_rng(200 + s)
+        mine = [c for c in test_clips if c[1] == s]
+        mine = [mine[i] for i in rng.permutation(len(mine))]
+        seq: list[tuple[str, Recording]] = []
+        for c, k in zip(mine, rng.choice(len(moved), size=len(mine), replace=False), strict=True):
+            seq.append((MSR_ACTION3D_ACTIONS[c[0]], on_spot(c[3], markers, fps)))
+            seq.append((UNTAUGHT, moved[k]))
+        rec, labels = chain(seq, f"msr_s{s:02d}_other_movement")
+        streams.append((rec, [lab for lab in labels if lab.label != UNTAUGHT]))
+    spot = spot_streams(model, base, streams, ["pose"])
+    out["other_movement"] = spot
+    print(f"\nuntaught movement of other people: each MSR test clip followed by a Kinder-Gator "
+          f"trial ({len({t[0] for t in others})} motions MSR lacks), no pause")  # fmt: skip
+    for m in ("pose", "dtw baseline"):
+        r = spot[m]
+        print(f"  {m:14s} P / R / F1 {r['precision']:.2f} / {r['recall']:.2f} / {r['f1']:.2f}"
+              f"   latency {r['latency']}   ({r['detections']} events for "
+              f"{r['truths']})")  # fmt: skip
 
 
 def evaluate_kindergator(data: Path, out: dict[str, Any]) -> None:
@@ -633,6 +679,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     robustness(model, base, test, out["msr_action3d"])
     evaluate_msrc12(args.data, methods, out)
     if (args.data / "kindergator_adults").is_dir():
+        evaluate_other_movement(args.data, clips, model, base, out["msr_action3d"])
         evaluate_kindergator(args.data, out)
     speed_synthetic(methods, out)
     if not args.quick:

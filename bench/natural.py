@@ -10,6 +10,8 @@ between, and a large vocabulary of free-form motions by other people (issue 27).
   still; each clip's truth is its cut span.
 * Kinder-Gator (``kindergator_adults``): :func:`load_kindergator`, one trial per file,
   intense forms ("... as fast as you can") labelled as their base motion (51 labels).
+* :func:`on_spot`: a Kinect clip of one capture (its joints in another's order, at another
+  rate) put where a clip of another starts, so that clips of two datasets chain.
 """
 
 from __future__ import annotations
@@ -140,3 +142,29 @@ def trial_take(trial: Trial, cut: bool = True) -> tuple[Recording, list[Label]]:
     label, _, _, rec = trial
     a, b = moving_part(rec) if cut else (0, len(rec.times) - 1)
     return rec, [Label(label, float(rec.times[a]), float(rec.times[b]))]
+
+
+#: Where :func:`on_spot` puts a clip's root (hip centre) at its first frame, metres.
+SPOT = (0.0, 0.0, 3.0)
+
+
+def on_spot(rec: Recording, markers: Sequence[str], fps: float) -> Recording:
+    """``rec`` with its joints in ``markers``' order, resampled to ``fps`` (linearly),
+    moved so that its root (the first of ``markers``' ``HipCenter``) starts at
+    :data:`SPOT`: a clip of one capture, ready to chain with another's (the body frame
+    removes the place; the blends then do not jump across a room)."""
+    idx = [rec.markers.index(name) for name in markers]
+    t = rec.times - rec.times[0]
+    n = max(2, round(float(t[-1]) * fps) + 1)
+    src = np.minimum(np.arange(n) / fps, t[-1])
+    flat = rec.positions[:, idx].reshape(len(t), -1)
+    out = np.empty((n, flat.shape[1]))
+    for j in range(flat.shape[1]):
+        ok = np.isfinite(flat[:, j])
+        out[:, j] = np.interp(src, t[ok], flat[ok, j]) if ok.sum() >= 2 else np.nan
+    pos = out.reshape(n, len(idx), 3)
+    root = pos[:, list(markers).index("HipCenter")]
+    start = root[0] if np.all(np.isfinite(root[0])) else np.nanmean(root, axis=0)
+    pos -= start - np.array(SPOT)
+    times = rec.times[0] + np.arange(n) / fps
+    return Recording(pos, times, tuple(markers), fps, rec.units, rec.name)
