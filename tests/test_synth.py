@@ -221,7 +221,7 @@ def test_a_session_without_rests_is_the_same_performance_closer_together() -> No
     assert kinds.count("distractor") == [sp.kind for sp in with_rests.spans].count("distractor")
     assert without.recording.duration < 0.8 * with_rests.recording.duration
     # the gaps between labelled repetitions are movement only: transitions, distractors
-    for a, b in zip(without.labels, without.labels[1:]):
+    for a, b in itertools.pairwise(without.labels):
         between = [sp for sp in without.spans if a.end <= sp.start < b.start]
         assert {sp.kind for sp in between} <= {"transition", "distractor", "stroke"}, between
 
