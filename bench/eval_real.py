@@ -568,22 +568,27 @@ def candidate_figures(
             "lead": quantiles(lead), "before_end": quantiles(before_end)}  # fmt: skip
 
 
+#: Rounds of the speed comparison (:func:`speed`).
+SPEED_ROUNDS = 5
+
+
 def speed(
     model: Model, base: DtwBaseline, rec: Recording, methods: Sequence[str], out: dict[str, Any],
     takes: Sequence[tuple[Recording, Sequence[Label]]] | None = None,
 ) -> None:  # fmt: skip
     """``recognize`` frames/s of each method beside the baseline's spotter on ``rec`` (the
-    best of 3 runs each); with ``takes``, also the baseline with every training example a
-    template (as many references as the pose method has)."""
+    best of :data:`SPEED_ROUNDS` rounds, each round running every one once in turn, so a
+    slow minute of a shared machine slows them all alike); with ``takes``, also the
+    baseline with every training example a template (as many references as the pose
+    method has)."""
     every = DtwBaseline(every_example=True).fit(takes) if takes else None
     print(f"\nrecognize speed on {rec.name} ({rec.n_frames} frames, {len(model.pose.references)} "
           f"pose references; baseline {len(base.templates)} templates"
           + (f", or {len(every.templates)}" if every else "") + ")")  # fmt: skip
-    res = {}
     runs = [*methods, "dtw baseline", *(["dtw baseline, every example"] if every else [])]
-    for m in runs:
-        best = np.inf
-        for _ in range(3):
+    best = dict.fromkeys(runs, np.inf)
+    for _ in range(SPEED_ROUNDS):
+        for m in runs:
             t0 = time.perf_counter()
             if m == "dtw baseline":
                 base.spot(rec)
@@ -591,8 +596,8 @@ def speed(
                 every.spot(rec)
             else:
                 run_recognizer(model, rec, method=m, symbols=False)
-            best = min(best, time.perf_counter() - t0)
-        res[m] = rec.n_frames / best
+            best[m] = min(best[m], time.perf_counter() - t0)
+    res = {m: rec.n_frames / t for m, t in best.items()}
     for m, fps in res.items():
         ratio = f"{fps / res['dtw baseline']:.2f}x the baseline"
         if every is not None:

@@ -40,11 +40,33 @@ def test_pose_distances_match_numpy(n_refs: int, dims: int) -> None:
     assert du == pytest.approx(want, abs=1e-12)  # every state once, row by row
 
 
+def stored(refs: list[np.ndarray]) -> list[np.ndarray]:
+    """Reference states as the pose CDP stores them, float32 (the plain recurrences then
+    see the same states; the CDP sums in float64 as they do)."""
+    return [r.astype(np.float32).astype(np.float64) for r in refs]
+
+
+def test_the_stored_references_cost_each_distance_under_1e7_of_float64() -> None:
+    rng = np.random.default_rng(5)
+    refs = [rng.normal(size=(int(rng.integers(1, 30)), 19)) for _ in range(40)]
+    cdp = PoseCdp(refs)
+    x = rng.normal(size=19)
+    got = np.empty(cdp.n_states)
+    cdp.distances(x, got)
+    want = np.empty(cdp.n_states)
+    for r, states in enumerate(refs):
+        for m, state in enumerate(states):
+            j = int(cdp.rank[r])
+            want[cdp.offsets[m] + j] = np.sqrt(np.mean((x - state) ** 2))
+    np.testing.assert_allclose(got, want, rtol=1e-7)
+    assert cdp.row_poses.dtype == np.float32
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_pose_cdp_matches_the_plain_recurrence(seed: int) -> None:
     rng = np.random.default_rng(seed)
     dims = int(rng.integers(1, 5))
-    refs = [rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)]
+    refs = stored([rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)])
     x = rng.normal(size=(int(rng.integers(1, 15)), dims))
     # ties matter: repeat some input steps so equal costs occur
     x[1::3] = x[::3][: len(x[1::3])]
@@ -65,7 +87,7 @@ def test_pose_partial_starts_match_the_plain_recurrence(seed: int) -> None:
     # references of unequal lengths, in no order: the kernel keeps them longest first
     rng = np.random.default_rng(50 + seed)
     dims = int(rng.integers(1, 4))
-    refs = [rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(5)]
+    refs = stored([rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(5)])
     x = rng.normal(size=(int(rng.integers(1, 20)), dims))
     inv = 1.0 / rng.uniform(0.5, 2.0, len(refs))
     progress = float(rng.choice([0.0, 0.5]))

@@ -195,7 +195,10 @@ class PoseCdp(ColumnsCdp):
                                dtype=np.int64)  # fmt: skip
         self.offsets = np.concatenate([[0], np.cumsum(self.counts)[:-1]]).astype(np.int64)
         self._row_lengths = np.ascontiguousarray(self.lengths[self.order])
-        self._poses_m = np.zeros((self.dims, nmax, len(seqs)))
+        # (float32: the largest array a step reads, and every session's recognizer reads
+        # it; half the bytes make the distances a third faster, each within 1e-7 of the
+        # float64 one, which the kernels still sum in)
+        self._poses_m = np.zeros((self.dims, nmax, len(seqs)), dtype=np.float32)
         for j, r in enumerate(self.order.tolist()):
             self._poses_m[:, : self.lengths[r], j] = seqs[r].T
         #: a step's local distances for a decoder to write and read at once: one buffer
