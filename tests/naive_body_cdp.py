@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
+import numpy as np
+
 INF = math.inf
 
 State = Sequence[int]
@@ -89,3 +91,9 @@ def partial_starts(
         starts = [st[t][m] for m in range(1, len(r)) if S[t][m] < INF and S[t][m] * inv < L[t][m]]
         out.append(min(starts) if starts else -1)
     return out
+
+
+def as_stored(refs: list[np.ndarray]) -> list[np.ndarray]:
+    """Reference states as the pose CDP stores them, float32 (the plain recurrences then
+    see the same states; the CDP sums in float64 as they do)."""
+    return [r.astype(np.float32).astype(np.float64) for r in refs]

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from naive_body_cdp import cdp_table
+from naive_body_cdp import as_stored, cdp_table
 
 from streamrec import ConfigError
 from streamrec.events import Detection
@@ -42,7 +42,7 @@ def plain_anchored_dtw(x: np.ndarray, ref: np.ndarray) -> float:
 def test_anchored_dtw_matches_the_plain_recursion(seed: int) -> None:
     rng = np.random.default_rng(seed)
     dims = int(rng.integers(1, 6))
-    refs = [rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(4)]
+    refs = as_stored([rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(4)])
     window = rng.normal(size=(int(rng.integers(1, 12)), dims))
     got = PoseCdp(refs).anchored(window)
     want = [plain_anchored_dtw(window, r) for r in refs]
@@ -63,7 +63,7 @@ def test_anchored_dtw_matches_the_plain_recursion(seed: int) -> None:
 def test_follower_cdp_is_cdp_with_every_path_from_its_first_step(seed: int) -> None:
     rng = np.random.default_rng(seed)
     dims = int(rng.integers(1, 4))
-    refs = [rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)]
+    refs = as_stored([rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)])
     x = rng.normal(size=(int(rng.integers(2, 14)), dims))
     skip = int(rng.integers(0, len(x)))  # the leader has run these steps already
     leader = PoseCdp(refs)
@@ -180,7 +180,7 @@ def test_an_activity_at_the_end_of_the_stream_is_matched_at_flush() -> None:
     refs = [BodyReference("m", motion, 0.2, whole=True)]
     found = spot(refs, motion, [True] * 8, anchor_gap=3)
     assert [(d.label, d.end) for d in found] == [("m", pytest.approx(0.7))]
-    assert found[0].score == pytest.approx(0.0)
+    assert found[0].score == pytest.approx(0.0, abs=1e-6)  # (states stored in float32)
 
 
 def test_anchoring_needs_pose_references_and_sane_options() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from naive_body_cdp import as_stored
 from naive_onepass import best_segments, onepass_table
 
 from streamrec.errors import ConfigError, InputError
@@ -45,7 +46,7 @@ def test_onepass_kernel_matches_the_plain_table(seed: int) -> None:
     rng = np.random.default_rng(seed)
     dims = int(rng.integers(1, 6))
     refs = [rng.normal(size=(int(rng.integers(1, 10)), dims)) for _ in range(rng.integers(1, 6))]
-    refs = [r.astype(np.float32).astype(np.float64) for r in refs]  # (as the CDP stores them)
+    refs = as_stored(refs)
     x = rng.normal(size=(int(rng.integers(1, 70)), dims))
     fill = rng.uniform(0.2, 2.0, size=len(x))
     fill[rng.random(len(x)) < 0.3] = 0.01  # still steps

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from naive_body_cdp import cdp_table
+from naive_body_cdp import as_stored, cdp_table
 
 from streamrec import ConfigError, InputError
 from streamrec.events import Detection
@@ -40,12 +40,6 @@ def test_pose_distances_match_numpy(n_refs: int, dims: int) -> None:
     assert du == pytest.approx(want, abs=1e-12)  # every state once, row by row
 
 
-def stored(refs: list[np.ndarray]) -> list[np.ndarray]:
-    """Reference states as the pose CDP stores them, float32 (the plain recurrences then
-    see the same states; the CDP sums in float64 as they do)."""
-    return [r.astype(np.float32).astype(np.float64) for r in refs]
-
-
 def test_the_stored_references_cost_each_distance_under_1e7_of_float64() -> None:
     rng = np.random.default_rng(5)
     refs = [rng.normal(size=(int(rng.integers(1, 30)), 19)) for _ in range(40)]
@@ -66,7 +60,7 @@ def test_the_stored_references_cost_each_distance_under_1e7_of_float64() -> None
 def test_pose_cdp_matches_the_plain_recurrence(seed: int) -> None:
     rng = np.random.default_rng(seed)
     dims = int(rng.integers(1, 5))
-    refs = stored([rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)])
+    refs = as_stored([rng.normal(size=(int(rng.integers(1, 7)), dims)) for _ in range(3)])
     x = rng.normal(size=(int(rng.integers(1, 15)), dims))
     # ties matter: repeat some input steps so equal costs occur
     x[1::3] = x[::3][: len(x[1::3])]
@@ -87,7 +81,7 @@ def test_pose_partial_starts_match_the_plain_recurrence(seed: int) -> None:
     # references of unequal lengths, in no order: the kernel keeps them longest first
     rng = np.random.default_rng(50 + seed)
     dims = int(rng.integers(1, 4))
-    refs = stored([rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(5)])
+    refs = as_stored([rng.normal(size=(int(rng.integers(1, 9)), dims)) for _ in range(5)])
     x = rng.normal(size=(int(rng.integers(1, 20)), dims))
     inv = 1.0 / rng.uniform(0.5, 2.0, len(refs))
     progress = float(rng.choice([0.0, 0.5]))
