@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from robustness import resampled
 
 from streamrec.formats.datasets import kindergator_info, read_kindergator
 from streamrec.recording import Label, Recording
@@ -149,22 +150,12 @@ SPOT = (0.0, 0.0, 3.0)
 
 
 def on_spot(rec: Recording, markers: Sequence[str], fps: float) -> Recording:
-    """``rec`` with its joints in ``markers``' order, resampled to ``fps`` (linearly),
-    moved so that its root (the first of ``markers``' ``HipCenter``) starts at
+    """``rec`` with its joints in ``markers``' order (:meth:`Recording.select`), resampled to
+    ``fps`` (:func:`robustness.resampled`), moved so that its root (``HipCenter``) starts at
     :data:`SPOT`: a clip of one capture, ready to chain with another's (the body frame
     removes the place; the blends then do not jump across a room)."""
-    idx = [rec.markers.index(name) for name in markers]
-    t = rec.times - rec.times[0]
-    n = max(2, round(float(t[-1]) * fps) + 1)
-    src = np.minimum(np.arange(n) / fps, t[-1])
-    flat = rec.positions[:, idx].reshape(len(t), -1)
-    out = np.empty((n, flat.shape[1]))
-    for j in range(flat.shape[1]):
-        ok = np.isfinite(flat[:, j])
-        out[:, j] = np.interp(src, t[ok], flat[ok, j]) if ok.sum() >= 2 else np.nan
-    pos = out.reshape(n, len(idx), 3)
-    root = pos[:, list(markers).index("HipCenter")]
+    out = resampled(rec.select(markers), 1.0, fps / rec.fps)
+    root = out.positions[:, list(markers).index("HipCenter")]
     start = root[0] if np.all(np.isfinite(root[0])) else np.nanmean(root, axis=0)
-    pos -= start - np.array(SPOT)
-    times = rec.times[0] + np.arange(n) / fps
-    return Recording(pos, times, tuple(markers), fps, rec.units, rec.name)
+    pos = out.positions - (start - np.array(SPOT))
+    return Recording(pos, out.times, out.markers, out.fps, out.units, out.name)
