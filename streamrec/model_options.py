@@ -412,9 +412,11 @@ def check_pose_options(pose: Mapping[str, Any]) -> None:
               "variants_up_to": (0, None)}  # fmt: skip
     for key, (lo, hi) in ranges.items():
         _number(pose, "pose", key, lo, hi)
-    for key in ("tempo_steps", "variants_up_to"):  # (counts)
-        if not float(pose[key]).is_integer():
-            raise ConfigError(f"pose option {key} must be a whole number, got {pose[key]!r}")
+    for key, default in POSE_DEFAULTS.items():  # (counts: the options whose default is one)
+        v = pose[key]
+        count = isinstance(default, int) and not isinstance(default, bool)
+        if count and not (isinstance(v, int | float) and float(v).is_integer()):
+            raise ConfigError(f"pose option {key} must be a whole number, got {v!r}")
     # (a cost: at zero, dropping any match would be free)
     _number(pose, "pose", "unexplained_factor", 0, above=True)
     pose_options(pose)  # the grid options check themselves

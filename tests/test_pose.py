@@ -500,6 +500,9 @@ def test_tempo_variants_play_each_few_example_reference_faster_and_slower() -> N
         ({"tempo_steps": 5}, "tempo_steps must be a number in [0, 4], got 5"),
         ({"variants_up_to": 2.5}, "variants_up_to must be a whole number, got 2.5"),
         ({"tempo_variant": 0.8}, "tempo_variant must be a number in [1, 3], got 0.8"),
+        # (every option whose default is a count: its default's type says so)
+        ({"max_components": 3.5}, "max_components must be a whole number, got 3.5"),
+        ({"velocity_steps": "x"}, "velocity_steps must be a whole number, got 'x'"),
     ],
 )
 def test_tempo_variant_options_are_checked(option: dict[str, float], why: str) -> None:
